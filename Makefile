@@ -1,0 +1,49 @@
+# Two commands do all set-up on a fresh machine (idempotent):
+#   make demo   - the main job: a Go1 in MuJoCo, with its outputs in out/demo
+#   make test   - the test suite (pytest); `make test-fast` skips the slow closed-loop runs
+SHELL := /bin/bash
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+DEPS := $(VENV)/.stamp-deps
+OSMESA := $(VENV)/.stamp-osmesa
+OUT ?= out/demo
+export MUJOCO_GL ?= osmesa
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: demo test test-fast bench deps clean
+
+deps: $(DEPS) $(OSMESA)
+
+$(DEPS): requirements.txt setup.py package.xml
+	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed, found " + sys.version' 
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+# Offscreen rendering (pictures and videos of runs) needs Debian's libosmesa6.
+$(OSMESA):
+	@if ! ldconfig -p | grep -q libOSMesa; then \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libosmesa6; \
+	fi
+	@mkdir -p $(VENV) && touch $@
+
+demo: deps
+	$(BIN)/legged-nav stand --out $(OUT) --seconds 5 --video
+
+test: deps
+	@$(BIN)/python -m pytest; rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: that is a failure"; exit 1; fi; exit $$rc
+
+test-fast: deps
+	$(BIN)/python -m pytest -m "not slow"
+
+bench: deps
+	$(BIN)/python benchmarks/bench_bridge.py
+	$(BIN)/python benchmarks/bench_planner.py
+
+clean:
+	rm -rf $(VENV) build install log out

@@ -1,0 +1,21 @@
+# Parameters of mujoco_bridge_node (the defaults the node declares are read from here).
+# Use with: ros2 run legged_density_planner mujoco_bridge_node --ros-args --params-file config/bridge.yaml
+mujoco_bridge:
+  ros__parameters:
+    mode: lockstep            # lockstep | realtime
+    scenario: ""              # shipped scenario name or a path; "" = empty floor
+    start_from_scenario: true # place the robot at the scenario's start pose
+    initial_pose: [0.0, 0.0, 0.0]   # x, y, yaw used when there is no scenario start
+    physics_rate: 1000.0      # Hz; the PD law runs at every physics step
+    control_rate: 500.0       # Hz; state published and one command expected per tick
+    kp: [40.0, 40.0, 40.0]    # N m / rad, per joint kind (hip, thigh, calf) or 12 values
+    kd: [1.0, 1.0, 1.0]       # N m s / rad
+    damping_kd: 2.0           # damping mode: tau = -damping_kd * qd
+    command_timeout: 0.1      # s of sim time without a command -> damping mode
+    lockstep_timeout: 2.0     # s of wall time waiting for a command before free-running
+    fall_height: 0.12         # m
+    fall_tilt_deg: 60.0       # deg
+    status_rate: 2.0          # Hz (wall clock)
+    record_dir: ""            # if set, write frames (GIF) and a snapshot PNG there
+    record_fps: 25.0
+    viewer: false             # MuJoCo passive viewer (needs a display)

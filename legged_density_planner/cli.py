@@ -1,0 +1,114 @@
+"""legged-nav: the stack's command line.
+
+  legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video]
+      the Go1 standing in MuJoCo (bridge + stand controller, lockstep, one process)
+  legged-nav figure single-integrator --out DIR
+      the paper's single-integrator study (Section V) as PNG
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def _stand(args) -> int:
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from legged_density_planner import robot
+    from mujoco_bridge.bridge_node import MujocoBridgeNode
+    from mujoco_bridge.stand_node import StandNode
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    overrides = [Parameter("scenario", value=args.scenario or "")]
+    if args.video:
+        overrides.append(Parameter("record_dir", value=str(out)))
+    bridge = MujocoBridgeNode(context=context, parameter_overrides=overrides)
+    stand = StandNode(context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    executor.add_node(bridge)
+    executor.add_node(stand)
+    nominal, _ = robot.nominal_stand()
+    heights, wall0, last_print = [], time.monotonic(), -1.0
+    try:
+        while bridge.sim.time < args.seconds and not bridge.sim.fallen:
+            executor.spin_once(timeout_sec=0.1)
+            heights.append((bridge.sim.time, float(bridge.sim.data.qpos[2])))
+            if bridge.sim.time - last_print >= 1.0:
+                last_print = bridge.sim.time
+                print(f"  t = {bridge.sim.time:5.2f} s   base height {heights[-1][1]:.4f} m", flush=True)
+        wall = time.monotonic() - wall0
+        settled = [z for t, z in heights if t >= 0.5] or [heights[-1][1]]
+        summary = {
+            "scenario": args.scenario or "empty floor",
+            "sim_time_s": round(bridge.sim.time, 4),
+            "wall_time_s": round(wall, 3),
+            "realtime_factor": round(bridge.sim.time / wall, 3) if wall > 0 else None,
+            "nominal_height_m": round(nominal, 4),
+            "height_min_m": round(min(settled), 4),
+            "height_max_m": round(max(settled), 4),
+            "max_height_error_m": round(max(abs(z - nominal) for z in settled), 4),
+            "fell": bool(bridge.sim.fallen),
+            "counters": dict(bridge.sim.counters),
+        }
+        files = bridge.save_recording(out, "stand") if args.video else []
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    finally:
+        for node in (stand, bridge):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.shutdown(context=context)
+    print("\n  result                 value")
+    for key in ("sim_time_s", "wall_time_s", "realtime_factor", "max_height_error_m", "fell"):
+        print(f"  {key:<22} {summary[key]}")
+    print(f"\n  outputs in {out.resolve()}: summary.json" + "".join(f", {f.name}" for f in files))
+    return 1 if summary["fell"] else 0
+
+
+def _figure(args) -> int:
+    from legged_density_planner import figures
+
+    if args.which != "single-integrator":
+        print(f"unknown figure {args.which!r}", file=sys.stderr)
+        return 2
+    for path in figures.single_integrator_figure(Path(args.out)):
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="legged-nav", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    stand = sub.add_parser("stand", help="the Go1 standing in MuJoCo, with its outputs")
+    stand.add_argument("--out", required=True, help="output folder")
+    stand.add_argument("--seconds", type=float, default=5.0, help="sim seconds to run")
+    stand.add_argument("--scenario", default="", help="scenario name or path (obstacles)")
+    stand.add_argument("--video", action="store_true", help="write stand.gif and stand.png")
+    stand.set_defaults(func=_stand)
+    fig = sub.add_parser("figure", help="draw one of the paper's figures")
+    fig.add_argument("which", choices=["single-integrator"])
+    fig.add_argument("--out", required=True, help="output folder")
+    fig.set_defaults(func=_figure)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Declaring node parameters with descriptors and ranges, and refusing bad values.
+
+A parameter is described once (name, default, description, range or choices,
+extra check); :func:`declare` declares it with a ParameterDescriptor, and
+:func:`install_validator` refuses run-time changes that break a rule with a
+reason naming the parameter and the value. rclpy itself enforces the numeric
+ranges (also for ``--ros-args -p`` overrides at start-up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple | None = None
+    check: Callable[[Any], str | None] | None = None  # returns an error text or None
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = self.description
+        if self.choices:
+            text += f" (one of: {', '.join(map(str, self.choices))})"
+        d = ParameterDescriptor(description=text, read_only=self.read_only)
+        if self.low is not None and isinstance(self.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.low),
+                                                         to_value=float(self.high), step=0.0)]
+        elif self.low is not None and isinstance(self.default, int) and not isinstance(self.default, bool):
+            d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)]
+        return d
+
+    def problem(self, value) -> str | None:
+        """Why ``value`` is not acceptable, or None."""
+        if self.choices is not None and value not in self.choices:
+            return f"parameter '{self.name}' must be one of {list(self.choices)}, got {value!r}"
+        if self.low is not None and isinstance(value, (int, float)) and not (self.low <= value <= self.high):
+            return f"parameter '{self.name}' must be in [{self.low}, {self.high}], got {value!r}"
+        if self.check is not None:
+            error = self.check(value)
+            if error:
+                return f"parameter '{self.name}': {error}, got {value!r}"
+        return None
+
+
+class ParameterError(ValueError):
+    """A parameter value refused at start-up."""
+
+
+def declare(node, specs) -> dict[str, Any]:
+    """Declare every spec on ``node``; return {name: value}. Raises ParameterError on a bad value."""
+    values = {}
+    for spec in specs:
+        value = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        error = spec.problem(value)
+        if error:
+            raise ParameterError(error)
+        values[spec.name] = value
+    return values
+
+
+def install_validator(node, specs, on_change: Callable[[dict], str | None] | None = None):
+    """Refuse run-time changes that break a spec; ``on_change`` may refuse too (returns a reason)."""
+    by_name = {s.name: s for s in specs}
+
+    def callback(parameters) -> SetParametersResult:
+        for p in parameters:
+            spec = by_name.get(p.name)
+            if spec is None:
+                continue
+            error = spec.problem(p.value)
+            if error:
+                node.get_logger().error(f"refused: {error}")
+                return SetParametersResult(successful=False, reason=error)
+        if on_change is not None:
+            error = on_change({p.name: p.value for p in parameters})
+            if error:
+                node.get_logger().error(f"refused: {error}")
+                return SetParametersResult(successful=False, reason=error)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+    return callback
+
+
+def config_dir():
+    """config/ in the source tree, or in the installed share folder."""
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent.parent / "config"
+    if (here / "bridge.yaml").is_file():
+        return here
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("legged_density_planner")) / "config"
+
+
+def config_defaults(filename: str, node_name: str) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node_name`` in ``config/<filename>``: the nodes' defaults."""
+    import yaml
+
+    path = config_dir() / filename
+    with open(path, encoding="utf-8") as f:
+        data = yaml.safe_load(f)
+    try:
+        return dict(data[node_name]["ros__parameters"])
+    except (KeyError, TypeError) as exc:
+        raise ParameterError(f"{path}: no {node_name}.ros__parameters section") from exc
+
+
+def with_defaults(specs, defaults: dict[str, Any]) -> list[Spec]:
+    """Specs whose defaults come from a config file (every spec must be listed there)."""
+    from dataclasses import replace
+
+    missing = [s.name for s in specs if s.name not in defaults]
+    if missing:
+        raise ParameterError(f"config lacks defaults for {missing}")
+    out = []
+    for s in specs:
+        value = defaults[s.name]
+        if isinstance(s.default, float) and isinstance(value, int):
+            value = float(value)
+        if isinstance(s.default, list) and s.default and isinstance(s.default[0], float):
+            value = [float(v) for v in value]
+        out.append(replace(s, default=value))
+    return out

@@ -1,0 +1,319 @@
+"""The simulated Go1 "motor driver": MuJoCo physics and the joint PD law (no rclpy).
+
+At every physics step the driver applies, per joint,
+
+    tau = tau_ff + Kp (q* - q) + Kd (qd* - qd)
+
+clipped to the URDF effort limit (each clipped step is counted). Like a real
+driver it falls back to damping mode (tau = -Kd_damp qd) when no command has
+arrived for longer than a timeout, and it detects falls and obstacle contacts.
+All vectors are in the canonical joint order of ``legged_density_planner.robot``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from legged_density_planner import robot
+from mujoco_bridge import model as mjmodel
+
+
+class CommandError(ValueError):
+    """A joint command that the driver refuses (the reason is the message)."""
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    physics_dt: float = 0.001
+    control_dt: float = 0.002
+    kp: np.ndarray = field(default_factory=lambda: np.full(robot.NUM_JOINTS, 40.0))
+    kd: np.ndarray = field(default_factory=lambda: np.full(robot.NUM_JOINTS, 1.0))
+    damping_kd: float = 2.0
+    command_timeout: float = 0.1        # s of sim time without a command -> damping mode
+    fall_height: float = 0.12           # m, base below this is a fall
+    fall_tilt: float = math.radians(60)  # rad, trunk tilt past this is a fall
+
+    def __post_init__(self):
+        for name in ("physics_dt", "control_dt", "command_timeout", "fall_height", "fall_tilt"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not math.isfinite(self.damping_kd) or self.damping_kd < 0:
+            raise ValueError(f"damping_kd must be >= 0, got {self.damping_kd!r}")
+        ratio = self.control_dt / self.physics_dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"control_dt {self.control_dt} must be a whole multiple of "
+                             f"physics_dt {self.physics_dt}")
+        object.__setattr__(self, "kp", per_joint("kp", self.kp))
+        object.__setattr__(self, "kd", per_joint("kd", self.kd))
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.control_dt / self.physics_dt))
+
+
+def per_joint(name: str, values) -> np.ndarray:
+    """A per-joint gain from 1 value (all), 3 (hip, thigh, calf) or 12 (canonical order)."""
+    arr = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
+    if arr.size == 1:
+        arr = np.full(robot.NUM_JOINTS, arr[0])
+    elif arr.size == len(robot.JOINT_KINDS):
+        arr = np.tile(arr, len(robot.LEGS))
+    elif arr.size != robot.NUM_JOINTS:
+        raise ValueError(f"{name} needs 1, 3 or {robot.NUM_JOINTS} values, got {arr.size}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"{name} must be finite and >= 0, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """q*, qd*, tau_ff in canonical order, and the sim time it was issued for."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    stamp: float = 0.0
+
+
+def command_from_named(names, q, qd, tau, stamp: float = 0.0) -> JointCommand:
+    """Validate a named command and reorder it to the canonical order (raises CommandError)."""
+    names = list(names)
+    n = len(names)
+    for label, values in (("position (q*)", q), ("velocity (qd*)", qd), ("effort (tau_ff)", tau)):
+        if len(values) != n:
+            raise CommandError(f"{label} has {len(values)} values for {n} joint names")
+    unknown = [x for x in names if x not in robot.JOINT_NAMES]
+    if unknown:
+        raise CommandError(f"unknown joint names {unknown}")
+    if len(set(names)) != n:
+        raise CommandError(f"duplicate joint names in {names}")
+    if n != robot.NUM_JOINTS:
+        missing = [x for x in robot.JOINT_NAMES if x not in names]
+        raise CommandError(f"command must name all {robot.NUM_JOINTS} joints, missing {missing}")
+    arrays = [np.asarray(v, dtype=float) for v in (q, qd, tau)]
+    for label, arr in zip(("position (q*)", "velocity (qd*)", "effort (tau_ff)"), arrays):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            first = int(np.flatnonzero(bad)[0])
+            raise CommandError(f"{label} of {names[first]} is {arr[first]!r} (not finite)")
+    perm = robot.permutation(names, robot.JOINT_NAMES)
+    return JointCommand(arrays[0][perm], arrays[1][perm], arrays[2][perm], float(stamp))
+
+
+@dataclass(frozen=True)
+class SimState:
+    """What the driver reports after a control tick."""
+
+    time: float
+    base_pos: np.ndarray        # world, m
+    base_quat: np.ndarray       # (x, y, z, w), base -> world
+    base_lin_vel: np.ndarray    # world frame, m/s
+    base_ang_vel: np.ndarray    # base frame, rad/s
+    q: np.ndarray               # canonical order
+    dq: np.ndarray
+    tau: np.ndarray             # torque applied at the last physics step
+    foot_contact: np.ndarray    # (4,) bool, FL FR RL RR
+    foot_force: np.ndarray      # (4, 3) force of the floor on each foot, world frame, N
+    foot_pos: np.ndarray        # (4, 3) foot sphere centres, world frame
+    damping_mode: bool
+    fallen: bool
+
+    @property
+    def base_lin_vel_body(self) -> np.ndarray:
+        return quat_to_matrix(self.base_quat).T @ self.base_lin_vel
+
+
+def quat_to_matrix(q_xyzw) -> np.ndarray:
+    x, y, z, w = q_xyzw
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def yaw_quat_xyzw(yaw: float) -> np.ndarray:
+    return np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+
+
+COUNTERS = ("physics_steps", "falls", "obstacle_contact_steps", "command_timeouts",
+            "rejected_commands", "clipped_steps")
+
+
+class Go1Sim:
+    """A MuJoCo Go1 with the driver's PD law, safety logic and counters."""
+
+    def __init__(self, obstacles=(), settings: DriverSettings | None = None,
+                 mujoco_settings: dict | None = None):
+        self.settings = settings or DriverSettings()
+        spec = mjmodel.build_spec(obstacles, mujoco_settings)
+        spec.option.timestep = self.settings.physics_dt
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.ix = mjmodel.indices(self.model)
+        self.obstacles = tuple(mjmodel.as_cylinder(o) for o in obstacles)
+        limits = robot.urdf_joint_limits()
+        self.effort_limit = limits.effort.copy()
+        self._mass = float(self.model.body_mass.sum())
+        self._foot_set = set(int(g) for g in self.ix.foot_geom)
+        self._obstacle_set = set(int(g) for g in self.ix.obstacle_geoms)
+        self._robot_set = set(int(g) for g in self.ix.robot_geoms)
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.kp = self.settings.kp.copy()
+        self.kd = self.settings.kd.copy()
+        self.command: JointCommand | None = None
+        self._last_command_time = -math.inf
+        self.damping_mode = True          # no command yet: the motors only damp
+        self.fallen = False
+        self.last_clipped = False
+        self.reset()
+
+    # ---- set-up ---------------------------------------------------------------------
+    def reset(self, base_pos=None, yaw: float = 0.0, joints=None) -> None:
+        """Put the robot at rest at a pose (default: the SRDF stance on the floor)."""
+        height, stand = robot.nominal_stand()
+        base_pos = np.array([0.0, 0.0, height] if base_pos is None else base_pos, dtype=float)
+        joints = stand if joints is None else np.asarray(joints, dtype=float)
+        mujoco.mj_resetData(self.model, self.data)
+        r = self.ix.root_qpos
+        self.data.qpos[r:r + 3] = base_pos
+        qx, qy, qz, qw = yaw_quat_xyzw(yaw)
+        self.data.qpos[r + 3:r + 7] = [qw, qx, qy, qz]  # MuJoCo stores w first
+        self.data.qpos[self.ix.qpos] = joints
+        mujoco.mj_forward(self.model, self.data)
+        self.command = None
+        self._last_command_time = -math.inf
+        self.damping_mode = True
+        self.fallen = False
+        self.counters = dict.fromkeys(COUNTERS, 0)
+
+    def set_gains(self, kp, kd) -> None:
+        """Per-joint PD gains (1, 3 or 12 values each); refused whole if invalid."""
+        kp, kd = per_joint("kp", kp), per_joint("kd", kd)
+        self.kp, self.kd = kp, kd
+
+    def set_command(self, command: JointCommand) -> None:
+        self.command = command
+        self._last_command_time = self.data.time
+
+    def reject_command(self) -> None:
+        self.counters["rejected_commands"] += 1
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def mass(self) -> float:
+        return self._mass
+
+    # ---- stepping -------------------------------------------------------------------
+    def _torque(self) -> np.ndarray:
+        q = self.data.qpos[self.ix.qpos]
+        dq = self.data.qvel[self.ix.qvel]
+        stale = self.data.time - self._last_command_time > self.settings.command_timeout + 1e-12
+        if self.command is None or stale:
+            if not self.damping_mode and self.command is not None:
+                self.counters["command_timeouts"] += 1
+            self.damping_mode = True
+            return -self.settings.damping_kd * dq
+        self.damping_mode = False
+        c = self.command
+        return c.tau + self.kp * (c.q - q) + self.kd * (c.qd - dq)
+
+    def step_physics(self) -> None:
+        tau = self._torque()
+        clipped = np.abs(tau) > self.effort_limit
+        self.last_clipped = bool(clipped.any())
+        if self.last_clipped:
+            self.counters["clipped_steps"] += 1
+            tau = np.clip(tau, -self.effort_limit, self.effort_limit)
+        self.data.ctrl[self.ix.actuator] = tau
+        mujoco.mj_step(self.model, self.data)
+        self.counters["physics_steps"] += 1
+        self._check_contacts_and_fall()
+
+    def step_control(self) -> SimState:
+        """Advance one control period (``substeps`` physics steps) and return the state."""
+        for _ in range(self.settings.substeps):
+            self.step_physics()
+        return self.state()
+
+    def apply_external_force(self, force_world, duration: float) -> None:
+        """Push the trunk with a world-frame force for ``duration`` seconds of sim time."""
+        self.data.xfrc_applied[self.ix.base_body, :3] = force_world
+        steps = int(round(duration / self.settings.physics_dt))
+        for _ in range(steps):
+            self.step_physics()
+        self.data.xfrc_applied[self.ix.base_body, :3] = 0.0
+
+    def _check_contacts_and_fall(self) -> None:
+        ncon = self.data.ncon
+        bad_floor = False
+        if ncon:
+            g1 = self.data.contact.geom1[:ncon]
+            g2 = self.data.contact.geom2[:ncon]
+            touching_obstacle = False
+            for a, b in zip(g1.tolist(), g2.tolist()):
+                pair = (a, b) if a in self._robot_set else (b, a)
+                if pair[0] not in self._robot_set:
+                    continue
+                other = pair[1]
+                if other in self._obstacle_set:
+                    touching_obstacle = True
+                elif other == self.ix.floor_geom and pair[0] not in self._foot_set:
+                    bad_floor = True
+            if touching_obstacle:
+                self.counters["obstacle_contact_steps"] += 1
+        r = self.ix.root_qpos
+        height = self.data.qpos[r + 2]
+        w, x, y, _z = self.data.qpos[r + 3:r + 7]
+        cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # z-axis of the trunk against world z
+        fell = bool(bad_floor or height < self.settings.fall_height
+                    or cos_tilt < math.cos(self.settings.fall_tilt))
+        if fell and not self.fallen:
+            self.counters["falls"] += 1
+        self.fallen = self.fallen or fell
+
+    # ---- state ----------------------------------------------------------------------
+    def foot_contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """(contact flags (4,), floor-on-foot forces (4, 3) in the world frame)."""
+        contact = np.zeros(len(robot.LEGS), dtype=bool)
+        force = np.zeros((len(robot.LEGS), 3))
+        wrench = np.zeros(6)
+        for i in range(self.data.ncon):
+            con = self.data.contact[i]
+            for leg, geom in enumerate(self.ix.foot_geom):
+                if geom not in (con.geom1, con.geom2):
+                    continue
+                mujoco.mj_contactForce(self.model, self.data, i, wrench)
+                f_world = con.frame.reshape(3, 3).T @ wrench[:3]  # force of geom1 on geom2
+                force[leg] += f_world if con.geom2 == geom else -f_world
+                contact[leg] = True
+        return contact, force
+
+    def state(self) -> SimState:
+        d, ix = self.data, self.ix
+        r, v = ix.root_qpos, ix.root_qvel
+        qw, qx, qy, qz = d.qpos[r + 3:r + 7]
+        contact, force = self.foot_contacts()
+        return SimState(
+            time=float(d.time),
+            base_pos=d.qpos[r:r + 3].copy(),
+            base_quat=np.array([qx, qy, qz, qw]),
+            base_lin_vel=d.qvel[v:v + 3].copy(),      # free joint: world-frame linear velocity
+            base_ang_vel=d.qvel[v + 3:v + 6].copy(),  # free joint: body-frame angular velocity
+            q=d.qpos[ix.qpos].copy(),
+            dq=d.qvel[ix.qvel].copy(),
+            tau=d.ctrl[ix.actuator].copy(),
+            foot_contact=contact,
+            foot_force=force,
+            foot_pos=d.site_xpos[ix.foot_site].copy(),
+            damping_mode=self.damping_mode,
+            fallen=self.fallen,
+        )

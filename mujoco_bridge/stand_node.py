@@ -1,0 +1,65 @@
+"""stand_node: a joint-space stand controller for the bridge (lockstep echo of /joint_states).
+
+Answers every /joint_states with the SRDF stance, the static gravity-compensation
+torques from Pinocchio as tau_ff, and latched PD gains on /joint_gains. It is the
+simplest controller that closes the loop, used by the stand demo and the tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from legged_density_planner import robot, ros_codec, topics
+from legged_density_planner.qos import LATCHED, RELIABLE
+
+
+class StandNode(Node):
+    """``corrupt(t)`` may return an extra (bad) message to send before the good one at tick t;
+    ``silent_after`` stops answering from that sim time on (both for fault-injection tests)."""
+
+    def __init__(self, kp=40.0, kd=1.0, feedforward=True, corrupt=None, silent_after=None, **kwargs):
+        kwargs.setdefault("node_name", "stand_controller")
+        super().__init__(**kwargs)
+        _, self.q_stand = robot.nominal_stand()
+        self.tau = robot.static_stand_torques() if feedforward else np.zeros(robot.NUM_JOINTS)
+        self.corrupt = corrupt
+        self.silent_after = silent_after
+        self.sent = 0
+        self.pub = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
+        self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
+        self.pub_gains.publish(ros_codec.joint_gains(np.full(robot.NUM_JOINTS, kp),
+                                                     np.full(robot.NUM_JOINTS, kd)))
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, RELIABLE)
+
+    def _on_state(self, msg: JointState) -> None:
+        t = ros_codec.from_time(msg.header.stamp)
+        if self.silent_after is not None and t >= self.silent_after:
+            return
+        extra = self.corrupt(t) if self.corrupt is not None else None
+        if extra is not None:
+            self.pub.publish(extra)
+        self.pub.publish(ros_codec.joint_command(t, self.q_stand, np.zeros(robot.NUM_JOINTS), self.tau))
+        self.sent += 1
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = StandNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

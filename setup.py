@@ -1,0 +1,34 @@
+"""ament_python package of the whole stack (colcon builds it; pip installs it editable)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "legged_density_planner"
+STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge"]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=[f"{p}*" for p in STAGES]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config/scenarios", glob("config/scenarios/*.yaml")),
+        (f"share/{PACKAGE}/urdf", glob("urdf/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="legged_density_planner developers",
+    maintainer_email="dev@legged-density-planner.invalid",
+    description="Density-function planning and NMPC locomotion for the Unitree Go1 on MuJoCo (ROS 2 Jazzy)",
+    license="BSD-3-Clause",
+    entry_points={
+        "console_scripts": [
+            "mujoco_bridge_node = mujoco_bridge.bridge_node:main",
+            "stand_node = mujoco_bridge.stand_node:main",
+            "legged-nav = legged_density_planner.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,40 @@
+"""Shared fixtures: a hermetic rclpy Context per test, and the slow marker."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+# In-process tests must not discover (or be discovered by) anything else on the machine.
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh, initialised rclpy Context, shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        if context.ok():
+            rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def executor(ros_context):
+    """A SingleThreadedExecutor on the test's Context; nodes added to it are destroyed after."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown()

@@ -1,0 +1,151 @@
+"""mujoco_bridge_node in process: one Context, SingleThreadedExecutor, lockstep sim time."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
+
+from legged_density_planner import params, robot, ros_codec, topics
+from legged_density_planner.qos import LATCHED, RELIABLE
+from mujoco_bridge.bridge_node import MujocoBridgeNode
+from ros_helpers import Recorder, StandCommander, spin_until
+
+
+def make_bridge(executor, **overrides):
+    node = MujocoBridgeNode(context=executor.context,
+                            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    executor.add_node(node)
+    return node
+
+
+def make_recorder(executor, keep_all=()):
+    rec = Recorder(executor.context, [
+        (topics.ODOM, Odometry, RELIABLE),
+        (topics.BRIDGE_STATUS, DiagnosticArray, RELIABLE),
+        (topics.FOOT_CONTACTS, Float64MultiArray, RELIABLE),
+        (topics.OBSTACLE_MARKERS, MarkerArray, LATCHED),
+    ], keep_all=keep_all)
+    executor.add_node(rec)
+    return rec
+
+
+def test_stands_for_five_seconds_through_ros(executor):
+    bridge = make_bridge(executor, scenario="paper_two_obstacles")
+    commander = StandCommander(executor.context, parameter_overrides=[
+        Parameter("use_sim_time", value=True)])
+    executor.add_node(commander)
+    rec = make_recorder(executor, keep_all=(topics.ODOM,))
+    spin_until(executor, lambda: bridge.sim.time >= 5.0, timeout=120)
+    nominal, _ = robot.nominal_stand()
+    odoms = rec.all[topics.ODOM]
+    settled = [ros_codec.odometry_arrays(m)[0][2] for m in odoms
+               if ros_codec.from_time(m.header.stamp) >= 0.5]
+    assert len(settled) > 2000
+    assert max(abs(z - nominal) for z in settled) < 0.02
+    # the commander's clock is the bridge's sim clock
+    assert abs(commander.get_clock().now().nanoseconds * 1e-9 - bridge.sim.time) < 0.05
+    bridge.publish_status()
+    spin_until(executor, lambda: topics.BRIDGE_STATUS in rec.last)
+    spin_until(executor, lambda: ros_codec.status_values(rec.last[topics.BRIDGE_STATUS])["physics_steps"]
+               != "0")
+    values = ros_codec.status_values(rec.last[topics.BRIDGE_STATUS])
+    assert values["falls"] == "0" and values["fallen"] == "False"
+    assert values["clipped_steps"] == "0" and values["rejected_commands"] == "0"
+    contact, force = ros_codec.foot_contact_arrays(rec.last[topics.FOOT_CONTACTS])
+    assert contact.all() and force[:, 2].sum() == pytest.approx(bridge.sim.mass * 9.81, rel=0.02)
+    markers = rec.last[topics.OBSTACLE_MARKERS].markers
+    assert [m.pose.position.x for m in markers[1:]] == [3.0, 7.0]
+
+
+def _run_lockstep(executor, seconds):
+    bridge = make_bridge(executor)
+    executor.add_node(StandCommander(executor.context))
+    spin_until(executor, lambda: bridge.sim.time >= seconds, timeout=60)
+    state = np.concatenate([bridge.sim.data.qpos, bridge.sim.data.qvel])
+    for node in list(executor.get_nodes()):
+        executor.remove_node(node)
+        node.destroy_node()
+    return state, bridge.sim.time
+
+
+def test_lockstep_runs_are_identical(executor):
+    first, t1 = _run_lockstep(executor, 1.0)
+    second, t2 = _run_lockstep(executor, 1.0)
+    assert t1 == t2
+    np.testing.assert_allclose(first, second, atol=1e-9, rtol=0)
+
+
+def test_silent_controller_leads_to_damping_mode(executor):
+    bridge = make_bridge(executor, lockstep_timeout=0.2, command_timeout=0.05)
+    executor.add_node(StandCommander(executor.context, silent_after=0.5))
+    rec = make_recorder(executor)
+    spin_until(executor, lambda: bridge.sim.time >= 0.5)
+    spin_until(executor, lambda: bridge.sim.damping_mode, timeout=10)
+    assert bridge.lockstep_timeouts == 1
+    assert bridge.sim.counters["command_timeouts"] == 1
+    bridge.publish_status()
+    spin_until(executor, lambda: topics.BRIDGE_STATUS in rec.last
+               and rec.last[topics.BRIDGE_STATUS].status[0].message.startswith("damping"))
+    assert rec.last[topics.BRIDGE_STATUS].status[0].level == ros_codec.LEVELS["WARN"]
+
+
+def test_nan_command_is_rejected_counted_and_last_good_kept(executor):
+    def corrupt(t):
+        if 0.3 <= t < 0.32:
+            bad = ros_codec.joint_command(t, [math.nan] * 12, [0.0] * 12, [0.0] * 12)
+            return bad
+        return None
+
+    bridge = make_bridge(executor)
+    executor.add_node(StandCommander(executor.context, corrupt=corrupt))
+    spin_until(executor, lambda: bridge.sim.time >= 1.0)
+    assert bridge.sim.counters["rejected_commands"] == 10      # 20 ms at 500 Hz
+    assert "not finite" in bridge.last_reject_reason and "FL_hip_joint" in bridge.last_reject_reason
+    nominal, _ = robot.nominal_stand()
+    assert abs(bridge.sim.state().base_pos[2] - nominal) < 0.02
+    assert not bridge.sim.damping_mode
+
+
+def test_drop_with_zero_gains_is_detected_as_a_fall(executor):
+    bridge = make_bridge(executor, kp=[0.0], kd=[0.0], damping_kd=0.0)
+    executor.add_node(StandCommander(executor.context, kp=0.0, kd=0.0, feedforward=False))
+    rec = make_recorder(executor)
+    spin_until(executor, lambda: bridge.sim.fallen, timeout=60)
+    assert bridge.sim.counters["falls"] == 1
+    spin_until(executor, lambda: topics.BRIDGE_STATUS in rec.last
+               and rec.last[topics.BRIDGE_STATUS].status[0].message == "fallen", timeout=10)
+    assert rec.last[topics.BRIDGE_STATUS].status[0].level == ros_codec.LEVELS["ERROR"]
+
+
+def test_bad_parameters_are_refused_naming_parameter_and_value(executor):
+    with pytest.raises(Exception, match="control_rate"):
+        make_bridge(executor, control_rate=5.0)
+    with pytest.raises(params.ParameterError, match="mode"):
+        make_bridge(executor, mode="fast")
+    with pytest.raises(params.ParameterError, match="no_such_world"):
+        make_bridge(executor, scenario="no_such_world")
+    bridge = make_bridge(executor)
+    result = bridge.set_parameters([Parameter("kp", value=[1.0, 2.0])])[0]
+    assert not result.successful and "kp" in result.reason and "[1.0, 2.0]" in result.reason
+    np.testing.assert_allclose(bridge.sim.kp, 40.0)
+    result = bridge.set_parameters([Parameter("damping_kd", value=-1.0)])[0]
+    assert not result.successful and "damping_kd" in result.reason
+    assert bridge.set_parameters([Parameter("kp", value=[50.0, 60.0, 70.0])])[0].successful
+    np.testing.assert_allclose(bridge.sim.kp[:3], [50.0, 60.0, 70.0])
+
+
+def test_realtime_mode_tracks_the_wall_clock(executor):
+    bridge = make_bridge(executor, mode="realtime", control_rate=250.0)
+    executor.add_node(StandCommander(executor.context))
+    t0 = time.monotonic()
+    spin_until(executor, lambda: time.monotonic() - t0 > 1.5, timeout=10)
+    values = bridge.status_values()
+    assert 0.5 < bridge.sim.time <= time.monotonic() - t0 + 0.05
+    assert float(values["realtime_factor"]) > 0.3
+    assert not bridge.sim.fallen
