@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from legged_density_planner import robot
+from legged_density_planner.kinematics import quat_to_matrix
 from mujoco_bridge import model as mjmodel
 
 
@@ -126,15 +127,6 @@ class SimState:
     @property
     def base_lin_vel_body(self) -> np.ndarray:
         return quat_to_matrix(self.base_quat).T @ self.base_lin_vel
-
-
-def quat_to_matrix(q_xyzw) -> np.ndarray:
-    x, y, z, w = q_xyzw
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def yaw_quat_xyzw(yaw: float) -> np.ndarray:

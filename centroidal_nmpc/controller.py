@@ -1,0 +1,187 @@
+"""The locomotion problem around the NMPC: gait, contact FSM, footholds, swing, reference.
+
+Each update takes the measured robot state and a base reference, and returns an
+:class:`MpcOutput`: forces over the horizon, the contact schedule, the swing
+trajectory of every leg that is (or will soon be) in the air, and the predicted
+base motion. The whole-body controller interpolates it until the next update.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from centroidal_nmpc import gait as gaits
+from centroidal_nmpc.model import CentroidalModel, centroidal_state, from_pinocchio, rpy_to_matrix
+from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, MpcSolution
+from centroidal_nmpc.reference import BaseReference
+from centroidal_nmpc.swing import SwingTrajectory, raibert_foothold
+from legged_density_planner import robot
+from legged_density_planner.kinematics import Go1Kinematics, RobotState
+
+
+@dataclass(frozen=True)
+class LocomotionSettings:
+    gait: str = "trot"
+    period: float = 0.48
+    duty: float = 0.5
+    swing_height: float = 0.08
+    raibert_gain: float = 0.03          # k in k (v - v_ref)
+    base_height: float | None = None    # None: the SRDF stance height
+    touchdown_depth: float = 0.01       # m: swings aim this far below the ground (sure contact)
+    early_touchdown_fraction: float = 0.6
+    mpc: MpcSettings = field(default_factory=MpcSettings)
+
+
+@dataclass(frozen=True)
+class MpcOutput:
+    t0: float
+    dt: float
+    forces: np.ndarray                  # (N, 12) world, per node
+    contacts: np.ndarray                # (N, 4) bool
+    states: np.ndarray                  # (N + 1, 12) predicted centroidal states
+    swing: tuple                        # per leg: SwingTrajectory or None
+    stance_now: np.ndarray              # (4,) FSM stance at t0
+    gait: str
+    ok: bool
+    status: str
+    timings_ms: dict
+    request_stand: bool = False
+
+    def node(self, t: float) -> int:
+        return int(min(max(math.floor((t - self.t0) / self.dt + 1e-9), 0), len(self.forces) - 1))
+
+    def forces_at(self, t: float) -> np.ndarray:
+        """(4, 3) contact forces to apply at time t (piecewise constant per node)."""
+        return self.forces[self.node(t)].reshape(4, 3)
+
+
+class LocomotionController:
+    """Constant model (Pinocchio centroidal model, settings) + mutable workspace."""
+
+    def __init__(self, settings: LocomotionSettings | None = None, model: CentroidalModel | None = None):
+        self.settings = settings or LocomotionSettings()
+        self.model = model or from_pinocchio()
+        self.mpc = CentroidalNMPC(self.model, self.settings.mpc)
+        self.kin = Go1Kinematics()
+        height, stand = robot.nominal_stand()
+        self.base_height = self.settings.base_height or height
+        # neutral footholds: the feet of the SRDF stance, in the base frame
+        self.kin.update(RobotState(0.0, np.array([0, 0, height]), np.array([0, 0, 0, 1.0]), np.zeros(3),
+                                   np.zeros(3), stand, np.zeros(12), np.ones(4, bool)))
+        self.neutral_feet = self.kin.foot_positions() - np.array([0, 0, height])
+        self.reset()
+
+    def reset(self) -> None:
+        self.schedule = gaits.GaitSchedule()
+        self.fsm = gaits.ContactFSM(early_fraction=self.settings.early_touchdown_fraction)
+        self.mpc.reset()
+        self.liftoff = [None] * 4       # (time, position) of each leg's current swing
+        self.last_swing = [None] * 4
+        self.last_output: MpcOutput | None = None
+        self.updates = 0
+
+    # ---- gait ----------------------------------------------------------------------
+    def request_gait(self, name: str, t: float) -> float:
+        s = self.settings
+        gait = gaits.make_gait(name, s.period, s.duty)
+        return self.schedule.switch_to(gait, t)
+
+    @property
+    def gait(self) -> str:
+        return self.schedule.current.name
+
+    # ---- update --------------------------------------------------------------------
+    def update(self, state: RobotState, reference: BaseReference) -> MpcOutput:
+        s, ms = self.settings, self.settings.mpc
+        t0, n, dt = state.t, ms.nodes, ms.dt
+        self.kin.update(state)
+        feet_now = self.kin.foot_positions()
+        self.fsm.update(self.schedule, t0, state.foot_contact)
+        stance_now = self.fsm.in_stance()
+        contacts = self.schedule.contact_table(t0, dt, n)
+        contacts[0] = stance_now            # the FSM's view: early and late touchdowns
+        x0 = centroidal_state(self.kin)
+        x_ref = self._reference_states(reference, t0, n, dt)
+        feet = self._feet_over_horizon(t0, feet_now, contacts, reference, state)
+        problem = MpcProblem(x0=x0, x_ref=x_ref, feet=feet, contacts=contacts)
+        sol: MpcSolution = self.mpc.solve(problem)
+        swing = []
+        for i in range(4):
+            if self.fsm.state[i] == gaits.LATE:
+                swing.append(self.last_swing[i])        # keep reaching down along the old swing
+            else:
+                swing.append(self._swing_trajectory(i, t0, feet_now, state, reference))
+                self.last_swing[i] = swing[-1] or self.last_swing[i]
+        swing = tuple(swing)
+        out = MpcOutput(t0=t0, dt=dt, forces=sol.forces, contacts=contacts, states=sol.states,
+                        swing=swing, stance_now=stance_now, gait=self.gait, ok=sol.ok,
+                        status=sol.status, timings_ms=sol.timings_ms, request_stand=sol.request_stand)
+        if sol.request_stand and not self.schedule.gait_at(t0).is_stand:
+            self.request_gait("stand", t0)
+        self.schedule.prune(t0 - 1.0)
+        self.last_output = out
+        self.updates += 1
+        return out
+
+    def _reference_states(self, reference: BaseReference, t0, n, dt):
+        x_ref = np.zeros((n + 1, 12))
+        for k in range(n + 1):
+            pos, yaw, vel, yaw_rate = reference.sample(t0 + k * dt)
+            R = rpy_to_matrix([0.0, 0.0, yaw])
+            com = pos + R @ self.model.com_offset_body
+            x_ref[k, 0:3] = com
+            x_ref[k, 3:6] = [0.0, 0.0, yaw]
+            x_ref[k, 6:9] = self.model.mass * vel
+            x_ref[k, 9:12] = self.model.inertia_body @ np.array([0.0, 0.0, yaw_rate])
+        return x_ref
+
+    def _hip_ground(self, leg, pos, yaw) -> np.ndarray:
+        R = rpy_to_matrix([0.0, 0.0, yaw])
+        return (pos + R @ self.neutral_feet[leg])[:2]
+
+    def _foothold(self, leg: int, t_touchdown: float, reference: BaseReference, v_measured) -> np.ndarray:
+        """Raibert foothold for a touchdown at ``t_touchdown`` (measured velocity for the next one)."""
+        s = self.settings
+        gait = self.schedule.gait_at(t_touchdown + 1e-6)
+        stance_time = 0.0 if gait.is_stand else gait.stance_time
+        pos, yaw, vel, yaw_rate = reference.sample(t_touchdown)
+        v = vel[:2] if v_measured is None else v_measured
+        return raibert_foothold(self._hip_ground(leg, pos, yaw), v, vel[:2], stance_time, s.raibert_gain,
+                                yaw_rate, height=self.base_height)
+
+    def _feet_over_horizon(self, t0, feet_now, contacts, reference, state):
+        """Foot position at each node: the current foot while its stance lasts, then footholds."""
+        n, dt = self.settings.mpc.nodes, self.settings.mpc.dt
+        feet = np.repeat(feet_now[None], n, axis=0)
+        for i in range(4):
+            current, first = feet_now[i].copy(), True
+            for k in range(1, n):
+                if contacts[k, i] and not contacts[k - 1, i]:       # a touchdown at node k
+                    v_meas = state.base_lin_vel[:2] if first else None
+                    current = self._foothold(i, t0 + k * dt, reference, v_meas)
+                    first = False
+                feet[k, i] = current
+        return feet
+
+    def _swing_trajectory(self, leg: int, t0: float, feet_now, state, reference) -> SwingTrajectory | None:
+        """The swing containing t0, or the next one if it starts within the horizon, for ``leg``."""
+        s = self.settings
+        if self.fsm.early[leg]:
+            return None
+        window = self.schedule.swing_window(leg, t0)
+        if window is None:
+            t_lift = self.schedule.next_liftoff(leg, t0, horizon=s.mpc.horizon)
+            if not math.isfinite(t_lift):
+                self.liftoff[leg] = None
+                return None
+            window = (t_lift, t_lift + self.schedule.gait_at(t_lift + 1e-6).swing_time)
+            self.liftoff[leg] = (t_lift, feet_now[leg].copy())
+        elif self.liftoff[leg] is None or abs(self.liftoff[leg][0] - window[0]) > 1e-6:
+            self.liftoff[leg] = (window[0], feet_now[leg].copy())   # first update after liftoff
+        end = self._foothold(leg, window[1], reference, state.base_lin_vel[:2])
+        end[2] -= s.touchdown_depth
+        start = self.liftoff[leg][1]
+        return SwingTrajectory(start=start, end=end, t0=window[0], t1=window[1], height=s.swing_height)

@@ -1,0 +1,222 @@
+"""Gait schedule and the swing/stance finite-state machine (no rclpy).
+
+A :class:`GaitSchedule` is a sequence of gait segments in time. Each periodic gait
+gives every leg a phase offset; a leg is in stance while its phase is below the
+duty factor. Switching gaits happens at a clean instant: stand -> trot at once
+(the first pair lifts), trot -> stand at the next touchdown of the swinging pair.
+The :class:`ContactFSM` corrects the schedule with the measured foot contacts:
+an early touchdown ends the swing, a late one extends it until contact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from legged_density_planner.robot import LEGS
+
+
+@dataclass(frozen=True)
+class Gait:
+    name: str
+    period: float                 # s (ignored by stand)
+    duty: float                   # fraction of the period in stance
+    offsets: tuple                # phase offset per leg (FL, FR, RL, RR), in [0, 1)
+
+    def __post_init__(self):
+        if self.name != "stand":
+            if not (0.1 <= self.period <= 5.0):
+                raise ValueError(f"gait {self.name}: period must be in [0.1, 5] s, got {self.period}")
+            if not (0.0 < self.duty < 1.0):
+                raise ValueError(f"gait {self.name}: duty must be in (0, 1), got {self.duty}")
+        if len(self.offsets) != len(LEGS):
+            raise ValueError(f"gait {self.name}: needs {len(LEGS)} offsets, got {len(self.offsets)}")
+
+    @property
+    def is_stand(self) -> bool:
+        return self.name == "stand"
+
+    @property
+    def stance_time(self) -> float:
+        return math.inf if self.is_stand else self.duty * self.period
+
+    @property
+    def swing_time(self) -> float:
+        return 0.0 if self.is_stand else (1.0 - self.duty) * self.period
+
+
+STAND = Gait("stand", 1.0, 1.0 - 1e-9, (0.0, 0.0, 0.0, 0.0))
+
+
+def make_gait(name: str, period: float = 0.5, duty: float = 0.5) -> Gait:
+    """stand, trot (diagonal pairs), pace (lateral pairs), walk (one leg at a time)."""
+    offsets = {
+        "stand": (0.0, 0.0, 0.0, 0.0),
+        "trot": (0.0, 0.5, 0.5, 0.0),     # FL+RR, then FR+RL
+        "pace": (0.0, 0.5, 0.0, 0.5),     # FL+RL, then FR+RR
+        "walk": (0.0, 0.5, 0.75, 0.25),   # FL, RR, FR, RL
+    }
+    if name not in offsets:
+        raise ValueError(f"gait must be one of {sorted(offsets)}, got {name!r}")
+    if name == "stand":
+        return STAND
+    # A leg's cycle starts with its swing (see GaitSchedule.phase): legs with offset 0 lift first.
+    return Gait(name, period, duty, offsets[name])
+
+
+@dataclass
+class _Segment:
+    start: float
+    gait: Gait
+
+
+@dataclass
+class GaitSchedule:
+    """Piecewise gaits in time; ``contact(t)`` tells which legs are scheduled in stance."""
+
+    segments: list = field(default_factory=lambda: [_Segment(0.0, STAND)])
+
+    @property
+    def current(self) -> Gait:
+        return self.segments[-1].gait
+
+    def _segment_at(self, t: float) -> _Segment:
+        seg = self.segments[0]
+        for s in self.segments:
+            if s.start <= t + 1e-12:
+                seg = s
+        return seg
+
+    def gait_at(self, t: float) -> Gait:
+        return self._segment_at(t).gait
+
+    def phase(self, t: float) -> np.ndarray:
+        """Per leg phase in [0, 1) of the gait cycle.
+
+        A leg's cycle starts with its swing (liftoff at phase 0), then it is in
+        stance from phase (1 - duty) to 1. Legs with offset 0 lift first.
+        """
+        seg = self._segment_at(t)
+        if seg.gait.is_stand:
+            return np.zeros(len(LEGS))
+        cycles = (t - seg.start) / seg.gait.period
+        return np.mod(cycles - np.asarray(seg.gait.offsets), 1.0)
+
+    def contact(self, t: float) -> np.ndarray:
+        seg = self._segment_at(t)
+        if seg.gait.is_stand:
+            return np.ones(len(LEGS), dtype=bool)
+        return self.phase(t) >= 1.0 - seg.gait.duty - 1e-12
+
+    def contact_table(self, t0: float, dt: float, n: int) -> np.ndarray:
+        """(n, 4) scheduled contacts at the midpoints of n intervals of length dt."""
+        return np.array([self.contact(t0 + (k + 0.5) * dt) for k in range(n)])
+
+    def swing_window(self, leg: int, t: float) -> tuple[float, float] | None:
+        """(liftoff, touchdown) times of the swing containing t for ``leg``, or None in stance."""
+        seg = self._segment_at(t)
+        g = seg.gait
+        if g.is_stand or self.contact(t)[leg]:
+            return None
+        ph = self.phase(t)[leg]
+        liftoff = t - ph * g.period
+        return liftoff, liftoff + g.swing_time
+
+    def next_touchdown(self, leg: int, t: float) -> float:
+        window = self.swing_window(leg, t)
+        return window[1] if window else t
+
+    def next_liftoff(self, leg: int, t: float, horizon: float = 5.0) -> float:
+        """First time >= t at which ``leg`` lifts, within ``horizon`` (inf if none)."""
+        step = 0.005
+        was = self.contact(t)[leg]
+        k = 1
+        while k * step <= horizon:
+            now = self.contact(t + k * step)[leg]
+            if was and not now:
+                return t + k * step
+            was = now
+            k += 1
+        return math.inf
+
+    def switch_to(self, gait: Gait, t: float) -> float:
+        """Schedule ``gait`` at the first clean instant >= t; return that instant."""
+        cur = self._segment_at(t)
+        if cur.gait == gait:
+            return t
+        if cur.gait.is_stand:
+            start = t
+        else:
+            # next instant when the legs that swing now have touched down: a multiple of
+            # (1 - duty) * period since the segment start for the trot family
+            g = cur.gait
+            half = g.swing_time if g.duty >= 0.5 else g.period * (1.0 - g.duty)
+            k = math.ceil((t - cur.start) / half - 1e-9)
+            start = cur.start + k * half
+            # all legs must be in stance right after the switch for a stand; ensure so
+            while gait.is_stand and not self._all_stance_after(cur, start):
+                start += half
+        self.segments = [s for s in self.segments if s.start < start - 1e-12]
+        self.segments.append(_Segment(start, gait))
+        return start
+
+    def _all_stance_after(self, seg: _Segment, t: float) -> bool:
+        g = seg.gait
+        ph = np.mod((t + 1e-6 - seg.start) / g.period - np.asarray(g.offsets), 1.0)
+        swing = ph < 1.0 - g.duty
+        # a leg just starting its swing is fine to keep down: only mid-swing legs are not
+        return not np.any(swing & (ph > 1e-3))
+
+    def prune(self, t: float) -> None:
+        """Forget segments that ended before t (keeps the schedule short)."""
+        keep = [s for s in self.segments if s.start > t]
+        current = self._segment_at(t)
+        self.segments = [current] + keep
+
+
+SWING, STANCE, LATE = "swing", "stance", "late"
+
+
+@dataclass
+class ContactFSM:
+    """The paper's swing/stance state machine on top of the schedule, per leg.
+
+    - scheduled stance and contact -> STANCE
+    - scheduled swing -> SWING, unless the foot touched down after ``early_fraction``
+      of the swing: then STANCE (early touchdown ends the swing)
+    - scheduled stance but no contact yet -> LATE: the swing is extended downward
+      until contact
+    """
+
+    early_fraction: float = 0.6
+    state: list = field(default_factory=lambda: [STANCE] * len(LEGS))
+    early: list = field(default_factory=lambda: [False] * len(LEGS))
+
+    def update(self, schedule: GaitSchedule, t: float, contact_measured) -> list:
+        scheduled = schedule.contact(t)
+        for i in range(len(LEGS)):
+            touching = bool(contact_measured[i])
+            if scheduled[i]:
+                self.early[i] = False
+                if touching:
+                    self.state[i] = STANCE
+                elif self.state[i] in (SWING, LATE):
+                    self.state[i] = LATE
+                # a stance leg that loses contact briefly stays in stance (slip, bounce)
+            else:
+                window = schedule.swing_window(i, t)
+                progress = 0.0
+                if window is not None:
+                    progress = (t - window[0]) / max(window[1] - window[0], 1e-9)
+                if touching and progress >= self.early_fraction:
+                    self.early[i] = True
+                if self.early[i]:
+                    self.state[i] = STANCE
+                else:
+                    self.state[i] = SWING
+        return list(self.state)
+
+    def in_stance(self) -> np.ndarray:
+        return np.array([s == STANCE for s in self.state])

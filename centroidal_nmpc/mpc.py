@@ -1,0 +1,309 @@
+"""Nonlinear MPC on the centroidal model: an SQP whose QPs ProxSuite solves (no rclpy).
+
+Each SQP iteration (real-time iteration: one per update by default):
+  1. roll the nonlinear model out from x0 with the current input guess U
+     (the previous solution shifted by one node);
+  2. linearise it along that rollout (analytic Jacobians, explicit Euler);
+  3. condense the states away (single shooting): X = Xbar + S dU, so the QP is
+     dense in the forces only (12 N variables);
+  4. solve the QP with ProxSuite's dense solver, warm-started:
+        min  |X - X_ref|_Q^2 + |U - U_ref|_R^2
+        s.t. |fx|, |fy| <= mu fz   (friction pyramid, every leg and node)
+             fz_min <= fz <= fz_max on stance feet (box), f = 0 on swinging feet
+             (their variables are decoupled in the cost and start at zero);
+  5. U <- U + dU; the predicted trajectory is the nonlinear rollout of the new U.
+A failed or non-finite QP keeps the shifted previous solution, and is counted.
+The condensed dense form was chosen by measurement (benchmarks/bench_nmpc.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import proxsuite
+
+from centroidal_nmpc.model import NU, NX, CentroidalModel, skew
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    nodes: int = 17                  # horizon N (N * dt >= 0.5 s)
+    dt: float = 0.03                 # s per node
+    mu: float = 0.5                  # friction coefficient of the pyramid (MuJoCo feet: 0.8)
+    fz_min: float = 0.0              # N on stance feet
+    fz_max: float = 160.0            # N
+    w_pos: tuple = (20.0, 20.0, 200.0)
+    w_rpy: tuple = (100.0, 100.0, 50.0)
+    w_vel: tuple = (2.0, 2.0, 5.0)        # on the CoM velocity (h_lin / m)
+    w_omega: tuple = (1.0, 1.0, 2.0)      # on the angular momentum divided by the inertia diag
+    w_force: float = 1e-4                 # regularisation toward gravity compensation
+    sqp_iterations: int = 1
+    qp_eps_abs: float = 1e-5
+    qp_max_iter: int = 200
+    max_consecutive_failures: int = 5
+
+    def __post_init__(self):
+        if self.nodes < 2:
+            raise ValueError(f"nodes must be >= 2, got {self.nodes}")
+        if not (0.001 <= self.dt <= 0.2):
+            raise ValueError(f"dt must be in [0.001, 0.2] s, got {self.dt}")
+        if not (0.0 < self.mu <= 2.0):
+            raise ValueError(f"mu must be in (0, 2], got {self.mu}")
+        if not (0.0 <= self.fz_min < self.fz_max):
+            raise ValueError(f"need 0 <= fz_min < fz_max, got {self.fz_min}, {self.fz_max}")
+        if self.sqp_iterations < 1:
+            raise ValueError(f"sqp_iterations must be >= 1, got {self.sqp_iterations}")
+
+    @property
+    def horizon(self) -> float:
+        return self.nodes * self.dt
+
+
+@dataclass(frozen=True)
+class MpcProblem:
+    """One update's data: initial state, reference, foot positions and contacts per node."""
+
+    x0: np.ndarray          # (12,)
+    x_ref: np.ndarray       # (N + 1, 12)
+    feet: np.ndarray        # (N, 4, 3) foot positions used at each node (world)
+    contacts: np.ndarray    # (N, 4) bool
+
+
+@dataclass(frozen=True)
+class MpcSolution:
+    forces: np.ndarray      # (N, 12)
+    states: np.ndarray      # (N + 1, 12) nonlinear prediction
+    contacts: np.ndarray    # (N, 4)
+    ok: bool                # the last QP solved
+    status: str
+    qp_iterations: int
+    timings_ms: dict        # model (rollout + linearisation), build (condensing), solve
+    failures_in_a_row: int
+
+    @property
+    def request_stand(self) -> bool:
+        return self.failures_in_a_row > 0 and not self.ok and self.status.startswith("repeated")
+
+
+def gravity_forces(model: CentroidalModel, contacts, feet=None, com=None) -> np.ndarray:
+    """(N, 12): forces that hold the body still, the reference the inputs are regularised to.
+
+    With foot positions, per node the minimum-norm forces of the stance feet whose
+    total is m g and whose moment about the CoM is zero (static equilibrium, least
+    squares if the CoM is off the support); without, the weight shared equally.
+    """
+    contacts = np.atleast_2d(contacts)
+    n = contacts.shape[0]
+    weight = model.mass * model.gravity
+    u = np.zeros((n, 4, 3))
+    if feet is None:
+        n_stance = np.maximum(contacts.sum(axis=1, keepdims=True), 1)
+        u[:, :, 2] = contacts * (weight / n_stance)
+        return u.reshape(n, NU)
+    wrench = np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
+    for k in range(n):
+        legs = np.flatnonzero(contacts[k])
+        if legs.size == 0:
+            continue
+        A = np.zeros((6, 3 * legs.size))
+        for j, leg in enumerate(legs):
+            A[0:3, 3 * j:3 * j + 3] = np.eye(3)
+            A[3:6, 3 * j:3 * j + 3] = skew(feet[k, leg] - com[k])
+        f = np.linalg.lstsq(A, wrench, rcond=None)[0].reshape(-1, 3)
+        f[:, 2] = np.maximum(f[:, 2], 0.0)
+        u[k, legs] = f
+    return u.reshape(n, NU)
+
+
+def friction_matrix(mu: float) -> np.ndarray:
+    """Rows C f <= 0 of the friction pyramid for one foot."""
+    return np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
+
+
+@dataclass
+class _Workspace:
+    U: np.ndarray | None = None
+    qp: object = None
+    failures_in_a_row: int = 0
+    failures_total: int = 0
+    cold_retries: int = 0
+    solves: int = 0
+
+
+class CentroidalNMPC:
+    """Model (constant) + workspace (warm start, counters): reset() keeps the model."""
+
+    def __init__(self, model: CentroidalModel, settings: MpcSettings | None = None):
+        self.model = model
+        self.settings = settings or MpcSettings()
+        s, n = self.settings, self.settings.nodes
+        self.n_var = n * NU
+        self.C = np.kron(np.eye(4 * n), friction_matrix(s.mu))          # (16 N, 12 N)
+        inertia_diag = np.diag(model.inertia_body)
+        w_x = np.concatenate([s.w_pos, s.w_rpy, np.asarray(s.w_vel) / model.mass ** 2,
+                              np.asarray(s.w_omega) / inertia_diag ** 2])
+        self.Q = np.tile(w_x, n)                                          # diagonal, nodes 1..N
+        self.R = s.w_force
+        self.ws = _Workspace()
+
+    def reset(self) -> None:
+        self.ws = _Workspace()
+
+    @property
+    def failures_total(self) -> int:
+        return self.ws.failures_total
+
+    # ---- pieces ---------------------------------------------------------------------
+    def rollout(self, x0, U, feet) -> np.ndarray:
+        n, dt = self.settings.nodes, self.settings.dt
+        X = np.empty((n + 1, NX))
+        X[0] = x0
+        for k in range(n):
+            X[k + 1] = self.model.step(X[k], U[k], feet[k], dt)
+        return X
+
+    def condense(self, X, U, feet) -> np.ndarray:
+        """S (12 N x 12 N): d x_{k+1} / d u_j, lower block triangular."""
+        n, dt = self.settings.nodes, self.settings.dt
+        A, B = [], []
+        for k in range(n):
+            Ak, Bk = self.model.step_jacobians(X[k], U[k], feet[k], dt)
+            A.append(Ak)
+            B.append(Bk)
+        S = np.zeros((n * NX, n * NU))
+        for j in range(n):
+            block = B[j]
+            for k in range(j, n):
+                S[k * NX:(k + 1) * NX, j * NU:(j + 1) * NU] = block
+                if k + 1 < n:
+                    block = A[k + 1] @ block
+        return S
+
+    def initial_guess(self, problem: MpcProblem, U_grav: np.ndarray) -> np.ndarray:
+        if self.ws.U is None:
+            return U_grav
+        U = np.vstack([self.ws.U[1:], self.ws.U[-1:]])        # shift by one node
+        # legs whose contact changed take the gravity share; swinging legs carry nothing
+        mask = np.repeat(problem.contacts, 3, axis=1)
+        U = np.where(mask, U, 0.0)
+        fresh = np.repeat(problem.contacts & ~(U.reshape(-1, 4, 3)[:, :, 2] > 0), 3, axis=1)
+        return np.where(fresh, U_grav, U)
+
+    def _bounds(self, contacts) -> tuple[np.ndarray, np.ndarray]:
+        """Box on the forces: fz in [fz_min, fz_max] on stance feet; loose on swinging feet,
+        whose forces are pinned to zero by decoupling them in the cost (see :meth:`solve`):
+        a box of zero width makes ProxSuite report primal infeasibility."""
+        s = self.settings
+        lo = np.zeros((contacts.shape[0], 4, 3))
+        hi = np.zeros_like(lo)
+        big = s.fz_max * s.mu
+        lo[:, :, 0] = lo[:, :, 1] = np.where(contacts, -big, -1.0)
+        hi[:, :, 0] = hi[:, :, 1] = np.where(contacts, big, 1.0)
+        lo[:, :, 2] = np.where(contacts, s.fz_min, -1.0)
+        hi[:, :, 2] = np.where(contacts, s.fz_max, 1.0)
+        return lo.ravel(), hi.ravel()
+
+    # ---- the update -----------------------------------------------------------------
+    def solve(self, problem: MpcProblem) -> MpcSolution:
+        s, n = self.settings, self.settings.nodes
+        self._check(problem)
+        timings = {"model": 0.0, "build": 0.0, "solve": 0.0}
+        U_ref = gravity_forces(self.model, problem.contacts, problem.feet, problem.x_ref[:-1, 0:3])
+        U = self.initial_guess(problem, U_ref)
+        lo, hi = self._bounds(problem.contacts)
+        swing = np.flatnonzero(~np.repeat(problem.contacts.ravel(), 3))
+        ok, status, iters = True, "solved", 0
+        for _ in range(s.sqp_iterations):
+            t0 = time.perf_counter()
+            X = self.rollout(problem.x0, U, problem.feet)
+            S = self.condense(X, U, problem.feet)
+            t1 = time.perf_counter()
+            err = (X[1:] - problem.x_ref[1:]).ravel()
+            SQ = S.T * self.Q
+            H = SQ @ S
+            H[np.diag_indices_from(H)] += self.R
+            g = SQ @ err + self.R * (U - U_ref).ravel()
+            # swinging feet: dU = 0 is the unconstrained optimum of a decoupled unit term
+            H[swing, :] = 0.0
+            H[:, swing] = 0.0
+            H[swing, swing] = 1.0
+            g[swing] = 0.0
+            u_flat = U.ravel()
+            upper = -self.C @ u_flat                       # C (U + dU) <= 0
+            box_lo, box_hi = lo - u_flat, hi - u_flat
+            t2 = time.perf_counter()
+            dU, ok, status, it = self._solve_qp(H, g, upper, box_lo, box_hi)
+            t3 = time.perf_counter()
+            timings["model"] += (t1 - t0) * 1e3
+            timings["build"] += (t2 - t1) * 1e3
+            timings["solve"] += (t3 - t2) * 1e3
+            iters += it
+            if not ok:
+                break
+            U = U + dU.reshape(n, NU)
+        self.ws.solves += 1
+        if ok:
+            self.ws.U = U
+            self.ws.failures_in_a_row = 0
+        else:
+            self.ws.failures_total += 1
+            self.ws.failures_in_a_row += 1
+            U = self.initial_guess(problem, U_ref)
+            self.ws.U = U
+            if self.ws.failures_in_a_row >= s.max_consecutive_failures:
+                status = f"repeated failures ({self.ws.failures_in_a_row}): {status}"
+        t0 = time.perf_counter()
+        X = self.rollout(problem.x0, U, problem.feet)
+        timings["model"] += (time.perf_counter() - t0) * 1e3
+        return MpcSolution(forces=U, states=X, contacts=problem.contacts.copy(), ok=ok, status=status,
+                           qp_iterations=iters, timings_ms=timings,
+                           failures_in_a_row=self.ws.failures_in_a_row)
+
+    def _solve_qp(self, H, g, upper, box_lo, box_hi):
+        n_in = self.C.shape[0]
+        lower = np.full(n_in, -1e20)
+        qp = self.ws.qp
+        if qp is None:
+            qp = self._cold_solve(H, g, lower, upper, box_lo, box_hi)
+        else:
+            qp.update(H=H, g=g, l=lower, u=upper, l_box=box_lo, u_box=box_hi)
+            qp.solve()
+            if qp.results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+                # The warm start from the previous QP can make ProxSuite 0.8 report a feasible
+                # problem infeasible (dU = 0 is always feasible here): retry cold, and count it.
+                self.ws.cold_retries += 1
+                qp = self._cold_solve(H, g, lower, upper, box_lo, box_hi)
+        info = qp.results.info
+        x = qp.results.x
+        solved = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        if not solved:
+            self.ws.qp = None
+            return None, False, f"QP not solved: {info.status.name}", int(info.iter)
+        if not np.all(np.isfinite(x)):
+            return None, False, "QP solution not finite", int(info.iter)
+        return x.copy(), True, "solved", int(info.iter)
+
+    def _cold_solve(self, H, g, lower, upper, box_lo, box_hi):
+        qp = proxsuite.proxqp.dense.QP(self.n_var, 0, self.C.shape[0], True)
+        qp.settings.eps_abs = self.settings.qp_eps_abs
+        qp.settings.max_iter = self.settings.qp_max_iter
+        qp.settings.verbose = False
+        qp.init(H, g, None, None, self.C, lower, upper, box_lo, box_hi)
+        qp.solve()
+        # only now is there a previous result (ProxSuite 0.8 crashes warm-starting without one)
+        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self.ws.qp = qp
+        return qp
+
+    def _check(self, p: MpcProblem) -> None:
+        n = self.settings.nodes
+        shapes = {"x0": (p.x0, (NX,)), "x_ref": (p.x_ref, (n + 1, NX)), "feet": (p.feet, (n, 4, 3)),
+                  "contacts": (p.contacts, (n, 4))}
+        for name, (value, shape) in shapes.items():
+            if np.shape(value) != shape:
+                raise ValueError(f"MPC problem {name} must have shape {shape}, got {np.shape(value)}")
+            if name != "contacts" and not np.all(np.isfinite(value)):
+                raise ValueError(f"MPC problem {name} is not finite")

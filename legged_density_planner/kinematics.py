@@ -1,0 +1,114 @@
+"""The robot's measured state and its Pinocchio kinematics/dynamics, shared by MPC and WBC.
+
+One :class:`Go1Kinematics` (model + data) is updated once per tick from a
+:class:`RobotState`; the controllers then read foot positions, velocities,
+Jacobians, the CoM, centroidal momentum, mass matrix and nonlinear effects from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from legged_density_planner import robot
+
+
+def quat_to_matrix(q_xyzw) -> np.ndarray:
+    x, y, z, w = q_xyzw
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """What the state estimator (here: the simulator's ground truth) reports."""
+
+    t: float
+    base_pos: np.ndarray        # (3,) world
+    base_quat: np.ndarray       # (4,) x, y, z, w
+    base_lin_vel: np.ndarray    # (3,) world frame
+    base_ang_vel: np.ndarray    # (3,) base frame
+    q: np.ndarray               # (12,) canonical joint order
+    dq: np.ndarray              # (12,)
+    foot_contact: np.ndarray    # (4,) bool, FL FR RL RR
+
+    def __post_init__(self):
+        for name, size in (("base_pos", 3), ("base_quat", 4), ("base_lin_vel", 3), ("base_ang_vel", 3),
+                           ("q", 12), ("dq", 12), ("foot_contact", 4)):
+            value = np.asarray(getattr(self, name))
+            if value.shape != (size,):
+                raise ValueError(f"robot state {name} must have {size} values, got shape {value.shape}")
+            if not np.all(np.isfinite(value.astype(float))):
+                raise ValueError(f"robot state {name} is not finite: {value.tolist()}")
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return quat_to_matrix(self.base_quat)
+
+    @property
+    def yaw(self) -> float:
+        R = self.rotation
+        return float(np.arctan2(R[1, 0], R[0, 0]))
+
+    def pin_q(self) -> np.ndarray:
+        return robot.pin_q(self.base_pos, self.base_quat, self.q)
+
+    def pin_v(self) -> np.ndarray:
+        """Pinocchio free-flyer velocity: base linear and angular velocity in the base frame."""
+        return np.concatenate([self.rotation.T @ self.base_lin_vel, self.base_ang_vel, self.dq])
+
+
+class Go1Kinematics:
+    """Pinocchio model + data of the Go1; call :meth:`update` once per state."""
+
+    def __init__(self):
+        self.model = robot.pinocchio_model()
+        self.data = self.model.createData()
+        self.foot_ids = [self.model.getFrameId(f) for f in robot.FOOT_FRAMES]
+        self.leg_dofs = [np.arange(6 + 3 * i, 9 + 3 * i) for i in range(len(robot.LEGS))]
+        self.state: RobotState | None = None
+
+    def update(self, state: RobotState) -> None:
+        q, v = state.pin_q(), state.pin_v()
+        pin.computeAllTerms(self.model, self.data, q, v)   # M, nle, Jacobians, com, momentum, ...
+        pin.forwardKinematics(self.model, self.data, q, v, np.zeros(self.model.nv))  # a = 0: drift
+        pin.updateFramePlacements(self.model, self.data)
+        self.q, self.v = q, v
+        self.state = state
+
+    def foot_positions(self) -> np.ndarray:
+        return np.array([self.data.oMf[i].translation for i in self.foot_ids])
+
+    def foot_jacobians(self) -> np.ndarray:
+        """(4, 3, 18) linear foot Jacobians in the world-aligned frame."""
+        return np.array([pin.getFrameJacobian(self.model, self.data, i, pin.LOCAL_WORLD_ALIGNED)[:3]
+                         for i in self.foot_ids])
+
+    def foot_jacobian_dot_times_v(self) -> np.ndarray:
+        """(4, 3): dJ/dt v, the drift term of the foot accelerations (world-aligned, classical)."""
+        out = []
+        for i in self.foot_ids:
+            acc = pin.getFrameClassicalAcceleration(self.model, self.data, i, pin.LOCAL_WORLD_ALIGNED)
+            out.append(acc.linear)
+        return np.array(out)
+
+    def foot_velocities(self) -> np.ndarray:
+        return self.foot_jacobians() @ self.v
+
+    def com(self) -> np.ndarray:
+        return self.data.com[0].copy()
+
+    def centroidal_momentum(self) -> np.ndarray:
+        return np.array(self.data.hg.vector)   # linear (3), angular (3) about the CoM, world
+
+    def nle(self) -> np.ndarray:
+        return self.data.nle.copy()
+
+    def mass_matrix(self) -> np.ndarray:
+        M = self.data.M
+        return np.triu(M) + np.triu(M, 1).T
