@@ -9,6 +9,7 @@ DEPS := $(VENV)/.stamp-deps
 OSMESA := $(VENV)/.stamp-osmesa
 OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
+export OPENBLAS_NUM_THREADS ?= 1
 export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: demo test test-fast bench deps clean

@@ -28,6 +28,8 @@ setup(
         "console_scripts": [
             "mujoco_bridge_node = mujoco_bridge.bridge_node:main",
             "stand_node = mujoco_bridge.stand_node:main",
+            "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
+            "wbc_node = wbc_qp.wbc_node:main",
             "legged-nav = legged_density_planner.cli:main",
         ],
     },

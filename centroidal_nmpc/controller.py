@@ -16,7 +16,7 @@ import numpy as np
 from centroidal_nmpc import gait as gaits
 from centroidal_nmpc.model import CentroidalModel, centroidal_state, from_pinocchio, rpy_to_matrix
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, MpcSolution
-from centroidal_nmpc.reference import BaseReference
+from centroidal_nmpc.reference import BaseReference, wrap_angle
 from centroidal_nmpc.swing import SwingTrajectory, raibert_foothold
 from legged_density_planner import robot
 from legged_density_planner.kinematics import Go1Kinematics, RobotState
@@ -105,6 +105,7 @@ class LocomotionController:
         contacts[0] = stance_now            # the FSM's view: early and late touchdowns
         x0 = centroidal_state(self.kin)
         x_ref = self._reference_states(reference, t0, n, dt)
+        x0[5] = x_ref[0, 5] + wrap_angle(x0[5] - x_ref[0, 5])   # measured yaw next to the unwrapped ref
         feet = self._feet_over_horizon(t0, feet_now, contacts, reference, state)
         problem = MpcProblem(x0=x0, x_ref=x_ref, feet=feet, contacts=contacts)
         sol: MpcSolution = self.mpc.solve(problem)

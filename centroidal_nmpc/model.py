@@ -18,7 +18,7 @@ Jacobians are checked against finite differences in the tests.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,21 +49,6 @@ def rot_z(a):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
 
-def _d_rot_x(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[0.0, 0, 0], [0, -s, -c], [0, c, -s]])
-
-
-def _d_rot_y(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[-s, 0, c], [0, 0.0, 0], [-c, 0, -s]])
-
-
-def _d_rot_z(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[-s, -c, 0], [c, -s, 0], [0, 0, 0.0]])
-
-
 def rpy_to_matrix(rpy) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll)."""
     return rot_z(rpy[2]) @ rot_y(rpy[1]) @ rot_x(rpy[0])
@@ -80,32 +65,6 @@ def quat_xyzw_to_rpy(q) -> np.ndarray:
     return matrix_to_rpy(quat_to_matrix(q))
 
 
-def euler_rates(rpy, omega) -> np.ndarray:
-    """d(roll, pitch, yaw)/dt from the world-frame angular velocity (ZYX convention)."""
-    _, pitch, yaw = rpy
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cp, tp = math.cos(pitch), math.tan(pitch)
-    a = cy * omega[0] + sy * omega[1]
-    return np.array([a / cp, -sy * omega[0] + cy * omega[1], a * tp + omega[2]])
-
-
-def _euler_rates_jacobians(rpy, omega):
-    """(d rates / d rpy, d rates / d omega)."""
-    _, pitch, yaw = rpy
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cp, sp, tp = math.cos(pitch), math.sin(pitch), math.tan(pitch)
-    a = cy * omega[0] + sy * omega[1]
-    da_dyaw = -sy * omega[0] + cy * omega[1]
-    d_rpy = np.zeros((3, 3))
-    d_rpy[0, 1] = a * sp / cp ** 2
-    d_rpy[0, 2] = da_dyaw / cp
-    d_rpy[1, 2] = -cy * omega[0] - sy * omega[1]
-    d_rpy[2, 1] = a / cp ** 2
-    d_rpy[2, 2] = da_dyaw * tp
-    d_omega = np.array([[cy / cp, sy / cp, 0.0], [-sy, cy, 0.0], [cy * tp, sy * tp, 1.0]])
-    return d_rpy, d_omega
-
-
 @dataclass(frozen=True)
 class CentroidalModel:
     """Constant part of the model: mass, body-frame centroidal inertia, CoM offset, gravity."""
@@ -115,46 +74,85 @@ class CentroidalModel:
     com_offset_body: np.ndarray   # CoM relative to the base origin, trunk frame (nominal posture)
     gravity: float = GRAVITY
 
-    @property
-    def inertia_body_inv(self) -> np.ndarray:
-        return np.linalg.inv(self.inertia_body)
+    inertia_body_inv: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "inertia_body_inv", np.linalg.inv(self.inertia_body))
 
     # ---- continuous dynamics --------------------------------------------------------
     def dynamics(self, x, u, feet) -> np.ndarray:
-        """dx/dt for state x (12), forces u (12) and foot positions ``feet`` (4, 3)."""
-        c, rpy, hlin, hang = x[0:3], x[3:6], x[6:9], x[9:12]
+        """dx/dt for state x (12), forces u (12) and foot positions ``feet`` (4, 3).
+
+        The same equations as :meth:`dynamics_batch`, written for one state with
+        scalar trigonometry: the rollout calls it N times per SQP iteration."""
+        roll, pitch, yaw = x[3], x[4], x[5]
+        R = rpy_to_matrix((roll, pitch, yaw))
+        omega = R @ (self.inertia_body_inv @ (R.T @ x[9:12]))
+        cy, sy, cp, tp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.tan(pitch)
+        a = cy * omega[0] + sy * omega[1]
         f = u.reshape(4, 3)
-        R = rpy_to_matrix(rpy)
-        omega = R @ (np.linalg.solve(self.inertia_body, R.T @ hang))
         dx = np.empty(NX)
-        dx[0:3] = hlin / self.mass
-        dx[3:6] = euler_rates(rpy, omega)
-        dx[6:9] = f.sum(axis=0) + np.array([0.0, 0.0, -self.mass * self.gravity])
-        dx[9:12] = np.cross(feet - c, f).sum(axis=0)
+        dx[0:3] = x[6:9] / self.mass
+        dx[3] = a / cp
+        dx[4] = -sy * omega[0] + cy * omega[1]
+        dx[5] = a * tp + omega[2]
+        dx[6:9] = f.sum(axis=0)
+        dx[8] -= self.mass * self.gravity
+        r = feet - x[0:3]
+        dx[9] = np.dot(r[:, 1], f[:, 2]) - np.dot(r[:, 2], f[:, 1])
+        dx[10] = np.dot(r[:, 2], f[:, 0]) - np.dot(r[:, 0], f[:, 2])
+        dx[11] = np.dot(r[:, 0], f[:, 1]) - np.dot(r[:, 1], f[:, 0])
         return dx
+
+    def dynamics_batch(self, X, U, feet) -> np.ndarray:
+        """dx/dt for n states at once: X (n, 12), U (n, 12), feet (n, 4, 3)."""
+        X, U, feet = np.asarray(X, float), np.asarray(U, float), np.asarray(feet, float)
+        n = X.shape[0]
+        c, rpy, hlin, hang = X[:, 0:3], X[:, 3:6], X[:, 6:9], X[:, 9:12]
+        f = U.reshape(n, 4, 3)
+        R = _rotations(rpy)
+        omega = np.einsum("nij,jk,nlk,nl->ni", R, self.inertia_body_inv, R, hang)
+        dX = np.empty((n, NX))
+        dX[:, 0:3] = hlin / self.mass
+        dX[:, 3:6] = _euler_rates_batch(rpy, omega)
+        dX[:, 6:9] = f.sum(axis=1)
+        dX[:, 8] -= self.mass * self.gravity
+        dX[:, 9:12] = np.cross(feet - c[:, None, :], f).sum(axis=1)
+        return dX
 
     def jacobians(self, x, u, feet) -> tuple[np.ndarray, np.ndarray]:
         """Analytic (df/dx, df/du) of :meth:`dynamics`."""
-        c, rpy, hlin, hang = x[0:3], x[3:6], x[6:9], x[9:12]
-        f = u.reshape(4, 3)
-        roll, pitch, yaw = rpy
-        Rx, Ry, Rz = rot_x(roll), rot_y(pitch), rot_z(yaw)
+        A, B = self.jacobians_batch(x[None], u[None], np.asarray(feet)[None])
+        return A[0], B[0]
+
+    def jacobians_batch(self, X, U, feet) -> tuple[np.ndarray, np.ndarray]:
+        """Analytic Jacobians of n (x, u, feet) at once: A (n, 12, 12), B (n, 12, 12)."""
+        X, U, feet = np.asarray(X, float), np.asarray(U, float), np.asarray(feet, float)
+        n = X.shape[0]
+        c, rpy, hang = X[:, 0:3], X[:, 3:6], X[:, 9:12]
+        f = U.reshape(n, 4, 3)
+        roll, pitch, yaw = rpy[:, 0], rpy[:, 1], rpy[:, 2]
+        Rx, Ry, Rz = _rot_x_batch(roll), _rot_y_batch(pitch), _rot_z_batch(yaw)
         R = Rz @ Ry @ Rx
-        dR = (Rz @ Ry @ _d_rot_x(roll), Rz @ _d_rot_y(pitch) @ Rx, _d_rot_z(yaw) @ Ry @ Rx)
+        dR = (Rz @ Ry @ _d_rot_x_batch(roll), Rz @ _d_rot_y_batch(pitch) @ Rx, _d_rot_z_batch(yaw) @ Ry @ Rx)
         Ib_inv = self.inertia_body_inv
-        Iw_inv = R @ Ib_inv @ R.T
-        omega = Iw_inv @ hang
-        d_rates_d_rpy, d_rates_d_omega = _euler_rates_jacobians(rpy, omega)
-        d_omega_d_rpy = np.column_stack([(dRk @ Ib_inv @ R.T + R @ Ib_inv @ dRk.T) @ hang for dRk in dR])
-        A = np.zeros((NX, NX))
-        A[0:3, 6:9] = np.eye(3) / self.mass
-        A[3:6, 3:6] = d_rates_d_rpy + d_rates_d_omega @ d_omega_d_rpy
-        A[3:6, 9:12] = d_rates_d_omega @ Iw_inv
-        A[9:12, 0:3] = skew(f.sum(axis=0))          # d/dc of sum (p_i - c) x f_i
-        B = np.zeros((NX, NU))
+        Iw_inv = R @ Ib_inv @ np.swapaxes(R, 1, 2)
+        omega = np.einsum("nij,nj->ni", Iw_inv, hang)
+        d_rates_d_rpy, d_rates_d_omega = _euler_rates_jacobians_batch(rpy, omega)
+        RT = np.swapaxes(R, 1, 2)
+        d_omega_d_rpy = np.stack(
+            [np.einsum("nij,nj->ni", dRk @ Ib_inv @ RT + R @ Ib_inv @ np.swapaxes(dRk, 1, 2), hang)
+             for dRk in dR], axis=2)
+        A = np.zeros((n, NX, NX))
+        A[:, 0:3, 6:9] = np.eye(3) / self.mass
+        A[:, 3:6, 3:6] = d_rates_d_rpy + d_rates_d_omega @ d_omega_d_rpy
+        A[:, 3:6, 9:12] = d_rates_d_omega @ Iw_inv
+        A[:, 9:12, 0:3] = _skew_batch(f.sum(axis=1))        # d/dc of sum (p_i - c) x f_i
+        B = np.zeros((n, NX, NU))
+        lever = _skew_batch((feet - c[:, None, :]).reshape(-1, 3)).reshape(n, 4, 3, 3)
         for i in range(4):
-            B[6:9, 3 * i:3 * i + 3] = np.eye(3)
-            B[9:12, 3 * i:3 * i + 3] = skew(feet[i] - c)
+            B[:, 6:9, 3 * i:3 * i + 3] = np.eye(3)
+            B[:, 9:12, 3 * i:3 * i + 3] = lever[:, i]
         return A, B
 
     # ---- discrete (explicit Euler) ---------------------------------------------------
@@ -164,6 +162,76 @@ class CentroidalModel:
     def step_jacobians(self, x, u, feet, dt):
         A, B = self.jacobians(x, u, feet)
         return np.eye(NX) + dt * A, dt * B
+
+    def step_jacobians_batch(self, X, U, feet, dt):
+        A, B = self.jacobians_batch(X, U, feet)
+        return np.eye(NX) + dt * A, dt * B
+
+
+def _rot_x_batch(a):
+    c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+
+
+def _rot_y_batch(a):
+    c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
+
+
+def _rot_z_batch(a):
+    c, s, o, z = np.cos(a), np.sin(a), np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def _d_rot_x_batch(a):
+    c, s, z = np.cos(a), np.sin(a), np.zeros_like(a)
+    return np.stack([np.stack([z, z, z], -1), np.stack([z, -s, -c], -1), np.stack([z, c, -s], -1)], -2)
+
+
+def _d_rot_y_batch(a):
+    c, s, z = np.cos(a), np.sin(a), np.zeros_like(a)
+    return np.stack([np.stack([-s, z, c], -1), np.stack([z, z, z], -1), np.stack([-c, z, -s], -1)], -2)
+
+
+def _d_rot_z_batch(a):
+    c, s, z = np.cos(a), np.sin(a), np.zeros_like(a)
+    return np.stack([np.stack([-s, -c, z], -1), np.stack([c, -s, z], -1), np.stack([z, z, z], -1)], -2)
+
+
+def _rotations(rpy) -> np.ndarray:
+    return _rot_z_batch(rpy[:, 2]) @ _rot_y_batch(rpy[:, 1]) @ _rot_x_batch(rpy[:, 0])
+
+
+def _skew_batch(v) -> np.ndarray:
+    z = np.zeros(len(v))
+    x, y, w = v[:, 0], v[:, 1], v[:, 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+def _euler_rates_batch(rpy, omega) -> np.ndarray:
+    pitch, yaw = rpy[:, 1], rpy[:, 2]
+    cy, sy, cp, tp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.tan(pitch)
+    a = cy * omega[:, 0] + sy * omega[:, 1]
+    return np.column_stack([a / cp, -sy * omega[:, 0] + cy * omega[:, 1], a * tp + omega[:, 2]])
+
+
+def _euler_rates_jacobians_batch(rpy, omega):
+    pitch, yaw = rpy[:, 1], rpy[:, 2]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    cp, sp, tp = np.cos(pitch), np.sin(pitch), np.tan(pitch)
+    a = cy * omega[:, 0] + sy * omega[:, 1]
+    da_dyaw = -sy * omega[:, 0] + cy * omega[:, 1]
+    n = len(rpy)
+    d_rpy = np.zeros((n, 3, 3))
+    d_rpy[:, 0, 1] = a * sp / cp ** 2
+    d_rpy[:, 0, 2] = da_dyaw / cp
+    d_rpy[:, 1, 2] = -cy * omega[:, 0] - sy * omega[:, 1]
+    d_rpy[:, 2, 1] = a / cp ** 2
+    d_rpy[:, 2, 2] = da_dyaw * tp
+    z, o = np.zeros(n), np.ones(n)
+    d_omega = np.stack([np.stack([cy / cp, sy / cp, z], -1), np.stack([-sy, cy, z], -1),
+                        np.stack([cy * tp, sy * tp, o], -1)], -2)
+    return d_rpy, d_omega
 
 
 def from_pinocchio(joints=None) -> CentroidalModel:

@@ -168,18 +168,13 @@ class CentroidalNMPC:
     def condense(self, X, U, feet) -> np.ndarray:
         """S (12 N x 12 N): d x_{k+1} / d u_j, lower block triangular."""
         n, dt = self.settings.nodes, self.settings.dt
-        A, B = [], []
-        for k in range(n):
-            Ak, Bk = self.model.step_jacobians(X[k], U[k], feet[k], dt)
-            A.append(Ak)
-            B.append(Bk)
+        A, B = self.model.step_jacobians_batch(X[:-1], U, feet, dt)
         S = np.zeros((n * NX, n * NU))
-        for j in range(n):
-            block = B[j]
-            for k in range(j, n):
-                S[k * NX:(k + 1) * NX, j * NU:(j + 1) * NU] = block
-                if k + 1 < n:
-                    block = A[k + 1] @ block
+        S[0:NX, 0:NU] = B[0]
+        for k in range(1, n):      # block row k = A_k (block row k-1), plus B_k on the diagonal
+            rows, prev = slice(k * NX, (k + 1) * NX), slice((k - 1) * NX, k * NX)
+            S[rows, :k * NU] = A[k] @ S[prev, :k * NU]
+            S[rows, k * NU:(k + 1) * NU] = B[k]
         return S
 
     def initial_guess(self, problem: MpcProblem, U_grav: np.ndarray) -> np.ndarray:

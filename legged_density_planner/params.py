@@ -133,3 +133,14 @@ def with_defaults(specs, defaults: dict[str, Any]) -> list[Spec]:
             value = [float(v) for v in value]
         out.append(replace(s, default=value))
     return out
+
+
+def sim_time_by_default(node_kwargs: dict) -> dict:
+    """Node kwargs with ``use_sim_time`` true unless the caller set it: every stage of the
+    stack runs on the bridge's /clock (lockstep and realtime alike)."""
+    from rclpy.parameter import Parameter
+
+    overrides = list(node_kwargs.get("parameter_overrides") or [])
+    if not any(p.name == "use_sim_time" for p in overrides):
+        overrides.append(Parameter("use_sim_time", value=True))
+    return dict(node_kwargs, parameter_overrides=overrides)

@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from legged_density_planner import robot, topics
@@ -86,24 +86,26 @@ def odometry_arrays(msg: Odometry):
 
 
 # ---- feet ---------------------------------------------------------------------------
-def foot_contacts(contact, force) -> Float64MultiArray:
-    """4 x 4 array: rows FL FR RL RR, columns (contact, fx, fy, fz) in the world frame."""
+# /foot_contacts: a sensor_msgs/JointState used as a stamped, named vector: name is
+# FOOT_CHANNELS, position the values (contact 1.0 / 0.0, and the force of the floor
+# on the foot in the world frame, N); velocity and effort stay empty.
+FOOT_CHANNELS = tuple(f"{leg}_{field}" for leg in topics.FOOT_ORDER for field in topics.CONTACT_FIELDS)
+
+
+def foot_contacts(seconds: float, contact, force) -> JointState:
     table = np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
-    msg = Float64MultiArray()
-    n_feet, n_fields = len(topics.FOOT_ORDER), len(topics.CONTACT_FIELDS)
-    msg.layout.dim = [
-        MultiArrayDimension(label="foot:" + ",".join(topics.FOOT_ORDER), size=n_feet,
-                            stride=n_feet * n_fields),
-        MultiArrayDimension(label="field:" + ",".join(topics.CONTACT_FIELDS), size=n_fields,
-                            stride=n_fields),
-    ]
-    msg.data = [float(v) for v in table.ravel()]
-    return msg
+    return JointState(header=header(seconds), name=list(FOOT_CHANNELS),
+                      position=[float(v) for v in table.ravel()])
 
 
-def foot_contact_arrays(msg: Float64MultiArray) -> tuple[np.ndarray, np.ndarray]:
-    """(contact flags (4,) bool, forces (4, 3)) from a /foot_contacts message."""
-    table = np.asarray(msg.data, float).reshape(len(topics.FOOT_ORDER), len(topics.CONTACT_FIELDS))
+def foot_contact_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    """(contact flags (4,) bool, forces (4, 3)) from a /foot_contacts message (by name)."""
+    try:
+        perm = robot.permutation(list(msg.name), FOOT_CHANNELS)
+        values = np.asarray(msg.position, float)[perm]
+    except (KeyError, IndexError) as exc:
+        raise ValueError(f"foot contacts need channels {FOOT_CHANNELS}: {exc}") from exc
+    table = values.reshape(len(topics.FOOT_ORDER), len(topics.CONTACT_FIELDS))
     return table[:, 0] > 0.5, table[:, 1:4].copy()
 
 
@@ -135,3 +137,128 @@ def status(seconds: float, name: str, level: str, message: str, values: dict) ->
 
 def status_values(msg: DiagnosticArray) -> dict[str, str]:
     return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+# ---- MPC solution (centroidal_nmpc -> wbc_qp) ---------------------------------------
+# A trajectory_msgs/JointTrajectory of named scalar channels. header.stamp is the
+# time of the state the MPC solved from; point k (time_from_start = k dt) holds
+# node k: the forces and contacts of node k (the last point repeats node N-1),
+# and the predicted centroidal state x_k. Per-solution constants (swing plans,
+# status, the time of the next update) are repeated in every point.
+STATE_CHANNELS = ("com_x", "com_y", "com_z", "roll", "pitch", "yaw",
+                  "hlin_x", "hlin_y", "hlin_z", "hang_x", "hang_y", "hang_z")
+SWING_FIELDS = ("active", "t0", "t1", "x0", "y0", "z0", "x1", "y1", "z1", "height")
+MPC_CHANNELS = (
+    tuple(f"{leg}_f{a}" for leg in robot.LEGS for a in "xyz")
+    + tuple(f"{leg}_contact" for leg in robot.LEGS)
+    + STATE_CHANNELS
+    + tuple(f"{leg}_swing_{f}" for leg in robot.LEGS for f in SWING_FIELDS)
+    + tuple(f"{leg}_stance_now" for leg in robot.LEGS)
+    + ("ok", "request_stand", "next_update", "gait_is_stand")
+)
+
+
+def mpc_solution(out, next_update: float):
+    """Encode a centroidal_nmpc.controller.MpcOutput."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    n = len(out.forces)
+    swing = []
+    for traj in out.swing:
+        if traj is None:
+            swing += [0.0] * len(SWING_FIELDS)
+        else:
+            swing += [1.0, traj.t0, traj.t1, *traj.start, *traj.end, traj.height]
+    constants = swing + [float(v) for v in out.stance_now] + [
+        float(out.ok), float(out.request_stand), float(next_update), float(out.gait == "stand")]
+    msg = JointTrajectory(header=header(out.t0), joint_names=list(MPC_CHANNELS))
+    for k in range(n + 1):
+        node = min(k, n - 1)
+        values = np.concatenate([out.forces[node], out.contacts[node].astype(float), out.states[k], constants])
+        t = k * out.dt
+        sec = int(math.floor(t))
+        msg.points.append(JointTrajectoryPoint(
+            positions=[float(v) for v in values],
+            time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
+    return msg
+
+
+def mpc_output(msg):
+    """Decode /mpc/solution into (MpcOutput, next_update). Raises ValueError on a bad layout."""
+    from centroidal_nmpc.controller import MpcOutput
+    from centroidal_nmpc.swing import SwingTrajectory
+
+    if tuple(msg.joint_names) != MPC_CHANNELS:
+        raise ValueError("MPC solution has an unexpected channel layout")
+    table = np.array([p.positions for p in msg.points], dtype=float)
+    if table.ndim != 2 or table.shape[0] < 2 or not np.all(np.isfinite(table)):
+        raise ValueError("MPC solution must have >= 2 finite points")
+    col = {name: i for i, name in enumerate(MPC_CHANNELS)}
+    forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
+    contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
+    states = table[:, col["com_x"]:col["hang_z"] + 1]
+    row = table[0]
+    swing = []
+    for leg in robot.LEGS:
+        v = [row[col[f"{leg}_swing_{f}"]] for f in SWING_FIELDS]
+        swing.append(SwingTrajectory(start=np.array(v[3:6]), end=np.array(v[6:9]), t0=v[1], t1=v[2],
+                                     height=v[9]) if v[0] > 0.5 else None)
+    p1 = msg.points[1].time_from_start
+    dt = p1.sec + p1.nanosec * 1e-9
+    out = MpcOutput(t0=from_time(msg.header.stamp), dt=dt, forces=forces, contacts=contacts, states=states,
+                    swing=tuple(swing), stance_now=np.array([row[col[f"{leg}_stance_now"]] > 0.5
+                                                             for leg in robot.LEGS]),
+                    gait="stand" if row[col["gait_is_stand"]] > 0.5 else "walking",
+                    ok=row[col["ok"]] > 0.5, status="", timings_ms={},
+                    request_stand=row[col["request_stand"]] > 0.5)
+    return out, float(row[col["next_update"]])
+
+
+class StateAssembler:
+    """Joins /odom, /joint_states and /foot_contacts of the same stamp into a RobotState.
+
+    The bridge publishes the three per tick with one stamp; a node calls ``add_*``
+    from its callbacks and gets the RobotState back once all three of a stamp are in.
+    A message that cannot be decoded raises ValueError naming what is wrong.
+    """
+
+    def __init__(self):
+        self._parts: dict[str, tuple[float, object]] = {}
+        self.last = None
+
+    def _add(self, kind: str, stamp: float, value):
+        self._parts[kind] = (stamp, value)
+        if len(self._parts) < 3 or len({s for s, _ in self._parts.values()}) != 1:
+            return None
+        from legged_density_planner.kinematics import RobotState
+
+        (pos, quat, v_body, w_body) = self._parts["odom"][1]
+        q, dq = self._parts["joints"][1]
+        contact = self._parts["contacts"][1]
+        state = RobotState(t=stamp, base_pos=pos, base_quat=quat,
+                           base_lin_vel=quat_to_rotation(quat) @ v_body, base_ang_vel=w_body,
+                           q=q, dq=dq, foot_contact=contact)
+        self._parts.clear()
+        self.last = state
+        return state
+
+    def add_odom(self, msg: Odometry):
+        return self._add("odom", from_time(msg.header.stamp), odometry_arrays(msg))
+
+    def add_joints(self, msg: JointState):
+        try:
+            q, dq, _ = joint_arrays(msg)
+        except (KeyError, IndexError) as exc:
+            raise ValueError(f"joint state: {exc}") from exc
+        return self._add("joints", from_time(msg.header.stamp), (q, dq))
+
+    def add_contacts(self, msg: JointState):
+        contact, _ = foot_contact_arrays(msg)
+        return self._add("contacts", from_time(msg.header.stamp), contact)
+
+
+def quat_to_rotation(quat_xyzw) -> np.ndarray:
+    from legged_density_planner.kinematics import quat_to_matrix
+
+    return quat_to_matrix(quat_xyzw)

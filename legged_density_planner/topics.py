@@ -9,7 +9,7 @@ from __future__ import annotations
 CLOCK = "/clock"                    # rosgraph_msgs/Clock, published by the bridge
 JOINT_STATES = "/joint_states"      # sensor_msgs/JointState: name, q, dq, applied effort
 ODOM = "/odom"                      # nav_msgs/Odometry: ground-truth base pose/twist, frame odom -> base
-FOOT_CONTACTS = "/foot_contacts"    # std_msgs/Float64MultiArray, layout below
+FOOT_CONTACTS = "/foot_contacts"    # sensor_msgs/JointState as a stamped named vector (ros_codec)
 OBSTACLE_MARKERS = "/obstacles/markers"  # visualization_msgs/MarkerArray (cylinders)
 OBSTACLES = "/obstacles"            # std_msgs/Float64MultiArray rows (cx, cy, r, s): run-time obstacles
 BRIDGE_STATUS = "/bridge/status"    # diagnostic_msgs/DiagnosticArray
@@ -18,8 +18,22 @@ JOINT_GAINS = "/joint_gains"        # sensor_msgs/JointState: position=Kp, veloc
 GOAL_POSE = "/goal_pose"            # geometry_msgs/PoseStamped (as RViz publishes it)
 CMD_VEL = "/cmd_vel"                # geometry_msgs/Twist (teleoperation)
 
-# /foot_contacts: a 4 x 4 Float64MultiArray, row-major, one row per foot in
-# FOOT_ORDER, columns CONTACT_FIELDS. contact is 1.0 or 0.0; the force is the
-# total force the floor exerts on the foot, in the world (odom) frame, newtons.
+# /foot_contacts channels: "<foot>_<field>" for foot in FOOT_ORDER, field in CONTACT_FIELDS.
+# contact is 1.0 or 0.0; the force is the total force the floor exerts on the foot,
+# in the world (odom) frame, newtons.
 FOOT_ORDER = ("FL", "FR", "RL", "RR")
 CONTACT_FIELDS = ("contact", "fx", "fy", "fz")
+
+# Density planner (legged_density_planner.planner_node)
+PLAN = "/plan"                      # nav_msgs/Path: the whole path from the current pose to the goal
+PLAN_HORIZON = "/plan/horizon"      # nav_msgs/Path: the feedback plan over the horizon (pose stamps = now + flow time)
+DENSITY_GRID = "/density_grid"      # nav_msgs/OccupancyGrid: rho as a 0-100 heat map (transient local)
+PLANNER_MARKERS = "/planner/markers"  # visualization_msgs/MarkerArray: physical, inflated, sensing discs
+PLANNER_STATUS = "/planner/status"  # diagnostic_msgs/DiagnosticArray
+
+# ---- locomotion (centroidal_nmpc -> wbc_qp) ---------------------------------------
+MPC_SOLUTION = "/mpc/solution"      # trajectory_msgs/JointTrajectory, layout in ros_codec.MPC_CHANNELS
+MPC_PREDICTED_PATH = "/mpc/predicted_path"  # nav_msgs/Path of the predicted CoM (RViz)
+MPC_STATUS = "/mpc/status"          # diagnostic_msgs/DiagnosticArray
+WBC_STATUS = "/wbc/status"          # diagnostic_msgs/DiagnosticArray
+GAIT_COMMAND = "/gait_command"      # std_msgs/String: stand | trot | pace | walk

@@ -21,7 +21,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from legged_density_planner import params, robot, ros_codec, scenario, topics
@@ -103,7 +102,7 @@ class MujocoBridgeNode(Node):
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, RELIABLE)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
         self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
-        self.pub_contacts = self.create_publisher(Float64MultiArray, topics.FOOT_CONTACTS, RELIABLE)
+        self.pub_contacts = self.create_publisher(JointState, topics.FOOT_CONTACTS, RELIABLE)
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
         self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, RELIABLE)
@@ -235,7 +234,7 @@ class MujocoBridgeNode(Node):
         self.pub_joints.publish(ros_codec.joint_state(t, st.q, st.dq, st.tau))
         self.pub_odom.publish(ros_codec.odometry(t, st.base_pos, st.base_quat,
                                                  st.base_lin_vel_body, st.base_ang_vel))
-        self.pub_contacts.publish(ros_codec.foot_contacts(st.foot_contact, st.foot_force))
+        self.pub_contacts.publish(ros_codec.foot_contacts(t, st.foot_contact, st.foot_force))
 
     def status_values(self) -> dict:
         now = time.monotonic()

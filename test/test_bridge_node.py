@@ -8,7 +8,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64MultiArray
+from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from legged_density_planner import params, robot, ros_codec, topics
@@ -28,7 +28,7 @@ def make_recorder(executor, keep_all=()):
     rec = Recorder(executor.context, [
         (topics.ODOM, Odometry, RELIABLE),
         (topics.BRIDGE_STATUS, DiagnosticArray, RELIABLE),
-        (topics.FOOT_CONTACTS, Float64MultiArray, RELIABLE),
+        (topics.FOOT_CONTACTS, JointState, RELIABLE),
         (topics.OBSTACLE_MARKERS, MarkerArray, LATCHED),
     ], keep_all=keep_all)
     executor.add_node(rec)

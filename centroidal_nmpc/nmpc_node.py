@@ -1,0 +1,212 @@
+"""centroidal_nmpc_node: gait schedule + centroidal NMPC, publishing contact forces.
+
+Subscribes /odom, /joint_states, /foot_contacts (joined by stamp), /cmd_vel
+(teleoperation reference) and /gait_command (std_msgs/String). Every ``dt`` of
+sim time it solves the NMPC from the measured state and publishes /mpc/solution
+(forces, contact schedule, swing plans, predicted motion; layout in ros_codec),
+/mpc/predicted_path and /mpc/status. No mathematics lives here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Twist
+from nav_msgs.msg import Odometry, Path
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
+from centroidal_nmpc.gait import make_gait
+from centroidal_nmpc.mpc import MpcSettings
+from centroidal_nmpc.reference import TwistIntegrator
+from legged_density_planner import params, ros_codec, topics
+from legged_density_planner.qos import RELIABLE
+
+GAITS = ("stand", "trot", "pace", "walk")
+
+SPECS = [
+    params.Spec("gait", "", "gait to walk with", choices=GAITS),
+    params.Spec("period", 0.0, "gait cycle, s", 0.2, 2.0, read_only=True),
+    params.Spec("duty", 0.0, "stance fraction of the cycle", 0.2, 0.9, read_only=True),
+    params.Spec("swing_height", 0.0, "swing apex above the ground, m", 0.0, 0.25, read_only=True),
+    params.Spec("raibert_gain", 0.0, "foothold velocity feedback gain, s", 0.0, 0.5, read_only=True),
+    params.Spec("nodes", 0, "MPC horizon nodes", 2, 60, read_only=True),
+    params.Spec("dt", 0.0, "MPC node duration and update period, s", 0.005, 0.1, read_only=True),
+    params.Spec("mu", 0.0, "friction pyramid coefficient", 0.05, 1.5, read_only=True),
+    params.Spec("fz_max", 0.0, "max normal force per foot, N", 10.0, 500.0, read_only=True),
+    params.Spec("sqp_iterations", 0, "SQP iterations per update", 1, 10, read_only=True),
+    params.Spec("max_vx", 0.0, "forward speed limit, m/s", 0.0, 3.0),
+    params.Spec("max_vy", 0.0, "lateral speed limit, m/s", 0.0, 2.0),
+    params.Spec("max_wz", 0.0, "yaw rate limit, rad/s", 0.0, 4.0),
+    params.Spec("cmd_vel_timeout", 0.0, "sim s without /cmd_vel before stopping", 0.01, 10.0),
+    params.Spec("status_rate", 0.0, "status messages per sim second", 0.1, 50.0),
+]
+
+
+class CentroidalNmpcNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("centroidal_nmpc", **params.sim_time_by_default(kwargs))
+        self.specs = params.with_defaults(SPECS, params.config_defaults("nmpc.yaml", "centroidal_nmpc"))
+        p = params.declare(self, self.specs)
+        params.install_validator(self, self.specs, self._on_parameters)
+        self.p = p
+        mpc = MpcSettings(nodes=p["nodes"], dt=p["dt"], mu=p["mu"], fz_max=p["fz_max"],
+                          sqp_iterations=p["sqp_iterations"])
+        settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
+                                      swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
+        make_gait("trot", settings.period, settings.duty)      # validates period and duty
+        self.ctl = LocomotionController(settings)
+        self.teleop = TwistIntegrator()
+        self.assembler = ros_codec.StateAssembler()
+        self.requested_gait = p["gait"]
+        self.cmd = (np.zeros(2), 0.0)
+        self.cmd_time = -math.inf
+        self.next_update = None
+        self.counters = {"updates": 0, "failures": 0, "clamped_cmd_vel": 0, "rejected_inputs": 0}
+        self.solve_ms = deque(maxlen=500)
+        self.last_status = "no update yet"
+        self._next_status = 0.0
+
+        self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
+        self.pub_path = self.create_publisher(Path, topics.MPC_PREDICTED_PATH, RELIABLE)
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
+        self.create_subscription(Odometry, topics.ODOM, self._guard(self.assembler.add_odom), RELIABLE)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._guard(self.assembler.add_joints),
+                                 RELIABLE)
+        self.create_subscription(JointState, topics.FOOT_CONTACTS, self._guard(self.assembler.add_contacts),
+                                 RELIABLE)
+        self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
+        self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, RELIABLE)
+        self.get_logger().info(
+            f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, gait {p['gait']} (period {p['period']} s), "
+            f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
+
+    # ---- inputs ---------------------------------------------------------------------
+    def _guard(self, add):
+        def callback(msg):
+            try:
+                state = add(msg)
+            except ValueError as exc:
+                self.counters["rejected_inputs"] += 1
+                self.get_logger().error(f"state message rejected: {exc}", throttle_duration_sec=1.0)
+                return
+            if state is not None:
+                self._on_state(state)
+        return callback
+
+    def _on_parameters(self, changes: dict) -> str | None:
+        if "gait" in changes:
+            self.requested_gait = changes["gait"]
+        for key in ("max_vx", "max_vy", "max_wz", "cmd_vel_timeout", "status_rate"):
+            if key in changes:
+                self.p[key] = changes[key]
+        return None
+
+    def _on_gait_command(self, msg: String) -> None:
+        if msg.data not in GAITS:
+            self.counters["rejected_inputs"] += 1
+            self.get_logger().error(f"gait command {msg.data!r} refused: not one of {list(GAITS)}")
+            return
+        self.requested_gait = msg.data
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        raw = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
+        if not np.all(np.isfinite(raw)):
+            self.counters["rejected_inputs"] += 1
+            self.get_logger().error(f"/cmd_vel refused, previous kept: not finite {raw.tolist()}")
+            return
+        limit = np.array([self.p["max_vx"], self.p["max_vy"], self.p["max_wz"]])
+        clamped = np.clip(raw, -limit, limit)
+        if np.any(clamped != raw):
+            self.counters["clamped_cmd_vel"] += 1
+            self.get_logger().warning(f"/cmd_vel {raw.tolist()} clamped to {clamped.tolist()}",
+                                      throttle_duration_sec=1.0)
+        self.cmd = (clamped[:2], float(clamped[2]))
+        self.cmd_time = self.get_clock().now().nanoseconds * 1e-9
+
+    # ---- the update -----------------------------------------------------------------
+    def _on_state(self, state) -> None:
+        dt = self.ctl.settings.mpc.dt
+        if self.next_update is not None and state.t < self.next_update - 1e-9:
+            return
+        if self.requested_gait != self.ctl.gait:
+            start = self.ctl.request_gait(self.requested_gait, state.t)
+            self.get_logger().info(f"gait {self.requested_gait} from t = {start:.3f} s")
+        v, wz = self.cmd
+        if state.t - self.cmd_time > self.p["cmd_vel_timeout"]:
+            v, wz = np.zeros(2), 0.0
+        ms = self.ctl.settings.mpc
+        reference = self.teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, self.ctl.base_height,
+                                          ms.horizon + 2 * dt, dt)
+        out = self.ctl.update(state, reference)
+        self.next_update = state.t + dt
+        self.counters["updates"] += 1
+        if not out.ok:
+            self.counters["failures"] += 1
+            self.get_logger().error(f"MPC update at t = {state.t:.3f} failed ({out.status}); "
+                                    "shifted previous solution kept", throttle_duration_sec=1.0)
+        if out.request_stand:
+            self.requested_gait = "stand"
+            self.get_logger().error("repeated MPC failures: switching to a safe stand")
+        self.last_status = out.status
+        self.solve_ms.append(sum(out.timings_ms.values()))
+        self.pub_solution.publish(ros_codec.mpc_solution(out, self.next_update))
+        self._publish_path(out)
+        if state.t >= self._next_status:
+            self._next_status = state.t + 1.0 / self.p["status_rate"]
+            self.publish_status(state.t)
+
+    def _publish_path(self, out) -> None:
+        path = Path(header=ros_codec.header(out.t0))
+        for k, x in enumerate(out.states):
+            pose = PoseStamped(header=ros_codec.header(out.t0 + k * out.dt))
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in x[0:3])
+            yaw = float(x[5])
+            pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+            path.poses.append(pose)
+        self.pub_path.publish(path)
+
+    def timing_summary(self) -> dict:
+        if not self.solve_ms:
+            return {"median": None, "p95": None, "max": None}
+        a = np.array(self.solve_ms)
+        return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+
+    def publish_status(self, t: float) -> None:
+        timing = self.timing_summary()
+        values = dict(self.counters, gait=self.ctl.gait, last_status=self.last_status,
+                      cold_retries=self.ctl.mpc.ws.cold_retries,
+                      **{f"update_ms_{k}": (f"{v:.3f}" if v is not None else "") for k, v in timing.items()})
+        ok = self.last_status == "solved"
+        self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if ok else "WARN",
+                                                 self.last_status, values))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CentroidalNmpcNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except params.ParameterError as exc:
+        print(f"centroidal_nmpc_node: {exc}")
+        raise SystemExit(2)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,18 @@
+# Parameters of centroidal_nmpc_node (the node's defaults are read from here).
+centroidal_nmpc:
+  ros__parameters:
+    gait: stand               # stand | trot | pace | walk (settable at run time)
+    period: 0.48              # s, gait cycle (a multiple of 2 dt keeps switches on MPC nodes)
+    duty: 0.5                 # stance fraction
+    swing_height: 0.08        # m
+    raibert_gain: 0.03        # s, foothold feedback k (v - v_ref)
+    nodes: 17                 # horizon N (N dt = 0.51 s)
+    dt: 0.03                  # s per node; the MPC updates once per node (33 Hz)
+    mu: 0.5                   # friction pyramid coefficient (MuJoCo feet: 0.8)
+    fz_max: 160.0             # N per foot
+    sqp_iterations: 1         # real-time iteration
+    max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
+    max_vy: 0.5
+    max_wz: 1.5               # rad/s
+    cmd_vel_timeout: 0.5      # s of sim time without /cmd_vel -> zero velocity
+    status_rate: 2.0          # Hz (sim time)

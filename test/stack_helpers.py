@@ -1,0 +1,71 @@
+"""Running the locomotion nodes together in process (lockstep, one executor) for tests."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Twist
+from rclpy.parameter import Parameter
+
+from centroidal_nmpc.model import quat_xyzw_to_rpy
+from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+from legged_density_planner import topics
+from legged_density_planner.kinematics import quat_to_matrix
+from legged_density_planner.qos import RELIABLE
+from mujoco_bridge.bridge_node import MujocoBridgeNode
+from wbc_qp.wbc_node import WbcNode
+
+
+class Walker:
+    """Bridge + NMPC + WBC + a teleop publisher on one executor; logs the base every tick."""
+
+    def __init__(self, executor, bridge=None, nmpc=None, wbc=None):
+        ctx = executor.context
+        self.executor = executor
+        self.bridge = MujocoBridgeNode(context=ctx, parameter_overrides=_overrides(bridge))
+        self.nmpc = CentroidalNmpcNode(context=ctx, parameter_overrides=_overrides(nmpc))
+        self.wbc = WbcNode(context=ctx, parameter_overrides=_overrides(wbc))
+        self.teleop = rclpy.create_node("teleop", context=ctx)
+        self.pub_cmd = self.teleop.create_publisher(Twist, topics.CMD_VEL, RELIABLE)
+        for node in (self.bridge, self.nmpc, self.wbc, self.teleop):
+            executor.add_node(node)
+        self.log = []          # (t, x, y, z, roll, pitch, yaw, v_body_x, v_body_y, max |tau| / limit)
+        self.cmd = None
+
+    def set_gait(self, gait: str) -> None:
+        assert self.nmpc.set_parameters([Parameter("gait", value=gait)])[0].successful
+
+    def command(self, vx=0.0, vy=0.0, wz=0.0) -> None:
+        self.cmd = (vx, vy, wz)
+
+    def run_until(self, t_end: float, wall_timeout: float = 600.0, stop_on_fall: bool = True) -> None:
+        sim = self.bridge.sim
+        deadline = time.monotonic() + wall_timeout
+        last_logged, last_cmd = -1.0, -1.0
+        while sim.time < t_end - 1e-9:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"sim time {sim.time:.3f} < {t_end} after {wall_timeout} s wall")
+            if self.cmd is not None and sim.time - last_cmd >= 0.05:
+                msg = Twist()
+                msg.linear.x, msg.linear.y, msg.angular.z = (float(v) for v in self.cmd)
+                self.pub_cmd.publish(msg)
+                last_cmd = sim.time
+            self.executor.spin_once(timeout_sec=0.1)
+            if sim.time > last_logged:
+                last_logged = sim.time
+                st = sim.state()
+                rpy = quat_xyzw_to_rpy(st.base_quat)
+                v_body = quat_to_matrix(st.base_quat).T @ st.base_lin_vel
+                self.log.append((st.time, *st.base_pos, *rpy, v_body[0], v_body[1]))
+            if stop_on_fall and sim.fallen:
+                break
+
+    def array(self, t_from: float = 0.0) -> np.ndarray:
+        a = np.array(self.log)
+        return a[a[:, 0] >= t_from]
+
+
+def _overrides(values):
+    return [Parameter(k, value=v) for k, v in (values or {}).items()]

@@ -1,0 +1,227 @@
+"""Centroidal model, NMPC, gait schedule, FSM, footholds and swing (cores, no ROS)."""
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from centroidal_nmpc import gait as gaits
+from centroidal_nmpc.model import NX, centroidal_state, from_pinocchio, matrix_to_rpy, rpy_to_matrix
+from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, gravity_forces
+from centroidal_nmpc.reference import BaseReference, TwistIntegrator, from_twist
+from centroidal_nmpc.swing import SwingTrajectory, raibert_foothold
+from legged_density_planner import robot
+from legged_density_planner.kinematics import Go1Kinematics, RobotState
+
+
+@pytest.fixture(scope="module")
+def model():
+    return from_pinocchio()
+
+
+def standing_state():
+    height, stand = robot.nominal_stand()
+    return RobotState(0.0, np.array([0.0, 0.0, height]), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3),
+                      stand, np.zeros(12), np.ones(4, bool))
+
+
+def test_model_comes_from_pinocchio(model):
+    assert model.mass == pytest.approx(robot.total_mass(), abs=1e-9)
+    pmodel = robot.pinocchio_model()
+    data = pmodel.createData()
+    _, stand = robot.nominal_stand()
+    q = robot.pin_q([0, 0, 0], [0, 0, 0, 1], stand)
+    pin.ccrba(pmodel, data, q, np.zeros(pmodel.nv))
+    np.testing.assert_allclose(model.inertia_body, data.Ig.inertia)
+    assert np.all(np.linalg.eigvalsh(model.inertia_body) > 0)
+
+
+def test_linearisation_equals_finite_differences(model):
+    rng = np.random.default_rng(3)
+    eps = 1e-6
+    for _ in range(20):
+        x = rng.normal(size=NX)
+        x[3:6] = rng.uniform(-0.6, 0.6, 3)
+        u = rng.normal(scale=30.0, size=12)
+        feet = rng.normal(scale=0.3, size=(4, 3))
+        A, B = model.jacobians(x, u, feet)
+        A_fd = np.column_stack([(model.dynamics(x + eps * e, u, feet) - model.dynamics(x - eps * e, u, feet))
+                                / (2 * eps) for e in np.eye(NX)])
+        B_fd = np.column_stack([(model.dynamics(x, u + eps * e, feet) - model.dynamics(x, u - eps * e, feet))
+                                / (2 * eps) for e in np.eye(12)])
+        np.testing.assert_allclose(A, A_fd, atol=1e-6 * max(1.0, np.abs(A).max()))
+        np.testing.assert_allclose(B, B_fd, atol=1e-6)
+
+
+def test_zero_forces_fall_with_gravity(model):
+    x = np.zeros(NX)
+    x[2] = 1.0
+    dt, n = 0.01, 50
+    for _ in range(n):
+        x = model.step(x, np.zeros(12), np.zeros((4, 3)), dt)
+    t = n * dt
+    # explicit Euler of a free fall: z = z0 - g dt^2 n (n - 1) / 2, v = -g t
+    assert x[8] / model.mass == pytest.approx(-9.81 * t)
+    assert x[2] == pytest.approx(1.0 - 9.81 * dt * dt * n * (n - 1) / 2)
+    np.testing.assert_allclose(x[3:6], 0.0)
+    np.testing.assert_allclose(x[9:12], 0.0)
+
+
+def test_euler_angles_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        rpy = rng.uniform([-1, -1.4, -3], [1, 1.4, 3])
+        np.testing.assert_allclose(matrix_to_rpy(rpy_to_matrix(rpy)), rpy, atol=1e-12)
+
+
+def _standing_problem(model, settings, contacts=None):
+    kin = Go1Kinematics()
+    kin.update(standing_state())
+    x0 = centroidal_state(kin)
+    n = settings.nodes
+    contacts = np.ones((n, 4), bool) if contacts is None else contacts
+    return MpcProblem(x0, np.tile(x0, (n + 1, 1)), np.tile(kin.foot_positions(), (n, 1, 1)), contacts)
+
+
+def test_standing_forces_sum_to_weight(model):
+    settings = MpcSettings()
+    mpc = CentroidalNMPC(model, settings)
+    problem = _standing_problem(model, settings)
+    for _ in range(3):
+        sol = mpc.solve(problem)
+        assert sol.ok, sol.status
+    f = sol.forces.reshape(-1, 4, 3)
+    np.testing.assert_allclose(f.sum(axis=1)[:, 2], model.mass * model.gravity, rtol=1e-3)
+    np.testing.assert_allclose(f.sum(axis=1)[:, :2], 0.0, atol=0.05)
+    # the prediction stays where it is
+    np.testing.assert_allclose(sol.states[-1, 0:3], problem.x0[0:3], atol=1e-3)
+
+
+def test_constraints_hold_while_trotting(model):
+    settings = MpcSettings()
+    mpc = CentroidalNMPC(model, settings)
+    n = settings.nodes
+    phase = (np.arange(n) // 8) % 2 == 0
+    contacts = np.column_stack([phase, ~phase, ~phase, phase])
+    problem = _standing_problem(model, settings, contacts)
+    sol = mpc.solve(problem)
+    assert sol.ok
+    f = sol.forces.reshape(n, 4, 3)
+    assert np.all(f[~contacts] == 0.0)                               # no force on swinging feet
+    fz = f[..., 2]
+    assert np.all(fz[contacts] >= -1e-4) and np.all(fz <= settings.fz_max + 1e-4)
+    tangential = np.abs(f[..., :2]).max(axis=-1)
+    assert np.all(tangential <= settings.mu * fz + 1e-4)              # friction pyramid
+
+
+def test_failed_qp_keeps_the_shifted_solution_and_counts(model, monkeypatch):
+    settings = MpcSettings(max_consecutive_failures=2)
+    mpc = CentroidalNMPC(model, settings)
+    problem = _standing_problem(model, settings)
+    good = mpc.solve(problem)
+    monkeypatch.setattr(mpc, "_solve_qp", lambda *a: (None, False, "QP not solved: test", 0))
+    bad = mpc.solve(problem)
+    assert not bad.ok and mpc.failures_total == 1 and not bad.request_stand
+    np.testing.assert_allclose(bad.forces[:-1], good.forces[1:])
+    assert mpc.solve(problem).request_stand
+
+
+def test_bad_problem_is_refused(model):
+    settings = MpcSettings()
+    mpc = CentroidalNMPC(model, settings)
+    problem = _standing_problem(model, settings)
+    x0 = problem.x0.copy()
+    x0[4] = math.nan
+    with pytest.raises(ValueError, match="x0"):
+        mpc.solve(MpcProblem(x0, problem.x_ref, problem.feet, problem.contacts))
+    with pytest.raises(ValueError, match="feet"):
+        mpc.solve(MpcProblem(problem.x0, problem.x_ref, problem.feet[:3], problem.contacts))
+    with pytest.raises(ValueError, match="dt"):
+        MpcSettings(dt=0.0)
+
+
+def test_trot_schedule_and_transitions():
+    sched = gaits.GaitSchedule()
+    assert sched.contact(0.3).all()
+    start = sched.switch_to(gaits.make_gait("trot", 0.48, 0.5), 1.0)
+    assert start == 1.0
+    c = sched.contact(1.1)
+    assert list(c) == [False, True, True, False]        # FL + RR swing first
+    assert list(sched.contact(1.3)) == [True, False, False, True]
+    np.testing.assert_allclose(sched.swing_window(0, 1.1), (1.0, 1.24))
+    table = sched.contact_table(1.0, 0.03, 16)
+    assert (table.sum(axis=1) == 2).all()
+    # trot -> stand only once the swinging pair has landed
+    stop = sched.switch_to(gaits.STAND, 1.3)
+    assert stop == pytest.approx(1.48)
+    assert not sched.contact(1.4).all() and sched.contact(1.5).all() and sched.contact(5.0).all()
+
+
+def test_fsm_early_and_late_touchdown():
+    sched = gaits.GaitSchedule()
+    sched.switch_to(gaits.make_gait("trot", 0.48, 0.5), 0.0)
+    fsm = gaits.ContactFSM(early_fraction=0.6)
+    measured = np.array([False, True, True, False])
+    assert fsm.update(sched, 0.05, measured)[0] == gaits.SWING
+    early = np.array([True, True, True, False])                # FL lands at 75 % of its swing
+    assert fsm.update(sched, 0.18, early)[0] == gaits.STANCE
+    late = np.array([True, False, False, False])               # RR not down when its stance starts
+    assert fsm.update(sched, 0.25, late)[3] == gaits.LATE
+    assert fsm.update(sched, 0.26, np.array([True, False, False, True]))[3] == gaits.STANCE
+
+
+def test_swing_trajectory_is_smooth_and_hits_its_ends():
+    traj = SwingTrajectory(np.array([0.0, 0.0, 0.02]), np.array([0.12, 0.03, 0.02]), 1.0, 1.24, 0.08)
+    p0, v0, a0 = traj.evaluate(1.0)
+    p1, v1, a1 = traj.evaluate(1.24)
+    np.testing.assert_allclose(p0, [0, 0, 0.02])
+    np.testing.assert_allclose(p1, [0.12, 0.03, 0.02], atol=1e-12)
+    for v in (v0, v1, a0, a1):
+        np.testing.assert_allclose(v, 0.0, atol=1e-9)
+    assert traj.evaluate(1.12)[0][2] == pytest.approx(0.10)
+    # velocity and acceleration are the derivatives of position (central differences)
+    h = 1e-6
+    for t in np.linspace(1.01, 1.23, 12):
+        p, v, a = traj.evaluate(t)
+        np.testing.assert_allclose((traj.evaluate(t + h)[0] - traj.evaluate(t - h)[0]) / (2 * h), v, atol=1e-5)
+        np.testing.assert_allclose((traj.evaluate(t + h)[1] - traj.evaluate(t - h)[1]) / (2 * h), a, atol=1e-3)
+
+
+def test_raibert_foothold():
+    hip = np.array([0.2, 0.13])
+    p = raibert_foothold(hip, [0.5, 0.0], [0.5, 0.0], 0.24, 0.03)
+    np.testing.assert_allclose(p[:2], hip + [0.5 * 0.24 / 2, 0.0])
+    faster = raibert_foothold(hip, [0.7, 0.0], [0.5, 0.0], 0.24, 0.03)
+    assert faster[0] > p[0] + 0.7 * 0.12 - 0.5 * 0.12            # steps further out to brake
+    assert p[2] == pytest.approx(robot.FOOT_RADIUS)
+
+
+def test_gravity_forces_are_a_static_equilibrium(model):
+    kin = Go1Kinematics()
+    kin.update(standing_state())
+    feet = kin.foot_positions()
+    com = kin.com()
+    contacts = np.array([[True, True, True, True], [True, False, False, True]])
+    u = gravity_forces(model, contacts, np.tile(feet, (2, 1, 1)), np.tile(com, (2, 1)))
+    f = u.reshape(2, 4, 3)
+    weight = model.mass * model.gravity
+    assert f[0].sum(axis=0)[2] == pytest.approx(weight, rel=1e-9)          # four feet: exact
+    np.testing.assert_allclose(np.cross(feet - com, f[0]).sum(axis=0), 0.0, atol=1e-9)
+    # a diagonal pair cannot cancel the moment of a CoM 1 mm off its line: least squares
+    assert f[1].sum(axis=0)[2] == pytest.approx(weight, rel=1e-3)
+    assert np.all(f[1, [1, 2]] == 0.0)
+
+
+def test_twist_integrator_follows_the_command_and_bounds_its_lead():
+    ti = TwistIntegrator(max_lead=0.3)
+    ref = ti.reference(0.0, (0.0, 0.0), 0.0, (0.5, 0.0), 0.0, 0.27, 0.5, 0.03)
+    assert isinstance(ref, BaseReference)
+    ref = ti.reference(0.2, (0.1, 0.0), 0.0, (0.5, 0.0), 0.0, 0.27, 0.5, 0.03)
+    assert ref.pos[0, 0] == pytest.approx(0.1)                    # 0.2 s at 0.5 m/s
+    ref = ti.reference(10.0, (0.1, 0.0), 0.0, (0.5, 0.0), 0.0, 0.27, 0.5, 0.03)
+    assert ref.pos[0, 0] == pytest.approx(0.4)                    # robot stuck: lead capped at 0.3
+    r = from_twist(0.0, (0, 0), 0.0, (0.0, 0.0), 1.0, 0.27, 1.0, 0.01)
+    assert r.yaw[-1] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="pos"):
+        BaseReference(np.arange(3.0), np.zeros((2, 3)), np.zeros(3), np.zeros((3, 3)), np.zeros(3))
