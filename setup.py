@@ -26,6 +26,7 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
+            "density_planner_node = legged_density_planner.planner_node:main",
             "mujoco_bridge_node = mujoco_bridge.bridge_node:main",
             "stand_node = mujoco_bridge.stand_node:main",
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",

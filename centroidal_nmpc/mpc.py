@@ -41,6 +41,7 @@ class MpcSettings:
     w_omega: tuple = (1.0, 1.0, 2.0)      # on the angular momentum divided by the inertia diag
     w_force: float = 1e-4                 # regularisation toward gravity compensation
     sqp_iterations: int = 1
+    qp_form: str = "condensed"            # condensed (dense ProxSuite) | sparse (states kept, sparse)
     qp_eps_abs: float = 1e-5
     qp_max_iter: int = 200
     max_consecutive_failures: int = 5
@@ -56,6 +57,8 @@ class MpcSettings:
             raise ValueError(f"need 0 <= fz_min < fz_max, got {self.fz_min}, {self.fz_max}")
         if self.sqp_iterations < 1:
             raise ValueError(f"sqp_iterations must be >= 1, got {self.sqp_iterations}")
+        if self.qp_form not in ("condensed", "sparse"):
+            raise ValueError(f"qp_form must be 'condensed' or 'sparse', got {self.qp_form!r}")
 
     @property
     def horizon(self) -> float:
@@ -212,6 +215,15 @@ class CentroidalNMPC:
         swing = np.flatnonzero(~np.repeat(problem.contacts.ravel(), 3))
         ok, status, iters = True, "solved", 0
         for _ in range(s.sqp_iterations):
+            if s.qp_form == "sparse":
+                dU, ok, status, it, t_iter = self._sparse_iteration(problem, U, U_ref, lo, hi, swing)
+                for key in timings:
+                    timings[key] += t_iter[key]
+                iters += it
+                if not ok:
+                    break
+                U = U + dU.reshape(n, NU)
+                continue
             t0 = time.perf_counter()
             X = self.rollout(problem.x0, U, problem.feet)
             S = self.condense(X, U, problem.feet)
@@ -280,6 +292,62 @@ class CentroidalNMPC:
         if not np.all(np.isfinite(x)):
             return None, False, "QP solution not finite", int(info.iter)
         return x.copy(), True, "solved", int(info.iter)
+
+    def _sparse_iteration(self, problem, U, U_ref, lo, hi, swing):
+        """The same QP with the state deviations kept as variables (sparse, ProxSuite sparse).
+
+        z = (dx_1..dx_N, du_0..du_{N-1}); dx_{k+1} = A_k dx_k + B_k du_k (dx_0 = 0).
+        Kept to compare with the condensed form (benchmarks/bench_nmpc.py)."""
+        import scipy.sparse as sp
+
+        n, dt = self.settings.nodes, self.settings.dt
+        nx, nu = n * NX, n * NU
+        t0 = time.perf_counter()
+        X = self.rollout(problem.x0, U, problem.feet)
+        A, B = self.model.step_jacobians_batch(X[:-1], U, problem.feet, dt)
+        t1 = time.perf_counter()
+        B = B.copy()
+        B.reshape(n, NX, NU)[:, :, :] *= np.repeat(problem.contacts, 3, axis=1)[:, None, :]  # swing: no effect
+        rows, cols, vals = [], [], []
+        blk = np.arange(NX)
+        for k in range(n):             # dx_{k+1} - A_k dx_k - B_k du_k = 0
+            r = k * NX + blk
+            blocks = [(k * NX, np.eye(NX)), (nx + k * NU, -B[k])]
+            if k > 0:
+                blocks.append(((k - 1) * NX, -A[k]))
+            for c0, M in blocks:
+                rr, cc = np.nonzero(M)
+                rows.append(r[rr])
+                cols.append(c0 + cc)
+                vals.append(M[rr, cc])
+        Aeq = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                            shape=(nx, nx + nu))
+        u_flat = U.ravel()
+        q_u = np.full(nu, self.R)
+        q_u[swing] = 1.0
+        H = sp.diags(np.concatenate([self.Q, q_u]), format="csc")
+        g = np.concatenate([self.Q * (X[1:] - problem.x_ref[1:]).ravel(),
+                            self.R * (U - U_ref).ravel()])
+        g[nx + swing] = 0.0
+        Cu = sp.vstack([sp.csr_matrix(self.C), sp.identity(nu, format="csr")])
+        Cin = sp.hstack([sp.csr_matrix((Cu.shape[0], nx)), Cu], format="csc")
+        l_in = np.concatenate([np.full(self.C.shape[0], -1e20), lo - u_flat])
+        u_in = np.concatenate([-self.C @ u_flat, hi - u_flat])
+        t2 = time.perf_counter()
+        qp = proxsuite.proxqp.sparse.QP(nx + nu, nx, Cin.shape[0])
+        qp.settings.eps_abs = self.settings.qp_eps_abs
+        qp.settings.max_iter = self.settings.qp_max_iter
+        qp.init(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        qp.solve()
+        t3 = time.perf_counter()
+        info = qp.results.info
+        timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
+        x = qp.results.x
+        if info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+            return None, False, f"QP not solved: {info.status.name}", int(info.iter), timings
+        if not np.all(np.isfinite(x)):
+            return None, False, "QP solution not finite", int(info.iter), timings
+        return x[nx:].copy(), True, "solved", int(info.iter), timings
 
     def _cold_solve(self, H, g, lower, upper, box_lo, box_hi):
         qp = proxsuite.proxqp.dense.QP(self.n_var, 0, self.C.shape[0], True)

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-EXECUTABLES = ["mujoco_bridge_node", "legged-nav"]
+EXECUTABLES = ["mujoco_bridge_node", "stand_node", "density_planner_node", "centroidal_nmpc_node", "wbc_node",
+               "legged-nav"]
 
 
 @pytest.fixture(scope="module")

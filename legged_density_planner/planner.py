@@ -1,0 +1,607 @@
+"""Feedback plan from the density: integrate the paper's flow u = gain * grad rho (no rclpy).
+
+The flow (Section IV, eq. (control), with the authors' saturation and Remark 1):
+
+    flow(x)    = floor(sat(gain * grad rho(x)))      sat: scale the whole vector so that its
+                                                      largest |component| <= saturation
+                                                      floor: scale it up to min_speed if slower
+    attract(x) = sat(-near_goal_gain * (x - goal))   linear attractor
+    b(x)       = fbar(tau),  tau = (R^2 - d^2) / (R^2 - delta^2),   d = ||x - goal||, R = 2 delta
+    u(x)       = (1 - b) flow(x) + b attract(x)
+
+so u is the (saturated) density flow outside the ball of radius 2 delta around the goal,
+the pure linear attractor inside the ball of radius delta = ``near_goal_radius`` (the
+goal is then locally exponentially stable and the singular grad rho is never evaluated
+at the goal), and a smooth blend in between. ``delta`` is reduced to a quarter of the
+goal's clearance when an unsafe disc is closer to the goal than 4 delta, so the
+attractor (which ignores obstacles) only acts in a ball free of unsafe points.
+
+Saturation and the speed floor only rescale the speed, never the direction, so the
+orbits (the path's geometry) are those of the paper's flow. The floor (``min_speed``,
+0 disables it) matters where the flow is real but tiny: deep in a sensing ring
+(Phi ~ exp(-1/t)), or far from the goal with a large alpha. In the thin shell next to
+an unsafe disc where rho underflows to 0 the gradient is numerically 0; the direction
+used there is its exact limit, radially away from the disc.
+
+Integration (``method``) keeps safety whatever ``dt``, ``gain`` and ``saturation`` are:
+
+* each step's length is at most ``clearance_fraction`` (< 1) times the current clearance
+  to the nearest unsafe disc. The disc of that radius around the current point contains
+  no unsafe point, so the whole segment between two path points is safe, and every point
+  keeps a positive clearance;
+* each step's length is also at most ``max_step_length`` and at most the distance to
+  the goal;
+* outside the near-goal blend a step is accepted only if rho does not decrease (up to a
+  relative 1e-12); otherwise it is halved. The exact flow increases rho monotonically
+  (d rho/dt = grad rho . u >= 0), so this only rejects steps where Euler overshoots;
+  it also keeps the path out of the shell where rho is numerically 0.
+
+``method="euler"`` is the paper's fixed-step explicit Euler with step ``dt`` (shortened
+only by the rules above). ``method="adaptive"`` (default) is explicit Euler with error
+control: a step is accepted if its embedded Heun error estimate h ||u(x_new) - u(x)|| / 2
+is at most ``step_rtol`` times the step length (the velocity turns by at most about
+2 step_rtol rad per step); the next step then grows by up to 2x. ``dt`` is
+only its first trial step, so the number of steps follows the geometry, not the flow
+time (the flow is slow where it rides a sensing ring). This removes the zig-zag of
+fixed-step Euler (paper Fig. b) and is what the node uses.
+
+The time stamps are the integration times of this flow (sum of the accepted steps); the
+path's geometry comes from the flow, its timing is re-done by the body planner.
+
+Termination (:class:`PlanStatus`): the goal is reached (d <= goal_tolerance); the
+horizon is over (horizon-limited plans, the node's feedback plan); the flow vanished
+away from the goal: ||grad log rho|| = ||grad rho|| / rho < ``stall_tolerance`` (this
+vanishes only at critical points of rho, not where the flow is merely slow) and the
+Hessian of rho says saddle (the measure-zero set of starts the paper's
+almost-everywhere result excludes) or local maximum (possible when sensing regions
+overlap or the goal lies deep in a sensing ring, outside the paper's assumptions); or
+the step limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from enum import Enum
+
+import numpy as np
+
+from legged_density_planner.density import (CircularObstacle, DensityField, as_points,
+                                            smooth_step_scalar)
+
+#: A step is accepted when rho_new >= rho_old * (1 - _RHO_SLACK) (rounding slack).
+_RHO_SLACK = 1e-12
+#: Maximum number of step reductions before giving up on a step.
+_MAX_HALVINGS = 60
+
+
+class PlanStatus(str, Enum):
+    """Why the integration stopped."""
+
+    GOAL_REACHED = "goal_reached"
+    HORIZON = "horizon"               # horizon-limited plan: time is up before the goal
+    SADDLE = "saddle"                 # flow vanished at a saddle point of rho
+    LOCAL_MAXIMUM = "local_maximum"   # flow vanished at a local maximum of rho (a trap)
+    STALLED = "stalled"               # flow vanished (or steps collapsed) otherwise
+    STEP_LIMIT = "step_limit"         # max_steps used up while still moving
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Tuning of the flow and its integration (defaults from the authors' code ranges)."""
+
+    gain: float = 20.0               # u = gain * grad rho (paper code: 15 - 25)
+    saturation: float = 0.5          # inf-norm limit of the flow, m/s (paper code: 0.175 - 0.5); inf: off
+    dt: float = 0.05                 # euler: the step, s (paper code: 0.01 - 0.1); adaptive: first step
+    max_steps: int = 20000
+    horizon: float | None = None     # stop after this much flow time (None: run to the goal)
+    goal_tolerance: float = 0.05     # stop radius around the goal, m
+    near_goal_radius: float = 0.3    # delta of Remark 1: pure linear attractor inside, m (0: off)
+    near_goal_gain: float = 2.0      # k of the linear attractor -k (x - goal), 1/s
+    clearance_fraction: float = 0.5  # a step is at most this fraction of the clearance
+    max_step_length: float = 0.1     # longest step, m
+    stall_tolerance: float = 1e-6    # ||grad log rho|| (1/m) below this: test for a critical point
+    min_speed: float = 0.05          # speed floor of the flow, m/s (same orbits; 0: pure flow)
+    method: str = "adaptive"         # "adaptive": Euler with error control; "euler": fixed-step Euler
+    step_rtol: float = 0.05          # adaptive: Heun error estimate / step length at most this
+
+    def __post_init__(self) -> None:
+        def positive(name: str, allow_inf: bool = False) -> None:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} must be a number, got {value!r}")
+            if math.isnan(value) or value <= 0.0 or (math.isinf(value) and not allow_inf):
+                raise ValueError(f"{name} must be a positive {'' if allow_inf else 'finite '}"
+                                 f"number, got {value!r}")
+
+        positive("gain")
+        positive("saturation", allow_inf=True)
+        positive("dt")
+        positive("goal_tolerance")
+        positive("near_goal_gain")
+        positive("max_step_length")
+        if not (isinstance(self.max_steps, (int, np.integer)) and not isinstance(self.max_steps, bool)
+                and self.max_steps >= 1):
+            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if self.horizon is not None:
+            positive("horizon")
+        ngr = self.near_goal_radius
+        if not isinstance(ngr, (int, float, np.integer, np.floating)) or not math.isfinite(ngr) or ngr < 0:
+            raise ValueError(f"near_goal_radius must be a finite number >= 0, got {ngr!r}")
+        cf = self.clearance_fraction
+        if not isinstance(cf, (int, float, np.integer, np.floating)) or not 0.0 < cf < 1.0:
+            raise ValueError(f"clearance_fraction must be in (0, 1), got {cf!r}")
+        if self.method not in ("adaptive", "euler"):
+            raise ValueError(f"method must be 'adaptive' or 'euler', got {self.method!r}")
+        rt = self.step_rtol
+        if not isinstance(rt, (int, float, np.integer, np.floating)) or not 0.0 < rt <= 0.5:
+            raise ValueError(f"step_rtol must be in (0, 0.5], got {rt!r}")
+        ms = self.min_speed
+        if not isinstance(ms, (int, float, np.integer, np.floating)) or not math.isfinite(ms) or ms < 0:
+            raise ValueError(f"min_speed must be a finite number >= 0, got {ms!r}")
+        if ms > self.saturation:
+            raise ValueError(f"min_speed must not exceed saturation ({self.saturation!r}), "
+                             f"got {ms!r}")
+        st = self.stall_tolerance
+        if not isinstance(st, (int, float, np.integer, np.floating)) or not math.isfinite(st) or st < 0:
+            raise ValueError(f"stall_tolerance must be a finite number >= 0, got {st!r}")
+
+
+@dataclass(frozen=True)
+class PlannedPath:
+    """A planned path: points (M, 2), flow times (M,), and why it ended."""
+
+    points: np.ndarray
+    times: np.ndarray
+    reached_goal: bool
+    reason: PlanStatus
+    message: str = ""
+    min_clearance: float = math.inf  # smallest clearance to an unsafe disc over the points
+
+    @property
+    def length(self) -> float:
+        return path_length(self.points)
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1]) if self.times.size else 0.0
+
+
+def path_length(points) -> float:
+    """Sum of the segment lengths of a polyline (M, 2)."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must have shape (M, 2), got {pts.shape}")
+    if pts.shape[0] < 2:
+        return 0.0
+    return float(np.sum(np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))))
+
+
+def saturate(ux: float, uy: float, limit: float) -> tuple[float, float]:
+    """Scale (ux, uy) so that max(|ux|, |uy|) <= limit (direction kept; the authors' inf-norm)."""
+    m = max(abs(ux), abs(uy))
+    if m > limit:
+        k = limit / m
+        return ux * k, uy * k
+    return ux, uy
+
+
+def make_settings(settings: PlannerSettings | None = None, **overrides) -> PlannerSettings:
+    """Settings with keyword overrides (unknown names are a ValueError naming them)."""
+    base = settings if settings is not None else PlannerSettings()
+    known = {f.name for f in fields(PlannerSettings)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown planner setting(s) {unknown}; known: {sorted(known)}")
+    return replace(base, **overrides) if overrides else base
+
+
+def flow_velocity(field: DensityField, point, settings: PlannerSettings | None = None,
+                  **overrides) -> np.ndarray:
+    """The velocity u(x) of the modified, saturated flow at one point (the planner's field)."""
+    s = make_settings(settings, **overrides)
+    pts, _ = as_points(point, "point")
+    x, y = float(pts[0, 0]), float(pts[0, 1])
+    delta = _effective_near_goal_radius(field, s)
+    ux, uy, _, _ = _velocity(field, s, delta, x, y, field.evaluate_point(x, y))
+    return np.array([ux, uy])
+
+
+def _effective_near_goal_radius(field: DensityField, s: PlannerSettings) -> float:
+    gx, gy = field.goal
+    goal_clearance = field.evaluate_point(gx, gy)[3]
+    return min(s.near_goal_radius, 0.25 * goal_clearance)
+
+
+def _velocity(field: DensityField, s: PlannerSettings, delta: float, x: float, y: float, ev):
+    """(ux, uy, blend b, raw flow speed gain * ||grad rho||) at (x, y); see the module doc."""
+    rho, gx, gy, _ = ev
+    ex = x - field.goal[0]
+    ey = y - field.goal[1]
+    d2 = ex * ex + ey * ey
+    outer2 = 4.0 * delta * delta
+    if delta <= 0.0 or d2 >= outer2:
+        b = 0.0
+    elif d2 <= delta * delta:
+        b = 1.0
+    else:
+        b, _ = smooth_step_scalar((outer2 - d2) / (outer2 - delta * delta))
+    fx = s.gain * gx
+    fy = s.gain * gy
+    raw = math.hypot(fx, fy)
+    if b >= 1.0:
+        fx = fy = 0.0
+    else:
+        if raw == 0.0 and rho == 0.0 and s.min_speed > 0.0:
+            # In the shell where rho underflows to 0 the gradient is 0 too; its direction's
+            # exact limit there is radially away from the disc.
+            _, ob = field.nearest_obstacle((x, y))
+            fx, fy = x - ob.center[0], y - ob.center[1]
+            n = math.hypot(fx, fy)
+            fx, fy = fx / n * s.min_speed, fy / n * s.min_speed
+        else:
+            fx, fy = saturate(fx, fy, s.saturation)
+            sp = math.hypot(fx, fy)
+            if 0.0 < sp < s.min_speed:
+                k = s.min_speed / sp
+                fx, fy = fx * k, fy * k
+    if b > 0.0:
+        ax, ay = saturate(-s.near_goal_gain * ex, -s.near_goal_gain * ey, s.saturation)
+        return (1.0 - b) * fx + b * ax, (1.0 - b) * fy + b * ay, b, raw
+    return fx, fy, 0.0, raw
+
+
+def classify_critical_point(field: DensityField, point, newton_tolerance: float = 1e-3) -> PlanStatus:
+    """Where the flow vanished: SADDLE or LOCAL_MAXIMUM of rho from the eigenvalues of its
+    Hessian (central differences of the analytic gradient), or STALLED when the point is
+    not near a critical point (the Newton step -H^-1 grad rho is longer than
+    ``newton_tolerance`` m, i.e. the flow is merely very slow, e.g. far from the goal with
+    a large alpha), when rho is numerically 0, or when the Hessian is degenerate."""
+    p = np.asarray(point, dtype=float).reshape(2)
+    rho, grad = field.rho_and_gradient(p)
+    if not float(rho) > 0.0:
+        return PlanStatus.STALLED
+    h = 1e-5 * max(1.0, float(np.max(np.abs(p))))
+    offsets = np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+    g = field.gradient(p + offsets)
+    hess = np.empty((2, 2))
+    hess[:, 0] = (g[0] - g[1]) / (2 * h)
+    hess[:, 1] = (g[2] - g[3]) / (2 * h)
+    hess = 0.5 * (hess + hess.T)
+    eig, vec = np.linalg.eigh(hess)
+    scale = float(np.max(np.abs(eig)))
+    tiny = 1e-6 * scale
+    if not scale > 0.0 or np.min(np.abs(eig)) <= tiny:
+        return PlanStatus.STALLED
+    newton = vec @ ((vec.T @ grad) / eig)
+    if float(np.hypot(*newton)) > newton_tolerance:
+        return PlanStatus.STALLED
+    if eig[0] < 0.0 < eig[1]:
+        return PlanStatus.SADDLE
+    if eig[1] < 0.0:
+        return PlanStatus.LOCAL_MAXIMUM
+    return PlanStatus.STALLED  # a local minimum of rho cannot stop gradient ascent
+
+
+def plan_path(field: DensityField, start, settings: PlannerSettings | None = None,
+              **overrides) -> PlannedPath:
+    """Integrate the flow from ``start`` (shape (2,)) until the goal, the horizon, a stall or
+    the step limit. Keyword overrides are :class:`PlannerSettings` fields, e.g.
+    ``plan_path(field, (0, 0), horizon=2.0, dt=0.01)``.
+
+    Raises ValueError if ``start`` is not a finite (2,) point or lies in an unsafe disc.
+    """
+    if not isinstance(field, DensityField):
+        raise ValueError(f"field must be a DensityField, got {type(field).__name__}")
+    s = make_settings(settings, **overrides)
+    pts, lead = as_points(start, "start")
+    if lead != ():
+        raise ValueError(f"start must have shape (2,), got shape {np.shape(start)}")
+    x, y = float(pts[0, 0]), float(pts[0, 1])
+    ev = field.evaluate_point(x, y)
+    if ev[3] <= 0.0:
+        k, ob = field.nearest_obstacle((x, y))
+        raise ValueError(f"start ({x}, {y}) lies inside the unsafe set of obstacles[{k}] "
+                         f"(center {ob.center}, radius {ob.radius})")
+
+    gx_goal, gy_goal = field.goal
+    delta = _effective_near_goal_radius(field, s)
+    horizon = s.horizon
+    adaptive = s.method == "adaptive"
+    rel = 2.0 * s.step_rtol
+    xs = [x]
+    ys = [y]
+    ts = [0.0]
+    t = 0.0
+    min_clear = ev[3]
+    status = PlanStatus.STEP_LIMIT
+    message = f"max_steps = {s.max_steps} used up while still moving"
+    h_next = s.dt
+    vel = _velocity(field, s, delta, x, y, ev)
+
+    for _ in range(s.max_steps):
+        ex = x - gx_goal
+        ey = y - gy_goal
+        dist_goal = math.hypot(ex, ey)
+        if dist_goal <= s.goal_tolerance:
+            status, message = PlanStatus.GOAL_REACHED, f"within {s.goal_tolerance} m of the goal"
+            break
+        if horizon is not None and t >= horizon * (1.0 - 1e-12):
+            status, message = PlanStatus.HORIZON, f"horizon {horizon} s reached"
+            break
+        k1x, k1y, b, raw = vel
+        speed = math.hypot(k1x, k1y)
+        # ||grad log rho|| = ||grad rho|| / rho vanishes only at critical points of rho; it
+        # stays large where the flow is merely slow (deep in a sensing ring, far away).
+        rho_here = ev[0]
+        log_grad = raw / (s.gain * rho_here) if rho_here > 0.0 else math.inf
+        if (b == 0.0 and log_grad < s.stall_tolerance) or speed == 0.0:
+            critical = classify_critical_point(field, (x, y))
+            if critical is not PlanStatus.STALLED or speed == 0.0 or s.min_speed == 0.0:
+                status = critical
+                what = {PlanStatus.SADDLE: "at a saddle point of rho",
+                        PlanStatus.LOCAL_MAXIMUM: "at a local maximum of rho (a trap)",
+                        }.get(status, "(no critical point could be identified)")
+                if rho_here == 0.0:
+                    why = ("rho is numerically 0 here (next to an unsafe disc) and "
+                           "min_speed = 0")
+                elif speed == 0.0:
+                    why = f"the velocity is exactly 0 (gain*|grad rho| = {raw:.3g} m/s)"
+                else:
+                    why = (f"|grad log rho| = {log_grad:.3g} 1/m < stall_tolerance "
+                           f"{s.stall_tolerance:g}, gain*|grad rho| = {raw:.3g} m/s")
+                message = (f"flow vanished {what} at ({x:.6g}, {y:.6g}): {why}, "
+                           f"{dist_goal:.4g} m from the goal")
+                break
+            # Not a critical point, only a slow flow: min_speed keeps it moving.
+        h = h_next if adaptive else s.dt
+        if horizon is not None:
+            h = min(h, horizon - t)
+        max_len = min(s.clearance_fraction * ev[3], s.max_step_length, dist_goal)
+        if h * speed > max_len:
+            h = max_len / speed
+        rho = ev[0]
+        growth = 2.0
+        for _attempt in range(_MAX_HALVINGS):
+            nx = x + h * k1x
+            ny = y + h * k1y
+            nev = field.evaluate_point(nx, ny)
+            if not nev[3] > 0.0:  # cannot happen with step <= clearance_fraction * clearance
+                h *= 0.5
+                continue
+            if b == 0.0 and nev[0] < rho * (1.0 - _RHO_SLACK):
+                h *= 0.5
+                continue
+            nvel = _velocity(field, s, delta, nx, ny, nev)
+            if adaptive:
+                # Error control of the Euler step by its embedded Heun estimate
+                # |x_heun - x_euler| = h |u(x_new) - u(x)| / 2 <= step_rtol * h |u(x)|
+                # (no zig-zag, curves resolved).
+                dk = math.hypot(nvel[0] - k1x, nvel[1] - k1y)
+                if dk > rel * speed:
+                    h *= max(0.2, 0.9 * rel * speed / dk)
+                    continue
+                growth = 2.0 if dk == 0.0 else min(2.0, 0.9 * rel * speed / dk)
+            break
+        else:
+            status = PlanStatus.STALLED
+            message = (f"step size collapsed at ({x:.6g}, {y:.6g}): no step along the flow "
+                       f"is accepted")
+            break
+        vel = nvel
+        x, y, ev = nx, ny, nev
+        t += h
+        xs.append(x)
+        ys.append(y)
+        ts.append(t)
+        if ev[3] < min_clear:
+            min_clear = ev[3]
+        h_next = h * growth
+
+    points = np.column_stack([xs, ys])
+    times = np.asarray(ts)
+    points.setflags(write=False)
+    times.setflags(write=False)
+    return PlannedPath(points=points, times=times,
+                       reached_goal=status is PlanStatus.GOAL_REACHED,
+                       reason=status, message=message, min_clearance=float(min_clear))
+
+
+def segments_clear_of_unsafe(field: DensityField, points) -> np.ndarray:
+    """Per segment of a polyline (M, 2): True if the closed segment misses every unsafe disc
+    (exact point-to-segment distance > radius). Shape (M - 1,)."""
+    pts = np.asarray(points, dtype=float)
+    if pts.shape[0] < 2:
+        return np.ones(0, dtype=bool)
+    a = pts[:-1, None, :]
+    d = (pts[1:] - pts[:-1])[:, None, :]
+    ok = np.ones(pts.shape[0] - 1, dtype=bool)
+    for ob in field.obstacles:
+        c = np.asarray(ob.center)
+        ac = c - a[:, 0, :]
+        dd = np.sum(d[:, 0, :] ** 2, axis=1)
+        u = np.divide(np.sum(ac * d[:, 0, :], axis=1), dd, out=np.zeros_like(dd), where=dd > 0)
+        u = np.clip(u, 0.0, 1.0)
+        closest = a[:, 0, :] + u[:, None] * d[:, 0, :]
+        ok &= np.hypot(*(closest - c).T) > ob.radius
+    return ok
+
+
+# --------------------------------------------------------------------------- the replanning core
+
+
+@dataclass(frozen=True)
+class ReplanResult:
+    """One replanning cycle: the plans (or None) and a status for diagnostics."""
+
+    level: str                          # "OK", "WARN" or "ERROR"
+    message: str
+    horizon_plan: PlannedPath | None    # the feedback plan over the horizon from the pose
+    full_plan: PlannedPath | None       # the whole path from the pose to the goal
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        return self.horizon_plan is not None
+
+
+class FeedbackPlanner:
+    """The state of a replanning loop (goal, obstacles, pose, tuning, last good plans), without
+    ROS: the node converts messages and calls these methods.
+
+    Obstacles are given with their *physical* radius and sensing radius; both are inflated
+    by ``robot_radius`` for planning. Every setter validates its input and raises
+    ValueError naming the field and the value, leaving the previous state unchanged.
+    """
+
+    def __init__(self, settings: PlannerSettings | None = None, *, alpha: float = 0.2,
+                 robot_radius: float = 0.35, horizon: float = 2.0):
+        self._settings = PlannerSettings() if settings is None else settings
+        self._alpha = 0.2
+        self._robot_radius = 0.0
+        self._horizon = 2.0
+        self._goal: tuple[float, float] | None = None
+        self._obstacles: tuple[CircularObstacle, ...] = ()
+        self._pose: tuple[float, float] | None = None
+        self._field: DensityField | None = None
+        self.last_good: ReplanResult | None = None
+        self.configure(alpha=alpha, robot_radius=robot_radius, horizon=horizon)
+
+    # ---------------------------------------------------------------- state
+    @property
+    def settings(self) -> PlannerSettings:
+        return self._settings
+
+    @property
+    def alpha(self) -> float:
+        return self._alpha
+
+    @property
+    def robot_radius(self) -> float:
+        return self._robot_radius
+
+    @property
+    def horizon(self) -> float:
+        return self._horizon
+
+    @property
+    def goal(self) -> tuple[float, float] | None:
+        return self._goal
+
+    @property
+    def pose(self) -> tuple[float, float] | None:
+        return self._pose
+
+    @property
+    def obstacles(self) -> tuple[CircularObstacle, ...]:
+        """The physical obstacles (not inflated)."""
+        return self._obstacles
+
+    @property
+    def planning_obstacles(self) -> tuple[CircularObstacle, ...]:
+        return tuple(o.inflated(self._robot_radius) for o in self._obstacles)
+
+    @property
+    def field(self) -> DensityField | None:
+        """The density of the current goal and inflated obstacles (None without a valid goal)."""
+        return self._field
+
+    # ---------------------------------------------------------------- setters
+    def _make_field(self, goal, obstacles, alpha, robot_radius) -> DensityField:
+        inflated = [o.inflated(robot_radius) for o in obstacles]
+        return DensityField(goal, inflated, alpha=alpha)
+
+    def check_goal(self, goal) -> tuple[float, float]:
+        """The goal as floats, or ValueError (non-finite, or inside an inflated unsafe set)."""
+        field = self._make_field(goal, self._obstacles, self._alpha, self._robot_radius)
+        return field.goal
+
+    def set_goal(self, goal) -> None:
+        field = self._make_field(goal, self._obstacles, self._alpha, self._robot_radius)
+        self._goal, self._field = field.goal, field
+
+    def set_obstacles(self, obstacles) -> None:
+        """Replace the (physical) obstacles. Accepted even if the current goal ends up inside
+        an inflated one: the world is what it is; replan() then reports the error."""
+        obstacles = tuple(obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, CircularObstacle):
+                raise ValueError(f"obstacles[{i}] must be a CircularObstacle, got {ob!r}")
+        self._obstacles = obstacles
+        self._rebuild()
+
+    def set_pose(self, xy) -> None:
+        pts, lead = as_points(xy, "pose")
+        if lead != ():
+            raise ValueError(f"pose must have shape (2,), got shape {np.shape(xy)}")
+        self._pose = (float(pts[0, 0]), float(pts[0, 1]))
+
+    def configure(self, settings: PlannerSettings | None = None, *, alpha: float | None = None,
+                  robot_radius: float | None = None, horizon: float | None = None) -> None:
+        """Change tuning atomically (all or nothing); ValueError names the bad field."""
+        new_settings = self._settings if settings is None else settings
+        if not isinstance(new_settings, PlannerSettings):
+            raise ValueError(f"settings must be PlannerSettings, got {new_settings!r}")
+        new_alpha = self._alpha if alpha is None else alpha
+        new_rr = self._robot_radius if robot_radius is None else robot_radius
+        new_horizon = self._horizon if horizon is None else horizon
+        make_settings(new_settings, horizon=new_horizon)  # validates horizon
+        if not (isinstance(new_rr, (int, float)) and math.isfinite(new_rr) and new_rr >= 0.0):
+            raise ValueError(f"robot_radius must be a finite number >= 0, got {new_rr!r}")
+        DensityField((0.0, 0.0), [], alpha=new_alpha)  # validates alpha
+        self._settings, self._alpha = new_settings, float(new_alpha)
+        self._robot_radius, self._horizon = float(new_rr), float(new_horizon)
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        self._field = None
+        if self._goal is not None:
+            try:
+                self._field = self._make_field(self._goal, self._obstacles, self._alpha,
+                                               self._robot_radius)
+            except ValueError:
+                self._field = None  # replan() says why
+
+    # ---------------------------------------------------------------- the cycle
+    def warnings(self) -> tuple[str, ...]:
+        """Conditions outside the paper's assumptions (the planner still plans)."""
+        out = []
+        field = self._field
+        if field is None:
+            return ()
+        for i, j in field.overlapping_sensing_pairs():
+            out.append(f"sensing regions of obstacles[{i}] and obstacles[{j}] overlap "
+                       f"(local maxima of rho, i.e. traps, are possible)")
+        for k in field.goal_in_sensing_region():
+            out.append(f"goal {field.goal} lies inside the sensing region of obstacles[{k}] "
+                       f"(Phi(goal) = {float(field.phi(field.goal)[k]):.3g} < 1)")
+        return tuple(out)
+
+    def replan(self) -> ReplanResult:
+        """Plan from the current pose: the horizon plan and the full path. On an error the
+        result carries no plans and :attr:`last_good` is left as it was."""
+        if self._goal is None:
+            return ReplanResult("WARN", "waiting for a goal", None, None)
+        if self._pose is None:
+            return ReplanResult("WARN", "waiting for the robot pose", None, None)
+        if self._field is None:
+            try:
+                self._make_field(self._goal, self._obstacles, self._alpha, self._robot_radius)
+            except ValueError as exc:
+                return ReplanResult("ERROR", f"goal refused after the obstacle update: {exc}",
+                                    None, None)
+            return ReplanResult("ERROR", "no density field", None, None)  # pragma: no cover
+        field = self._field
+        try:
+            horizon_plan = plan_path(field, self._pose, self._settings, horizon=self._horizon)
+            full_plan = plan_path(field, self._pose, self._settings)
+        except ValueError as exc:  # the robot inside an inflated unsafe set
+            return ReplanResult("ERROR", f"robot pose refused: {exc}", None, None)
+        warnings = self.warnings()
+        level = "WARN" if warnings else "OK"
+        message = f"full path {full_plan.reason.value}: {full_plan.message}"
+        if not full_plan.reached_goal:
+            level = "WARN"
+        result = ReplanResult(level, message, horizon_plan, full_plan, warnings)
+        self.last_good = result
+        return result

@@ -1,0 +1,318 @@
+"""density_planner_node: the density planner behind ROS 2 topics (a thin shell over the core).
+
+Inputs: /goal_pose (geometry_msgs/PoseStamped, frame odom), /odom (nav_msgs/Odometry),
+obstacles from the parameters ``scenario_file`` and/or ``obstacles`` (flat cx, cy, r, s, ...)
+and at run time from /obstacles (std_msgs/Float64MultiArray, rows cx, cy, r, s; a
+message replaces the whole set). Obstacle radii are physical; the planner inflates
+radius and sensing radius by ``robot_radius``.
+
+Every 1 / replan_rate seconds of the node clock (sim time with use_sim_time) it plans
+from the current base position and publishes the feedback plan over ``horizon`` on
+/plan/horizon and the whole path to the goal on /plan (nav_msgs/Path; pose stamps are
+now + the flow time; orientations are left at identity, the body planner sets yaw),
+the density as a 0-100 heat map on /density_grid and the discs on /planner/markers
+(both when they change, transient local), and a diagnostic status on /planner/status.
+
+Bad input (a NaN anywhere, a goal inside an inflated unsafe set, sensing_radius not
+larger than radius, the robot inside an unsafe set, a bad parameter) is refused with a
+logged reason and an ERROR status; the last good goal, obstacles and plan are kept.
+Overlapping sensing regions and a goal inside a sensing region are warnings (WARN).
+"""
+
+from __future__ import annotations
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, PoseStamped, Vector3
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import ParameterDescriptor
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from legged_density_planner import params, ros_codec, topics
+from legged_density_planner.density import (CircularObstacle, grid_bounds, heat_map,
+                                            obstacles_from_flat)
+from legged_density_planner.planner import FeedbackPlanner, PlannedPath, PlannerSettings
+from legged_density_planner.qos import LATCHED, RELIABLE
+
+NODE_NAME = "density_planner_node"
+_D = PlannerSettings()  # the core's defaults are the node's defaults
+BIG = 1e9
+
+SPECS = [
+    params.Spec("alpha", 0.2, "exponent of V = ||x - goal||^2 in rho", 1e-6, 100.0),
+    params.Spec("gain", _D.gain, "u = gain * grad rho", 1e-6, 1e6),
+    params.Spec("saturation", _D.saturation, "inf-norm limit of the flow, m/s", 1e-3, 100.0),
+    params.Spec("min_speed", _D.min_speed, "speed floor of the flow, m/s (0: pure flow)", 0.0, 100.0),
+    params.Spec("dt", _D.dt, "integration step (euler) / first step (adaptive), s", 1e-5, 10.0),
+    params.Spec("method", _D.method, "integrator", choices=("adaptive", "euler")),
+    params.Spec("max_steps", _D.max_steps, "integration steps per plan", 1, 10_000_000),
+    params.Spec("max_step_length", _D.max_step_length, "longest step (point spacing), m", 1e-4, 100.0),
+    params.Spec("horizon", 2.0, "flow time of the feedback plan, s", 1e-3, 1e4),
+    params.Spec("replan_rate", 10.0, "replanning cycles per second of the node clock", 0.01, 1000.0),
+    params.Spec("goal_tolerance", _D.goal_tolerance, "stop radius around the goal, m", 1e-4, 100.0),
+    params.Spec("near_goal_radius", _D.near_goal_radius,
+                "Remark 1: pure linear attractor inside this radius, m", 0.0, 100.0),
+    params.Spec("near_goal_gain", _D.near_goal_gain, "gain of the linear attractor, 1/s", 1e-6, 1e6),
+    params.Spec("robot_radius", 0.35, "inflation of radius and sensing radius, m", 0.0, 100.0),
+    params.Spec("scenario_file", "", "scenario name or YAML path for the obstacles (and goal)",
+                read_only=True),
+    params.Spec("use_scenario_goal", True, "take the initial goal from the scenario", read_only=True),
+    params.Spec("grid_resolution", 0.1, "cell size of /density_grid, m", 1e-3, 100.0),
+    params.Spec("grid_margin", 2.0, "margin of the automatic grid extent, m", 0.0, 1e4),
+    params.Spec("grid_extent", [0.0], "x_min, y_min, x_max, y_max of /density_grid ([0.0]: automatic)",
+                check=lambda v: None if len(v) in (1, 4) else "needs 4 values or [0.0]"),
+    params.Spec("marker_height", 0.5, "height of the obstacle cylinders in /planner/markers, m",
+                0.0, 100.0),
+]
+SETTINGS_PARAMETERS = ("gain", "saturation", "min_speed", "dt", "method", "max_steps",
+                       "max_step_length", "goal_tolerance", "near_goal_radius", "near_goal_gain")
+OBSTACLES_PARAMETER = "obstacles"
+
+
+def _settings_from(values: dict) -> PlannerSettings:
+    return PlannerSettings(**{name: values[name] for name in SETTINGS_PARAMETERS})
+
+
+class DensityPlannerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **params.sim_time_by_default(kwargs))
+        self.specs = params.with_defaults(SPECS, params.config_defaults("planner.yaml", NODE_NAME))
+        self.values = params.declare(self, self.specs)
+        self.declare_parameter(OBSTACLES_PARAMETER, Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
+            description="obstacles as a flat list cx, cy, r, s, ... (physical radii, metres)"))
+        self.values[OBSTACLES_PARAMETER] = self._obstacles_parameter()
+        params.install_validator(self, self.specs, self._on_parameters)
+
+        self.core = FeedbackPlanner(_settings_from(self.values), alpha=self.values["alpha"],
+                                    robot_radius=self.values["robot_radius"],
+                                    horizon=self.values["horizon"])
+        self.counters = {"goals_refused": 0, "odom_refused": 0, "obstacles_refused": 0,
+                         "parameters_refused": 0, "plans": 0, "cycles_without_plan": 0}
+        self.last_refusal = ""
+        self._visuals_dirty = True
+        self._load_world()
+
+        self.pub_plan = self.create_publisher(Path, topics.PLAN, RELIABLE)
+        self.pub_horizon = self.create_publisher(Path, topics.PLAN_HORIZON, RELIABLE)
+        self.pub_grid = self.create_publisher(OccupancyGrid, topics.DENSITY_GRID, LATCHED)
+        self.pub_markers = self.create_publisher(MarkerArray, topics.PLANNER_MARKERS, LATCHED)
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS, RELIABLE)
+        self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, RELIABLE)
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
+        self.create_subscription(Float64MultiArray, topics.OBSTACLES, self._on_obstacles, RELIABLE)
+        self.timer = self.create_timer(1.0 / self.values["replan_rate"], self.replan)
+        self.get_logger().info(
+            f"density planner ready: {len(self.core.obstacles)} obstacles, goal {self.core.goal}, "
+            f"replanning at {self.values['replan_rate']:g} Hz, horizon {self.values['horizon']:g} s")
+
+    # ---- parameters -------------------------------------------------------------------
+    def _obstacles_parameter(self) -> list[float]:
+        try:
+            value = self.get_parameter(OBSTACLES_PARAMETER).value
+        except ParameterUninitializedException:
+            return []
+        return list(value or [])
+
+    def _load_world(self) -> None:
+        """Obstacles from the scenario file and the ``obstacles`` parameter; the scenario's goal."""
+        obstacles: list[CircularObstacle] = []
+        goal = None
+        name = self.values["scenario_file"]
+        if name:
+            from legged_density_planner import scenario
+
+            world = scenario.load_scenario(name)
+            obstacles.extend(world.obstacles)
+            goal = world.goal if self.values["use_scenario_goal"] else None
+            if world.robot_radius != self.values["robot_radius"]:
+                self.get_logger().warning(
+                    f"scenario robot_radius {world.robot_radius} differs from the parameter "
+                    f"robot_radius {self.values['robot_radius']}: using the parameter")
+        obstacles.extend(obstacles_from_flat(self.values[OBSTACLES_PARAMETER]))
+        self.core.set_obstacles(obstacles)
+        if goal is not None:
+            try:
+                self.core.set_goal(goal)
+            except ValueError as exc:
+                self.get_logger().error(f"scenario goal refused: {exc}")
+
+    def _on_parameters(self, changes: dict) -> str | None:
+        """Validate the whole new parameter set with the core; apply it or give the reason."""
+        merged = {**self.values, **changes}
+        try:
+            settings = _settings_from(merged)
+            obstacles = None
+            if OBSTACLES_PARAMETER in changes:
+                obstacles = obstacles_from_flat(list(changes[OBSTACLES_PARAMETER] or []))
+            self.core.configure(settings, alpha=merged["alpha"],
+                                robot_radius=merged["robot_radius"], horizon=merged["horizon"])
+        except (ValueError, TypeError) as exc:
+            self.counters["parameters_refused"] += 1
+            self.last_refusal = f"parameters {sorted(changes)}: {exc}"
+            return f"parameter(s) {', '.join(sorted(changes))} refused: {exc}"
+        if obstacles is not None:
+            self.core.set_obstacles(obstacles)
+        if "replan_rate" in changes and changes["replan_rate"] != self.values["replan_rate"]:
+            self.timer.cancel()
+            self.destroy_timer(self.timer)
+            self.timer = self.create_timer(1.0 / changes["replan_rate"], self.replan)
+        self.values = merged
+        self._visuals_dirty = True
+        return None
+
+    # ---- inputs -----------------------------------------------------------------------
+    def _refuse(self, counter: str, what: str, reason: str) -> None:
+        self.counters[counter] += 1
+        self.last_refusal = f"{what}: {reason}"
+        self.get_logger().error(f"{what} refused, last good state kept: {reason}",
+                                throttle_duration_sec=1.0)
+        self._publish_status("ERROR", f"{what} refused: {reason}")
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        frame = msg.header.frame_id
+        if frame not in ("", ros_codec.ODOM_FRAME):
+            self._refuse("goals_refused", "goal", f"frame_id {frame!r} is not "
+                                                 f"{ros_codec.ODOM_FRAME!r} (no TF lookup here)")
+            return
+        p = msg.pose.position
+        try:
+            self.core.set_goal((p.x, p.y))
+        except ValueError as exc:
+            self._refuse("goals_refused", "goal", str(exc))
+            return
+        self.get_logger().info(f"new goal {self.core.goal}")
+        self._visuals_dirty = True
+        for warning in self.core.warnings():
+            self.get_logger().warning(warning)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        p = msg.pose.pose.position
+        try:
+            self.core.set_pose((p.x, p.y))
+        except ValueError as exc:
+            self._refuse("odom_refused", "odometry", str(exc))
+
+    def _on_obstacles(self, msg: Float64MultiArray) -> None:
+        try:
+            obstacles = obstacles_from_flat(list(msg.data), name=topics.OBSTACLES)
+        except ValueError as exc:
+            self._refuse("obstacles_refused", "obstacles", str(exc))
+            return
+        self.core.set_obstacles(obstacles)
+        self._visuals_dirty = True
+        for warning in self.core.warnings():
+            self.get_logger().warning(warning)
+
+    # ---- the cycle --------------------------------------------------------------------
+    def replan(self) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if self._visuals_dirty and self.core.field is not None:
+            self._publish_visuals(now)
+        result = self.core.replan()
+        if not result.ok:
+            self.counters["cycles_without_plan"] += 1
+            if result.level == "ERROR":
+                self.last_refusal = result.message
+                self.get_logger().error(f"no new plan, last good plan kept: {result.message}",
+                                        throttle_duration_sec=1.0)
+            self._publish_status(result.level, result.message)
+            return
+        self.counters["plans"] += 1
+        self.pub_horizon.publish(self._path(now, result.horizon_plan))
+        self.pub_plan.publish(self._path(now, result.full_plan))
+        for warning in result.warnings:
+            self.get_logger().warning(warning, throttle_duration_sec=5.0)
+        message = result.message if not result.warnings else "; ".join(
+            (result.message,) + result.warnings)
+        self._publish_status(result.level, message, result)
+
+    # ---- outputs ----------------------------------------------------------------------
+    @staticmethod
+    def _path(now: float, plan: PlannedPath) -> Path:
+        msg = Path(header=ros_codec.header(now))
+        for (x, y), t in zip(plan.points.tolist(), plan.times.tolist()):
+            pose = PoseStamped(header=ros_codec.header(now + t))
+            pose.pose.position.x, pose.pose.position.y = x, y
+            pose.pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        return msg
+
+    def _publish_visuals(self, now: float) -> None:
+        field = self.core.field
+        self._visuals_dirty = False
+        extent = self.values["grid_extent"]
+        try:
+            if len(extent) == 4:
+                bounds = tuple(extent)
+            else:
+                bounds = grid_bounds(field, [self.core.pose] if self.core.pose else [],
+                                     margin=self.values["grid_margin"])
+            grid = heat_map(field, bounds, self.values["grid_resolution"])
+        except ValueError as exc:
+            self.get_logger().error(f"no density grid: {exc}")
+        else:
+            msg = OccupancyGrid(header=ros_codec.header(now))
+            msg.info.map_load_time = msg.header.stamp
+            msg.info.resolution = float(grid.resolution)
+            msg.info.width, msg.info.height = grid.width, grid.height
+            msg.info.origin.position.x, msg.info.origin.position.y = grid.origin
+            msg.info.origin.orientation.w = 1.0
+            msg.data = grid.data.ravel().tolist()
+            self.pub_grid.publish(msg)
+        height = self.values["marker_height"]
+        physical = ros_codec.cylinder_markers(
+            now, [(o.center[0], o.center[1], o.physical_radius) for o in self.core.obstacles],
+            height, namespace="physical")
+        inflated = ros_codec.cylinder_markers(
+            now, [(o.center[0], o.center[1], o.radius) for o in field.obstacles],
+            0.02, namespace="inflated", rgba=(0.9, 0.2, 0.1, 0.35))
+        sensing = ros_codec.cylinder_markers(
+            now, [(o.center[0], o.center[1], o.sensing_radius) for o in field.obstacles],
+            0.01, namespace="sensing", rgba=(1.0, 0.8, 0.1, 0.15))
+        markers = MarkerArray(markers=physical.markers[:1])  # one DELETEALL, then every disc
+        for array in (physical, inflated, sensing):
+            markers.markers.extend(m for m in array.markers if m.action != Marker.DELETEALL)
+        goal = Marker(header=ros_codec.header(now), ns="goal", id=0, type=Marker.SPHERE,
+                      action=Marker.ADD)
+        goal.pose.position = Point(x=field.goal[0], y=field.goal[1], z=0.1)
+        goal.pose.orientation.w = 1.0
+        goal.scale = Vector3(x=0.2, y=0.2, z=0.2)
+        goal.color.g, goal.color.a = 1.0, 1.0
+        markers.markers.append(goal)
+        self.pub_markers.publish(markers)
+
+    def _publish_status(self, level: str, message: str, result=None) -> None:
+        values = dict(self.counters)
+        values.update(goal=self.core.goal, pose=self.core.pose, obstacles=len(self.core.obstacles),
+                      last_refusal=self.last_refusal)
+        if result is not None and result.full_plan is not None:
+            values.update(reason=result.full_plan.reason.value,
+                          full_path_length=f"{result.full_plan.length:.3f}",
+                          horizon_points=len(result.horizon_plan.points),
+                          min_clearance=f"{result.full_plan.min_clearance:.3f}")
+        now = self.get_clock().now().nanoseconds * 1e-9
+        self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = DensityPlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
