@@ -95,7 +95,7 @@ class LocomotionController:
 
     # ---- update --------------------------------------------------------------------
     def update(self, state: RobotState, reference: BaseReference) -> MpcOutput:
-        s, ms = self.settings, self.settings.mpc
+        ms = self.settings.mpc
         t0, n, dt = state.t, ms.nodes, ms.dt
         self.kin.update(state)
         feet_now = self.kin.foot_positions()

@@ -18,9 +18,8 @@ The condensed dense form was chosen by measurement (benchmarks/bench_nmpc.py).
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import proxsuite

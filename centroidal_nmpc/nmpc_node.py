@@ -1,7 +1,8 @@
 """centroidal_nmpc_node: gait schedule + centroidal NMPC, publishing contact forces.
 
-Subscribes /odom, /joint_states, /foot_contacts (joined by stamp), /cmd_vel
-(teleoperation reference) and /gait_command (std_msgs/String). Every ``dt`` of
+Subscribes /odom, /joint_states, /foot_contacts (joined by stamp), /body_reference
+(the body planner's base trajectory, in force while fresh), /cmd_vel (teleoperation
+when there is no body reference) and /gait_command (std_msgs/String). Every ``dt`` of
 sim time it solves the NMPC from the measured state and publishes /mpc/solution
 (forces, contact schedule, swing plans, predicted motion; layout in ros_codec),
 /mpc/predicted_path and /mpc/status. No mathematics lives here.
@@ -9,25 +10,26 @@ sim time it solves the NMPC from the measured state and publishes /mpc/solution
 
 from __future__ import annotations
 
+import sys
+
 import math
 from collections import deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
 from centroidal_nmpc.gait import make_gait
 from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.reference import TwistIntegrator
 from legged_density_planner import params, ros_codec, topics
+from legged_density_planner.spin import run_node
 from legged_density_planner.qos import RELIABLE
 
 GAITS = ("stand", "trot", "pace", "walk")
@@ -47,6 +49,8 @@ SPECS = [
     params.Spec("max_vy", 0.0, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 0.0, "yaw rate limit, rad/s", 0.0, 4.0),
     params.Spec("cmd_vel_timeout", 0.0, "sim s without /cmd_vel before stopping", 0.01, 10.0),
+    params.Spec("reference_timeout", 0.0, "sim s a /body_reference stays in force without a new one",
+                0.01, 60.0),
     params.Spec("status_rate", 0.0, "status messages per sim second", 0.1, 50.0),
 ]
 
@@ -70,9 +74,11 @@ class CentroidalNmpcNode(Node):
         self.cmd = (np.zeros(2), 0.0)
         self.cmd_time = -math.inf
         self.next_update = None
-        self.counters = {"updates": 0, "failures": 0, "clamped_cmd_vel": 0, "rejected_inputs": 0}
+        self.counters = {"updates": 0, "failures": 0, "clamped_cmd_vel": 0, "rejected_inputs": 0,
+                         "body_references": 0}
         self.solve_ms = deque(maxlen=500)
         self.last_status = "no update yet"
+        self.reference_source = "cmd_vel"
         self._next_status = 0.0
 
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
@@ -85,6 +91,9 @@ class CentroidalNmpcNode(Node):
                                  RELIABLE)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, RELIABLE)
+        self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
+                                 RELIABLE)
+        self.body_reference = None      # (BaseReference, sim time received)
         self.get_logger().info(
             f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, gait {p['gait']} (period {p['period']} s), "
             f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
@@ -105,7 +114,7 @@ class CentroidalNmpcNode(Node):
     def _on_parameters(self, changes: dict) -> str | None:
         if "gait" in changes:
             self.requested_gait = changes["gait"]
-        for key in ("max_vx", "max_vy", "max_wz", "cmd_vel_timeout", "status_rate"):
+        for key in ("max_vx", "max_vy", "max_wz", "cmd_vel_timeout", "status_rate", "reference_timeout"):
             if key in changes:
                 self.p[key] = changes[key]
         return None
@@ -116,6 +125,32 @@ class CentroidalNmpcNode(Node):
             self.get_logger().error(f"gait command {msg.data!r} refused: not one of {list(GAITS)}")
             return
         self.requested_gait = msg.data
+
+    def _on_body_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        try:
+            reference = ros_codec.base_reference(msg)
+        except ValueError as exc:
+            self.counters["rejected_inputs"] += 1
+            self.get_logger().error(f"/body_reference refused, previous kept: {exc}")
+            return
+        self.body_reference = (reference, self.get_clock().now().nanoseconds * 1e-9)
+        self.counters["body_references"] += 1
+
+    def _reference(self, state):
+        """The body planner's reference while it is fresh, else the teleoperation reference."""
+        ms, dt = self.ctl.settings.mpc, self.ctl.settings.mpc.dt
+        if self.body_reference is not None:
+            reference, received = self.body_reference
+            if state.t - received <= self.p["reference_timeout"]:
+                self.teleop.reset()
+                return reference, "body_planner"
+            self.body_reference = None
+            self.get_logger().warning("body reference timed out: back to /cmd_vel")
+        v, wz = self.cmd
+        if state.t - self.cmd_time > self.p["cmd_vel_timeout"]:
+            v, wz = np.zeros(2), 0.0
+        return self.teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, self.ctl.base_height,
+                                     ms.horizon + 2 * dt, dt), "cmd_vel"
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         raw = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
@@ -140,12 +175,7 @@ class CentroidalNmpcNode(Node):
         if self.requested_gait != self.ctl.gait:
             start = self.ctl.request_gait(self.requested_gait, state.t)
             self.get_logger().info(f"gait {self.requested_gait} from t = {start:.3f} s")
-        v, wz = self.cmd
-        if state.t - self.cmd_time > self.p["cmd_vel_timeout"]:
-            v, wz = np.zeros(2), 0.0
-        ms = self.ctl.settings.mpc
-        reference = self.teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, self.ctl.base_height,
-                                          ms.horizon + 2 * dt, dt)
+        reference, self.reference_source = self._reference(state)
         out = self.ctl.update(state, reference)
         self.next_update = state.t + dt
         self.counters["updates"] += 1
@@ -183,6 +213,7 @@ class CentroidalNmpcNode(Node):
     def publish_status(self, t: float) -> None:
         timing = self.timing_summary()
         values = dict(self.counters, gait=self.ctl.gait, last_status=self.last_status,
+                      reference=self.reference_source,
                       cold_retries=self.ctl.mpc.ws.cold_retries,
                       **{f"update_ms_{k}": (f"{v:.3f}" if v is not None else "") for k, v in timing.items()})
         ok = self.last_status == "solved"
@@ -190,23 +221,9 @@ class CentroidalNmpcNode(Node):
                                                  self.last_status, values))
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CentroidalNmpcNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except params.ParameterError as exc:
-        print(f"centroidal_nmpc_node: {exc}")
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    return run_node(CentroidalNmpcNode, "centroidal_nmpc_node", args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

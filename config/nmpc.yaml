@@ -15,4 +15,5 @@ centroidal_nmpc:
     max_vy: 0.5
     max_wz: 1.5               # rad/s
     cmd_vel_timeout: 0.5      # s of sim time without /cmd_vel -> zero velocity
+    reference_timeout: 1.0    # s of sim time a /body_reference stays in force
     status_rate: 2.0          # Hz (sim time)

@@ -21,12 +21,12 @@ Overlapping sensing regions and a goal inside a sensing region are warnings (WAR
 
 from __future__ import annotations
 
-import rclpy
+import sys
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped, Vector3
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import ParameterDescriptor
@@ -37,6 +37,7 @@ from legged_density_planner import params, ros_codec, topics
 from legged_density_planner.density import (CircularObstacle, grid_bounds, heat_map,
                                             obstacles_from_flat)
 from legged_density_planner.planner import FeedbackPlanner, PlannedPath, PlannerSettings
+from legged_density_planner.spin import run_node
 from legged_density_planner.qos import LATCHED, RELIABLE
 
 NODE_NAME = "density_planner_node"
@@ -299,20 +300,9 @@ class DensityPlannerNode(Node):
         self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DensityPlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    return run_node(DensityPlannerNode, "density_planner_node", args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -262,3 +262,61 @@ def quat_to_rotation(quat_xyzw) -> np.ndarray:
     from legged_density_planner.kinematics import quat_to_matrix
 
     return quat_to_matrix(quat_xyzw)
+
+
+# ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------
+# A trajectory_msgs/MultiDOFJointTrajectory with one "joint", "base": header.stamp is the
+# reference's start time t0 (sim time), frame odom; point k at t0 + time_from_start holds
+# the base pose (transforms[0]: translation x, y, z and a yaw-only rotation) and its
+# velocity (velocities[0]: linear world-frame velocity, angular.z the yaw rate).
+BASE_JOINT = "base"
+
+
+def base_reference_msg(reference):
+    """Encode a centroidal_nmpc.reference.BaseReference (unwrapped yaw is wrapped in the quaternion)."""
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import Transform
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    t0 = float(reference.times[0])
+    msg = MultiDOFJointTrajectory(header=header(t0), joint_names=[BASE_JOINT])
+    for t, p, yaw, v, w in zip(reference.times, reference.pos, reference.yaw, reference.vel,
+                               reference.yaw_rate):
+        tr = Transform()
+        tr.translation.x, tr.translation.y, tr.translation.z = (float(c) for c in p)
+        tr.rotation.z, tr.rotation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+        tw = Twist()
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(c) for c in v)
+        tw.angular.z = float(w)
+        dt = float(t) - t0
+        sec = int(math.floor(dt))
+        msg.points.append(MultiDOFJointTrajectoryPoint(
+            transforms=[tr], velocities=[tw],
+            time_from_start=Duration(sec=sec, nanosec=min(int(round((dt - sec) * 1e9)), 999_999_999))))
+    return msg
+
+
+def base_reference(msg):
+    """Decode /body_reference into a BaseReference (yaw unwrapped along the points).
+
+    Raises ValueError naming what is wrong (layout, empty, not finite, times not increasing)."""
+    from centroidal_nmpc.reference import BaseReference
+
+    if list(msg.joint_names) != [BASE_JOINT]:
+        raise ValueError(f"body reference must have joint_names ['{BASE_JOINT}'], got {list(msg.joint_names)}")
+    if not msg.points:
+        raise ValueError("body reference has no points")
+    t0 = from_time(msg.header.stamp)
+    rows = []
+    for k, pt in enumerate(msg.points):
+        if len(pt.transforms) != 1 or len(pt.velocities) != 1:
+            raise ValueError(f"body reference point {k} needs one transform and one velocity")
+        tr, tw = pt.transforms[0], pt.velocities[0]
+        yaw = 2.0 * math.atan2(tr.rotation.z, tr.rotation.w)
+        rows.append([t0 + pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
+                     tr.translation.x, tr.translation.y, tr.translation.z, yaw,
+                     tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z])
+    a = np.array(rows, float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("body reference is not finite")
+    return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])

@@ -37,3 +37,7 @@ MPC_PREDICTED_PATH = "/mpc/predicted_path"  # nav_msgs/Path of the predicted CoM
 MPC_STATUS = "/mpc/status"          # diagnostic_msgs/DiagnosticArray
 WBC_STATUS = "/wbc/status"          # diagnostic_msgs/DiagnosticArray
 GAIT_COMMAND = "/gait_command"      # std_msgs/String: stand | trot | pace | walk
+
+# ---- body planner (body_planner -> centroidal_nmpc) -----------------------------------
+BODY_REFERENCE = "/body_reference"  # trajectory_msgs/MultiDOFJointTrajectory, layout in ros_codec
+BODY_PLANNER_STATUS = "/body_planner/status"  # diagnostic_msgs/DiagnosticArray

@@ -9,13 +9,13 @@ tick's time); in ``realtime`` mode it steps against the wall clock.
 
 from __future__ import annotations
 
+import sys
+
 import math
 import os
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from diagnostic_msgs.msg import DiagnosticArray
@@ -24,6 +24,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from legged_density_planner import params, robot, ros_codec, scenario, topics
+from legged_density_planner.spin import run_node
 from legged_density_planner.qos import LATCHED, RELIABLE
 from mujoco_bridge.model import load_settings
 from mujoco_bridge.sim import CommandError, DriverSettings, Go1Sim, command_from_named, per_joint
@@ -185,13 +186,13 @@ class MujocoBridgeNode(Node):
     # ---- stepping -------------------------------------------------------------------
     def _advance(self) -> None:
         was_fallen = self.sim.fallen
-        self.sim.step_control()
+        state = self.sim.step_control()
         self._last_step_wall = time.monotonic()
         if self.recorder is not None:
             self.recorder.maybe_capture(self.sim.data)
         if self.viewer is not None and self.viewer.is_running():
             self.viewer.sync()
-        self._publish_state()
+        self._publish_state(state)
         if self.sim.fallen and not was_fallen:
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
@@ -227,8 +228,8 @@ class MujocoBridgeNode(Node):
             self._wall0, self._sim0 = now, self.sim.time
 
     # ---- outputs --------------------------------------------------------------------
-    def _publish_state(self) -> None:
-        st = self.sim.state()
+    def _publish_state(self, st=None) -> None:
+        st = self.sim.state() if st is None else st
         t = st.time
         self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(t)))
         self.pub_joints.publish(ros_codec.joint_state(t, st.q, st.dq, st.tau))
@@ -281,23 +282,9 @@ class MujocoBridgeNode(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MujocoBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except params.ParameterError as exc:
-        print(f"mujoco_bridge_node: {exc}")
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    return run_node(MujocoBridgeNode, "mujoco_bridge_node", args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

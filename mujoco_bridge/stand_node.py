@@ -7,13 +7,14 @@ simplest controller that closes the loop, used by the stand demo and the tests.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from legged_density_planner import robot, ros_codec, topics
+from legged_density_planner.spin import run_node
 from legged_density_planner.qos import LATCHED, RELIABLE
 
 
@@ -46,20 +47,9 @@ class StandNode(Node):
         self.sent += 1
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = StandNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    return run_node(StandNode, "stand_node", args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from centroidal_nmpc.controller import MpcOutput
-from legged_density_planner import robot
 from legged_density_planner.kinematics import Go1Kinematics, RobotState
 
 

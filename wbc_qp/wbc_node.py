@@ -1,5 +1,9 @@
 """wbc_node: turns the latest MPC solution into joint commands for the bridge.
 
+Mode ``qp`` (default): the whole-body QP of wbc_qp.wbc; a failed solve falls back to
+the baseline mapping for that tick (counted, logged). Mode ``baseline``: the J^T f
+mapping of wbc_qp.baseline, kept to measure the QP against.
+
 Runs once per control tick (every /joint_states + /odom + /foot_contacts of one
 stamp, 500 Hz of sim time by default), uses the latest /mpc/solution interpolated
 to the tick, and publishes /joint_command (q*, qd*, tau_ff per named joint) and
@@ -10,32 +14,51 @@ due is answered only once that update has arrived, so runs are repeatable.
 
 from __future__ import annotations
 
+import sys
+
 import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner import params, robot, ros_codec, topics
 from legged_density_planner.kinematics import Go1Kinematics
+from legged_density_planner.spin import run_node
 from legged_density_planner.qos import LATCHED, RELIABLE
 from wbc_qp.baseline import BaselineController, BaselineSettings
+from wbc_qp.wbc import WbcSettings, WholeBodyQP
 
-MODES = ("baseline",)
+MODES = ("qp", "baseline")
+QP_FIELDS = ("w_base", "w_swing", "w_force", "w_posture", "base_kp_lin", "base_kd_lin", "base_kp_ang",
+             "base_kd_ang", "swing_kp", "swing_kd", "mu", "fz_max", "torque_margin", "joint_kp", "joint_kd")
 
 SPECS = [
     params.Spec("mode", "", "leg controller", choices=MODES),
-    params.Spec("swing_kp", 0.0, "swing foot Cartesian stiffness, N/m", 0.0, 5000.0),
-    params.Spec("swing_kd", 0.0, "swing foot Cartesian damping, N s/m", 0.0, 500.0),
-    params.Spec("joint_kp", 0.0, "bridge PD stiffness sent with the commands", 0.0, 200.0),
-    params.Spec("joint_kd", 0.0, "bridge PD damping sent with the commands", 0.0, 20.0),
+    params.Spec("w_base", 0.0, "QP: base acceleration task weight", 1e-6, 1e6),
+    params.Spec("w_swing", 0.0, "QP: swing foot task weight", 1e-6, 1e6),
+    params.Spec("w_force", 0.0, "QP: MPC force tracking weight", 1e-9, 1e6),
+    params.Spec("w_posture", 0.0, "QP: posture regularisation weight", 1e-12, 1e3),
+    params.Spec("base_kp_lin", 0.0, "QP: CoM PD stiffness, 1/s^2", 0.0, 1e4),
+    params.Spec("base_kd_lin", 0.0, "QP: CoM PD damping, 1/s", 0.0, 1e3),
+    params.Spec("base_kp_ang", 0.0, "QP: attitude PD stiffness, 1/s^2", 0.0, 1e4),
+    params.Spec("base_kd_ang", 0.0, "QP: attitude PD damping, 1/s", 0.0, 1e3),
+    params.Spec("swing_kp", 0.0, "QP: swing foot PD stiffness, 1/s^2", 0.0, 1e5),
+    params.Spec("swing_kd", 0.0, "QP: swing foot PD damping, 1/s", 0.0, 1e3),
+    params.Spec("mu", 0.0, "QP: friction pyramid coefficient", 0.05, 1.5),
+    params.Spec("fz_max", 0.0, "QP: max normal force per foot, N", 10.0, 500.0),
+    params.Spec("torque_margin", 0.0, "QP: fraction of the URDF torque limit it may use", 0.1, 1.0),
+    params.Spec("joint_kp", 0.0, "QP mode: bridge PD stiffness", 0.0, 200.0),
+    params.Spec("joint_kd", 0.0, "QP mode: bridge PD damping", 0.0, 20.0),
+    params.Spec("baseline_swing_kp", 0.0, "baseline: swing foot Cartesian stiffness, N/m", 0.0, 5000.0),
+    params.Spec("baseline_swing_kd", 0.0, "baseline: swing foot Cartesian damping, N s/m", 0.0, 500.0),
+    params.Spec("baseline_joint_kp", 0.0, "baseline mode: bridge PD stiffness", 0.0, 200.0),
+    params.Spec("baseline_joint_kd", 0.0, "baseline mode: bridge PD damping", 0.0, 20.0),
     params.Spec("mpc_timeout", 0.0, "sim s before a stale MPC solution means a safe stand", 0.01, 5.0),
     params.Spec("wait_for_mpc", True, "lockstep: wait for each due MPC update"),
     params.Spec("mpc_wait_timeout", 0.0, "wall s to wait for a due MPC update", 0.01, 600.0),
@@ -53,6 +76,8 @@ class WbcNode(Node):
         params.install_validator(self, self.specs, self._on_parameters)
         self.kin = Go1Kinematics()
         self.baseline = BaselineController(self._baseline_settings(), kin=self.kin)
+        self.qp = WholeBodyQP(self._qp_settings(), kin=self.kin)
+        self.last_t = None
         self.assembler = ros_codec.StateAssembler()
         _, self.q_stand = robot.nominal_stand()
         self.tau_stand = robot.static_stand_torques()
@@ -62,7 +87,8 @@ class WbcNode(Node):
         self.safe_stand = False
         self.gains = None
         self.counters = {"commands": 0, "safe_stand_ticks": 0, "mpc_wait_timeouts": 0,
-                         "rejected_solutions": 0, "rejected_inputs": 0}
+                         "rejected_solutions": 0, "rejected_inputs": 0, "qp_failures": 0}
+        self.last_qp_status = ""
         self.update_ms = deque(maxlen=5000)
         self._next_status = 0.0
 
@@ -80,12 +106,16 @@ class WbcNode(Node):
 
     def _baseline_settings(self) -> BaselineSettings:
         p = self.p
-        return BaselineSettings(swing_kp=p["swing_kp"], swing_kd=p["swing_kd"], joint_kp=p["joint_kp"],
-                                joint_kd=p["joint_kd"])
+        return BaselineSettings(swing_kp=p["baseline_swing_kp"], swing_kd=p["baseline_swing_kd"],
+                                joint_kp=p["baseline_joint_kp"], joint_kd=p["baseline_joint_kd"])
+
+    def _qp_settings(self, control_dt: float = 0.002) -> WbcSettings:
+        return WbcSettings(control_dt=control_dt, **{k: self.p[k] for k in QP_FIELDS})
 
     def _on_parameters(self, changes: dict) -> str | None:
         self.p.update(changes)
         self.baseline.settings = self._baseline_settings()
+        self.qp.settings = self._qp_settings(self.qp.settings.control_dt)
         return None
 
     # ---- inputs ---------------------------------------------------------------------
@@ -146,7 +176,7 @@ class WbcNode(Node):
             if self.safe_stand:
                 self.get_logger().info(f"MPC solutions are back at t = {state.t:.3f}")
             self.safe_stand = False
-            cmd = self.baseline.command(state, self.mpc[0])
+            cmd = self._leg_command(state, self.mpc[0])
             q, qd, tau, kp, kd = cmd.q, cmd.qd, cmd.tau, cmd.kp, cmd.kd
         gains = (tuple(kp), tuple(kd))
         if gains != self.gains:
@@ -159,6 +189,23 @@ class WbcNode(Node):
             self._next_status = state.t + 1.0 / self.p["status_rate"]
             self.publish_status(state.t)
 
+    def _leg_command(self, state, mpc):
+        """The QP's command; on a failed solve the baseline mapping for this tick (counted)."""
+        if self.last_t is not None and 0.0 < state.t - self.last_t < 0.05 \
+                and abs(state.t - self.last_t - self.qp.settings.control_dt) > 1e-9:
+            self.qp.settings = self._qp_settings(state.t - self.last_t)   # integrate over the real tick
+        self.last_t = state.t
+        if self.p["mode"] == "baseline":
+            return self.baseline.command(state, mpc)
+        result = self.qp.solve(state, mpc)
+        if result.ok:
+            return result.command
+        self.counters["qp_failures"] += 1
+        self.last_qp_status = result.status
+        self.get_logger().error(f"whole-body QP failed at t = {state.t:.3f} ({result.status}): baseline "
+                                "mapping for this tick", throttle_duration_sec=1.0)
+        return self.baseline.command(state, mpc, update_kinematics=False)
+
     def timing_summary(self) -> dict:
         if not self.update_ms:
             return {"median": None, "p95": None, "max": None}
@@ -167,29 +214,16 @@ class WbcNode(Node):
 
     def publish_status(self, t: float) -> None:
         values = dict(self.counters, mode=self.p["mode"], safe_stand=self.safe_stand,
+                      last_qp_status=self.last_qp_status,
                       **{f"update_ms_{k}": (f"{v:.3f}" if v is not None else "")
                          for k, v in self.timing_summary().items()})
         level, text = ("WARN", "safe stand: no fresh MPC solution") if self.safe_stand else ("OK", "tracking")
         self.pub_status.publish(ros_codec.status(t, "wbc", level, text, values))
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = WbcNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except params.ParameterError as exc:
-        print(f"wbc_node: {exc}")
-        raise SystemExit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    return run_node(WbcNode, "wbc_node", args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
