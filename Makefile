@@ -1,5 +1,5 @@
 # Two commands do all set-up on a fresh machine (idempotent):
-#   make demo   - the main job: a Go1 in MuJoCo, with its outputs in out/demo
+#   make demo   - the main job: the Go1 walks the paper's two-obstacle scenario, outputs in out/demo
 #   make test   - the test suite (pytest); `make test-fast` skips the slow closed-loop runs
 SHELL := /bin/bash
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
@@ -33,7 +33,7 @@ $(OSMESA):
 	@mkdir -p $(VENV) && touch $@
 
 demo: deps
-	$(BIN)/legged-nav stand --out $(OUT) --seconds 5 --video
+	$(BIN)/legged-nav run paper_two_obstacles --out $(OUT) --video
 
 test: deps
 	@$(BIN)/python -m pytest; rc=$$?; \
@@ -45,6 +45,9 @@ test-fast: deps
 bench: deps
 	$(BIN)/python benchmarks/bench_bridge.py
 	$(BIN)/python benchmarks/bench_planner.py
+	$(BIN)/python benchmarks/bench_nmpc.py
+	$(BIN)/python benchmarks/bench_wbc.py
+	$(BIN)/python benchmarks/bench_stack.py
 
 clean:
 	rm -rf $(VENV) build install log out

@@ -29,6 +29,7 @@ setup(
             "density_planner_node = legged_density_planner.planner_node:main",
             "mujoco_bridge_node = mujoco_bridge.bridge_node:main",
             "stand_node = mujoco_bridge.stand_node:main",
+            "body_planner_node = body_planner.body_planner_node:main",
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
             "wbc_node = wbc_qp.wbc_node:main",
             "legged-nav = legged_density_planner.cli:main",

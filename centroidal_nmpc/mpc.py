@@ -36,7 +36,7 @@ class MpcSettings:
     fz_max: float = 160.0            # N
     w_pos: tuple = (20.0, 20.0, 200.0)
     w_rpy: tuple = (100.0, 100.0, 50.0)
-    w_vel: tuple = (2.0, 2.0, 5.0)        # on the CoM velocity (h_lin / m)
+    w_vel: tuple = (40.0, 40.0, 5.0)      # on the CoM velocity (h_lin / m)
     w_omega: tuple = (1.0, 1.0, 2.0)      # on the angular momentum divided by the inertia diag
     w_force: float = 1e-4                 # regularisation toward gravity compensation
     sqp_iterations: int = 1

@@ -11,9 +11,9 @@ sim time it solves the NMPC from the measured state and publishes /mpc/solution
 from __future__ import annotations
 
 import sys
+import time
 
 import math
-from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -30,6 +30,7 @@ from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.reference import TwistIntegrator
 from legged_density_planner import params, ros_codec, topics
 from legged_density_planner.spin import run_node
+from legged_density_planner.timing import UpdateTimer
 from legged_density_planner.qos import RELIABLE
 
 GAITS = ("stand", "trot", "pace", "walk")
@@ -76,7 +77,7 @@ class CentroidalNmpcNode(Node):
         self.next_update = None
         self.counters = {"updates": 0, "failures": 0, "clamped_cmd_vel": 0, "rejected_inputs": 0,
                          "body_references": 0}
-        self.solve_ms = deque(maxlen=500)
+        self.timer_stats = UpdateTimer()
         self.last_status = "no update yet"
         self.reference_source = "cmd_vel"
         self._next_status = 0.0
@@ -175,6 +176,7 @@ class CentroidalNmpcNode(Node):
         if self.requested_gait != self.ctl.gait:
             start = self.ctl.request_gait(self.requested_gait, state.t)
             self.get_logger().info(f"gait {self.requested_gait} from t = {start:.3f} s")
+        t_start = time.perf_counter()
         reference, self.reference_source = self._reference(state)
         out = self.ctl.update(state, reference)
         self.next_update = state.t + dt
@@ -187,7 +189,7 @@ class CentroidalNmpcNode(Node):
             self.requested_gait = "stand"
             self.get_logger().error("repeated MPC failures: switching to a safe stand")
         self.last_status = out.status
-        self.solve_ms.append(sum(out.timings_ms.values()))
+        self.timer_stats.add((time.perf_counter() - t_start) * 1e3)
         self.pub_solution.publish(ros_codec.mpc_solution(out, self.next_update))
         self._publish_path(out)
         if state.t >= self._next_status:
@@ -204,18 +206,10 @@ class CentroidalNmpcNode(Node):
             path.poses.append(pose)
         self.pub_path.publish(path)
 
-    def timing_summary(self) -> dict:
-        if not self.solve_ms:
-            return {"median": None, "p95": None, "max": None}
-        a = np.array(self.solve_ms)
-        return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
-
     def publish_status(self, t: float) -> None:
-        timing = self.timing_summary()
         values = dict(self.counters, gait=self.ctl.gait, last_status=self.last_status,
-                      reference=self.reference_source,
-                      cold_retries=self.ctl.mpc.ws.cold_retries,
-                      **{f"update_ms_{k}": (f"{v:.3f}" if v is not None else "") for k, v in timing.items()})
+                      reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
+                      **self.timer_stats.status_values())
         ok = self.last_status == "solved"
         self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if ok else "WARN",
                                                  self.last_status, values))

@@ -4,16 +4,20 @@ Foothold: the hip's ground projection at touchdown, plus v T_stance / 2 (the foo
 is centred under the hip in the middle of stance), plus k (v - v_ref) to catch
 velocity errors, plus the centripetal term of a turning base.
 
-Swing: x and y follow a quintic (min-jerk) from liftoff to touchdown with zero
-velocity and acceleration at both ends; z follows the degree-6 polynomial with
-the same end conditions and an apex of ``height`` above the higher end at mid
-swing. Position, velocity and acceleration are continuous.
+Swing: x and y follow a quintic (min-jerk) with zero velocity and acceleration at
+both ends, over the middle of the swing only (XY_WINDOW): the foot first lifts,
+and has stopped moving sideways before it can reach the ground, so it touches
+down without sliding even when it lands early. z follows the degree-6 polynomial
+with the same end conditions over the whole swing and an apex of ``height`` above
+the higher end at mid swing. Position, velocity and acceleration are continuous.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+XY_WINDOW = (0.1, 0.8)   # fraction of the swing over which the foot moves in x and y
 
 import numpy as np
 
@@ -62,11 +66,15 @@ class SwingTrajectory:
         """(position, velocity, acceleration) at time t (clamped to [t0, t1])."""
         duration = max(self.t1 - self.t0, 1e-6)
         s = min(max((t - self.t0) / duration, 0.0), 1.0)
-        q, dq, ddq = _quintic(s)
+        a, b = XY_WINDOW
+        s_xy = min(max((s - a) / (b - a), 0.0), 1.0)
+        q_xy, dq_xy, ddq_xy = _quintic(s_xy)
+        xy_duration = duration * (b - a)
         start, end = np.asarray(self.start, float), np.asarray(self.end, float)
-        pos = start + (end - start) * q
-        vel = (end - start) * dq / duration
-        acc = (end - start) * ddq / duration**2
+        pos = start + (end - start) * q_xy
+        vel = (end - start) * dq_xy / xy_duration
+        acc = (end - start) * ddq_xy / xy_duration**2
+        q, dq, ddq = _quintic(s)
         z0, z1, c = _z_coefficients(start[2], end[2], max(start[2], end[2]) + self.height)
         bump = s**3 * (1 - s) ** 3
         dbump = 3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2

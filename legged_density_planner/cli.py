@@ -1,5 +1,8 @@
 """legged-nav: the stack's command line.
 
+  legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes] [--video]
+      the whole stack walks the Go1 to the scenario's goal; DIR gets summary.json,
+      a rosbag2 of every topic (DIR/bag) and the plots
   legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video]
       the Go1 standing in MuJoCo (bridge + stand controller, lockstep, one process)
   legged-nav figure single-integrator --out DIR
@@ -77,6 +80,32 @@ def _stand(args) -> int:
     return 1 if summary["fell"] else 0
 
 
+def _run(args) -> int:
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    from legged_density_planner.bringup import RunOptions, run_scenario
+    from legged_density_planner.scenario import ScenarioError
+
+    goal_changes = []
+    for text in args.new_goal or []:
+        try:
+            t, x, y = (float(v) for v in text.split(","))
+        except ValueError:
+            print(f"--new-goal needs T,X,Y (sim time and goal), got {text!r}", file=sys.stderr)
+            return 2
+        goal_changes.append((t, (x, y)))
+    try:
+        options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
+                             video=args.video, max_sim_time=args.max_sim_time, wbc_mode=args.wbc,
+                             goal_changes=goal_changes)
+        summary = run_scenario(options)
+    except (ScenarioError, ValueError) as exc:
+        print(f"legged-nav run: {exc}", file=sys.stderr)
+        return 2
+    print(f"\n  outputs in {options.out.resolve()}: summary.json, bag/, "
+          + ", ".join(Path(p).name for p in summary["plots"]))
+    return 0 if summary["reached_goal"] else 1
+
+
 def _figure(args) -> int:
     from legged_density_planner import figures
 
@@ -92,6 +121,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="legged-nav", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="the whole stack on a scenario, with bag, plots and summary")
+    run.add_argument("scenario", help="shipped scenario name (config/scenarios) or YAML path")
+    run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    run.add_argument("--processes", action="store_true", help="each node in its own process (DDS)")
+    run.add_argument("--video", action="store_true", help="write run.gif and run.png of the walk")
+    run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
+    run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
+    run.add_argument("--new-goal", action="append", metavar="T,X,Y",
+                     help="send a new /goal_pose (x, y) at sim time t (repeatable)")
+    run.set_defaults(func=_run)
     stand = sub.add_parser("stand", help="the Go1 standing in MuJoCo, with its outputs")
     stand.add_argument("--out", required=True, help="output folder")
     stand.add_argument("--seconds", type=float, default=5.0, help="sim seconds to run")

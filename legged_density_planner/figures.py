@@ -91,18 +91,22 @@ def _zoom_inset(ax, runs, half: float = 0.08) -> None:
     ax.indicate_inset_zoom(inset, edgecolor="white")
 
 
+def draw_density(ax, field: DensityField, extent, nx: int = 361, ny: int = 181, **mesh_kwargs):
+    """rho on an nx x ny grid over extent ((x0, x1), (y0, y1)) as a heat map; returns the mesh.
+
+    rho is +inf at the goal and 1 at 1 m from it without obstacles: shown clipped to [0, 1]."""
+    (x0, x1), (y0, y1) = extent
+    gx, gy = np.meshgrid(np.linspace(x0, x1, nx), np.linspace(y0, y1, ny))
+    rho = field.rho(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
+    return ax.pcolormesh(gx, gy, np.clip(rho, 0.0, 1.0), shading="auto", cmap="viridis", vmin=0.0,
+                         vmax=1.0, **mesh_kwargs)
+
+
 def _draw_panel(ax, field: DensityField, runs, title: str, extent) -> None:
     import matplotlib.pyplot as plt
 
     (x0, x1), (y0, y1) = extent
-    xs = np.linspace(x0, x1, 361)
-    ys = np.linspace(y0, y1, 181)
-    gx, gy = np.meshgrid(xs, ys)
-    rho = field.rho(np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
-    # rho is +inf at the goal; without obstacles it is 1 at 1 m from the goal: show rho
-    # clipped to [0, 1].
-    shown = np.clip(rho, 0.0, 1.0)
-    mesh = ax.pcolormesh(gx, gy, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=1.0)
+    mesh = draw_density(ax, field, extent, nx=361, ny=181)
     for k, ob in enumerate(field.obstacles):
         ax.add_patch(plt.Circle(ob.center, ob.radius, color="black", alpha=0.55,
                                 label="unsafe set" if k == 0 else None))

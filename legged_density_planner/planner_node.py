@@ -22,6 +22,7 @@ Overlapping sensing regions and a goal inside a sensing region are warnings (WAR
 from __future__ import annotations
 
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped, Vector3
@@ -38,6 +39,7 @@ from legged_density_planner.density import (CircularObstacle, grid_bounds, heat_
                                             obstacles_from_flat)
 from legged_density_planner.planner import FeedbackPlanner, PlannedPath, PlannerSettings
 from legged_density_planner.spin import run_node
+from legged_density_planner.timing import UpdateTimer
 from legged_density_planner.qos import LATCHED, RELIABLE
 
 NODE_NAME = "density_planner_node"
@@ -95,6 +97,7 @@ class DensityPlannerNode(Node):
         self.counters = {"goals_refused": 0, "odom_refused": 0, "obstacles_refused": 0,
                          "parameters_refused": 0, "plans": 0, "cycles_without_plan": 0}
         self.last_refusal = ""
+        self.timer_stats = UpdateTimer()
         self._visuals_dirty = True
         self._load_world()
 
@@ -214,7 +217,9 @@ class DensityPlannerNode(Node):
         now = self.get_clock().now().nanoseconds * 1e-9
         if self._visuals_dirty and self.core.field is not None:
             self._publish_visuals(now)
+        t0 = time.perf_counter()
         result = self.core.replan()
+        self.timer_stats.add((time.perf_counter() - t0) * 1e3)
         if not result.ok:
             self.counters["cycles_without_plan"] += 1
             if result.level == "ERROR":
@@ -290,7 +295,7 @@ class DensityPlannerNode(Node):
     def _publish_status(self, level: str, message: str, result=None) -> None:
         values = dict(self.counters)
         values.update(goal=self.core.goal, pose=self.core.pose, obstacles=len(self.core.obstacles),
-                      last_refusal=self.last_refusal)
+                      last_refusal=self.last_refusal, **self.timer_stats.status_values())
         if result is not None and result.full_plan is not None:
             values.update(reason=result.full_plan.reason.value,
                           full_path_length=f"{result.full_plan.length:.3f}",

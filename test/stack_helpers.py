@@ -31,14 +31,20 @@ class Walker:
         self.pub_cmd = self.teleop.create_publisher(Twist, topics.CMD_VEL, RELIABLE)
         for node in (self.bridge, self.nmpc, self.wbc, self.teleop):
             executor.add_node(node)
-        self.log = []          # (t, x, y, z, roll, pitch, yaw, v_body_x, v_body_y, max |tau| / limit)
+        self.log = []          # (t, x, y, z, roll, pitch, yaw, v_body_x, v_body_y, vx_cmd, vy_cmd, wz_cmd)
+        self.forces = []       # (t, (4, 3) measured floor-on-foot forces, (4,) contact, (4,) WBC stance)
         self.cmd = None
+        self.push = None       # (force_world (3,), t_start, t_end)
 
     def set_gait(self, gait: str) -> None:
         assert self.nmpc.set_parameters([Parameter("gait", value=gait)])[0].successful
 
     def command(self, vx=0.0, vy=0.0, wz=0.0) -> None:
         self.cmd = (vx, vy, wz)
+
+    def shove(self, force_world, t_start: float, duration: float) -> None:
+        """Push the trunk with a world-frame force in MuJoCo for ``duration`` s of sim time."""
+        self.push = (np.asarray(force_world, float), t_start, t_start + duration)
 
     def run_until(self, t_end: float, wall_timeout: float = 600.0, stop_on_fall: bool = True) -> None:
         sim = self.bridge.sim
@@ -52,13 +58,18 @@ class Walker:
                 msg.linear.x, msg.linear.y, msg.angular.z = (float(v) for v in self.cmd)
                 self.pub_cmd.publish(msg)
                 last_cmd = sim.time
+            if self.push is not None:
+                force, t0, t1 = self.push
+                sim.data.xfrc_applied[sim.ix.base_body, :3] = force if t0 <= sim.time < t1 else 0.0
             self.executor.spin_once(timeout_sec=0.1)
             if sim.time > last_logged:
                 last_logged = sim.time
                 st = sim.state()
                 rpy = quat_xyzw_to_rpy(st.base_quat)
                 v_body = quat_to_matrix(st.base_quat).T @ st.base_lin_vel
-                self.log.append((st.time, *st.base_pos, *rpy, v_body[0], v_body[1]))
+                cmd = self.cmd or (0.0, 0.0, 0.0)
+                self.log.append((st.time, *st.base_pos, *rpy, v_body[0], v_body[1], *cmd))
+                self.forces.append((st.time, st.foot_force, st.foot_contact, self.wbc.last_stance.copy()))
             if stop_on_fall and sim.fallen:
                 break
 

@@ -10,8 +10,9 @@ Hard constraints
   torque limits            |M_j dv + h_j - J_cj^T f| <= tau_max (12 rows)
   friction pyramid         |fx|, |fy| <= mu fz, fz_min <= fz <= fz_max
 Weighted tasks (least squares)
-  base acceleration        J_b dv + dJ_b v = a_base: MPC feed-forward + PD on the
-                           base pose and twist toward the MPC prediction
+  base acceleration        J_b dv + dJ_b v = a_base: MPC feed-forward + PD on the CoM
+                           toward the MPC prediction and on the attitude (roll and
+                           pitch level, yaw from the MPC)
   swing feet               J_i dv + dJ_i v = a_i: swing feed-forward + PD
   contact forces           f = f_mpc
   posture                  dv_j = Kp (q_nom - q) - Kd dq (small)
@@ -57,6 +58,8 @@ class WbcSettings:
     mu: float = 0.5
     fz_min: float = 0.0
     fz_max: float = 160.0
+    compensate_joint_friction: bool = True
+    friction_velocity: float = 0.05   # rad/s: width of the smoothed sign() of the friction model
     level_attitude: bool = True     # roll and pitch references 0 (the base reference), not the MPC's
     torque_margin: float = 0.9      # the QP keeps |tau| <= margin * limit (the bridge's PD adds a little)
     joint_kp: float = 0.0           # bridge PD gains sent with the command
@@ -95,7 +98,8 @@ class WholeBodyQP:
     def __init__(self, settings: WbcSettings | None = None, kin: Go1Kinematics | None = None):
         self.settings = settings or WbcSettings()
         self.kin = kin or Go1Kinematics()
-        self.effort = robot.urdf_joint_limits().effort
+        limits = robot.urdf_joint_limits()
+        self.effort, self.friction, self.damping = limits.effort, limits.friction, limits.damping
         _, self.q_nominal = robot.nominal_stand()
         self.base_frame = self.kin.model.getFrameId(robot.BASE_LINK)
         self.solvers: dict = {}
@@ -197,6 +201,8 @@ class WholeBodyQP:
         C[0:12, :NV] = M[6:]
         C[0:12, NV:] = -Jc[:, 6:].T
         limit = s.torque_margin * self.effort
+        if s.compensate_joint_friction:       # keep room for the friction feed-forward added below
+            limit = limit - self.friction - self.damping * (np.abs(dq) + 1.0)
         lo[0:12] = -limit - h[6:]
         hi[0:12] = limit - h[6:]
         for j in range(nc):
@@ -216,10 +222,16 @@ class WholeBodyQP:
                              timings_ms=timings)
         dv, f = x[:NV], x[NV:]
         forces[legs] = f.reshape(nc, 3)
-        tau = M[6:] @ dv + h[6:] - Jc[:, 6:].T @ f
         dt = s.control_dt
-        qd_des = dq + dv[6:] * dt
-        q_des = state.q + dq * dt + 0.5 * dv[6:] * dt * dt
+        # The bridge holds (q*, qd*) over the tick while the joints accelerate: a qd* of the
+        # tick's end would make its Kd term add Kd dt dv (as much as the leg's own inertia
+        # needs); the tick's mean velocity keeps that term about zero on average.
+        qd_des = dq + dv[6:] * (dt / 2)
+        # the URDF's joint Coulomb friction and viscous damping (MuJoCo simulates both)
+        tau = M[6:] @ dv + h[6:] - Jc[:, 6:].T @ f
+        if s.compensate_joint_friction:
+            tau = tau + self.friction * np.tanh(qd_des / s.friction_velocity) + self.damping * qd_des
+        q_des = state.q + dq * (dt / 2) + dv[6:] * (dt * dt / 8)
         cmd = LegCommand(q=q_des, qd=qd_des, tau=tau, stance=stance, kp=np.full(12, s.joint_kp),
                          kd=np.full(12, s.joint_kd))
         return WbcResult(command=cmd, ok=True, status="solved", forces=forces, dv=dv, timings_ms=timings)

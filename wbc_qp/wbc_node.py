@@ -17,7 +17,6 @@ from __future__ import annotations
 import sys
 
 import time
-from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -30,6 +29,7 @@ from trajectory_msgs.msg import JointTrajectory
 from legged_density_planner import params, robot, ros_codec, topics
 from legged_density_planner.kinematics import Go1Kinematics
 from legged_density_planner.spin import run_node
+from legged_density_planner.timing import UpdateTimer
 from legged_density_planner.qos import LATCHED, RELIABLE
 from wbc_qp.baseline import BaselineController, BaselineSettings
 from wbc_qp.wbc import WbcSettings, WholeBodyQP
@@ -89,7 +89,8 @@ class WbcNode(Node):
         self.counters = {"commands": 0, "safe_stand_ticks": 0, "mpc_wait_timeouts": 0,
                          "rejected_solutions": 0, "rejected_inputs": 0, "qp_failures": 0}
         self.last_qp_status = ""
-        self.update_ms = deque(maxlen=5000)
+        self.last_stance = np.ones(4, dtype=bool)   # legs the last command treated as stance
+        self.timer_stats = UpdateTimer()
         self._next_status = 0.0
 
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
@@ -178,12 +179,13 @@ class WbcNode(Node):
             self.safe_stand = False
             cmd = self._leg_command(state, self.mpc[0])
             q, qd, tau, kp, kd = cmd.q, cmd.qd, cmd.tau, cmd.kp, cmd.kd
+            self.last_stance = cmd.stance
         gains = (tuple(kp), tuple(kd))
         if gains != self.gains:
             self.gains = gains
             self.pub_gains.publish(ros_codec.joint_gains(kp, kd))
         self.pub_cmd.publish(ros_codec.joint_command(state.t, q, qd, tau))
-        self.update_ms.append((time.perf_counter() - t0) * 1e3)
+        self.timer_stats.add((time.perf_counter() - t0) * 1e3)
         self.counters["commands"] += 1
         if state.t >= self._next_status:
             self._next_status = state.t + 1.0 / self.p["status_rate"]
@@ -206,17 +208,9 @@ class WbcNode(Node):
                                 "mapping for this tick", throttle_duration_sec=1.0)
         return self.baseline.command(state, mpc, update_kinematics=False)
 
-    def timing_summary(self) -> dict:
-        if not self.update_ms:
-            return {"median": None, "p95": None, "max": None}
-        a = np.array(self.update_ms)
-        return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
-
     def publish_status(self, t: float) -> None:
         values = dict(self.counters, mode=self.p["mode"], safe_stand=self.safe_stand,
-                      last_qp_status=self.last_qp_status,
-                      **{f"update_ms_{k}": (f"{v:.3f}" if v is not None else "")
-                         for k, v in self.timing_summary().items()})
+                      last_qp_status=self.last_qp_status, **self.timer_stats.status_values())
         level, text = ("WARN", "safe stand: no fresh MPC solution") if self.safe_stand else ("OK", "tracking")
         self.pub_status.publish(ros_codec.status(t, "wbc", level, text, values))
 

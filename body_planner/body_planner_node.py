@@ -1,0 +1,192 @@
+"""body_planner_node: the density path lifted to the NMPC's base reference (a thin shell).
+
+Subscribes /plan (nav_msgs/Path in odom: the whole path from the robot to the goal,
+replanned at 10 Hz) and /odom. Every 1 / publish_rate s of sim time it publishes
+/body_reference (trajectory_msgs/MultiDOFJointTrajectory, layout in ros_codec): the
+reference over ``horizon`` from now, sampled every ``sample_dt``, continuous across
+replans, timed within the speed, yaw rate and acceleration limits, stopping at the goal.
+It sends /gait_command (std_msgs/String) when the gait it wants changes: "trot" while a
+plan is walked, "stand" once the goal is reached (the robot's pose is then held). With
+no plan it publishes nothing, so the NMPC falls back to /cmd_vel. A stale plan (none for
+``plan_timeout``) gives a safe stop on the last path, a standing hold, and after
+``release_timeout`` the reference is given up. A refused path (empty, not finite, not in
+odom, starting farther than ``max_start_offset`` from the robot) gets an ERROR status
+naming the field and the value, and the last good reference is kept.
+Status: /body_planner/status (diagnostic_msgs/DiagnosticArray). No mathematics here:
+see body_planner.core.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry, Path
+from rclpy.node import Node
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from body_planner.core import BodyPlanner, BodyPlannerSettings
+from legged_density_planner import params, robot, ros_codec, topics
+from legged_density_planner.qos import RELIABLE
+from legged_density_planner.spin import run_node
+
+NODE_NAME = "body_planner"
+
+
+def _odd(value) -> str | None:
+    return None if value % 2 == 1 else "must be odd (a centred window)"
+
+
+SPECS = [
+    params.Spec("max_speed", 0.0, "speed limit along the path, m/s", 0.01, 3.0),
+    params.Spec("max_yaw_rate", 0.0, "yaw rate limit, rad/s", 0.01, 5.0),
+    params.Spec("max_accel", 0.0, "acceleration limit along the path, m/s^2", 0.01, 10.0),
+    params.Spec("max_yaw_accel", 0.0, "yaw acceleration limit, rad/s^2", 0.01, 20.0),
+    params.Spec("resample_step", 0.0, "arc-length grid of the smoothed path, m", 0.001, 0.5),
+    params.Spec("smoothing_window", 0, "moving-average window on x, y, points (odd; 1: off)", 1, 401,
+                check=_odd),
+    params.Spec("yaw_filter_length", 0.0, "arc-length constant of the first-order yaw filter, m (0: off)",
+                0.0, 5.0),
+    params.Spec("turn_in_place_angle", 0.0, "yaw errors larger than this are turned out standing, rad",
+                0.01, 4.0),
+    params.Spec("min_turn_length", 0.0, "remaining paths shorter than this keep the yaw, m", 0.0, 10.0),
+    params.Spec("blend_time", 0.0, "shortest correction onto a new path, s", 0.01, 10.0),
+    params.Spec("projection_window", 0.0, "the carrot is looked for this far along a new path, m",
+                0.0, 10.0),
+    params.Spec("max_start_offset", 0.0, "a path starting farther from the robot is refused, m",
+                0.01, 100.0),
+    params.Spec("max_lead", 0.0, "a reference farther from the robot is re-anchored on it, m", 0.01, 10.0),
+    params.Spec("goal_tolerance", 0.0, "robot distance to the path end for 'goal reached', m", 0.001, 10.0),
+    params.Spec("stop_speed", 0.0, "speed below which the robot counts as stopped, m/s", 0.001, 1.0),
+    params.Spec("resume_distance", 0.0, "at the goal, only a path ending farther away restarts, m",
+                0.001, 10.0),
+    params.Spec("horizon", 0.0, "length of the published reference, s", 0.05, 30.0),
+    params.Spec("sample_dt", 0.0, "sampling of the published reference, s", 0.005, 1.0),
+    params.Spec("plan_timeout", 0.0, "sim s without a new /plan before a safe stop", 0.01, 60.0),
+    params.Spec("release_timeout", 0.0, "sim s without a new /plan before the reference is given up",
+                0.02, 3600.0),
+    params.Spec("publish_rate", 0.0, "reference messages per second of sim time", 0.5, 200.0,
+                read_only=True),
+    params.Spec("status_rate", 0.0, "status messages per second of sim time", 0.1, 50.0),
+]
+NODE_ONLY = ("publish_rate", "status_rate")
+
+
+def settings_from(values: dict) -> BodyPlannerSettings:
+    """The core's settings from the parameters (ValueError for an inconsistent set)."""
+    fields = {k: v for k, v in values.items() if k not in NODE_ONLY}
+    return BodyPlannerSettings(height=robot.nominal_stand()[0], **fields)
+
+
+class BodyPlannerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **params.sim_time_by_default(kwargs))
+        self.specs = params.with_defaults(SPECS, params.config_defaults("body_planner.yaml", NODE_NAME))
+        self.values = params.declare(self, self.specs)
+        try:
+            settings = settings_from(self.values)
+        except ValueError as exc:
+            raise params.ParameterError(str(exc)) from exc
+        params.install_validator(self, self.specs, self._on_parameters)
+        self.core = BodyPlanner(settings)
+        self.gait_sent: str | None = None
+        self.mode = self.core.mode
+        self._next_status = -math.inf
+
+        self.pub_reference = self.create_publisher(MultiDOFJointTrajectory, topics.BODY_REFERENCE, RELIABLE)
+        self.pub_gait = self.create_publisher(String, topics.GAIT_COMMAND, RELIABLE)
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.BODY_PLANNER_STATUS, RELIABLE)
+        self.create_subscription(Path, topics.PLAN, self._on_plan, RELIABLE)
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
+        self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
+        s = self.core.settings
+        self.get_logger().info(
+            f"body planner: max_speed {s.max_speed} m/s, max_yaw_rate {s.max_yaw_rate} rad/s, "
+            f"max_accel {s.max_accel} m/s^2, height {s.height:.3f} m, reference {s.horizon} s "
+            f"every {s.sample_dt} s at {self.values['publish_rate']:g} Hz")
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ---- parameters -------------------------------------------------------------------
+    def _on_parameters(self, changes: dict) -> str | None:
+        merged = {**self.values, **changes}
+        try:
+            settings = settings_from(merged)
+        except ValueError as exc:
+            return f"parameter(s) {', '.join(sorted(changes))} refused: {exc}"
+        self.core.configure(settings)
+        self.values = merged
+        return None
+
+    # ---- inputs -----------------------------------------------------------------------
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            self.core.set_robot(ros_codec.from_time(msg.header.stamp), *ros_codec.odometry_arrays(msg))
+        except ValueError as exc:
+            self.get_logger().error(f"/odom refused, last good state kept: {exc}", throttle_duration_sec=1.0)
+
+    def _on_plan(self, msg: Path) -> None:
+        now = self._now()
+        frame = msg.header.frame_id
+        if frame not in ("", ros_codec.ODOM_FRAME):
+            reason = f"/plan header.frame_id {frame!r} is not {ros_codec.ODOM_FRAME!r} (no TF lookup here)"
+            self.core.refuse(now, reason)
+            self._refused(now, reason)
+            return
+        points = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
+        try:
+            message = self.core.set_path(now, points, name="/plan poses")
+        except ValueError as exc:
+            self._refused(now, str(exc))
+            return
+        if "re-anchored" in message:
+            self.get_logger().warning(message)
+        if self.core.mode != self.mode:
+            self._tick()                    # a new plan is published at once, not a period later
+
+    def _refused(self, now: float, reason: str) -> None:
+        kept = "last good reference kept" if self.core.trajectory is not None else "no reference"
+        self.get_logger().error(f"path refused ({kept}): {reason}", throttle_duration_sec=1.0)
+        self.publish_status(now)
+
+    # ---- the cycle --------------------------------------------------------------------
+    def _tick(self) -> None:
+        now = self._now()
+        update = self.core.update(now)
+        if update.gait is not None and update.gait != self.gait_sent:
+            self.gait_sent = update.gait            # on change only: the NMPC may itself fall back to stand
+            self.pub_gait.publish(String(data=update.gait))
+            self.get_logger().info(f"gait {update.gait}")
+        if update.reference is not None:
+            self.pub_reference.publish(ros_codec.base_reference_msg(update.reference))
+        if update.mode != self.mode:
+            change = f"{self.mode.value} -> {update.mode.value}: {update.message}"
+            if update.level == "OK":
+                self.get_logger().info(change)
+            else:
+                self.get_logger().warning(change)
+            self.mode = update.mode
+            self._next_status = -math.inf
+        if now >= self._next_status:
+            self._next_status = now + 1.0 / self.values["status_rate"]
+            self.publish_status(now, update)
+
+    def publish_status(self, now: float, update=None) -> None:
+        if update is None:
+            level, message = self.core.status(now)
+        else:
+            level, message = update.level, update.message
+        values = dict(self.core.counters, mode=self.core.mode.value, gait=self.gait_sent or "",
+                      **self.core.describe(now))
+        self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
+
+
+def main(args=None) -> int:
+    return run_node(BodyPlannerNode, "body_planner_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,377 @@
+"""Bringup of the whole stack for one scenario, in one process or one process per node.
+
+``run_scenario(options)`` starts the five nodes (density planner, body planner,
+centroidal NMPC, whole-body controller, MuJoCo bridge), records every topic to a
+rosbag2, sends the goal, runs until the goal is reached, the robot falls or
+``max_sim_time`` passes, and writes ``summary.json`` and the plots in the output
+folder. Plain Python, since this environment has no launch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from legged_density_planner import scenario as scenarios
+
+NODES = ("planner", "body_planner", "nmpc", "wbc", "bridge")
+MODULES = {"planner": "legged_density_planner.planner_node", "body_planner": "body_planner.body_planner_node",
+           "nmpc": "centroidal_nmpc.nmpc_node", "wbc": "wbc_qp.wbc_node", "bridge": "mujoco_bridge.bridge_node"}
+STATUS_TOPICS = {"planner": "/planner/status", "nmpc": "/mpc/status", "wbc": "/wbc/status"}
+
+
+@dataclass
+class RunOptions:
+    scenario: str
+    out: Path
+    mode: str = "lockstep"              # lockstep | realtime
+    processes: bool = False             # one OS process per node, over DDS
+    video: bool = False
+    goal_tolerance: float = 0.25        # m: reached_goal
+    settle_time: float = 1.0            # s of sim time within tolerance and slow before stopping
+    max_sim_time: float | None = None   # default: the scenario's
+    wbc_mode: str = "qp"
+    goal_changes: list = field(default_factory=list)   # [(sim time, (x, y))]: new /goal_pose
+    quiet: bool = False
+    extra_parameters: dict = field(default_factory=dict)  # {node: {name: value}}
+
+    def __post_init__(self):
+        if self.mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        if self.wbc_mode not in ("qp", "baseline"):
+            raise ValueError(f"wbc_mode must be 'qp' or 'baseline', got {self.wbc_mode!r}")
+        self.out = Path(self.out)
+
+
+def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
+    """The parameters each node runs with (beyond its config defaults)."""
+    lockstep = options.mode == "lockstep"
+    p = {
+        "planner": {"scenario_file": scenario_path, "use_scenario_goal": False,
+                    "robot_radius": world.robot_radius},
+        "body_planner": {},
+        "nmpc": {},
+        "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
+        "bridge": {"scenario": scenario_path, "mode": options.mode},
+    }
+    if options.video:
+        p["bridge"]["record_dir"] = str(options.out)
+    for node, extra in options.extra_parameters.items():
+        p[node].update(extra)
+    return p
+
+
+class Supervisor:
+    """A node of the bringup: sends goals, follows the run, measures what the summary says."""
+
+    def __init__(self, context, world, options: RunOptions):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry, Path as PathMsg
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+        from legged_density_planner import topics
+        from legged_density_planner.qos import RELIABLE
+
+        self.node = Node("supervisor", context=context,
+                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.world, self.options = world, options
+        self.goal = tuple(world.goal)
+        self.pending_goals = sorted(options.goal_changes)
+        self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
+        self.node.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
+        self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
+                                      RELIABLE)
+        self.node.create_subscription(PathMsg, topics.PLAN, self._on_plan, RELIABLE)
+        self.status = {}
+        for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
+            self.node.create_subscription(DiagnosticArray, topic, self._status_callback(topic), RELIABLE)
+        self._goal_msg = PoseStamped
+        self.t = 0.0
+        self.pos = None
+        self.speed = 0.0
+        self.plans = 0
+        self.min_clearance = math.inf
+        self.tracking_sq, self.tracking_n = 0.0, 0
+        self.reference = None
+        self.settled_since = None
+        self.fallen = False
+        self.last_goal_sent = -math.inf
+
+    def _status_callback(self, topic):
+        from legged_density_planner import ros_codec
+
+        def callback(msg):
+            self.status[topic] = (ros_codec.status_values(msg), msg.status[0].message)
+        return callback
+
+    def send_goal(self, goal) -> None:
+        from legged_density_planner import ros_codec
+
+        msg = self._goal_msg(header=ros_codec.header(self.t))
+        msg.pose.position.x, msg.pose.position.y = (float(v) for v in goal)
+        msg.pose.orientation.w = 1.0
+        self.pub_goal.publish(msg)
+
+    def _on_plan(self, msg) -> None:
+        if msg.poses:
+            end = msg.poses[-1].pose.position
+            if math.hypot(end.x - self.goal[0], end.y - self.goal[1]) < 0.5:
+                self.plans += 1
+
+    def _on_reference(self, msg) -> None:
+        from legged_density_planner import ros_codec
+
+        try:
+            self.reference = ros_codec.base_reference(msg)
+        except ValueError:
+            pass
+
+    def _on_odom(self, msg) -> None:
+        from legged_density_planner import ros_codec
+
+        pos, _quat, v_body, _w = ros_codec.odometry_arrays(msg)
+        self.t = ros_codec.from_time(msg.header.stamp)
+        self.pos = pos
+        self.speed = float(np.linalg.norm(v_body[:2]))
+        self.fallen = self.fallen or bool(pos[2] < 0.12)
+        for o in self.world.obstacles:
+            clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
+            self.min_clearance = min(self.min_clearance, clearance)
+        if self.reference is not None and self.plans:
+            ref_pos, _, _, _ = self.reference.sample(self.t)
+            self.tracking_sq += float(np.sum((pos[:2] - ref_pos[:2]) ** 2))
+            self.tracking_n += 1
+        within = self.distance() <= self.options.goal_tolerance and self.speed < 0.1
+        self.settled_since = (self.settled_since if self.settled_since is not None else self.t) if within else None
+
+    def distance(self) -> float:
+        if self.pos is None:
+            return math.inf
+        return math.hypot(self.pos[0] - self.goal[0], self.pos[1] - self.goal[1])
+
+    def tick(self) -> None:
+        """Send the goal until a plan to it exists; apply scheduled goal changes."""
+        if self.pending_goals and self.t >= self.pending_goals[0][0]:
+            _, goal = self.pending_goals.pop(0)
+            self.goal, self.plans, self.settled_since = tuple(goal), 0, None
+            self.last_goal_sent = -math.inf
+        if self.plans == 0 and self.pos is not None and self.t - self.last_goal_sent >= 0.2:
+            self.send_goal(self.goal)
+            self.last_goal_sent = self.t
+
+    def done(self, max_sim_time: float) -> str | None:
+        if self.fallen:
+            return "fell"
+        if self.t >= max_sim_time:
+            return "max_sim_time"
+        if not self.pending_goals and self.settled_since is not None \
+                and self.t - self.settled_since >= self.options.settle_time:
+            return "goal_reached"
+        return None
+
+    def status_value(self, topic: str, key: str, default=None):
+        values = self.status.get(topic, ({}, ""))[0]
+        return values.get(key, default)
+
+
+def _timings_from_status(values: dict) -> dict:
+    def num(v):
+        return float(v) if v not in (None, "") else None
+    return {k: num(values.get(f"update_ms_{k}")) for k in ("median", "p95", "max")}
+
+
+def run_scenario(options: RunOptions) -> dict:
+    """Run one scenario end to end; returns the summary (also written to summary.json)."""
+    world = scenarios.load_scenario(options.scenario)
+    scenario_path = str(scenarios.resolve(options.scenario).resolve())
+    max_sim_time = options.max_sim_time or world.max_sim_time
+    out = options.out
+    out.mkdir(parents=True, exist_ok=True)
+    bag_dir = out / "bag"
+    if bag_dir.exists():
+        import shutil
+
+        shutil.rmtree(bag_dir)
+    if options.processes:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from legged_density_planner.bag import BagRecorder
+
+    parameters = node_parameters(options, world, scenario_path)
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    recorder = BagRecorder(bag_dir, context=context)     # first: it must hear tick 0
+    supervisor = Supervisor(context, world, options)
+    executor.add_node(recorder)
+    executor.add_node(supervisor.node)
+    nodes, processes = {}, {}
+    wall0 = time.monotonic()
+    log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
+    try:
+        if options.processes:
+            processes = _start_processes(parameters, out)
+        else:
+            nodes = _make_nodes(parameters, context)
+            for name in NODES:
+                executor.add_node(nodes[name])
+        log(f"running {world.name} ({options.mode}, {'processes' if options.processes else 'one process'}); "
+            f"goal {world.goal}, max {max_sim_time:.0f} s of sim time")
+        next_print, reason = 0.0, None
+        wall_limit = max(600.0, 30.0 * max_sim_time)
+        while reason is None:
+            executor.spin_once(timeout_sec=0.05)
+            supervisor.tick()
+            reason = supervisor.done(max_sim_time)
+            if time.monotonic() - wall0 > wall_limit:
+                reason = "wall_timeout"
+            if options.processes:
+                dead = [n for n, p in processes.items() if p.poll() is not None]
+                if dead:
+                    reason = f"process exited: {', '.join(dead)}"
+            if supervisor.t >= next_print:
+                next_print = supervisor.t + 1.0
+                log(f"  t = {supervisor.t:6.2f} s   distance to goal {supervisor.distance():6.2f} m   "
+                    f"speed {supervisor.speed:4.2f} m/s")
+        wall = time.monotonic() - wall0
+        # a last status from every node (published at a few Hz of wall / sim time)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        summary = _summary(supervisor, nodes, world, reason, wall)
+    finally:
+        for name in reversed(NODES):
+            if name in nodes:
+                executor.remove_node(nodes[name])
+                nodes[name].destroy_node()
+        _stop_processes(processes)
+        recorder.close()
+        executor.remove_node(recorder)
+        recorder.destroy_node()
+        executor.remove_node(supervisor.node)
+        supervisor.node.destroy_node()
+        executor.shutdown()
+        rclpy.shutdown(context=context)
+    summary["bag"] = str(bag_dir)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    from legged_density_planner import plots
+
+    summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)]
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    log(_table(summary))
+    return summary
+
+
+def _make_nodes(parameters: dict, context) -> dict:
+    from rclpy.parameter import Parameter
+
+    from body_planner.body_planner_node import BodyPlannerNode
+    from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+    from legged_density_planner.planner_node import DensityPlannerNode
+    from mujoco_bridge.bridge_node import MujocoBridgeNode
+    from wbc_qp.wbc_node import WbcNode
+
+    classes = {"planner": DensityPlannerNode, "body_planner": BodyPlannerNode, "nmpc": CentroidalNmpcNode,
+               "wbc": WbcNode, "bridge": MujocoBridgeNode}
+    return {name: classes[name](context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in parameters[name].items()]) for name in NODES}
+
+
+def _ros_arg(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return value if value else "''"
+    return json.dumps(value)
+
+
+def _start_processes(parameters: dict, out: Path) -> dict:
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    processes = {}
+    for name in NODES:
+        cmd = [sys.executable, "-m", MODULES[name], "--ros-args"]
+        for key, value in parameters[name].items():
+            cmd += ["-p", f"{key}:={_ros_arg(value)}"]
+        log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
+        processes[name] = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=os.environ.copy())
+    return processes
+
+
+def _stop_processes(processes: dict) -> None:
+    import signal
+
+    for p in processes.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in processes.values():
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> dict:
+    from legged_density_planner import topics
+
+    bridge_status = sup.status.get(topics.BRIDGE_STATUS, ({}, ""))[0]
+    if nodes:
+        counters = nodes["bridge"].sim.counters
+        fell = bool(nodes["bridge"].sim.fallen or sup.fallen)
+        timings = {f"{k}_ms": nodes[n].timer_stats.summary()
+                   for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
+    else:
+        counters = {k: int(bridge_status.get(k, 0)) for k in ("obstacle_contact_steps", "falls", "clipped_steps")}
+        fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
+        timings = {f"{k}_ms": _timings_from_status(sup.status.get(STATUS_TOPICS[n], ({}, ""))[0])
+                   for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
+    final = sup.distance()
+    return {
+        "scenario": world.name,
+        "stop_reason": reason,
+        "reached_goal": bool(final <= sup.options.goal_tolerance and not fell),
+        "final_distance_m": round(final, 4),
+        "goal": list(sup.goal),
+        "min_clearance_m": round(sup.min_clearance, 4) if math.isfinite(sup.min_clearance) else None,
+        "obstacle_contacts": int(counters.get("obstacle_contact_steps", 0)),
+        "clipped_steps": int(counters.get("clipped_steps", 0)),
+        "fell": fell,
+        "sim_time_s": round(sup.t, 3),
+        "wall_time_s": round(wall, 2),
+        "realtime_factor": round(sup.t / wall, 3) if wall > 0 else None,
+        "tracking_rms_m": round(math.sqrt(sup.tracking_sq / sup.tracking_n), 4) if sup.tracking_n else None,
+        "timings": timings,
+        "mode": sup.options.mode,
+        "processes": sup.options.processes,
+        "wbc_mode": sup.options.wbc_mode,
+    }
+
+
+def _table(summary: dict) -> str:
+    rows = [("reached goal", summary["reached_goal"]), ("final distance (m)", summary["final_distance_m"]),
+            ("min clearance (m)", summary["min_clearance_m"]), ("obstacle contacts", summary["obstacle_contacts"]),
+            ("fell", summary["fell"]), ("sim time (s)", summary["sim_time_s"]),
+            ("wall time (s)", summary["wall_time_s"]), ("real-time factor", summary["realtime_factor"]),
+            ("tracking RMS (m)", summary["tracking_rms_m"])]
+    for key, t in summary["timings"].items():
+        if t.get("median") is not None:
+            rows.append((f"{key} median / p95 / max", f"{t['median']:.2f} / {t['p95']:.2f} / {t['max']:.2f}"))
+    width = max(len(r[0]) for r in rows)
+    return "\n".join(["", f"  {'summary':<{width}}  {summary['scenario']} ({summary['stop_reason']})"]
+                     + [f"  {k:<{width}}  {v}" for k, v in rows])

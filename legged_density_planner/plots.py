@@ -1,0 +1,207 @@
+"""Plots of a recorded run, like the paper's figures (matplotlib, Agg backend; no display).
+
+``plot_run(bag_or_run, scenario, out_dir)`` writes
+
+* ``density_path.png``: the density rho of the scenario (its planning obstacles, i.e.
+  inflated by the robot radius; alpha from ``config/planner.yaml``) as a heat map
+  clipped to [0, 1] as in :mod:`legged_density_planner.figures`, the physical, inflated
+  and sensing circles, the first planned path (/plan) and the walked base path (/odom)
+  (the paper's Fig. "Quadruped robot executing the proposed global plan").
+* ``trajectory.png``: base x(t), y(t) and yaw(t) (/odom) against the body reference
+  (/body_reference, each message's pose at its stamp) and the first plan (its pose
+  stamps: the plan's start time + flow time) (Fig. "state trajectory with desired
+  density-based plan").
+* ``grf.png``: ground reaction forces fx, fy, fz of FL FR RL RR against time, the MPC's
+  commanded forces of its first node at each solution time (/mpc/solution) and the
+  measured forces of the floor on the feet (/foot_contacts) (Fig. "GRFs produced by the feet").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from legged_density_planner import topics
+from legged_density_planner.bag import RunData, load_run
+
+FILES = ("density_path.png", "trajectory.png", "grf.png")
+
+
+def default_alpha() -> float:
+    """The planner's alpha (``config/planner.yaml``)."""
+    from legged_density_planner import params
+
+    return float(params.config_defaults("planner.yaml", "density_planner_node")["alpha"])
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _first_plan(run: RunData):
+    for entry in run.plans:
+        if len(entry[1]) >= 2:
+            return entry
+    return None
+
+
+def _extent(scenario, run: RunData, margin: float = 1.0):
+    pts = [np.array([[scenario.start.x, scenario.start.y], scenario.goal], float)]
+    for ob in scenario.planning_obstacles():
+        c = np.asarray(ob.center, float)
+        pts.append(np.array([c - ob.sensing_radius, c + ob.sensing_radius]))
+    if len(run.base.t):
+        pts.append(np.column_stack([run.base.x, run.base.y]))
+    plan = _first_plan(run)
+    if plan is not None:
+        pts.append(plan[1])
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0) - margin, allp.max(axis=0) + margin
+    return (lo[0], hi[0]), (lo[1], hi[1])
+
+
+def _density_mesh(ax, field, extent, cell: float = 0.025):
+    from legged_density_planner.figures import draw_density
+
+    (x0, x1), (y0, y1) = extent
+    return draw_density(ax, field, extent, nx=max(int((x1 - x0) / cell), 2) + 1,
+                        ny=max(int((y1 - y0) / cell), 2) + 1, rasterized=True)
+
+
+def density_path_figure(run: RunData, scenario, path, alpha: float) -> Path:
+    plt = _pyplot()
+    from legged_density_planner.density import DensityField
+
+    field = DensityField(scenario.goal, scenario.planning_obstacles(), alpha=alpha)
+    extent = _extent(scenario, run)
+    (x0, x1), (y0, y1) = extent
+    width = 10.0
+    height = min(max(0.8 * width * (y1 - y0) / (x1 - x0) + 1.0, 3.5), 9.0)   # axes ~80 % of the width
+    fig, ax = plt.subplots(figsize=(width, height), dpi=110)
+    mesh = _density_mesh(ax, field, extent)
+    for k, ob in enumerate(scenario.planning_obstacles()):
+        first = k == 0
+        ax.add_patch(plt.Circle(ob.center, ob.physical_radius, color="black", alpha=0.8,
+                                label="obstacle" if first else None))
+        ax.add_patch(plt.Circle(ob.center, ob.radius, fill=False, color="red", lw=1.5,
+                                label=f"unsafe set (+{scenario.robot_radius:g} m robot radius)" if first else None))
+        ax.add_patch(plt.Circle(ob.center, ob.sensing_radius, fill=False, color="white", ls="--", lw=1.0,
+                                label="sensing region" if first else None))
+    plan = _first_plan(run)
+    if plan is not None:
+        t, pts = plan[0], plan[1]
+        ax.plot(pts[:, 0], pts[:, 1], color="tab:orange", lw=2.0, ls="--",
+                label=f"first plan (t = {t:.2f} s)")
+    if len(run.base.t):
+        ax.plot(run.base.x, run.base.y, color="cyan", lw=2.0,
+                label=f"walked base path ({run.base.t[-1] - run.base.t[0]:.1f} s)")
+    ax.plot(scenario.start.x, scenario.start.y, "o", color="white", mec="black", ms=7, label="start")
+    ax.plot(*scenario.goal, "*", color="gold", mec="black", ms=14, label="goal")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    missing = [name for name, ok in (("/plan", plan is not None), ("/odom", len(run.base.t) > 0)) if not ok]
+    ax.set_title(f"{scenario.name}: density $\\rho$ ($\\alpha$ = {alpha:g})"
+                 + (f" - no {', '.join(missing)} in the run" if missing else ""))
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85, ncol=2)
+    fig.colorbar(mesh, ax=ax, shrink=0.85, label="$\\rho(x)$, clipped to [0, 1]")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def trajectory_figure(run: RunData, path) -> Path:
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 7.5), dpi=110, sharex=True)
+    base, ref = run.base, run.reference
+    plan = _first_plan(run)
+    spans = [a for a in (base.t, ref.t) if len(a)]
+    span = (min(a.min() for a in spans), max(a.max() for a in spans)) if spans else None
+    if plan is not None and len(plan) > 2:
+        keep = np.ones(len(plan[2]), bool) if span is None else plan[2] <= span[1]
+        plan_t, plan_xy = plan[2][keep], plan[1][keep]    # a plan's flow time may run far beyond the run
+    else:
+        plan_t, plan_xy = np.zeros(0), np.zeros((0, 2))
+    rows = (("x [m]", base.x, ref.x, 0), ("y [m]", base.y, ref.y, 1), ("yaw [rad]", base.yaw, ref.yaw, None))
+    for ax, (label, measured, reference, col) in zip(axes, rows):
+        if len(base.t):
+            ax.plot(base.t, measured, color="tab:blue", lw=1.5, label="base (/odom)")
+        if len(ref.t):
+            ax.plot(ref.t, reference, color="tab:orange", lw=1.5, ls="--", label="reference (/body_reference)")
+        if col is not None and len(plan_t):
+            ax.plot(plan_t, plan_xy[:, col], color="tab:green", lw=1.0, ls=":",
+                    label="first plan (/plan, stamps = flow time)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    if span is not None and span[1] > span[0]:
+        axes[-1].set_xlim(*span)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("sim time [s]")
+    axes[0].set_title("Base trajectory against the density plan and the body reference")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def grf_figure(run: RunData, path) -> Path:
+    plt = _pyplot()
+    meas, mpc = run.measured_forces, run.mpc_forces
+    fig, axes = plt.subplots(len(topics.FOOT_ORDER), 3, figsize=(12.0, 8.5), dpi=110, sharex=True)
+    for i, leg in enumerate(topics.FOOT_ORDER):
+        for j, axis in enumerate("xyz"):
+            ax = axes[i, j]
+            if len(meas.t):
+                ax.plot(meas.t, meas.force[:, i, j], color="tab:blue", lw=0.8, alpha=0.8,
+                        label="measured (/foot_contacts)")
+            if len(mpc.t):
+                ax.step(mpc.t, mpc.force[:, i, j], where="post", color="tab:orange", lw=1.2,
+                        label="MPC (/mpc/solution, node 0)")
+            ax.grid(alpha=0.3)
+            if i == 0:
+                ax.set_title(f"$F_{axis}$ [N]")
+            if j == 0:
+                ax.set_ylabel(leg)
+    for j in range(3):
+        axes[-1, j].set_xlabel("sim time [s]")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    missing = [name for name, n in (("/foot_contacts", len(meas.t)), ("/mpc/solution", len(mpc.t))) if not n]
+    title = "Ground reaction forces (FL front left, FR front right, RL rear left, RR rear right)"
+    if missing:
+        title += f"\nno {', '.join(missing)} in the run"
+    fig.suptitle(title, fontsize=10)
+    if handles:
+        fig.legend(handles, labels, loc="upper right", fontsize=8, ncol=len(handles))
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_run(run, scenario, out_dir, *, alpha: float | None = None) -> list[Path]:
+    """Write density_path.png, trajectory.png and grf.png to ``out_dir``; return their paths.
+
+    ``run``: a rosbag2 folder or a :class:`legged_density_planner.bag.RunData`;
+    ``scenario``: a Scenario or a scenario name / YAML path; ``alpha`` defaults to the
+    planner's (``config/planner.yaml``)."""
+    from legged_density_planner.scenario import Scenario, load_scenario
+
+    if not isinstance(run, RunData):
+        run = load_run(run)
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    alpha = default_alpha() if alpha is None else float(alpha)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return [density_path_figure(run, scenario, out / FILES[0], alpha),
+            trajectory_figure(run, out / FILES[1]),
+            grf_figure(run, out / FILES[2])]

@@ -1,0 +1,193 @@
+"""BagRecorder in process (bridge + stand controller, lockstep, ~1 s of sim time), read
+back with rosbags' AnyReader; bag.py's readers and offline writer."""
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from ros_helpers import Recorder, StandCommander, spin_until
+
+from legged_density_planner import bag, robot, ros_codec, topics
+from legged_density_planner.qos import RELIABLE
+from mujoco_bridge.bridge_node import MujocoBridgeNode
+
+TICK_NS = 2_000_000          # control rate 500 Hz
+STATE_TOPICS = (topics.JOINT_STATES, topics.ODOM, topics.FOOT_CONTACTS)
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _record_stand(executor, path, storage, seconds=1.0):
+    """Recorder first (it sees every message), then the stand controller, then the bridge
+    (whose first state, published in its constructor, the controller then answers)."""
+    recorder = bag.BagRecorder(path, storage=storage, context=executor.context,
+                               custom_data={"scenario": "paper_two_obstacles"})
+    executor.add_node(recorder)
+    seen = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE)], keep_all=(topics.ODOM,))
+    executor.add_node(seen)
+    executor.add_node(StandCommander(executor.context, parameter_overrides=[
+        Parameter("use_sim_time", value=True)]))
+    bridge = MujocoBridgeNode(context=executor.context,
+                              parameter_overrides=[Parameter("scenario", value="paper_two_obstacles")])
+    executor.add_node(bridge)
+    spin_until(executor, lambda: bridge.sim.time >= seconds, timeout=60)
+    # spin on until the recorder has taken every tick published so far (the bridge goes on
+    # advancing meanwhile), then stop
+    def complete():
+        published = round(bridge.sim.time * 500) + 1
+        return (all(recorder.counts[name] == published for name in (topics.CLOCK,) + STATE_TOPICS)
+                and len(seen.all[topics.ODOM]) == published)
+    spin_until(executor, complete, timeout=10)
+    live_hash = str(recorder.get_publishers_info_by_topic(topics.ODOM)[0].topic_type_hash)
+    recorder.close()
+    return recorder, seen.all[topics.ODOM], bridge, live_hash
+
+
+@pytest.mark.parametrize("storage", bag.STORAGES)
+def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
+    from rosbags.highlevel import AnyReader
+
+    path = tmp_path / "bag"
+    recorder, published_odom, bridge, live_hash = _record_stand(executor, path, storage)
+    recorder.close()                                       # a second close is a no-op
+    assert (path / "metadata.yaml").is_file()
+    assert (path / f"bag.{'mcap' if storage == 'mcap' else 'db3'}").is_file()
+
+    with AnyReader([path], default_typestore=bag.typestore()) as reader:
+        counts = {name: info.msgcount for name, info in reader.topics.items()}
+        msgtypes = {c.topic: c.msgtype for c in reader.connections}
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+        digests = {c.topic: c.digest for c in reader.connections}
+        stamps: dict[str, list[int]] = {}
+        raw_odom = []
+        for conn, stamp, raw in reader.messages():
+            stamps.setdefault(conn.topic, []).append(stamp)
+            if conn.topic == topics.ODOM:
+                raw_odom.append(reader.deserialize(raw, conn.msgtype))
+
+    # every topic of the stack is in the bag, with its type; the live ones have messages
+    assert set(counts) == {s.topic for s in bag.default_topics()}
+    assert msgtypes[topics.ODOM] == "nav_msgs/msg/Odometry"
+    assert msgtypes[topics.CLOCK] == "rosgraph_msgs/msg/Clock"
+    assert msgtypes[topics.BODY_REFERENCE] == "trajectory_msgs/msg/MultiDOFJointTrajectory"
+    assert digests[topics.ODOM] == live_hash
+    assert counts == recorder.counts
+    ticks = round(bridge.sim.time * 500)                    # ticks 0 .. sim.time
+    assert ticks + 1 == counts[topics.CLOCK] >= 500
+    for name in STATE_TOPICS:
+        assert counts[name] == counts[topics.CLOCK]
+    assert counts[topics.JOINT_COMMAND] in (ticks, ticks + 1)
+    assert counts[topics.JOINT_GAINS] == 1 and counts[topics.OBSTACLE_MARKERS] == 1   # latched
+    assert counts[topics.PLAN] == 0 and counts[topics.MPC_SOLUTION] == 0
+    assert qos[topics.JOINT_GAINS].durability.name == "TRANSIENT_LOCAL"
+    assert qos[topics.ODOM].durability.name == "VOLATILE" and qos[topics.ODOM].reliability.name == "RELIABLE"
+
+    # timestamps: per topic non-decreasing, and the recorder's sim time: the bridge's
+    # state of tick k is stored at t_k exactly, a command within one tick of its stamp
+    for name, values in stamps.items():
+        assert np.all(np.diff(values) >= 0), name
+    assert stamps[topics.CLOCK] == [k * TICK_NS for k in range(ticks + 1)]
+
+    msgs = bag.read_bag(path)
+    for name in STATE_TOPICS:
+        assert [t for t, _ in msgs[name]] == [_stamp_ns(m) for _, m in msgs[name]], name
+    lag = np.array([t - _stamp_ns(m) for t, m in msgs[topics.JOINT_COMMAND]])
+    assert np.all((lag >= 0) & (lag <= TICK_NS))
+    assert [t for t, _ in msgs[topics.OBSTACLE_MARKERS]] == [0]     # before the first /clock
+
+    # the /odom messages in the bag are the ones published (rclpy and rosbags decoding)
+    odom = [m for _, m in msgs[topics.ODOM]]
+    assert odom == published_odom
+    assert [serialize_message(m) for m in odom[:5]] == [serialize_message(m) for m in published_odom[:5]]
+    last = raw_odom[-1]
+    assert last.pose.pose.position.z == published_odom[-1].pose.pose.position.z
+    assert last.header.stamp.nanosec == published_odom[-1].header.stamp.nanosec
+
+    # the array helpers
+    base = bag.base_trajectory(msgs)
+    assert base.t.shape == (ticks + 1,) and base.t[-1] == pytest.approx(bridge.sim.time)
+    nominal, _ = robot.nominal_stand()
+    assert np.all(np.abs(base.z[base.t >= 0.5] - nominal) < 0.02)
+    assert np.all(np.abs(base.yaw) < 0.05)
+    feet = bag.foot_forces(msgs)
+    assert feet.force.shape == (ticks + 1, 4, 3) and feet.contact[-1].all()
+    assert feet.force[-1, :, 2].sum() == pytest.approx(bridge.sim.mass * 9.81, rel=0.02)
+    assert len(bag.mpc_forces(msgs).t) == 0 and bag.planned_paths(msgs) == []
+    assert bag.body_reference(msgs).t.shape == (0,)
+
+
+def test_close_is_idempotent_and_late_messages_are_dropped(executor, tmp_path):
+    from rosgraph_msgs.msg import Clock
+
+    specs = [bag.TopicSpec(topics.CLOCK, Clock, RELIABLE)]
+    recorder = bag.BagRecorder(tmp_path / "bag", specs, context=executor.context)
+    executor.add_node(recorder)
+    pub = recorder.create_publisher(Clock, topics.CLOCK, RELIABLE)
+    pub.publish(Clock(clock=ros_codec.to_time(0.5)))
+    spin_until(executor, lambda: recorder.counts[topics.CLOCK] == 1)
+    recorder.close()
+    recorder.close()
+    pub.publish(Clock(clock=ros_codec.to_time(0.6)))
+    spin_until(executor, lambda: recorder.dropped_after_close == 1)
+    executor.remove_node(recorder)
+    recorder.destroy_node()                                 # closes again: no error
+    assert recorder.closed
+    assert bag.bag_topics(tmp_path / "bag") == {topics.CLOCK: ("rosgraph_msgs/msg/Clock", 1)}
+    # the recorder's clock was 0 when it took the first /clock: sim time is set after the
+    # TimeSource's own /clock callback, which runs first, so the stamp is 0.5 s
+    assert bag.read_bag(tmp_path / "bag")[topics.CLOCK][0][0] == 500_000_000
+
+
+def test_refuses_an_existing_folder_and_duplicate_topics(executor, tmp_path):
+    from rosbags.rosbag2 import WriterError
+    from rosgraph_msgs.msg import Clock
+
+    (tmp_path / "bag").mkdir()
+    with pytest.raises(WriterError):
+        bag.BagRecorder(tmp_path / "bag", context=executor.context)
+    spec = bag.TopicSpec(topics.CLOCK, Clock, RELIABLE)
+    with pytest.raises(ValueError, match="twice"):
+        bag.BagRecorder(tmp_path / "other", [spec, spec], context=executor.context)
+    with pytest.raises(ValueError, match="storage"):
+        bag.BagRecorder(tmp_path / "third", [spec], storage="rosbag1", context=executor.context)
+
+
+def test_default_topics_types_and_typestore():
+    specs = bag.default_topics()
+    names = [s.topic for s in specs]
+    assert len(names) == len(set(names)) == 23
+    store = bag.typestore()
+    for spec in specs:
+        assert bag.message_class(spec.msgtype) is spec.msg_class
+        assert spec.msgtype in store.fielddefs, spec.msgtype
+    latched = {s.topic for s in specs if s.qos.durability.name == "TRANSIENT_LOCAL"}
+    assert latched == {topics.JOINT_GAINS, topics.OBSTACLE_MARKERS, topics.DENSITY_GRID,
+                       topics.PLANNER_MARKERS}
+    with pytest.raises(ValueError):
+        bag.message_class("nav_msgs/msg/NoSuchThing")
+
+
+@pytest.mark.parametrize("storage", bag.STORAGES)
+def test_write_bag_offline_round_trip(tmp_path, storage):
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    msgs = [(topics.CLOCK, k * TICK_NS, Clock(clock=ros_codec.to_time(k * 0.002))) for k in range(5)]
+    msgs += [(topics.ODOM, 2 * TICK_NS, ros_codec.odometry(0.004, [1, 2, 0.3], [0, 0, 0.6, 0.8],
+                                                           [0.5, 0, 0], [0, 0, 0.1])),
+             (topics.GAIT_COMMAND, 3 * TICK_NS, String(data="trot"))]
+    counts = bag.write_bag(tmp_path / "bag", msgs, storage=storage)
+    assert counts == {topics.CLOCK: 5, topics.ODOM: 1, topics.GAIT_COMMAND: 1}
+    read = bag.read_bag(tmp_path / "bag", [topics.ODOM, topics.GAIT_COMMAND, "/absent"])
+    assert set(read) == {topics.ODOM, topics.GAIT_COMMAND, "/absent"} and read["/absent"] == []
+    assert read[topics.GAIT_COMMAND] == [(3 * TICK_NS, String(data="trot"))]
+    base = bag.base_trajectory(tmp_path / "bag")             # a path works too
+    assert (base.x[0], base.y[0], base.z[0]) == (1.0, 2.0, 0.3)
+    assert base.yaw[0] == pytest.approx(2 * np.arctan2(0.6, 0.8))
+    raw = bag.read_bag(tmp_path / "bag", [topics.CLOCK], decode="raw")[topics.CLOCK]
+    assert raw[1] == (TICK_NS, serialize_message(msgs[1][2]))
+    rb = bag.read_bag(tmp_path / "bag", [topics.CLOCK], decode="rosbags")[topics.CLOCK]
+    assert rb[4][1].clock.nanosec == 8_000_000

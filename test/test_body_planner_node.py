@@ -1,0 +1,235 @@
+"""body_planner_node in process: sim time driven by the test's /clock, a robot that follows
+the reference, plans replanned from it at 10 Hz."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import Odometry, Path  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
+
+from body_planner.body_planner_node import BodyPlannerNode, main  # noqa: E402
+from body_planner.core import Mode  # noqa: E402
+from legged_density_planner import params, robot, ros_codec, topics  # noqa: E402
+from legged_density_planner.qos import RELIABLE  # noqa: E402
+
+DT = 0.01          # s of sim time per /clock step
+
+
+class World(Node):
+    """Sim time, a robot that follows the latest reference exactly, a straight-line planner."""
+
+    def __init__(self, context):
+        super().__init__("test_body_planner_world", context=context)
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, RELIABLE)
+        self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
+        self.pub_plan = self.create_publisher(Path, topics.PLAN, RELIABLE)
+        self.references: list[MultiDOFJointTrajectory] = []
+        self.gaits: list[str] = []
+        self.statuses: list[DiagnosticStatus] = []
+        self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self.references.append,
+                                 RELIABLE)
+        self.create_subscription(String, topics.GAIT_COMMAND, lambda m: self.gaits.append(m.data), RELIABLE)
+        self.create_subscription(DiagnosticArray, topics.BODY_PLANNER_STATUS,
+                                 lambda m: self.statuses.append(m.status[0]), RELIABLE)
+        self.t = 0.0
+        self.k = 0
+        self.pos, self.yaw, self.vel, self.yaw_rate = np.zeros(2), 0.0, np.zeros(2), 0.0
+        self.goal = None            # the straight-line planner's goal (None: no plans)
+        self.follow = True
+
+    def publish_plan(self, points, frame="odom"):
+        msg = Path(header=ros_codec.header(self.t, frame))
+        for x, y in points:
+            pose = PoseStamped(header=ros_codec.header(self.t, frame))
+            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+            pose.pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        self.pub_plan.publish(msg)
+
+    def step(self):
+        self.k += 1
+        self.t = self.k * DT
+        if self.follow and self.references:
+            reference = ros_codec.base_reference(self.references[-1])
+            p, self.yaw, v, self.yaw_rate = reference.sample(self.t)
+            self.pos, self.vel = p[:2], v[:2]
+        self.pub_clock.publish(Clock(clock=ros_codec.to_time(self.t)))
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        v_body = [c * self.vel[0] + s * self.vel[1], -s * self.vel[0] + c * self.vel[1], 0.0]
+        self.pub_odom.publish(ros_codec.odometry(self.t, [self.pos[0], self.pos[1], 0.27],
+                                                 [0.0, 0.0, math.sin(self.yaw / 2), math.cos(self.yaw / 2)],
+                                                 v_body, [0.0, 0.0, self.yaw_rate]))
+        if self.goal is not None and self.k % 10 == 0:
+            n = max(1, int(math.ceil(np.linalg.norm(np.subtract(self.goal, self.pos)) / 0.1)))
+            self.publish_plan(self.pos + np.linspace(0, 1, n + 1)[:, None] * (np.asarray(self.goal) - self.pos))
+
+
+@pytest.fixture
+def setup(executor):
+    def make(**overrides):
+        node = BodyPlannerNode(context=executor.context,
+                               parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        world = World(executor.context)
+        executor.add_node(node)
+        executor.add_node(world)
+        return node, world
+    return make
+
+
+def advance(executor, world, seconds=None, until=None, timeout=30.0):
+    """Step sim time by DT, letting every callback run, for ``seconds`` or ``until()``."""
+    t_end = world.t + (seconds if seconds is not None else timeout)
+    while world.t < t_end - 1e-9:
+        world.step()
+        for _ in range(6):
+            executor.spin_once(timeout_sec=0.0)
+        if until is not None and until():
+            return
+    assert until is None, f"condition not met within {timeout} s of sim time"
+
+
+def decoded(msg):
+    return ros_codec.base_reference(msg)
+
+
+def test_walks_a_plan_and_stands_at_the_goal(executor, setup):
+    node, world = setup()
+    advance(executor, world, 0.5)
+    assert world.references == [] and world.gaits == []            # no plan: /cmd_vel drives the NMPC
+    assert world.statuses and "waiting for a plan" in world.statuses[-1].message
+    world.goal = (1.5, 0.0)
+    advance(executor, world, until=lambda: world.references)
+    first = decoded(world.references[0])
+    assert first.times[0] == pytest.approx(world.t, abs=DT + 1e-9)     # starts now ...
+    assert np.allclose(first.pos[0, :2], world.pos, atol=1e-6)        # ... at the robot
+    assert first.pos[0, 2] == pytest.approx(robot.nominal_stand()[0])
+    assert first.times[-1] - first.times[0] >= 1.5
+    advance(executor, world, 0.05)
+    assert world.gaits == ["trot"]
+    advance(executor, world, until=lambda: "stand" in world.gaits, timeout=10.0)
+    assert world.gaits == ["trot", "stand"]
+    assert np.linalg.norm(world.pos - world.goal) < node.core.settings.goal_tolerance
+    n = len(world.references)
+    advance(executor, world, 1.0)                                  # holding: still published
+    assert len(world.references) >= n + 15
+    hold = decoded(world.references[-1])
+    assert np.abs(hold.vel).max() < 1e-9 and np.linalg.norm(hold.pos[0, :2] - world.pos) < 1e-6
+    status = world.statuses[-1]
+    assert status.level == DiagnosticStatus.OK and "goal reached" in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["mode"] == "holding" and values["gait"] == "stand" and values["goals_reached"] == "1"
+    # references are published at publish_rate (20 Hz of sim time), continuous
+    stamps = [ros_codec.from_time(m.header.stamp) for m in world.references]
+    assert np.median(np.diff(stamps)) == pytest.approx(0.05, abs=1e-6)
+    for a, b in zip(world.references[:-1], world.references[1:]):
+        ra, rb = decoded(a), decoded(b)
+        assert np.linalg.norm(ra.sample(rb.times[0])[0] - rb.pos[0]) < 2e-3
+
+
+def test_bad_paths_are_refused_and_the_last_reference_is_kept(executor, setup):
+    node, world = setup()
+    world.goal = (3.0, 0.0)
+    advance(executor, world, 1.5)
+    world.goal = None                                              # only bad plans from now on
+    for bad, frame, words in [([], "odom", ["/plan poses", "empty"]),
+                              ([(world.pos[0], 0.0), (float("nan"), 0.0)], "odom", ["/plan poses[1]", "nan"]),
+                              ([(world.pos[0] + 2.0, 1.0), (3.0, 0.0)], "odom",
+                               ["/plan poses[0]", "max_start_offset"]),
+                              ([(world.pos[0], 0.0), (3.0, 0.0)], "map", ["frame_id", "'map'"])]:
+        n_status, n_ref = len(world.statuses), len(world.references)
+        world.publish_plan(bad, frame)
+        advance(executor, world, until=lambda n=n_status: any(s.level == DiagnosticStatus.ERROR
+                                                               for s in world.statuses[n:]), timeout=0.2)
+        error = next(s for s in world.statuses[n_status:] if s.level == DiagnosticStatus.ERROR)
+        assert "refused" in error.message and "last good reference kept" in error.message
+        for word in words:
+            assert word in error.message
+        advance(executor, world, 0.1)
+        assert len(world.references) > n_ref and node.core.mode is Mode.TRACKING
+    assert node.core.counters["paths_refused"] == 4
+    # the kept reference went on walking the last good path, continuously
+    speeds = [np.linalg.norm(decoded(m).vel[0]) for m in world.references[-6:]]
+    assert min(speeds) > 0.4
+    for a, b in zip(world.references[:-1], world.references[1:]):
+        assert np.linalg.norm(decoded(a).sample(decoded(b).times[0])[0] - decoded(b).pos[0]) < 2e-3
+
+
+def test_a_stale_plan_gives_a_safe_stop_a_status_and_a_release(executor, setup):
+    node, world = setup(release_timeout=2.5)
+    world.goal = (5.0, 0.0)
+    advance(executor, world, 2.0)
+    world.goal = None                                              # the planner went quiet
+    t_quiet = world.t
+    advance(executor, world, until=lambda: any("plan stale" in s.message for s in world.statuses),
+            timeout=1.5)
+    stale = next(s for s in world.statuses if "plan stale" in s.message)
+    assert stale.level == DiagnosticStatus.WARN and world.t - t_quiet <= 1.2
+    advance(executor, world, until=lambda: world.gaits[-1:] == ["stand"], timeout=3.0)
+    stop = [decoded(m) for m in world.references
+            if ros_codec.from_time(m.header.stamp) >= t_quiet + 1.0]
+    speeds = np.array([np.linalg.norm(r.vel[0]) for r in stop])
+    assert speeds[0] > 0.4 and speeds[-1] < 0.01 and np.all(np.diff(speeds) < 1e-6)
+    assert np.abs(np.diff(speeds) / 0.05).max() <= node.core.settings.max_accel * 1.05
+    assert all(np.abs(r.pos[:, 1]).max() < 1e-6 for r in stop)     # stopped on the path
+    advance(executor, world, until=lambda: any("released" in s.message for s in world.statuses),
+            timeout=3.0)
+    n = len(world.references)
+    advance(executor, world, 1.2)                                  # nothing more: back to /cmd_vel
+    assert len(world.references) == n and node.core.mode is Mode.IDLE
+    assert world.statuses[-1].level == DiagnosticStatus.WARN
+
+
+def test_parameters_are_declared_with_ranges_and_validated(executor, setup):
+    node, world = setup()
+    descriptor = node.describe_parameter("max_speed")
+    assert descriptor.floating_point_range[0].to_value == pytest.approx(3.0)
+    assert node.get_parameter("smoothing_window").value == 21
+    assert node.get_parameter("use_sim_time").value is True
+    for name, value, words in [("smoothing_window", 20, ["smoothing_window", "odd", "20"]),
+                               ("resume_distance", 0.05, ["resume_distance", "goal_tolerance"]),
+                               ("max_speed", float("nan"), ["max_speed", "nan"])]:
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful
+        for word in words:
+            assert word in result.reason
+    assert not node.set_parameters([Parameter("max_speed", value=10.0)])[0].successful   # out of range
+    assert node.set_parameters([Parameter("max_speed", value=0.3)])[0].successful
+    assert node.core.settings.max_speed == 0.3
+    with pytest.raises(params.ParameterError, match="release_timeout"):
+        BodyPlannerNode(context=executor.context, parameter_overrides=[Parameter("release_timeout", value=0.5)])
+
+
+def test_main_refuses_a_bad_parameter_and_shuts_down_cleanly(capsys):
+    assert main(args=["--ros-args", "-p", "release_timeout:=0.5"]) == 2
+    assert "release_timeout" in capsys.readouterr().err and not rclpy.ok()
+    errors = []
+
+    def run():
+        try:
+            errors.append(main(args=["--ros-args", "-p", "max_speed:=0.4"]))
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10.0
+    while not rclpy.ok() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    rclpy.shutdown()
+    thread.join(timeout=10.0)
+    assert not thread.is_alive() and errors == [0], errors
