@@ -18,7 +18,6 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
 from bench_nmpc import stats  # noqa: E402

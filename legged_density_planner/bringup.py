@@ -249,11 +249,13 @@ def run_scenario(options: RunOptions) -> dict:
                 log(f"  t = {supervisor.t:6.2f} s   distance to goal {supervisor.distance():6.2f} m   "
                     f"speed {supervisor.speed:4.2f} m/s")
         wall = time.monotonic() - wall0
+        peak_rss = _peak_rss_mb(processes)
         # a last status from every node (published at a few Hz of wall / sim time)
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         summary = _summary(supervisor, nodes, world, reason, wall)
+        summary["peak_rss_mb"] = peak_rss
     finally:
         for name in reversed(NODES):
             if name in nodes:
@@ -311,6 +313,23 @@ def _start_processes(parameters: dict, out: Path) -> dict:
         log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
         processes[name] = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=os.environ.copy())
     return processes
+
+
+def _peak_rss_mb(processes: dict) -> dict:
+    """Peak resident memory (VmHWM) of each node process, or of this one process, in MB."""
+    if not processes:
+        import resource
+
+        return {"all_nodes_one_process": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
+    out = {}
+    for name, p in processes.items():
+        try:
+            for line in Path(f"/proc/{p.pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    out[name] = round(int(line.split()[1]) / 1024, 1)
+        except OSError:
+            out[name] = None
+    return out
 
 
 def _stop_processes(processes: dict) -> None:

@@ -9,6 +9,7 @@ import pytest
 # In-process tests must not discover (or be discovered by) anything else on the machine.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before numpy loads (see the packages' __init__)
+os.environ.setdefault("MUJOCO_GL", "osmesa")         # offscreen rendering (Debian libosmesa6, make deps)
 
 
 @pytest.fixture

@@ -1,0 +1,73 @@
+"""The whole stack's speed: wall seconds per simulated second, real-time factor, memory.
+
+Runs the paper's two-obstacle scenario (capped at --seconds of sim time) three ways:
+lockstep in one process, lockstep with one process per node (DDS), and realtime with
+one process per node, and reads each node's update-time statistics and peak memory.
+
+    .venv/bin/python benchmarks/bench_stack.py [--seconds 10]
+Writes benchmarks/results/stack.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
+from legged_density_planner.bringup import RunOptions, run_scenario  # noqa: E402
+
+CASES = (("lockstep, one process", "lockstep", False), ("lockstep, processes", "lockstep", True),
+         ("realtime, processes", "realtime", True))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="sim seconds per case")
+    parser.add_argument("--scenario", default="paper_two_obstacles")
+    args = parser.parse_args(argv)
+    info = machine_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"))
+    os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, mode, processes in CASES:
+            summary = run_scenario(RunOptions(scenario=args.scenario, out=Path(tmp) / label.replace(" ", "_"),
+                                              mode=mode, processes=processes, max_sim_time=args.seconds,
+                                              quiet=True))
+            summary.pop("plots", None)
+            summary.pop("bag", None)
+            results[label] = summary
+    rows = []
+    for label, s in results.items():
+        rows.append([label, s["sim_time_s"], s["wall_time_s"], s["wall_time_s"] / max(s["sim_time_s"], 1e-9),
+                     s["realtime_factor"], "yes" if s["fell"] else "no"])
+    print_table(["case", "sim s", "wall s", "wall s / sim s", "RTF", "fell"], rows,
+                title=f"stack on {args.scenario}, {info['nproc']} cores")
+    rows = []
+    for label, s in results.items():
+        for key, t in s["timings"].items():
+            if t.get("median") is not None:
+                rows.append([f"{label}: {key}", t["median"], t["p95"], t["max"]])
+    print_table(["node update (ms)", "median", "p95", "max"], rows)
+    rows = [[f"{label}: {node}", mb] for label, s in results.items() for node, mb in s["peak_rss_mb"].items()]
+    print_table(["peak resident memory", "MB"], rows)
+    one, procs, rt = (results[c[0]] for c in CASES)
+    out = {"benchmark": "stack", **info, "scenario": args.scenario, "sim_seconds": args.seconds,
+           "wall_per_sim_s_lockstep_one_process": one["wall_time_s"] / one["sim_time_s"],
+           "wall_per_sim_s_lockstep_processes": procs["wall_time_s"] / procs["sim_time_s"],
+           "realtime_factor_realtime_processes": rt["realtime_factor"],
+           "peak_rss_mb": {label: s["peak_rss_mb"] for label, s in results.items()},
+           "timings_ms": {label: s["timings"] for label, s in results.items()},
+           "runs": results}
+    print(f"wrote {write_json(RESULTS_DIR / 'stack.json', out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
