@@ -4,16 +4,21 @@ Each SQP iteration (real-time iteration: one per update by default):
   1. roll the nonlinear model out from x0 with the current input guess U
      (the previous solution shifted by one node);
   2. linearise it along that rollout (analytic Jacobians, explicit Euler);
-  3. condense the states away (single shooting): X = Xbar + S dU, so the QP is
-     dense in the forces only (12 N variables);
-  4. solve the QP with ProxSuite's dense solver, warm-started:
+  3. build the QP in the deviations from that rollout, either keeping the state
+     deviations as variables with the linearised dynamics as equality constraints
+     (``qp_form="sparse"``, ProxSuite's sparse solver), or condensing them away
+     (``"condensed"``: X = Xbar + S dU, dense in the 12 N forces, ProxSuite's dense
+     solver, warm-started):
         min  |X - X_ref|_Q^2 + |U - U_ref|_R^2
         s.t. |fx|, |fy| <= mu fz   (friction pyramid, every leg and node)
              fz_min <= fz <= fz_max on stance feet (box), f = 0 on swinging feet
              (their variables are decoupled in the cost and start at zero);
-  5. U <- U + dU; the predicted trajectory is the nonlinear rollout of the new U.
+  4. U <- U + dU; the predicted trajectory is the nonlinear rollout of the new U.
 A failed or non-finite QP keeps the shifted previous solution, and is counted.
-The condensed dense form was chosen by measurement (benchmarks/bench_nmpc.py).
+Both forms solve the same QP (the tests check they agree); the sparse one is the
+default because it measured faster while trotting (benchmarks/bench_nmpc.py: 6.6 ms
+median, 9.9 ms max per update against 8.8 and 13.7 ms for the condensed form, whose
+dense solves needed more iterations and 13 cold restarts in 133 updates).
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ class MpcSettings:
     w_omega: tuple = (1.0, 1.0, 2.0)      # on the angular momentum divided by the inertia diag
     w_force: float = 1e-4                 # regularisation toward gravity compensation
     sqp_iterations: int = 1
-    qp_form: str = "condensed"            # condensed (dense ProxSuite) | sparse (states kept, sparse)
+    qp_form: str = "sparse"               # sparse (states kept, ProxSuite sparse) | condensed (dense)
     qp_eps_abs: float = 1e-5
     qp_max_iter: int = 200
     max_consecutive_failures: int = 5
@@ -296,7 +301,7 @@ class CentroidalNMPC:
         """The same QP with the state deviations kept as variables (sparse, ProxSuite sparse).
 
         z = (dx_1..dx_N, du_0..du_{N-1}); dx_{k+1} = A_k dx_k + B_k du_k (dx_0 = 0).
-        Kept to compare with the condensed form (benchmarks/bench_nmpc.py)."""
+        The default form (see the module docstring for the measurement)."""
         import scipy.sparse as sp
 
         n, dt = self.settings.nodes, self.settings.dt
@@ -333,20 +338,24 @@ class CentroidalNMPC:
         l_in = np.concatenate([np.full(self.C.shape[0], -1e20), lo - u_flat])
         u_in = np.concatenate([-self.C @ u_flat, hi - u_flat])
         t2 = time.perf_counter()
-        qp = proxsuite.proxqp.sparse.QP(nx + nu, nx, Cin.shape[0])
+        x, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        t3 = time.perf_counter()
+        timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
+        return (x[nx:].copy() if ok else None), ok, status, iters, timings
+
+    def _solve_sparse_qp(self, H, g, A, b, C, lower, upper):
+        """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""
+        qp = proxsuite.proxqp.sparse.QP(H.shape[0], A.shape[0], C.shape[0])
         qp.settings.eps_abs = self.settings.qp_eps_abs
         qp.settings.max_iter = self.settings.qp_max_iter
-        qp.init(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        qp.init(H, g, A, b, C, lower, upper)
         qp.solve()
-        t3 = time.perf_counter()
-        info = qp.results.info
-        timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
-        x = qp.results.x
+        info, x = qp.results.info, qp.results.x
         if info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-            return None, False, f"QP not solved: {info.status.name}", int(info.iter), timings
+            return None, False, f"QP not solved: {info.status.name}", int(info.iter)
         if not np.all(np.isfinite(x)):
-            return None, False, "QP solution not finite", int(info.iter), timings
-        return x[nx:].copy(), True, "solved", int(info.iter), timings
+            return None, False, "QP solution not finite", int(info.iter)
+        return x, True, "solved", int(info.iter)
 
     def _cold_solve(self, H, g, lower, upper, box_lo, box_hi):
         qp = proxsuite.proxqp.dense.QP(self.n_var, 0, self.C.shape[0], True)

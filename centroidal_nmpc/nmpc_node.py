@@ -18,9 +18,8 @@ import math
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Path
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -70,7 +69,6 @@ class CentroidalNmpcNode(Node):
         make_gait("trot", settings.period, settings.duty)      # validates period and duty
         self.ctl = LocomotionController(settings)
         self.teleop = TwistIntegrator()
-        self.assembler = ros_codec.StateAssembler()
         self.requested_gait = p["gait"]
         self.cmd = (np.zeros(2), 0.0)
         self.cmd_time = -math.inf
@@ -85,11 +83,7 @@ class CentroidalNmpcNode(Node):
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
         self.pub_path = self.create_publisher(Path, topics.MPC_PREDICTED_PATH, RELIABLE)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
-        self.create_subscription(Odometry, topics.ODOM, self._guard(self.assembler.add_odom), RELIABLE)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._guard(self.assembler.add_joints),
-                                 RELIABLE)
-        self.create_subscription(JointState, topics.FOOT_CONTACTS, self._guard(self.assembler.add_contacts),
-                                 RELIABLE)
+        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, RELIABLE)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, RELIABLE)
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
@@ -100,17 +94,6 @@ class CentroidalNmpcNode(Node):
             f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
 
     # ---- inputs ---------------------------------------------------------------------
-    def _guard(self, add):
-        def callback(msg):
-            try:
-                state = add(msg)
-            except ValueError as exc:
-                self.counters["rejected_inputs"] += 1
-                self.get_logger().error(f"state message rejected: {exc}", throttle_duration_sec=1.0)
-                return
-            if state is not None:
-                self._on_state(state)
-        return callback
 
     def _on_parameters(self, changes: dict) -> str | None:
         if "gait" in changes:

@@ -320,3 +320,27 @@ def base_reference(msg):
     if not np.all(np.isfinite(a)):
         raise ValueError("body reference is not finite")
     return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
+
+
+def subscribe_robot_state(node, on_state, counters: dict, qos) -> StateAssembler:
+    """Subscribe ``node`` to /odom, /joint_states and /foot_contacts; call ``on_state(RobotState)``
+    once per tick when all three of a stamp are in. A message that cannot be decoded is
+    refused with a log line and counted in ``counters["rejected_inputs"]``."""
+    assembler = StateAssembler()
+
+    def guard(add):
+        def callback(msg):
+            try:
+                state = add(msg)
+            except ValueError as exc:
+                counters["rejected_inputs"] = counters.get("rejected_inputs", 0) + 1
+                node.get_logger().error(f"state message rejected: {exc}", throttle_duration_sec=1.0)
+                return
+            if state is not None:
+                on_state(state)
+        return callback
+
+    node.create_subscription(Odometry, topics.ODOM, guard(assembler.add_odom), qos)
+    node.create_subscription(JointState, topics.JOINT_STATES, guard(assembler.add_joints), qos)
+    node.create_subscription(JointState, topics.FOOT_CONTACTS, guard(assembler.add_contacts), qos)
+    return assembler

@@ -98,8 +98,9 @@ def test_standing_forces_sum_to_weight(model):
     np.testing.assert_allclose(sol.states[-1, 0:3], problem.x0[0:3], atol=1e-3)
 
 
-def test_constraints_hold_while_trotting(model):
-    settings = MpcSettings()
+@pytest.mark.parametrize("form", ["sparse", "condensed"])
+def test_constraints_hold_while_trotting(model, form):
+    settings = MpcSettings(qp_form=form)
     mpc = CentroidalNMPC(model, settings)
     n = settings.nodes
     phase = (np.arange(n) // 8) % 2 == 0
@@ -115,16 +116,32 @@ def test_constraints_hold_while_trotting(model):
     assert np.all(tangential <= settings.mu * fz + 1e-4)              # friction pyramid
 
 
-def test_failed_qp_keeps_the_shifted_solution_and_counts(model, monkeypatch):
-    settings = MpcSettings(max_consecutive_failures=2)
+@pytest.mark.parametrize("form", ["sparse", "condensed"])
+def test_failed_qp_keeps_the_shifted_solution_and_counts(model, monkeypatch, form):
+    settings = MpcSettings(max_consecutive_failures=2, qp_form=form)
     mpc = CentroidalNMPC(model, settings)
     problem = _standing_problem(model, settings)
     good = mpc.solve(problem)
-    monkeypatch.setattr(mpc, "_solve_qp", lambda *a: (None, False, "QP not solved: test", 0))
+    failing = lambda *a: (None, False, "QP not solved: test", 0)  # noqa: E731
+    monkeypatch.setattr(mpc, "_solve_qp", failing)
+    monkeypatch.setattr(mpc, "_solve_sparse_qp", failing)
     bad = mpc.solve(problem)
     assert not bad.ok and mpc.failures_total == 1 and not bad.request_stand
     np.testing.assert_allclose(bad.forces[:-1], good.forces[1:])
     assert mpc.solve(problem).request_stand
+
+
+def test_sparse_and_condensed_forms_solve_the_same_qp(model):
+    n = MpcSettings().nodes
+    phase = (np.arange(n) // 8) % 2 == 0
+    contacts = np.column_stack([phase, ~phase, ~phase, phase])
+    forces = {}
+    for form in ("sparse", "condensed"):
+        settings = MpcSettings(qp_form=form, qp_eps_abs=1e-9)
+        sol = CentroidalNMPC(model, settings).solve(_standing_problem(model, settings, contacts))
+        assert sol.ok, (form, sol.status)
+        forces[form] = sol.forces
+    np.testing.assert_allclose(forces["sparse"], forces["condensed"], atol=1e-3)
 
 
 def test_bad_problem_is_refused(model):

@@ -20,7 +20,6 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -78,7 +77,6 @@ class WbcNode(Node):
         self.baseline = BaselineController(self._baseline_settings(), kin=self.kin)
         self.qp = WholeBodyQP(self._qp_settings(), kin=self.kin)
         self.last_t = None
-        self.assembler = ros_codec.StateAssembler()
         _, self.q_stand = robot.nominal_stand()
         self.tau_stand = robot.static_stand_torques()
         self.mpc = None            # (MpcOutput, next_update)
@@ -96,11 +94,7 @@ class WbcNode(Node):
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.WBC_STATUS, RELIABLE)
-        self.create_subscription(Odometry, topics.ODOM, self._guard(self.assembler.add_odom), RELIABLE)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._guard(self.assembler.add_joints),
-                                 RELIABLE)
-        self.create_subscription(JointState, topics.FOOT_CONTACTS, self._guard(self.assembler.add_contacts),
-                                 RELIABLE)
+        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, RELIABLE)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, RELIABLE)
         self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"WBC in {self.p['mode']} mode, waiting for MPC: {self.p['wait_for_mpc']}")
@@ -120,18 +114,9 @@ class WbcNode(Node):
         return None
 
     # ---- inputs ---------------------------------------------------------------------
-    def _guard(self, add):
-        def callback(msg):
-            try:
-                state = add(msg)
-            except ValueError as exc:
-                self.counters["rejected_inputs"] += 1
-                self.get_logger().error(f"state message rejected: {exc}", throttle_duration_sec=1.0)
-                return
-            if state is not None:
-                self.pending, self.pending_since = state, time.monotonic()
-                self._try_answer()
-        return callback
+    def _on_state(self, state) -> None:
+        self.pending, self.pending_since = state, time.monotonic()
+        self._try_answer()
 
     def _on_solution(self, msg: JointTrajectory) -> None:
         try:
