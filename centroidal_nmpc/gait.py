@@ -124,10 +124,6 @@ class GaitSchedule:
         liftoff = t - ph * g.period
         return liftoff, liftoff + g.swing_time
 
-    def next_touchdown(self, leg: int, t: float) -> float:
-        window = self.swing_window(leg, t)
-        return window[1] if window else t
-
     def next_liftoff(self, leg: int, t: float, horizon: float = 5.0) -> float:
         """First time >= t at which ``leg`` lifts, within ``horizon`` (inf if none)."""
         step = 0.005

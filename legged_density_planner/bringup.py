@@ -96,7 +96,7 @@ class Supervisor:
         self.status = {}
         for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
             self.node.create_subscription(DiagnosticArray, topic, self._status_callback(topic), RELIABLE)
-        self._goal_msg = PoseStamped
+        self._pose_stamped = PoseStamped
         self.t = 0.0
         self.pos = None
         self.speed = 0.0
@@ -118,7 +118,7 @@ class Supervisor:
     def send_goal(self, goal) -> None:
         from legged_density_planner import ros_codec
 
-        msg = self._goal_msg(header=ros_codec.header(self.t))
+        msg = self._pose_stamped(header=ros_codec.header(self.t))
         msg.pose.position.x, msg.pose.position.y = (float(v) for v in goal)
         msg.pose.orientation.w = 1.0
         self.pub_goal.publish(msg)

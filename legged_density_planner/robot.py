@@ -53,14 +53,6 @@ def go1_srdf_path() -> Path:
     return go1_description_dir() / "srdf" / "go1.srdf"
 
 
-def leg_of(joint_name: str) -> str:
-    """'FR_calf_joint' -> 'FR'."""
-    leg = joint_name.split("_", 1)[0]
-    if leg not in LEGS:
-        raise ValueError(f"joint name {joint_name!r} does not start with a leg in {LEGS}")
-    return leg
-
-
 def permutation(from_names, to_names) -> np.ndarray:
     """Index array p with to[i] == from[p[i]]: reorder a vector by name.
 

@@ -231,13 +231,13 @@ class StateAssembler:
         self._parts[kind] = (stamp, value)
         if len(self._parts) < 3 or len({s for s, _ in self._parts.values()}) != 1:
             return None
-        from legged_density_planner.kinematics import RobotState
+        from legged_density_planner.kinematics import RobotState, quat_to_matrix
 
         (pos, quat, v_body, w_body) = self._parts["odom"][1]
         q, dq = self._parts["joints"][1]
         contact = self._parts["contacts"][1]
         state = RobotState(t=stamp, base_pos=pos, base_quat=quat,
-                           base_lin_vel=quat_to_rotation(quat) @ v_body, base_ang_vel=w_body,
+                           base_lin_vel=quat_to_matrix(quat) @ v_body, base_ang_vel=w_body,
                            q=q, dq=dq, foot_contact=contact)
         self._parts.clear()
         self.last = state
@@ -256,12 +256,6 @@ class StateAssembler:
     def add_contacts(self, msg: JointState):
         contact, _ = foot_contact_arrays(msg)
         return self._add("contacts", from_time(msg.header.stamp), contact)
-
-
-def quat_to_rotation(quat_xyzw) -> np.ndarray:
-    from legged_density_planner.kinematics import quat_to_matrix
-
-    return quat_to_matrix(quat_xyzw)
 
 
 # ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------

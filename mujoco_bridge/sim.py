@@ -236,14 +236,6 @@ class Go1Sim:
             self.step_physics()
         return self.state()
 
-    def apply_external_force(self, force_world, duration: float) -> None:
-        """Push the trunk with a world-frame force for ``duration`` seconds of sim time."""
-        self.data.xfrc_applied[self.ix.base_body, :3] = force_world
-        steps = int(round(duration / self.settings.physics_dt))
-        for _ in range(steps):
-            self.step_physics()
-        self.data.xfrc_applied[self.ix.base_body, :3] = 0.0
-
     def _check_contacts_and_fall(self) -> None:
         ncon = self.data.ncon
         bad_floor = False
