@@ -43,6 +43,7 @@ test-fast: deps
 	$(BIN)/python -m pytest -m "not slow"
 
 bench: deps
+	$(BIN)/python -m pip install --quiet "ompl>=2,<3"   # the planner benchmark's comparison (optional dependency)
 	$(BIN)/python benchmarks/bench_bridge.py
 	$(BIN)/python benchmarks/bench_planner.py
 	$(BIN)/python benchmarks/bench_nmpc.py

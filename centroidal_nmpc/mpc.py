@@ -232,19 +232,7 @@ class CentroidalNMPC:
             X = self.rollout(problem.x0, U, problem.feet)
             S = self.condense(X, U, problem.feet)
             t1 = time.perf_counter()
-            err = (X[1:] - problem.x_ref[1:]).ravel()
-            SQ = S.T * self.Q
-            H = SQ @ S
-            H[np.diag_indices_from(H)] += self.R
-            g = SQ @ err + self.R * (U - U_ref).ravel()
-            # swinging feet: dU = 0 is the unconstrained optimum of a decoupled unit term
-            H[swing, :] = 0.0
-            H[:, swing] = 0.0
-            H[swing, swing] = 1.0
-            g[swing] = 0.0
-            u_flat = U.ravel()
-            upper = -self.C @ u_flat                       # C (U + dU) <= 0
-            box_lo, box_hi = lo - u_flat, hi - u_flat
+            H, g, upper, box_lo, box_hi = self._condensed_qp(S, X, U, U_ref, lo, hi, swing, problem)
             t2 = time.perf_counter()
             dU, ok, status, it = self._solve_qp(H, g, upper, box_lo, box_hi)
             t3 = time.perf_counter()
@@ -297,6 +285,21 @@ class CentroidalNMPC:
             return None, False, "QP solution not finite", int(info.iter)
         return x.copy(), True, "solved", int(info.iter)
 
+    def _condensed_qp(self, S, X, U, U_ref, lo, hi, swing, problem):
+        """(H, g, upper, box_lo, box_hi) of the condensed QP in dU."""
+        err = (X[1:] - problem.x_ref[1:]).ravel()
+        SQ = S.T * self.Q
+        H = SQ @ S
+        H[np.diag_indices_from(H)] += self.R
+        g = SQ @ err + self.R * (U - U_ref).ravel()
+        # swinging feet: dU = 0 is the unconstrained optimum of a decoupled unit term
+        H[swing, :] = 0.0
+        H[:, swing] = 0.0
+        H[swing, swing] = 1.0
+        g[swing] = 0.0
+        u_flat = U.ravel()
+        return H, g, -self.C @ u_flat, lo - u_flat, hi - u_flat      # C (U + dU) <= 0
+
     def _sparse_iteration(self, problem, U, U_ref, lo, hi, swing):
         """The same QP with the state deviations kept as variables (sparse, ProxSuite sparse).
 
@@ -339,6 +342,17 @@ class CentroidalNMPC:
         u_in = np.concatenate([-self.C @ u_flat, hi - u_flat])
         t2 = time.perf_counter()
         x, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        if not ok:
+            # ProxSuite can report a feasible QP infeasible (dU = 0 is always feasible here): the
+            # same QP once more with the dense solver on the condensed form, counted
+            self.ws.cold_retries += 1
+            S = self.condense(X, U, problem.feet)
+            Hc, gc, upper, box_lo, box_hi = self._condensed_qp(S, X, U, U_ref, lo, hi, swing, problem)
+            self.ws.qp = None
+            dU, ok, status, it = self._solve_qp(Hc, gc, upper, box_lo, box_hi)
+            t3 = time.perf_counter()
+            timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
+            return dU, ok, status, iters + it, timings
         t3 = time.perf_counter()
         timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
         return (x[nx:].copy() if ok else None), ok, status, iters, timings

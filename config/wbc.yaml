@@ -26,7 +26,7 @@ wbc:
     baseline_joint_kp: 0.0
     baseline_joint_kd: 1.0
     # -- both
-    mpc_timeout: 0.2          # s of sim time: an older MPC solution -> safe stand
+    mpc_timeout: 0.45         # s of sim time (< the 0.51 s horizon): an older MPC solution -> safe stand
     wait_for_mpc: true        # lockstep: answer a tick only once its MPC update has arrived
     mpc_wait_timeout: 5.0     # s of wall time to wait for that update before going on
     stand_kp: 40.0            # safe stand: joint PD on the SRDF stance + gravity feed-forward

@@ -1,11 +1,9 @@
 """The whole-body QP: its model against MuJoCo, its constraints, and the Go1 in closed loop."""
 
-import math
 
 import mujoco
 import numpy as np
 import pytest
-from rclpy.parameter import Parameter
 
 from centroidal_nmpc.controller import LocomotionController
 from centroidal_nmpc.reference import from_twist
