@@ -101,8 +101,9 @@ def _run(args) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
         return 2
+    extra = ["run.gif", "run.png"] if args.video else []
     print(f"\n  outputs in {options.out.resolve()}: summary.json, bag/, "
-          + ", ".join(Path(p).name for p in summary["plots"]))
+          + ", ".join([Path(p).name for p in summary["plots"]] + extra))
     return 0 if summary["reached_goal"] else 1
 
 

@@ -385,29 +385,25 @@ class DensityField:
         return out
 
     # ---------------------------------------------------------------- warnings helpers
-    def overlapping_sensing_pairs(self) -> list[tuple[int, int]]:
-        """Index pairs (i, j), i < j, whose sensing discs overlap (||c_i - c_j|| < s_i + s_j)."""
-        pairs = []
+    def _pairs_closer_than(self, reach, touching: bool) -> list[tuple[int, int]]:
+        """Index pairs (i, j), i < j, whose centres are closer than reach(i) + reach(j)."""
         obs = self._obstacles
+        pairs = []
         for i in range(len(obs)):
             for j in range(i + 1, len(obs)):
-                dist = math.hypot(obs[i].center[0] - obs[j].center[0],
-                                  obs[i].center[1] - obs[j].center[1])
-                if dist < obs[i].sensing_radius + obs[j].sensing_radius:
+                dist = math.hypot(obs[i].center[0] - obs[j].center[0], obs[i].center[1] - obs[j].center[1])
+                limit = reach(obs[i]) + reach(obs[j])
+                if dist < limit or (touching and dist == limit):
                     pairs.append((i, j))
         return pairs
 
+    def overlapping_sensing_pairs(self) -> list[tuple[int, int]]:
+        """Index pairs (i, j), i < j, whose sensing discs overlap (||c_i - c_j|| < s_i + s_j)."""
+        return self._pairs_closer_than(lambda o: o.sensing_radius, touching=False)
+
     def overlapping_unsafe_pairs(self) -> list[tuple[int, int]]:
         """Index pairs whose unsafe discs overlap or touch."""
-        pairs = []
-        obs = self._obstacles
-        for i in range(len(obs)):
-            for j in range(i + 1, len(obs)):
-                dist = math.hypot(obs[i].center[0] - obs[j].center[0],
-                                  obs[i].center[1] - obs[j].center[1])
-                if dist <= obs[i].radius + obs[j].radius:
-                    pairs.append((i, j))
-        return pairs
+        return self._pairs_closer_than(lambda o: o.radius, touching=True)
 
     def goal_in_sensing_region(self) -> list[int]:
         """Indices of the obstacles whose sensing ring contains the goal (Phi_k(goal) < 1)."""

@@ -72,6 +72,9 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
     settings = settings or load_settings()
     spec = mujoco.MjSpec.from_file(str(robot.go1_urdf_path()))
     spec.modelname = "go1_scene"
+    # The URDF loader has dropped the Collada visuals already (spec.meshes is empty); keep
+    # the rest at compile time (discardvisual would also drop the floor's material).
+    spec.compiler.discardvisual = False
     phys = settings["physics"]
     spec.option.timestep = float(phys["timestep"])
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{phys['integrator'].upper()}")
@@ -124,6 +127,16 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
                            size=np.array(scene["floor_size"], float),
                            rgba=np.array(scene["floor_rgba"], float))
     floor.friction = np.array([contact["floor_friction"], 0.005, 0.0001])
+    # a 1 m checker on the floor, so that pictures and videos show the motion
+    spec.add_texture(name="floor_checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=64, height=64,
+                     rgb1=np.array(scene["floor_rgba"][:3]), rgb2=0.8 * np.array(scene["floor_rgba"][:3]))
+    material = spec.add_material(name="floor_checker")
+    textures = list(material.textures)          # a copy: assign the whole list back
+    textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = "floor_checker"
+    material.textures = textures
+    material.texrepeat = np.array(scene["floor_size"][:2], float)  # half-lengths: 1 m squares
+    floor.material = "floor_checker"
     floor.contype, floor.conaffinity = 0, WORLD_COLLISION_BIT
     world.add_light(pos=[0, 0, 4.0], dir=[0, 0, -1], castshadow=0,
                     type=int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL))

@@ -22,7 +22,7 @@ scene:
   obstacle_rgba: [0.8, 0.3, 0.2, 1.0]
   floor_rgba: [0.55, 0.6, 0.65, 1.0]
   camera:                  # offscreen tracking camera for pictures and videos
-    distance: 2.2
-    elevation: -25.0
+    distance: 3.0
+    elevation: -30.0
     azimuth: 135.0
   image_size: [640, 480]
