@@ -39,6 +39,12 @@ class Walker:
     def set_gait(self, gait: str) -> None:
         assert self.nmpc.set_parameters([Parameter("gait", value=gait)])[0].successful
 
+    def start_trotting(self) -> None:
+        """Stand until 0.5 s, switch to the trot, and trot in place until 1 s of sim time."""
+        self.run_until(0.5)
+        self.set_gait("trot")
+        self.run_until(1.0)
+
     def command(self, vx=0.0, vy=0.0, wz=0.0) -> None:
         self.cmd = (vx, vy, wz)
 

@@ -36,9 +36,7 @@ def test_trots_in_place_for_ten_seconds(executor):
 
 def test_trots_forward_at_half_a_metre_per_second(executor):
     w = Walker(executor)
-    w.run_until(0.5)
-    w.set_gait("trot")
-    w.run_until(1.0)
+    w.start_trotting()
     w.command(vx=0.5)
     w.run_until(11.0)
     assert not w.bridge.sim.fallen
@@ -52,9 +50,7 @@ def test_trots_forward_at_half_a_metre_per_second(executor):
 
 def test_turns_in_place(executor):
     w = Walker(executor)
-    w.run_until(0.5)
-    w.set_gait("trot")
-    w.run_until(1.0)
+    w.start_trotting()
     w.command(wz=0.5)
     w.run_until(7.0)
     assert not w.bridge.sim.fallen
@@ -67,9 +63,7 @@ def test_turns_in_place(executor):
 
 def test_walks_a_circle_then_stops_and_stands(executor):
     w = Walker(executor)
-    w.run_until(0.5)
-    w.set_gait("trot")
-    w.run_until(1.0)
+    w.start_trotting()
     w.command(vx=0.4, wz=0.4)        # radius 1 m
     w.run_until(9.0)
     assert not w.bridge.sim.fallen

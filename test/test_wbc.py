@@ -119,9 +119,7 @@ def _tracking(walker, t_from):
 
 def _trot_with_turn(executor, mode):
     w = Walker(executor, wbc={"mode": mode})
-    w.run_until(0.5)
-    w.set_gait("trot")
-    w.run_until(1.0)
+    w.start_trotting()
     w.command(vx=0.5)
     w.run_until(6.0)
     w.command(vx=0.5, wz=0.4)
@@ -163,9 +161,7 @@ def test_qp_tracks_better_than_the_baseline_within_limits(executor):
 @pytest.mark.slow
 def test_lateral_shove_while_trotting(executor):
     w = Walker(executor)
-    w.run_until(0.5)
-    w.set_gait("trot")
-    w.run_until(1.0)
+    w.start_trotting()
     w.command(vx=0.3)
     w.run_until(4.0)
     w.shove([0.0, 70.0, 0.0], t_start=4.0, duration=0.1)
