@@ -45,6 +45,8 @@ SPECS = [
     params.Spec("mu", 0.0, "friction pyramid coefficient", 0.05, 1.5, read_only=True),
     params.Spec("fz_max", 0.0, "max normal force per foot, N", 10.0, 500.0, read_only=True),
     params.Spec("sqp_iterations", 0, "SQP iterations per update", 1, 10, read_only=True),
+    params.Spec("qp_form", "", "QP of each SQP iteration", choices=("sparse", "condensed"), read_only=True),
+    params.Spec("qp_max_iter", 0, "ProxSuite iteration limit per QP", 5, 10000, read_only=True),
     params.Spec("max_vx", 0.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.0, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 0.0, "yaw rate limit, rad/s", 0.0, 4.0),
@@ -63,7 +65,7 @@ class CentroidalNmpcNode(Node):
         params.install_validator(self, self.specs, self._on_parameters)
         self.p = p
         mpc = MpcSettings(nodes=p["nodes"], dt=p["dt"], mu=p["mu"], fz_max=p["fz_max"],
-                          sqp_iterations=p["sqp_iterations"])
+                          sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"], qp_max_iter=p["qp_max_iter"])
         settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
                                       swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
         make_gait("trot", settings.period, settings.duty)      # validates period and duty

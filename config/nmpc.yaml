@@ -11,6 +11,8 @@ centroidal_nmpc:
     mu: 0.5                   # friction pyramid coefficient (MuJoCo feet: 0.8)
     fz_max: 160.0             # N per foot
     sqp_iterations: 1         # real-time iteration
+    qp_form: sparse           # sparse (states kept) | condensed (dense in the forces); see bench_nmpc
+    qp_max_iter: 200          # ProxSuite iterations per QP
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5
     max_wz: 1.5               # rad/s

@@ -4,7 +4,8 @@ Publishes /clock, /joint_states, /odom, /foot_contacts, /obstacles/markers and
 /bridge/status; takes /joint_command (q*, qd*, tau_ff per named joint) and
 /joint_gains (Kp, Kd per named joint). In ``lockstep`` mode physics advances one
 control tick when the command for the current tick has arrived (stamp >= the
-tick's time); in ``realtime`` mode it steps against the wall clock.
+tick's time); in ``realtime`` mode it steps against the wall clock from the first
+command on.
 """
 
 from __future__ import annotations
@@ -215,7 +216,16 @@ class MujocoBridgeNode(Node):
             self.publish_status()
 
     def _realtime_tick(self) -> None:
-        self._catch_up(time.monotonic())
+        """Like a real driver, the clock starts with the first command (until then the
+        state of t = 0 is re-announced): the controllers are up before the robot moves."""
+        now = time.monotonic()
+        if not self.got_first_command:
+            self._wall0 = now
+            if now - self._last_step_wall > 0.1:
+                self._last_step_wall = now
+                self._publish_state()
+            return
+        self._catch_up(now)
 
     def _catch_up(self, now: float) -> None:
         target = self._sim0 + (now - self._wall0)

@@ -68,13 +68,15 @@ def test_ros2_run_bridge_publishes(colcon_install, tmp_path, monkeypatch):
     monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
     monkeypatch.setenv("ROS_DOMAIN_ID", domain)
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    exe = Path(get_package_prefix("legged_density_planner")) / "lib" / "legged_density_planner" / \
-        "mujoco_bridge_node"
-    # run from elsewhere, so the installed share folder (not the source tree) is used
-    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "mode:=realtime", "-p", "control_rate:=200.0",
-                             "-p", "scenario:=paper_single_obstacle"],
+    lib = Path(get_package_prefix("legged_density_planner")) / "lib" / "legged_density_planner"
+    # run from elsewhere, so the installed share folder (not the source tree) is used; the
+    # realtime clock starts with the first command, which the stand controller sends
+    proc = subprocess.Popen([str(lib / "mujoco_bridge_node"), "--ros-args", "-p", "mode:=realtime",
+                             "-p", "control_rate:=200.0", "-p", "scenario:=paper_single_obstacle"],
                             env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
+    stand = subprocess.Popen([str(lib / "stand_node")], env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
     context = Context()
     try:
         rclpy.init(context=context)
@@ -93,12 +95,13 @@ def test_ros2_run_bridge_publishes(colcon_install, tmp_path, monkeypatch):
     finally:
         if context.ok():
             rclpy.shutdown(context=context)
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-    assert proc.returncode is not None
+        for p in (stand, proc):
+            p.terminate()
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    assert proc.returncode == 0 and stand.returncode == 0      # SIGTERM is a clean exit
 
 
 def test_bad_parameter_on_the_command_line_is_named(colcon_install, tmp_path):

@@ -142,8 +142,8 @@ class WbcNode(Node):
         state = self.pending
         if state is None:
             return
-        if self.p["wait_for_mpc"] and self._mpc_due(state.t):
-            return
+        if self.mpc is None or (self.p["wait_for_mpc"] and self._mpc_due(state.t)):
+            return          # no first MPC solution yet: the bridge holds (or damps) meanwhile
         self._answer(state)
 
     def _answer(self, state) -> None:
