@@ -41,6 +41,7 @@ class RunOptions:
     wbc_mode: str = "qp"
     goal_changes: list = field(default_factory=list)   # [(sim time, (x, y))]: new /goal_pose
     quiet: bool = False
+    record: bool = True                 # the rosbag2 of every topic (and the plots made from it)
     extra_parameters: dict = field(default_factory=dict)  # {node: {name: value}}
 
     def __post_init__(self):
@@ -216,9 +217,10 @@ def run_scenario(options: RunOptions) -> dict:
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    recorder = BagRecorder(bag_dir, context=context)     # first: it must hear tick 0
+    recorder = BagRecorder(bag_dir, context=context) if options.record else None  # first: hear tick 0
     supervisor = Supervisor(context, world, options)
-    executor.add_node(recorder)
+    if recorder is not None:
+        executor.add_node(recorder)
     executor.add_node(supervisor.node)
     nodes, processes = {}, {}
     wall0 = time.monotonic()
@@ -262,18 +264,19 @@ def run_scenario(options: RunOptions) -> dict:
                 executor.remove_node(nodes[name])
                 nodes[name].destroy_node()
         _stop_processes(processes)
-        recorder.close()
-        executor.remove_node(recorder)
-        recorder.destroy_node()
+        if recorder is not None:
+            recorder.close()
+            executor.remove_node(recorder)
+            recorder.destroy_node()
         executor.remove_node(supervisor.node)
         supervisor.node.destroy_node()
         executor.shutdown()
         rclpy.shutdown(context=context)
-    summary["bag"] = str(bag_dir)
+    summary["bag"] = str(bag_dir) if recorder is not None else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     from legged_density_planner import plots
 
-    summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)]
+    summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)] if recorder is not None else []
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))
     return summary

@@ -96,14 +96,14 @@ def _run(args) -> int:
     try:
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              video=args.video, max_sim_time=args.max_sim_time, wbc_mode=args.wbc,
-                             goal_changes=goal_changes)
+                             goal_changes=goal_changes, record=not args.no_bag)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
         return 2
-    extra = ["run.gif", "run.png"] if args.video else []
-    print(f"\n  outputs in {options.out.resolve()}: summary.json, bag/, "
-          + ", ".join([Path(p).name for p in summary["plots"]] + extra))
+    outputs = ["summary.json"] + (["bag/"] if summary["bag"] else []) + [Path(p).name for p in summary["plots"]]
+    outputs += ["run.gif", "run.png"] if args.video else []
+    print(f"\n  outputs in {options.out.resolve()}: " + ", ".join(outputs))
     return 0 if summary["reached_goal"] else 1
 
 
@@ -130,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--video", action="store_true", help="write run.gif and run.png of the walk")
     run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
+    run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")
     run.add_argument("--new-goal", action="append", metavar="T,X,Y",
                      help="send a new /goal_pose (x, y) at sim time t (repeatable)")
     run.set_defaults(func=_run)
