@@ -44,6 +44,13 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)
+
+
 def _first_plan(run: RunData):
     for entry in run.plans:
         if len(entry[1]) >= 2:
@@ -113,10 +120,7 @@ def density_path_figure(run: RunData, scenario, path, alpha: float) -> Path:
                  + (f" - no {', '.join(missing)} in the run" if missing else ""))
     ax.legend(loc="upper left", fontsize=7, framealpha=0.85, ncol=2)
     fig.colorbar(mesh, ax=ax, shrink=0.85, label="$\\rho(x)$, clipped to [0, 1]")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def trajectory_figure(run: RunData, path) -> Path:
@@ -147,10 +151,7 @@ def trajectory_figure(run: RunData, path) -> Path:
     axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("sim time [s]")
     axes[0].set_title("Base trajectory against the density plan and the body reference")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return Path(path)
+    return _save(plt, fig, path)
 
 
 def grf_figure(run: RunData, path) -> Path:

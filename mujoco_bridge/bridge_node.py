@@ -198,11 +198,21 @@ class MujocoBridgeNode(Node):
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
 
-    def _lockstep_watchdog(self) -> None:
-        """Before the first command: re-announce the state. Later: never wait silently forever."""
-        now = time.monotonic()
-        if not self.got_first_command:
+    def _waiting_for_first_command(self, now: float) -> bool:
+        """Until the first command, the clock stands at t = 0 and that state is re-announced
+        (for late subscribers); both modes start with the first command."""
+        if self.got_first_command:
+            return False
+        self._wall0 = now
+        if now - self._last_step_wall >= 0.05:
+            self._last_step_wall = now
             self._publish_state()
+        return True
+
+    def _lockstep_watchdog(self) -> None:
+        """Before the first command: wait. Later: never wait silently forever."""
+        now = time.monotonic()
+        if self._waiting_for_first_command(now):
             return
         if self.free_running:
             self._catch_up(now)
@@ -216,16 +226,11 @@ class MujocoBridgeNode(Node):
             self.publish_status()
 
     def _realtime_tick(self) -> None:
-        """Like a real driver, the clock starts with the first command (until then the
-        state of t = 0 is re-announced): the controllers are up before the robot moves."""
+        """Like a real driver, the clock starts with the first command: the controllers are
+        up before the robot moves."""
         now = time.monotonic()
-        if not self.got_first_command:
-            self._wall0 = now
-            if now - self._last_step_wall > 0.1:
-                self._last_step_wall = now
-                self._publish_state()
-            return
-        self._catch_up(now)
+        if not self._waiting_for_first_command(now):
+            self._catch_up(now)
 
     def _catch_up(self, now: float) -> None:
         target = self._sim0 + (now - self._wall0)

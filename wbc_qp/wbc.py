@@ -109,7 +109,7 @@ class WholeBodyQP:
         self.solvers = {}
 
     # ---- tasks ----------------------------------------------------------------------
-    def _base_task(self, state: RobotState, mpc: MpcOutput):
+    def _base_task(self, state: RobotState, mpc: MpcOutput, feet: np.ndarray):
         """(J (6, 18), drift (6,), desired classical acceleration (6,)), world-aligned."""
         s, kin = self.settings, self.kin
         J = pin.getFrameJacobian(kin.model, kin.data, self.base_frame, pin.LOCAL_WORLD_ALIGNED)
@@ -130,7 +130,6 @@ class WholeBodyQP:
         Ig = kin.data.Ig.inertia                  # centroidal inertia, world-aligned
         omega = R @ state.base_ang_vel
         omega_ref = np.linalg.solve(Ig, x_ref[9:12])
-        feet = kin.foot_positions()
         torque = np.cross(feet - com, forces).sum(axis=0)
         a_ang_ff = np.linalg.solve(Ig, torque - np.cross(omega, Ig @ omega))
         a_ang = a_ang_ff + s.base_kp_ang * _log3(R_ref @ R.T) + s.base_kd_ang * (omega_ref - omega)
@@ -150,7 +149,7 @@ class WholeBodyQP:
         drift_f = kin.foot_jacobian_dot_times_v()  # (4, 3)
         feet = kin.foot_positions()
         feet_vel = Jf @ kin.v
-        J_base, drift_base, a_base = self._base_task(state, mpc)
+        J_base, drift_base, a_base = self._base_task(state, mpc, feet)
         t1 = time.perf_counter()
 
         stance = stance_at(mpc, state.t, state.foot_contact)
