@@ -7,7 +7,8 @@ mujoco_bridge:
     start_from_scenario: true # place the robot at the scenario's start pose
     initial_pose: [0.0, 0.0, 0.0]   # x, y, yaw used when there is no scenario start
     physics_rate: 1000.0      # Hz; the PD law runs at every physics step
-    control_rate: 500.0       # Hz; state published and one command expected per tick
+    control_rate: 500.0       # Hz; state published and one command expected per tick (realtime runs: 250)
+    clock_rate: 125.0         # Hz of /clock: every round(control/clock)-th tick (0: every tick)
     kp: [40.0, 40.0, 40.0]    # N m / rad, per joint kind (hip, thigh, calf) or 12 values
     kd: [1.0, 1.0, 1.0]       # N m s / rad
     damping_kd: 2.0           # damping mode: tau = -damping_kd * qd

@@ -11,20 +11,17 @@ the CDR bytes it was published as (no deserialize / serialize round trip).
   supported too; note that rosbags' sqlite3 writer keeps the whole recording in one
   transaction until :meth:`BagRecorder.close` and must be written from the thread that
   created it (use it with a single-threaded executor).
-* **Timestamps.** Each message is stored with the *receive time on the recorder's
-  clock*, which runs on sim time (``use_sim_time`` is true unless the caller sets it):
-  the time of the last ``/clock`` the recorder has seen, 0 before the first one. This is
-  what ``ros2 bag record --use-sim-time`` does, it works for messages without a header
-  (``/cmd_vel``, ``/gait_command``, ``/clock``) and the bag's time axis is the run's sim
-  time. In one process with a SingleThreadedExecutor the recorder's ``/clock``
-  subscription (made by its TimeSource when the node is created) is served before its
-  topic subscriptions, so the bridge's state messages of tick k are stored at exactly
-  their stamp t_k (the tests check it); a message answering tick k (``/joint_command``)
-  is stored at t_k, or at t_(k+1) if the executor served the bridge's next ``/clock``
-  to the recorder first (e.g. after a ``spin_once`` with other arguments). Across
-  processes a message may also overtake the ``/clock`` of its tick and be stored one
-  tick early. Bag time is therefore "when the recorder got it" (within a tick); the
-  array helpers below use the messages' header stamps where there is one.
+* **Timestamps.** A message whose type starts with a stamp (a ``std_msgs/Header``, or
+  the ``builtin_interfaces/Time`` of ``/clock``) is stored at that stamp, read from the
+  first bytes of its CDR (no deserialization): the sim time it was published for, exact
+  whatever the ``/clock`` rate and however late the recorder took it. Other messages
+  (``/cmd_vel``, ``/gait_command``), and stamped ones with a zero stamp, are stored at the
+  *receive time on the recorder's clock*, which runs on sim time (``use_sim_time`` is true
+  unless the caller sets it): the last ``/clock`` the recorder has seen, 0 before the
+  first one, as ``ros2 bag record --use-sim-time`` does. ``ros2 bag record`` itself uses
+  receive time for every message; on a stack whose ``/clock`` is slower than its state
+  topics that would store a tick's state up to one clock period late, so header stamps
+  are the better time axis here (README, deviations).
 * **QoS.** The recorder subscribes with the stack's profile of each topic (RELIABLE, or
   LATCHED = transient local so that gains, markers and the density grid published
   before it started are received) with a deep history (``depth``, 1000) so that a busy
@@ -166,22 +163,35 @@ def _rosbags_qos(profile: QoSProfile):
                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-def _deep(profile: QoSProfile, depth: int) -> QoSProfile:
-    return QoSProfile(history=profile.history, depth=depth, reliability=profile.reliability,
+def _deep(profile: QoSProfile, depth: int, best_effort: bool = False) -> QoSProfile:
+    """The recorder's profile for a topic: deep, and best effort for the volatile topics
+    when asked (latched topics stay reliable and transient local)."""
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    reliability = profile.reliability
+    if best_effort and profile.durability == DurabilityPolicy.VOLATILE:
+        reliability = ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=profile.history, depth=depth, reliability=reliability,
                       durability=profile.durability)
 
 
 class BagRecorder(Node):
     """Writes every message of ``topic_specs`` (default: :func:`default_topics`) to the rosbag2
-    folder ``path`` (created; it must not exist yet), stamped with the recorder's sim time.
+    folder ``path`` (created; it must not exist yet), at the times the module docstring says.
 
     Create it *before* the nodes it records so it sees their first messages (latched
-    topics are re-delivered anyway). ``counts`` holds the messages written per topic;
+    topics are re-delivered anyway). ``best_effort=True`` (realtime runs): the recorder
+    takes the volatile topics best effort, so a recorder that falls behind cannot make a
+    reliable publisher wait for its acknowledgements (Fast DDS's max_blocking_time is
+    100 ms). In realtime runs with a reliable, niced recorder process the whole control
+    loop stalled for 110-120 ms about once a second; with a best-effort one it did not.
+    It may then miss messages, which ``counts`` shows against the publishers' counters.
+    ``counts`` holds the messages written per topic;
     :meth:`close` (also called by ``destroy_node``) finalises the bag.
     """
 
     def __init__(self, path, topic_specs=None, *, storage: str = DEFAULT_STORAGE, depth: int = 1000,
-                 custom_data: dict | None = None, **kwargs):
+                 custom_data: dict | None = None, best_effort: bool = False, **kwargs):
         from rosbags.rosbag2 import Writer
 
         from legged_density_planner import params
@@ -210,8 +220,9 @@ class BagRecorder(Node):
             for spec in specs:
                 conn = self._writer.add_connection(spec.topic, spec.msgtype, typestore=store,
                                                    offered_qos_profiles=[_rosbags_qos(spec.qos)])
-                self.create_subscription(spec.msg_class, spec.topic, self._make_callback(spec.topic, conn),
-                                         _deep(spec.qos, depth), raw=True)
+                callback = self._make_callback(spec.topic, conn, ros_codec.starts_with_stamp(spec.msg_class))
+                self.create_subscription(spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort),
+                                         raw=True)
         except BaseException:
             self._closed = True
             self._writer.abort()
@@ -219,11 +230,13 @@ class BagRecorder(Node):
             raise
         self.get_logger().info(f"recording {len(specs)} topics to {self.path} ({storage})")
 
-    def _make_callback(self, topic: str, connection):
+    def _make_callback(self, topic: str, connection, stamped: bool):
         clock = self.get_clock()
 
         def callback(raw: bytes) -> None:
-            stamp = clock.now().nanoseconds
+            stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
+            if not stamp:
+                stamp = clock.now().nanoseconds
             with self._lock:
                 if self._closed:
                     self.dropped_after_close += 1

@@ -7,6 +7,7 @@ namespaces) is written once. Imports message packages only, never rclpy.Node.
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -215,6 +216,24 @@ def mpc_output(msg):
     return out, float(row[col["next_update"]])
 
 
+def starts_with_stamp(msg_class: type) -> bool:
+    """Whether a message type's first field is a Header or a Time (its CDR starts with the stamp)."""
+    first = next(iter(msg_class.get_fields_and_field_types().values()), None)
+    return first in ("std_msgs/Header", "builtin_interfaces/Time")
+
+
+def cdr_stamp_ns(raw: bytes) -> int | None:
+    """The leading builtin_interfaces/Time (sec, nanosec) of a CDR-serialized message, in ns.
+
+    Bytes 0-3 are the encapsulation header (byte 1: 1 little endian, 0 big endian), then
+    int32 sec and uint32 nanosec. None if ``raw`` is too short or not plain CDR.
+    """
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        return None
+    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 class StateAssembler:
     """Joins /odom, /joint_states and /foot_contacts of the same stamp into a RobotState.
 
@@ -316,14 +335,27 @@ def base_reference(msg):
     return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
 
 
-def subscribe_robot_state(node, on_state, counters: dict, qos) -> StateAssembler:
+def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> StateAssembler:
     """Subscribe ``node`` to /odom, /joint_states and /foot_contacts; call ``on_state(RobotState)``
     once per tick when all three of a stamp are in. A message that cannot be decoded is
-    refused with a log line and counted in ``counters["rejected_inputs"]``."""
+    refused with a log line and counted in ``counters["rejected_inputs"]``.
+
+    ``wanted(t) -> bool``: for a node that needs only some ticks (the NMPC: one in 15). The
+    subscriptions are then raw, each message's stamp is read from its CDR bytes and only
+    the wanted ticks are deserialized: a skipped 500 Hz message costs the executor, not the
+    message's conversion to Python objects.
+    """
+    from rclpy.serialization import deserialize_message
+
     assembler = StateAssembler()
 
-    def guard(add):
+    def guard(add, msg_type):
         def callback(msg):
+            if wanted is not None:
+                stamp = cdr_stamp_ns(msg)
+                if stamp is not None and not wanted(stamp * 1e-9):
+                    return
+                msg = deserialize_message(msg, msg_type)
             try:
                 state = add(msg)
             except ValueError as exc:
@@ -334,7 +366,33 @@ def subscribe_robot_state(node, on_state, counters: dict, qos) -> StateAssembler
                 on_state(state)
         return callback
 
-    node.create_subscription(Odometry, topics.ODOM, guard(assembler.add_odom), qos)
-    node.create_subscription(JointState, topics.JOINT_STATES, guard(assembler.add_joints), qos)
-    node.create_subscription(JointState, topics.FOOT_CONTACTS, guard(assembler.add_contacts), qos)
+    raw = wanted is not None
+    for msg_type, topic, add in ((Odometry, topics.ODOM, assembler.add_odom),
+                                 (JointState, topics.JOINT_STATES, assembler.add_joints),
+                                 (JointState, topics.FOOT_CONTACTS, assembler.add_contacts)):
+        node.create_subscription(msg_type, topic, guard(add, msg_type), qos, raw=raw)
     return assembler
+
+
+class LatestMessage:
+    """The newest message of a topic that a node reads at its own rate, decoded on demand.
+
+    A raw subscription keeps the last message's bytes; :meth:`take` deserializes it only
+    when it is newer than the one taken before (a 10 Hz planner reading 500 Hz /odom
+    decodes one message in 50; a supervisor checking /plan decodes none while it needs
+    none). ``take()`` returns the message, or None when nothing new has arrived.
+    """
+
+    def __init__(self, node, msg_type, topic: str, qos):
+        self._raw = None
+        self._type = msg_type
+        node.create_subscription(msg_type, topic, self._on_raw, qos, raw=True)
+
+    def _on_raw(self, raw: bytes) -> None:
+        self._raw = raw
+
+    def take(self):
+        from rclpy.serialization import deserialize_message
+
+        raw, self._raw = self._raw, None
+        return None if raw is None else deserialize_message(raw, self._type)

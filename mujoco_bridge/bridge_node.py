@@ -60,6 +60,8 @@ SPECS = [
                 check=lambda v: None if len(v) == 3 else "needs 3 values (x, y, yaw)", read_only=True),
     params.Spec("physics_rate", 0.0, "physics steps per second", 100.0, 10000.0, read_only=True),
     params.Spec("control_rate", 0.0, "control ticks per second", 10.0, 2000.0, read_only=True),
+    params.Spec("clock_rate", 0.0, "/clock per sim second: every round(control_rate / clock_rate)-th tick "
+                "(0: every tick)", 0.0, 2000.0, read_only=True),
     params.Spec("kp", [0.0], "PD stiffness (1, 3 or 12 values)", check=_gains_ok),
     params.Spec("kd", [0.0], "PD damping (1, 3 or 12 values)", check=_gains_ok),
     params.Spec("damping_kd", 0.0, "damping-mode gain", 0.0, 50.0),
@@ -90,6 +92,9 @@ class MujocoBridgeNode(Node):
             command_timeout=p["command_timeout"], fall_height=p["fall_height"],
             fall_tilt=math.radians(p["fall_tilt_deg"]))
         self.sim = Go1Sim(obstacles, settings)
+        # /clock on every n-th tick (n nearest to control_rate / clock_rate): each /clock costs
+        # every node a callback, and their timers need ~10 ms of resolution, not a tick's
+        self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
         x, y, yaw = p["initial_pose"]
         if world is not None and p["start_from_scenario"]:
             x, y, yaw = world.start.x, world.start.y, world.start.yaw
@@ -145,7 +150,8 @@ class MujocoBridgeNode(Node):
         self._publish_state()
         self.get_logger().info(
             f"Go1 ready in {self.mode} mode: {p['physics_rate']:.0f} Hz physics, "
-            f"{p['control_rate']:.0f} Hz control, {len(obstacles)} obstacles, scenario "
+            f"{p['control_rate']:.0f} Hz control, /clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
+            f"{len(obstacles)} obstacles, scenario "
             f"{world.name if world else 'none'}")
 
     # ---- parameters at run time ------------------------------------------------------
@@ -246,7 +252,8 @@ class MujocoBridgeNode(Node):
     def _publish_state(self, st=None) -> None:
         st = self.sim.state() if st is None else st
         t = st.time
-        self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(t)))
+        if round(t / self.sim.settings.control_dt) % self.ticks_per_clock == 0:
+            self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(t)))
         self.pub_joints.publish(ros_codec.joint_state(t, st.q, st.dq, st.tau))
         self.pub_odom.publish(ros_codec.odometry(t, st.base_pos, st.base_quat,
                                                  st.base_lin_vel_body, st.base_ang_vel))

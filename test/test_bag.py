@@ -12,12 +12,20 @@ from legged_density_planner import bag, robot, ros_codec, topics
 from legged_density_planner.qos import RELIABLE
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 
-TICK_NS = 2_000_000          # control rate 500 Hz
 STATE_TOPICS = (topics.JOINT_STATES, topics.ODOM, topics.FOOT_CONTACTS)
 
 
 def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _tick_ns(bridge) -> int:
+    return round(bridge.sim.settings.control_dt * 1e9)
+
+
+def _ticks(bridge) -> int:
+    """Control ticks stepped so far (the states of ticks 0 .. this were published)."""
+    return round(bridge.sim.time / bridge.sim.settings.control_dt)
 
 
 def _record_stand(executor, path, storage, seconds=1.0):
@@ -37,8 +45,9 @@ def _record_stand(executor, path, storage, seconds=1.0):
     # spin on until the recorder has taken every tick published so far (the bridge goes on
     # advancing meanwhile), then stop
     def complete():
-        published = round(bridge.sim.time * 500) + 1
-        return (all(recorder.counts[name] == published for name in (topics.CLOCK,) + STATE_TOPICS)
+        published = _ticks(bridge) + 1
+        return (all(recorder.counts[name] == published for name in STATE_TOPICS)
+                and recorder.counts[topics.CLOCK] == _ticks(bridge) // bridge.ticks_per_clock + 1
                 and len(seen.all[topics.ODOM]) == published)
     spin_until(executor, complete, timeout=10)
     live_hash = str(recorder.get_publishers_info_by_topic(topics.ODOM)[0].topic_type_hash)
@@ -75,28 +84,28 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     assert msgtypes[topics.BODY_REFERENCE] == "trajectory_msgs/msg/MultiDOFJointTrajectory"
     assert digests[topics.ODOM] == live_hash
     assert counts == recorder.counts
-    ticks = round(bridge.sim.time * 500)                    # ticks 0 .. sim.time
-    assert ticks + 1 == counts[topics.CLOCK] >= 500
+    ticks, tick_ns, every = _ticks(bridge), _tick_ns(bridge), bridge.ticks_per_clock
+    assert tick_ns == 2_000_000 and every == 4            # config/bridge.yaml: 500 Hz, /clock at 125 Hz
     for name in STATE_TOPICS:
-        assert counts[name] == counts[topics.CLOCK]
+        assert counts[name] == ticks + 1 >= 500
+    assert counts[topics.CLOCK] == ticks // every + 1
     assert counts[topics.JOINT_COMMAND] in (ticks, ticks + 1)
     assert counts[topics.JOINT_GAINS] == 1 and counts[topics.OBSTACLE_MARKERS] == 1   # latched
     assert counts[topics.PLAN] == 0 and counts[topics.MPC_SOLUTION] == 0
     assert qos[topics.JOINT_GAINS].durability.name == "TRANSIENT_LOCAL"
     assert qos[topics.ODOM].durability.name == "VOLATILE" and qos[topics.ODOM].reliability.name == "RELIABLE"
 
-    # timestamps: per topic non-decreasing, and the recorder's sim time: the bridge's
-    # state of tick k is stored at t_k exactly, a command within one tick of its stamp
+    # timestamps: per topic non-decreasing; a stamped message is stored at its stamp (the
+    # state and the command of tick k at t_k exactly, /clock at its time), whatever the
+    # /clock rate; the markers, stamped 0, at the recorder's clock then (0)
     for name, values in stamps.items():
         assert np.all(np.diff(values) >= 0), name
-    assert stamps[topics.CLOCK] == [k * TICK_NS for k in range(ticks + 1)]
+    assert stamps[topics.CLOCK] == [k * every * tick_ns for k in range(ticks // every + 1)]
 
     msgs = bag.read_bag(path)
-    for name in STATE_TOPICS:
+    for name in STATE_TOPICS + (topics.JOINT_COMMAND,):
         assert [t for t, _ in msgs[name]] == [_stamp_ns(m) for _, m in msgs[name]], name
-    lag = np.array([t - _stamp_ns(m) for t, m in msgs[topics.JOINT_COMMAND]])
-    assert np.all((lag >= 0) & (lag <= TICK_NS))
-    assert [t for t, _ in msgs[topics.OBSTACLE_MARKERS]] == [0]     # before the first /clock
+    assert [t for t, _ in msgs[topics.OBSTACLE_MARKERS]] == [0]
 
     # the /odom messages in the bag are the ones published (rclpy and rosbags decoding)
     odom = [m for _, m in msgs[topics.ODOM]]
@@ -136,9 +145,47 @@ def test_close_is_idempotent_and_late_messages_are_dropped(executor, tmp_path):
     recorder.destroy_node()                                 # closes again: no error
     assert recorder.closed
     assert bag.bag_topics(tmp_path / "bag") == {topics.CLOCK: ("rosgraph_msgs/msg/Clock", 1)}
-    # the recorder's clock was 0 when it took the first /clock: sim time is set after the
-    # TimeSource's own /clock callback, which runs first, so the stamp is 0.5 s
+    # a /clock is stored at the time it carries
     assert bag.read_bag(tmp_path / "bag")[topics.CLOCK][0][0] == 500_000_000
+
+
+def test_bag_time_is_the_stamp_or_the_receive_time(executor, tmp_path):
+    """Stamped messages at their stamp (even one far from the clock); an unstamped one, or
+    one with a zero stamp, at the recorder's sim time when it arrived."""
+    from geometry_msgs.msg import Twist
+    from rosgraph_msgs.msg import Clock
+
+    specs = [bag.TopicSpec(topics.CLOCK, Clock, RELIABLE), bag.TopicSpec(topics.ODOM, Odometry, RELIABLE),
+             bag.TopicSpec(topics.CMD_VEL, Twist, RELIABLE)]
+    recorder = bag.BagRecorder(tmp_path / "bag", specs, context=executor.context)
+    executor.add_node(recorder)
+    pubs = {s.topic: recorder.create_publisher(s.msg_class, s.topic, RELIABLE) for s in specs}
+    pubs[topics.CLOCK].publish(Clock(clock=ros_codec.to_time(0.7)))
+    spin_until(executor, lambda: recorder.get_clock().now().nanoseconds == 700_000_000)
+    pubs[topics.ODOM].publish(ros_codec.odometry(3.25, [0, 0, 0], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+    pubs[topics.ODOM].publish(Odometry())                                   # stamp 0
+    pubs[topics.CMD_VEL].publish(Twist())
+    spin_until(executor, lambda: recorder.counts[topics.ODOM] == 2 and recorder.counts[topics.CMD_VEL] == 1)
+    recorder.close()
+    msgs = bag.read_bag(tmp_path / "bag")
+    assert sorted(t for t, _ in msgs[topics.ODOM]) == [700_000_000, 3_250_000_000]   # read in time order
+    assert [t for t, _ in msgs[topics.CMD_VEL]] == [700_000_000]
+
+
+def test_cdr_stamp_reader():
+    msg = ros_codec.odometry(12.5, [0, 0, 0], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0])
+    raw = serialize_message(msg)
+    assert ros_codec.cdr_stamp_ns(raw) == 12_500_000_000
+    big_endian = bytes([0, 0, 0, 0]) + (12).to_bytes(4, "big") + (500_000_000).to_bytes(4, "big")
+    assert ros_codec.cdr_stamp_ns(big_endian) == 12_500_000_000
+    assert ros_codec.cdr_stamp_ns(raw[:8]) is None                       # too short
+    assert ros_codec.cdr_stamp_ns(b"\x00\x02\x00\x00" + raw[4:]) is None  # not plain CDR
+    from geometry_msgs.msg import Twist
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    assert [ros_codec.starts_with_stamp(c) for c in (Odometry, JointState, Clock, Twist)] == [
+        True, True, True, False]
 
 
 def test_refuses_an_existing_folder_and_duplicate_topics(executor, tmp_path):
@@ -175,6 +222,7 @@ def test_write_bag_offline_round_trip(tmp_path, storage):
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import String
 
+    TICK_NS = 2_000_000
     msgs = [(topics.CLOCK, k * TICK_NS, Clock(clock=ros_codec.to_time(k * 0.002))) for k in range(5)]
     msgs += [(topics.ODOM, 2 * TICK_NS, ros_codec.odometry(0.004, [1, 2, 0.3], [0, 0, 0.6, 0.8],
                                                            [0.5, 0, 0], [0, 0, 0.1])),
@@ -191,3 +239,22 @@ def test_write_bag_offline_round_trip(tmp_path, storage):
     assert raw[1] == (TICK_NS, serialize_message(msgs[1][2]))
     rb = bag.read_bag(tmp_path / "bag", [topics.CLOCK], decode="rosbags")[topics.CLOCK]
     assert rb[4][1].clock.nanosec == 8_000_000
+
+
+def test_recorder_node_arguments():
+    from legged_density_planner import recorder_node
+
+    o = recorder_node.parse_args(["bag_recorder_node", "/tmp/x", "--ros-args", "-p", "use_sim_time:=true"])
+    assert (o.out_dir, o.storage, o.best_effort) == ("/tmp/x", bag.DEFAULT_STORAGE, False)
+    o = recorder_node.parse_args(["bag_recorder_node", "/tmp/y", "--storage", "sqlite3", "--best-effort"])
+    assert (o.out_dir, o.storage, o.best_effort) == ("/tmp/y", "sqlite3", True)
+    with pytest.raises(SystemExit):
+        recorder_node.parse_args(["bag_recorder_node", "/tmp/z", "--storage", "rosbag1"])
+
+
+def test_best_effort_recorder_keeps_latched_topics_reliable():
+    specs = {s.topic: s.qos for s in bag.default_topics()}
+    odom, gains = bag._deep(specs[topics.ODOM], 1000, True), bag._deep(specs[topics.JOINT_GAINS], 1000, True)
+    assert odom.reliability.name == "BEST_EFFORT" and odom.depth == 1000
+    assert gains.reliability.name == "RELIABLE" and gains.durability.name == "TRANSIENT_LOCAL"
+    assert bag._deep(specs[topics.ODOM], 1000).reliability.name == "RELIABLE"      # lockstep

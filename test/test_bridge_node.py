@@ -46,7 +46,7 @@ def test_stands_for_five_seconds_through_ros(executor):
     odoms = rec.all[topics.ODOM]
     settled = [ros_codec.odometry_arrays(m)[0][2] for m in odoms
                if ros_codec.from_time(m.header.stamp) >= 0.5]
-    assert len(settled) > 2000
+    assert len(settled) > 4.4 / bridge.sim.settings.control_dt    # every tick from 0.5 s to 5 s
     assert max(abs(z - nominal) for z in settled) < 0.02
     # the commander's clock is the bridge's sim clock
     assert abs(commander.get_clock().now().nanoseconds * 1e-9 - bridge.sim.time) < 0.05
@@ -105,7 +105,7 @@ def test_nan_command_is_rejected_counted_and_last_good_kept(executor):
     bridge = make_bridge(executor)
     executor.add_node(StandCommander(executor.context, corrupt=corrupt))
     spin_until(executor, lambda: bridge.sim.time >= 1.0)
-    assert bridge.sim.counters["rejected_commands"] == 10      # 20 ms at 500 Hz
+    assert bridge.sim.counters["rejected_commands"] == round(0.02 / bridge.sim.settings.control_dt)  # 20 ms
     assert "not finite" in bridge.last_reject_reason and "FL_hip_joint" in bridge.last_reject_reason
     nominal, _ = robot.nominal_stand()
     assert abs(bridge.sim.state().base_pos[2] - nominal) < 0.02
@@ -163,3 +163,22 @@ def test_offscreen_pictures_of_a_run(executor, tmp_path):
     image = np.asarray(Image.open(files[0]))
     assert image.shape[:2] == (480, 640) and image.std() > 5.0          # not a blank frame
     assert Image.open(files[1]).n_frames >= 10
+
+
+def test_latest_message_decodes_only_the_newest(executor):
+    """ros_codec.LatestMessage (planner, body planner, supervisor): the newest /odom, decoded
+    on take(), and nothing twice."""
+    from rclpy.node import Node
+
+    node = Node("latest_probe", context=executor.context)
+    executor.add_node(node)
+    latest = ros_codec.LatestMessage(node, Odometry, topics.ODOM, RELIABLE)
+    pub = node.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    assert latest.take() is None
+    for t in (0.1, 0.2, 0.3):
+        pub.publish(ros_codec.odometry(t, [t, 0, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+    spin_until(executor, lambda: latest._raw is not None
+               and ros_codec.cdr_stamp_ns(latest._raw) == 300_000_000)
+    msg = latest.take()
+    assert msg.pose.pose.position.x == pytest.approx(0.3)
+    assert latest.take() is None

@@ -104,8 +104,9 @@ def test_node_falls_back_to_the_baseline_when_the_qp_fails(executor):
     w.wbc.qp._qp = lambda *a: (None, False, "QP not solved: injected")
     w.run_until(0.5)
     assert not w.bridge.sim.fallen
-    assert w.wbc.counters["qp_failures"] >= 240 and w.wbc.last_qp_status.endswith("injected")
-    assert w.wbc.counters["commands"] >= 250
+    ticks = round(0.5 / w.bridge.sim.settings.control_dt)
+    assert w.wbc.counters["commands"] >= ticks
+    assert w.wbc.counters["qp_failures"] >= ticks - 10 and w.wbc.last_qp_status.endswith("injected")
 
 
 def _tracking(walker, t_from):
