@@ -99,7 +99,7 @@ class BodyPlannerNode(Node):
         self.pub_gait = self.create_publisher(String, topics.GAIT_COMMAND, RELIABLE)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BODY_PLANNER_STATUS, RELIABLE)
         self.create_subscription(Path, topics.PLAN, self._on_plan, RELIABLE)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
+        self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)  # read by ticks and plans
         self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
         s = self.core.settings
         self.get_logger().info(
@@ -129,6 +129,7 @@ class BodyPlannerNode(Node):
             self.get_logger().error(f"/odom refused, last good state kept: {exc}", throttle_duration_sec=1.0)
 
     def _on_plan(self, msg: Path) -> None:
+        self._take_odom()
         now = self._now()
         frame = msg.header.frame_id
         if frame not in ("", ros_codec.ODOM_FRAME):
@@ -153,7 +154,13 @@ class BodyPlannerNode(Node):
         self.publish_status(now)
 
     # ---- the cycle --------------------------------------------------------------------
+    def _take_odom(self) -> None:
+        odom = self.odom.take()
+        if odom is not None:
+            self._on_odom(odom)
+
     def _tick(self) -> None:
+        self._take_odom()
         now = self._now()
         update = self.core.update(now)
         if update.gait is not None and update.gait != self.gait_sent:

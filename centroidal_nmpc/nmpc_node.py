@@ -30,7 +30,7 @@ from centroidal_nmpc.reference import TwistIntegrator
 from legged_density_planner import params, ros_codec, topics
 from legged_density_planner.spin import run_node
 from legged_density_planner.timing import UpdateTimer
-from legged_density_planner.qos import RELIABLE
+from legged_density_planner.qos import LATEST, RELIABLE
 
 GAITS = ("stand", "trot", "pace", "walk")
 
@@ -85,7 +85,9 @@ class CentroidalNmpcNode(Node):
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
         self.pub_path = self.create_publisher(Path, topics.MPC_PREDICTED_PATH, RELIABLE)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
-        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, RELIABLE)
+        # only the ticks an update is due at are deserialized (one in dt x control rate)
+        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST,
+                                                         wanted=self._update_due)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, RELIABLE)
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
@@ -154,9 +156,12 @@ class CentroidalNmpcNode(Node):
         self.cmd_time = self.get_clock().now().nanoseconds * 1e-9
 
     # ---- the update -----------------------------------------------------------------
+    def _update_due(self, t: float) -> bool:
+        return self.next_update is None or t >= self.next_update - 1e-9
+
     def _on_state(self, state) -> None:
         dt = self.ctl.settings.mpc.dt
-        if self.next_update is not None and state.t < self.next_update - 1e-9:
+        if not self._update_due(state.t):
             return
         if self.requested_gait != self.ctl.gait:
             start = self.ctl.request_gait(self.requested_gait, state.t)

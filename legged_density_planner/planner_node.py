@@ -107,7 +107,7 @@ class DensityPlannerNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, topics.PLANNER_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS, RELIABLE)
         self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, RELIABLE)
-        self.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
+        self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)   # read at each replan
         self.create_subscription(Float64MultiArray, topics.OBSTACLES, self._on_obstacles, RELIABLE)
         self.timer = self.create_timer(1.0 / self.values["replan_rate"], self.replan)
         self.get_logger().info(
@@ -215,6 +215,9 @@ class DensityPlannerNode(Node):
     # ---- the cycle --------------------------------------------------------------------
     def replan(self) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9
+        odom = self.odom.take()
+        if odom is not None:
+            self._on_odom(odom)
         if self._visuals_dirty and self.core.field is not None:
             self._publish_visuals(now)
         t0 = time.perf_counter()

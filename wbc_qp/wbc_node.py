@@ -29,7 +29,7 @@ from legged_density_planner import params, robot, ros_codec, topics
 from legged_density_planner.kinematics import Go1Kinematics
 from legged_density_planner.spin import run_node
 from legged_density_planner.timing import UpdateTimer
-from legged_density_planner.qos import LATCHED, RELIABLE
+from legged_density_planner.qos import LATCHED, LATEST, RELIABLE
 from wbc_qp.baseline import BaselineController, BaselineSettings
 from wbc_qp.wbc import WbcSettings, WholeBodyQP
 
@@ -94,7 +94,7 @@ class WbcNode(Node):
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.WBC_STATUS, RELIABLE)
-        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, RELIABLE)
+        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, RELIABLE)
         self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"WBC in {self.p['mode']} mode, waiting for MPC: {self.p['wait_for_mpc']}")
