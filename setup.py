@@ -32,6 +32,7 @@ setup(
             "body_planner_node = body_planner.body_planner_node:main",
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
             "wbc_node = wbc_qp.wbc_node:main",
+            "bag_recorder_node = legged_density_planner.recorder_node:main",
             "legged-nav = legged_density_planner.cli:main",
         ],
     },

@@ -21,10 +21,21 @@ from pathlib import Path
 import numpy as np
 
 from legged_density_planner import scenario as scenarios
+from legged_density_planner import topics
 
 NODES = ("planner", "body_planner", "nmpc", "wbc", "bridge")
 MODULES = {"planner": "legged_density_planner.planner_node", "body_planner": "body_planner.body_planner_node",
-           "nmpc": "centroidal_nmpc.nmpc_node", "wbc": "wbc_qp.wbc_node", "bridge": "mujoco_bridge.bridge_node"}
+           "nmpc": "centroidal_nmpc.nmpc_node", "wbc": "wbc_qp.wbc_node", "bridge": "mujoco_bridge.bridge_node",
+           "recorder": "legged_density_planner.recorder_node"}
+# Scheduling of the node processes on a machine with fewer cores than nodes: the loop that
+# must keep up with the physics (bridge, WBC) and the MPC get the CPU first; the planners
+# (10 and 20 Hz, a plan a few ms) and the bag recorder (its queues are 1000 deep) take
+# what is left. Only ever raised (nice > 0), so no privileges are needed.
+NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
+RECORDER_START_TIMEOUT = 30.0   # s of wall time
+REALTIME_CONTROL_RATE = 250.0   # Hz of the bridge <-> WBC loop in realtime mode (lockstep: bridge.yaml)
+PROFILER = Path(__file__).resolve().parents[1] / "benchmarks" / "profile_node.py"
+CPU_WARMUP_S = 0.5      # s of sim time before the CPU accounting starts
 STATUS_TOPICS = {"planner": "/planner/status", "nmpc": "/mpc/status", "wbc": "/wbc/status"}
 
 
@@ -63,6 +74,8 @@ def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
         "bridge": {"scenario": scenario_path, "mode": options.mode},
     }
+    if not lockstep:   # on 2 cores the whole stack keeps up with the wall clock at 250 Hz, not 500
+        p["bridge"]["control_rate"] = REALTIME_CONTROL_RATE
     if options.video:
         p["bridge"]["record_dir"] = str(options.out)
     for node, extra in options.extra_parameters.items():
@@ -81,7 +94,7 @@ class Supervisor:
         from rclpy.parameter import Parameter
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-        from legged_density_planner import topics
+        from legged_density_planner import ros_codec, topics
         from legged_density_planner.qos import RELIABLE
 
         self.node = Node("supervisor", context=context,
@@ -93,7 +106,7 @@ class Supervisor:
         self.node.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
         self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
                                       RELIABLE)
-        self.node.create_subscription(PathMsg, topics.PLAN, self._on_plan, RELIABLE)
+        self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
         self.status = {}
         for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
             self.node.create_subscription(DiagnosticArray, topic, self._status_callback(topic), RELIABLE)
@@ -163,6 +176,10 @@ class Supervisor:
 
     def tick(self) -> None:
         """Send the goal until a plan to it exists; apply scheduled goal changes."""
+        if self.plans == 0:
+            plan = self.latest_plan.take()
+            if plan is not None:
+                self._on_plan(plan)
         if self.pending_goals and self.t >= self.pending_goals[0][0]:
             _, goal = self.pending_goals.pop(0)
             self.goal, self.plans, self.settled_since = tuple(goal), 0, None
@@ -217,7 +234,10 @@ def run_scenario(options: RunOptions) -> dict:
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    recorder = BagRecorder(bag_dir, context=context) if options.record else None  # first: hear tick 0
+    # the recorder first, to hear tick 0: in this process, or (--processes) a node process of its own
+    best_effort = options.mode == "realtime"    # a recorder must never hold up the control loop
+    recorder = BagRecorder(bag_dir, context=context, best_effort=best_effort) \
+        if options.record and not options.processes else None
     supervisor = Supervisor(context, world, options)
     if recorder is not None:
         executor.add_node(recorder)
@@ -227,7 +247,12 @@ def run_scenario(options: RunOptions) -> dict:
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     try:
         if options.processes:
-            processes = _start_processes(parameters, out)
+            if options.record:
+                processes["recorder"] = _start_process(
+                    "recorder", [str(bag_dir)] + (["--best-effort"] if best_effort else []), out)
+                _wait_until(executor, lambda: supervisor.node.count_subscribers(topics.JOINT_COMMAND) >= 1,
+                            RECORDER_START_TIMEOUT, "the bag recorder process did not subscribe")
+            processes.update(_start_processes(parameters, out))
         else:
             nodes = _make_nodes(parameters, context)
             for name in NODES:
@@ -235,11 +260,14 @@ def run_scenario(options: RunOptions) -> dict:
         log(f"running {world.name} ({options.mode}, {'processes' if options.processes else 'one process'}); "
             f"goal {world.goal}, max {max_sim_time:.0f} s of sim time")
         next_print, reason = 0.0, None
+        cpu_start, t_start = None, 0.0
         wall_limit = max(600.0, 30.0 * max_sim_time)
         while reason is None:
             executor.spin_once(timeout_sec=0.05)
             supervisor.tick()
             reason = supervisor.done(max_sim_time)
+            if cpu_start is None and supervisor.t >= CPU_WARMUP_S:   # start-up (imports, models) left out
+                cpu_start, t_start = _cpu_seconds(processes), supervisor.t
             if time.monotonic() - wall0 > wall_limit:
                 reason = "wall_timeout"
             if options.processes:
@@ -252,12 +280,14 @@ def run_scenario(options: RunOptions) -> dict:
                     f"speed {supervisor.speed:4.2f} m/s")
         wall = time.monotonic() - wall0
         peak_rss = _peak_rss_mb(processes)
+        cpu_end, t_end = _cpu_seconds(processes), supervisor.t
         # a last status from every node (published at a few Hz of wall / sim time)
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         summary = _summary(supervisor, nodes, world, reason, wall)
         summary["peak_rss_mb"] = peak_rss
+        summary["cpu_s_per_sim_s"] = _cpu_rates(cpu_start, cpu_end, t_end - t_start)
     finally:
         for name in reversed(NODES):
             if name in nodes:
@@ -272,11 +302,11 @@ def run_scenario(options: RunOptions) -> dict:
         supervisor.node.destroy_node()
         executor.shutdown()
         rclpy.shutdown(context=context)
-    summary["bag"] = str(bag_dir) if recorder is not None else None
+    summary["bag"] = str(bag_dir) if options.record else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     from legged_density_planner import plots
 
-    summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)] if recorder is not None else []
+    summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)] if options.record else []
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))
     return summary
@@ -306,16 +336,31 @@ def _ros_arg(value) -> str:
 
 
 def _start_processes(parameters: dict, out: Path) -> dict:
+    return {name: _start_process(name, ["--ros-args"] + [f for key, value in parameters[name].items()
+                                                        for f in ("-p", f"{key}:={_ros_arg(value)}")], out)
+            for name in NODES}
+
+
+def _start_process(name: str, args: list, out: Path):
+    """One node process (``python -m`` its module), its output in ``out/logs/NAME.log``."""
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
-    processes = {}
-    for name in NODES:
-        cmd = [sys.executable, "-m", MODULES[name], "--ros-args"]
-        for key, value in parameters[name].items():
-            cmd += ["-p", f"{key}:={_ros_arg(value)}"]
-        log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
-        processes[name] = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=os.environ.copy())
-    return processes
+    cmd = [sys.executable, "-m", MODULES[name]] + args
+    profile_dir = os.environ.get("LEGGED_NAV_PROFILE_DIR")
+    if profile_dir:   # LEGGED_NAV_PROFILE_DIR: a CPU-time cProfile of each node process
+        cmd[1:3] = [str(PROFILER), str(Path(profile_dir) / f"{name}.prof"), MODULES[name]]
+    log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
+    nice = NICENESS.get(name, 0)
+    return subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=os.environ.copy(),
+                            preexec_fn=(lambda: os.nice(nice)) if nice else None)
+
+
+def _wait_until(executor, predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{what} within {timeout:.0f} s")
+        executor.spin_once(timeout_sec=0.05)
 
 
 def _peak_rss_mb(processes: dict) -> dict:
@@ -333,6 +378,31 @@ def _peak_rss_mb(processes: dict) -> dict:
         except OSError:
             out[name] = None
     return out
+
+
+def _cpu_seconds(processes: dict) -> dict:
+    """CPU time (user + system, s) of each node process and of this one."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    label = "supervisor" if processes else "all_nodes_one_process"
+    out = {label: ru.ru_utime + ru.ru_stime}
+    tick = os.sysconf("SC_CLK_TCK")
+    for name, p in processes.items():
+        try:
+            fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            out[name] = (int(fields[11]) + int(fields[12])) / tick   # utime, stime
+        except (OSError, IndexError, ValueError):
+            out[name] = None
+    return out
+
+
+def _cpu_rates(start, end, sim_seconds: float) -> dict:
+    """CPU seconds per simulated second of each process between two _cpu_seconds samples."""
+    if start is None or sim_seconds <= 0:
+        return {}
+    return {k: round((end[k] - start[k]) / sim_seconds, 3) if end.get(k) is not None and start.get(k) is not None
+            else None for k in end}
 
 
 def _stop_processes(processes: dict) -> None:

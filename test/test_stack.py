@@ -40,9 +40,16 @@ def test_separate_processes_reach_the_goal(tmp_path, monkeypatch):
     monkeypatch.setenv("ROS_DOMAIN_ID", str(120 + os.getpid() % 50))
     summary = run_scenario(RunOptions(scenario="open_field", out=tmp_path, processes=True, quiet=True))
     _check_safe_arrival(summary)
-    for name in ("planner", "body_planner", "nmpc", "wbc", "bridge"):
+    for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "recorder"):
         assert (tmp_path / "logs" / f"{name}.log").exists()
     assert summary["timings"]["mpc_ms"]["median"] is not None        # read from /mpc/status
+    # the bag, written by the recorder node process, holds the run (finished on its SIGINT)
+    recorded = bag_topics(tmp_path / "bag")
+    for topic in ("/odom", "/joint_command", "/mpc/solution", "/plan", "/clock"):
+        assert recorded[topic][1] > 0, topic
+    assert recorded["/odom"][1] >= 0.95 * summary["sim_time_s"] * 500        # lockstep: every tick
+    assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
+                                               "wbc", "bridge"}
 
 
 def test_a_new_goal_redirects_the_robot(tmp_path):

@@ -1,0 +1,39 @@
+"""bag_recorder_node: the stack's rosbag2 recorder as a node of its own (``ros2 bag record``
+is not available with the PyPI ROS 2; this records every topic of the stack).
+
+    ros2 run legged_density_planner bag_recorder_node OUT_DIR [--storage mcap|sqlite3] [--best-effort]
+
+OUT_DIR must not exist yet. The bag is finished (index, metadata.yaml) on Ctrl-C or
+SIGTERM. See :class:`legged_density_planner.bag.BagRecorder` for the topics, QoS and
+time stamps. The bringup runs it in its own process with ``--processes``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from legged_density_planner import bag
+from legged_density_planner.spin import run_node
+
+
+def parse_args(argv):
+    from rclpy.utilities import remove_ros_args
+
+    parser = argparse.ArgumentParser(prog="bag_recorder_node", description=__doc__.splitlines()[0])
+    parser.add_argument("out_dir", help="the bag folder to create")
+    parser.add_argument("--storage", choices=bag.STORAGES, default=bag.DEFAULT_STORAGE)
+    parser.add_argument("--best-effort", action="store_true",
+                        help="take the volatile topics best effort: never slow a publisher down (realtime)")
+    return parser.parse_args(remove_ros_args(argv)[1:])
+
+
+def main(args=None) -> int:
+    argv = sys.argv if args is None else args
+    options = parse_args(argv)
+    return run_node(lambda: bag.BagRecorder(options.out_dir, storage=options.storage,
+                                            best_effort=options.best_effort), "bag_recorder_node", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
