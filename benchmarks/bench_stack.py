@@ -2,7 +2,10 @@
 
 Runs the paper's two-obstacle scenario (capped at --seconds of sim time) three ways:
 lockstep in one process, lockstep with one process per node (DDS), and realtime with
-one process per node, and reads each node's update-time statistics and peak memory.
+one process per node, and reads each node's update-time statistics, peak memory and
+CPU seconds per simulated second (user + system, from /proc, start-up left out).
+``LEGGED_NAV_PROFILE_DIR=DIR`` writes a CPU-time cProfile of every node process
+(benchmarks/profile_node.py) for the node-by-node breakdown.
 
     .venv/bin/python benchmarks/bench_stack.py [--seconds 10]
 Writes benchmarks/results/stack.json.
@@ -57,12 +60,18 @@ def main(argv=None) -> int:
     print_table(["node update (ms)", "median", "p95", "max"], rows)
     rows = [[f"{label}: {node}", mb] for label, s in results.items() for node, mb in s["peak_rss_mb"].items()]
     print_table(["peak resident memory", "MB"], rows)
+    rows = [[f"{label}: {node}", c] for label, s in results.items() for node, c in s["cpu_s_per_sim_s"].items()]
+    rows += [[f"{label}: total", round(sum(v for v in s["cpu_s_per_sim_s"].values() if v), 3)]
+             for label, s in results.items()]
+    print_table(["CPU seconds per sim second (where the time goes)", "CPU s"], rows)
     one, procs, rt = (results[c[0]] for c in CASES)
     out = {"benchmark": "stack", **info, "scenario": args.scenario, "sim_seconds": args.seconds,
            "wall_per_sim_s_lockstep_one_process": one["wall_time_s"] / one["sim_time_s"],
            "wall_per_sim_s_lockstep_processes": procs["wall_time_s"] / procs["sim_time_s"],
            "realtime_factor_realtime_processes": rt["realtime_factor"],
+           "realtime_processes_fell": rt["fell"], "realtime_processes_sim_s": rt["sim_time_s"],
            "peak_rss_mb": {label: s["peak_rss_mb"] for label, s in results.items()},
+           "cpu_s_per_sim_s": {label: s["cpu_s_per_sim_s"] for label, s in results.items()},
            "timings_ms": {label: s["timings"] for label, s in results.items()},
            "runs": results}
     print(f"wrote {write_json(RESULTS_DIR / 'stack.json', out)}")
