@@ -14,6 +14,8 @@ mujoco_bridge:
     damping_kd: 2.0           # damping mode: tau = -damping_kd * qd
     command_timeout: 0.1      # s of sim time without a command -> damping mode
     lockstep_timeout: 2.0     # s of wall time waiting for a command before free-running
+    start_after_nodes: [""]   # node names (e.g. bag_recorder) the clock waits for on every state topic
+    start_timeout: 30.0       # s of wall time to wait for them, then start anyway (logged)
     fall_height: 0.12         # m
     fall_tilt_deg: 60.0       # deg
     status_rate: 2.0          # Hz (wall clock)

@@ -74,6 +74,10 @@ def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
         "bridge": {"scenario": scenario_path, "mode": options.mode},
     }
+    if options.processes and options.record:   # the clock waits until the recorder process hears the state
+        from legged_density_planner.bag import NODE_NAME
+
+        p["bridge"]["start_after_nodes"] = [NODE_NAME]
     if not lockstep:   # on 2 cores the whole stack keeps up with the wall clock at 250 Hz, not 500
         p["bridge"]["control_rate"] = REALTIME_CONTROL_RATE
     if options.video:

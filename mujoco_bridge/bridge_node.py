@@ -68,6 +68,10 @@ SPECS = [
     params.Spec("command_timeout", 0.0, "sim seconds without a command before damping mode",
                 0.001, 10.0),
     params.Spec("lockstep_timeout", 0.0, "wall seconds to wait for a tick's command", 0.01, 600.0),
+    params.Spec("start_after_nodes", [""], "the clock starts only once these nodes (e.g. the bag recorder) "
+                "are matched on every state topic ([] or ['']: do not wait)", read_only=True),
+    params.Spec("start_timeout", 0.0, "wall seconds to wait for start_after_nodes before starting anyway",
+                0.1, 600.0, read_only=True),
     params.Spec("fall_height", 0.0, "base height below which the robot has fallen", 0.0, 1.0),
     params.Spec("fall_tilt_deg", 0.0, "trunk tilt past which the robot has fallen", 1.0, 180.0),
     params.Spec("status_rate", 0.0, "status messages per wall second", 0.1, 100.0),
@@ -105,6 +109,10 @@ class MujocoBridgeNode(Node):
         self.last_reject_reason = ""
         self.got_first_command = False
         self.free_running = False
+        self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
+        self.start_timeout = p["start_timeout"]
+        self._created_wall = time.monotonic()
+        self.started = not self.start_after_nodes   # the clock may leave t = 0
 
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, RELIABLE)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
@@ -112,6 +120,7 @@ class MujocoBridgeNode(Node):
         self.pub_contacts = self.create_publisher(JointState, topics.FOOT_CONTACTS, RELIABLE)
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
+        self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts)
         self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, RELIABLE)
         self.create_subscription(JointState, topics.JOINT_GAINS, self._on_gains, LATCHED)
 
@@ -179,7 +188,8 @@ class MujocoBridgeNode(Node):
             self.free_running = False
             self.get_logger().info("commands are back: lockstep resumed")
         if self.mode == "lockstep" and cmd.stamp >= self.sim.time - 1e-9:
-            self._advance()
+            if self._ready_to_start():
+                self._advance()
 
     def _on_gains(self, msg: JointState) -> None:
         try:
@@ -204,10 +214,33 @@ class MujocoBridgeNode(Node):
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
 
+    def _ready_to_start(self) -> bool:
+        """Whether the clock may leave t = 0: every node of ``start_after_nodes`` (the bag
+        recorder of a multi-process run, say) has a subscription on each state topic that
+        this node's publisher has matched. Discovery between two processes takes its time;
+        without this the first second of /odom can be missing from a bag."""
+        if self.started:
+            return True
+        waiting = set()
+        for pub in self._state_pubs:
+            infos = self.get_subscriptions_info_by_topic(pub.topic_name)
+            waiting |= self.start_after_nodes - {i.node_name for i in infos}
+            if pub.get_subscription_count() < len(infos):   # known, not matched yet
+                waiting.add(pub.topic_name)
+        if waiting and time.monotonic() - self._created_wall < self.start_timeout:
+            return False
+        if waiting:
+            self.get_logger().error(f"starting without {', '.join(sorted(waiting))}: not matched within "
+                                    f"start_timeout = {self.start_timeout} s")
+        self.started = True
+        self._publish_state()   # tick 0 once more, for the nodes matched just now
+        return True
+
     def _waiting_for_first_command(self, now: float) -> bool:
-        """Until the first command, the clock stands at t = 0 and that state is re-announced
-        (for late subscribers); both modes start with the first command."""
-        if self.got_first_command:
+        """Until the first command (and ``start_after_nodes``), the clock stands at t = 0 and
+        that state is re-announced (for late subscribers); both modes start with the first
+        command."""
+        if self.got_first_command and self._ready_to_start():
             return False
         self._wall0 = now
         if now - self._last_step_wall >= 0.05:
@@ -268,7 +301,7 @@ class MujocoBridgeNode(Node):
         values = dict(self.sim.counters)
         values.update(mode=self.mode, sim_time=f"{self.sim.time:.4f}", fallen=self.sim.fallen,
                       damping_mode=self.sim.damping_mode, lockstep_timeouts=self.lockstep_timeouts,
-                      waiting_for_first_command=not self.got_first_command,
+                      waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",
                       last_reject_reason=self.last_reject_reason)
         return values

@@ -182,3 +182,32 @@ def test_latest_message_decodes_only_the_newest(executor):
     msg = latest.take()
     assert msg.pose.pose.position.x == pytest.approx(0.3)
     assert latest.take() is None
+
+
+def test_clock_waits_for_the_named_nodes_then_starts(executor):
+    """start_after_nodes: the clock stays at t = 0 (commands coming in) until the named node
+    is matched on every state topic, so that a late recorder still gets tick 0 on."""
+    from rosgraph_msgs.msg import Clock
+
+    bridge = make_bridge(executor, start_after_nodes=["test_recorder"], start_timeout=60.0)
+    executor.add_node(StandCommander(executor.context))
+    t0 = time.monotonic()
+    spin_until(executor, lambda: time.monotonic() - t0 > 0.5)
+    assert bridge.sim.time == 0.0 and bridge.got_first_command and not bridge.started
+    rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE), (topics.JOINT_STATES, JointState, RELIABLE),
+                                      (topics.FOOT_CONTACTS, JointState, RELIABLE), (topics.CLOCK, Clock, RELIABLE)],
+                   keep_all=(topics.ODOM,))
+    executor.add_node(rec)
+    spin_until(executor, lambda: bridge.sim.time >= 0.2, timeout=30)
+    stamps = [ros_codec.from_time(m.header.stamp) for m in rec.all[topics.ODOM]]
+    assert stamps[0] == 0.0
+    ticks = [round(s / bridge.sim.settings.control_dt) for s in stamps if s > 0]
+    assert ticks == list(range(1, len(ticks) + 1))      # every tick from the first on
+
+
+def test_clock_starts_anyway_after_start_timeout(executor):
+    bridge = make_bridge(executor, start_after_nodes=["nobody_at_all"], start_timeout=0.3)
+    executor.add_node(StandCommander(executor.context))
+    t0 = time.monotonic()
+    spin_until(executor, lambda: bridge.sim.time >= 0.1, timeout=30)
+    assert time.monotonic() - t0 >= 0.3 and bridge.started

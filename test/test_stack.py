@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from legged_density_planner.bag import bag_topics
+from legged_density_planner.bag import bag_topics, read_bag
 from legged_density_planner.bringup import RunOptions, run_scenario
 
 pytestmark = pytest.mark.slow
@@ -47,7 +47,9 @@ def test_separate_processes_reach_the_goal(tmp_path, monkeypatch):
     recorded = bag_topics(tmp_path / "bag")
     for topic in ("/odom", "/joint_command", "/mpc/solution", "/plan", "/clock"):
         assert recorded[topic][1] > 0, topic
-    assert recorded["/odom"][1] >= 0.95 * summary["sim_time_s"] * 500        # lockstep: every tick
+    # lockstep: every tick, from t = 0 on (the bridge's clock waited until the recorder was matched)
+    odom_times = [t for t, _ in read_bag(tmp_path / "bag", ["/odom"], decode="raw")["/odom"]]
+    assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
     assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
                                                "wbc", "bridge"}
 
