@@ -1,9 +1,11 @@
 """The whole stack's speed: wall seconds per simulated second, real-time factor, memory.
 
-Runs the paper's two-obstacle scenario (capped at --seconds of sim time) three ways:
-lockstep in one process, lockstep with one process per node (DDS), and realtime with
-one process per node, and reads each node's update-time statistics, peak memory and
-CPU seconds per simulated second (user + system, from /proc, start-up left out).
+Runs the paper's two-obstacle scenario four ways: lockstep in one process and lockstep
+with one process per node (DDS), both capped at --seconds of sim time; realtime with one
+process per node to the goal (the bridge, WBC and NMPC SCHED_FIFO where permitted), and
+the same at normal priority (every node niced as in lockstep) to show what the real-time
+scheduling is worth. Reads each node's update-time statistics, peak memory and CPU
+seconds per simulated second (user + system, from /proc, start-up left out).
 ``LEGGED_NAV_PROFILE_DIR=DIR`` writes a CPU-time cProfile of every node process
 (benchmarks/profile_node.py) for the node-by-node breakdown.
 
@@ -24,10 +26,14 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
+from legged_density_planner import bringup  # noqa: E402
 from legged_density_planner.bringup import RunOptions, run_scenario  # noqa: E402
 
-CASES = (("lockstep, one process", "lockstep", False), ("lockstep, processes", "lockstep", True),
-         ("realtime, processes", "realtime", True))
+# label, mode, processes, to the goal (else --seconds), real-time scheduling
+CASES = (("lockstep, one process", "lockstep", False, False, False),
+         ("lockstep, processes", "lockstep", True, False, False),
+         ("realtime, processes", "realtime", True, True, True),
+         ("realtime, processes, normal priority", "realtime", True, True, False))
 
 
 def main(argv=None) -> int:
@@ -39,18 +45,23 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, mode, processes in CASES:
+        priorities = dict(bringup.REALTIME_PRIORITY)
+        for label, mode, processes, to_goal, rt_scheduling in CASES:
+            bringup.REALTIME_PRIORITY.clear()
+            bringup.REALTIME_PRIORITY.update(priorities if rt_scheduling else {})
             summary = run_scenario(RunOptions(scenario=args.scenario, out=Path(tmp) / label.replace(" ", "_"),
-                                              mode=mode, processes=processes, max_sim_time=args.seconds,
-                                              quiet=True))
+                                              mode=mode, processes=processes,
+                                              max_sim_time=None if to_goal else args.seconds, quiet=True))
             summary.pop("plots", None)
             summary.pop("bag", None)
             results[label] = summary
     rows = []
     for label, s in results.items():
         rows.append([label, s["sim_time_s"], s["wall_time_s"], s["wall_time_s"] / max(s["sim_time_s"], 1e-9),
-                     s["realtime_factor"], "yes" if s["fell"] else "no"])
-    print_table(["case", "sim s", "wall s", "wall s / sim s", "RTF", "fell"], rows,
+                     s["realtime_factor"], "yes" if s["fell"] else "no", s["stop_reason"], s["final_distance_m"],
+                     s["tracking_rms_m"]])
+    print_table(["case", "sim s", "wall s", "wall s / sim s", "RTF", "fell", "stop", "to goal m", "tracking m"],
+                rows,
                 title=f"stack on {args.scenario}, {info['nproc']} cores")
     rows = []
     for label, s in results.items():
@@ -64,12 +75,19 @@ def main(argv=None) -> int:
     rows += [[f"{label}: total", round(sum(v for v in s["cpu_s_per_sim_s"].values() if v), 3)]
              for label, s in results.items()]
     print_table(["CPU seconds per sim second (where the time goes)", "CPU s"], rows)
-    one, procs, rt = (results[c[0]] for c in CASES)
+    rows = [[f"{label}: {node}", how] for label, s in results.items() for node, how in s["scheduling"].items()]
+    print_table(["scheduling of the node processes", "policy"], rows)
+    one, procs, rt, rt_normal = (results[c[0]] for c in CASES)
     out = {"benchmark": "stack", **info, "scenario": args.scenario, "sim_seconds": args.seconds,
            "wall_per_sim_s_lockstep_one_process": one["wall_time_s"] / one["sim_time_s"],
            "wall_per_sim_s_lockstep_processes": procs["wall_time_s"] / procs["sim_time_s"],
            "realtime_factor_realtime_processes": rt["realtime_factor"],
            "realtime_processes_fell": rt["fell"], "realtime_processes_sim_s": rt["sim_time_s"],
+           "realtime_processes_reached_goal": rt["reached_goal"],
+           "realtime_processes_scheduling": rt["scheduling"],
+           "realtime_factor_realtime_processes_normal_priority": rt_normal["realtime_factor"],
+           "realtime_processes_normal_priority_fell": rt_normal["fell"],
+           "realtime_processes_normal_priority_sim_s": rt_normal["sim_time_s"],
            "peak_rss_mb": {label: s["peak_rss_mb"] for label, s in results.items()},
            "cpu_s_per_sim_s": {label: s["cpu_s_per_sim_s"] for label, s in results.items()},
            "timings_ms": {label: s["timings"] for label, s in results.items()},

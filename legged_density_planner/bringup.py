@@ -32,6 +32,14 @@ MODULES = {"planner": "legged_density_planner.planner_node", "body_planner": "bo
 # (10 and 20 Hz, a plan a few ms) and the bag recorder (its queues are 1000 deep) take
 # what is left. Only ever raised (nice > 0), so no privileges are needed.
 NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
+# Realtime runs: the control loop runs SCHED_FIFO at these priorities where the system
+# permits it (root, CAP_SYS_NICE or an RLIMIT_RTPRIO that high), like a driver and its
+# controllers on a robot: a 4 ms tick must not wait behind a plan or a bag write. Without
+# it the nodes run at their normal priority (summary.json "scheduling" says which).
+REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "nmpc": 20}
+# One BLAS thread per node process: the stack's matrices are small, and idle OpenBLAS
+# threads spin on a core the other nodes need.
+NODE_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 REALTIME_CONTROL_RATE = 250.0   # Hz of the bridge <-> WBC loop in realtime mode (lockstep: bridge.yaml)
 PROFILER = Path(__file__).resolve().parents[1] / "benchmarks" / "profile_node.py"
@@ -246,7 +254,7 @@ def run_scenario(options: RunOptions) -> dict:
     if recorder is not None:
         executor.add_node(recorder)
     executor.add_node(supervisor.node)
-    nodes, processes = {}, {}
+    nodes, processes, scheduling = {}, {}, {}
     wall0 = time.monotonic()
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     try:
@@ -256,7 +264,13 @@ def run_scenario(options: RunOptions) -> dict:
                     "recorder", [str(bag_dir)] + (["--best-effort"] if best_effort else []), out)
                 _wait_until(executor, lambda: supervisor.node.count_subscribers(topics.JOINT_COMMAND) >= 1,
                             RECORDER_START_TIMEOUT, "the bag recorder process did not subscribe")
-            processes.update(_start_processes(parameters, out))
+            processes.update(_start_processes(parameters, out, realtime=options.mode == "realtime"))
+            scheduling = _scheduling(processes)
+            unmet = [n for n in REALTIME_PRIORITY if options.mode == "realtime"
+                     and not (scheduling.get(n) or "").startswith("fifo")]
+            if unmet:
+                log(f"note: SCHED_FIFO not permitted for {', '.join(unmet)} (needs root, CAP_SYS_NICE or "
+                    "RLIMIT_RTPRIO): the control loop shares the cores with everything else")
         else:
             nodes = _make_nodes(parameters, context)
             for name in NODES:
@@ -292,6 +306,7 @@ def run_scenario(options: RunOptions) -> dict:
         summary = _summary(supervisor, nodes, world, reason, wall)
         summary["peak_rss_mb"] = peak_rss
         summary["cpu_s_per_sim_s"] = _cpu_rates(cpu_start, cpu_end, t_end - t_start)
+        summary["scheduling"] = scheduling
     finally:
         for name in reversed(NODES):
             if name in nodes:
@@ -339,14 +354,16 @@ def _ros_arg(value) -> str:
     return json.dumps(value)
 
 
-def _start_processes(parameters: dict, out: Path) -> dict:
+def _start_processes(parameters: dict, out: Path, realtime: bool = False) -> dict:
     return {name: _start_process(name, ["--ros-args"] + [f for key, value in parameters[name].items()
-                                                        for f in ("-p", f"{key}:={_ros_arg(value)}")], out)
+                                                        for f in ("-p", f"{key}:={_ros_arg(value)}")], out,
+                                 REALTIME_PRIORITY.get(name) if realtime else None)
             for name in NODES}
 
 
-def _start_process(name: str, args: list, out: Path):
-    """One node process (``python -m`` its module), its output in ``out/logs/NAME.log``."""
+def _start_process(name: str, args: list, out: Path, rt_priority: int | None = None):
+    """One node process (``python -m`` its module), its output in ``out/logs/NAME.log``;
+    niced by NICENESS, SCHED_FIFO at ``rt_priority`` where permitted."""
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", MODULES[name]] + args
@@ -355,8 +372,32 @@ def _start_process(name: str, args: list, out: Path):
         cmd[1:3] = [str(PROFILER), str(Path(profile_dir) / f"{name}.prof"), MODULES[name]]
     log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
     nice = NICENESS.get(name, 0)
-    return subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=os.environ.copy(),
-                            preexec_fn=(lambda: os.nice(nice)) if nice else None)
+
+    def before_exec():   # in the child, before the interpreter starts: its threads inherit this
+        if nice:
+            os.nice(nice)
+        if rt_priority:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            except OSError:   # not permitted: normal priority, reported by _scheduling()
+                pass
+    env = dict(NODE_ENV, **os.environ)
+    return subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env,
+                            preexec_fn=before_exec if nice or rt_priority else None)
+
+
+def _scheduling(processes: dict) -> dict:
+    """How each node process is scheduled: "fifo N" (real-time) or "nice N"."""
+    out = {}
+    for name, p in processes.items():
+        try:
+            if os.sched_getscheduler(p.pid) == os.SCHED_FIFO:
+                out[name] = f"fifo {os.sched_getparam(p.pid).sched_priority}"
+            else:
+                out[name] = f"nice {os.getpriority(os.PRIO_PROCESS, p.pid)}"
+        except OSError:
+            out[name] = None
+    return out
 
 
 def _wait_until(executor, predicate, timeout: float, what: str) -> None:
@@ -433,7 +474,8 @@ def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> d
         timings = {f"{k}_ms": nodes[n].timer_stats.summary()
                    for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
     else:
-        counters = {k: int(bridge_status.get(k, 0)) for k in ("obstacle_contact_steps", "falls", "clipped_steps")}
+        counters = {k: int(bridge_status.get(k, 0))
+                    for k in ("obstacle_contact_steps", "falls", "clipped_steps", "command_timeouts")}
         fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
         timings = {f"{k}_ms": _timings_from_status(sup.status.get(STATUS_TOPICS[n], ({}, ""))[0])
                    for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
@@ -447,6 +489,7 @@ def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> d
         "min_clearance_m": round(sup.min_clearance, 4) if math.isfinite(sup.min_clearance) else None,
         "obstacle_contacts": int(counters.get("obstacle_contact_steps", 0)),
         "clipped_steps": int(counters.get("clipped_steps", 0)),
+        "command_timeouts": int(counters.get("command_timeouts", 0)),   # bridge in damping mode
         "fell": fell,
         "sim_time_s": round(sup.t, 3),
         "wall_time_s": round(wall, 2),

@@ -2,6 +2,8 @@
 
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -52,6 +54,28 @@ def test_separate_processes_reach_the_goal(tmp_path, monkeypatch):
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
     assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
                                                "wbc", "bridge"}
+
+
+def _fifo_permitted() -> bool:
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+def test_realtime_processes_walk_the_paper_scenario_to_the_goal(tmp_path, monkeypatch):
+    """Issue 6's goal: one process per node against the wall clock (250 Hz loop, the
+    bridge, WBC and NMPC SCHED_FIFO) and a stable walk to the goal."""
+    if not _fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO); "
+                    "at normal priority a realtime run on 2 cores falls (benchmarks/bench_stack.py)")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
+    summary = run_scenario(RunOptions(scenario="paper_two_obstacles", out=tmp_path, mode="realtime",
+                                      processes=True, quiet=True))
+    assert summary["scheduling"]["bridge"] == "fifo 30" and summary["scheduling"]["nmpc"] == "fifo 20"
+    assert summary["scheduling"]["planner"] == "nice 10"
+    _check_safe_arrival(summary)
+    assert summary["min_clearance_m"] > 0.2
+    assert summary["command_timeouts"] == 0          # the WBC never left the bridge without a command
+    assert summary["tracking_rms_m"] < 0.15
 
 
 def test_a_new_goal_redirects_the_robot(tmp_path):
