@@ -2,9 +2,9 @@
 
 Runs the paper's two-obstacle scenario four ways: lockstep in one process and lockstep
 with one process per node (DDS), both capped at --seconds of sim time; realtime with one
-process per node to the goal (the bridge, WBC and NMPC SCHED_FIFO where permitted), and
-the same at normal priority (every node niced as in lockstep) to show what the real-time
-scheduling is worth. Reads each node's update-time statistics, peak memory and CPU
+process per node to the goal (the bridge, WBC and NMPC SCHED_FIFO where permitted, the
+planners and the recorder niced), and the same with --no-fifo (normal priority) to show
+what real-time scheduling is worth here. Reads each node's update-time statistics, peak memory and CPU
 seconds per simulated second (user + system, from /proc, start-up left out).
 ``LEGGED_NAV_PROFILE_DIR=DIR`` writes a CPU-time cProfile of every node process
 (benchmarks/profile_node.py) for the node-by-node breakdown.
@@ -26,7 +26,6 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
-from legged_density_planner import bringup  # noqa: E402
 from legged_density_planner.bringup import RunOptions, run_scenario  # noqa: E402
 
 # label, mode, processes, to the goal (else --seconds), real-time scheduling
@@ -45,12 +44,9 @@ def main(argv=None) -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        priorities = dict(bringup.REALTIME_PRIORITY)
-        for label, mode, processes, to_goal, rt_scheduling in CASES:
-            bringup.REALTIME_PRIORITY.clear()
-            bringup.REALTIME_PRIORITY.update(priorities if rt_scheduling else {})
+        for label, mode, processes, to_goal, fifo in CASES:
             summary = run_scenario(RunOptions(scenario=args.scenario, out=Path(tmp) / label.replace(" ", "_"),
-                                              mode=mode, processes=processes,
+                                              mode=mode, processes=processes, fifo=fifo,
                                               max_sim_time=None if to_goal else args.seconds, quiet=True))
             summary.pop("plots", None)
             summary.pop("bag", None)

@@ -29,7 +29,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from body_planner.core import BodyPlanner, BodyPlannerSettings
 from legged_density_planner import params, robot, ros_codec, topics
-from legged_density_planner.qos import RELIABLE
+from legged_density_planner.qos import LATCHED, LATEST, RELIABLE
 from legged_density_planner.spin import run_node
 
 NODE_NAME = "body_planner"
@@ -58,6 +58,8 @@ SPECS = [
     params.Spec("max_start_offset", 0.0, "a path starting farther from the robot is refused, m",
                 0.01, 100.0),
     params.Spec("max_lead", 0.0, "a reference farther from the robot is re-anchored on it, m", 0.01, 10.0),
+    params.Spec("max_standing_lead", 0.0, "the same while the robot stands (slower than stop_speed), m",
+                0.001, 10.0),
     params.Spec("goal_tolerance", 0.0, "robot distance to the path end for 'goal reached', m", 0.001, 10.0),
     params.Spec("stop_speed", 0.0, "speed below which the robot counts as stopped, m/s", 0.001, 1.0),
     params.Spec("resume_distance", 0.0, "at the goal, only a path ending farther away restarts, m",
@@ -96,9 +98,10 @@ class BodyPlannerNode(Node):
         self._next_status = -math.inf
 
         self.pub_reference = self.create_publisher(MultiDOFJointTrajectory, topics.BODY_REFERENCE, RELIABLE)
-        self.pub_gait = self.create_publisher(String, topics.GAIT_COMMAND, RELIABLE)
+        self.pub_gait = self.create_publisher(String, topics.GAIT_COMMAND, LATCHED)   # sent on change only
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BODY_PLANNER_STATUS, RELIABLE)
-        self.create_subscription(Path, topics.PLAN, self._on_plan, RELIABLE)
+        self.create_subscription(Path, topics.PLAN, self._on_plan, LATEST)   # the newest plan only
+        self.odom_stamp = -math.inf
         self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)  # read by ticks and plans
         self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
         s = self.core.settings
@@ -108,7 +111,10 @@ class BodyPlannerNode(Node):
             f"every {s.sample_dt} s at {self.values['publish_rate']:g} Hz")
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        """Sim time: the node clock, or the newest /odom stamp where that is ahead. /odom is
+        taken fresh from DDS while the clock is set by a callback, which a descheduled node
+        runs late: a reference must never start in the robot's past."""
+        return max(self.get_clock().now().nanoseconds * 1e-9, self.odom_stamp)
 
     # ---- parameters -------------------------------------------------------------------
     def _on_parameters(self, changes: dict) -> str | None:
@@ -124,7 +130,9 @@ class BodyPlannerNode(Node):
     # ---- inputs -----------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         try:
-            self.core.set_robot(ros_codec.from_time(msg.header.stamp), *ros_codec.odometry_arrays(msg))
+            stamp = ros_codec.from_time(msg.header.stamp)
+            self.core.set_robot(stamp, *ros_codec.odometry_arrays(msg))
+            self.odom_stamp = stamp
         except ValueError as exc:
             self.get_logger().error(f"/odom refused, last good state kept: {exc}", throttle_duration_sec=1.0)
 
@@ -190,6 +198,10 @@ class BodyPlannerNode(Node):
                       **self.core.describe(now))
         self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
 
+
+    def destroy_node(self):
+        self.odom.destroy()      # the hidden node of the polled /odom subscription
+        return super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(BodyPlannerNode, "body_planner_node", args)

@@ -78,6 +78,7 @@ class BodyPlannerSettings:
     projection_window: float = 1.0    # m, the carrot is projected onto the path within this of its start
     max_start_offset: float = 1.0     # m, a path starting farther from the robot is refused
     max_lead: float = 0.5             # m, a carrot farther ahead of the robot is re-anchored on it
+    max_standing_lead: float = 0.05   # m, the same for a robot that stands (has not begun to follow)
     goal_tolerance: float = 0.15      # m, robot distance to the path end for "goal reached"
     stop_speed: float = 0.1           # m/s, robot speed below which it counts as stopped
     resume_distance: float = 0.3      # m, at the goal only a path ending farther away restarts the walk
@@ -95,7 +96,7 @@ class BodyPlannerSettings:
                 raise ValueError(f"body planner setting {f.name} must be a finite number, got {value!r}")
         positive = ("max_speed", "max_yaw_rate", "max_accel", "max_yaw_accel", "resample_step",
                     "turn_in_place_angle", "blend_time", "max_start_offset", "max_lead",
-                    "goal_tolerance", "stop_speed", "resume_distance", "horizon", "sample_dt",
+                    "max_standing_lead", "goal_tolerance", "stop_speed", "resume_distance", "horizon", "sample_dt",
                     "plan_timeout", "release_timeout")
         for name in positive:
             if getattr(self, name) <= 0:
@@ -749,10 +750,14 @@ class BodyPlanner:
         else:
             start = self.trajectory.state(t)
             lead = float(np.linalg.norm(start.pos - robot.pos))
-            if lead > s.max_lead:
+            # a robot still standing (its gait switch late, say) is not following: the
+            # reference must not run ahead of it at speed, it starts again from the robot
+            limit = s.max_standing_lead if robot.speed <= s.stop_speed else s.max_lead
+            if lead > limit:
                 self.counters["reanchors"] += 1
+                which = "max_standing_lead" if limit == s.max_standing_lead else "max_lead"
                 message += (f"; re-anchored on the robot: the reference was {lead:.2f} m away "
-                            f"(max_lead {s.max_lead} m)")
+                            f"({which} {limit} m)")
                 start = replace(robot.carrot(), yaw=start.yaw + wrap_angle(robot.yaw - start.yaw))
             elif self.mode in (Mode.TRACKING, Mode.STOPPING):
                 stitched = stitch(self.trajectory, t, raw, s)

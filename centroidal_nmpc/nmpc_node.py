@@ -30,7 +30,7 @@ from centroidal_nmpc.reference import TwistIntegrator
 from legged_density_planner import params, ros_codec, topics
 from legged_density_planner.spin import run_node
 from legged_density_planner.timing import UpdateTimer
-from legged_density_planner.qos import LATEST, RELIABLE
+from legged_density_planner.qos import LATCHED, LATEST, RELIABLE
 
 GAITS = ("stand", "trot", "pace", "walk")
 
@@ -89,9 +89,9 @@ class CentroidalNmpcNode(Node):
         self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST,
                                                          wanted=self._update_due)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
-        self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, RELIABLE)
+        self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, LATCHED)  # late joiners too
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
-                                 RELIABLE)
+                                 LATEST)
         self.body_reference = None      # (BaseReference, sim time received)
         self.get_logger().info(
             f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, gait {p['gait']} (period {p['period']} s), "

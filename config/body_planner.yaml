@@ -17,6 +17,7 @@ body_planner:
     projection_window: 1.0    # m, how far along a new path (past the robot) the carrot is looked for
     max_start_offset: 1.0     # m, a /plan starting farther from the robot is refused
     max_lead: 0.5             # m, a reference farther from the robot is re-anchored on the robot
+    max_standing_lead: 0.05   # m, the same while the robot stands (e.g. its gait switch comes late)
     goal_tolerance: 0.15      # m, robot to the path end for "goal reached" (then: stand, hold the pose)
     stop_speed: 0.1           # m/s, robot and reference slower than this count as stopped
     resume_distance: 0.3      # m, at the goal only a /plan ending farther from the robot restarts

@@ -99,7 +99,7 @@ def default_topics() -> list[TopicSpec]:
         (topics.BODY_PLANNER_STATUS, DiagnosticArray, RELIABLE),
         # locomotion
         (topics.CMD_VEL, Twist, RELIABLE),
-        (topics.GAIT_COMMAND, String, RELIABLE),
+        (topics.GAIT_COMMAND, String, LATCHED),
         (topics.MPC_SOLUTION, JointTrajectory, RELIABLE),
         (topics.MPC_PREDICTED_PATH, PathMsg, RELIABLE),
         (topics.MPC_STATUS, DiagnosticArray, RELIABLE),

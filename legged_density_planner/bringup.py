@@ -32,10 +32,11 @@ MODULES = {"planner": "legged_density_planner.planner_node", "body_planner": "bo
 # (10 and 20 Hz, a plan a few ms) and the bag recorder (its queues are 1000 deep) take
 # what is left. Only ever raised (nice > 0), so no privileges are needed.
 NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
-# Realtime runs: the control loop runs SCHED_FIFO at these priorities where the system
-# permits it (root, CAP_SYS_NICE or an RLIMIT_RTPRIO that high), like a driver and its
-# controllers on a robot: a 4 ms tick must not wait behind a plan or a bag write. Without
-# it the nodes run at their normal priority (summary.json "scheduling" says which).
+# Realtime runs (RunOptions.fifo, off with --no-fifo): the control loop runs SCHED_FIFO at
+# these priorities where the system permits it (root, CAP_SYS_NICE or an RLIMIT_RTPRIO that
+# high), like a driver and its controllers on a robot. Each node switches once it is built
+# (LEGGED_NAV_RT_PRIORITY, spin.enter_realtime); without the permission it runs at normal
+# priority (summary.json "scheduling" says which).
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "nmpc": 20}
 # One BLAS thread per node process: the stack's matrices are small, and idle OpenBLAS
 # threads spin on a core the other nodes need.
@@ -61,6 +62,7 @@ class RunOptions:
     goal_changes: list = field(default_factory=list)   # [(sim time, (x, y))]: new /goal_pose
     quiet: bool = False
     record: bool = True                 # the rosbag2 of every topic (and the plots made from it)
+    fifo: bool = True                   # realtime + processes: the control loop at SCHED_FIFO
     extra_parameters: dict = field(default_factory=dict)  # {node: {name: value}}
 
     def __post_init__(self):
@@ -107,7 +109,7 @@ class Supervisor:
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
         from legged_density_planner import ros_codec, topics
-        from legged_density_planner.qos import RELIABLE
+        from legged_density_planner.qos import LATEST, RELIABLE
 
         self.node = Node("supervisor", context=context,
                          parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -115,9 +117,9 @@ class Supervisor:
         self.goal = tuple(world.goal)
         self.pending_goals = sorted(options.goal_changes)
         self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
-        self.node.create_subscription(Odometry, topics.ODOM, self._on_odom, RELIABLE)
+        self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE)   # in tick()
         self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
-                                      RELIABLE)
+                                      LATEST)
         self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
         self.status = {}
         for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
@@ -133,6 +135,19 @@ class Supervisor:
         self.settled_since = None
         self.fallen = False
         self.last_goal_sent = -math.inf
+        self.first_tick = None
+
+    def realtime_factor(self) -> float | None:
+        """Sim seconds per wall second since the bridge's clock started (start-up left out)."""
+        if self.first_tick is None:
+            return None
+        wall = time.monotonic() - self.first_tick[0]
+        return round((self.t - self.first_tick[1]) / wall, 3) if wall > 0 else None
+
+    def destroy(self) -> None:
+        self.latest_odom.destroy()
+        self.latest_plan.destroy()
+        self.node.destroy_node()
 
     def _status_callback(self, topic):
         from legged_density_planner import ros_codec
@@ -168,6 +183,8 @@ class Supervisor:
 
         pos, _quat, v_body, _w = ros_codec.odometry_arrays(msg)
         self.t = ros_codec.from_time(msg.header.stamp)
+        if self.first_tick is None and self.t > 0.0:    # the clock has started: (wall, sim) then
+            self.first_tick = (time.monotonic(), self.t)
         self.pos = pos
         self.speed = float(np.linalg.norm(v_body[:2]))
         self.fallen = self.fallen or bool(pos[2] < 0.12)
@@ -187,7 +204,11 @@ class Supervisor:
         return math.hypot(self.pos[0] - self.goal[0], self.pos[1] - self.goal[1])
 
     def tick(self) -> None:
-        """Send the goal until a plan to it exists; apply scheduled goal changes."""
+        """Take the newest /odom; send the goal until a plan to it exists; apply scheduled
+        goal changes."""
+        odom = self.latest_odom.take()
+        if odom is not None:
+            self._on_odom(odom)
         if self.plans == 0:
             plan = self.latest_plan.take()
             if plan is not None:
@@ -264,13 +285,7 @@ def run_scenario(options: RunOptions) -> dict:
                     "recorder", [str(bag_dir)] + (["--best-effort"] if best_effort else []), out)
                 _wait_until(executor, lambda: supervisor.node.count_subscribers(topics.JOINT_COMMAND) >= 1,
                             RECORDER_START_TIMEOUT, "the bag recorder process did not subscribe")
-            processes.update(_start_processes(parameters, out, realtime=options.mode == "realtime"))
-            scheduling = _scheduling(processes)
-            unmet = [n for n in REALTIME_PRIORITY if options.mode == "realtime"
-                     and not (scheduling.get(n) or "").startswith("fifo")]
-            if unmet:
-                log(f"note: SCHED_FIFO not permitted for {', '.join(unmet)} (needs root, CAP_SYS_NICE or "
-                    "RLIMIT_RTPRIO): the control loop shares the cores with everything else")
+            processes.update(_start_processes(parameters, out, realtime=options.fifo and options.mode == "realtime"))
         else:
             nodes = _make_nodes(parameters, context)
             for name in NODES:
@@ -286,6 +301,12 @@ def run_scenario(options: RunOptions) -> dict:
             reason = supervisor.done(max_sim_time)
             if cpu_start is None and supervisor.t >= CPU_WARMUP_S:   # start-up (imports, models) left out
                 cpu_start, t_start = _cpu_seconds(processes), supervisor.t
+                scheduling = _scheduling(processes)     # the nodes are up: their policy is set
+                unmet = [n for n in REALTIME_PRIORITY if options.fifo and options.mode == "realtime" and n in scheduling
+                         and not (scheduling[n] or "").startswith("fifo")]
+                if unmet:
+                    log(f"note: SCHED_FIFO not permitted for {', '.join(unmet)} (needs root, CAP_SYS_NICE or "
+                        "RLIMIT_RTPRIO): the control loop shares the cores with everything else")
             if time.monotonic() - wall0 > wall_limit:
                 reason = "wall_timeout"
             if options.processes:
@@ -297,6 +318,7 @@ def run_scenario(options: RunOptions) -> dict:
                 log(f"  t = {supervisor.t:6.2f} s   distance to goal {supervisor.distance():6.2f} m   "
                     f"speed {supervisor.speed:4.2f} m/s")
         wall = time.monotonic() - wall0
+        realtime_factor = supervisor.realtime_factor()
         peak_rss = _peak_rss_mb(processes)
         cpu_end, t_end = _cpu_seconds(processes), supervisor.t
         # a last status from every node (published at a few Hz of wall / sim time)
@@ -304,6 +326,7 @@ def run_scenario(options: RunOptions) -> dict:
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         summary = _summary(supervisor, nodes, world, reason, wall)
+        summary["realtime_factor"] = realtime_factor
         summary["peak_rss_mb"] = peak_rss
         summary["cpu_s_per_sim_s"] = _cpu_rates(cpu_start, cpu_end, t_end - t_start)
         summary["scheduling"] = scheduling
@@ -318,7 +341,7 @@ def run_scenario(options: RunOptions) -> dict:
             executor.remove_node(recorder)
             recorder.destroy_node()
         executor.remove_node(supervisor.node)
-        supervisor.node.destroy_node()
+        supervisor.destroy()
         executor.shutdown()
         rclpy.shutdown(context=context)
     summary["bag"] = str(bag_dir) if options.record else None
@@ -363,7 +386,8 @@ def _start_processes(parameters: dict, out: Path, realtime: bool = False) -> dic
 
 def _start_process(name: str, args: list, out: Path, rt_priority: int | None = None):
     """One node process (``python -m`` its module), its output in ``out/logs/NAME.log``;
-    niced by NICENESS, SCHED_FIFO at ``rt_priority`` where permitted."""
+    niced by NICENESS; with ``rt_priority`` it runs SCHED_FIFO at that priority, where
+    permitted, from the moment its node is built."""
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", MODULES[name]] + args
@@ -373,17 +397,14 @@ def _start_process(name: str, args: list, out: Path, rt_priority: int | None = N
     log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
     nice = NICENESS.get(name, 0)
 
-    def before_exec():   # in the child, before the interpreter starts: its threads inherit this
-        if nice:
-            os.nice(nice)
-        if rt_priority:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-            except OSError:   # not permitted: normal priority, reported by _scheduling()
-                pass
+    from legged_density_planner.spin import RT_PRIORITY_ENV
+
     env = dict(NODE_ENV, **os.environ)
+    env.pop(RT_PRIORITY_ENV, None)
+    if rt_priority:   # the node switches itself once it is up (spin.enter_realtime)
+        env[RT_PRIORITY_ENV] = str(rt_priority)
     return subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env,
-                            preexec_fn=before_exec if nice or rt_priority else None)
+                            preexec_fn=(lambda: os.nice(nice)) if nice else None)
 
 
 def _scheduling(processes: dict) -> dict:
@@ -469,13 +490,13 @@ def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> d
 
     bridge_status = sup.status.get(topics.BRIDGE_STATUS, ({}, ""))[0]
     if nodes:
-        counters = nodes["bridge"].sim.counters
+        counters = dict(nodes["bridge"].sim.counters, max_catch_up_ticks=nodes["bridge"].max_catch_up_ticks)
         fell = bool(nodes["bridge"].sim.fallen or sup.fallen)
         timings = {f"{k}_ms": nodes[n].timer_stats.summary()
                    for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
     else:
-        counters = {k: int(bridge_status.get(k, 0))
-                    for k in ("obstacle_contact_steps", "falls", "clipped_steps", "command_timeouts")}
+        counters = {k: int(bridge_status.get(k, 0)) for k in ("obstacle_contact_steps", "falls", "clipped_steps",
+                                                              "command_timeouts", "max_catch_up_ticks")}
         fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
         timings = {f"{k}_ms": _timings_from_status(sup.status.get(STATUS_TOPICS[n], ({}, ""))[0])
                    for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
@@ -490,10 +511,11 @@ def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> d
         "obstacle_contacts": int(counters.get("obstacle_contact_steps", 0)),
         "clipped_steps": int(counters.get("clipped_steps", 0)),
         "command_timeouts": int(counters.get("command_timeouts", 0)),   # bridge in damping mode
+        "max_catch_up_ticks": int(counters.get("max_catch_up_ticks", 0)),   # realtime: the bridge's worst lateness
         "fell": fell,
         "sim_time_s": round(sup.t, 3),
         "wall_time_s": round(wall, 2),
-        "realtime_factor": round(sup.t / wall, 3) if wall > 0 else None,
+        "realtime_factor": None,    # set by run_scenario: from the first tick on
         "tracking_rms_m": round(math.sqrt(sup.tracking_sq / sup.tracking_n), 4) if sup.tracking_n else None,
         "timings": timings,
         "mode": sup.options.mode,

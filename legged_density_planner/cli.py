@@ -96,7 +96,7 @@ def _run(args) -> int:
     try:
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              video=args.video, max_sim_time=args.max_sim_time, wbc_mode=args.wbc,
-                             goal_changes=goal_changes, record=not args.no_bag)
+                             goal_changes=goal_changes, record=not args.no_bag, fifo=not args.no_fifo)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -128,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     run.add_argument("--processes", action="store_true", help="each node in its own process (DDS)")
     run.add_argument("--video", action="store_true", help="write run.gif and run.png of the walk")
+    run.add_argument("--no-fifo", action="store_true",
+                     help="realtime with --processes: keep bridge, WBC and NMPC at normal priority "
+                          "(default: SCHED_FIFO where permitted)")
     run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")

@@ -218,6 +218,9 @@ class DensityPlannerNode(Node):
         odom = self.odom.take()
         if odom is not None:
             self._on_odom(odom)
+            # the plan starts at this pose: stamp it no earlier than the pose (a descheduled
+            # node runs its /clock callback late; /odom is taken fresh from DDS)
+            now = max(now, ros_codec.from_time(odom.header.stamp))
         if self._visuals_dirty and self.core.field is not None:
             self._publish_visuals(now)
         t0 = time.perf_counter()
@@ -307,6 +310,10 @@ class DensityPlannerNode(Node):
         now = self.get_clock().now().nanoseconds * 1e-9
         self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
 
+
+    def destroy_node(self):
+        self.odom.destroy()      # the hidden node of the polled /odom subscription
+        return super().destroy_node()
 
 def main(args=None) -> int:
     return run_node(DensityPlannerNode, "density_planner_node", args)

@@ -7,7 +7,9 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # Gains, markers, maps: the last value is kept for late joiners.
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# The robot state for the controllers (NMPC, WBC): only the newest tick matters. A
-# controller that fell behind in realtime mode takes the current state, not a backlog;
-# in lockstep at most one tick is in flight, so nothing is lost.
+# Where only the newest message matters: the robot state for the controllers (NMPC,
+# WBC), /plan for the body planner, /body_reference for the NMPC, /mpc/solution for the
+# WBC. A node that fell behind in realtime mode takes the current one, not a backlog (an
+# old plan judged against the robot's newest pose looks like a plan that starts a metre
+# away); in lockstep at most one message of each is in flight, so nothing is lost.
 LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)

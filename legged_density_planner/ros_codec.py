@@ -377,22 +377,41 @@ def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> S
 class LatestMessage:
     """The newest message of a topic that a node reads at its own rate, decoded on demand.
 
-    A raw subscription keeps the last message's bytes; :meth:`take` deserializes it only
-    when it is newer than the one taken before (a 10 Hz planner reading 500 Hz /odom
-    decodes one message in 50; a supervisor checking /plan decodes none while it needs
-    none). ``take()`` returns the message, or None when nothing new has arrived.
+    The subscription (depth 1) belongs to a hidden helper node (``_<node>_<topic>``) that
+    no executor spins, so an arriving message wakes nobody: DDS keeps the newest sample
+    and :meth:`take` takes and deserializes it. A 10 Hz planner reading 250-500 Hz /odom
+    costs nothing per /odom message; a raw callback per message, as before, cost every
+    reader an executor wake-up. ``take()`` returns the message, or None when nothing new
+    has arrived since the last take.
     """
 
     def __init__(self, node, msg_type, topic: str, qos):
-        self._raw = None
-        self._type = msg_type
-        node.create_subscription(msg_type, topic, self._on_raw, qos, raw=True)
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    def _on_raw(self, raw: bytes) -> None:
-        self._raw = raw
+        name = f"_{node.get_name()}_{topic.strip('/').replace('/', '_')}"
+        self._node = Node(name, namespace=node.get_namespace(), context=node.context, enable_rosout=False,
+                          start_parameter_services=False,
+                          parameter_overrides=[Parameter("start_type_description_service", value=False)])
+        self._type = msg_type
+        self._sub = self._node.create_subscription(
+            msg_type, topic, lambda _msg: None,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=qos.durability), raw=True)
+
+    def take_raw(self) -> bytes | None:
+        """The newest message's CDR bytes (None: nothing new)."""
+        newest = None
+        with self._sub.handle:
+            while (taken := self._sub.handle.take_message(self._type, True)) is not None:
+                newest = taken[0]
+        return newest
 
     def take(self):
         from rclpy.serialization import deserialize_message
 
-        raw, self._raw = self._raw, None
+        raw = self.take_raw()
         return None if raw is None else deserialize_message(raw, self._type)
+
+    def destroy(self) -> None:
+        self._node.destroy_node()

@@ -10,19 +10,96 @@ from rclpy.executors import ExternalShutdownException
 from legged_density_planner.params import ParameterError
 
 
+EXECUTORS = ("events", "single")
+
+
+def make_executor(kind: str | None = None):
+    """The executor of a node process: ``LEGGED_NAV_EXECUTOR`` (``single``, the default,
+    or ``events``). The SingleThreadedExecutor rebuilds its wait set in Python on every
+    wake-up, which a profile of the WBC node put at half of its CPU time at 500 Hz;
+    rclpy's EventsExecutor (rclpy.experimental, C++) runs callbacks as their events come
+    in and cut the stack's CPU use by a fifth, but once in about twenty multi-process runs
+    here the NMPC never ran its first update and the lockstep stack stood still at t = 0
+    (rclpy 7.1.5), so it is opt-in."""
+    import os
+
+    kind = kind or os.environ.get("LEGGED_NAV_EXECUTOR", "single")
+    if kind not in EXECUTORS:
+        raise ValueError(f"LEGGED_NAV_EXECUTOR must be one of {list(EXECUTORS)}, got {kind!r}")
+    if kind == "events":
+        import contextlib
+
+        from rclpy.experimental import EventsExecutor
+
+        # it enables faulthandler on sys.stderr, which needs a file descriptor (pytest's
+        # captured stderr has none): the process's own stderr
+        with contextlib.redirect_stderr(sys.__stderr__ or sys.stderr):
+            return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+
+    return SingleThreadedExecutor()
+
+
+RT_PRIORITY_ENV = "LEGGED_NAV_RT_PRIORITY"
+
+
+def enter_realtime(priority: int) -> tuple[int, list[str]]:
+    """Switch every thread of this process (rclpy's, Fast DDS's, the interpreter's) to
+    SCHED_FIFO at ``priority``; threads started later inherit it. Returns (threads
+    switched, errors). Done once the node is built: start-up (imports, models) at
+    real-time priority would starve every other process for seconds and use up the
+    kernel's real-time budget (sched_rt_runtime_us), which then stalls the loop 50 ms."""
+    import os
+
+    switched, errors = 0, []
+    for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            switched += 1
+        except OSError as exc:      # not permitted, or the thread just ended
+            errors.append(f"thread {tid}: {exc.strerror}")
+    return switched, errors
+
+
+def _realtime_from_environment(node) -> None:
+    import os
+
+    value = os.environ.get(RT_PRIORITY_ENV, "")
+    if not value:
+        return
+    try:
+        priority = int(value)
+    except ValueError:
+        node.get_logger().error(f"{RT_PRIORITY_ENV}={value!r} is not an integer: normal priority")
+        return
+    switched, errors = enter_realtime(priority)
+    if errors and not switched:
+        node.get_logger().warning(f"SCHED_FIFO {priority} not permitted ({errors[0]}; needs root, CAP_SYS_NICE or "
+                                  "RLIMIT_RTPRIO): running at normal priority")
+    else:
+        node.get_logger().info(f"SCHED_FIFO {priority}: {switched} threads")
+
+
 def run_node(make_node, executable: str, args=None) -> int:
     """Spin the node that ``make_node()`` builds until Ctrl-C or an external shutdown.
 
     A bad parameter exits with status 2 and a line naming it. An exception raised by
     rclpy while the context is already shutting down (a SIGINT landing inside
     ``take_message`` raises RuntimeError in rclpy 7.1) is a clean exit, not a crash.
+    The executor spins in short ``spin_once`` slices, so that SIGINT and SIGTERM (which
+    shut the context down) end the loop with either executor. ``LEGGED_NAV_RT_PRIORITY=N``
+    switches the process to SCHED_FIFO N once the node is built (:func:`enter_realtime`).
     """
     rclpy.init(args=args)
     node = None
     status = 0
     try:
+        executor = make_executor()
         node = make_node()
-        rclpy.spin(node)
+        executor.add_node(node)
+        _realtime_from_environment(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:

@@ -106,6 +106,9 @@ class MujocoBridgeNode(Node):
         self.sim.reset([x, y, height], yaw)
         self.lockstep_timeout = p["lockstep_timeout"]
         self.lockstep_timeouts = 0
+        self.overruns = 0              # realtime: timer calls that had to step more than one tick
+        self.max_catch_up_ticks = 0
+        self._ticks_this_call = 0
         self.last_reject_reason = ""
         self.got_first_command = False
         self.free_running = False
@@ -202,7 +205,7 @@ class MujocoBridgeNode(Node):
 
     # ---- stepping -------------------------------------------------------------------
     def _advance(self) -> None:
-        was_fallen = self.sim.fallen
+        was_fallen, was_damping = self.sim.fallen, self.sim.damping_mode
         state = self.sim.step_control()
         self._last_step_wall = time.monotonic()
         if self.recorder is not None:
@@ -210,6 +213,14 @@ class MujocoBridgeNode(Node):
         if self.viewer is not None and self.viewer.is_running():
             self.viewer.sync()
         self._publish_state(state)
+        if self.sim.damping_mode and not was_damping and self.got_first_command:
+            c = self.sim.command
+            self.get_logger().error(
+                f"damping mode at t = {self.sim.time:.3f} s: the last command (stamp "
+                f"{c.stamp if c else float('nan'):.3f} s) is older than command_timeout = "
+                f"{self.sim.settings.command_timeout} s" + (
+                    f"; this timer call stepped {self._ticks_this_call + 1} ticks (the bridge was late)"
+                    if self._ticks_this_call else ""))
         if self.sim.fallen and not was_fallen:
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
@@ -276,8 +287,13 @@ class MujocoBridgeNode(Node):
         dt = self.sim.settings.control_dt
         ticks = 0
         while self.sim.time + dt <= target + 1e-9 and ticks < 50:
+            self._ticks_this_call = ticks
             self._advance()
             ticks += 1
+        self._ticks_this_call = 0
+        if ticks > 1:   # the timer came a tick or more late: the state went out in a burst
+            self.overruns += 1
+            self.max_catch_up_ticks = max(self.max_catch_up_ticks, ticks)
         if ticks == 50:  # cannot keep up: do not spiral, let the real-time factor show it
             self._wall0, self._sim0 = now, self.sim.time
 
@@ -301,6 +317,7 @@ class MujocoBridgeNode(Node):
         values = dict(self.sim.counters)
         values.update(mode=self.mode, sim_time=f"{self.sim.time:.4f}", fallen=self.sim.fallen,
                       damping_mode=self.sim.damping_mode, lockstep_timeouts=self.lockstep_timeouts,
+                      overruns=self.overruns, max_catch_up_ticks=self.max_catch_up_ticks,
                       waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",
                       last_reject_reason=self.last_reject_reason)

@@ -212,7 +212,7 @@ def test_default_topics_types_and_typestore():
         assert spec.msgtype in store.fielddefs, spec.msgtype
     latched = {s.topic for s in specs if s.qos.durability.name == "TRANSIENT_LOCAL"}
     assert latched == {topics.JOINT_GAINS, topics.OBSTACLE_MARKERS, topics.DENSITY_GRID,
-                       topics.PLANNER_MARKERS}
+                       topics.PLANNER_MARKERS, topics.GAIT_COMMAND}
     with pytest.raises(ValueError):
         bag.message_class("nav_msgs/msg/NoSuchThing")
 

@@ -453,6 +453,30 @@ def test_a_runaway_reference_is_re_anchored_on_the_robot():
     assert np.allclose(state.pos, (0.1, 0.0)) and np.allclose(state.vel, 0.0)
 
 
+def test_a_reference_does_not_run_ahead_of_a_robot_that_still_stands():
+    """A late gait switch: the robot stands while plans come in. Each new plan restarts the
+    reference from it once it is max_standing_lead ahead (it would otherwise reach
+    max_lead = 0.5 m at full speed and the first trot step would chase it)."""
+    planner = BodyPlanner(S)
+    planner.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))
+    planner.set_path(0.0, line((0, 0), (5, 0)))
+    for k in range(1, 11):                      # 1 s of 10 Hz plans, the robot standing at the start
+        t = 0.1 * k
+        planner.set_robot(t, *odometry_args((0.0, 0.0), 0.0))
+        planner.set_path(t, line((0, 0), (5, 0)))
+        state = planner.trajectory.state(t)
+        assert np.linalg.norm(state.pos) <= S.max_standing_lead + 1e-9
+        assert np.linalg.norm(state.vel) < 0.25
+    assert planner.counters["reanchors"] >= 1
+    # a walking robot the same distance behind its reference keeps it (no re-anchor)
+    walking = BodyPlanner(S)
+    walking.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))
+    walking.set_path(0.0, line((0, 0), (5, 0)))
+    ahead = walking.trajectory.state(3.0)
+    walking.set_robot(3.0, *odometry_args(ahead.pos - (0.2, 0.0), 0.0, ahead.vel))
+    assert "re-anchored" not in walking.set_path(3.0, line(ahead.pos - (0.2, 0.0), (5, 0)))
+
+
 def test_robot_state_from_odometry():
     yaw = 2.5
     state = robot_state(1.0, *odometry_args((1.0, 2.0), yaw, (0.3, -0.1), 0.4))

@@ -24,7 +24,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 from body_planner.body_planner_node import BodyPlannerNode, main  # noqa: E402
 from body_planner.core import Mode  # noqa: E402
 from legged_density_planner import params, robot, ros_codec, topics  # noqa: E402
-from legged_density_planner.qos import RELIABLE  # noqa: E402
+from legged_density_planner.qos import LATCHED, RELIABLE  # noqa: E402
 
 DT = 0.01          # s of sim time per /clock step
 
@@ -42,7 +42,7 @@ class World(Node):
         self.statuses: list[DiagnosticStatus] = []
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self.references.append,
                                  RELIABLE)
-        self.create_subscription(String, topics.GAIT_COMMAND, lambda m: self.gaits.append(m.data), RELIABLE)
+        self.create_subscription(String, topics.GAIT_COMMAND, lambda m: self.gaits.append(m.data), LATCHED)
         self.create_subscription(DiagnosticArray, topics.BODY_PLANNER_STATUS,
                                  lambda m: self.statuses.append(m.status[0]), RELIABLE)
         self.t = 0.0

@@ -166,22 +166,31 @@ def test_offscreen_pictures_of_a_run(executor, tmp_path):
 
 
 def test_latest_message_decodes_only_the_newest(executor):
-    """ros_codec.LatestMessage (planner, body planner, supervisor): the newest /odom, decoded
-    on take(), and nothing twice."""
+    """ros_codec.LatestMessage (planner, body planner, supervisor): the newest /odom, taken
+    without any executor spinning its subscription, and nothing twice."""
     from rclpy.node import Node
 
     node = Node("latest_probe", context=executor.context)
-    executor.add_node(node)
     latest = ros_codec.LatestMessage(node, Odometry, topics.ODOM, RELIABLE)
-    pub = node.create_publisher(Odometry, topics.ODOM, RELIABLE)
     assert latest.take() is None
+    pub = node.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    deadline = time.monotonic() + 10
+    while pub.get_subscription_count() == 0:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
     for t in (0.1, 0.2, 0.3):
         pub.publish(ros_codec.odometry(t, [t, 0, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
-    spin_until(executor, lambda: latest._raw is not None
-               and ros_codec.cdr_stamp_ns(latest._raw) == 300_000_000)
-    msg = latest.take()
-    assert msg.pose.pose.position.x == pytest.approx(0.3)
+    seen = []
+    while not seen or seen[-1] < 0.3:
+        assert time.monotonic() < deadline
+        msg = latest.take()
+        if msg is not None:
+            seen.append(msg.pose.pose.position.x)
+    assert seen == sorted(set(seen)) and len(seen) <= 3      # in order, each at most once
     assert latest.take() is None
+    assert "_latest_probe_odom" in node.get_node_names()     # the hidden helper node
+    latest.destroy()
+    node.destroy_node()
 
 
 def test_clock_waits_for_the_named_nodes_then_starts(executor):

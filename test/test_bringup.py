@@ -1,6 +1,7 @@
 """Bringup helpers that need no closed loop: how node processes are started and scheduled."""
 
 import os
+import shutil
 import subprocess
 import sys
 
@@ -39,23 +40,69 @@ def test_node_processes_are_niced_and_get_one_blas_thread(monkeypatch, tmp_path)
     assert (tmp_path / "logs" / "sleeper.log").exists()
 
 
-def test_realtime_priority_where_permitted(monkeypatch, tmp_path):
-    if not _fifo_permitted():
-        pytest.skip("SCHED_FIFO is not permitted here: the fallback is tested below")
+def test_realtime_priority_is_passed_to_the_node_process(monkeypatch, tmp_path):
+    monkeypatch.setenv("LEGGED_NAV_RT_PRIORITY", "77")     # never inherited from the caller
     p = _start(monkeypatch, tmp_path, rt_priority=12)
+    q = _start(monkeypatch, tmp_path)
     try:
-        assert bringup._scheduling({"sleeper": p}) == {"sleeper": "fifo 12"}
+        assert b"LEGGED_NAV_RT_PRIORITY=12" in open(f"/proc/{p.pid}/environ", "rb").read().split(b"\0")
+        assert not any(v.startswith(b"LEGGED_NAV_RT_PRIORITY=")
+                       for v in open(f"/proc/{q.pid}/environ", "rb").read().split(b"\0"))
+        assert bringup._scheduling({"sleeper": p}) == {"sleeper": "nice 0"}   # until its node is up
     finally:
         _stop(p)
+        _stop(q)
 
 
-def test_without_the_permission_the_node_runs_at_normal_priority(monkeypatch, tmp_path):
-    def refuse(*_args):
-        raise PermissionError(1, "Operation not permitted")
-    monkeypatch.setattr(os, "sched_setscheduler", refuse)     # the forked child runs this copy
-    p = _start(monkeypatch, tmp_path, nice=3, rt_priority=12)
+ENTER = """
+import os, threading, time
+from legged_density_planner.spin import enter_realtime
+threading.Thread(target=time.sleep, args=(2,), daemon=True).start()
+switched, errors = enter_realtime(11)
+tasks = os.listdir("/proc/self/task")
+policies = {os.sched_getscheduler(int(t)) for t in tasks}
+print(len(tasks), switched, len(errors), policies == {os.SCHED_FIFO}, os.sched_getparam(0).sched_priority)
+"""
+
+
+def test_enter_realtime_switches_every_thread():
+    if not _fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here: the refusal is tested below")
+    out = subprocess.run([sys.executable, "-c", ENTER], capture_output=True, text=True, check=True).stdout
+    threads, switched, errors, all_fifo, priority = out.split()
+    assert int(threads) >= 2 and switched == threads and errors == "0" and all_fifo == "True" and priority == "11"
+
+
+def test_enter_realtime_without_the_permission_reports_and_keeps_running():
+    cmd = [sys.executable, "-c", "import resource\nresource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))\n" + ENTER]
+    if os.geteuid() == 0:   # root may always, unless the capability is gone
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root without setpriv (util-linux) to drop CAP_SYS_NICE")
+        cmd = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice"] + cmd
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    threads, switched, errors, all_fifo, _ = out.split()
+    assert switched == "0" and errors == threads and all_fifo == "False"
+
+
+def test_node_processes_executor_is_chosen_by_environment(monkeypatch):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from legged_density_planner.spin import make_executor
+
+    import rclpy
+
+    monkeypatch.setenv("LEGGED_NAV_EXECUTOR", "multi")
+    with pytest.raises(ValueError, match="LEGGED_NAV_EXECUTOR.*'multi'"):
+        make_executor()
+    rclpy.init()    # run_node's order: the default context first
     try:
-        assert p.poll() is None
-        assert bringup._scheduling({"sleeper": p}) == {"sleeper": "nice 3"}
+        monkeypatch.setenv("LEGGED_NAV_EXECUTOR", "single")
+        single = make_executor()
+        assert isinstance(single, SingleThreadedExecutor)
+        single.shutdown()
+        monkeypatch.setenv("LEGGED_NAV_EXECUTOR", "events")
+        events = make_executor()
+        assert type(events).__name__ == "EventsExecutor"
+        events.shutdown()
     finally:
-        _stop(p)
+        rclpy.shutdown()

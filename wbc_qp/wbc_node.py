@@ -95,7 +95,7 @@ class WbcNode(Node):
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.WBC_STATUS, RELIABLE)
         self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST)
-        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, RELIABLE)
+        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
         self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"WBC in {self.p['mode']} mode, waiting for MPC: {self.p['wait_for_mpc']}")
 
