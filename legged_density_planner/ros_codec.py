@@ -377,9 +377,11 @@ def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> S
 class LatestMessage:
     """The newest message of a topic that a node reads at its own rate, decoded on demand.
 
-    The subscription (depth 1) belongs to a hidden helper node (``_<node>_<topic>``) that
-    no executor spins, so an arriving message wakes nobody: DDS keeps the newest sample
-    and :meth:`take` takes and deserializes it. A 10 Hz planner reading 250-500 Hz /odom
+    The subscription (depth 1, best effort: a lost sample is replaced by the next one)
+    belongs to a hidden helper node (``_<node>_<topic>``) that no executor spins, so an
+    arriving message wakes nobody: DDS keeps the newest sample and :meth:`take` takes and
+    deserializes it. (A reliable depth-1 reader here went with more 100 ms stalls of the
+    bridge in realtime runs.) A 10 Hz planner reading 250-500 Hz /odom
     costs nothing per /odom message; a raw callback per message, as before, cost every
     reader an executor wake-up. ``take()`` returns the message, or None when nothing new
     has arrived since the last take.
