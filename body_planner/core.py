@@ -752,12 +752,12 @@ class BodyPlanner:
             lead = float(np.linalg.norm(start.pos - robot.pos))
             # a robot still standing (its gait switch late, say) is not following: the
             # reference must not run ahead of it at speed, it starts again from the robot
-            limit = s.max_standing_lead if robot.speed <= s.stop_speed else s.max_lead
+            standing = robot.speed <= s.stop_speed
+            limit = s.max_standing_lead if standing else s.max_lead
             if lead > limit:
                 self.counters["reanchors"] += 1
-                which = "max_standing_lead" if limit == s.max_standing_lead else "max_lead"
                 message += (f"; re-anchored on the robot: the reference was {lead:.2f} m away "
-                            f"({which} {limit} m)")
+                            f"({'max_standing_lead' if standing else 'max_lead'} {limit} m)")
                 start = replace(robot.carrot(), yaw=start.yaw + wrap_angle(robot.yaw - start.yaw))
             elif self.mode in (Mode.TRACKING, Mode.STOPPING):
                 stitched = stitch(self.trajectory, t, raw, s)

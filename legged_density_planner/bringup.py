@@ -325,8 +325,7 @@ def run_scenario(options: RunOptions) -> dict:
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        summary = _summary(supervisor, nodes, world, reason, wall)
-        summary["realtime_factor"] = realtime_factor
+        summary = _summary(supervisor, nodes, world, reason, wall, realtime_factor)
         summary["peak_rss_mb"] = peak_rss
         summary["cpu_s_per_sim_s"] = _cpu_rates(cpu_start, cpu_end, t_end - t_start)
         summary["scheduling"] = scheduling
@@ -485,7 +484,7 @@ def _stop_processes(processes: dict) -> None:
             p.wait()
 
 
-def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> dict:
+def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float, realtime_factor) -> dict:
     from legged_density_planner import topics
 
     bridge_status = sup.status.get(topics.BRIDGE_STATUS, ({}, ""))[0]
@@ -515,7 +514,7 @@ def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float) -> d
         "fell": fell,
         "sim_time_s": round(sup.t, 3),
         "wall_time_s": round(wall, 2),
-        "realtime_factor": None,    # set by run_scenario: from the first tick on
+        "realtime_factor": realtime_factor,    # from the first tick on (start-up left out)
         "tracking_rms_m": round(math.sqrt(sup.tracking_sq / sup.tracking_n), 4) if sup.tracking_n else None,
         "timings": timings,
         "mode": sup.options.mode,

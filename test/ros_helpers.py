@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 
 from rclpy.node import Node
@@ -39,3 +41,9 @@ def spin_until(executor, predicate, timeout=60.0):
         if time.monotonic() > deadline:
             raise TimeoutError(f"condition not met within {timeout} s")
         executor.spin_once(timeout_sec=0.05)
+
+
+def fifo_permitted() -> bool:
+    """Whether a process started here may switch itself to SCHED_FIFO."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0

@@ -8,13 +8,9 @@ import sys
 import pytest
 
 from legged_density_planner import bringup
+from ros_helpers import fifo_permitted
 
 SLEEPER = ["-n", "1", "-r", "1", "import time; time.sleep(5)"]   # python -m timeit ...: a quiet 5 s
-
-
-def _fifo_permitted() -> bool:
-    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
 
 
 def _start(monkeypatch, tmp_path, nice=0, rt_priority=None):
@@ -66,7 +62,7 @@ print(len(tasks), switched, len(errors), policies == {os.SCHED_FIFO}, os.sched_g
 
 
 def test_enter_realtime_switches_every_thread():
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("SCHED_FIFO is not permitted here: the refusal is tested below")
     out = subprocess.run([sys.executable, "-c", ENTER], capture_output=True, text=True, check=True).stdout
     threads, switched, errors, all_fifo, priority = out.split()

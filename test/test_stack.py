@@ -2,13 +2,12 @@
 
 import json
 import os
-import subprocess
-import sys
 
 import pytest
 
 from legged_density_planner.bag import bag_topics, read_bag
 from legged_density_planner.bringup import RunOptions, run_scenario
+from ros_helpers import fifo_permitted
 
 pytestmark = pytest.mark.slow
 
@@ -56,18 +55,13 @@ def test_separate_processes_reach_the_goal(tmp_path, monkeypatch):
                                                "wbc", "bridge"}
 
 
-def _fifo_permitted() -> bool:
-    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
-
-
 def test_realtime_processes_follow_the_wall_clock_with_the_control_loop_at_fifo(tmp_path, monkeypatch):
     """Realtime, one process per node (SCHED_FIFO by default): the bridge steps against the wall clock
     (never ahead of it), the control loop switches to SCHED_FIFO once its nodes are up and
     the planners stay niced, the Go1 gets commands and the run ends cleanly. Whether it
     then walks to the goal depends on what the shared VM's host leaves of 2 cores in that
     minute, so that is measured by benchmarks/bench_stack.py, not asserted here."""
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("SCHED_FIFO is not permitted here (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO)")
     monkeypatch.setenv("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
     summary = run_scenario(RunOptions(scenario="paper_two_obstacles", out=tmp_path, mode="realtime",
