@@ -26,14 +26,14 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "density_planner_node = legged_density_planner.planner_node:main",
+            "density_planner_node = legged_density_planner.planning.planner_node:main",
             "mujoco_bridge_node = mujoco_bridge.bridge_node:main",
             "stand_node = mujoco_bridge.stand_node:main",
             "body_planner_node = body_planner.body_planner_node:main",
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
             "wbc_node = wbc_qp.wbc_node:main",
-            "bag_recorder_node = legged_density_planner.recorder_node:main",
-            "legged-nav = legged_density_planner.cli:main",
+            "bag_recorder_node = legged_density_planner.stack.recorder_node:main",
+            "legged-nav = legged_density_planner.stack.cli:main",
         ],
     },
 )

@@ -92,8 +92,8 @@ def cpu_use(a, b) -> dict | None:
 
 # ---- 1. physics without ROS ------------------------------------------------------------
 def _stand_command():
-    from legged_density_planner import robot
-    from mujoco_bridge.sim import JointCommand
+    from legged_density_planner.common import robot
+    from legged_density_planner.common.interfaces import JointCommand
 
     _, q_stand = robot.nominal_stand()
     return JointCommand(q_stand, np.zeros(robot.NUM_JOINTS), robot.static_stand_torques(), 0.0)
@@ -324,8 +324,8 @@ class _Probe:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
-        from legged_density_planner import ros_codec, topics
-        from legged_density_planner.qos import RELIABLE
+        from legged_density_planner.ros import codec as ros_codec, topics
+        from legged_density_planner.ros.qos import RELIABLE
 
         self.rclpy, self.codec, self.topics, self.qos = rclpy, ros_codec, topics, RELIABLE
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
 from centroidal_nmpc.controller import LocomotionController, LocomotionSettings  # noqa: E402
 from centroidal_nmpc.reference import TwistIntegrator  # noqa: E402
-from legged_density_planner.kinematics import RobotState  # noqa: E402
+from legged_density_planner.common.kinematics import RobotState  # noqa: E402
 from mujoco_bridge.sim import DriverSettings, Go1Sim, JointCommand  # noqa: E402
 from wbc_qp.baseline import BaselineController  # noqa: E402
 

@@ -36,8 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from legged_density_planner.density import CircularObstacle, DensityField  # noqa: E402
-from legged_density_planner.planner import (  # noqa: E402
+from legged_density_planner.planning.density import DensityField  # noqa: E402
+from legged_density_planner.common.interfaces import CircularObstacle
+from legged_density_planner.planning.planner import (  # noqa: E402
     FeedbackPlanner,
     PlannerSettings,
     plan_path,

@@ -7,7 +7,7 @@ planners and the recorder niced), and the same with --no-fifo (normal priority) 
 what real-time scheduling is worth here. Reads each node's update-time statistics, peak memory and CPU
 seconds per simulated second (user + system, from /proc, start-up left out).
 ``LEGGED_NAV_PROFILE_DIR=DIR`` writes a CPU-time cProfile of every node process
-(benchmarks/profile_node.py) for the node-by-node breakdown.
+(legged_density_planner/stack/profile.py) for the node-by-node breakdown.
 
     .venv/bin/python benchmarks/bench_stack.py [--seconds 10]
 Writes benchmarks/results/stack.json.
@@ -26,7 +26,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
-from legged_density_planner.bringup import RunOptions, run_scenario  # noqa: E402
+from legged_density_planner.stack.bringup import RunOptions, run_scenario  # noqa: E402
 
 # label, mode, processes, to the goal (else --seconds), real-time scheduling
 CASES = (("lockstep, one process", "lockstep", False, False, False),

@@ -28,9 +28,10 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from body_planner.core import BodyPlanner, BodyPlannerSettings
-from legged_density_planner import params, robot, ros_codec, topics
-from legged_density_planner.qos import LATCHED, LATEST, RELIABLE
-from legged_density_planner.spin import run_node
+from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.common import robot
+from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
+from legged_density_planner.ros.spin import run_node
 
 NODE_NAME = "body_planner"
 

@@ -53,7 +53,10 @@ from enum import Enum
 
 import numpy as np
 
-from centroidal_nmpc.reference import BaseReference, wrap_angle
+from legged_density_planner.common.interfaces import BaseReference
+from legged_density_planner.common.rotations import wrap_angle
+from legged_density_planner.common.rotations import quat_to_matrix
+from legged_density_planner.common.robot import nominal_stand
 
 _EPS = 1e-9            # lengths (m) and errors below this are zero
 _MIN_SPEED = 1e-3      # m/s: floor of the curvature speed limit (keeps segment times finite)
@@ -632,7 +635,6 @@ class RobotState:
 
 
 def _rotation(q_xyzw) -> np.ndarray:
-    from legged_density_planner.kinematics import quat_to_matrix  # imports pinocchio: only when used
 
     return quat_to_matrix(q_xyzw)
 
@@ -682,7 +684,6 @@ class BodyPlanner:
     @staticmethod
     def _resolved(settings: BodyPlannerSettings) -> BodyPlannerSettings:
         if settings.height is None:
-            from legged_density_planner.robot import nominal_stand
 
             settings = replace(settings, height=nominal_stand()[0])
         return settings

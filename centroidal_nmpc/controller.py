@@ -14,12 +14,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from centroidal_nmpc import gait as gaits
-from centroidal_nmpc.model import CentroidalModel, centroidal_state, from_pinocchio, rpy_to_matrix
+from centroidal_nmpc.model import CentroidalModel, centroidal_state, from_pinocchio
+from legged_density_planner.common.rotations import rpy_to_matrix
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, MpcSolution
-from centroidal_nmpc.reference import BaseReference, wrap_angle
-from centroidal_nmpc.swing import SwingTrajectory, raibert_foothold
-from legged_density_planner import robot
-from legged_density_planner.kinematics import Go1Kinematics, RobotState
+from legged_density_planner.common.interfaces import BaseReference
+from legged_density_planner.common.rotations import wrap_angle
+from centroidal_nmpc.swing import raibert_foothold
+from legged_density_planner.common.interfaces import SwingTrajectory
+from legged_density_planner.common import robot
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.common.interfaces import RobotState
+from legged_density_planner.common.interfaces import MpcOutput
 
 
 @dataclass(frozen=True)
@@ -33,29 +38,6 @@ class LocomotionSettings:
     touchdown_depth: float = 0.01       # m: swings aim this far below the ground (sure contact)
     early_touchdown_fraction: float = 0.6
     mpc: MpcSettings = field(default_factory=MpcSettings)
-
-
-@dataclass(frozen=True)
-class MpcOutput:
-    t0: float
-    dt: float
-    forces: np.ndarray                  # (N, 12) world, per node
-    contacts: np.ndarray                # (N, 4) bool
-    states: np.ndarray                  # (N + 1, 12) predicted centroidal states
-    swing: tuple                        # per leg: SwingTrajectory or None
-    stance_now: np.ndarray              # (4,) FSM stance at t0
-    gait: str
-    ok: bool
-    status: str
-    timings_ms: dict
-    request_stand: bool = False
-
-    def node(self, t: float) -> int:
-        return int(min(max(math.floor((t - self.t0) / self.dt + 1e-9), 0), len(self.forces) - 1))
-
-    def forces_at(self, t: float) -> np.ndarray:
-        """(4, 3) contact forces to apply at time t (piecewise constant per node)."""
-        return self.forces[self.node(t)].reshape(4, 3)
 
 
 class LocomotionController:

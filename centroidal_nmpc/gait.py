@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from legged_density_planner.robot import LEGS
+from legged_density_planner.common.robot import LEGS
 
 
 @dataclass(frozen=True)

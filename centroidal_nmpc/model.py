@@ -22,47 +22,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from legged_density_planner import robot
-from legged_density_planner.kinematics import Go1Kinematics, quat_to_matrix
+from legged_density_planner.common import robot
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix
 
 NX, NU = 12, 12
 GRAVITY = 9.81
 IDX_POS, IDX_RPY, IDX_HLIN, IDX_HANG = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
-
-
-def skew(v) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def rot_x(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def rot_z(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def rpy_to_matrix(rpy) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    return rot_z(rpy[2]) @ rot_y(rpy[1]) @ rot_x(rpy[0])
-
-
-def matrix_to_rpy(R) -> np.ndarray:
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    roll = math.atan2(R[2, 1], R[2, 2])
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    return np.array([roll, pitch, yaw])
-
-
-def quat_xyzw_to_rpy(q) -> np.ndarray:
-    return matrix_to_rpy(quat_to_matrix(q))
 
 
 @dataclass(frozen=True)

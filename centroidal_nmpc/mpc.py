@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import proxsuite
 
-from centroidal_nmpc.model import NU, NX, CentroidalModel, skew
+from centroidal_nmpc.model import NU, NX, CentroidalModel
+from legged_density_planner.common.rotations import skew
 
 
 @dataclass(frozen=True)

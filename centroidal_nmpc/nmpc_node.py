@@ -27,10 +27,10 @@ from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
 from centroidal_nmpc.gait import make_gait
 from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.reference import TwistIntegrator
-from legged_density_planner import params, ros_codec, topics
-from legged_density_planner.spin import run_node
-from legged_density_planner.timing import UpdateTimer
-from legged_density_planner.qos import LATCHED, LATEST, RELIABLE
+from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.ros.spin import run_node
+from legged_density_planner.common.timing import UpdateTimer
+from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 
 GAITS = ("stand", "trot", "pace", "walk")
 

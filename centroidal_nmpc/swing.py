@@ -15,9 +15,6 @@ the higher end at mid swing. Position, velocity and acceleration are continuous.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
-XY_WINDOW = (0.1, 0.8)   # fraction of the swing over which the foot moves in x and y
 
 import numpy as np
 
@@ -39,47 +36,3 @@ def raibert_foothold(hip_xy_at_touchdown, v_world_xy, v_ref_world_xy, stance_tim
     xy = hip + offset
     return np.array([xy[0], xy[1], ground_z + foot_radius])
 
-
-def _quintic(s):
-    """Min-jerk blend 0 -> 1 and its first two derivatives wrt s, s in [0, 1]."""
-    return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4,
-            60 * s - 180 * s**2 + 120 * s**3)
-
-
-def _z_coefficients(z0: float, z1: float, apex: float) -> np.ndarray:
-    """Degree-6 polynomial in s: z(0)=z0, z(1)=z1, z'(0)=z'(1)=z''(0)=z''(1)=0, z(1/2)=apex."""
-    # z(s) = z0 + (z1 - z0) q(s) + c * s^3 (1 - s)^3 with q the quintic; the bump term has zero
-    # value, slope and curvature at both ends, so only z(1/2) fixes c.
-    mid = z0 + (z1 - z0) * 0.5
-    return np.array([z0, z1, (apex - mid) / (0.5**3 * 0.5**3)])
-
-
-@dataclass(frozen=True)
-class SwingTrajectory:
-    start: np.ndarray       # liftoff position (3,)
-    end: np.ndarray         # touchdown position (3,)
-    t0: float               # liftoff time
-    t1: float               # touchdown time
-    height: float           # apex above the higher end
-
-    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position, velocity, acceleration) at time t (clamped to [t0, t1])."""
-        duration = max(self.t1 - self.t0, 1e-6)
-        s = min(max((t - self.t0) / duration, 0.0), 1.0)
-        a, b = XY_WINDOW
-        s_xy = min(max((s - a) / (b - a), 0.0), 1.0)
-        q_xy, dq_xy, ddq_xy = _quintic(s_xy)
-        xy_duration = duration * (b - a)
-        start, end = np.asarray(self.start, float), np.asarray(self.end, float)
-        pos = start + (end - start) * q_xy
-        vel = (end - start) * dq_xy / xy_duration
-        acc = (end - start) * ddq_xy / xy_duration**2
-        q, dq, ddq = _quintic(s)
-        z0, z1, c = _z_coefficients(start[2], end[2], max(start[2], end[2]) + self.height)
-        bump = s**3 * (1 - s) ** 3
-        dbump = 3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2
-        ddbump = 6 * s * (1 - s) ** 3 - 18 * s**2 * (1 - s) ** 2 + 6 * s**3 * (1 - s)
-        pos[2] = z0 + (z1 - z0) * q + c * bump
-        vel[2] = ((z1 - z0) * dq + c * dbump) / duration
-        acc[2] = ((z1 - z0) * ddq + c * ddbump) / duration**2
-        return pos, vel, acc

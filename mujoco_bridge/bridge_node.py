@@ -24,9 +24,10 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from legged_density_planner import params, robot, ros_codec, scenario, topics
-from legged_density_planner.spin import run_node
-from legged_density_planner.qos import LATCHED, RELIABLE
+from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.common import robot, scenario
+from legged_density_planner.ros.spin import run_node
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from mujoco_bridge.model import load_settings
 from mujoco_bridge.sim import CommandError, DriverSettings, Go1Sim, command_from_named, per_joint
 

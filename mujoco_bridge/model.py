@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import yaml
 
-from legged_density_planner import robot
+from legged_density_planner.common import robot
 
 FLOOR = "floor"
 ROOT_JOINT = "root"

@@ -7,7 +7,7 @@ At every physics step the driver applies, per joint,
 clipped to the URDF effort limit (each clipped step is counted). Like a real
 driver it falls back to damping mode (tau = -Kd_damp qd) when no command has
 arrived for longer than a timeout, and it detects falls and obstacle contacts.
-All vectors are in the canonical joint order of ``legged_density_planner.robot``.
+All vectors are in the canonical joint order of ``legged_density_planner.common.robot``.
 """
 
 from __future__ import annotations
@@ -18,9 +18,11 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from legged_density_planner import robot
-from legged_density_planner.kinematics import quat_to_matrix
+from legged_density_planner.common import robot
+from legged_density_planner.common.rotations import quat_to_matrix
 from mujoco_bridge import model as mjmodel
+from legged_density_planner.common.interfaces import JointCommand
+from legged_density_planner.common.rotations import yaw_quat_xyzw
 
 
 class CommandError(ValueError):
@@ -71,16 +73,6 @@ def per_joint(name: str, values) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True)
-class JointCommand:
-    """q*, qd*, tau_ff in canonical order, and the sim time it was issued for."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    tau: np.ndarray
-    stamp: float = 0.0
-
-
 def command_from_named(names, q, qd, tau, stamp: float = 0.0) -> JointCommand:
     """Validate a named command and reorder it to the canonical order (raises CommandError)."""
     names = list(names)
@@ -127,10 +119,6 @@ class SimState:
     @property
     def base_lin_vel_body(self) -> np.ndarray:
         return quat_to_matrix(self.base_quat).T @ self.base_lin_vel
-
-
-def yaw_quat_xyzw(yaw: float) -> np.ndarray:
-    return np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
 
 
 COUNTERS = ("physics_steps", "falls", "obstacle_contact_steps", "command_timeouts",

@@ -13,9 +13,10 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from legged_density_planner import robot, ros_codec, topics
-from legged_density_planner.spin import run_node
-from legged_density_planner.qos import LATCHED, RELIABLE
+from legged_density_planner.common import robot
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.spin import run_node
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
 
 
 class StandNode(Node):

@@ -9,11 +9,11 @@ import rclpy
 from geometry_msgs.msg import Twist
 from rclpy.parameter import Parameter
 
-from centroidal_nmpc.model import quat_xyzw_to_rpy
+from legged_density_planner.common.rotations import quat_xyzw_to_rpy
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
-from legged_density_planner import topics
-from legged_density_planner.kinematics import quat_to_matrix
-from legged_density_planner.qos import RELIABLE
+from legged_density_planner.ros import topics
+from legged_density_planner.common.rotations import quat_to_matrix
+from legged_density_planner.ros.qos import RELIABLE
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from wbc_qp.wbc_node import WbcNode
 

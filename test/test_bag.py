@@ -8,8 +8,10 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from ros_helpers import Recorder, StandCommander, spin_until
 
-from legged_density_planner import bag, robot, ros_codec, topics
-from legged_density_planner.qos import RELIABLE
+from legged_density_planner.stack import bag
+from legged_density_planner.common import robot
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import RELIABLE
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 
 STATE_TOPICS = (topics.JOINT_STATES, topics.ODOM, topics.FOOT_CONTACTS)
@@ -242,7 +244,7 @@ def test_write_bag_offline_round_trip(tmp_path, storage):
 
 
 def test_recorder_node_arguments():
-    from legged_density_planner import recorder_node
+    from legged_density_planner.stack import recorder_node
 
     o = recorder_node.parse_args(["bag_recorder_node", "/tmp/x", "--ros-args", "-p", "use_sim_time:=true"])
     assert (o.out_dir, o.storage, o.best_effort) == ("/tmp/x", bag.DEFAULT_STORAGE, False)

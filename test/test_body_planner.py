@@ -10,8 +10,8 @@ import pytest
 from body_planner.core import (BodyPlanner, BodyPlannerSettings, CarrotState, Mode,
                                first_order_filter, join, moving_average, robot_state, smooth_path,
                                zero_phase_filter)
-from legged_density_planner import scenario
-from legged_density_planner.planner import FeedbackPlanner
+from legged_density_planner.common import scenario
+from legged_density_planner.planning.planner import FeedbackPlanner
 
 HEIGHT = 0.274
 S = BodyPlannerSettings(height=HEIGHT)
@@ -236,7 +236,7 @@ def test_yaw_follows_the_tangent_and_is_unwrapped_beyond_pi():
     assert np.abs(np.vectorize(lambda x: (x + math.pi) % (2 * math.pi) - math.pi)(yaw[moving] - heading)).max() < 0.08
     check_limits(reference.times, vel, reference.yaw_rate, S, tol=1.02)
     # height constant, roll and pitch zero (a yaw-only quaternion in the message)
-    from legged_density_planner import ros_codec
+    from legged_density_planner.ros import codec as ros_codec
     assert np.all(reference.pos[:, 2] == HEIGHT) and np.all(reference.vel[:, 2] == 0.0)
     msg = ros_codec.base_reference_msg(reference)
     assert all(p.transforms[0].rotation.x == 0.0 and p.transforms[0].rotation.y == 0.0 for p in msg.points)

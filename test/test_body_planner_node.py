@@ -23,8 +23,10 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from body_planner.body_planner_node import BodyPlannerNode, main  # noqa: E402
 from body_planner.core import Mode  # noqa: E402
-from legged_density_planner import params, robot, ros_codec, topics  # noqa: E402
-from legged_density_planner.qos import LATCHED, RELIABLE  # noqa: E402
+from legged_density_planner.ros import params, codec as ros_codec
+from legged_density_planner.common import robot
+from legged_density_planner import topics  # noqa: E402
+from legged_density_planner.ros.qos import LATCHED, RELIABLE  # noqa: E402
 
 DT = 0.01          # s of sim time per /clock step
 

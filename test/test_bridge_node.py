@@ -11,8 +11,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from legged_density_planner import params, robot, ros_codec, topics
-from legged_density_planner.qos import LATCHED, RELIABLE
+from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.common import robot
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from ros_helpers import Recorder, StandCommander, spin_until
 

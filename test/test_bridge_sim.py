@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from legged_density_planner import robot
+from legged_density_planner.common import robot
 from mujoco_bridge.sim import (CommandError, DriverSettings, Go1Sim, JointCommand,
                                command_from_named, per_joint)
 

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from legged_density_planner import bringup
+from legged_density_planner.stack import bringup
 from ros_helpers import fifo_permitted
 
 SLEEPER = ["-n", "1", "-r", "1", "import time; time.sleep(5)"]   # python -m timeit ...: a quiet 5 s
@@ -52,7 +52,7 @@ def test_realtime_priority_is_passed_to_the_node_process(monkeypatch, tmp_path):
 
 ENTER = """
 import os, threading, time
-from legged_density_planner.spin import enter_realtime
+from legged_density_planner.ros.spin import enter_realtime
 threading.Thread(target=time.sleep, args=(2,), daemon=True).start()
 switched, errors = enter_realtime(11)
 tasks = os.listdir("/proc/self/task")
@@ -83,7 +83,7 @@ def test_enter_realtime_without_the_permission_reports_and_keeps_running():
 def test_node_processes_executor_is_chosen_by_environment(monkeypatch):
     from rclpy.executors import SingleThreadedExecutor
 
-    from legged_density_planner.spin import make_executor
+    from legged_density_planner.ros.spin import make_executor
 
     import rclpy
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from legged_density_planner.density import (
+from legged_density_planner.planning.density import (
     CircularObstacle,
     DensityField,
     obstacles_from_flat,

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from legged_density_planner import robot
+from legged_density_planner.common import robot
 from stack_helpers import Walker
 
 pytestmark = pytest.mark.slow

@@ -7,12 +7,16 @@ import pinocchio as pin
 import pytest
 
 from centroidal_nmpc import gait as gaits
-from centroidal_nmpc.model import NX, centroidal_state, from_pinocchio, matrix_to_rpy, rpy_to_matrix
+from centroidal_nmpc.model import NX, centroidal_state, from_pinocchio
+from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, gravity_forces
-from centroidal_nmpc.reference import BaseReference, TwistIntegrator, from_twist
-from centroidal_nmpc.swing import SwingTrajectory, raibert_foothold
-from legged_density_planner import robot
-from legged_density_planner.kinematics import Go1Kinematics, RobotState
+from centroidal_nmpc.reference import TwistIntegrator, from_twist
+from legged_density_planner.common.interfaces import BaseReference
+from centroidal_nmpc.swing import raibert_foothold
+from legged_density_planner.common.interfaces import SwingTrajectory
+from legged_density_planner.common import robot
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.common.interfaces import RobotState
 
 
 @pytest.fixture(scope="module")

@@ -8,13 +8,14 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from legged_density_planner.density import CircularObstacle, DensityField
-from legged_density_planner.figures import (
+from legged_density_planner.planning.density import DensityField
+from legged_density_planner.common.interfaces import CircularObstacle
+from legged_density_planner.planning.figures import (
     SINGLE_INTEGRATOR_START,
     single_integrator_figure,
     single_integrator_runs,
 )
-from legged_density_planner.planner import (
+from legged_density_planner.planning.planner import (
     PlannedPath,
     PlannerSettings,
     PlanStatus,

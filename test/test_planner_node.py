@@ -20,8 +20,8 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from legged_density_planner import topics  # noqa: E402
-from legged_density_planner.planner_node import DensityPlannerNode, main  # noqa: E402
-from legged_density_planner.qos import LATCHED, RELIABLE  # noqa: E402
+from legged_density_planner.planning.planner_node import DensityPlannerNode, main  # noqa: E402
+from legged_density_planner.ros.qos import LATCHED, RELIABLE  # noqa: E402
 
 PAPER_OBSTACLES = [3.0, 0.1, 0.5, 1.5, 7.0, -1.0, 0.5, 1.5]  # physical (cx, cy, r, s) rows
 INFLATED = [((3.0, 0.1), 0.85), ((7.0, -1.0), 0.85)]

@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Path as PathMsg
 
-from legged_density_planner import bag, plots, ros_codec, topics
-from legged_density_planner.density import DensityField
-from legged_density_planner.planner import plan_path
-from legged_density_planner.planner_node import DensityPlannerNode
-from legged_density_planner.scenario import load_scenario
+from legged_density_planner.stack import bag, plots
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.planning.density import DensityField
+from legged_density_planner.planning.planner import plan_path
+from legged_density_planner.planning.planner_node import DensityPlannerNode
+from legged_density_planner.common.scenario import load_scenario
 
 SCENARIO = "paper_two_obstacles"
 NS = 1_000_000_000
@@ -18,8 +19,8 @@ NS = 1_000_000_000
 def _synthetic_messages(duration=6.0):
     """A base that follows the first density plan at its flow timing, 20 Hz state, MPC
     solutions and body references at 10 Hz, /plan at 1 Hz (the planner node's encoder)."""
-    from centroidal_nmpc.controller import MpcOutput
-    from centroidal_nmpc.reference import BaseReference
+    from legged_density_planner.common.interfaces import MpcOutput
+    from legged_density_planner.common.interfaces import BaseReference
 
     scenario = load_scenario(SCENARIO)
     field = DensityField(scenario.goal, scenario.planning_obstacles(), alpha=plots.default_alpha())

@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from legged_density_planner import robot
+from legged_density_planner.common import robot
 from mujoco_bridge import model as mjmodel
 
 
@@ -90,7 +90,8 @@ def test_nominal_stand_matches_srdf():
 
 def test_static_stand_torques_hold_the_robot_in_mujoco():
     """Pinocchio's static torques hold the MuJoCo Go1 up even with very soft PD gains."""
-    from mujoco_bridge.sim import DriverSettings, Go1Sim, JointCommand
+    from mujoco_bridge.sim import DriverSettings, Go1Sim
+    from legged_density_planner.common.interfaces import JointCommand
 
     tau = robot.static_stand_torques()
     assert tau.shape == (12,) and np.all(np.abs(tau) < robot.urdf_joint_limits().effort)

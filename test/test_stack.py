@@ -5,8 +5,8 @@ import os
 
 import pytest
 
-from legged_density_planner.bag import bag_topics, read_bag
-from legged_density_planner.bringup import RunOptions, run_scenario
+from legged_density_planner.stack.bag import bag_topics, read_bag
+from legged_density_planner.stack.bringup import RunOptions, run_scenario
 from ros_helpers import fifo_permitted
 
 pytestmark = pytest.mark.slow

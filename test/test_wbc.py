@@ -7,8 +7,9 @@ import pytest
 
 from centroidal_nmpc.controller import LocomotionController
 from centroidal_nmpc.reference import from_twist
-from legged_density_planner import robot
-from legged_density_planner.kinematics import Go1Kinematics, RobotState
+from legged_density_planner.common import robot
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.common.interfaces import RobotState
 from mujoco_bridge import model as mjmodel
 from stack_helpers import Walker
 from wbc_qp.wbc import WbcSettings, WholeBodyQP

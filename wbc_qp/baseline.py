@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from centroidal_nmpc.controller import MpcOutput
-from legged_density_planner.kinematics import Go1Kinematics, RobotState
+from legged_density_planner.common.interfaces import MpcOutput
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.common.interfaces import RobotState
+from legged_density_planner.common.interfaces import LegCommand
 
 
 @dataclass(frozen=True)
@@ -24,16 +26,6 @@ class BaselineSettings:
     late_speed: float = 0.3       # m/s: a late swing keeps reaching down at this speed
     joint_kp: float = 0.0         # the bridge's PD gains sent with the command
     joint_kd: float = 1.0
-
-
-@dataclass(frozen=True)
-class LegCommand:
-    q: np.ndarray        # (12,) q*
-    qd: np.ndarray       # (12,) qd*
-    tau: np.ndarray      # (12,) tau_ff
-    stance: np.ndarray   # (4,) which legs were treated as stance
-    kp: np.ndarray       # (12,)
-    kd: np.ndarray       # (12,)
 
 
 def stance_at(mpc: MpcOutput, t: float, contact_measured) -> np.ndarray:

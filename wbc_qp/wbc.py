@@ -31,11 +31,13 @@ import numpy as np
 import pinocchio as pin
 import proxsuite
 
-from centroidal_nmpc.controller import MpcOutput
-from centroidal_nmpc.model import rpy_to_matrix
-from legged_density_planner import robot
-from legged_density_planner.kinematics import Go1Kinematics, RobotState
-from wbc_qp.baseline import LegCommand, stance_at, swing_target
+from legged_density_planner.common.interfaces import MpcOutput
+from legged_density_planner.common.rotations import rpy_to_matrix
+from legged_density_planner.common import robot
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.common.interfaces import RobotState
+from wbc_qp.baseline import stance_at, swing_target
+from legged_density_planner.common.interfaces import LegCommand
 
 NV = 18
 

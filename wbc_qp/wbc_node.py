@@ -25,11 +25,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from legged_density_planner import params, robot, ros_codec, topics
-from legged_density_planner.kinematics import Go1Kinematics
-from legged_density_planner.spin import run_node
-from legged_density_planner.timing import UpdateTimer
-from legged_density_planner.qos import LATCHED, LATEST, RELIABLE
+from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.common import robot
+from legged_density_planner.common.kinematics import Go1Kinematics
+from legged_density_planner.ros.spin import run_node
+from legged_density_planner.common.timing import UpdateTimer
+from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 from wbc_qp.baseline import BaselineController, BaselineSettings
 from wbc_qp.wbc import WbcSettings, WholeBodyQP
 

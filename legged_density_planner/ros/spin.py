@@ -7,7 +7,7 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from legged_density_planner.params import ParameterError
+from legged_density_planner.ros.params import ParameterError
 
 
 EXECUTORS = ("events", "single")

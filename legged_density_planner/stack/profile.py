@@ -1,6 +1,6 @@
 """Run one node module under cProfile with a CPU-time clock; write the stats at exit.
 
-    python benchmarks/profile_node.py OUT.prof MODULE [node args...]
+    python -m legged_density_planner.stack.profile OUT.prof MODULE [node args...]
 
 The bringup uses it for every node process when LEGGED_NAV_PROFILE_DIR is set (see
 bench_stack --profile): CPU time, not wall time, so time spent waiting for DDS or

@@ -24,7 +24,7 @@ CMD_VEL = "/cmd_vel"                # geometry_msgs/Twist (teleoperation)
 FOOT_ORDER = ("FL", "FR", "RL", "RR")
 CONTACT_FIELDS = ("contact", "fx", "fy", "fz")
 
-# Density planner (legged_density_planner.planner_node)
+# Density planner (legged_density_planner.planning.planner_node)
 PLAN = "/plan"                      # nav_msgs/Path: the whole path from the current pose to the goal
 PLAN_HORIZON = "/plan/horizon"      # nav_msgs/Path: the feedback plan over the horizon (pose stamps = now + flow time)
 DENSITY_GRID = "/density_grid"      # nav_msgs/OccupancyGrid: rho as a 0-100 heat map (transient local)

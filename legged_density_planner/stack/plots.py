@@ -4,7 +4,7 @@
 
 * ``density_path.png``: the density rho of the scenario (its planning obstacles, i.e.
   inflated by the robot radius; alpha from ``config/planner.yaml``) as a heat map
-  clipped to [0, 1] as in :mod:`legged_density_planner.figures`, the physical, inflated
+  clipped to [0, 1] as in :mod:`legged_density_planner.planning.figures`, the physical, inflated
   and sensing circles, the first planned path (/plan) and the walked base path (/odom)
   (the paper's Fig. "Quadruped robot executing the proposed global plan").
 * ``trajectory.png``: base x(t), y(t) and yaw(t) (/odom) against the body reference
@@ -22,15 +22,18 @@ from pathlib import Path
 
 import numpy as np
 
-from legged_density_planner import topics
-from legged_density_planner.bag import RunData, load_run
+from legged_density_planner.ros import topics
+from legged_density_planner.stack.bag import RunData, load_run
+from legged_density_planner.ros import params
+from legged_density_planner.planning.figures import draw_density
+from legged_density_planner.planning.density import DensityField
+from legged_density_planner.common.scenario import Scenario, load_scenario
 
 FILES = ("density_path.png", "trajectory.png", "grf.png")
 
 
 def default_alpha() -> float:
     """The planner's alpha (``config/planner.yaml``)."""
-    from legged_density_planner import params
 
     return float(params.config_defaults("planner.yaml", "density_planner_node")["alpha"])
 
@@ -74,7 +77,6 @@ def _extent(scenario, run: RunData, margin: float = 1.0):
 
 
 def _density_mesh(ax, field, extent, cell: float = 0.025):
-    from legged_density_planner.figures import draw_density
 
     (x0, x1), (y0, y1) = extent
     return draw_density(ax, field, extent, nx=max(int((x1 - x0) / cell), 2) + 1,
@@ -83,7 +85,6 @@ def _density_mesh(ax, field, extent, cell: float = 0.025):
 
 def density_path_figure(run: RunData, scenario, path, alpha: float) -> Path:
     plt = _pyplot()
-    from legged_density_planner.density import DensityField
 
     field = DensityField(scenario.goal, scenario.planning_obstacles(), alpha=alpha)
     extent = _extent(scenario, run)
@@ -191,10 +192,9 @@ def grf_figure(run: RunData, path) -> Path:
 def plot_run(run, scenario, out_dir, *, alpha: float | None = None) -> list[Path]:
     """Write density_path.png, trajectory.png and grf.png to ``out_dir``; return their paths.
 
-    ``run``: a rosbag2 folder or a :class:`legged_density_planner.bag.RunData`;
+    ``run``: a rosbag2 folder or a :class:`legged_density_planner.stack.bag.RunData`;
     ``scenario``: a Scenario or a scenario name / YAML path; ``alpha`` defaults to the
     planner's (``config/planner.yaml``)."""
-    from legged_density_planner.scenario import Scenario, load_scenario
 
     if not isinstance(run, RunData):
         run = load_run(run)

@@ -96,7 +96,7 @@ def config_dir():
     """config/ in the source tree, or in the installed share folder."""
     from pathlib import Path
 
-    here = Path(__file__).resolve().parent.parent / "config"
+    here = Path(__file__).resolve().parents[2] / "config"
     if (here / "bridge.yaml").is_file():
         return here
     from ament_index_python.packages import get_package_share_directory

@@ -32,7 +32,6 @@ the CDR bytes it was published as (no deserialize / serialize round trip).
 from __future__ import annotations
 
 import importlib
-import math
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,8 +41,10 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from legged_density_planner import ros_codec, topics
-from legged_density_planner.qos import LATCHED, RELIABLE
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from legged_density_planner.common.rotations import yaw_of_quat
+from legged_density_planner.ros import params
 
 STORAGES = ("mcap", "sqlite3")
 DEFAULT_STORAGE = "mcap"
@@ -194,7 +195,6 @@ class BagRecorder(Node):
                  custom_data: dict | None = None, best_effort: bool = False, **kwargs):
         from rosbags.rosbag2 import Writer
 
-        from legged_density_planner import params
 
         specs = list(default_topics() if topic_specs is None else topic_specs)
         names = [s.topic for s in specs]
@@ -315,11 +315,6 @@ def _messages(bag, topic: str) -> list:
     return bag.get(topic, [])
 
 
-def yaw_of(quat_xyzw) -> float:
-    x, y, z, w = quat_xyzw
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 class BaseTrajectory(NamedTuple):
     t: np.ndarray       # (K,) header stamps, s
     x: np.ndarray
@@ -339,7 +334,7 @@ def base_trajectory(bag, topic: str = topics.ODOM) -> BaseTrajectory:
     rows = []
     for _, msg in _messages(bag, topic):
         pos, quat, _, _ = ros_codec.odometry_arrays(msg)
-        rows.append((ros_codec.from_time(msg.header.stamp), *pos, yaw_of(quat)))
+        rows.append((ros_codec.from_time(msg.header.stamp), *pos, yaw_of_quat(quat)))
     a = np.array(rows, float).reshape(-1, 5)
     return BaseTrajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.unwrap(a[:, 4]))
 

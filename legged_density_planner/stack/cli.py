@@ -17,6 +17,12 @@ import os
 import sys
 import time
 from pathlib import Path
+from legged_density_planner.common import robot
+from mujoco_bridge.bridge_node import MujocoBridgeNode
+from mujoco_bridge.stand_node import StandNode
+from legged_density_planner.stack.bringup import RunOptions, run_scenario
+from legged_density_planner.common.scenario import ScenarioError
+from legged_density_planner.planning import figures
 
 
 def _stand(args) -> int:
@@ -26,9 +32,6 @@ def _stand(args) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from legged_density_planner import robot
-    from mujoco_bridge.bridge_node import MujocoBridgeNode
-    from mujoco_bridge.stand_node import StandNode
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -82,8 +85,6 @@ def _stand(args) -> int:
 
 def _run(args) -> int:
     os.environ.setdefault("MUJOCO_GL", "osmesa")
-    from legged_density_planner.bringup import RunOptions, run_scenario
-    from legged_density_planner.scenario import ScenarioError
 
     goal_changes = []
     for text in args.new_goal or []:
@@ -108,7 +109,6 @@ def _run(args) -> int:
 
 
 def _figure(args) -> int:
-    from legged_density_planner import figures
 
     if args.which != "single-integrator":
         print(f"unknown figure {args.which!r}", file=sys.stderr)

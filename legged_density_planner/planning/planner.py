@@ -66,7 +66,7 @@ from enum import Enum
 
 import numpy as np
 
-from legged_density_planner.density import (CircularObstacle, DensityField, as_points,
+from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
 
 #: A step is accepted when rho_new >= rho_old * (1 - _RHO_SLACK) (rounding slack).

@@ -4,7 +4,7 @@ is not available with the PyPI ROS 2; this records every topic of the stack).
     ros2 run legged_density_planner bag_recorder_node OUT_DIR [--storage mcap|sqlite3] [--best-effort]
 
 OUT_DIR must not exist yet. The bag is finished (index, metadata.yaml) on Ctrl-C or
-SIGTERM. See :class:`legged_density_planner.bag.BagRecorder` for the topics, QoS and
+SIGTERM. See :class:`legged_density_planner.stack.bag.BagRecorder` for the topics, QoS and
 time stamps. The bringup runs it in its own process with ``--processes``.
 """
 
@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from legged_density_planner import bag
-from legged_density_planner.spin import run_node
+from legged_density_planner.stack import bag
+from legged_density_planner.ros.spin import run_node
 
 
 def parse_args(argv):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+from legged_density_planner.common.interfaces import CircularObstacle
 
 KNOWN_KEYS = {"name", "description", "start", "goal", "obstacles", "robot_radius", "max_sim_time"}
 
@@ -44,7 +45,7 @@ class Scenario:
 
 def scenarios_dir() -> Path:
     """config/scenarios in the source tree, or in the installed share folder."""
-    here = Path(__file__).resolve().parent.parent / "config" / "scenarios"
+    here = Path(__file__).resolve().parents[2] / "config" / "scenarios"
     if here.is_dir():
         return here
     from ament_index_python.packages import get_package_share_directory
@@ -98,7 +99,6 @@ def _mapping(source, field, value, required):
 
 
 def parse_scenario(raw, source: str = "<dict>") -> Scenario:
-    from legged_density_planner.density import CircularObstacle
 
     if not isinstance(raw, dict):
         raise ScenarioError(f"{source}: the file must hold a mapping, got {type(raw).__name__}")

@@ -34,13 +34,14 @@ from rcl_interfaces.msg import ParameterDescriptor
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from legged_density_planner import params, ros_codec, topics
-from legged_density_planner.density import (CircularObstacle, grid_bounds, heat_map,
+from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.planning.density import (CircularObstacle, grid_bounds, heat_map,
                                             obstacles_from_flat)
-from legged_density_planner.planner import FeedbackPlanner, PlannedPath, PlannerSettings
-from legged_density_planner.spin import run_node
-from legged_density_planner.timing import UpdateTimer
-from legged_density_planner.qos import LATCHED, RELIABLE
+from legged_density_planner.planning.planner import FeedbackPlanner, PlannedPath, PlannerSettings
+from legged_density_planner.ros.spin import run_node
+from legged_density_planner.common.timing import UpdateTimer
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from legged_density_planner.common import scenario
 
 NODE_NAME = "density_planner_node"
 _D = PlannerSettings()  # the core's defaults are the node's defaults
@@ -128,7 +129,6 @@ class DensityPlannerNode(Node):
         goal = None
         name = self.values["scenario_file"]
         if name:
-            from legged_density_planner import scenario
 
             world = scenario.load_scenario(name)
             obstacles.extend(world.obstacles)

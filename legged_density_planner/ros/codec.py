@@ -18,7 +18,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from legged_density_planner import robot, topics
+from legged_density_planner.common import robot
+from legged_density_planner.ros import topics
+from legged_density_planner.common.interfaces import MpcOutput
+from legged_density_planner.common.interfaces import SwingTrajectory
+from legged_density_planner.common.interfaces import RobotState
+from legged_density_planner.common.rotations import quat_to_matrix
+from legged_density_planner.common.interfaces import BaseReference
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base"
@@ -187,8 +193,6 @@ def mpc_solution(out, next_update: float):
 
 def mpc_output(msg):
     """Decode /mpc/solution into (MpcOutput, next_update). Raises ValueError on a bad layout."""
-    from centroidal_nmpc.controller import MpcOutput
-    from centroidal_nmpc.swing import SwingTrajectory
 
     if tuple(msg.joint_names) != MPC_CHANNELS:
         raise ValueError("MPC solution has an unexpected channel layout")
@@ -250,7 +254,6 @@ class StateAssembler:
         self._parts[kind] = (stamp, value)
         if len(self._parts) < 3 or len({s for s, _ in self._parts.values()}) != 1:
             return None
-        from legged_density_planner.kinematics import RobotState, quat_to_matrix
 
         (pos, quat, v_body, w_body) = self._parts["odom"][1]
         q, dq = self._parts["joints"][1]
@@ -313,7 +316,6 @@ def base_reference(msg):
     """Decode /body_reference into a BaseReference (yaw unwrapped along the points).
 
     Raises ValueError naming what is wrong (layout, empty, not finite, times not increasing)."""
-    from centroidal_nmpc.reference import BaseReference
 
     if list(msg.joint_names) != [BASE_JOINT]:
         raise ValueError(f"body reference must have joint_names ['{BASE_JOINT}'], got {list(msg.joint_names)}")

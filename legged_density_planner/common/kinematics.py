@@ -7,60 +7,11 @@ Jacobians, the CoM, centroidal momentum, mass matrix and nonlinear effects from 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
-from legged_density_planner import robot
-
-
-def quat_to_matrix(q_xyzw) -> np.ndarray:
-    x, y, z, w = q_xyzw
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """What the state estimator (here: the simulator's ground truth) reports."""
-
-    t: float
-    base_pos: np.ndarray        # (3,) world
-    base_quat: np.ndarray       # (4,) x, y, z, w
-    base_lin_vel: np.ndarray    # (3,) world frame
-    base_ang_vel: np.ndarray    # (3,) base frame
-    q: np.ndarray               # (12,) canonical joint order
-    dq: np.ndarray              # (12,)
-    foot_contact: np.ndarray    # (4,) bool, FL FR RL RR
-
-    def __post_init__(self):
-        for name, size in (("base_pos", 3), ("base_quat", 4), ("base_lin_vel", 3), ("base_ang_vel", 3),
-                           ("q", 12), ("dq", 12), ("foot_contact", 4)):
-            value = np.asarray(getattr(self, name))
-            if value.shape != (size,):
-                raise ValueError(f"robot state {name} must have {size} values, got shape {value.shape}")
-            if not np.all(np.isfinite(value.astype(float))):
-                raise ValueError(f"robot state {name} is not finite: {value.tolist()}")
-
-    @property
-    def rotation(self) -> np.ndarray:
-        return quat_to_matrix(self.base_quat)
-
-    @property
-    def yaw(self) -> float:
-        R = self.rotation
-        return float(np.arctan2(R[1, 0], R[0, 0]))
-
-    def pin_q(self) -> np.ndarray:
-        return robot.pin_q(self.base_pos, self.base_quat, self.q)
-
-    def pin_v(self) -> np.ndarray:
-        """Pinocchio free-flyer velocity: base linear and angular velocity in the base frame."""
-        return np.concatenate([self.rotation.T @ self.base_lin_vel, self.base_ang_vel, self.dq])
+from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import RobotState
 
 
 class Go1Kinematics:

@@ -20,13 +20,24 @@ from pathlib import Path
 
 import numpy as np
 
-from legged_density_planner import scenario as scenarios
-from legged_density_planner import topics
+from legged_density_planner.common import scenario as scenarios
+from legged_density_planner.stack.bag import NODE_NAME
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import LATEST, RELIABLE
+from legged_density_planner.ros import codec as ros_codec
+from legged_density_planner.stack.bag import BagRecorder
+from legged_density_planner.stack import plots
+from body_planner.body_planner_node import BodyPlannerNode
+from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+from legged_density_planner.planning.planner_node import DensityPlannerNode
+from mujoco_bridge.bridge_node import MujocoBridgeNode
+from wbc_qp.wbc_node import WbcNode
+from legged_density_planner.ros.spin import RT_PRIORITY_ENV
 
 NODES = ("planner", "body_planner", "nmpc", "wbc", "bridge")
-MODULES = {"planner": "legged_density_planner.planner_node", "body_planner": "body_planner.body_planner_node",
+MODULES = {"planner": "legged_density_planner.planning.planner_node", "body_planner": "body_planner.body_planner_node",
            "nmpc": "centroidal_nmpc.nmpc_node", "wbc": "wbc_qp.wbc_node", "bridge": "mujoco_bridge.bridge_node",
-           "recorder": "legged_density_planner.recorder_node"}
+           "recorder": "legged_density_planner.stack.recorder_node"}
 # Scheduling of the node processes on a machine with fewer cores than nodes: the loop that
 # must keep up with the physics (bridge, WBC) and the MPC get the CPU first; the planners
 # (10 and 20 Hz, a plan a few ms) and the bag recorder (its queues are 1000 deep) take
@@ -43,7 +54,7 @@ REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "nmpc": 20}
 NODE_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 REALTIME_CONTROL_RATE = 250.0   # Hz of the bridge <-> WBC loop in realtime mode (lockstep: bridge.yaml)
-PROFILER = Path(__file__).resolve().parents[1] / "benchmarks" / "profile_node.py"
+PROFILER = "legged_density_planner.stack.profile"   # python -m PROFILER OUT.prof MODULE ...
 CPU_WARMUP_S = 0.5      # s of sim time before the CPU accounting starts
 STATUS_TOPICS = {"planner": "/planner/status", "nmpc": "/mpc/status", "wbc": "/wbc/status"}
 
@@ -85,7 +96,6 @@ def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
         "bridge": {"scenario": scenario_path, "mode": options.mode},
     }
     if options.processes and options.record:   # the clock waits until the recorder process hears the state
-        from legged_density_planner.bag import NODE_NAME
 
         p["bridge"]["start_after_nodes"] = [NODE_NAME]
     if not lockstep:   # on 2 cores the whole stack keeps up with the wall clock at 250 Hz, not 500
@@ -108,8 +118,6 @@ class Supervisor:
         from rclpy.parameter import Parameter
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-        from legged_density_planner import ros_codec, topics
-        from legged_density_planner.qos import LATEST, RELIABLE
 
         self.node = Node("supervisor", context=context,
                          parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -150,14 +158,12 @@ class Supervisor:
         self.node.destroy_node()
 
     def _status_callback(self, topic):
-        from legged_density_planner import ros_codec
 
         def callback(msg):
             self.status[topic] = (ros_codec.status_values(msg), msg.status[0].message)
         return callback
 
     def send_goal(self, goal) -> None:
-        from legged_density_planner import ros_codec
 
         msg = self._pose_stamped(header=ros_codec.header(self.t))
         msg.pose.position.x, msg.pose.position.y = (float(v) for v in goal)
@@ -171,7 +177,6 @@ class Supervisor:
                 self.plans += 1
 
     def _on_reference(self, msg) -> None:
-        from legged_density_planner import ros_codec
 
         try:
             self.reference = ros_codec.base_reference(msg)
@@ -179,7 +184,6 @@ class Supervisor:
             pass
 
     def _on_odom(self, msg) -> None:
-        from legged_density_planner import ros_codec
 
         pos, _quat, v_body, _w = ros_codec.odometry_arrays(msg)
         self.t = ros_codec.from_time(msg.header.stamp)
@@ -261,7 +265,6 @@ def run_scenario(options: RunOptions) -> dict:
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    from legged_density_planner.bag import BagRecorder
 
     parameters = node_parameters(options, world, scenario_path)
     context = Context()
@@ -345,7 +348,6 @@ def run_scenario(options: RunOptions) -> dict:
         rclpy.shutdown(context=context)
     summary["bag"] = str(bag_dir) if options.record else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    from legged_density_planner import plots
 
     summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)] if options.record else []
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -356,11 +358,6 @@ def run_scenario(options: RunOptions) -> dict:
 def _make_nodes(parameters: dict, context) -> dict:
     from rclpy.parameter import Parameter
 
-    from body_planner.body_planner_node import BodyPlannerNode
-    from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
-    from legged_density_planner.planner_node import DensityPlannerNode
-    from mujoco_bridge.bridge_node import MujocoBridgeNode
-    from wbc_qp.wbc_node import WbcNode
 
     classes = {"planner": DensityPlannerNode, "body_planner": BodyPlannerNode, "nmpc": CentroidalNmpcNode,
                "wbc": WbcNode, "bridge": MujocoBridgeNode}
@@ -392,11 +389,10 @@ def _start_process(name: str, args: list, out: Path, rt_priority: int | None = N
     cmd = [sys.executable, "-m", MODULES[name]] + args
     profile_dir = os.environ.get("LEGGED_NAV_PROFILE_DIR")
     if profile_dir:   # LEGGED_NAV_PROFILE_DIR: a CPU-time cProfile of each node process
-        cmd[1:3] = [str(PROFILER), str(Path(profile_dir) / f"{name}.prof"), MODULES[name]]
+        cmd[1:3] = ["-m", PROFILER, str(Path(profile_dir) / f"{name}.prof"), MODULES[name]]
     log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
     nice = NICENESS.get(name, 0)
 
-    from legged_density_planner.spin import RT_PRIORITY_ENV
 
     env = dict(NODE_ENV, **os.environ)
     env.pop(RT_PRIORITY_ENV, None)
@@ -485,7 +481,6 @@ def _stop_processes(processes: dict) -> None:
 
 
 def _summary(sup: Supervisor, nodes: dict, world, reason: str, wall: float, realtime_factor) -> dict:
-    from legged_density_planner import topics
 
     bridge_status = sup.status.get(topics.BRIDGE_STATUS, ({}, ""))[0]
     if nodes:

@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from legged_density_planner.density import CircularObstacle, DensityField
-from legged_density_planner.planner import PlannedPath, plan_path
+from legged_density_planner.planning.density import DensityField
+from legged_density_planner.common.interfaces import CircularObstacle
+from legged_density_planner.planning.planner import PlannedPath, plan_path
 
 SINGLE_INTEGRATOR_GOAL = (10.0, 0.0)
 SINGLE_INTEGRATOR_START = (-8.0, 0.0)

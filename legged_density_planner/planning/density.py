@@ -41,13 +41,14 @@ sensing regions are allowed (the paper's theory assumes neither): see
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field as dataclass_field
-from typing import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Iterable
 
 import numpy as np
+from legged_density_planner.common.interfaces import CircularObstacle, obstacles_from_flat  # noqa: F401 - the planner's inputs
+from legged_density_planner.common.validation import MAX_ABS_COORDINATE, finite_number, point2
 
 #: Largest accepted |coordinate| or length, metres (keeps squares finite).
-MAX_ABS_COORDINATE = 1e100
 #: |z| above which exp(-|z|) is replaced by exactly 0 (exp(-708) is a normal double).
 _EXP_CUTOFF = 708.0
 #: t is clipped to [_T_CLIP, 1 - _T_CLIP] before forming z; for t below the clip,
@@ -116,27 +117,6 @@ def smooth_step_scalar(t: float) -> tuple[float, float]:
 # --------------------------------------------------------------------------- validation
 
 
-def _finite_number(name: str, value, *, allow_int: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if abs(x) > MAX_ABS_COORDINATE:
-        raise ValueError(f"{name} must satisfy |{name}| <= {MAX_ABS_COORDINATE:g}, got {value!r}")
-    return x
-
-
-def _point2(name: str, value) -> tuple[float, float]:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a pair of numbers (x, y), got {value!r}") from exc
-    if arr.shape != (2,):
-        raise ValueError(f"{name} must have shape (2,), got shape {arr.shape} ({value!r})")
-    return (_finite_number(f"{name}[0]", arr[0]), _finite_number(f"{name}[1]", arr[1]))
-
-
 def as_points(points, name: str = "points") -> tuple[np.ndarray, tuple[int, ...]]:
     """Validate ``points`` of shape (2,) or (N, 2); return an (N, 2) float array and the
     leading shape of the result (``()`` for a single point, ``(N,)`` otherwise)."""
@@ -166,79 +146,6 @@ def as_points(points, name: str = "points") -> tuple[np.ndarray, tuple[int, ...]
 # --------------------------------------------------------------------------- obstacles
 
 
-@dataclass(frozen=True)
-class CircularObstacle:
-    """A disc unsafe set ||x - center|| <= radius with sensing disc ||x - center|| <= sensing_radius.
-
-    ``radius`` is the radius the density uses (already inflated by the robot size if
-    :meth:`inflated` made it); ``physical_radius`` is the radius of the object itself
-    and defaults to ``radius``. Both are kept so tools can draw and report either.
-    """
-
-    center: tuple[float, float]
-    radius: float
-    sensing_radius: float
-    physical_radius: float | None = dataclass_field(default=None)
-
-    def __post_init__(self) -> None:
-        center = _point2("center", self.center)
-        radius = _finite_number("radius", self.radius)
-        sensing = _finite_number("sensing_radius", self.sensing_radius)
-        if radius <= 0.0:
-            raise ValueError(f"radius must be > 0, got {self.radius!r}")
-        if sensing <= radius:
-            raise ValueError(f"sensing_radius must be larger than radius ({radius!r}), "
-                             f"got sensing_radius = {self.sensing_radius!r}")
-        if not sensing * sensing - radius * radius > 0.0:
-            raise ValueError(f"sensing_radius**2 - radius**2 must be a positive double, got "
-                             f"sensing_radius = {sensing!r}, radius = {radius!r}")
-        if self.physical_radius is None:
-            physical = radius
-        else:
-            physical = _finite_number("physical_radius", self.physical_radius)
-            if not 0.0 < physical <= radius:
-                raise ValueError(f"physical_radius must be in (0, radius = {radius!r}], "
-                                 f"got {self.physical_radius!r}")
-        object.__setattr__(self, "center", center)
-        object.__setattr__(self, "radius", radius)
-        object.__setattr__(self, "sensing_radius", sensing)
-        object.__setattr__(self, "physical_radius", physical)
-
-    @property
-    def inflation(self) -> float:
-        """How much ``radius`` exceeds ``physical_radius`` (the robot radius once inflated)."""
-        return self.radius - self.physical_radius
-
-    def inflated(self, robot_radius: float) -> "CircularObstacle":
-        """A copy with radius and sensing_radius grown by ``robot_radius`` (physical radius kept)."""
-        rr = _finite_number("robot_radius", robot_radius)
-        if rr < 0.0:
-            raise ValueError(f"robot_radius must be >= 0, got {robot_radius!r}")
-        return CircularObstacle(center=self.center, radius=self.radius + rr,
-                                sensing_radius=self.sensing_radius + rr,
-                                physical_radius=self.physical_radius)
-
-    def as_row(self) -> tuple[float, float, float, float]:
-        """(cx, cy, r, s), the layout of the /obstacles topic."""
-        return (self.center[0], self.center[1], self.radius, self.sensing_radius)
-
-
-def obstacles_from_flat(values: Sequence[float], name: str = "obstacles") -> list[CircularObstacle]:
-    """Parse a flat list cx, cy, r, s, cx, cy, r, s, ... into obstacles (ValueError names the entry)."""
-    values = list(values)
-    if len(values) % 4 != 0:
-        raise ValueError(f"{name} must hold a multiple of 4 numbers (cx, cy, r, s per obstacle), "
-                         f"got {len(values)} numbers")
-    out = []
-    for i in range(0, len(values), 4):
-        cx, cy, r, s = values[i:i + 4]
-        try:
-            out.append(CircularObstacle(center=(cx, cy), radius=r, sensing_radius=s))
-        except ValueError as exc:
-            raise ValueError(f"{name}[{i // 4}]: {exc}") from exc
-    return out
-
-
 # --------------------------------------------------------------------------- the field
 
 
@@ -250,8 +157,8 @@ class DensityField:
     """
 
     def __init__(self, goal, obstacles: Iterable[CircularObstacle] = (), alpha: float = 0.2):
-        self._goal = _point2("goal", goal)
-        alpha_f = _finite_number("alpha", alpha)
+        self._goal = point2("goal", goal)
+        alpha_f = finite_number("alpha", alpha)
         if alpha_f <= 0.0:
             raise ValueError(f"alpha must be > 0, got {alpha!r}")
         self._alpha = alpha_f
@@ -561,10 +468,10 @@ def grid_bounds(field: DensityField, points=(), margin: float = 2.0) -> tuple[fl
 
 def heat_map(field: DensityField, bounds, resolution: float, max_cells: int = 4_000_000) -> HeatMap:
     """Sample rho at the cell centres of a grid covering ``bounds`` (x_min, y_min, x_max, y_max)."""
-    res = _finite_number("resolution", resolution)
+    res = finite_number("resolution", resolution)
     if res <= 0.0:
         raise ValueError(f"resolution must be > 0, got {resolution!r}")
-    x0, y0, x1, y1 = (_finite_number(f"bounds[{i}]", v) for i, v in enumerate(bounds))
+    x0, y0, x1, y1 = (finite_number(f"bounds[{i}]", v) for i, v in enumerate(bounds))
     if not (x1 > x0 and y1 > y0):
         raise ValueError(f"bounds must be (x_min, y_min, x_max, y_max) with max > min, got {tuple(bounds)}")
     width = max(1, int(math.ceil((x1 - x0) / res)))
