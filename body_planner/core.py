@@ -56,6 +56,8 @@ import numpy as np
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.common.rotations import wrap_angle
 from legged_density_planner.common.rotations import quat_to_matrix
+from legged_density_planner.common.validation import (check_nonnegative_fields, check_positive_fields,
+                                                      positive_number)
 from legged_density_planner.common.robot import nominal_stand
 
 _EPS = 1e-9            # lengths (m) and errors below this are zero
@@ -63,6 +65,11 @@ _MIN_SPEED = 1e-3      # m/s: floor of the curvature speed limit (keeps segment 
 
 
 # ---------------------------------------------------------------------------- settings
+#: The settings that may be 0; every other one but height (None: nominal) and smoothing_window
+#: (an odd integer) must be a finite number > 0.
+_NONNEGATIVE_SETTINGS = ("yaw_filter_length", "min_turn_length", "projection_window")
+
+
 @dataclass(frozen=True)
 class BodyPlannerSettings:
     """Limits of the walk, the smoothing and the supervision (SI units)."""
@@ -91,26 +98,14 @@ class BodyPlannerSettings:
     release_timeout: float = 5.0      # s without a new path before the reference is given up (/cmd_vel)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "height" and value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"body planner setting {f.name} must be a finite number, got {value!r}")
-        positive = ("max_speed", "max_yaw_rate", "max_accel", "max_yaw_accel", "resample_step",
-                    "turn_in_place_angle", "blend_time", "max_start_offset", "max_lead",
-                    "max_standing_lead", "goal_tolerance", "stop_speed", "resume_distance", "horizon", "sample_dt",
-                    "plan_timeout", "release_timeout")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"body planner setting {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("yaw_filter_length", "min_turn_length", "projection_window"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"body planner setting {name} must be >= 0, got {getattr(self, name)!r}")
-        if self.height is not None and self.height <= 0:
-            raise ValueError(f"body planner setting height must be > 0, got {self.height!r}")
+        positive = [f.name for f in fields(self)
+                    if f.name not in _NONNEGATIVE_SETTINGS + ("height", "smoothing_window")]
+        check_positive_fields(self, positive, prefix="body planner setting ")
+        check_nonnegative_fields(self, _NONNEGATIVE_SETTINGS, prefix="body planner setting ")
+        if self.height is not None:
+            positive_number("body planner setting height", self.height)
         w = self.smoothing_window
-        if not isinstance(w, int) or w < 1 or w % 2 == 0:
+        if isinstance(w, bool) or not isinstance(w, int) or w < 1 or w % 2 == 0:
             raise ValueError(f"body planner setting smoothing_window must be an odd integer >= 1, got {w!r}")
         if self.resume_distance < self.goal_tolerance:
             raise ValueError(f"body planner setting resume_distance ({self.resume_distance}) must be >= "

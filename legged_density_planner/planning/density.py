@@ -46,9 +46,9 @@ from typing import Iterable
 
 import numpy as np
 from legged_density_planner.common.interfaces import CircularObstacle, obstacles_from_flat  # noqa: F401 - the planner's inputs
-from legged_density_planner.common.validation import MAX_ABS_COORDINATE, finite_number, point2
+from legged_density_planner.common.validation import (MAX_ABS_COORDINATE, finite_number, point2,
+                                                      positive_number)
 
-#: Largest accepted |coordinate| or length, metres (keeps squares finite).
 #: |z| above which exp(-|z|) is replaced by exactly 0 (exp(-708) is a normal double).
 _EXP_CUTOFF = 708.0
 #: t is clipped to [_T_CLIP, 1 - _T_CLIP] before forming z; for t below the clip,
@@ -158,9 +158,7 @@ class DensityField:
 
     def __init__(self, goal, obstacles: Iterable[CircularObstacle] = (), alpha: float = 0.2):
         self._goal = point2("goal", goal)
-        alpha_f = finite_number("alpha", alpha)
-        if alpha_f <= 0.0:
-            raise ValueError(f"alpha must be > 0, got {alpha!r}")
+        alpha_f = positive_number("alpha", alpha)
         self._alpha = alpha_f
         obstacles = tuple(obstacles)
         for i, ob in enumerate(obstacles):
@@ -468,9 +466,7 @@ def grid_bounds(field: DensityField, points=(), margin: float = 2.0) -> tuple[fl
 
 def heat_map(field: DensityField, bounds, resolution: float, max_cells: int = 4_000_000) -> HeatMap:
     """Sample rho at the cell centres of a grid covering ``bounds`` (x_min, y_min, x_max, y_max)."""
-    res = finite_number("resolution", resolution)
-    if res <= 0.0:
-        raise ValueError(f"resolution must be > 0, got {resolution!r}")
+    res = positive_number("resolution", resolution)
     x0, y0, x1, y1 = (finite_number(f"bounds[{i}]", v) for i, v in enumerate(bounds))
     if not (x1 > x0 and y1 > y0):
         raise ValueError(f"bounds must be (x_min, y_min, x_max, y_max) with max > min, got {tuple(bounds)}")

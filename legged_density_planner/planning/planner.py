@@ -66,6 +66,8 @@ from enum import Enum
 
 import numpy as np
 
+from legged_density_planner.common.validation import (check_positive_fields, integer_at_least,
+                                                      nonnegative_number, number_in_range, positive_number)
 from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
 
@@ -106,45 +108,22 @@ class PlannerSettings:
     step_rtol: float = 0.05          # adaptive: Heun error estimate / step length at most this
 
     def __post_init__(self) -> None:
-        def positive(name: str, allow_inf: bool = False) -> None:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-                raise ValueError(f"{name} must be a number, got {value!r}")
-            if math.isnan(value) or value <= 0.0 or (math.isinf(value) and not allow_inf):
-                raise ValueError(f"{name} must be a positive {'' if allow_inf else 'finite '}"
-                                 f"number, got {value!r}")
-
-        positive("gain")
-        positive("saturation", allow_inf=True)
-        positive("dt")
-        positive("goal_tolerance")
-        positive("near_goal_gain")
-        positive("max_step_length")
-        if not (isinstance(self.max_steps, (int, np.integer)) and not isinstance(self.max_steps, bool)
-                and self.max_steps >= 1):
-            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        check_positive_fields(self, ("gain", "saturation", "dt", "goal_tolerance", "near_goal_gain",
+                                     "max_step_length"), allow_inf=("saturation",))
+        integer_at_least("max_steps", self.max_steps, 1)
         if self.horizon is not None:
-            positive("horizon")
-        ngr = self.near_goal_radius
-        if not isinstance(ngr, (int, float, np.integer, np.floating)) or not math.isfinite(ngr) or ngr < 0:
-            raise ValueError(f"near_goal_radius must be a finite number >= 0, got {ngr!r}")
-        cf = self.clearance_fraction
-        if not isinstance(cf, (int, float, np.integer, np.floating)) or not 0.0 < cf < 1.0:
-            raise ValueError(f"clearance_fraction must be in (0, 1), got {cf!r}")
+            positive_number("horizon", self.horizon)
+        nonnegative_number("near_goal_radius", self.near_goal_radius)
+        number_in_range("clearance_fraction", self.clearance_fraction, 0.0, 1.0,
+                        open_low=True, open_high=True)
         if self.method not in ("adaptive", "euler"):
             raise ValueError(f"method must be 'adaptive' or 'euler', got {self.method!r}")
-        rt = self.step_rtol
-        if not isinstance(rt, (int, float, np.integer, np.floating)) or not 0.0 < rt <= 0.5:
-            raise ValueError(f"step_rtol must be in (0, 0.5], got {rt!r}")
-        ms = self.min_speed
-        if not isinstance(ms, (int, float, np.integer, np.floating)) or not math.isfinite(ms) or ms < 0:
-            raise ValueError(f"min_speed must be a finite number >= 0, got {ms!r}")
+        number_in_range("step_rtol", self.step_rtol, 0.0, 0.5, open_low=True)
+        ms = nonnegative_number("min_speed", self.min_speed)
         if ms > self.saturation:
             raise ValueError(f"min_speed must not exceed saturation ({self.saturation!r}), "
-                             f"got {ms!r}")
-        st = self.stall_tolerance
-        if not isinstance(st, (int, float, np.integer, np.floating)) or not math.isfinite(st) or st < 0:
-            raise ValueError(f"stall_tolerance must be a finite number >= 0, got {st!r}")
+                             f"got {self.min_speed!r}")
+        nonnegative_number("stall_tolerance", self.stall_tolerance)
 
 
 @dataclass(frozen=True)
@@ -546,8 +525,7 @@ class FeedbackPlanner:
         new_rr = self._robot_radius if robot_radius is None else robot_radius
         new_horizon = self._horizon if horizon is None else horizon
         make_settings(new_settings, horizon=new_horizon)  # validates horizon
-        if not (isinstance(new_rr, (int, float)) and math.isfinite(new_rr) and new_rr >= 0.0):
-            raise ValueError(f"robot_radius must be a finite number >= 0, got {new_rr!r}")
+        nonnegative_number("robot_radius", new_rr)
         DensityField((0.0, 0.0), [], alpha=new_alpha)  # validates alpha
         self._settings, self._alpha = new_settings, float(new_alpha)
         self._robot_radius, self._horizon = float(new_rr), float(new_horizon)
