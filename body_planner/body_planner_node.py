@@ -41,38 +41,38 @@ def _odd(value) -> str | None:
 
 
 SPECS = [
-    params.Spec("max_speed", 0.0, "speed limit along the path, m/s", 0.01, 3.0),
-    params.Spec("max_yaw_rate", 0.0, "yaw rate limit, rad/s", 0.01, 5.0),
-    params.Spec("max_accel", 0.0, "acceleration limit along the path, m/s^2", 0.01, 10.0),
-    params.Spec("max_yaw_accel", 0.0, "yaw acceleration limit, rad/s^2", 0.01, 20.0),
-    params.Spec("resample_step", 0.0, "arc-length grid of the smoothed path, m", 0.001, 0.5),
-    params.Spec("smoothing_window", 0, "moving-average window on x, y, points (odd; 1: off)", 1, 401,
+    params.Spec("max_speed", 0.5, "speed limit along the path, m/s", 0.01, 3.0),
+    params.Spec("max_yaw_rate", 0.8, "yaw rate limit, rad/s", 0.01, 5.0),
+    params.Spec("max_accel", 0.5, "acceleration limit along the path, m/s^2", 0.01, 10.0),
+    params.Spec("max_yaw_accel", 1.5, "yaw acceleration limit, rad/s^2", 0.01, 20.0),
+    params.Spec("resample_step", 0.02, "arc-length grid of the smoothed path, m", 0.001, 0.5),
+    params.Spec("smoothing_window", 21, "moving-average window on x, y, points (odd; 1: off)", 1, 401,
                 check=_odd),
-    params.Spec("yaw_filter_length", 0.0, "arc-length constant of the first-order yaw filter, m (0: off)",
+    params.Spec("yaw_filter_length", 0.1, "arc-length constant of the first-order yaw filter, m (0: off)",
                 0.0, 5.0),
-    params.Spec("turn_in_place_angle", 0.0, "yaw errors larger than this are turned out standing, rad",
+    params.Spec("turn_in_place_angle", 0.6, "yaw errors larger than this are turned out standing, rad",
                 0.01, 4.0),
-    params.Spec("min_turn_length", 0.0, "remaining paths shorter than this keep the yaw, m", 0.0, 10.0),
-    params.Spec("blend_time", 0.0, "shortest correction onto a new path, s", 0.01, 10.0),
-    params.Spec("projection_window", 0.0, "the carrot is looked for this far along a new path, m",
+    params.Spec("min_turn_length", 0.5, "remaining paths shorter than this keep the yaw, m", 0.0, 10.0),
+    params.Spec("blend_time", 1.0, "shortest correction onto a new path, s", 0.01, 10.0),
+    params.Spec("projection_window", 1.0, "the carrot is looked for this far along a new path, m",
                 0.0, 10.0),
-    params.Spec("max_start_offset", 0.0, "a path starting farther from the robot is refused, m",
+    params.Spec("max_start_offset", 1.0, "a path starting farther from the robot is refused, m",
                 0.01, 100.0),
-    params.Spec("max_lead", 0.0, "a reference farther from the robot is re-anchored on it, m", 0.01, 10.0),
-    params.Spec("max_standing_lead", 0.0, "the same while the robot stands (slower than stop_speed), m",
+    params.Spec("max_lead", 0.5, "a reference farther from the robot is re-anchored on it, m", 0.01, 10.0),
+    params.Spec("max_standing_lead", 0.05, "the same while the robot stands (slower than stop_speed), m",
                 0.001, 10.0),
-    params.Spec("goal_tolerance", 0.0, "robot distance to the path end for 'goal reached', m", 0.001, 10.0),
-    params.Spec("stop_speed", 0.0, "speed below which the robot counts as stopped, m/s", 0.001, 1.0),
-    params.Spec("resume_distance", 0.0, "at the goal, only a path ending farther away restarts, m",
+    params.Spec("goal_tolerance", 0.15, "robot distance to the path end for 'goal reached', m", 0.001, 10.0),
+    params.Spec("stop_speed", 0.1, "speed below which the robot counts as stopped, m/s", 0.001, 1.0),
+    params.Spec("resume_distance", 0.3, "at the goal, only a path ending farther away restarts, m",
                 0.001, 10.0),
-    params.Spec("horizon", 0.0, "length of the published reference, s", 0.05, 30.0),
-    params.Spec("sample_dt", 0.0, "sampling of the published reference, s", 0.005, 1.0),
-    params.Spec("plan_timeout", 0.0, "sim s without a new /plan before a safe stop", 0.01, 60.0),
-    params.Spec("release_timeout", 0.0, "sim s without a new /plan before the reference is given up",
+    params.Spec("horizon", 2.0, "length of the published reference, s", 0.05, 30.0),
+    params.Spec("sample_dt", 0.03, "sampling of the published reference, s", 0.005, 1.0),
+    params.Spec("plan_timeout", 1.0, "sim s without a new /plan before a safe stop", 0.01, 60.0),
+    params.Spec("release_timeout", 5.0, "sim s without a new /plan before the reference is given up",
                 0.02, 3600.0),
-    params.Spec("publish_rate", 0.0, "reference messages per second of sim time", 0.5, 200.0,
+    params.Spec("publish_rate", 20.0, "reference messages per second of sim time", 0.5, 200.0,
                 read_only=True),
-    params.Spec("status_rate", 0.0, "status messages per second of sim time", 0.1, 50.0),
+    params.Spec("status_rate", 2.0, "status messages per second of sim time", 0.1, 50.0),
 ]
 NODE_ONLY = ("publish_rate", "status_rate")
 
@@ -86,7 +86,7 @@ def settings_from(values: dict) -> BodyPlannerSettings:
 class BodyPlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **params.sim_time_by_default(kwargs))
-        self.specs = params.with_defaults(SPECS, params.config_defaults("body_planner.yaml", NODE_NAME))
+        self.specs = SPECS
         self.values = params.declare(self, self.specs)
         try:
             settings = settings_from(self.values)

@@ -35,32 +35,33 @@ from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 GAITS = ("stand", "trot", "pace", "walk")
 
 SPECS = [
-    params.Spec("gait", "", "gait to walk with", choices=GAITS),
-    params.Spec("period", 0.0, "gait cycle, s", 0.2, 2.0, read_only=True),
-    params.Spec("duty", 0.0, "stance fraction of the cycle", 0.2, 0.9, read_only=True),
-    params.Spec("swing_height", 0.0, "swing apex above the ground, m", 0.0, 0.25, read_only=True),
-    params.Spec("raibert_gain", 0.0, "foothold velocity feedback gain, s", 0.0, 0.5, read_only=True),
-    params.Spec("nodes", 0, "MPC horizon nodes", 2, 60, read_only=True),
-    params.Spec("dt", 0.0, "MPC node duration and update period, s", 0.005, 0.1, read_only=True),
-    params.Spec("mu", 0.0, "friction pyramid coefficient", 0.05, 1.5, read_only=True),
-    params.Spec("fz_max", 0.0, "max normal force per foot, N", 10.0, 500.0, read_only=True),
-    params.Spec("sqp_iterations", 0, "SQP iterations per update", 1, 10, read_only=True),
-    params.Spec("qp_form", "", "QP of each SQP iteration", choices=("sparse", "condensed"), read_only=True),
-    params.Spec("qp_max_iter", 0, "ProxSuite iteration limit per QP", 5, 10000, read_only=True),
-    params.Spec("max_vx", 0.0, "forward speed limit, m/s", 0.0, 3.0),
-    params.Spec("max_vy", 0.0, "lateral speed limit, m/s", 0.0, 2.0),
-    params.Spec("max_wz", 0.0, "yaw rate limit, rad/s", 0.0, 4.0),
-    params.Spec("cmd_vel_timeout", 0.0, "sim s without /cmd_vel before stopping", 0.01, 10.0),
-    params.Spec("reference_timeout", 0.0, "sim s a /body_reference stays in force without a new one",
+    params.Spec("gait", "stand", "gait to walk with", choices=GAITS),
+    params.Spec("period", 0.48, "gait cycle, s", 0.2, 2.0, read_only=True),
+    params.Spec("duty", 0.5, "stance fraction of the cycle", 0.2, 0.9, read_only=True),
+    params.Spec("swing_height", 0.08, "swing apex above the ground, m", 0.0, 0.25, read_only=True),
+    params.Spec("raibert_gain", 0.03, "foothold velocity feedback gain, s", 0.0, 0.5, read_only=True),
+    params.Spec("nodes", 17, "MPC horizon nodes", 2, 60, read_only=True),
+    params.Spec("dt", 0.03, "MPC node duration and update period, s", 0.005, 0.1, read_only=True),
+    params.Spec("mu", 0.5, "friction pyramid coefficient", 0.05, 1.5, read_only=True),
+    params.Spec("fz_max", 160.0, "max normal force per foot, N", 10.0, 500.0, read_only=True),
+    params.Spec("sqp_iterations", 1, "SQP iterations per update", 1, 10, read_only=True),
+    params.Spec("qp_form", "sparse", "QP of each SQP iteration", choices=("sparse", "condensed"),
+                read_only=True),
+    params.Spec("qp_max_iter", 200, "ProxSuite iteration limit per QP", 5, 10000, read_only=True),
+    params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
+    params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
+    params.Spec("max_wz", 1.5, "yaw rate limit, rad/s", 0.0, 4.0),
+    params.Spec("cmd_vel_timeout", 0.5, "sim s without /cmd_vel before stopping", 0.01, 10.0),
+    params.Spec("reference_timeout", 1.0, "sim s a /body_reference stays in force without a new one",
                 0.01, 60.0),
-    params.Spec("status_rate", 0.0, "status messages per sim second", 0.1, 50.0),
+    params.Spec("status_rate", 2.0, "status messages per sim second", 0.1, 50.0),
 ]
 
 
 class CentroidalNmpcNode(Node):
     def __init__(self, **kwargs):
         super().__init__("centroidal_nmpc", **params.sim_time_by_default(kwargs))
-        self.specs = params.with_defaults(SPECS, params.config_defaults("nmpc.yaml", "centroidal_nmpc"))
+        self.specs = SPECS
         p = params.declare(self, self.specs)
         params.install_validator(self, self.specs, self._on_parameters)
         self.p = p

@@ -1,4 +1,6 @@
-# Parameters of body_planner_node (the node's defaults are read from here).
+# Parameters of body_planner_node: the same values as the defaults of SPECS in body_planner/body_planner_node.py
+# (test/test_params.py checks they agree). Use with:
+# ros2 run legged_density_planner body_planner_node --ros-args --params-file config/body_planner.yaml
 body_planner:
   ros__parameters:
     # the walk the Go1 can do (the NMPC clamps /cmd_vel at 1.0 m/s and 1.5 rad/s)

@@ -1,5 +1,6 @@
-# Parameters of mujoco_bridge_node (the defaults the node declares are read from here).
-# Use with: ros2 run legged_density_planner mujoco_bridge_node --ros-args --params-file config/bridge.yaml
+# Parameters of mujoco_bridge_node: the same values as the defaults of SPECS in mujoco_bridge/bridge_node.py
+# (test/test_params.py checks they agree). Use with:
+# ros2 run legged_density_planner mujoco_bridge_node --ros-args --params-file config/bridge.yaml
 mujoco_bridge:
   ros__parameters:
     mode: lockstep            # lockstep | realtime

@@ -1,4 +1,6 @@
-# Parameters of centroidal_nmpc_node (the node's defaults are read from here).
+# Parameters of centroidal_nmpc_node: the same values as the defaults of SPECS in centroidal_nmpc/nmpc_node.py
+# (test/test_params.py checks they agree). Use with:
+# ros2 run legged_density_planner centroidal_nmpc_node --ros-args --params-file config/nmpc.yaml
 centroidal_nmpc:
   ros__parameters:
     gait: stand               # stand | trot | pace | walk (settable at run time)

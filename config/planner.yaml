@@ -1,4 +1,6 @@
-# Parameters of density_planner_node (the node's defaults are read from here).
+# Parameters of density_planner_node: the same values as the defaults of SPECS in legged_density_planner/planning/planner_node.py
+# (test/test_params.py checks they agree). Use with:
+# ros2 run legged_density_planner density_planner_node --ros-args --params-file config/planner.yaml
 density_planner_node:
   ros__parameters:
     alpha: 0.2                        # exponent of V = ||x - goal||^2 in rho

@@ -1,4 +1,6 @@
-# Parameters of wbc_node (the node's defaults are read from here).
+# Parameters of wbc_node: the same values as the defaults of SPECS in wbc_qp/wbc_node.py
+# (test/test_params.py checks they agree). Use with:
+# ros2 run legged_density_planner wbc_node --ros-args --params-file config/wbc.yaml
 # Whole-body QP weights and gains start from legged_control's (swing 100, base
 # acceleration 1, contact force 0.01; swing kp 350, kd 37) and were tuned in MuJoCo.
 wbc:

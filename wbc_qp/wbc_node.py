@@ -39,39 +39,39 @@ QP_FIELDS = ("w_base", "w_swing", "w_force", "w_posture", "base_kp_lin", "base_k
              "base_kd_ang", "swing_kp", "swing_kd", "mu", "fz_max", "torque_margin", "joint_kp", "joint_kd")
 
 SPECS = [
-    params.Spec("mode", "", "leg controller", choices=MODES),
-    params.Spec("w_base", 0.0, "QP: base acceleration task weight", 1e-6, 1e6),
-    params.Spec("w_swing", 0.0, "QP: swing foot task weight", 1e-6, 1e6),
-    params.Spec("w_force", 0.0, "QP: MPC force tracking weight", 1e-9, 1e6),
-    params.Spec("w_posture", 0.0, "QP: posture regularisation weight", 1e-12, 1e3),
-    params.Spec("base_kp_lin", 0.0, "QP: CoM PD stiffness, 1/s^2", 0.0, 1e4),
-    params.Spec("base_kd_lin", 0.0, "QP: CoM PD damping, 1/s", 0.0, 1e3),
-    params.Spec("base_kp_ang", 0.0, "QP: attitude PD stiffness, 1/s^2", 0.0, 1e4),
-    params.Spec("base_kd_ang", 0.0, "QP: attitude PD damping, 1/s", 0.0, 1e3),
-    params.Spec("swing_kp", 0.0, "QP: swing foot PD stiffness, 1/s^2", 0.0, 1e5),
-    params.Spec("swing_kd", 0.0, "QP: swing foot PD damping, 1/s", 0.0, 1e3),
-    params.Spec("mu", 0.0, "QP: friction pyramid coefficient", 0.05, 1.5),
-    params.Spec("fz_max", 0.0, "QP: max normal force per foot, N", 10.0, 500.0),
-    params.Spec("torque_margin", 0.0, "QP: fraction of the URDF torque limit it may use", 0.1, 1.0),
+    params.Spec("mode", "qp", "leg controller", choices=MODES),
+    params.Spec("w_base", 1.0, "QP: base acceleration task weight", 1e-6, 1e6),
+    params.Spec("w_swing", 100.0, "QP: swing foot task weight", 1e-6, 1e6),
+    params.Spec("w_force", 0.01, "QP: MPC force tracking weight", 1e-9, 1e6),
+    params.Spec("w_posture", 0.0001, "QP: posture regularisation weight", 1e-12, 1e3),
+    params.Spec("base_kp_lin", 40.0, "QP: CoM PD stiffness, 1/s^2", 0.0, 1e4),
+    params.Spec("base_kd_lin", 8.0, "QP: CoM PD damping, 1/s", 0.0, 1e3),
+    params.Spec("base_kp_ang", 300.0, "QP: attitude PD stiffness, 1/s^2", 0.0, 1e4),
+    params.Spec("base_kd_ang", 25.0, "QP: attitude PD damping, 1/s", 0.0, 1e3),
+    params.Spec("swing_kp", 350.0, "QP: swing foot PD stiffness, 1/s^2", 0.0, 1e5),
+    params.Spec("swing_kd", 37.0, "QP: swing foot PD damping, 1/s", 0.0, 1e3),
+    params.Spec("mu", 0.5, "QP: friction pyramid coefficient", 0.05, 1.5),
+    params.Spec("fz_max", 160.0, "QP: max normal force per foot, N", 10.0, 500.0),
+    params.Spec("torque_margin", 0.9, "QP: fraction of the URDF torque limit it may use", 0.1, 1.0),
     params.Spec("joint_kp", 0.0, "QP mode: bridge PD stiffness", 0.0, 200.0),
-    params.Spec("joint_kd", 0.0, "QP mode: bridge PD damping", 0.0, 20.0),
-    params.Spec("baseline_swing_kp", 0.0, "baseline: swing foot Cartesian stiffness, N/m", 0.0, 5000.0),
-    params.Spec("baseline_swing_kd", 0.0, "baseline: swing foot Cartesian damping, N s/m", 0.0, 500.0),
+    params.Spec("joint_kd", 5.0, "QP mode: bridge PD damping", 0.0, 20.0),
+    params.Spec("baseline_swing_kp", 500.0, "baseline: swing foot Cartesian stiffness, N/m", 0.0, 5000.0),
+    params.Spec("baseline_swing_kd", 10.0, "baseline: swing foot Cartesian damping, N s/m", 0.0, 500.0),
     params.Spec("baseline_joint_kp", 0.0, "baseline mode: bridge PD stiffness", 0.0, 200.0),
-    params.Spec("baseline_joint_kd", 0.0, "baseline mode: bridge PD damping", 0.0, 20.0),
-    params.Spec("mpc_timeout", 0.0, "sim s before a stale MPC solution means a safe stand", 0.01, 5.0),
+    params.Spec("baseline_joint_kd", 1.0, "baseline mode: bridge PD damping", 0.0, 20.0),
+    params.Spec("mpc_timeout", 0.45, "sim s before a stale MPC solution means a safe stand", 0.01, 5.0),
     params.Spec("wait_for_mpc", True, "lockstep: wait for each due MPC update"),
-    params.Spec("mpc_wait_timeout", 0.0, "wall s to wait for a due MPC update", 0.01, 600.0),
-    params.Spec("stand_kp", 0.0, "safe stand joint stiffness", 0.0, 200.0),
-    params.Spec("stand_kd", 0.0, "safe stand joint damping", 0.0, 20.0),
-    params.Spec("status_rate", 0.0, "status messages per sim second", 0.1, 50.0),
+    params.Spec("mpc_wait_timeout", 5.0, "wall s to wait for a due MPC update", 0.01, 600.0),
+    params.Spec("stand_kp", 40.0, "safe stand joint stiffness", 0.0, 200.0),
+    params.Spec("stand_kd", 1.0, "safe stand joint damping", 0.0, 20.0),
+    params.Spec("status_rate", 2.0, "status messages per sim second", 0.1, 50.0),
 ]
 
 
 class WbcNode(Node):
     def __init__(self, **kwargs):
         super().__init__("wbc", **params.sim_time_by_default(kwargs))
-        self.specs = params.with_defaults(SPECS, params.config_defaults("wbc.yaml", "wbc"))
+        self.specs = SPECS
         self.p = params.declare(self, self.specs)
         params.install_validator(self, self.specs, self._on_parameters)
         self.kin = Go1Kinematics()

@@ -85,7 +85,7 @@ def _settings_from(values: dict) -> PlannerSettings:
 class DensityPlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **params.sim_time_by_default(kwargs))
-        self.specs = params.with_defaults(SPECS, params.config_defaults("planner.yaml", NODE_NAME))
+        self.specs = SPECS
         self.values = params.declare(self, self.specs)
         self.declare_parameter(OBSTACLES_PARAMETER, Parameter.Type.DOUBLE_ARRAY, ParameterDescriptor(
             description="obstacles as a flat list cx, cy, r, s, ... (physical radii, metres)"))

@@ -1,7 +1,10 @@
 """Declaring node parameters with descriptors and ranges, and refusing bad values.
 
 A parameter is described once (name, default, description, range or choices,
-extra check); :func:`declare` declares it with a ParameterDescriptor, and
+extra check) in its node's ``SPECS``; the default there is the real one (the node
+needs no file), and ``config/<node>.yaml`` repeats the same values as a
+``--params-file`` for ``ros2 run`` (test_params checks both agree).
+:func:`declare` declares it with a ParameterDescriptor, and
 :func:`install_validator` refuses run-time changes that break a rule with a
 reason naming the parameter and the value. rclpy itself enforces the numeric
 ranges (also for ``--ros-args -p`` overrides at start-up).
@@ -14,6 +17,8 @@ from typing import Any, Callable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+
+from legged_density_planner.common.validation import number_in_range
 
 
 @dataclass(frozen=True)
@@ -43,8 +48,11 @@ class Spec:
         """Why ``value`` is not acceptable, or None."""
         if self.choices is not None and value not in self.choices:
             return f"parameter '{self.name}' must be one of {list(self.choices)}, got {value!r}"
-        if self.low is not None and isinstance(value, (int, float)) and not (self.low <= value <= self.high):
-            return f"parameter '{self.name}' must be in [{self.low}, {self.high}], got {value!r}"
+        if self.low is not None and isinstance(value, (int, float)):
+            try:
+                number_in_range(f"parameter '{self.name}'", value, self.low, self.high)
+            except ValueError as exc:
+                return str(exc)
         if self.check is not None:
             error = self.check(value)
             if error:
@@ -105,7 +113,8 @@ def config_dir():
 
 
 def config_defaults(filename: str, node_name: str) -> dict[str, Any]:
-    """The ``ros__parameters`` of ``node_name`` in ``config/<filename>``: the nodes' defaults."""
+    """The ``ros__parameters`` of ``node_name`` in ``config/<filename>`` (the ``--params-file``
+    of ``ros2 run``; the same values as the node's spec defaults)."""
     import yaml
 
     path = config_dir() / filename
@@ -115,24 +124,6 @@ def config_defaults(filename: str, node_name: str) -> dict[str, Any]:
         return dict(data[node_name]["ros__parameters"])
     except (KeyError, TypeError) as exc:
         raise ParameterError(f"{path}: no {node_name}.ros__parameters section") from exc
-
-
-def with_defaults(specs, defaults: dict[str, Any]) -> list[Spec]:
-    """Specs whose defaults come from a config file (every spec must be listed there)."""
-    from dataclasses import replace
-
-    missing = [s.name for s in specs if s.name not in defaults]
-    if missing:
-        raise ParameterError(f"config lacks defaults for {missing}")
-    out = []
-    for s in specs:
-        value = defaults[s.name]
-        if isinstance(s.default, float) and isinstance(value, int):
-            value = float(value)
-        if isinstance(s.default, list) and s.default and isinstance(s.default[0], float):
-            value = [float(v) for v in value]
-        out.append(replace(s, default=value))
-    return out
 
 
 def sim_time_by_default(node_kwargs: dict) -> dict:
