@@ -19,10 +19,10 @@ import mujoco
 import numpy as np
 
 from legged_density_planner.common import robot
-from legged_density_planner.common.rotations import quat_to_matrix
-from mujoco_bridge import model as mjmodel
 from legged_density_planner.common.interfaces import JointCommand
-from legged_density_planner.common.rotations import yaw_quat_xyzw
+from legged_density_planner.common.rotations import quat_to_matrix, yaw_quat_xyzw
+from legged_density_planner.common.validation import check_positive_fields, nonnegative_number
+from mujoco_bridge import model as mjmodel
 
 
 class CommandError(ValueError):
@@ -41,12 +41,8 @@ class DriverSettings:
     fall_tilt: float = math.radians(60)  # rad, trunk tilt past this is a fall
 
     def __post_init__(self):
-        for name in ("physics_dt", "control_dt", "command_timeout", "fall_height", "fall_tilt"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        if not math.isfinite(self.damping_kd) or self.damping_kd < 0:
-            raise ValueError(f"damping_kd must be >= 0, got {self.damping_kd!r}")
+        check_positive_fields(self, ("physics_dt", "control_dt", "command_timeout", "fall_height", "fall_tilt"))
+        nonnegative_number("damping_kd", self.damping_kd)
         ratio = self.control_dt / self.physics_dt
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"control_dt {self.control_dt} must be a whole multiple of "

@@ -1,0 +1,154 @@
+"""The control loop the ros2_control way, and its clocks (no rclpy).
+
+Every control tick the loop reads the driver's state (the hardware interface's
+``read``), hands it to the MPC feed when an MPC update is due, calls the controller
+with the state and the newest MPC output (a controller's ``update``), and writes the
+command to the driver, which steps the physics one control period (``write``). No
+message passes between them: state and command are objects.
+
+Pacing: in lockstep the caller steps the loop as fast as the work allows; in
+realtime :class:`RealtimePacer` says how many ticks the wall clock asks for and drops
+a backlog beyond ``max_catch_up`` ticks, so that simulated time slows (the real-time
+factor drops, as in Gazebo) instead of the physics running ahead.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from legged_density_planner.common.interfaces import (JointCommand, LegCommand, MpcFeed, RobotState,
+                                                      TickController)
+from legged_density_planner.common.timing import UpdateTimer
+from legged_density_planner.common.validation import integer_at_least, positive_number
+from mujoco_bridge.sim import Go1Sim, SimState
+
+
+def robot_state(st: SimState) -> RobotState:
+    """What the controllers see of the driver's state (here the simulator's ground truth)."""
+    return RobotState(t=st.time, base_pos=st.base_pos, base_quat=st.base_quat, base_lin_vel=st.base_lin_vel,
+                      base_ang_vel=st.base_ang_vel, q=st.q, dq=st.dq, foot_contact=st.foot_contact)
+
+
+class ControlLoop:
+    """One Go1 driver, one controller called every tick, one MPC feed at its own rate."""
+
+    def __init__(self, sim: Go1Sim, controller: TickController, mpc: MpcFeed | None = None):
+        self.sim, self.controller, self.mpc = sim, controller, mpc
+        self.state: SimState = sim.state()
+        self.command: LegCommand | None = None
+        self._submitted_at: float | None = None
+        self._gains = None
+        self.physics_timer = UpdateTimer()   # the driver's physics steps of each tick
+
+    def refresh(self) -> SimState:
+        """Re-read the driver's state (after a reset or a change outside the loop)."""
+        self.state = self.sim.state()
+        self._submitted_at = None
+        return self.state
+
+    def _feed_mpc(self, rs: RobotState) -> None:
+        if self.mpc is not None and self._submitted_at != rs.t and self.mpc.due(rs.t):
+            self._submitted_at = rs.t
+            self.mpc.submit(rs)
+
+    def tick(self, wait_for_mpc: bool) -> bool:
+        """One control tick. Returns False without stepping when it has to wait: for the MPC
+        update due now (``wait_for_mpc``, lockstep), or for the first MPC output, or when the
+        controller has no command yet."""
+        rs = robot_state(self.state)
+        self._feed_mpc(rs)
+        if self.mpc is not None:
+            if wait_for_mpc and not self.mpc.ready(rs.t):
+                return False
+            mpc_out = self.mpc.latest()
+            if mpc_out is None:
+                return False
+        else:
+            mpc_out = None
+        cmd = self.controller.update(rs, mpc_out)
+        if cmd is None:
+            return False
+        self.apply(cmd, rs.t)
+        t0 = time.perf_counter()
+        self.state = self.sim.step_control()
+        self.physics_timer.add((time.perf_counter() - t0) * 1e3)
+        return True
+
+    def apply(self, cmd: LegCommand, t: float) -> None:
+        """Write a command (and its gains, when they changed) to the driver."""
+        gains = (cmd.kp, cmd.kd)
+        if self._gains is None or not (np.array_equal(gains[0], self._gains[0])
+                                       and np.array_equal(gains[1], self._gains[1])):
+            self.sim.set_gains(cmd.kp, cmd.kd)
+            self._gains = (np.array(cmd.kp, float), np.array(cmd.kd, float))
+        self.sim.set_command(JointCommand(cmd.q, cmd.qd, cmd.tau, t))
+        self.command = cmd
+
+
+@dataclass
+class RealtimePacer:
+    """How many control ticks the wall clock asks for now.
+
+    Tick k is due at wall time ``wall0 + (k - k0) dt``. When more than ``max_catch_up``
+    ticks are due at once, the backlog beyond one tick is dropped (the reference point is
+    moved): simulated time slows instead of the physics stepping ahead in a burst.
+    """
+
+    control_dt: float
+    max_catch_up: int = 5
+    wall0: float = math.nan
+    sim0: float = 0.0
+    overruns: int = 0            # calls that found more than one tick due
+    max_catch_up_ticks: int = 0  # the most ticks due at one call
+    dropped_ticks: int = 0       # ticks given up (simulated time slowed by dropped_ticks * dt)
+
+    def __post_init__(self):
+        positive_number("control_dt", self.control_dt)
+        integer_at_least("max_catch_up", self.max_catch_up, 1)
+
+    def start(self, wall: float, sim_time: float) -> None:
+        """Tick at ``sim_time`` is due at ``wall`` (the clock starts, or restarts after a wait)."""
+        self.wall0, self.sim0 = wall, sim_time
+
+    @property
+    def started(self) -> bool:
+        return not math.isnan(self.wall0)
+
+    def ticks_due(self, wall: float, sim_time: float) -> int:
+        """Ticks to step now for the simulation at ``sim_time`` to catch up with ``wall``."""
+        target = self.sim0 + (wall - self.wall0)
+        due = int(math.floor((target - sim_time) / self.control_dt + 1e-9))
+        if due <= 0:
+            return 0
+        if due > 1:
+            self.overruns += 1
+            self.max_catch_up_ticks = max(self.max_catch_up_ticks, due)
+        if due > self.max_catch_up:
+            self.dropped_ticks += due - 1
+            self.start(wall, sim_time + self.control_dt)   # one tick now, the rest is given up
+            return 1
+        return due
+
+    def next_due(self, sim_time: float) -> float:
+        """Wall time at which the tick after ``sim_time`` is due."""
+        return self.wall0 + (sim_time + self.control_dt - self.sim0)
+
+
+@dataclass
+class CommandWatchdog:
+    """Lockstep with an external controller: how long (wall) the driver has waited for the
+    command of the current tick. Never silent: ``expired`` says when to free-run."""
+
+    timeout: float
+    last_progress: float = 0.0
+    expirations: int = 0
+
+    def progress(self, wall: float) -> None:
+        self.last_progress = wall
+
+    def expired(self, wall: float) -> bool:
+        return wall - self.last_progress > self.timeout

@@ -1,0 +1,60 @@
+"""The MPC of another process as the control loop's :class:`MpcFeed`, over two topics.
+
+At an update time the loop's state goes out on /odom, /joint_states and /foot_contacts
+(the NMPC node joins them by stamp); the NMPC's /mpc/solution comes back with the time
+of its next update. Only the update ticks need these messages: the feed says when.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from trajectory_msgs.msg import JointTrajectory
+
+from legged_density_planner.common.interfaces import MpcOutput, RobotState
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import LATEST
+
+EPS = 1e-9
+
+
+class TopicMpcFeed:
+    """Submit = publish the tick's state; ready = a solution whose next update lies ahead."""
+
+    def __init__(self, node, publish_state: Callable[[], None], retry_after: float):
+        self._publish_state = publish_state
+        self._retry_after = retry_after     # s of sim time: re-send the state if no solution came
+        self._latest: MpcOutput | None = None
+        self._next_update: float | None = None
+        self._sent_at: float | None = None
+        self.rejected = 0
+        self.last_error = ""
+        node.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
+
+    def _on_solution(self, msg: JointTrajectory) -> None:
+        try:
+            out, next_update = ros_codec.mpc_output(msg)
+        except ValueError as exc:
+            self.rejected += 1
+            self.last_error = str(exc)
+            return
+        self._latest, self._next_update = out, next_update
+
+    def due(self, t: float) -> bool:
+        if self._next_update is not None and t < self._next_update - EPS:
+            return False                      # the newest solution covers t
+        sent_for_this_update = self._sent_at is not None and (
+            self._next_update is None or self._sent_at >= self._next_update - EPS)
+        if sent_for_this_update:              # waiting for its solution: send again only after a while
+            return t >= self._sent_at + self._retry_after - EPS
+        return True
+
+    def submit(self, state: RobotState) -> None:
+        self._sent_at = state.t
+        self._publish_state()
+
+    def ready(self, t: float) -> bool:
+        return self._latest is not None and self._next_update is not None and t < self._next_update - EPS
+
+    def latest(self) -> MpcOutput | None:
+        return self._latest

@@ -1,0 +1,174 @@
+"""The control loop core (no rclpy): ticks, MPC feeds, the realtime pacer."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from centroidal_nmpc.feed import InlineMpcFeed, ThreadedMpcFeed
+from legged_density_planner.common import robot
+from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer, robot_state
+from mujoco_bridge.sim import Go1Sim
+from mujoco_bridge.stand import StandController
+
+
+class Recording:
+    """A controller that records what it was called with and returns the stand command."""
+
+    def __init__(self):
+        self.stand = StandController()
+        self.calls = []
+
+    def update(self, state, mpc):
+        self.calls.append((state.t, None if mpc is None else mpc))
+        return self.stand.update(state, mpc)
+
+
+class Schedule:
+    """An MPC stand-in: due every ``period``; the 'output' is the time it was solved for."""
+
+    def __init__(self, period=0.03):
+        self.period, self.next_update, self.solved = period, None, []
+
+    def due(self, t):
+        return self.next_update is None or t >= self.next_update - 1e-9
+
+    def solve(self, state):
+        self.solved.append(state.t)
+        self.next_update = state.t + self.period
+        return state.t
+
+
+def test_the_stand_controller_in_the_loop_holds_the_stance():
+    sim = Go1Sim()
+    loop = ControlLoop(sim, StandController())
+    while sim.time < 2.0:
+        assert loop.tick(wait_for_mpc=True)
+    nominal, stance = robot.nominal_stand()
+    assert abs(loop.state.base_pos[2] - nominal) < 0.02
+    assert np.max(np.abs(loop.state.q - stance)) < 0.05
+    assert not sim.fallen and sim.counters["clipped_steps"] == 0
+    assert np.allclose(sim.kp, 40.0) and np.allclose(sim.kd, 1.0)   # the controller's gains reached the driver
+
+
+def test_inline_mpc_is_solved_at_its_ticks_and_reaches_the_controller_the_same_tick():
+    sim = Go1Sim()
+    controller, schedule = Recording(), Schedule(period=0.03)
+    loop = ControlLoop(sim, controller, InlineMpcFeed(schedule.due, schedule.solve))
+    for _ in range(50):
+        assert loop.tick(wait_for_mpc=True)
+    assert schedule.solved[:4] == pytest.approx([0.0, 0.03, 0.06, 0.09])
+    # every tick saw the update due at or before it, never an older one
+    for t, solved_for in controller.calls:
+        assert solved_for <= t + 1e-9 and t - solved_for < 0.03 - 1e-9
+
+
+def test_robot_state_is_the_drivers_state():
+    sim = Go1Sim()
+    st = sim.state()
+    rs = robot_state(st)
+    assert rs.t == st.time and np.array_equal(rs.q, st.q) and np.array_equal(rs.base_lin_vel, st.base_lin_vel)
+    assert np.array_equal(rs.foot_contact, st.foot_contact)
+
+
+def test_loop_waits_for_a_remote_mpc_in_lockstep_and_not_in_realtime():
+    class Remote:
+        def __init__(self):
+            self.out, self.sent = None, []
+
+        def due(self, t):
+            return self.out is None or t >= self.out + 0.03 - 1e-9
+
+        def submit(self, state):
+            self.sent.append(state.t)
+
+        def ready(self, t):
+            return self.out is not None and t < self.out + 0.03 - 1e-9
+
+        def latest(self):
+            return self.out
+
+    sim = Go1Sim()
+    remote = Remote()
+    loop = ControlLoop(sim, Recording(), remote)
+    assert not loop.tick(wait_for_mpc=True) and not loop.tick(wait_for_mpc=True)
+    assert remote.sent == [0.0]            # submitted once for the tick, not again while waiting
+    remote.out = 0.0                       # the solution for t = 0 comes back
+    assert loop.tick(wait_for_mpc=True)
+    assert sim.time == pytest.approx(0.002)
+    for _ in range(20):                    # realtime: goes on with the newest output
+        assert loop.tick(wait_for_mpc=False)
+    assert remote.sent[1] == pytest.approx(0.03)
+
+
+def test_threaded_mpc_runs_beside_the_loop_and_never_queues():
+    gate = threading.Event()
+    schedule = Schedule(period=0.03)
+
+    def slow_solve(state):
+        gate.wait(5.0)
+        return schedule.solve(state)
+
+    feed = ThreadedMpcFeed(schedule.due, slow_solve)
+    sim = Go1Sim()
+    loop = ControlLoop(sim, Recording(), feed)
+    try:
+        assert not loop.tick(wait_for_mpc=False)      # no output yet: the loop does not start
+        assert not feed.due(0.0)                      # being solved: no second update is due
+        gate.set()
+        assert feed.wait_idle(5.0)
+        assert feed.latest() == 0.0
+        for _ in range(40):
+            assert loop.tick(wait_for_mpc=False)
+        assert feed.wait_idle(5.0)
+        assert schedule.solved[0] == 0.0 and len(schedule.solved) >= 2
+        assert np.all(np.diff(schedule.solved) >= 0.03 - 1e-9)
+    finally:
+        feed.close()
+
+
+def test_a_failing_threaded_solve_is_reported_and_the_last_output_kept():
+    calls = []
+
+    def solve(state):
+        calls.append(state.t)
+        if len(calls) > 1:
+            raise RuntimeError("solver exploded")
+        return state.t
+
+    feed = ThreadedMpcFeed(lambda t: True, solve)
+    try:
+        feed.submit(robot_state(Go1Sim().state()))
+        assert feed.wait_idle(5.0)
+        feed.submit(robot_state(Go1Sim().state()))
+        assert feed.wait_idle(5.0)
+        assert feed.latest() == 0.0 and isinstance(feed.error, RuntimeError)
+    finally:
+        feed.close()
+
+
+def test_pacer_steps_with_the_wall_clock_and_drops_a_backlog():
+    pacer = RealtimePacer(control_dt=0.002, max_catch_up=5)
+    pacer.start(100.0, 0.0)
+    assert pacer.ticks_due(100.0, 0.0) == 0
+    assert pacer.ticks_due(100.0021, 0.0) == 1
+    assert pacer.ticks_due(100.0061, 0.0) == 3 and pacer.overruns == 1
+    assert pacer.next_due(0.004) == pytest.approx(100.006)
+    # 50 ticks late: one tick now, the rest given up; simulated time slows instead of bursting
+    assert pacer.ticks_due(100.1, 0.0) == 1
+    assert pacer.dropped_ticks == 49 and pacer.max_catch_up_ticks == 50
+    assert pacer.ticks_due(100.1, 0.002) == 0          # caught up from the new reference
+    assert pacer.ticks_due(100.1021, 0.002) == 1
+
+
+def test_pacer_and_watchdog_refuse_bad_settings_and_expire():
+    with pytest.raises(ValueError, match="control_dt"):
+        RealtimePacer(control_dt=0.0)
+    with pytest.raises(ValueError, match="max_catch_up"):
+        RealtimePacer(control_dt=0.002, max_catch_up=0)
+    dog = CommandWatchdog(timeout=2.0, last_progress=10.0)
+    assert not dog.expired(11.9) and dog.expired(12.1)
+    dog.progress(12.1)
+    assert not dog.expired(13.0)
