@@ -1,5 +1,5 @@
-"""BagRecorder in process (bridge + stand controller, lockstep, ~1 s of sim time), read
-back with rosbags' AnyReader; bag.py's readers and offline writer."""
+"""BagRecorder (stack.recorder) in process (bridge + stand controller, lockstep, ~1 s of
+sim time), read back with rosbags' AnyReader; bag.py's rclpy-free readers and offline writer."""
 
 import numpy as np
 import pytest
@@ -8,7 +8,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from ros_helpers import Recorder, StandCommander, spin_until
 
-from legged_density_planner.stack import bag
+from legged_density_planner.stack import bag, recorder as rec
 from legged_density_planner.common import robot
 from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.ros.qos import RELIABLE
@@ -33,7 +33,7 @@ def _ticks(bridge) -> int:
 def _record_stand(executor, path, storage, seconds=1.0):
     """Recorder first (it sees every message), then the stand controller, then the bridge
     (whose first state, published in its constructor, the controller then answers)."""
-    recorder = bag.BagRecorder(path, storage=storage, context=executor.context,
+    recorder = rec.BagRecorder(path, storage=storage, context=executor.context,
                                custom_data={"scenario": "paper_two_obstacles"})
     executor.add_node(recorder)
     seen = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE)], keep_all=(topics.ODOM,))
@@ -80,7 +80,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
                 raw_odom.append(reader.deserialize(raw, conn.msgtype))
 
     # every topic of the stack is in the bag, with its type; the live ones have messages
-    assert set(counts) == {s.topic for s in bag.default_topics()}
+    assert set(counts) == {s.topic for s in rec.default_topics()}
     assert msgtypes[topics.ODOM] == "nav_msgs/msg/Odometry"
     assert msgtypes[topics.CLOCK] == "rosgraph_msgs/msg/Clock"
     assert msgtypes[topics.BODY_REFERENCE] == "trajectory_msgs/msg/MultiDOFJointTrajectory"
@@ -104,7 +104,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
         assert np.all(np.diff(values) >= 0), name
     assert stamps[topics.CLOCK] == [k * every * tick_ns for k in range(ticks // every + 1)]
 
-    msgs = bag.read_bag(path)
+    msgs = rec.read_rclpy(path)
     for name in STATE_TOPICS + (topics.JOINT_COMMAND,):
         assert [t for t, _ in msgs[name]] == [_stamp_ns(m) for _, m in msgs[name]], name
     assert [t for t, _ in msgs[topics.OBSTACLE_MARKERS]] == [0]
@@ -117,7 +117,11 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     assert last.pose.pose.position.z == published_odom[-1].pose.pose.position.z
     assert last.header.stamp.nanosec == published_odom[-1].header.stamp.nanosec
 
-    # the array helpers
+    # the array helpers, on rclpy messages and on rosbags' (read_bag's default) alike
+    offline = bag.read_bag(path, bag.RUN_TOPICS)
+    assert np.array_equal(np.array(bag.base_trajectory(offline)), np.array(bag.base_trajectory(msgs)))
+    for a, b in zip(bag.foot_forces(offline), bag.foot_forces(msgs)):
+        assert np.array_equal(a, b)
     base = bag.base_trajectory(msgs)
     assert base.t.shape == (ticks + 1,) and base.t[-1] == pytest.approx(bridge.sim.time)
     nominal, _ = robot.nominal_stand()
@@ -133,8 +137,8 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
 def test_close_is_idempotent_and_late_messages_are_dropped(executor, tmp_path):
     from rosgraph_msgs.msg import Clock
 
-    specs = [bag.TopicSpec(topics.CLOCK, Clock, RELIABLE)]
-    recorder = bag.BagRecorder(tmp_path / "bag", specs, context=executor.context)
+    specs = [rec.TopicSpec(topics.CLOCK, Clock, RELIABLE)]
+    recorder = rec.BagRecorder(tmp_path / "bag", specs, context=executor.context)
     executor.add_node(recorder)
     pub = recorder.create_publisher(Clock, topics.CLOCK, RELIABLE)
     pub.publish(Clock(clock=ros_codec.to_time(0.5)))
@@ -157,9 +161,9 @@ def test_bag_time_is_the_stamp_or_the_receive_time(executor, tmp_path):
     from geometry_msgs.msg import Twist
     from rosgraph_msgs.msg import Clock
 
-    specs = [bag.TopicSpec(topics.CLOCK, Clock, RELIABLE), bag.TopicSpec(topics.ODOM, Odometry, RELIABLE),
-             bag.TopicSpec(topics.CMD_VEL, Twist, RELIABLE)]
-    recorder = bag.BagRecorder(tmp_path / "bag", specs, context=executor.context)
+    specs = [rec.TopicSpec(topics.CLOCK, Clock, RELIABLE), rec.TopicSpec(topics.ODOM, Odometry, RELIABLE),
+             rec.TopicSpec(topics.CMD_VEL, Twist, RELIABLE)]
+    recorder = rec.BagRecorder(tmp_path / "bag", specs, context=executor.context)
     executor.add_node(recorder)
     pubs = {s.topic: recorder.create_publisher(s.msg_class, s.topic, RELIABLE) for s in specs}
     pubs[topics.CLOCK].publish(Clock(clock=ros_codec.to_time(0.7)))
@@ -196,27 +200,41 @@ def test_refuses_an_existing_folder_and_duplicate_topics(executor, tmp_path):
 
     (tmp_path / "bag").mkdir()
     with pytest.raises(WriterError):
-        bag.BagRecorder(tmp_path / "bag", context=executor.context)
-    spec = bag.TopicSpec(topics.CLOCK, Clock, RELIABLE)
+        rec.BagRecorder(tmp_path / "bag", context=executor.context)
+    spec = rec.TopicSpec(topics.CLOCK, Clock, RELIABLE)
     with pytest.raises(ValueError, match="twice"):
-        bag.BagRecorder(tmp_path / "other", [spec, spec], context=executor.context)
+        rec.BagRecorder(tmp_path / "other", [spec, spec], context=executor.context)
     with pytest.raises(ValueError, match="storage"):
-        bag.BagRecorder(tmp_path / "third", [spec], storage="rosbag1", context=executor.context)
+        rec.BagRecorder(tmp_path / "third", [spec], storage="rosbag1", context=executor.context)
 
 
 def test_default_topics_types_and_typestore():
-    specs = bag.default_topics()
+    specs = rec.default_topics()
     names = [s.topic for s in specs]
-    assert len(names) == len(set(names)) == 23
+    assert len(names) == len(set(names)) == 23 and names == [t.topic for t in bag.STACK_TOPICS]
     store = bag.typestore()
     for spec in specs:
-        assert bag.message_class(spec.msgtype) is spec.msg_class
+        assert rec.message_class(spec.msgtype) is spec.msg_class
         assert spec.msgtype in store.fielddefs, spec.msgtype
+        # the offline writer's QoS is the live publisher profile
+        latched = spec.qos.durability.name == "TRANSIENT_LOCAL"
+        assert bag.offered_qos(latched) == rec.rosbags_qos(spec.qos), spec.topic
     latched = {s.topic for s in specs if s.qos.durability.name == "TRANSIENT_LOCAL"}
     assert latched == {topics.JOINT_GAINS, topics.OBSTACLE_MARKERS, topics.DENSITY_GRID,
                        topics.PLANNER_MARKERS, topics.GAIT_COMMAND}
     with pytest.raises(ValueError):
-        bag.message_class("nav_msgs/msg/NoSuchThing")
+        rec.message_class("nav_msgs/msg/NoSuchThing")
+
+
+def test_the_recorder_lives_in_stack_recorder():
+    """bag.py is the rclpy-free half: the node and its name moved to stack.recorder."""
+    with pytest.raises(ImportError):
+        from legged_density_planner.stack.bag import BagRecorder  # noqa: F401
+    with pytest.raises(ImportError):
+        from legged_density_planner.stack.bag import NODE_NAME  # noqa: F401
+    assert rec.NODE_NAME == "bag_recorder"
+    with pytest.raises(ValueError, match="decode"):
+        bag.read_bag("/nonexistent", decode="rclpy")
 
 
 @pytest.mark.parametrize("storage", bag.STORAGES)
@@ -229,11 +247,17 @@ def test_write_bag_offline_round_trip(tmp_path, storage):
     msgs += [(topics.ODOM, 2 * TICK_NS, ros_codec.odometry(0.004, [1, 2, 0.3], [0, 0, 0.6, 0.8],
                                                            [0.5, 0, 0], [0, 0, 0.1])),
              (topics.GAIT_COMMAND, 3 * TICK_NS, String(data="trot"))]
-    counts = bag.write_bag(tmp_path / "bag", msgs, storage=storage)
+    counts = bag.write_bag(tmp_path / "bag", [(t, s, rec.serialized(m)) for t, s, m in msgs], storage=storage)
     assert counts == {topics.CLOCK: 5, topics.ODOM: 1, topics.GAIT_COMMAND: 1}
-    read = bag.read_bag(tmp_path / "bag", [topics.ODOM, topics.GAIT_COMMAND, "/absent"])
+    read = rec.read_rclpy(tmp_path / "bag", [topics.ODOM, topics.GAIT_COMMAND, "/absent"])
     assert set(read) == {topics.ODOM, topics.GAIT_COMMAND, "/absent"} and read["/absent"] == []
     assert read[topics.GAIT_COMMAND] == [(3 * TICK_NS, String(data="trot"))]
+    gait = bag.read_bag(tmp_path / "bag", [topics.GAIT_COMMAND])[topics.GAIT_COMMAND]
+    assert gait[0][0] == 3 * TICK_NS and gait[0][1].data == "trot"           # rosbags' dataclass
+    with bag._reader(tmp_path / "bag") as reader:
+        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
+    assert qos[topics.GAIT_COMMAND].durability.name == "TRANSIENT_LOCAL"
+    assert qos[topics.ODOM] == bag.offered_qos(False)
     base = bag.base_trajectory(tmp_path / "bag")             # a path works too
     assert (base.x[0], base.y[0], base.z[0]) == (1.0, 2.0, 0.3)
     assert base.yaw[0] == pytest.approx(2 * np.arctan2(0.6, 0.8))
@@ -255,8 +279,24 @@ def test_recorder_node_arguments():
 
 
 def test_best_effort_recorder_keeps_latched_topics_reliable():
-    specs = {s.topic: s.qos for s in bag.default_topics()}
-    odom, gains = bag._deep(specs[topics.ODOM], 1000, True), bag._deep(specs[topics.JOINT_GAINS], 1000, True)
+    specs = {s.topic: s.qos for s in rec.default_topics()}
+    odom, gains = rec._deep(specs[topics.ODOM], 1000, True), rec._deep(specs[topics.JOINT_GAINS], 1000, True)
     assert odom.reliability.name == "BEST_EFFORT" and odom.depth == 1000
     assert gains.reliability.name == "RELIABLE" and gains.durability.name == "TRANSIENT_LOCAL"
-    assert bag._deep(specs[topics.ODOM], 1000).reliability.name == "RELIABLE"      # lockstep
+    assert rec._deep(specs[topics.ODOM], 1000).reliability.name == "RELIABLE"      # lockstep
+
+
+def test_write_bag_takes_rosbags_messages_without_rclpy(tmp_path):
+    """A bag written from rosbags' own dataclasses (no rclpy involved) reads back the same."""
+    rclpy_odom = ros_codec.odometry(1.5, [1.0, 2.0, 0.3], [0, 0, 0.6, 0.8], [0.5, 0, 0], [0, 0, 0.1])
+    via_rclpy = bag.read_bag(_one_message_bag(tmp_path / "a", rec.serialized(rclpy_odom)), [topics.ODOM])
+    native = via_rclpy[topics.ODOM][0][1]
+    assert native.__msgtype__ == "nav_msgs/msg/Odometry"        # rosbags' dataclass of the bag's definition
+    bag.write_bag(tmp_path / "b", [(topics.ODOM, 1_500_000_000, native)])
+    again = bag.read_bag(tmp_path / "b", [topics.ODOM], decode="raw")[topics.ODOM]
+    assert again == [(1_500_000_000, serialize_message(rclpy_odom))]
+
+
+def _one_message_bag(path, msg):
+    bag.write_bag(path, [(topics.ODOM, 1_500_000_000, msg)])
+    return path

@@ -1,11 +1,17 @@
 """plot_run on a small synthetic bag of the paper's two-obstacle scenario (written offline
-with bag.write_bag from the stack's own encoders), and the arrays load_run gets from it."""
+with bag.write_bag from the stack's own encoders), the arrays load_run gets from it, and
+plot_run in a process where rclpy cannot be imported."""
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
 from nav_msgs.msg import Path as PathMsg
 
-from legged_density_planner.stack import bag, plots
+from legged_density_planner.stack import bag, plots, recorder
 from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.planning.density import DensityField
 from legged_density_planner.planning.planner import plan_path
@@ -71,11 +77,16 @@ def _synthetic_messages(duration=6.0):
     return msgs, plan
 
 
+def _write(path, msgs, **kwargs):
+    """bag.write_bag of (topic, stamp, rclpy message) rows."""
+    return bag.write_bag(path, [(topic, stamp, recorder.serialized(m)) for topic, stamp, m in msgs], **kwargs)
+
+
 @pytest.fixture(scope="module")
 def synthetic_bag(tmp_path_factory):
     path = tmp_path_factory.mktemp("plots") / "bag"
     msgs, plan = _synthetic_messages()
-    bag.write_bag(path, msgs)
+    _write(path, msgs)
     return path, msgs, plan
 
 
@@ -117,6 +128,45 @@ def test_plot_run_with_a_standing_run_only(tmp_path):
                                                                           [0, 0, 0], [0, 0, 0])))
         msgs.append((topics.FOOT_CONTACTS, round(t * NS),
                      ros_codec.foot_contacts(t, [True] * 4, np.tile([0.0, 0.0, 32.0], (4, 1)))))
-    bag.write_bag(tmp_path / "bag", msgs, storage="sqlite3")
+    _write(tmp_path / "bag", msgs, storage="sqlite3")
     files = plots.plot_run(bag.load_run(tmp_path / "bag"), scenario, tmp_path / "out", alpha=0.5)
     assert all(f.stat().st_size > 10_000 for f in files)
+
+
+# Run in a fresh interpreter: any import of rclpy, of rclpy's C extension or of a ROS
+# message package (what a machine without a ROS install lacks) raises ImportError.
+_NO_ROS = textwrap.dedent("""
+    import importlib.abc, sys
+
+    class NoRos(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            top, _, rest = name.partition(".")
+            if top.startswith(("rclpy", "rosidl", "rpyutils", "rcl_interfaces")) or (
+                    rest.split(".")[0] in ("msg", "srv", "action") and top != "rosbags"):
+                raise ImportError(f"{name} is blocked: no ROS here")
+            return None
+
+    sys.meta_path.insert(0, NoRos())
+    try:
+        import rclpy
+    except ImportError:
+        pass
+    else:
+        raise SystemExit("the blocker let rclpy through")
+    from legged_density_planner.stack import plots
+    files = plots.plot_run(sys.argv[1], "paper_two_obstacles", sys.argv[2])
+    loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("rclpy", "nav_msgs", "std_msgs"))
+    print(len(files), loaded)
+""")
+
+
+def test_plot_run_needs_no_rclpy(synthetic_bag, tmp_path):
+    path, _, _ = synthetic_bag
+    repo = Path(__file__).resolve().parent.parent
+    result = subprocess.run([sys.executable, "-c", _NO_ROS, str(path), str(tmp_path / "out")],
+                            cwd=repo, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.split() == ["3", "[]"]
+    for name in plots.FILES:
+        produced = tmp_path / "out" / name
+        assert produced.stat().st_size > 30_000 and produced.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name

@@ -1,7 +1,10 @@
 """Conversions between the cores' plain arrays and the standard ROS 2 messages.
 
 Shared by every node, so a layout (joint order, foot-contact array, marker
-namespaces) is written once. Imports message packages only, never rclpy.Node.
+namespaces) is written once. Imports message packages only, never rclpy.Node. The
+layouts that are read back offline (odometry, foot contacts, MPC solution, body
+reference) and their decoders live in :mod:`legged_density_planner.ros.layout`, which
+needs no ROS install, and are re-exported here.
 """
 
 from __future__ import annotations
@@ -13,18 +16,20 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from legged_density_planner.common import robot
-from legged_density_planner.ros import topics
-from legged_density_planner.common.interfaces import MpcOutput
-from legged_density_planner.common.interfaces import SwingTrajectory
 from legged_density_planner.common.interfaces import RobotState
 from legged_density_planner.common.rotations import quat_to_matrix
-from legged_density_planner.common.interfaces import BaseReference
+from legged_density_planner.ros import topics
+# the layouts and their decoders (rclpy-free, shared with the offline bag reader)
+from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CHANNELS,  # noqa: F401
+                                               STATE_CHANNELS, SWING_FIELDS, base_reference,
+                                               foot_contact_arrays, from_time, mpc_output,
+                                               odometry_arrays)
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base"
@@ -36,10 +41,6 @@ def to_time(seconds: float) -> Time:
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
     return Time(sec=int(sec), nanosec=nanosec)
-
-
-def from_time(stamp: Time) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def header(seconds: float, frame: str = ODOM_FRAME) -> Header:
@@ -84,36 +85,11 @@ def odometry(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> Odom
     return msg
 
 
-def odometry_arrays(msg: Odometry):
-    """(position (3,), quaternion xyzw (4,), linear velocity in base (3,), angular in base (3,))."""
-    p, o = msg.pose.pose.position, msg.pose.pose.orientation
-    v, w = msg.twist.twist.linear, msg.twist.twist.angular
-    return (np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]),
-            np.array([v.x, v.y, v.z]), np.array([w.x, w.y, w.z]))
-
-
 # ---- feet ---------------------------------------------------------------------------
-# /foot_contacts: a sensor_msgs/JointState used as a stamped, named vector: name is
-# FOOT_CHANNELS, position the values (contact 1.0 / 0.0, and the force of the floor
-# on the foot in the world frame, N); velocity and effort stay empty.
-FOOT_CHANNELS = tuple(f"{leg}_{field}" for leg in topics.FOOT_ORDER for field in topics.CONTACT_FIELDS)
-
-
 def foot_contacts(seconds: float, contact, force) -> JointState:
     table = np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
     return JointState(header=header(seconds), name=list(FOOT_CHANNELS),
                       position=[float(v) for v in table.ravel()])
-
-
-def foot_contact_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
-    """(contact flags (4,) bool, forces (4, 3)) from a /foot_contacts message (by name)."""
-    try:
-        perm = robot.permutation(list(msg.name), FOOT_CHANNELS)
-        values = np.asarray(msg.position, float)[perm]
-    except (KeyError, IndexError) as exc:
-        raise ValueError(f"foot contacts need channels {FOOT_CHANNELS}: {exc}") from exc
-    table = values.reshape(len(topics.FOOT_ORDER), len(topics.CONTACT_FIELDS))
-    return table[:, 0] > 0.5, table[:, 1:4].copy()
 
 
 # ---- obstacles ----------------------------------------------------------------------
@@ -129,6 +105,48 @@ def cylinder_markers(seconds: float, cylinders, height: float, namespace: str = 
         m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in rgba)
         out.markers.append(m)
     return out
+
+
+# ---- density planner ----------------------------------------------------------------
+def density_grid(seconds: float, origin, resolution: float, data) -> OccupancyGrid:
+    """/density_grid: a heat map (``planning.density.heat_map``: ``data`` (height, width) in
+    0..100, row-major from the lower-left corner ``origin`` (x, y), square cells of
+    ``resolution`` m) as a nav_msgs/OccupancyGrid in ``odom``, loaded at ``seconds``."""
+    data = np.asarray(data)
+    msg = OccupancyGrid(header=header(seconds))
+    msg.info.map_load_time = msg.header.stamp
+    msg.info.resolution = float(resolution)
+    msg.info.height, msg.info.width = data.shape
+    msg.info.origin.position.x, msg.info.origin.position.y = origin
+    msg.info.origin.orientation.w = 1.0
+    msg.data = data.ravel().tolist()
+    return msg
+
+
+def planner_markers(seconds: float, obstacles, planning_obstacles, goal, height: float) -> MarkerArray:
+    """/planner/markers: one DELETEALL, then a cylinder per disc: namespace ``physical`` (the
+    ``obstacles``' physical radius, ``height`` tall), ``inflated`` (the ``planning_obstacles``'
+    radius, the unsafe sets the density uses) and ``sensing`` (their sensing radius), and a
+    green sphere ``goal`` at (x, y, 0.1)."""
+    physical = cylinder_markers(
+        seconds, [(o.center[0], o.center[1], o.physical_radius) for o in obstacles],
+        height, namespace="physical")
+    inflated = cylinder_markers(
+        seconds, [(o.center[0], o.center[1], o.radius) for o in planning_obstacles],
+        0.02, namespace="inflated", rgba=(0.9, 0.2, 0.1, 0.35))
+    sensing = cylinder_markers(
+        seconds, [(o.center[0], o.center[1], o.sensing_radius) for o in planning_obstacles],
+        0.01, namespace="sensing", rgba=(1.0, 0.8, 0.1, 0.15))
+    markers = MarkerArray(markers=physical.markers[:1])  # one DELETEALL, then every disc
+    for array in (physical, inflated, sensing):
+        markers.markers.extend(m for m in array.markers if m.action != Marker.DELETEALL)
+    sphere = Marker(header=header(seconds), ns="goal", id=0, type=Marker.SPHERE, action=Marker.ADD)
+    sphere.pose.position = Point(x=goal[0], y=goal[1], z=0.1)
+    sphere.pose.orientation.w = 1.0
+    sphere.scale = Vector3(x=0.2, y=0.2, z=0.2)
+    sphere.color.g, sphere.color.a = 1.0, 1.0
+    markers.markers.append(sphere)
+    return markers
 
 
 # ---- status -------------------------------------------------------------------------
@@ -147,24 +165,7 @@ def status_values(msg: DiagnosticArray) -> dict[str, str]:
 
 
 # ---- MPC solution (centroidal_nmpc -> wbc_qp) ---------------------------------------
-# A trajectory_msgs/JointTrajectory of named scalar channels. header.stamp is the
-# time of the state the MPC solved from; point k (time_from_start = k dt) holds
-# node k: the forces and contacts of node k (the last point repeats node N-1),
-# and the predicted centroidal state x_k. Per-solution constants (swing plans,
-# status, the time of the next update) are repeated in every point.
-STATE_CHANNELS = ("com_x", "com_y", "com_z", "roll", "pitch", "yaw",
-                  "hlin_x", "hlin_y", "hlin_z", "hang_x", "hang_y", "hang_z")
-SWING_FIELDS = ("active", "t0", "t1", "x0", "y0", "z0", "x1", "y1", "z1", "height")
-MPC_CHANNELS = (
-    tuple(f"{leg}_f{a}" for leg in robot.LEGS for a in "xyz")
-    + tuple(f"{leg}_contact" for leg in robot.LEGS)
-    + STATE_CHANNELS
-    + tuple(f"{leg}_swing_{f}" for leg in robot.LEGS for f in SWING_FIELDS)
-    + tuple(f"{leg}_stance_now" for leg in robot.LEGS)
-    + ("ok", "request_stand", "next_update", "gait_is_stand")
-)
-
-
+# layout: ros.layout.MPC_CHANNELS (decoded by mpc_output)
 def mpc_solution(out, next_update: float):
     """Encode a centroidal_nmpc.controller.MpcOutput."""
     from builtin_interfaces.msg import Duration
@@ -189,35 +190,6 @@ def mpc_solution(out, next_update: float):
             positions=[float(v) for v in values],
             time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
     return msg
-
-
-def mpc_output(msg):
-    """Decode /mpc/solution into (MpcOutput, next_update). Raises ValueError on a bad layout."""
-
-    if tuple(msg.joint_names) != MPC_CHANNELS:
-        raise ValueError("MPC solution has an unexpected channel layout")
-    table = np.array([p.positions for p in msg.points], dtype=float)
-    if table.ndim != 2 or table.shape[0] < 2 or not np.all(np.isfinite(table)):
-        raise ValueError("MPC solution must have >= 2 finite points")
-    col = {name: i for i, name in enumerate(MPC_CHANNELS)}
-    forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
-    contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
-    states = table[:, col["com_x"]:col["hang_z"] + 1]
-    row = table[0]
-    swing = []
-    for leg in robot.LEGS:
-        v = [row[col[f"{leg}_swing_{f}"]] for f in SWING_FIELDS]
-        swing.append(SwingTrajectory(start=np.array(v[3:6]), end=np.array(v[6:9]), t0=v[1], t1=v[2],
-                                     height=v[9]) if v[0] > 0.5 else None)
-    p1 = msg.points[1].time_from_start
-    dt = p1.sec + p1.nanosec * 1e-9
-    out = MpcOutput(t0=from_time(msg.header.stamp), dt=dt, forces=forces, contacts=contacts, states=states,
-                    swing=tuple(swing), stance_now=np.array([row[col[f"{leg}_stance_now"]] > 0.5
-                                                             for leg in robot.LEGS]),
-                    gait="stand" if row[col["gait_is_stand"]] > 0.5 else "walking",
-                    ok=row[col["ok"]] > 0.5, status="", timings_ms={},
-                    request_stand=row[col["request_stand"]] > 0.5)
-    return out, float(row[col["next_update"]])
 
 
 def starts_with_stamp(msg_class: type) -> bool:
@@ -281,13 +253,7 @@ class StateAssembler:
 
 
 # ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------
-# A trajectory_msgs/MultiDOFJointTrajectory with one "joint", "base": header.stamp is the
-# reference's start time t0 (sim time), frame odom; point k at t0 + time_from_start holds
-# the base pose (transforms[0]: translation x, y, z and a yaw-only rotation) and its
-# velocity (velocities[0]: linear world-frame velocity, angular.z the yaw rate).
-BASE_JOINT = "base"
-
-
+# layout: ros.layout.BASE_JOINT (decoded by base_reference)
 def base_reference_msg(reference):
     """Encode a centroidal_nmpc.reference.BaseReference (unwrapped yaw is wrapped in the quaternion)."""
     from builtin_interfaces.msg import Duration
@@ -310,31 +276,6 @@ def base_reference_msg(reference):
             transforms=[tr], velocities=[tw],
             time_from_start=Duration(sec=sec, nanosec=min(int(round((dt - sec) * 1e9)), 999_999_999))))
     return msg
-
-
-def base_reference(msg):
-    """Decode /body_reference into a BaseReference (yaw unwrapped along the points).
-
-    Raises ValueError naming what is wrong (layout, empty, not finite, times not increasing)."""
-
-    if list(msg.joint_names) != [BASE_JOINT]:
-        raise ValueError(f"body reference must have joint_names ['{BASE_JOINT}'], got {list(msg.joint_names)}")
-    if not msg.points:
-        raise ValueError("body reference has no points")
-    t0 = from_time(msg.header.stamp)
-    rows = []
-    for k, pt in enumerate(msg.points):
-        if len(pt.transforms) != 1 or len(pt.velocities) != 1:
-            raise ValueError(f"body reference point {k} needs one transform and one velocity")
-        tr, tw = pt.transforms[0], pt.velocities[0]
-        yaw = 2.0 * math.atan2(tr.rotation.z, tr.rotation.w)
-        rows.append([t0 + pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
-                     tr.translation.x, tr.translation.y, tr.translation.z, yaw,
-                     tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z])
-    a = np.array(rows, float)
-    if not np.all(np.isfinite(a)):
-        raise ValueError("body reference is not finite")
-    return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
 
 
 def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> StateAssembler:

@@ -1,129 +1,87 @@
-"""Recording the stack's topics to a rosbag2, and reading them back as arrays.
+"""The stack's rosbag2 files offline: read back as arrays, and written, with rosbags only.
 
-Writing and reading use rosbags (``rosbags.rosbag2.Writer``, ``rosbags.highlevel.AnyReader``,
-the ``ROS2_JAZZY`` typestore for the message definitions and type hashes); receiving uses
-rclpy with ``raw=True`` subscriptions, so a message goes from the middleware to the bag as
-the CDR bytes it was published as (no deserialize / serialize round trip).
+No rclpy and no ROS install are needed (the plots of a run are drawn from its bag on any
+machine): messages are decoded with rosbags' ``ROS2_JAZZY`` typestore into its
+dataclasses, which :mod:`legged_density_planner.ros.layout` reads by field name, the same
+decoders the nodes use on rclpy messages. The recorder that writes a bag from the live
+topics is :class:`legged_density_planner.stack.recorder.BagRecorder` (rclpy).
 
 * **Storage.** MCAP by default (``storage="mcap"``): it is rosbag2's default storage since
   Iron (so Jazzy's ``ros2 bag`` reads it without a plugin choice), rosbags writes it as an
   append-only stream of 1 MiB chunks, and the bag is one file. ``storage="sqlite3"`` is
-  supported too; note that rosbags' sqlite3 writer keeps the whole recording in one
-  transaction until :meth:`BagRecorder.close` and must be written from the thread that
-  created it (use it with a single-threaded executor).
-* **Timestamps.** A message whose type starts with a stamp (a ``std_msgs/Header``, or
-  the ``builtin_interfaces/Time`` of ``/clock``) is stored at that stamp, read from the
-  first bytes of its CDR (no deserialization): the sim time it was published for, exact
-  whatever the ``/clock`` rate and however late the recorder took it. Other messages
-  (``/cmd_vel``, ``/gait_command``), and stamped ones with a zero stamp, are stored at the
-  *receive time on the recorder's clock*, which runs on sim time (``use_sim_time`` is true
-  unless the caller sets it): the last ``/clock`` the recorder has seen, 0 before the
-  first one, as ``ros2 bag record --use-sim-time`` does. ``ros2 bag record`` itself uses
-  receive time for every message; on a stack whose ``/clock`` is slower than its state
-  topics that would store a tick's state up to one clock period late, so header stamps
-  are the better time axis here (README, deviations).
-* **QoS.** The recorder subscribes with the stack's profile of each topic (RELIABLE, or
-  LATCHED = transient local so that gains, markers and the density grid published
-  before it started are received) with a deep history (``depth``, 1000) so that a busy
-  executor never drops a 500 Hz message; each bag topic records the stack's publisher
-  profile as its ``offered_qos_profiles`` so that ``ros2 bag play`` re-latches the latched ones.
+  supported too.
+* **Topics.** :data:`STACK_TOPICS` lists every topic of the stack with its message type
+  and whether it is latched (transient local); the recorder subscribes to these, and a
+  bag topic's ``offered_qos_profiles`` is the stack's publisher profile
+  (:func:`offered_qos`), so that ``ros2 bag play`` re-latches the latched ones.
+* **Time.** A bag stores each message at a time stamp in ns; the recorder uses the
+  message's header stamp where it has one (see its module).
 """
 
 from __future__ import annotations
 
-import importlib
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
 
-from legged_density_planner.ros import codec as ros_codec, topics
-from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.common.rotations import yaw_of_quat
-from legged_density_planner.ros import params
+from legged_density_planner.ros import layout, topics
 
 STORAGES = ("mcap", "sqlite3")
 DEFAULT_STORAGE = "mcap"
-NODE_NAME = "bag_recorder"
 
 
-@dataclass(frozen=True)
-class TopicSpec:
-    """One recorded topic: name, rclpy message class, and the QoS the stack publishes it with."""
+class StackTopic(NamedTuple):
+    """A topic of the stack: its name, ROS 2 message type and whether it is latched."""
 
     topic: str
-    msg_class: type
-    qos: QoSProfile
-
-    @property
-    def msgtype(self) -> str:
-        return ros_type_name(self.msg_class)
+    msgtype: str
+    latched: bool = False
 
 
-def default_topics() -> list[TopicSpec]:
-    """Every topic of the stack (``topics.py``) with its message class and QoS (``qos.py``)."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped, Twist
-    from nav_msgs.msg import OccupancyGrid, Odometry
-    from nav_msgs.msg import Path as PathMsg
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray, String
-    from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
-    from visualization_msgs.msg import MarkerArray
-
-    table = [
-        # bridge
-        (topics.CLOCK, Clock, RELIABLE),
-        (topics.JOINT_STATES, JointState, RELIABLE),
-        (topics.ODOM, Odometry, RELIABLE),
-        (topics.FOOT_CONTACTS, JointState, RELIABLE),
-        (topics.BRIDGE_STATUS, DiagnosticArray, RELIABLE),
-        (topics.OBSTACLE_MARKERS, MarkerArray, LATCHED),
-        # leg controller -> bridge
-        (topics.JOINT_COMMAND, JointState, RELIABLE),
-        (topics.JOINT_GAINS, JointState, LATCHED),
-        # density planner
-        (topics.PLAN, PathMsg, RELIABLE),
-        (topics.PLAN_HORIZON, PathMsg, RELIABLE),
-        (topics.DENSITY_GRID, OccupancyGrid, LATCHED),
-        (topics.PLANNER_MARKERS, MarkerArray, LATCHED),
-        (topics.PLANNER_STATUS, DiagnosticArray, RELIABLE),
-        (topics.GOAL_POSE, PoseStamped, RELIABLE),
-        (topics.OBSTACLES, Float64MultiArray, RELIABLE),
-        # body planner
-        (topics.BODY_REFERENCE, MultiDOFJointTrajectory, RELIABLE),
-        (topics.BODY_PLANNER_STATUS, DiagnosticArray, RELIABLE),
-        # locomotion
-        (topics.CMD_VEL, Twist, RELIABLE),
-        (topics.GAIT_COMMAND, String, LATCHED),
-        (topics.MPC_SOLUTION, JointTrajectory, RELIABLE),
-        (topics.MPC_PREDICTED_PATH, PathMsg, RELIABLE),
-        (topics.MPC_STATUS, DiagnosticArray, RELIABLE),
-        (topics.WBC_STATUS, DiagnosticArray, RELIABLE),
-    ]
-    return [TopicSpec(*row) for row in table]
+STACK_TOPICS = tuple(StackTopic(*row) for row in (
+    # bridge
+    (topics.CLOCK, "rosgraph_msgs/msg/Clock"),
+    (topics.JOINT_STATES, "sensor_msgs/msg/JointState"),
+    (topics.ODOM, "nav_msgs/msg/Odometry"),
+    (topics.FOOT_CONTACTS, "sensor_msgs/msg/JointState"),
+    (topics.BRIDGE_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
+    (topics.OBSTACLE_MARKERS, "visualization_msgs/msg/MarkerArray", True),
+    # leg controller -> bridge
+    (topics.JOINT_COMMAND, "sensor_msgs/msg/JointState"),
+    (topics.JOINT_GAINS, "sensor_msgs/msg/JointState", True),
+    # density planner
+    (topics.PLAN, "nav_msgs/msg/Path"),
+    (topics.PLAN_HORIZON, "nav_msgs/msg/Path"),
+    (topics.DENSITY_GRID, "nav_msgs/msg/OccupancyGrid", True),
+    (topics.PLANNER_MARKERS, "visualization_msgs/msg/MarkerArray", True),
+    (topics.PLANNER_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
+    (topics.GOAL_POSE, "geometry_msgs/msg/PoseStamped"),
+    (topics.OBSTACLES, "std_msgs/msg/Float64MultiArray"),
+    # body planner
+    (topics.BODY_REFERENCE, "trajectory_msgs/msg/MultiDOFJointTrajectory"),
+    (topics.BODY_PLANNER_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
+    # locomotion
+    (topics.CMD_VEL, "geometry_msgs/msg/Twist"),
+    (topics.GAIT_COMMAND, "std_msgs/msg/String", True),
+    (topics.MPC_SOLUTION, "trajectory_msgs/msg/JointTrajectory"),
+    (topics.MPC_PREDICTED_PATH, "nav_msgs/msg/Path"),
+    (topics.MPC_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
+    (topics.WBC_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
+))
 
 
-def ros_type_name(msg_class: type) -> str:
-    """``nav_msgs.msg.Odometry`` -> ``"nav_msgs/msg/Odometry"`` (the name rosbags and rosbag2 use)."""
-    parts = msg_class.__module__.split(".")
-    if len(parts) < 2 or parts[1] not in ("msg", "srv", "action"):
-        raise ValueError(f"{msg_class!r} is not a ROS 2 interface class")
-    return f"{parts[0]}/{parts[1]}/{msg_class.__name__}"
+class Serialized(NamedTuple):
+    """A message already serialized to CDR (what a raw subscription or rclpy gives)."""
 
-
-def message_class(msgtype: str) -> type:
-    """``"nav_msgs/msg/Odometry"`` -> the rclpy message class ``nav_msgs.msg.Odometry``."""
-    try:
-        pkg, kind, name = msgtype.split("/")
-        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ValueError, ImportError, AttributeError) as exc:
-        raise ValueError(f"no Python message class for {msgtype!r}: {exc}") from exc
+    msgtype: str
+    data: bytes
 
 
 _TYPESTORE = None
@@ -133,141 +91,53 @@ def typestore():
     """rosbags' Jazzy typestore (message definitions, RIHS01 hashes, CDR), made once."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
-
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
 
 
-def _storage_plugin(storage: str):
-    from rosbags.rosbag2 import StoragePlugin
-
+def storage_plugin(storage: str) -> StoragePlugin:
     if storage not in STORAGES:
         raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
     return StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
 
 
-def _rosbags_qos(profile: QoSProfile):
-    """The rosbags description of an rclpy QoS profile (for ``offered_qos_profiles``)."""
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-
-    def duration(d) -> QosTime:
-        sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
-        return QosTime(sec, nsec)
-
-    return Qos(history=QosHistory[profile.history.name], depth=int(profile.depth),
-               reliability=QosReliability[profile.reliability.name],
-               durability=QosDurability[profile.durability.name],
-               deadline=duration(profile.deadline), lifespan=duration(profile.lifespan),
-               liveliness=QosLiveliness[profile.liveliness.name],
-               liveliness_lease_duration=duration(profile.liveliness_lease_duration),
-               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+def offered_qos(latched: bool) -> Qos:
+    """The stack's publisher profile (``ros.qos``) as rosbags describes it: keep last,
+    reliable; depth 10 and volatile (RELIABLE) or depth 1 and transient local (LATCHED)."""
+    zero = QosTime(0, 0)
+    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else 10, reliability=QosReliability.RELIABLE,
+               durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+               deadline=zero, lifespan=zero, liveliness=QosLiveliness.SYSTEM_DEFAULT,
+               liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
 
 
-def _deep(profile: QoSProfile, depth: int, best_effort: bool = False) -> QoSProfile:
-    """The recorder's profile for a topic: deep, and best effort for the volatile topics
-    when asked (latched topics stay reliable and transient local)."""
-    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-
-    reliability = profile.reliability
-    if best_effort and profile.durability == DurabilityPolicy.VOLATILE:
-        reliability = ReliabilityPolicy.BEST_EFFORT
-    return QoSProfile(history=profile.history, depth=depth, reliability=reliability,
-                      durability=profile.durability)
-
-
-class BagRecorder(Node):
-    """Writes every message of ``topic_specs`` (default: :func:`default_topics`) to the rosbag2
-    folder ``path`` (created; it must not exist yet), at the times the module docstring says.
-
-    Create it *before* the nodes it records so it sees their first messages (latched
-    topics are re-delivered anyway). ``best_effort=True`` (realtime runs): the recorder
-    takes the volatile topics best effort, so a recorder that falls behind cannot make a
-    reliable publisher wait for its acknowledgements (Fast DDS's max_blocking_time is
-    100 ms). In realtime runs with a reliable, niced recorder process the whole control
-    loop stalled for 110-120 ms about once a second; with a best-effort one it did not.
-    It may then miss messages, which ``counts`` shows against the publishers' counters.
-    ``counts`` holds the messages written per topic;
-    :meth:`close` (also called by ``destroy_node``) finalises the bag.
-    """
-
-    def __init__(self, path, topic_specs=None, *, storage: str = DEFAULT_STORAGE, depth: int = 1000,
-                 custom_data: dict | None = None, best_effort: bool = False, **kwargs):
-        from rosbags.rosbag2 import Writer
-
-
-        specs = list(default_topics() if topic_specs is None else topic_specs)
-        names = [s.topic for s in specs]
-        if len(set(names)) != len(names):
-            raise ValueError(f"topics listed twice: {sorted({n for n in names if names.count(n) > 1})}")
-        # checked before the node exists: storage name, and that the folder is new
-        writer = Writer(Path(path), version=9, storage_plugin=_storage_plugin(storage))
-        for key, value in (custom_data or {}).items():
-            writer.set_custom_data(str(key), str(value))
-        kwargs.setdefault("node_name", NODE_NAME)
-        super().__init__(**params.sim_time_by_default(kwargs))
-        self.path = Path(path)
-        self.storage = storage
-        self.specs = specs
-        self.counts = {s.topic: 0 for s in specs}
-        self.dropped_after_close = 0
-        self._lock = threading.Lock()
-        self._closed = False
-        self._writer = writer
-        store = typestore()
-        try:
-            writer.open()
-            for spec in specs:
-                conn = self._writer.add_connection(spec.topic, spec.msgtype, typestore=store,
-                                                   offered_qos_profiles=[_rosbags_qos(spec.qos)])
-                callback = self._make_callback(spec.topic, conn, ros_codec.starts_with_stamp(spec.msg_class))
-                self.create_subscription(spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort),
-                                         raw=True)
-        except BaseException:
-            self._closed = True
-            self._writer.abort()
-            super().destroy_node()
-            raise
-        self.get_logger().info(f"recording {len(specs)} topics to {self.path} ({storage})")
-
-    def _make_callback(self, topic: str, connection, stamped: bool):
-        clock = self.get_clock()
-
-        def callback(raw: bytes) -> None:
-            stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
-            if not stamp:
-                stamp = clock.now().nanoseconds
-            with self._lock:
-                if self._closed:
-                    self.dropped_after_close += 1
-                    return
-                self._writer.write(connection, stamp, raw)
-                self.counts[topic] += 1
-
-        return callback
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def close(self) -> None:
-        """Finish the bag (index, metadata.yaml). Safe to call more than once."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            self._writer.close()
-
-    def destroy_node(self):
-        self.close()
-        return super().destroy_node()
+def new_writer(path, storage: str = DEFAULT_STORAGE, custom_data: dict | None = None) -> Writer:
+    """A rosbags Writer of a new bag folder ``path`` (it must not exist yet), not opened yet."""
+    writer = Writer(Path(path), version=9, storage_plugin=storage_plugin(storage))
+    for key, value in (custom_data or {}).items():
+        writer.set_custom_data(str(key), str(value))
+    return writer
 
 
 # ---- reading --------------------------------------------------------------------------
 def _reader(path):
-    from rosbags.highlevel import AnyReader
-
     return AnyReader([Path(path)], default_typestore=typestore())
+
+
+def deserialize(raw: bytes, msgtype: str):
+    """CDR bytes -> the Jazzy typestore's message of ``msgtype``.
+
+    As ``Typestore.deserialize_cdr``, but bytes after the message are allowed: rclpy's
+    ``serialize_message`` (and so a bag written from it) can end a message with a few
+    bytes more than it holds (a JointState with empty velocity and effort: 8 more), which
+    rosbags' own size check refuses. Raises ValueError for a buffer that is not plain CDR."""
+    if len(raw) < 4 or bytes(raw[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError(f"{msgtype}: not a plain CDR buffer (encapsulation {bytes(raw[:4])!r})")
+    store = typestore()
+    msgdef = store.get_msgdef(msgtype)
+    decode = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+    msg, _ = decode(raw[4:], 0, msgdef.cls, store)
+    return msg
 
 
 def bag_topics(path) -> dict[str, tuple[str, int]]:
@@ -276,15 +146,16 @@ def bag_topics(path) -> dict[str, tuple[str, int]]:
         return {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
 
 
-def read_bag(path, topics=None, *, decode: str = "rclpy") -> dict[str, list[tuple[int, object]]]:
+def read_bag(path, topics=None, *, decode: str = "rosbags") -> dict[str, list[tuple[int, object]]]:
     """topic -> [(timestamp_ns, message), ...] in time order, for ``topics`` (default: all).
 
-    ``decode``: ``"rclpy"`` (rclpy message objects, what ``ros_codec`` decodes), ``"rosbags"``
-    (rosbags' dataclasses, no ROS install needed) or ``"raw"`` (the CDR bytes). Every
-    requested topic is a key, with an empty list if the bag has none of it.
+    ``decode``: ``"rosbags"`` (rosbags' dataclasses of the Jazzy typestore,
+    :func:`deserialize`, which ``ros.layout`` decodes) or ``"raw"`` (the CDR bytes; rclpy's ``deserialize_message``
+    turns them into rclpy messages). Every requested topic is a key, with an empty list
+    if the bag has none of it.
     """
-    if decode not in ("rclpy", "rosbags", "raw"):
-        raise ValueError(f"decode must be 'rclpy', 'rosbags' or 'raw', got {decode!r}")
+    if decode not in ("rosbags", "raw"):
+        raise ValueError(f"decode must be 'rosbags' or 'raw', got {decode!r}")
     wanted = None if topics is None else set(topics)
     out: dict[str, list[tuple[int, object]]] = {t: [] for t in (wanted or ())}
     with _reader(path) as reader:
@@ -293,23 +164,14 @@ def read_bag(path, topics=None, *, decode: str = "rclpy") -> dict[str, list[tupl
             out.setdefault(c.topic, [])
         if not conns:
             return out
-        if decode == "rclpy":
-            from rclpy.serialization import deserialize_message
-
-            classes = {c.msgtype: message_class(c.msgtype) for c in conns}
         for conn, stamp, raw in reader.messages(connections=conns):
-            if decode == "rclpy":
-                msg = deserialize_message(raw, classes[conn.msgtype])
-            elif decode == "rosbags":
-                msg = reader.deserialize(raw, conn.msgtype)
-            else:
-                msg = bytes(raw)
+            msg = deserialize(raw, conn.msgtype) if decode == "rosbags" else bytes(raw)
             out[conn.topic].append((stamp, msg))
     return out
 
 
 def _messages(bag, topic: str) -> list:
-    """The (timestamp, rclpy message) list of ``topic`` from a path or a :func:`read_bag` dict."""
+    """The (timestamp, message) list of ``topic`` from a path or a :func:`read_bag` dict."""
     if isinstance(bag, (str, Path)):
         bag = read_bag(bag, [topic])
     return bag.get(topic, [])
@@ -333,8 +195,8 @@ def base_trajectory(bag, topic: str = topics.ODOM) -> BaseTrajectory:
     """The walked base pose from /odom (header stamps)."""
     rows = []
     for _, msg in _messages(bag, topic):
-        pos, quat, _, _ = ros_codec.odometry_arrays(msg)
-        rows.append((ros_codec.from_time(msg.header.stamp), *pos, yaw_of_quat(quat)))
+        pos, quat, _, _ = layout.odometry_arrays(msg)
+        rows.append((layout.from_time(msg.header.stamp), *pos, yaw_of_quat(quat)))
     a = np.array(rows, float).reshape(-1, 5)
     return BaseTrajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.unwrap(a[:, 4]))
 
@@ -343,8 +205,8 @@ def foot_forces(bag, topic: str = topics.FOOT_CONTACTS) -> FootForces:
     """The measured forces of the floor on the feet (and contact flags) from /foot_contacts."""
     t, forces, contacts = [], [], []
     for _, msg in _messages(bag, topic):
-        contact, force = ros_codec.foot_contact_arrays(msg)
-        t.append(ros_codec.from_time(msg.header.stamp))
+        contact, force = layout.foot_contact_arrays(msg)
+        t.append(layout.from_time(msg.header.stamp))
         forces.append(force)
         contacts.append(contact)
     n = len(topics.FOOT_ORDER)
@@ -354,13 +216,13 @@ def foot_forces(bag, topic: str = topics.FOOT_CONTACTS) -> FootForces:
 
 def mpc_forces(bag, topic: str = topics.MPC_SOLUTION) -> FootForces:
     """The MPC's commanded forces of its first node, at each solution's time (its header
-    stamp, the state it solved from), from /mpc/solution via ``ros_codec.mpc_output``;
+    stamp, the state it solved from), from /mpc/solution via ``layout.mpc_output``;
     ``contact`` is the first node's planned contact. A message that cannot be decoded
     raises ValueError naming its bag time."""
     t, forces, contacts = [], [], []
     for stamp, msg in _messages(bag, topic):
         try:
-            out, _ = ros_codec.mpc_output(msg)
+            out, _ = layout.mpc_output(msg)
         except ValueError as exc:
             raise ValueError(f"{topic} at {stamp * 1e-9:.3f} s: {exc}") from exc
         t.append(out.t0)
@@ -376,9 +238,9 @@ def planned_paths(bag, topic: str = topics.PLAN, *, with_times: bool = False) ->
     out = []
     for _, msg in _messages(bag, topic):
         pts = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], float).reshape(-1, 2)
-        t = ros_codec.from_time(msg.header.stamp)
+        t = layout.from_time(msg.header.stamp)
         if with_times:
-            out.append((t, pts, np.array([ros_codec.from_time(p.header.stamp) for p in msg.poses], float)))
+            out.append((t, pts, np.array([layout.from_time(p.header.stamp) for p in msg.poses], float)))
         else:
             out.append((t, pts))
     return out
@@ -386,11 +248,11 @@ def planned_paths(bag, topic: str = topics.PLAN, *, with_times: bool = False) ->
 
 def body_reference(bag, topic: str = topics.BODY_REFERENCE) -> BaseTrajectory:
     """The body reference where it starts, per /body_reference message: the pose of its
-    first point at its stamp (``ros_codec.base_reference``), yaw unwrapped across messages."""
+    first point at its stamp (``layout.base_reference``), yaw unwrapped across messages."""
     rows = []
     for stamp, msg in _messages(bag, topic):
         try:
-            ref = ros_codec.base_reference(msg)
+            ref = layout.base_reference(msg)
         except ValueError as exc:
             raise ValueError(f"{topic} at {stamp * 1e-9:.3f} s: {exc}") from exc
         rows.append((ref.times[0], *ref.pos[0], ref.yaw[0]))
@@ -420,25 +282,29 @@ def load_run(path) -> RunData:
 
 
 # ---- writing offline ------------------------------------------------------------------
-def write_bag(path, messages, *, storage: str = DEFAULT_STORAGE, topic_specs=None) -> dict[str, int]:
-    """Write ``messages``, an iterable of (topic, timestamp_ns, rclpy message), to a new bag
-    (no ROS graph involved: for synthetic runs, tests and converters). A topic's QoS is
-    taken from ``topic_specs`` (default: :func:`default_topics`), RELIABLE if it is not
-    listed. Returns the number of messages written per topic."""
-    from rclpy.serialization import serialize_message
-    from rosbags.rosbag2 import Writer
-
-    qos = {s.topic: s.qos for s in (default_topics() if topic_specs is None else topic_specs)}
+def write_bag(path, messages, *, storage: str = DEFAULT_STORAGE, latched=None) -> dict[str, int]:
+    """Write ``messages``, an iterable of (topic, timestamp_ns, message), to a new bag (no
+    ROS graph involved: for synthetic runs, tests and converters). A message is a
+    :class:`Serialized` (CDR bytes and type; ``recorder.serialized`` makes one of an
+    rclpy message) or a message of :func:`typestore` (serialized here). A topic's
+    ``offered_qos_profiles`` is :func:`offered_qos`, latched for the topics in ``latched``
+    (default: the latched ones of :data:`STACK_TOPICS`). Returns the number of messages
+    written per topic."""
+    latched = {t.topic for t in STACK_TOPICS if t.latched} if latched is None else set(latched)
     store = typestore()
     conns: dict[tuple[str, str], object] = {}
     counts: dict[str, int] = {}
-    with Writer(Path(path), version=9, storage_plugin=_storage_plugin(storage)) as writer:
+    with new_writer(path, storage) as writer:
         for topic, stamp, msg in messages:
-            key = (topic, ros_type_name(type(msg)))
+            if isinstance(msg, Serialized):
+                msgtype, data = msg
+            else:
+                msgtype = msg.__msgtype__
+                data = store.serialize_cdr(msg, msgtype)
+            key = (topic, msgtype)
             if key not in conns:
-                conns[key] = writer.add_connection(
-                    topic, key[1], typestore=store,
-                    offered_qos_profiles=[_rosbags_qos(qos.get(topic, RELIABLE))])
-            writer.write(conns[key], int(stamp), serialize_message(msg))
+                conns[key] = writer.add_connection(topic, msgtype, typestore=store,
+                                                   offered_qos_profiles=[offered_qos(topic in latched)])
+            writer.write(conns[key], int(stamp), data)
             counts[topic] = counts.get(topic, 0) + 1
     return counts

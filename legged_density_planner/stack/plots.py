@@ -14,6 +14,8 @@
 * ``grf.png``: ground reaction forces fx, fy, fz of FL FR RL RR against time, the MPC's
   commanded forces of its first node at each solution time (/mpc/solution) and the
   measured forces of the floor on the feet (/foot_contacts) (Fig. "GRFs produced by the feet").
+
+No rclpy is needed: the bag is read with rosbags (:mod:`legged_density_planner.stack.bag`).
 """
 
 from __future__ import annotations
@@ -21,21 +23,22 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import yaml
 
+from legged_density_planner.common.scenario import Scenario, load_scenario, scenarios_dir
+from legged_density_planner.planning.density import DensityField
+from legged_density_planner.planning.figures import draw_density
 from legged_density_planner.ros import topics
 from legged_density_planner.stack.bag import RunData, load_run
-from legged_density_planner.ros import params
-from legged_density_planner.planning.figures import draw_density
-from legged_density_planner.planning.density import DensityField
-from legged_density_planner.common.scenario import Scenario, load_scenario
 
 FILES = ("density_path.png", "trajectory.png", "grf.png")
 
 
 def default_alpha() -> float:
-    """The planner's alpha (``config/planner.yaml``)."""
-
-    return float(params.config_defaults("planner.yaml", "density_planner_node")["alpha"])
+    """The planner's alpha (``config/planner.yaml``, the folder above ``config/scenarios``;
+    read here as YAML, as ``ros.params.config_defaults`` does, which needs rclpy's interfaces)."""
+    with open(scenarios_dir().parent / "planner.yaml", encoding="utf-8") as f:
+        return float(yaml.safe_load(f)["density_planner_node"]["ros__parameters"]["alpha"])
 
 
 def _pyplot():

@@ -4,7 +4,7 @@ is not available with the PyPI ROS 2; this records every topic of the stack).
     ros2 run legged_density_planner bag_recorder_node OUT_DIR [--storage mcap|sqlite3] [--best-effort]
 
 OUT_DIR must not exist yet. The bag is finished (index, metadata.yaml) on Ctrl-C or
-SIGTERM. See :class:`legged_density_planner.stack.bag.BagRecorder` for the topics, QoS and
+SIGTERM. See :class:`legged_density_planner.stack.recorder.BagRecorder` for the topics, QoS and
 time stamps. The bringup runs it in its own process with ``--processes``.
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from legged_density_planner.stack import bag
+from legged_density_planner.stack import bag, recorder
 from legged_density_planner.ros.spin import run_node
 
 
@@ -31,8 +31,8 @@ def parse_args(argv):
 def main(args=None) -> int:
     argv = sys.argv if args is None else args
     options = parse_args(argv)
-    return run_node(lambda: bag.BagRecorder(options.out_dir, storage=options.storage,
-                                            best_effort=options.best_effort), "bag_recorder_node", argv)
+    return run_node(lambda: recorder.BagRecorder(options.out_dir, storage=options.storage,
+                                                 best_effort=options.best_effort), "bag_recorder_node", argv)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,131 @@
+"""The layouts of the stack's standard messages, and their decoders, without rclpy.
+
+The decoders read a message by its field names only, so they take rclpy's message
+objects (what the nodes receive) and rosbags' dataclasses (what
+:mod:`legged_density_planner.stack.bag` reads offline, with no ROS install) alike.
+:mod:`legged_density_planner.ros.codec` re-exports them next to its encoders, which
+build rclpy messages in these layouts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import BaseReference, MpcOutput, SwingTrajectory
+from legged_density_planner.ros import topics
+
+
+def from_time(stamp) -> float:
+    """builtin_interfaces/Time (sec, nanosec) -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+# ---- base ---------------------------------------------------------------------------
+def odometry_arrays(msg):
+    """(position (3,), quaternion xyzw (4,), linear velocity in base (3,), angular in base (3,))."""
+    p, o = msg.pose.pose.position, msg.pose.pose.orientation
+    v, w = msg.twist.twist.linear, msg.twist.twist.angular
+    return (np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]),
+            np.array([v.x, v.y, v.z]), np.array([w.x, w.y, w.z]))
+
+
+# ---- feet ---------------------------------------------------------------------------
+# /foot_contacts: a sensor_msgs/JointState used as a stamped, named vector: name is
+# FOOT_CHANNELS, position the values (contact 1.0 / 0.0, and the force of the floor
+# on the foot in the world frame, N); velocity and effort stay empty.
+FOOT_CHANNELS = tuple(f"{leg}_{field}" for leg in topics.FOOT_ORDER for field in topics.CONTACT_FIELDS)
+
+
+def foot_contact_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """(contact flags (4,) bool, forces (4, 3)) from a /foot_contacts message (by name)."""
+    try:
+        perm = robot.permutation(list(msg.name), FOOT_CHANNELS)
+        values = np.asarray(msg.position, float)[perm]
+    except (KeyError, IndexError) as exc:
+        raise ValueError(f"foot contacts need channels {FOOT_CHANNELS}: {exc}") from exc
+    table = values.reshape(len(topics.FOOT_ORDER), len(topics.CONTACT_FIELDS))
+    return table[:, 0] > 0.5, table[:, 1:4].copy()
+
+
+# ---- MPC solution (centroidal_nmpc -> wbc_qp) ---------------------------------------
+# A trajectory_msgs/JointTrajectory of named scalar channels. header.stamp is the
+# time of the state the MPC solved from; point k (time_from_start = k dt) holds
+# node k: the forces and contacts of node k (the last point repeats node N-1),
+# and the predicted centroidal state x_k. Per-solution constants (swing plans,
+# status, the time of the next update) are repeated in every point.
+STATE_CHANNELS = ("com_x", "com_y", "com_z", "roll", "pitch", "yaw",
+                  "hlin_x", "hlin_y", "hlin_z", "hang_x", "hang_y", "hang_z")
+SWING_FIELDS = ("active", "t0", "t1", "x0", "y0", "z0", "x1", "y1", "z1", "height")
+MPC_CHANNELS = (
+    tuple(f"{leg}_f{a}" for leg in robot.LEGS for a in "xyz")
+    + tuple(f"{leg}_contact" for leg in robot.LEGS)
+    + STATE_CHANNELS
+    + tuple(f"{leg}_swing_{f}" for leg in robot.LEGS for f in SWING_FIELDS)
+    + tuple(f"{leg}_stance_now" for leg in robot.LEGS)
+    + ("ok", "request_stand", "next_update", "gait_is_stand")
+)
+
+
+def mpc_output(msg):
+    """Decode /mpc/solution into (MpcOutput, next_update). Raises ValueError on a bad layout."""
+
+    if tuple(msg.joint_names) != MPC_CHANNELS:
+        raise ValueError("MPC solution has an unexpected channel layout")
+    table = np.array([p.positions for p in msg.points], dtype=float)
+    if table.ndim != 2 or table.shape[0] < 2 or not np.all(np.isfinite(table)):
+        raise ValueError("MPC solution must have >= 2 finite points")
+    col = {name: i for i, name in enumerate(MPC_CHANNELS)}
+    forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
+    contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
+    states = table[:, col["com_x"]:col["hang_z"] + 1]
+    row = table[0]
+    swing = []
+    for leg in robot.LEGS:
+        v = [row[col[f"{leg}_swing_{f}"]] for f in SWING_FIELDS]
+        swing.append(SwingTrajectory(start=np.array(v[3:6]), end=np.array(v[6:9]), t0=v[1], t1=v[2],
+                                     height=v[9]) if v[0] > 0.5 else None)
+    p1 = msg.points[1].time_from_start
+    dt = p1.sec + p1.nanosec * 1e-9
+    out = MpcOutput(t0=from_time(msg.header.stamp), dt=dt, forces=forces, contacts=contacts, states=states,
+                    swing=tuple(swing), stance_now=np.array([row[col[f"{leg}_stance_now"]] > 0.5
+                                                             for leg in robot.LEGS]),
+                    gait="stand" if row[col["gait_is_stand"]] > 0.5 else "walking",
+                    ok=row[col["ok"]] > 0.5, status="", timings_ms={},
+                    request_stand=row[col["request_stand"]] > 0.5)
+    return out, float(row[col["next_update"]])
+
+
+# ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------
+# A trajectory_msgs/MultiDOFJointTrajectory with one "joint", "base": header.stamp is the
+# reference's start time t0 (sim time), frame odom; point k at t0 + time_from_start holds
+# the base pose (transforms[0]: translation x, y, z and a yaw-only rotation) and its
+# velocity (velocities[0]: linear world-frame velocity, angular.z the yaw rate).
+BASE_JOINT = "base"
+
+
+def base_reference(msg):
+    """Decode /body_reference into a BaseReference (yaw unwrapped along the points).
+
+    Raises ValueError naming what is wrong (layout, empty, not finite, times not increasing)."""
+
+    if list(msg.joint_names) != [BASE_JOINT]:
+        raise ValueError(f"body reference must have joint_names ['{BASE_JOINT}'], got {list(msg.joint_names)}")
+    if not msg.points:
+        raise ValueError("body reference has no points")
+    t0 = from_time(msg.header.stamp)
+    rows = []
+    for k, pt in enumerate(msg.points):
+        if len(pt.transforms) != 1 or len(pt.velocities) != 1:
+            raise ValueError(f"body reference point {k} needs one transform and one velocity")
+        tr, tw = pt.transforms[0], pt.velocities[0]
+        yaw = 2.0 * math.atan2(tr.rotation.z, tr.rotation.w)
+        rows.append([t0 + pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
+                     tr.translation.x, tr.translation.y, tr.translation.z, yaw,
+                     tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z])
+    a = np.array(rows, float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("body reference is not finite")
+    return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])

@@ -1,0 +1,202 @@
+"""Recording the stack's topics to a rosbag2 from the live ROS graph (rclpy).
+
+The bag is written with rosbags (:mod:`legged_density_planner.stack.bag`, which also reads
+it back offline); receiving uses rclpy with ``raw=True`` subscriptions, so a message goes
+from the middleware to the bag as the CDR bytes it was published as (no deserialize /
+serialize round trip).
+
+* **Storage.** MCAP by default (see :mod:`legged_density_planner.stack.bag`). Note that
+  rosbags' sqlite3 writer keeps the whole recording in one transaction until
+  :meth:`BagRecorder.close` and must be written from the thread that created it (use it
+  with a single-threaded executor).
+* **Timestamps.** A message whose type starts with a stamp (a ``std_msgs/Header``, or
+  the ``builtin_interfaces/Time`` of ``/clock``) is stored at that stamp, read from the
+  first bytes of its CDR (no deserialization): the sim time it was published for, exact
+  whatever the ``/clock`` rate and however late the recorder took it. Other messages
+  (``/cmd_vel``, ``/gait_command``), and stamped ones with a zero stamp, are stored at the
+  *receive time on the recorder's clock*, which runs on sim time (``use_sim_time`` is true
+  unless the caller sets it): the last ``/clock`` the recorder has seen, 0 before the
+  first one, as ``ros2 bag record --use-sim-time`` does. ``ros2 bag record`` itself uses
+  receive time for every message; on a stack whose ``/clock`` is slower than its state
+  topics that would store a tick's state up to one clock period late, so header stamps
+  are the better time axis here (README, deviations).
+* **QoS.** The recorder subscribes with the stack's profile of each topic (RELIABLE, or
+  LATCHED = transient local so that gains, markers and the density grid published
+  before it started are received) with a deep history (``depth``, 1000) so that a busy
+  executor never drops a 500 Hz message; each bag topic records the stack's publisher
+  profile as its ``offered_qos_profiles`` so that ``ros2 bag play`` re-latches the latched ones.
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+from legged_density_planner.ros import codec as ros_codec, params
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from legged_density_planner.stack import bag
+
+NODE_NAME = "bag_recorder"
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One recorded topic: name, rclpy message class, and the QoS the stack publishes it with."""
+
+    topic: str
+    msg_class: type
+    qos: QoSProfile
+
+    @property
+    def msgtype(self) -> str:
+        return ros_type_name(self.msg_class)
+
+
+def default_topics() -> list[TopicSpec]:
+    """Every topic of the stack (``bag.STACK_TOPICS``) with its message class and QoS (``qos.py``)."""
+    return [TopicSpec(t.topic, message_class(t.msgtype), LATCHED if t.latched else RELIABLE)
+            for t in bag.STACK_TOPICS]
+
+
+def ros_type_name(msg_class: type) -> str:
+    """``nav_msgs.msg.Odometry`` -> ``"nav_msgs/msg/Odometry"`` (the name rosbags and rosbag2 use)."""
+    parts = msg_class.__module__.split(".")
+    if len(parts) < 2 or parts[1] not in ("msg", "srv", "action"):
+        raise ValueError(f"{msg_class!r} is not a ROS 2 interface class")
+    return f"{parts[0]}/{parts[1]}/{msg_class.__name__}"
+
+
+def message_class(msgtype: str) -> type:
+    """``"nav_msgs/msg/Odometry"`` -> the rclpy message class ``nav_msgs.msg.Odometry``."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError) as exc:
+        raise ValueError(f"no Python message class for {msgtype!r}: {exc}") from exc
+
+
+def serialized(msg) -> bag.Serialized:
+    """An rclpy message as ``bag.Serialized`` (its type name and CDR bytes), for ``bag.write_bag``."""
+    return bag.Serialized(ros_type_name(type(msg)), serialize_message(msg))
+
+
+def read_rclpy(path, topics=None) -> dict[str, list[tuple[int, object]]]:
+    """``bag.read_bag`` with every message deserialized by rclpy into its rclpy message class."""
+    types = {name: message_class(msgtype) for name, (msgtype, _) in bag.bag_topics(path).items()}
+    return {topic: [(stamp, deserialize_message(raw, types[topic])) for stamp, raw in rows]
+            for topic, rows in bag.read_bag(path, topics, decode="raw").items()}
+
+
+def rosbags_qos(profile: QoSProfile) -> Qos:
+    """The rosbags description of an rclpy QoS profile (for ``offered_qos_profiles``)."""
+
+    def duration(d) -> QosTime:
+        sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
+        return QosTime(sec, nsec)
+
+    return Qos(history=QosHistory[profile.history.name], depth=int(profile.depth),
+               reliability=QosReliability[profile.reliability.name],
+               durability=QosDurability[profile.durability.name],
+               deadline=duration(profile.deadline), lifespan=duration(profile.lifespan),
+               liveliness=QosLiveliness[profile.liveliness.name],
+               liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def _deep(profile: QoSProfile, depth: int, best_effort: bool = False) -> QoSProfile:
+    """The recorder's profile for a topic: deep, and best effort for the volatile topics
+    when asked (latched topics stay reliable and transient local)."""
+    reliability = profile.reliability
+    if best_effort and profile.durability == DurabilityPolicy.VOLATILE:
+        reliability = ReliabilityPolicy.BEST_EFFORT
+    return QoSProfile(history=profile.history, depth=depth, reliability=reliability,
+                      durability=profile.durability)
+
+
+class BagRecorder(Node):
+    """Writes every message of ``topic_specs`` (default: :func:`default_topics`) to the rosbag2
+    folder ``path`` (created; it must not exist yet), at the times the module docstring says.
+
+    Create it *before* the nodes it records so it sees their first messages (latched
+    topics are re-delivered anyway). ``best_effort=True`` (realtime runs): the recorder
+    takes the volatile topics best effort, so a recorder that falls behind cannot make a
+    reliable publisher wait for its acknowledgements (Fast DDS's max_blocking_time is
+    100 ms). In realtime runs with a reliable, niced recorder process the whole control
+    loop stalled for 110-120 ms about once a second; with a best-effort one it did not.
+    It may then miss messages, which ``counts`` shows against the publishers' counters.
+    ``counts`` holds the messages written per topic;
+    :meth:`close` (also called by ``destroy_node``) finalises the bag.
+    """
+
+    def __init__(self, path, topic_specs=None, *, storage: str = bag.DEFAULT_STORAGE, depth: int = 1000,
+                 custom_data: dict | None = None, best_effort: bool = False, **kwargs):
+        specs = list(default_topics() if topic_specs is None else topic_specs)
+        names = [s.topic for s in specs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"topics listed twice: {sorted({n for n in names if names.count(n) > 1})}")
+        # checked before the node exists: storage name, and that the folder is new
+        writer = bag.new_writer(path, storage, custom_data)
+        kwargs.setdefault("node_name", NODE_NAME)
+        super().__init__(**params.sim_time_by_default(kwargs))
+        self.path = Path(path)
+        self.storage = storage
+        self.specs = specs
+        self.counts = {s.topic: 0 for s in specs}
+        self.dropped_after_close = 0
+        self._lock = threading.Lock()
+        self._closed = False
+        self._writer = writer
+        store = bag.typestore()
+        try:
+            writer.open()
+            for spec in specs:
+                conn = self._writer.add_connection(spec.topic, spec.msgtype, typestore=store,
+                                                   offered_qos_profiles=[rosbags_qos(spec.qos)])
+                callback = self._make_callback(spec.topic, conn, ros_codec.starts_with_stamp(spec.msg_class))
+                self.create_subscription(spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort),
+                                         raw=True)
+        except BaseException:
+            self._closed = True
+            self._writer.abort()
+            super().destroy_node()
+            raise
+        self.get_logger().info(f"recording {len(specs)} topics to {self.path} ({storage})")
+
+    def _make_callback(self, topic: str, connection, stamped: bool):
+        clock = self.get_clock()
+
+        def callback(raw: bytes) -> None:
+            stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
+            if not stamp:
+                stamp = clock.now().nanoseconds
+            with self._lock:
+                if self._closed:
+                    self.dropped_after_close += 1
+                    return
+                self._writer.write(connection, stamp, raw)
+                self.counts[topic] += 1
+
+        return callback
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Finish the bag (index, metadata.yaml). Safe to call more than once."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.close()
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
