@@ -10,11 +10,14 @@ mujoco_bridge:
     physics_rate: 1000.0      # Hz; the PD law runs at every physics step
     control_rate: 500.0       # Hz; state published and one command expected per tick (realtime runs: 250)
     clock_rate: 125.0         # Hz of /clock: every round(control/clock)-th tick (0: every tick)
+    publish_rate: 100.0       # Hz of the state topics for the outside when the control loop runs in process
     kp: [40.0, 40.0, 40.0]    # N m / rad, per joint kind (hip, thigh, calf) or 12 values
     kd: [1.0, 1.0, 1.0]       # N m s / rad
     damping_kd: 2.0           # damping mode: tau = -damping_kd * qd
     command_timeout: 0.1      # s of sim time without a command -> damping mode
     lockstep_timeout: 2.0     # s of wall time waiting for a command before free-running
+    late_command_hold: 0.02   # realtime, external controller: s of wall time a tick waits for its command
+    max_catch_up: 5           # realtime: ticks stepped at once to catch up; a larger backlog slows sim time
     start_after_nodes: [""]   # node names (e.g. bag_recorder) the clock waits for on every state topic
     start_timeout: 30.0       # s of wall time to wait for them, then start anyway (logged)
     fall_height: 0.12         # m

@@ -1,36 +1,46 @@
-"""mujoco_bridge_node: the MuJoCo Go1 behind ROS 2 topics (stands in for Gazebo and the driver).
+"""mujoco_bridge_node: the MuJoCo Go1 behind ROS 2 (stands in for Gazebo and the driver).
 
-Publishes /clock, /joint_states, /odom, /foot_contacts, /obstacles/markers and
-/bridge/status; takes /joint_command (q*, qd*, tau_ff per named joint) and
-/joint_gains (Kp, Kd per named joint). In ``lockstep`` mode physics advances one
-control tick when the command for the current tick has arrived (stamp >= the
-tick's time); in ``realtime`` mode it steps against the wall clock from the first
-command on.
+Two ways to be driven:
+
+- **external controller** (``ros2 run ... mujoco_bridge_node``): the state goes out on
+  /joint_states, /odom, /foot_contacts every control tick and /joint_command (q*, qd*,
+  tau_ff per named joint) and /joint_gains come back. Lockstep: physics advances one tick
+  when the command for the current tick has arrived. Realtime: a tick steps when its
+  command has arrived; a command later than ``late_command_hold`` holds the last one, as
+  a motor driver does (damping after ``command_timeout``), and simulated time slows while
+  it waits.
+- **control loop** (the stack's bringup, ``control_loop_node``): a controller object is
+  called every tick in this process (:class:`mujoco_bridge.loop.ControlLoop`) and the
+  state topics go out at ``publish_rate`` for the outside (RViz, bags, the planners).
+
+Both publish /clock, /obstacles/markers and /bridge/status.
 """
 
 from __future__ import annotations
 
-import sys
-
 import math
 import os
+import sys
+import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from legged_density_planner.ros import params, codec as ros_codec, topics
 from legged_density_planner.common import robot, scenario
-from legged_density_planner.ros.spin import run_node
+from legged_density_planner.common.interfaces import MpcFeed, TickController
+from legged_density_planner.ros import codec as ros_codec, params, topics
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from legged_density_planner.ros.spin import run_node
+from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer
 from mujoco_bridge.model import load_settings
+from mujoco_bridge.mpc_client import TopicMpcFeed
 from mujoco_bridge.sim import CommandError, DriverSettings, Go1Sim, command_from_named, per_joint
-
 
 
 def _gains_ok(value) -> str | None:
@@ -52,64 +62,61 @@ def _scenario_ok(value) -> str | None:
 
 
 SPECS = [
-    params.Spec("mode", "", "lockstep: physics waits for each tick's command; realtime: wall clock",
+    params.Spec("mode", "lockstep", "lockstep: physics waits for each tick's command; realtime: wall clock",
                 choices=("lockstep", "realtime"), read_only=True),
     params.Spec("scenario", "", "scenario name or YAML path (obstacles, start pose)",
                 check=_scenario_ok, read_only=True),
     params.Spec("start_from_scenario", True, "start at the scenario's start pose", read_only=True),
-    params.Spec("initial_pose", [0.0], "x, y, yaw of the base at start (without a scenario start)",
+    params.Spec("initial_pose", [0.0, 0.0, 0.0], "x, y, yaw of the base at start (without a scenario start)",
                 check=lambda v: None if len(v) == 3 else "needs 3 values (x, y, yaw)", read_only=True),
-    params.Spec("physics_rate", 0.0, "physics steps per second", 100.0, 10000.0, read_only=True),
-    params.Spec("control_rate", 0.0, "control ticks per second", 10.0, 2000.0, read_only=True),
-    params.Spec("clock_rate", 0.0, "/clock per sim second: every round(control_rate / clock_rate)-th tick "
+    params.Spec("physics_rate", 1000.0, "physics steps per second", 100.0, 10000.0, read_only=True),
+    params.Spec("control_rate", 500.0, "control ticks per second", 10.0, 2000.0, read_only=True),
+    params.Spec("clock_rate", 125.0, "/clock per sim second: every round(control_rate / clock_rate)-th tick "
                 "(0: every tick)", 0.0, 2000.0, read_only=True),
-    params.Spec("kp", [0.0], "PD stiffness (1, 3 or 12 values)", check=_gains_ok),
-    params.Spec("kd", [0.0], "PD damping (1, 3 or 12 values)", check=_gains_ok),
-    params.Spec("damping_kd", 0.0, "damping-mode gain", 0.0, 50.0),
-    params.Spec("command_timeout", 0.0, "sim seconds without a command before damping mode",
-                0.001, 10.0),
-    params.Spec("lockstep_timeout", 0.0, "wall seconds to wait for a tick's command", 0.01, 600.0),
+    params.Spec("publish_rate", 100.0, "control loop in this process: /joint_states, /odom, /foot_contacts, "
+                "/joint_command per sim second for the outside, every round(control_rate / publish_rate)-th "
+                "tick (an external controller gets every tick)", 1.0, 2000.0, read_only=True),
+    params.Spec("kp", [40.0, 40.0, 40.0], "PD stiffness (1, 3 or 12 values)", check=_gains_ok),
+    params.Spec("kd", [1.0, 1.0, 1.0], "PD damping (1, 3 or 12 values)", check=_gains_ok),
+    params.Spec("damping_kd", 2.0, "damping-mode gain", 0.0, 50.0),
+    params.Spec("command_timeout", 0.1, "sim seconds without a command before damping mode", 0.001, 10.0),
+    params.Spec("lockstep_timeout", 2.0, "wall seconds to wait for a tick's command (or MPC update)",
+                0.01, 600.0),
+    params.Spec("late_command_hold", 0.02, "realtime, external controller: wall seconds a tick waits for "
+                "its command before it steps with the last one", 0.0, 1.0),
+    params.Spec("max_catch_up", 5, "realtime: ticks stepped at once to catch up with the wall clock; a "
+                "larger backlog is dropped (simulated time slows)", 1, 1000),
     params.Spec("start_after_nodes", [""], "the clock starts only once these nodes (e.g. the bag recorder) "
                 "are matched on every state topic ([] or ['']: do not wait)", read_only=True),
-    params.Spec("start_timeout", 0.0, "wall seconds to wait for start_after_nodes before starting anyway",
+    params.Spec("start_timeout", 30.0, "wall seconds to wait for start_after_nodes before starting anyway",
                 0.1, 600.0, read_only=True),
-    params.Spec("fall_height", 0.0, "base height below which the robot has fallen", 0.0, 1.0),
-    params.Spec("fall_tilt_deg", 0.0, "trunk tilt past which the robot has fallen", 1.0, 180.0),
-    params.Spec("status_rate", 0.0, "status messages per wall second", 0.1, 100.0),
+    params.Spec("fall_height", 0.12, "base height below which the robot has fallen", 0.0, 1.0),
+    params.Spec("fall_tilt_deg", 60.0, "trunk tilt past which the robot has fallen", 1.0, 180.0),
+    params.Spec("status_rate", 2.0, "status messages per wall second", 0.1, 100.0),
     params.Spec("record_dir", "", "folder for a GIF and a PNG of the run ('' = none)", read_only=True),
-    params.Spec("record_fps", 0.0, "frames per sim second when recording", 1.0, 60.0, read_only=True),
+    params.Spec("record_fps", 25.0, "frames per sim second when recording", 1.0, 60.0, read_only=True),
     params.Spec("viewer", False, "open MuJoCo's passive viewer (needs a display)", read_only=True),
 ]
 
 
 class MujocoBridgeNode(Node):
-    def __init__(self, **kwargs):
+    """The driver node. ``controller`` (and ``mpc``, or ``remote_mpc`` for an NMPC node in
+    another process) make it the control loop; without, it serves an external controller."""
+
+    def __init__(self, controller: TickController | None = None, mpc: MpcFeed | None = None,
+                 remote_mpc: bool = False, **kwargs):
         super().__init__("mujoco_bridge", **kwargs)
-        self.specs = params.with_defaults(SPECS, params.config_defaults("bridge.yaml", "mujoco_bridge"))
+        self.specs = SPECS
         p = params.declare(self, self.specs)
         params.install_validator(self, self.specs, self._on_parameters)
         self.mode = p["mode"]
-        world = scenario.load_scenario(p["scenario"]) if p["scenario"] else None
-        obstacles = world.obstacles if world else ()
-        settings = DriverSettings(
-            physics_dt=1.0 / p["physics_rate"], control_dt=1.0 / p["control_rate"],
-            kp=p["kp"], kd=p["kd"], damping_kd=p["damping_kd"],
-            command_timeout=p["command_timeout"], fall_height=p["fall_height"],
-            fall_tilt=math.radians(p["fall_tilt_deg"]))
-        self.sim = Go1Sim(obstacles, settings)
-        # /clock on every n-th tick (n nearest to control_rate / clock_rate): each /clock costs
-        # every node a callback, and their timers need ~10 ms of resolution, not a tick's
+        self.world = scenario.load_scenario(p["scenario"]) if p["scenario"] else None
+        self.sim = self._make_sim(p)
+        control_dt = self.sim.settings.control_dt
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
-        x, y, yaw = p["initial_pose"]
-        if world is not None and p["start_from_scenario"]:
-            x, y, yaw = world.start.x, world.start.y, world.start.yaw
-        height, _ = robot.nominal_stand()
-        self.sim.reset([x, y, height], yaw)
         self.lockstep_timeout = p["lockstep_timeout"]
-        self.lockstep_timeouts = 0
-        self.overruns = 0              # realtime: timer calls that had to step more than one tick
-        self.max_catch_up_ticks = 0
-        self._ticks_this_call = 0
+        self.late_command_hold = p["late_command_hold"]
+        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0}
         self.last_reject_reason = ""
         self.got_first_command = False
         self.free_running = False
@@ -117,6 +124,13 @@ class MujocoBridgeNode(Node):
         self.start_timeout = p["start_timeout"]
         self._created_wall = time.monotonic()
         self.started = not self.start_after_nodes   # the clock may leave t = 0
+        self.pacer = RealtimePacer(control_dt, max_catch_up=p["max_catch_up"])
+        self.watchdog = CommandWatchdog(self.lockstep_timeout, time.monotonic())
+        self._rtf_window = (time.monotonic(), self.sim.time)
+        self.realtime_factor = 0.0
+        self._lock = threading.RLock()      # the loop thread (realtime) against executor callbacks
+        self._thread = None
+        self._running = False
 
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, RELIABLE)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
@@ -125,27 +139,63 @@ class MujocoBridgeNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
         self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts)
-        self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, RELIABLE)
-        self.create_subscription(JointState, topics.JOINT_GAINS, self._on_gains, LATCHED)
+
+        self.loop = None
+        if controller is not None:
+            if remote_mpc:
+                mpc = TopicMpcFeed(self, self._publish_loop_state, retry_after=control_dt)
+            self.loop = ControlLoop(self.sim, controller, mpc)
+            self.publish_every = max(1, round(p["control_rate"] / p["publish_rate"]))
+            self.pub_command = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
+            self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
+            self._published_gains = None
+            self._published_tick = -1
+        else:
+            self.publish_every = 1
+            self.create_subscription(JointState, topics.JOINT_COMMAND, self._on_command, RELIABLE)
+            self.create_subscription(JointState, topics.JOINT_GAINS, self._on_gains, LATCHED)
+            self._last_step_wall = time.monotonic()
+        self._waiting_since = None
 
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._wall0 = time.monotonic()
-        self._sim0 = self.sim.time
-        self._last_step_wall = time.monotonic()
-        self._rtf_window = (time.monotonic(), self.sim.time)
-        self.realtime_factor = 0.0
-        control_dt = settings.control_dt
-        if self.mode == "realtime":
-            self.create_timer(max(control_dt, 0.004), self._realtime_tick, clock=self.wall)
-        else:
-            self.create_timer(0.05, self._lockstep_watchdog, clock=self.wall)
+        if self.loop is None:
+            if self.mode == "realtime":
+                self.create_timer(max(control_dt, 0.002), self._realtime_tick, clock=self.wall)
+            else:
+                self.create_timer(0.05, self._lockstep_watchdog, clock=self.wall)
         self.create_timer(1.0 / p["status_rate"], self.publish_status, clock=self.wall)
+        self._setup_recording(p)
 
+        self.pub_markers.publish(ros_codec.cylinder_markers(
+            self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
+            height=load_settings()["scene"]["obstacle_height"]))
+        self._publish_state()
+        self.get_logger().info(
+            f"Go1 ready in {self.mode} mode, {'control loop in process' if self.loop else 'external controller'}: "
+            f"{p['physics_rate']:.0f} Hz physics, {p['control_rate']:.0f} Hz control, "
+            f"/clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
+            f"{len(self.sim.obstacles)} obstacles, scenario {self.world.name if self.world else 'none'}")
+
+    def _make_sim(self, p) -> Go1Sim:
+        settings = DriverSettings(
+            physics_dt=1.0 / p["physics_rate"], control_dt=1.0 / p["control_rate"],
+            kp=p["kp"], kd=p["kd"], damping_kd=p["damping_kd"],
+            command_timeout=p["command_timeout"], fall_height=p["fall_height"],
+            fall_tilt=math.radians(p["fall_tilt_deg"]))
+        sim = Go1Sim(self.world.obstacles if self.world else (), settings)
+        x, y, yaw = p["initial_pose"]
+        if self.world is not None and p["start_from_scenario"]:
+            x, y, yaw = self.world.start.x, self.world.start.y, self.world.start.yaw
+        height, _ = robot.nominal_stand()
+        sim.reset([x, y, height], yaw)
+        return sim
+
+    def _setup_recording(self, p) -> None:
         self.recorder = None
         self._recording_saved = False
         self.record_dir = p["record_dir"]
         if self.record_dir:
-            from mujoco_bridge.render import Recorder
+            from mujoco_bridge.render import Recorder   # offscreen rendering (OSMesa): only when recording
 
             self.recorder = Recorder(self.sim.model, fps=p["record_fps"])
         self.viewer = None
@@ -157,25 +207,14 @@ class MujocoBridgeNode(Node):
             else:
                 self.get_logger().warning("viewer requested but there is no DISPLAY; running headless")
 
-        self.pub_markers.publish(ros_codec.cylinder_markers(
-            self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
-            height=load_settings()["scene"]["obstacle_height"]))
-        self._publish_state()
-        self.get_logger().info(
-            f"Go1 ready in {self.mode} mode: {p['physics_rate']:.0f} Hz physics, "
-            f"{p['control_rate']:.0f} Hz control, /clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
-            f"{len(obstacles)} obstacles, scenario "
-            f"{world.name if world else 'none'}")
-
     # ---- parameters at run time ------------------------------------------------------
     def _on_parameters(self, changes: dict) -> str | None:
-        kp = changes.get("kp", self.sim.kp)
-        kd = changes.get("kd", self.sim.kd)
         if "kp" in changes or "kd" in changes:
-            self.sim.set_gains(kp, kd)
+            with self._lock:
+                self.sim.set_gains(changes.get("kp", self.sim.kp), changes.get("kd", self.sim.kd))
         return None
 
-    # ---- inputs ---------------------------------------------------------------------
+    # ---- an external controller's inputs --------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
         try:
             cmd = command_from_named(msg.name, msg.position, msg.velocity, msg.effort,
@@ -191,9 +230,10 @@ class MujocoBridgeNode(Node):
         if self.free_running:
             self.free_running = False
             self.get_logger().info("commands are back: lockstep resumed")
-        if self.mode == "lockstep" and cmd.stamp >= self.sim.time - 1e-9:
-            if self._ready_to_start():
-                self._advance()
+        if self.mode == "lockstep" and cmd.stamp >= self.sim.time - 1e-9 and self._ready_to_start():
+            self._advance()
+        elif self.mode == "realtime" and self._command_for_current_tick():
+            self._realtime_tick()
 
     def _on_gains(self, msg: JointState) -> None:
         try:
@@ -204,24 +244,33 @@ class MujocoBridgeNode(Node):
             self.sim.reject_command()
             self.get_logger().error(f"joint gains rejected, previous gains kept: {exc}")
 
-    # ---- stepping -------------------------------------------------------------------
+    def _command_for_current_tick(self) -> bool:
+        c = self.sim.command
+        return c is not None and c.stamp >= self.sim.time - 1e-9
+
+    # ---- stepping with an external controller ---------------------------------------------
     def _advance(self) -> None:
         was_fallen, was_damping = self.sim.fallen, self.sim.damping_mode
         state = self.sim.step_control()
         self._last_step_wall = time.monotonic()
+        self.watchdog.progress(self._last_step_wall)
+        self._after_step(state)
+        self._publish_state(state)
+        self._report_transitions(was_fallen, was_damping)
+
+    def _after_step(self, state) -> None:
         if self.recorder is not None:
             self.recorder.maybe_capture(self.sim.data)
         if self.viewer is not None and self.viewer.is_running():
             self.viewer.sync()
-        self._publish_state(state)
+
+    def _report_transitions(self, was_fallen: bool, was_damping: bool) -> None:
         if self.sim.damping_mode and not was_damping and self.got_first_command:
             c = self.sim.command
             self.get_logger().error(
                 f"damping mode at t = {self.sim.time:.3f} s: the last command (stamp "
                 f"{c.stamp if c else float('nan'):.3f} s) is older than command_timeout = "
-                f"{self.sim.settings.command_timeout} s" + (
-                    f"; this timer call stepped {self._ticks_this_call + 1} ticks (the bridge was late)"
-                    if self._ticks_this_call else ""))
+                f"{self.sim.settings.command_timeout} s")
         if self.sim.fallen and not was_fallen:
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
@@ -229,8 +278,7 @@ class MujocoBridgeNode(Node):
     def _ready_to_start(self) -> bool:
         """Whether the clock may leave t = 0: every node of ``start_after_nodes`` (the bag
         recorder of a multi-process run, say) has a subscription on each state topic that
-        this node's publisher has matched. Discovery between two processes takes its time;
-        without this the first second of /odom can be missing from a bag."""
+        this node's publisher has matched."""
         if self.started:
             return True
         waiting = set()
@@ -248,13 +296,12 @@ class MujocoBridgeNode(Node):
         self._publish_state()   # tick 0 once more, for the nodes matched just now
         return True
 
-    def _waiting_for_first_command(self, now: float) -> bool:
-        """Until the first command (and ``start_after_nodes``), the clock stands at t = 0 and
-        that state is re-announced (for late subscribers); both modes start with the first
-        command."""
+    def _waiting_to_start(self, now: float) -> bool:
+        """Until the first command (and ``start_after_nodes``) the clock stands at t = 0 and
+        that state is re-announced for late subscribers."""
         if self.got_first_command and self._ready_to_start():
             return False
-        self._wall0 = now
+        self.pacer.start(now, self.sim.time)
         if now - self._last_step_wall >= 0.05:
             self._last_step_wall = now
             self._publish_state()
@@ -263,46 +310,141 @@ class MujocoBridgeNode(Node):
     def _lockstep_watchdog(self) -> None:
         """Before the first command: wait. Later: never wait silently forever."""
         now = time.monotonic()
-        if self._waiting_for_first_command(now):
+        if self._waiting_to_start(now):
             return
         if self.free_running:
-            self._catch_up(now)
-        elif now - self._last_step_wall > self.lockstep_timeout:
-            self.lockstep_timeouts += 1
+            self._realtime_steps(now, hold=True)
+        elif self.watchdog.expired(now):
+            self.counters["lockstep_timeouts"] += 1
             self.free_running = True
-            self._wall0, self._sim0 = now, self.sim.time
+            self.pacer.start(now, self.sim.time)
             self.get_logger().error(
                 f"no command for tick t = {self.sim.time:.3f} s within {self.lockstep_timeout} s wall: "
                 "free-running (damping mode after command_timeout) until commands return")
             self.publish_status()
 
     def _realtime_tick(self) -> None:
-        """Like a real driver, the clock starts with the first command: the controllers are
-        up before the robot moves."""
+        """The clock starts with the first command: the controllers are up before the robot moves."""
         now = time.monotonic()
-        if not self._waiting_for_first_command(now):
-            self._catch_up(now)
+        if not self._waiting_to_start(now):
+            self._realtime_steps(now, hold=False)
 
-    def _catch_up(self, now: float) -> None:
-        target = self._sim0 + (now - self._wall0)
+    def _realtime_steps(self, now: float, hold: bool) -> None:
+        """The ticks the wall clock asks for. A tick whose command has not come waits (simulated
+        time slows) for up to ``late_command_hold``, then steps with the last command (held)."""
         dt = self.sim.settings.control_dt
-        ticks = 0
-        while self.sim.time + dt <= target + 1e-9 and ticks < 50:
-            self._ticks_this_call = ticks
+        for _ in range(self.pacer.ticks_due(now, self.sim.time)):
+            if not (hold or self._command_for_current_tick()):
+                if self._waiting_since is None:
+                    self._waiting_since = now
+                if now - self._waiting_since < self.late_command_hold:
+                    self.pacer.start(now - dt, self.sim.time)   # still due, and the clock waits with it
+                    return
+                self.counters["held_ticks"] += 1
+            self._waiting_since = None
             self._advance()
-            ticks += 1
-        self._ticks_this_call = 0
-        if ticks > 1:   # the timer came a tick or more late: the state went out in a burst
-            self.overruns += 1
-            self.max_catch_up_ticks = max(self.max_catch_up_ticks, ticks)
-        if ticks == 50:  # cannot keep up: do not spiral, let the real-time factor show it
-            self._wall0, self._sim0 = now, self.sim.time
+
+    # ---- the control loop in this process ---------------------------------------------------
+    def step_lockstep(self) -> int:
+        """Lockstep, control loop in this process: step up to the next /clock tick (published
+        last) and return the ticks stepped; 0 when it waits (to start, or for a remote MPC)."""
+        if not self._ready_to_start():
+            return 0
+        stepped = 0
+        with self._lock:
+            while True:
+                if not self._loop_tick(wait_for_mpc=True):
+                    self._check_mpc_wait()
+                    break
+                stepped += 1
+                if self._tick_index() % self.ticks_per_clock == 0:
+                    break
+        if stepped:
+            self.watchdog.progress(time.monotonic())
+        return stepped
+
+    def _check_mpc_wait(self) -> None:
+        now = time.monotonic()
+        if self.watchdog.expired(now):
+            self.counters["mpc_wait_timeouts"] += 1
+            self.watchdog.progress(now)
+            self.get_logger().error(f"no MPC update for t = {self.sim.time:.3f} s within {self.lockstep_timeout} s "
+                                    "wall: the state goes out again")
+            self._publish_state(self.loop.state, clock=False)
+
+    def _loop_tick(self, wait_for_mpc: bool) -> bool:
+        was_fallen, was_damping = self.sim.fallen, self.sim.damping_mode
+        if not self.loop.tick(wait_for_mpc):
+            return False
+        self.got_first_command = True
+        self._after_step(self.loop.state)
+        self._publish_loop_tick()
+        self._report_transitions(was_fallen, was_damping)
+        return True
+
+    def _tick_index(self) -> int:
+        return round(self.sim.time / self.sim.settings.control_dt)
+
+    def _publish_loop_tick(self) -> None:
+        k = self._tick_index()
+        if k % self.ticks_per_clock == 0:
+            self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(self.sim.time)))
+        if k % self.publish_every == 0:
+            self._publish_loop_state()
+
+    def _publish_loop_state(self) -> None:
+        """The loop's current state (and last command) for the outside, once per tick."""
+        k = self._tick_index()
+        if k == self._published_tick:
+            return
+        self._published_tick = k
+        self._publish_state(self.loop.state, clock=False)
+        cmd = self.loop.command
+        if cmd is not None:
+            self.pub_command.publish(ros_codec.joint_command(self.sim.time, cmd.q, cmd.qd, cmd.tau))
+            gains = (tuple(cmd.kp), tuple(cmd.kd))
+            if gains != self._published_gains:
+                self._published_gains = gains
+                self.pub_gains.publish(ros_codec.joint_gains(cmd.kp, cmd.kd))
+
+    def start_realtime(self) -> None:
+        """Realtime, control loop in this process: step in a thread of its own against the wall
+        clock (the executor's thread serves the topics meanwhile)."""
+        if self.loop is None or self.mode != "realtime" or self._thread is not None:
+            return
+        self._running = True
+        sys.setswitchinterval(0.0005)   # the loop thread gets the interpreter back within half a ms
+        self._thread = threading.Thread(target=self._realtime_loop, name="control_loop", daemon=True)
+        self._thread.start()
+
+    def _realtime_loop(self) -> None:
+        dt = self.sim.settings.control_dt
+        started = False
+        while self._running:
+            now = time.monotonic()
+            with self._lock:
+                if not started:
+                    # the clock starts with the first MPC output (and the recorder, if named)
+                    started = self._ready_to_start() and self._loop_tick(wait_for_mpc=False)
+                    self.pacer.start(now, self.sim.time)
+                else:
+                    for _ in range(self.pacer.ticks_due(now, self.sim.time)):
+                        if not self._loop_tick(wait_for_mpc=False):
+                            break
+            wake = self.pacer.next_due(self.sim.time) if started else now + dt
+            time.sleep(max(0.0, wake - time.monotonic()))
+
+    def stop_realtime(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
 
     # ---- outputs --------------------------------------------------------------------
-    def _publish_state(self, st=None) -> None:
+    def _publish_state(self, st=None, clock: bool = True) -> None:
         st = self.sim.state() if st is None else st
         t = st.time
-        if round(t / self.sim.settings.control_dt) % self.ticks_per_clock == 0:
+        if clock and round(t / self.sim.settings.control_dt) % self.ticks_per_clock == 0:
             self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(t)))
         self.pub_joints.publish(ros_codec.joint_state(t, st.q, st.dq, st.tau))
         self.pub_odom.publish(ros_codec.odometry(t, st.base_pos, st.base_quat,
@@ -315,10 +457,11 @@ class MujocoBridgeNode(Node):
         if now - w0 > 0.5:
             self.realtime_factor = (self.sim.time - s0) / (now - w0)
             self._rtf_window = (now, self.sim.time)
-        values = dict(self.sim.counters)
+        values = dict(self.sim.counters, **self.counters)
         values.update(mode=self.mode, sim_time=f"{self.sim.time:.4f}", fallen=self.sim.fallen,
-                      damping_mode=self.sim.damping_mode, lockstep_timeouts=self.lockstep_timeouts,
-                      overruns=self.overruns, max_catch_up_ticks=self.max_catch_up_ticks,
+                      damping_mode=self.sim.damping_mode, overruns=self.pacer.overruns,
+                      max_catch_up_ticks=self.pacer.max_catch_up_ticks, dropped_ticks=self.pacer.dropped_ticks,
+                      control_loop="in_process" if self.loop else "external",
                       waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",
                       last_reject_reason=self.last_reject_reason)
@@ -346,6 +489,7 @@ class MujocoBridgeNode(Node):
         return self.recorder.save(out_dir or self.record_dir, stem)
 
     def destroy_node(self):
+        self.stop_realtime()
         if self.recorder is not None:
             self.save_recording()
             self.recorder.close()

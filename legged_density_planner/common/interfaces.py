@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field as dataclass_field
-from typing import Sequence
+from typing import Protocol, Sequence
 
 import numpy as np
 
@@ -270,3 +270,28 @@ class JointCommand:
     qd: np.ndarray
     tau: np.ndarray
     stamp: float = 0.0
+
+
+# --------------------------------------------------------------------------- the control loop
+class TickController(Protocol):
+    """A controller the control loop calls every tick (ros2_control's ``update``)."""
+
+    def update(self, state: RobotState, mpc: MpcOutput | None) -> LegCommand | None:
+        """The command for this tick, or None while it has none yet (the loop then waits)."""
+
+
+class MpcFeed(Protocol):
+    """How the control loop hands the state to the MPC at the MPC's update times and takes
+    its newest output back: in the loop's own thread, a worker thread, or another process."""
+
+    def due(self, t: float) -> bool:
+        """Whether an MPC update is due for the state at ``t``."""
+
+    def submit(self, state: RobotState) -> None:
+        """The state of an update that is due (solved now, later, or elsewhere)."""
+
+    def ready(self, t: float) -> bool:
+        """Whether the output of the update due at or before ``t`` has come back (lockstep)."""
+
+    def latest(self) -> MpcOutput | None:
+        """The newest MPC output (None before the first)."""

@@ -8,13 +8,18 @@ import numpy as np
 
 
 class UpdateTimer:
-    """The last ``window`` update durations (ms): median, p95 and max."""
+    """The last ``window`` update durations (ms): median, p95 and max; and the total over
+    all updates (``total_s``, ``count``: a stage's computation per simulated second)."""
 
     def __init__(self, window: int = 5000):
         self.samples_ms: deque = deque(maxlen=window)
+        self.total_s = 0.0
+        self.count = 0
 
     def add(self, ms: float) -> None:
         self.samples_ms.append(float(ms))
+        self.total_s += ms * 1e-3
+        self.count += 1
 
     def summary(self) -> dict:
         if not self.samples_ms:
@@ -24,4 +29,6 @@ class UpdateTimer:
 
     def status_values(self, prefix: str = "update_ms_") -> dict:
         """{update_ms_median: '1.234', ...} for a DiagnosticStatus ('' before the first update)."""
-        return {f"{prefix}{k}": ("" if v is None else f"{v:.3f}") for k, v in self.summary().items()}
+        values = {f"{prefix}{k}": ("" if v is None else f"{v:.3f}") for k, v in self.summary().items()}
+        values[f"{prefix}total"] = f"{self.total_s * 1e3:.1f}"
+        return values

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, TimeoutException
 
 from legged_density_planner.ros.params import ParameterError
 
@@ -81,23 +81,34 @@ def _realtime_from_environment(node) -> None:
 
 
 def run_node(make_node, executable: str, args=None) -> int:
-    """Spin the node that ``make_node()`` builds until Ctrl-C or an external shutdown.
+    """Spin the node that ``make_node()`` builds until Ctrl-C or an external shutdown
+    (:func:`run_nodes` with one node)."""
+    return run_nodes(lambda: ([make_node()], None), executable, args)
+
+
+def run_nodes(make, executable: str, args=None) -> int:
+    """Build the nodes of one process (``make() -> (nodes, step)``) and spin them until
+    Ctrl-C or an external shutdown. ``step`` is None, or the step of a lockstep control
+    loop that this process drives (:func:`drive_lockstep`).
 
     A bad parameter exits with status 2 and a line naming it. An exception raised by
     rclpy while the context is already shutting down (a SIGINT landing inside
     ``take_message`` raises RuntimeError in rclpy 7.1) is a clean exit, not a crash.
-    The executor spins in short ``spin_once`` slices, so that SIGINT and SIGTERM (which
-    shut the context down) end the loop with either executor. ``LEGGED_NAV_RT_PRIORITY=N``
-    switches the process to SCHED_FIFO N once the node is built (:func:`enter_realtime`).
+    The executor spins in short slices, so that SIGINT and SIGTERM (which shut the
+    context down) end the loop with either executor. ``LEGGED_NAV_RT_PRIORITY=N``
+    switches the process to SCHED_FIFO N once the nodes are built (:func:`enter_realtime`).
     """
     rclpy.init(args=args)
-    node = None
+    nodes = []
     status = 0
     try:
         executor = make_executor()
-        node = make_node()
-        executor.add_node(node)
-        _realtime_from_environment(node)
+        nodes, step = make()
+        for node in nodes:
+            executor.add_node(node)
+        _realtime_from_environment(nodes[0])
+        if step is not None:
+            drive_lockstep(executor, step, ok=rclpy.ok)
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -109,8 +120,36 @@ def run_node(make_node, executable: str, args=None) -> int:
         if rclpy.ok():
             raise
     finally:
-        if node is not None:
+        for node in reversed(nodes):
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     return status
+
+
+def spin_until_idle(executor, limit: int = 10000) -> int:
+    """Run every callback that is ready now, and those they make ready, without waiting;
+    returns how many ran. In one process Fast DDS hands a published message to the
+    subscribers before ``publish`` returns, so after a lockstep tick's /clock and state
+    this runs everything they trigger before the next tick: a repeatable order."""
+    ran = 0
+    while ran < limit:
+        try:
+            handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+        except TimeoutException:
+            break
+        handler()
+        ran += 1
+    return ran
+
+
+def drive_lockstep(executor, step, ok=None, idle_wait: float = 0.002) -> None:
+    """The lockstep driver of a process that holds the control loop: ``step()`` advances the
+    loop up to its next /clock tick and returns the ticks stepped (0 while it waits for
+    something from outside); after each step everything it triggered runs to completion."""
+    ok = ok or (lambda: executor.context.ok())
+    while ok():
+        if step():
+            spin_until_idle(executor)
+        else:
+            executor.spin_once(timeout_sec=idle_wait)
