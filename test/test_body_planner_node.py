@@ -1,5 +1,5 @@
-"""body_planner_node in process: sim time driven by the test's /clock, a robot that follows
-the reference, plans replanned from it at 10 Hz."""
+"""body_planner_node in process: sim time driven by the test's /clock (ros_helpers.FakeWorld),
+a robot that follows the reference, plans replanned from it at 10 Hz."""
 
 from __future__ import annotations
 
@@ -14,30 +14,26 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from nav_msgs.msg import Odometry, Path  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+from nav_msgs.msg import Path  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
+from ros_helpers import FakeWorld, advance  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from body_planner.body_planner_node import BodyPlannerNode, main  # noqa: E402
 from body_planner.core import Mode  # noqa: E402
-from legged_density_planner.ros import params, codec as ros_codec
-from legged_density_planner.common import robot
-from legged_density_planner import topics  # noqa: E402
+from legged_density_planner.common import robot  # noqa: E402
+from legged_density_planner.ros import codec as ros_codec, params, topics  # noqa: E402
 from legged_density_planner.ros.qos import LATCHED, RELIABLE  # noqa: E402
 
 DT = 0.01          # s of sim time per /clock step
 
 
-class World(Node):
+class World(FakeWorld):
     """Sim time, a robot that follows the latest reference exactly, a straight-line planner."""
 
     def __init__(self, context):
-        super().__init__("test_body_planner_world", context=context)
-        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, RELIABLE)
-        self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
+        super().__init__(context, name="test_body_planner_world", dt=DT)
         self.pub_plan = self.create_publisher(Path, topics.PLAN, RELIABLE)
         self.references: list[MultiDOFJointTrajectory] = []
         self.gaits: list[str] = []
@@ -47,9 +43,6 @@ class World(Node):
         self.create_subscription(String, topics.GAIT_COMMAND, lambda m: self.gaits.append(m.data), LATCHED)
         self.create_subscription(DiagnosticArray, topics.BODY_PLANNER_STATUS,
                                  lambda m: self.statuses.append(m.status[0]), RELIABLE)
-        self.t = 0.0
-        self.k = 0
-        self.pos, self.yaw, self.vel, self.yaw_rate = np.zeros(2), 0.0, np.zeros(2), 0.0
         self.goal = None            # the straight-line planner's goal (None: no plans)
         self.follow = True
 
@@ -62,22 +55,18 @@ class World(Node):
             msg.poses.append(pose)
         self.pub_plan.publish(msg)
 
-    def step(self):
-        self.k += 1
-        self.t = self.k * DT
+    def move(self):
         if self.follow and self.references:
             reference = ros_codec.base_reference(self.references[-1])
             p, self.yaw, v, self.yaw_rate = reference.sample(self.t)
-            self.pos, self.vel = p[:2], v[:2]
-        self.pub_clock.publish(Clock(clock=ros_codec.to_time(self.t)))
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        v_body = [c * self.vel[0] + s * self.vel[1], -s * self.vel[0] + c * self.vel[1], 0.0]
-        self.pub_odom.publish(ros_codec.odometry(self.t, [self.pos[0], self.pos[1], 0.27],
-                                                 [0.0, 0.0, math.sin(self.yaw / 2), math.cos(self.yaw / 2)],
-                                                 v_body, [0.0, 0.0, self.yaw_rate]))
+            self.pos[:2], self.vel[:2] = p[:2], v[:2]
+
+    def step(self):
+        super().step()
         if self.goal is not None and self.k % 10 == 0:
-            n = max(1, int(math.ceil(np.linalg.norm(np.subtract(self.goal, self.pos)) / 0.1)))
-            self.publish_plan(self.pos + np.linspace(0, 1, n + 1)[:, None] * (np.asarray(self.goal) - self.pos))
+            xy = self.pos[:2]
+            n = max(1, int(math.ceil(np.linalg.norm(np.subtract(self.goal, xy)) / 0.1)))
+            self.publish_plan(xy + np.linspace(0, 1, n + 1)[:, None] * (np.asarray(self.goal) - xy))
 
 
 @pytest.fixture
@@ -90,18 +79,6 @@ def setup(executor):
         executor.add_node(world)
         return node, world
     return make
-
-
-def advance(executor, world, seconds=None, until=None, timeout=30.0):
-    """Step sim time by DT, letting every callback run, for ``seconds`` or ``until()``."""
-    t_end = world.t + (seconds if seconds is not None else timeout)
-    while world.t < t_end - 1e-9:
-        world.step()
-        for _ in range(6):
-            executor.spin_once(timeout_sec=0.0)
-        if until is not None and until():
-            return
-    assert until is None, f"condition not met within {timeout} s of sim time"
 
 
 def decoded(msg):
@@ -117,19 +94,19 @@ def test_walks_a_plan_and_stands_at_the_goal(executor, setup):
     advance(executor, world, until=lambda: world.references)
     first = decoded(world.references[0])
     assert first.times[0] == pytest.approx(world.t, abs=DT + 1e-9)     # starts now ...
-    assert np.allclose(first.pos[0, :2], world.pos, atol=1e-6)        # ... at the robot
+    assert np.allclose(first.pos[0, :2], world.pos[:2], atol=1e-6)        # ... at the robot
     assert first.pos[0, 2] == pytest.approx(robot.nominal_stand()[0])
     assert first.times[-1] - first.times[0] >= 1.5
     advance(executor, world, 0.05)
     assert world.gaits == ["trot"]
     advance(executor, world, until=lambda: "stand" in world.gaits, timeout=10.0)
     assert world.gaits == ["trot", "stand"]
-    assert np.linalg.norm(world.pos - world.goal) < node.core.settings.goal_tolerance
+    assert np.linalg.norm(world.pos[:2] - world.goal) < node.core.settings.goal_tolerance
     n = len(world.references)
     advance(executor, world, 1.0)                                  # holding: still published
     assert len(world.references) >= n + 15
     hold = decoded(world.references[-1])
-    assert np.abs(hold.vel).max() < 1e-9 and np.linalg.norm(hold.pos[0, :2] - world.pos) < 1e-6
+    assert np.abs(hold.vel).max() < 1e-9 and np.linalg.norm(hold.pos[0, :2] - world.pos[:2]) < 1e-6
     status = world.statuses[-1]
     assert status.level == DiagnosticStatus.OK and "goal reached" in status.message
     values = {kv.key: kv.value for kv in status.values}

@@ -1,4 +1,5 @@
-"""density_planner_node in-process: plans from the odometry, keeps the last good state on bad input."""
+"""density_planner_node in-process, on the sim time and odometry of ros_helpers.FakeWorld:
+plans from the odometry, keeps the last good state on bad input."""
 
 from __future__ import annotations
 
@@ -10,29 +11,29 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from nav_msgs.msg import OccupancyGrid, Odometry, Path  # noqa: E402
-from rclpy.node import Node  # noqa: E402
+from nav_msgs.msg import OccupancyGrid, Path  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from ros_helpers import FakeWorld, advance  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from legged_density_planner import topics  # noqa: E402
+from legged_density_planner.planning.density import grid_bounds, heat_map  # noqa: E402
 from legged_density_planner.planning.planner_node import DensityPlannerNode, main  # noqa: E402
+from legged_density_planner.ros import codec as ros_codec, topics  # noqa: E402
 from legged_density_planner.ros.qos import LATCHED, RELIABLE  # noqa: E402
 
 PAPER_OBSTACLES = [3.0, 0.1, 0.5, 1.5, 7.0, -1.0, 0.5, 1.5]  # physical (cx, cy, r, s) rows
 INFLATED = [((3.0, 0.1), 0.85), ((7.0, -1.0), 0.85)]
 
 
-class World(Node):
-    """Publishes odometry, goals and obstacles; records what the planner publishes."""
+class World(FakeWorld):
+    """Sim time and odometry (FakeWorld), goals and obstacles; records what the planner publishes."""
 
-    def __init__(self, context):
-        super().__init__("test_planner_world", context=context)
-        self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    def __init__(self, context, t0: float = 0.0):
+        super().__init__(context, name="test_planner_world", t0=t0)
         self.pub_goal = self.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
         self.pub_obstacles = self.create_publisher(Float64MultiArray, topics.OBSTACLES, RELIABLE)
         self.plans: list[Path] = []
@@ -48,16 +49,6 @@ class World(Node):
                                  lambda m: setattr(self, "grid", m), LATCHED)
         self.create_subscription(MarkerArray, topics.PLANNER_MARKERS,
                                  lambda m: setattr(self, "markers", m), LATCHED)
-        self.pose = (0.0, 0.0)
-        self.create_timer(0.02, self._publish_odom)
-
-    def _publish_odom(self) -> None:
-        msg = Odometry()
-        msg.header.frame_id = "odom"
-        msg.child_frame_id = "base"
-        msg.pose.pose.position.x, msg.pose.pose.position.y = self.pose
-        msg.pose.pose.orientation.w = 1.0
-        self.pub_odom.publish(msg)
 
     def send_goal(self, x: float, y: float, frame: str = "odom") -> None:
         msg = PoseStamped()
@@ -70,11 +61,9 @@ class World(Node):
         self.pub_obstacles.publish(Float64MultiArray(data=[float(v) for v in rows]))
 
 
-def spin_until(executor, predicate, timeout: float = 15.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not met in time"
-        executor.spin_once(timeout_sec=0.02)
+def spin_until(executor, world, predicate, timeout: float = 15.0) -> None:
+    """Advance sim time until ``predicate()`` (``timeout`` in s of sim time)."""
+    advance(executor, world, until=predicate, timeout=timeout)
 
 
 def points(path: Path) -> np.ndarray:
@@ -83,6 +72,11 @@ def points(path: Path) -> np.ndarray:
 
 def stamps(path: Path) -> np.ndarray:
     return np.array([p.header.stamp.sec + 1e-9 * p.header.stamp.nanosec for p in path.poses])
+
+
+def _through_dds(msg):
+    """``msg`` as a subscriber gets it (float32 fields rounded)."""
+    return deserialize_message(serialize_message(msg), type(msg))
 
 
 def assert_avoids(pts: np.ndarray, discs) -> None:
@@ -101,7 +95,6 @@ def setup(executor):
     node = DensityPlannerNode(context=executor.context, parameter_overrides=[
         Parameter("obstacles", Parameter.Type.DOUBLE_ARRAY, PAPER_OBSTACLES),
         Parameter("replan_rate", value=20.0),
-        Parameter("use_sim_time", value=False),      # wall-clock replanning: no /clock here
     ])
     world = World(executor.context)
     executor.add_node(node)
@@ -111,14 +104,14 @@ def setup(executor):
 
 def wait_for_new_plan(executor, world, predicate=lambda plan: True, timeout=15.0) -> Path:
     n = len(world.plans)
-    spin_until(executor, lambda: len(world.plans) > n and predicate(world.plans[-1]), timeout)
+    spin_until(executor, world, lambda: len(world.plans) > n and predicate(world.plans[-1]), timeout)
     return world.plans[-1]
 
 
 def wait_for_plan_after(executor, world, node, condition, timeout=15.0) -> Path:
     """The first plan made after ``condition()`` became true (plans already in flight, made
     before, are skipped by their stamp)."""
-    spin_until(executor, condition, timeout)
+    spin_until(executor, world, condition, timeout)
     t0 = node.get_clock().now().nanoseconds * 1e-9
 
     def stamp(path):
@@ -129,7 +122,7 @@ def wait_for_plan_after(executor, world, node, condition, timeout=15.0) -> Path:
 
 def test_plan_from_the_current_pose_to_the_goal(executor, setup):
     node, world = setup
-    spin_until(executor, lambda: any("waiting for a goal" in s.message for s in world.statuses))
+    spin_until(executor, world, lambda: any("waiting for a goal" in s.message for s in world.statuses))
     world.send_goal(10.0, 0.0)
     plan = wait_for_new_plan(executor, world)
     pts = points(plan)
@@ -140,14 +133,14 @@ def test_plan_from_the_current_pose_to_the_goal(executor, setup):
     t = stamps(plan)
     assert np.all(np.diff(t) > 0)
     # the feedback plan over the horizon (2 s default) from the same pose
-    spin_until(executor, lambda: len(world.horizons) > 0)
+    spin_until(executor, world, lambda: len(world.horizons) > 0)
     horizon = world.horizons[-1]
     h = points(horizon)
     assert np.allclose(h[0], [0.0, 0.0]) and len(h) >= 3
     assert stamps(horizon)[-1] - stamps(horizon)[0] == pytest.approx(2.0, abs=1e-6)
     # status, grid and markers
-    spin_until(executor, lambda: world.grid is not None and world.markers is not None)
-    spin_until(executor, lambda: any(s.level == DiagnosticStatus.OK and "goal_reached" in s.message
+    spin_until(executor, world, lambda: world.grid is not None and world.markers is not None)
+    spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.OK and "goal_reached" in s.message
                                      for s in world.statuses))
     grid = world.grid
     data = np.array(grid.data)
@@ -161,9 +154,18 @@ def test_plan_from_the_current_pose_to_the_goal(executor, setup):
     assert [m.action for m in world.markers.markers].count(Marker.DELETEALL) == 1
     assert world.markers.markers[0].action == Marker.DELETEALL
     assert physical == pytest.approx([0.5, 0.5]) and inflated == pytest.approx([0.85, 0.85])
+    # both are the codec's encoders of the core's numbers, unchanged on the way
+    stamp = ros_codec.from_time(grid.header.stamp)
+    field = node.core.field
+    heat = heat_map(field, grid_bounds(field, [(0.0, 0.0)], margin=node.values["grid_margin"]),
+                    node.values["grid_resolution"])
+    assert grid == _through_dds(ros_codec.density_grid(stamp, heat.origin, heat.resolution, heat.data))
+    assert (grid.info.width, grid.info.height) == (heat.width, heat.height)
+    assert world.markers == _through_dds(ros_codec.planner_markers(
+        stamp, node.core.obstacles, field.obstacles, field.goal, node.values["marker_height"]))
 
     # moving the odometry moves the start of the next plan
-    world.pose = (1.0, 2.0)
+    world.place(1.0, 2.0)
     plan = wait_for_new_plan(executor, world, lambda p: np.allclose(points(p)[0], [1.0, 2.0]))
     assert np.linalg.norm(points(plan)[-1] - [10.0, 0.0]) <= 0.05
     assert_avoids(points(plan), INFLATED)
@@ -179,7 +181,7 @@ def test_bad_goals_are_refused_and_the_old_plan_stays(executor, setup):
                        ((1.0, float("inf")), ["goal[1]", "inf"])]:
         n_status = len(world.statuses)
         world.send_goal(*bad)
-        spin_until(executor, lambda: any(s.level == DiagnosticStatus.ERROR
+        spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.ERROR
                                          for s in world.statuses[n_status:]))
         error = next(s for s in world.statuses[n_status:] if s.level == DiagnosticStatus.ERROR)
         assert "goal refused" in error.message
@@ -188,7 +190,7 @@ def test_bad_goals_are_refused_and_the_old_plan_stays(executor, setup):
         plan = wait_for_new_plan(executor, world)
         assert np.linalg.norm(points(plan)[-1] - [10.0, 0.0]) <= 0.05  # the old goal is kept
     world.send_goal(5.0, 5.0, frame="map")
-    spin_until(executor, lambda: any("frame_id 'map'" in s.message for s in world.statuses))
+    spin_until(executor, world, lambda: any("frame_id 'map'" in s.message for s in world.statuses))
     assert node.counters["goals_refused"] == 5
     assert node.core.goal == (10.0, 0.0)
 
@@ -197,19 +199,19 @@ def test_robot_inside_an_unsafe_set_keeps_the_last_plan(executor, setup):
     node, world = setup
     world.send_goal(10.0, 0.0)
     wait_for_new_plan(executor, world)
-    world.pose = (3.0, 0.6)  # inside the inflated disc (r = 0.85) around (3, 0.1)
-    spin_until(executor, lambda: any("robot pose refused" in s.message for s in world.statuses))
+    world.place(3.0, 0.6)  # inside the inflated disc (r = 0.85) around (3, 0.1)
+    spin_until(executor, world, lambda: any("robot pose refused" in s.message for s in world.statuses))
     refused = [s for s in world.statuses if "robot pose refused" in s.message][0]
     assert refused.level == DiagnosticStatus.ERROR and "obstacles[0]" in refused.message
     c0 = node.counters["cycles_without_plan"]
-    spin_until(executor, lambda: node.counters["cycles_without_plan"] >= c0 + 3)  # drain in-flight
+    spin_until(executor, world, lambda: node.counters["cycles_without_plan"] >= c0 + 3)  # drain in-flight
     n_plans = len(world.plans)
-    spin_until(executor, lambda: node.counters["cycles_without_plan"] >= c0 + 8)
+    spin_until(executor, world, lambda: node.counters["cycles_without_plan"] >= c0 + 8)
     assert len(world.plans) == n_plans  # no new plan while the robot is inside
     assert all(np.allclose(points(p)[0], [0.0, 0.0]) for p in world.plans)
     assert node.core.last_good.full_plan is not None
     assert np.allclose(node.core.last_good.full_plan.points[0], [0.0, 0.0])
-    world.pose = (0.5, 0.0)  # back outside: plans resume
+    world.place(0.5, 0.0)  # back outside: plans resume
     wait_for_new_plan(executor, world, lambda p: np.allclose(points(p)[0], [0.5, 0.0]))
 
 
@@ -227,7 +229,7 @@ def test_obstacles_change_at_run_time_and_bad_ones_are_refused(executor, setup):
                        ([5.0, 0.0, 1.0], ["multiple of 4"])]:
         n_status = len(world.statuses)
         world.send_obstacles(bad)
-        spin_until(executor, lambda: any(s.level == DiagnosticStatus.ERROR
+        spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.ERROR
                                          for s in world.statuses[n_status:]))
         error = next(s for s in world.statuses[n_status:] if s.level == DiagnosticStatus.ERROR)
         assert "obstacles refused" in error.message
@@ -236,12 +238,12 @@ def test_obstacles_change_at_run_time_and_bad_ones_are_refused(executor, setup):
     assert [o.as_row() for o in node.core.obstacles] == [(5.0, 0.4, 1.0, 2.0)]
     # overlapping sensing regions: planned, with a warning
     world.send_obstacles([4.0, 2.0, 0.5, 1.5, 4.0, -1.5, 0.5, 1.5])
-    spin_until(executor, lambda: any(s.level == DiagnosticStatus.WARN and "overlap" in s.message
+    spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.WARN and "overlap" in s.message
                                      for s in world.statuses[-3:]))
     wait_for_new_plan(executor, world)
     # a goal inside a sensing region: planned, with a warning
     world.send_obstacles([11.0, 0.0, 0.3, 1.5])
-    spin_until(executor, lambda: any(s.level == DiagnosticStatus.WARN and "sensing region" in s.message
+    spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.WARN and "sensing region" in s.message
                                      for s in world.statuses[-3:]))
 
 
@@ -270,8 +272,8 @@ def test_parameters_are_validated_and_applied(executor, setup):
     def duration(path):
         return stamps(path)[-1] - stamps(path)[0]
 
-    spin_until(executor, lambda: bool(world.horizons) and abs(duration(world.horizons[-1]) - 1.0) < 1e-6)
-    spin_until(executor, lambda: len(world.horizons) >= 3)  # and it stays so
+    spin_until(executor, world, lambda: bool(world.horizons) and abs(duration(world.horizons[-1]) - 1.0) < 1e-6)
+    spin_until(executor, world, lambda: len(world.horizons) >= 3)  # and it stays so
     assert duration(world.horizons[-1]) == pytest.approx(1.0, abs=1e-6)
     # new obstacles by parameter
     assert node.set_parameters([Parameter("obstacles", Parameter.Type.DOUBLE_ARRAY,
@@ -283,12 +285,12 @@ def test_parameters_are_validated_and_applied(executor, setup):
     assert node.set_parameters([Parameter("replan_rate", value=4.0)])[0].successful
     assert node.timer.timer_period_ns == pytest.approx(1e9 / 4.0)
     n = len(world.plans)
-    spin_until(executor, lambda: len(world.plans) >= n + 3)
+    spin_until(executor, world, lambda: len(world.plans) >= n + 3)
 
 
 def test_scenario_file_gives_obstacles_and_goal(executor):
     node = DensityPlannerNode(context=executor.context, parameter_overrides=[
-        Parameter("scenario_file", value="paper_two_obstacles"), Parameter("use_sim_time", value=False)])
+        Parameter("scenario_file", value="paper_two_obstacles")])
     world = World(executor.context)
     executor.add_node(node)
     executor.add_node(world)
@@ -322,13 +324,10 @@ def test_main_spins_and_shuts_down_cleanly():
 def test_replanning_runs_on_sim_time(executor):
     """With use_sim_time the replanning timer follows /clock: no /clock, no plans; plan
     stamps are sim time."""
-    from rosgraph_msgs.msg import Clock
-
     node = DensityPlannerNode(context=executor.context, parameter_overrides=[
         Parameter("obstacles", Parameter.Type.DOUBLE_ARRAY, PAPER_OBSTACLES),
         Parameter("use_sim_time", value=True), Parameter("replan_rate", value=10.0)])
-    world = World(executor.context)
-    pub_clock = world.create_publisher(Clock, topics.CLOCK, RELIABLE)
+    world = World(executor.context, t0=100.0)
     executor.add_node(node)
     executor.add_node(world)
     world.send_goal(10.0, 0.0)
@@ -336,14 +335,6 @@ def test_replanning_runs_on_sim_time(executor):
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.02)
     assert world.plans == []  # sim time stands still
-    sim = [100.0]
-
-    def tick():
-        sim[0] += 0.01
-        sec = int(sim[0])
-        pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=int(round((sim[0] - sec) * 1e9)))))
-
-    world.create_timer(0.005, tick)
-    spin_until(executor, lambda: len(world.plans) >= 3)
+    spin_until(executor, world, lambda: len(world.plans) >= 3)
     stamp = world.plans[-1].header.stamp
-    assert 100.0 <= stamp.sec + 1e-9 * stamp.nanosec <= sim[0]
+    assert 100.0 <= stamp.sec + 1e-9 * stamp.nanosec <= world.t

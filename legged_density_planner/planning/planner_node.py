@@ -25,14 +25,14 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, PoseStamped, Vector3
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import ParameterDescriptor
 from std_msgs.msg import Float64MultiArray
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from legged_density_planner.ros import params, codec as ros_codec, topics
 from legged_density_planner.planning.density import (CircularObstacle, grid_bounds, heat_map,
@@ -268,35 +268,9 @@ class DensityPlannerNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"no density grid: {exc}")
         else:
-            msg = OccupancyGrid(header=ros_codec.header(now))
-            msg.info.map_load_time = msg.header.stamp
-            msg.info.resolution = float(grid.resolution)
-            msg.info.width, msg.info.height = grid.width, grid.height
-            msg.info.origin.position.x, msg.info.origin.position.y = grid.origin
-            msg.info.origin.orientation.w = 1.0
-            msg.data = grid.data.ravel().tolist()
-            self.pub_grid.publish(msg)
-        height = self.values["marker_height"]
-        physical = ros_codec.cylinder_markers(
-            now, [(o.center[0], o.center[1], o.physical_radius) for o in self.core.obstacles],
-            height, namespace="physical")
-        inflated = ros_codec.cylinder_markers(
-            now, [(o.center[0], o.center[1], o.radius) for o in field.obstacles],
-            0.02, namespace="inflated", rgba=(0.9, 0.2, 0.1, 0.35))
-        sensing = ros_codec.cylinder_markers(
-            now, [(o.center[0], o.center[1], o.sensing_radius) for o in field.obstacles],
-            0.01, namespace="sensing", rgba=(1.0, 0.8, 0.1, 0.15))
-        markers = MarkerArray(markers=physical.markers[:1])  # one DELETEALL, then every disc
-        for array in (physical, inflated, sensing):
-            markers.markers.extend(m for m in array.markers if m.action != Marker.DELETEALL)
-        goal = Marker(header=ros_codec.header(now), ns="goal", id=0, type=Marker.SPHERE,
-                      action=Marker.ADD)
-        goal.pose.position = Point(x=field.goal[0], y=field.goal[1], z=0.1)
-        goal.pose.orientation.w = 1.0
-        goal.scale = Vector3(x=0.2, y=0.2, z=0.2)
-        goal.color.g, goal.color.a = 1.0, 1.0
-        markers.markers.append(goal)
-        self.pub_markers.publish(markers)
+            self.pub_grid.publish(ros_codec.density_grid(now, grid.origin, grid.resolution, grid.data))
+        self.pub_markers.publish(ros_codec.planner_markers(now, self.core.obstacles, field.obstacles, field.goal,
+                                                           self.values["marker_height"]))
 
     def _publish_status(self, level: str, message: str, result=None) -> None:
         values = dict(self.counters)
