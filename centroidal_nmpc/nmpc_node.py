@@ -1,38 +1,33 @@
-"""centroidal_nmpc_node: gait schedule + centroidal NMPC, publishing contact forces.
+"""centroidal_nmpc_node: gait schedule + centroidal NMPC, publishing contact forces (a thin shell).
 
 Subscribes /odom, /joint_states, /foot_contacts (joined by stamp), /body_reference
 (the body planner's base trajectory, in force while fresh), /cmd_vel (teleoperation
 when there is no body reference) and /gait_command (std_msgs/String). Every ``dt`` of
 sim time it solves the NMPC from the measured state and publishes /mpc/solution
 (forces, contact schedule, swing plans, predicted motion; layout in ros_codec),
-/mpc/predicted_path and /mpc/status. No mathematics lives here.
+/mpc/predicted_path and /mpc/status. The policy is centroidal_nmpc.runner's.
 """
 
 from __future__ import annotations
 
 import sys
-import time
+from dataclasses import replace
 
-import math
-
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
-from centroidal_nmpc.gait import make_gait
+from centroidal_nmpc.controller import LocomotionSettings
 from centroidal_nmpc.mpc import MpcSettings
-from centroidal_nmpc.reference import TwistIntegrator
+from centroidal_nmpc.runner import GAITS, NmpcRunner, RunnerSettings
 from legged_density_planner.ros import params, codec as ros_codec, topics
 from legged_density_planner.ros.spin import run_node
-from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 
-GAITS = ("stand", "trot", "pace", "walk")
+LIMITS = ("max_vx", "max_vy", "max_wz", "cmd_vel_timeout", "reference_timeout")
 
 SPECS = [
     params.Spec("gait", "stand", "gait to walk with", choices=GAITS),
@@ -69,18 +64,12 @@ class CentroidalNmpcNode(Node):
                           sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"], qp_max_iter=p["qp_max_iter"])
         settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
                                       swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
-        make_gait("trot", settings.period, settings.duty)      # validates period and duty
-        self.ctl = LocomotionController(settings)
-        self.teleop = TwistIntegrator()
-        self.requested_gait = p["gait"]
-        self.cmd = (np.zeros(2), 0.0)
-        self.cmd_time = -math.inf
-        self.next_update = None
-        self.counters = {"updates": 0, "failures": 0, "clamped_cmd_vel": 0, "rejected_inputs": 0,
-                         "body_references": 0}
-        self.timer_stats = UpdateTimer()
-        self.last_status = "no update yet"
-        self.reference_source = "cmd_vel"
+        try:
+            self.runner = NmpcRunner(settings, RunnerSettings(**{k: p[k] for k in LIMITS}))
+        except ValueError as exc:
+            raise params.ParameterError(str(exc)) from exc
+        # the runner's, under the names the stack and the tests read
+        self.ctl, self.counters, self.timer_stats = self.runner.ctl, self.runner.counters, self.runner.timer
         self._next_status = 0.0
 
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
@@ -88,122 +77,86 @@ class CentroidalNmpcNode(Node):
         self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
         # only the ticks an update is due at are deserialized (one in dt x control rate)
         self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST,
-                                                         wanted=self._update_due)
+                                                         wanted=self.runner.due)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, LATCHED)  # late joiners too
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
                                  LATEST)
-        self.body_reference = None      # (BaseReference, sim time received)
         self.get_logger().info(
             f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, gait {p['gait']} (period {p['period']} s), "
             f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
 
-    # ---- inputs ---------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
+    # ---- inputs ---------------------------------------------------------------------
     def _on_parameters(self, changes: dict) -> str | None:
+        limits = {k: v for k, v in changes.items() if k in LIMITS}
+        if limits:
+            try:
+                self.runner.configure(replace(self.runner.limits, **limits))
+            except ValueError as exc:
+                return f"parameter(s) {', '.join(sorted(limits))} refused: {exc}"
         if "gait" in changes:
-            self.requested_gait = changes["gait"]
-        for key in ("max_vx", "max_vy", "max_wz", "cmd_vel_timeout", "status_rate", "reference_timeout"):
-            if key in changes:
-                self.p[key] = changes[key]
+            self.runner.request_gait(changes["gait"])
+        self.p.update((k, v) for k, v in changes.items() if k in LIMITS + ("status_rate",))
         return None
 
     def _on_gait_command(self, msg: String) -> None:
-        if msg.data not in GAITS:
-            self.counters["rejected_inputs"] += 1
-            self.get_logger().error(f"gait command {msg.data!r} refused: not one of {list(GAITS)}")
-            return
-        self.requested_gait = msg.data
+        try:
+            self.runner.request_gait(msg.data)
+        except ValueError as exc:
+            self.get_logger().error(f"/gait_command refused, previous kept: {exc}")
 
     def _on_body_reference(self, msg: MultiDOFJointTrajectory) -> None:
         try:
             reference = ros_codec.base_reference(msg)
         except ValueError as exc:
-            self.counters["rejected_inputs"] += 1
+            self.runner.count_rejected()
             self.get_logger().error(f"/body_reference refused, previous kept: {exc}")
             return
-        self.body_reference = (reference, self.get_clock().now().nanoseconds * 1e-9)
-        self.counters["body_references"] += 1
-
-    def _reference(self, state):
-        """The body planner's reference while it is fresh, else the teleoperation reference."""
-        ms, dt = self.ctl.settings.mpc, self.ctl.settings.mpc.dt
-        if self.body_reference is not None:
-            reference, received = self.body_reference
-            if state.t - received <= self.p["reference_timeout"]:
-                self.teleop.reset()
-                return reference, "body_planner"
-            self.body_reference = None
-            self.get_logger().warning("body reference timed out: back to /cmd_vel")
-        v, wz = self.cmd
-        if state.t - self.cmd_time > self.p["cmd_vel_timeout"]:
-            v, wz = np.zeros(2), 0.0
-        return self.teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, self.ctl.base_height,
-                                     ms.horizon + 2 * dt, dt), "cmd_vel"
+        self.runner.set_body_reference(reference, self._now())
 
     def _on_cmd_vel(self, msg: Twist) -> None:
-        raw = np.array([msg.linear.x, msg.linear.y, msg.angular.z])
-        if not np.all(np.isfinite(raw)):
-            self.counters["rejected_inputs"] += 1
-            self.get_logger().error(f"/cmd_vel refused, previous kept: not finite {raw.tolist()}")
+        raw = [msg.linear.x, msg.linear.y, msg.angular.z]
+        try:
+            clamped = self.runner.set_cmd_vel(*raw, self._now())
+        except ValueError as exc:
+            self.get_logger().error(f"/cmd_vel refused, previous kept: {exc}")
             return
-        limit = np.array([self.p["max_vx"], self.p["max_vy"], self.p["max_wz"]])
-        clamped = np.clip(raw, -limit, limit)
-        if np.any(clamped != raw):
-            self.counters["clamped_cmd_vel"] += 1
-            self.get_logger().warning(f"/cmd_vel {raw.tolist()} clamped to {clamped.tolist()}",
+        if clamped:
+            self.get_logger().warning(f"/cmd_vel {raw} clamped to {list(self.runner.cmd_vel)}",
                                       throttle_duration_sec=1.0)
-        self.cmd = (clamped[:2], float(clamped[2]))
-        self.cmd_time = self.get_clock().now().nanoseconds * 1e-9
 
     # ---- the update -----------------------------------------------------------------
-    def _update_due(self, t: float) -> bool:
-        return self.next_update is None or t >= self.next_update - 1e-9
-
     def _on_state(self, state) -> None:
-        dt = self.ctl.settings.mpc.dt
-        if not self._update_due(state.t):
+        if not self.runner.due(state.t):
             return
-        if self.requested_gait != self.ctl.gait:
-            start = self.ctl.request_gait(self.requested_gait, state.t)
-            self.get_logger().info(f"gait {self.requested_gait} from t = {start:.3f} s")
-        t_start = time.perf_counter()
-        reference, self.reference_source = self._reference(state)
-        out = self.ctl.update(state, reference)
-        self.next_update = state.t + dt
-        self.counters["updates"] += 1
-        if not out.ok:
-            self.counters["failures"] += 1
-            self.get_logger().error(f"MPC update at t = {state.t:.3f} failed ({out.status}); "
-                                    "shifted previous solution kept", throttle_duration_sec=1.0)
-        if out.request_stand:
-            self.requested_gait = "stand"
-            self.get_logger().error("repeated MPC failures: switching to a safe stand")
-        self.last_status = out.status
-        self.timer_stats.add((time.perf_counter() - t_start) * 1e3)
-        self.pub_solution.publish(ros_codec.mpc_solution(out, self.next_update))
-        self._publish_path(out)
+        update = self.runner.update(state)
+        for event in update.events:
+            self._log(event)
+        self.pub_solution.publish(ros_codec.mpc_solution(update.output, update.next_update))
+        self.pub_path.publish(ros_codec.predicted_path(update.output))
         if state.t >= self._next_status:
             self._next_status = state.t + 1.0 / self.p["status_rate"]
             self.publish_status(state.t)
 
-    def _publish_path(self, out) -> None:
-        path = Path(header=ros_codec.header(out.t0))
-        for k, x in enumerate(out.states):
-            pose = PoseStamped(header=ros_codec.header(out.t0 + k * out.dt))
-            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in x[0:3])
-            yaw = float(x[5])
-            pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-            path.poses.append(pose)
-        self.pub_path.publish(path)
+    def _log(self, event) -> None:
+        """One call site per kind: rclpy fixes a site's severity and filters at its first call."""
+        log, text = self.get_logger(), event.text
+        if event.level == "info":
+            log.info(text)
+        elif event.level == "warning":
+            log.warning(text)
+        elif event.throttle_s > 0.0:
+            log.error(text, throttle_duration_sec=event.throttle_s)
+        else:
+            log.error(text)
 
     def publish_status(self, t: float) -> None:
-        values = dict(self.counters, gait=self.ctl.gait, last_status=self.last_status,
-                      reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
-                      **self.timer_stats.status_values())
-        ok = self.last_status == "solved"
-        self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if ok else "WARN",
-                                                 self.last_status, values))
+        r = self.runner
+        self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if r.ok else "WARN",
+                                                 r.last_status, r.status_values()))
 
 
 def main(args=None) -> int:

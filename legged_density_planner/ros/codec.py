@@ -192,6 +192,21 @@ def mpc_solution(out, next_update: float):
     return msg
 
 
+def predicted_path(out):
+    """/mpc/predicted_path: the MpcOutput's predicted CoM x_k (stamped t0 + k dt, yaw only) as a nav_msgs/Path."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+
+    path = Path(header=header(out.t0))
+    for k, x in enumerate(out.states):
+        pose = PoseStamped(header=header(out.t0 + k * out.dt))
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in x[0:3])
+        yaw = float(x[5])
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+        path.poses.append(pose)
+    return path
+
+
 def starts_with_stamp(msg_class: type) -> bool:
     """Whether a message type's first field is a Header or a Time (its CDR starts with the stamp)."""
     first = next(iter(msg_class.get_fields_and_field_types().values()), None)

@@ -1,0 +1,232 @@
+"""The NMPC stage's policy around the controller: inputs, reference choice, update schedule.
+
+An :class:`NmpcRunner` takes the stage's inputs (body reference, /cmd_vel, gait
+requests) from one thread and runs the updates from another. Each update tracks the
+body planner's reference while it is at most ``reference_timeout`` old, else the
+integrated teleoperation twist (zero once /cmd_vel is older than ``cmd_vel_timeout``).
+Updates are due every MPC ``dt`` of sim time. A failed solve keeps the controller's
+shifted previous solution; repeated failures request a stand.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
+from centroidal_nmpc.gait import make_gait
+from centroidal_nmpc.model import CentroidalModel
+from centroidal_nmpc.reference import TwistIntegrator
+from legged_density_planner.common.interfaces import BaseReference, MpcOutput, RobotState
+from legged_density_planner.common.timing import UpdateTimer
+from legged_density_planner.common.validation import finite_number
+
+GAITS = ("stand", "trot", "pace", "walk")
+COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references")
+
+
+@dataclass(frozen=True)
+class RunnerSettings:
+    """Teleoperation limits (|vx|, |vy| in m/s, |wz| in rad/s) and input timeouts (sim s)."""
+
+    max_vx: float = 1.0
+    max_vy: float = 0.5
+    max_wz: float = 1.5
+    cmd_vel_timeout: float = 0.5
+    reference_timeout: float = 1.0
+
+    def __post_init__(self):
+        for name in ("max_vx", "max_vy", "max_wz"):
+            if finite_number(name, getattr(self, name)) < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("cmd_vel_timeout", "reference_timeout"):
+            if finite_number(name, getattr(self, name)) <= 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+class LogEvent(NamedTuple):
+    """A line for the node to log: level 'info' | 'warning' | 'error'; throttle_s > 0: an error to
+    rate-limit (at most one per throttle_s)."""
+
+    level: str
+    text: str
+    throttle_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class NmpcUpdate:
+    output: MpcOutput
+    next_update: float          # sim time the next update is due at
+    reference_source: str       # "body_planner" | "cmd_vel"
+    events: tuple[LogEvent, ...]
+
+
+class NmpcRunner:
+    """LocomotionController + TwistIntegrator + the stage's inputs, counters and schedule.
+
+    Thread safety: the ``set_*``/``request_gait``/``configure`` inputs may come from one
+    thread while ``update`` runs in another; the inputs are copied under a lock and the
+    solve runs outside it. ``update`` itself is not reentrant (one worker)."""
+
+    def __init__(self, settings: LocomotionSettings, limits: RunnerSettings | None = None,
+                 model: CentroidalModel | None = None):
+        if settings.gait not in GAITS:
+            raise ValueError(f"gait must be one of {list(GAITS)}, got {settings.gait!r}")
+        make_gait("trot", settings.period, settings.duty)      # validates period and duty
+        self.ctl = LocomotionController(settings, model)
+        self.teleop = TwistIntegrator()
+        self.timer = UpdateTimer()
+        self.counters = {name: 0 for name in COUNTERS}
+        self.next_update: float | None = None
+        self.last_status = "no update yet"
+        self.reference_source = "cmd_vel"
+        self._lock = threading.Lock()
+        self._limits = limits or RunnerSettings()
+        self._gait = settings.gait                  # requested gait
+        self._cmd = (np.zeros(2), 0.0)              # clamped (vx, vy), wz
+        self._cmd_time = -math.inf
+        self._body: tuple[BaseReference, float] | None = None     # (reference, sim time received)
+
+    # ---- inputs (any thread) ------------------------------------------------------------
+    @property
+    def limits(self) -> RunnerSettings:
+        return self._limits
+
+    def configure(self, limits: RunnerSettings) -> None:
+        """New speed limits and timeouts, from the next input / update on."""
+        if not isinstance(limits, RunnerSettings):
+            raise ValueError(f"limits must be RunnerSettings, got {type(limits).__name__}")
+        with self._lock:
+            self._limits = limits
+
+    def count_rejected(self) -> None:
+        """Count an input the caller refused (e.g. a message that did not decode)."""
+        with self._lock:
+            self.counters["rejected_inputs"] += 1
+
+    def _refuse(self, reason: str):
+        self.count_rejected()
+        raise ValueError(reason)
+
+    def _check_time(self, name: str, t) -> None:
+        try:
+            finite_number(name, t)
+        except ValueError as exc:
+            self._refuse(str(exc))
+
+    def set_body_reference(self, reference: BaseReference, t: float) -> None:
+        """The body planner's reference, received at sim time ``t``."""
+        if not isinstance(reference, BaseReference):
+            self._refuse(f"body reference must be a BaseReference, got {type(reference).__name__}")
+        self._check_time("body reference time", t)
+        with self._lock:
+            self._body = (reference, t)
+            self.counters["body_references"] += 1
+
+    def set_cmd_vel(self, vx: float, vy: float, wz: float, t: float) -> bool:
+        """A body-frame twist at sim time ``t``, clamped to the limits; True if it was clamped."""
+        raw = np.array([vx, vy, wz], dtype=float)
+        for name, value in zip(("vx", "vy", "wz"), raw):
+            if not math.isfinite(value):
+                self._refuse(f"cmd_vel {name} must be finite, got {float(value)!r}")
+        self._check_time("cmd_vel time", t)
+        with self._lock:
+            lim = self._limits
+            limit = np.array([lim.max_vx, lim.max_vy, lim.max_wz])
+            clamped = np.clip(raw, -limit, limit)
+            was_clamped = bool(np.any(clamped != raw))
+            if was_clamped:
+                self.counters["clamped_cmd_vel"] += 1
+            self._cmd = (clamped[:2], float(clamped[2]))
+            self._cmd_time = t
+        return was_clamped
+
+    @property
+    def cmd_vel(self) -> tuple[float, float, float]:
+        """The last accepted (clamped) twist."""
+        with self._lock:
+            v, wz = self._cmd
+        return float(v[0]), float(v[1]), wz
+
+    def request_gait(self, name: str) -> None:
+        """Switch to gait ``name`` at the next update (at the schedule's next switch point)."""
+        if name not in GAITS:
+            self._refuse(f"gait must be one of {list(GAITS)}, got {name!r}")
+        with self._lock:
+            self._gait = name
+
+    @property
+    def requested_gait(self) -> str:
+        return self._gait
+
+    # ---- updates (one worker thread) ---------------------------------------------------
+    def due(self, t: float) -> bool:
+        """Whether an update is due at sim time ``t`` (the first one always is)."""
+        next_update = self.next_update
+        return next_update is None or t >= next_update - 1e-9
+
+    def update(self, state: RobotState) -> NmpcUpdate:
+        """Solve the NMPC from ``state``; the next update is due ``dt`` later."""
+        with self._lock:
+            gait, body, limits = self._gait, self._body, self._limits
+            cmd, cmd_time = self._cmd, self._cmd_time
+        events = []
+        dt = self.ctl.settings.mpc.dt
+        if gait != self.ctl.gait:
+            start = self.ctl.request_gait(gait, state.t)
+            events.append(LogEvent("info", f"gait {gait} from t = {start:.3f} s"))
+        t_start = time.perf_counter()
+        reference, source = self._reference(state, body, cmd, cmd_time, limits, events)
+        out = self.ctl.update(state, reference)
+        next_update = state.t + dt
+        if not out.ok:
+            events.append(LogEvent("error", f"MPC update at t = {state.t:.3f} failed ({out.status}); "
+                                            "shifted previous solution kept", throttle_s=1.0))
+        if out.request_stand:
+            events.append(LogEvent("error", "repeated MPC failures: switching to a safe stand"))
+        with self._lock:
+            if source == "cmd_vel" and body is not None and self._body is body:
+                self._body = None                   # timed out (a newer one is kept)
+            if out.request_stand:
+                self._gait = "stand"
+            self.counters["updates"] += 1
+            if not out.ok:
+                self.counters["failures"] += 1
+        self.next_update = next_update
+        self.reference_source = source
+        self.last_status = out.status
+        self.timer.add((time.perf_counter() - t_start) * 1e3)
+        return NmpcUpdate(out, next_update, source, tuple(events))
+
+    def _reference(self, state, body, cmd, cmd_time, limits, events):
+        """The body planner's reference while it is fresh, else the teleoperation reference."""
+        ms, dt = self.ctl.settings.mpc, self.ctl.settings.mpc.dt
+        if body is not None:
+            reference, received = body
+            if state.t - received <= limits.reference_timeout:
+                self.teleop.reset()
+                return reference, "body_planner"
+            events.append(LogEvent("warning", "body reference timed out: back to /cmd_vel"))
+        v, wz = cmd
+        if state.t - cmd_time > limits.cmd_vel_timeout:
+            v, wz = np.zeros(2), 0.0
+        return self.teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, self.ctl.base_height,
+                                     ms.horizon + 2 * dt, dt), "cmd_vel"
+
+    # ---- status --------------------------------------------------------------------------
+    @property
+    def ok(self) -> bool:
+        return self.last_status == "solved"
+
+    def status_values(self) -> dict:
+        """Counters, gait, last solver status, reference source, cold retries, update times (ms)."""
+        with self._lock:
+            counters = dict(self.counters)
+        return dict(counters, gait=self.ctl.gait, last_status=self.last_status,
+                    reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
+                    **self.timer.status_values())
