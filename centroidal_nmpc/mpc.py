@@ -27,9 +27,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import proxsuite
 
 from centroidal_nmpc.model import NU, NX, CentroidalModel
+from legged_density_planner.common.qp import ProxQP
 from legged_density_planner.common.rotations import skew
 
 
@@ -134,7 +134,7 @@ def friction_matrix(mu: float) -> np.ndarray:
 @dataclass
 class _Workspace:
     U: np.ndarray | None = None
-    qp: object = None
+    qp: ProxQP | None = None              # the condensed form's warm-started dense solver
     failures_in_a_row: int = 0
     failures_total: int = 0
     cold_retries: int = 0
@@ -263,28 +263,19 @@ class CentroidalNMPC:
                            failures_in_a_row=self.ws.failures_in_a_row)
 
     def _solve_qp(self, H, g, upper, box_lo, box_hi):
+        """The condensed QP on ProxSuite's dense solver (box on dU), warm-started across updates.
+
+        The warm start from the previous QP can make ProxSuite 0.8 report a feasible problem
+        infeasible (dU = 0 is always feasible here): ProxQP retries it cold, counted here."""
         n_in = self.C.shape[0]
         lower = np.full(n_in, -1e20)
-        qp = self.ws.qp
-        if qp is None:
-            qp = self._cold_solve(H, g, lower, upper, box_lo, box_hi)
-        else:
-            qp.update(H=H, g=g, l=lower, u=upper, l_box=box_lo, u_box=box_hi)
-            qp.solve()
-            if qp.results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-                # The warm start from the previous QP can make ProxSuite 0.8 report a feasible
-                # problem infeasible (dU = 0 is always feasible here): retry cold, and count it.
-                self.ws.cold_retries += 1
-                qp = self._cold_solve(H, g, lower, upper, box_lo, box_hi)
-        info = qp.results.info
-        x = qp.results.x
-        solved = info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
-        if not solved:
-            self.ws.qp = None
-            return None, False, f"QP not solved: {info.status.name}", int(info.iter)
-        if not np.all(np.isfinite(x)):
-            return None, False, "QP solution not finite", int(info.iter)
-        return x.copy(), True, "solved", int(info.iter)
+        if self.ws.qp is None:
+            self.ws.qp = ProxQP(self.n_var, 0, n_in, box=True, constant=("C",),
+                                eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
+                                verbose=False)
+        r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi)
+        self.ws.cold_retries += r.retried
+        return r.x, r.ok, r.status, r.iterations
 
     def _condensed_qp(self, S, X, U, U_ref, lo, hi, swing, problem):
         """(H, g, upper, box_lo, box_hi) of the condensed QP in dU."""
@@ -360,29 +351,10 @@ class CentroidalNMPC:
 
     def _solve_sparse_qp(self, H, g, A, b, C, lower, upper):
         """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""
-        qp = proxsuite.proxqp.sparse.QP(H.shape[0], A.shape[0], C.shape[0])
-        qp.settings.eps_abs = self.settings.qp_eps_abs
-        qp.settings.max_iter = self.settings.qp_max_iter
-        qp.init(H, g, A, b, C, lower, upper)
-        qp.solve()
-        info, x = qp.results.info, qp.results.x
-        if info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-            return None, False, f"QP not solved: {info.status.name}", int(info.iter)
-        if not np.all(np.isfinite(x)):
-            return None, False, "QP solution not finite", int(info.iter)
-        return x, True, "solved", int(info.iter)
-
-    def _cold_solve(self, H, g, lower, upper, box_lo, box_hi):
-        qp = proxsuite.proxqp.dense.QP(self.n_var, 0, self.C.shape[0], True)
-        qp.settings.eps_abs = self.settings.qp_eps_abs
-        qp.settings.max_iter = self.settings.qp_max_iter
-        qp.settings.verbose = False
-        qp.init(H, g, None, None, self.C, lower, upper, box_lo, box_hi)
-        qp.solve()
-        # only now is there a previous result (ProxSuite 0.8 crashes warm-starting without one)
-        qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self.ws.qp = qp
-        return qp
+        qp = ProxQP(H.shape[0], A.shape[0], C.shape[0], sparse=True, warm_start=False,
+                    eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter)
+        r = qp.solve(H, g, A, b, C, lower, upper)
+        return r.x, r.ok, r.status, r.iterations
 
     def _check(self, p: MpcProblem) -> None:
         n = self.settings.nodes

@@ -1,0 +1,92 @@
+"""One ProxSuite QP solved again and again, warm-started (no rclpy).
+
+    min 0.5 x^T H x + g^T x   s.t.   A x = b,   l <= C x <= u,   l_box <= x <= u_box
+
+:class:`ProxQP` holds a ProxSuite dense or sparse solver of fixed dimensions. The
+first solve builds and initialises it (cold); the following ones update its data and
+warm-start from the previous result. A warm solve that fails is retried cold once
+(a warm start can make ProxSuite report a feasible problem infeasible); a failed or
+non-finite result drops the solver, so the next solve starts cold again.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import proxsuite
+
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_KEYS = ("H", "g", "A", "b", "C", "l", "u", "l_box", "u_box")
+
+
+class QpResult(NamedTuple):
+    x: np.ndarray | None      # the solution (a copy), None unless ok
+    ok: bool
+    status: str               # "solved", "QP not solved: <ProxSuite status>", "QP solution not finite"
+    iterations: int
+    retried: bool             # the warm solve failed and was retried cold
+
+
+class ProxQP:
+    """A ProxSuite solver of dimensions (n, n_eq, n_in): init on the first solve, update + warm start after.
+
+    ``sparse``: ProxSuite's sparse backend (scipy.sparse matrices), else dense.
+    ``box``: the dense solver's box constraints l_box <= x <= u_box.
+    ``warm_start``: False makes every solve a cold one on a fresh solver.
+    ``constant``: names of the data that keep their initial values (not passed to update).
+    ``settings``: ProxSuite settings (eps_abs, max_iter, ...), applied in order to each new solver.
+    """
+
+    def __init__(self, n: int, n_eq: int, n_in: int, *, sparse: bool = False, box: bool = False,
+                 warm_start: bool = True, constant: tuple = (), **settings):
+        unknown = set(constant) - set(_KEYS)
+        if unknown:
+            raise ValueError(f"constant names unknown QP data {sorted(unknown)}; known: {_KEYS}")
+        if sparse and box:
+            raise ValueError("box constraints are only used with the dense solver here")
+        self.dims = (n, n_eq, n_in, True) if box else (n, n_eq, n_in)
+        self.sparse, self.box, self.warm_start = sparse, box, warm_start
+        self.constant = tuple(constant)
+        self.settings = settings
+        self.qp = None
+
+    def reset(self) -> None:
+        """Forget the solver: the next solve is cold."""
+        self.qp = None
+
+    def solve(self, H, g, A=None, b=None, C=None, l=None, u=None, l_box=None, u_box=None) -> QpResult:  # noqa: E741
+        retried = False
+        if self.qp is not None and self.warm_start:
+            self._update(H=H, g=g, A=A, b=b, C=C, l=l, u=u, l_box=l_box, u_box=u_box)
+            self.qp.solve()
+            retried = self.qp.results.info.status != _SOLVED
+        if self.qp is None or retried or not self.warm_start:
+            self._init(H, g, A, b, C, l, u, l_box, u_box)
+        info = self.qp.results.info
+        if info.status != _SOLVED:
+            self.qp = None
+            return QpResult(None, False, f"QP not solved: {info.status.name}", int(info.iter), retried)
+        x = self.qp.results.x
+        if not np.all(np.isfinite(x)):
+            self.qp = None
+            return QpResult(None, False, "QP solution not finite", int(info.iter), retried)
+        return QpResult(x.copy(), True, "solved", int(info.iter), retried)
+
+    def _init(self, H, g, A, b, C, l, u, l_box, u_box) -> None:  # noqa: E741
+        backend = proxsuite.proxqp.sparse if self.sparse else proxsuite.proxqp.dense
+        qp = backend.QP(*self.dims)
+        for name, value in self.settings.items():
+            setattr(qp.settings, name, value)
+        if self.box:
+            qp.init(H, g, A, b, C, l, u, l_box, u_box)
+        else:
+            qp.init(H, g, A, b, C, l, u)
+        qp.solve()
+        if self.warm_start:
+            # only now is there a previous result (ProxSuite 0.8 crashes warm-starting without one)
+            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self.qp = qp
+
+    def _update(self, **data) -> None:
+        self.qp.update(**{k: v for k, v in data.items() if v is not None and k not in self.constant})
