@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from legged_density_planner.common import contact
+from legged_density_planner.common.contact import LATE, STANCE, SWING  # noqa: F401 (gait.SWING, ...)
 from legged_density_planner.common.robot import LEGS
 
 
@@ -172,13 +174,11 @@ class GaitSchedule:
         self.segments = [current] + keep
 
 
-SWING, STANCE, LATE = "swing", "stance", "late"
-
-
 @dataclass
 class ContactFSM:
     """The paper's swing/stance state machine on top of the schedule, per leg.
 
+    Each leg follows :func:`legged_density_planner.common.contact.leg_step`:
     - scheduled stance and contact -> STANCE
     - scheduled swing -> SWING, unless the foot touched down after ``early_fraction``
       of the swing: then STANCE (early touchdown ends the swing)
@@ -186,32 +186,21 @@ class ContactFSM:
       until contact
     """
 
-    early_fraction: float = 0.6
+    early_fraction: float = contact.EARLY_TOUCHDOWN_FRACTION
     state: list = field(default_factory=lambda: [STANCE] * len(LEGS))
     early: list = field(default_factory=lambda: [False] * len(LEGS))
 
     def update(self, schedule: GaitSchedule, t: float, contact_measured) -> list:
         scheduled = schedule.contact(t)
         for i in range(len(LEGS)):
-            touching = bool(contact_measured[i])
-            if scheduled[i]:
-                self.early[i] = False
-                if touching:
-                    self.state[i] = STANCE
-                elif self.state[i] in (SWING, LATE):
-                    self.state[i] = LATE
-                # a stance leg that loses contact briefly stays in stance (slip, bounce)
-            else:
+            progress = 0.0
+            if not scheduled[i]:
                 window = schedule.swing_window(i, t)
-                progress = 0.0
                 if window is not None:
-                    progress = (t - window[0]) / max(window[1] - window[0], 1e-9)
-                if touching and progress >= self.early_fraction:
-                    self.early[i] = True
-                if self.early[i]:
-                    self.state[i] = STANCE
-                else:
-                    self.state[i] = SWING
+                    progress = contact.swing_progress(t, window[0], window[1])
+            self.state[i], self.early[i] = contact.leg_step(
+                self.state[i], self.early[i], bool(scheduled[i]), bool(contact_measured[i]), progress,
+                self.early_fraction)
         return list(self.state)
 
     def in_stance(self) -> np.ndarray:
