@@ -102,12 +102,12 @@ def test_failed_solve_is_reported():
 
 def test_node_falls_back_to_the_baseline_when_the_qp_fails(executor):
     w = Walker(executor)
-    w.wbc.qp._qp = lambda *a: (None, False, "QP not solved: injected")
+    w.wbc.controller.qp._qp = lambda *a: (None, False, "QP not solved: injected")
     w.run_until(0.5)
     assert not w.bridge.sim.fallen
     ticks = round(0.5 / w.bridge.sim.settings.control_dt)
     assert w.wbc.counters["commands"] >= ticks
-    assert w.wbc.counters["qp_failures"] >= ticks - 10 and w.wbc.last_qp_status.endswith("injected")
+    assert w.wbc.counters["qp_failures"] >= ticks - 10 and w.wbc.controller.last_qp_status.endswith("injected")
 
 
 def _tracking(walker, t_from):
@@ -139,7 +139,7 @@ def test_qp_tracks_better_than_the_baseline_within_limits(executor):
         if mode == "qp":
             assert w.bridge.sim.counters["clipped_steps"] == 0          # never past the URDF limits
             assert w.wbc.counters["qp_failures"] == 0
-            mu = w.wbc.qp.settings.mu
+            mu = w.wbc.controller.qp.settings.mu
             inside, slipping, total = 0, 0, 0
             for t, force, contact, stance in w.forces:
                 for f, c, s in zip(force, contact, stance):

@@ -5,6 +5,7 @@ the foot Jacobian, plus gravity and Coriolis compensation (Pinocchio's nonlinear
 effects). Swing legs: a Cartesian PD on the swing target, tau = J_leg^T F + h_leg.
 The joint command for the bridge carries tau_ff, and q*, qd* for its PD law:
 qd* is the joint velocity that moves each foot as planned (zero for stance feet).
+A :class:`wbc_qp.leg_control.LegController`, like the whole-body QP.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legged_density_planner.common.interfaces import MpcOutput
+from legged_density_planner.common.contact import EARLY_TOUCHDOWN_FRACTION
+from legged_density_planner.common.interfaces import LegCommand, MpcOutput, RobotState
 from legged_density_planner.common.kinematics import Go1Kinematics
-from legged_density_planner.common.interfaces import RobotState
-from legged_density_planner.common.interfaces import LegCommand
+from wbc_qp.leg_control import LegControlError, stance_at, swing_target
 
 
 @dataclass(frozen=True)
@@ -26,42 +27,22 @@ class BaselineSettings:
     late_speed: float = 0.3       # m/s: a late swing keeps reaching down at this speed
     joint_kp: float = 0.0         # the bridge's PD gains sent with the command
     joint_kd: float = 1.0
+    early_touchdown_fraction: float = EARLY_TOUCHDOWN_FRACTION   # of a swing, see common.contact
 
-
-def stance_at(mpc: MpcOutput, t: float, contact_measured) -> np.ndarray:
-    """Which legs are in stance at t: swing windows of the MPC output, corrected by contact.
-
-    A swing ends early when the foot touches down after 60 % of it; a swing past its
-    touchdown time without contact is late and stays a swing (reaching down).
-    """
-    stance = np.ones(4, dtype=bool)
-    for i, traj in enumerate(mpc.swing):
-        if traj is None:
-            continue
-        if traj.t0 <= t < traj.t1:
-            progress = (t - traj.t0) / max(traj.t1 - traj.t0, 1e-9)
-            stance[i] = bool(contact_measured[i]) and progress >= 0.6
-        elif t >= traj.t1 and not contact_measured[i] and t < traj.t1 + 0.2:
-            stance[i] = False                    # late touchdown
-    return stance
-
-
-def swing_target(traj, t: float, late_speed: float):
-    """(p, v, a) of a swing trajectory at t; past touchdown time it reaches down (late)."""
-    if t <= traj.t1:
-        return traj.evaluate(t)
-    p, _, _ = traj.evaluate(traj.t1)
-    p = p.copy()
-    p[2] -= late_speed * (t - traj.t1)
-    return p, np.array([0.0, 0.0, -late_speed]), np.zeros(3)
+    def __post_init__(self):
+        if not (0.0 <= self.early_touchdown_fraction <= 1.0):
+            raise ValueError(f"early_touchdown_fraction must be in [0, 1], got {self.early_touchdown_fraction!r}")
 
 
 class BaselineController:
+    """Constant: settings. No state between ticks (the kinematics are updated per state)."""
+
     def __init__(self, settings: BaselineSettings | None = None, kin: Go1Kinematics | None = None):
         self.settings = settings or BaselineSettings()
         self.kin = kin or Go1Kinematics()
 
     def command(self, state: RobotState, mpc: MpcOutput, update_kinematics: bool = True) -> LegCommand:
+        """The tick's command; LegControlError if it is not finite (nothing non-finite goes on)."""
         s = self.settings
         if update_kinematics:
             self.kin.update(state)
@@ -72,7 +53,7 @@ class BaselineController:
         feet = kin.foot_positions()
         feet_vel = J @ kin.v
         forces = mpc.forces_at(t)
-        stance = stance_at(mpc, t, state.foot_contact)
+        stance = stance_at(mpc, t, state.foot_contact, s.early_touchdown_fraction)
         tau = np.zeros(12)
         qd = np.zeros(12)
         for i in range(4):
@@ -91,5 +72,7 @@ class BaselineController:
                 F = s.swing_kp * (p_des - feet[i]) + s.swing_kd * (v_des - feet_vel[i])
                 tau[3 * i:3 * i + 3] = h[cols] + J_leg.T @ F
             qd[3 * i:3 * i + 3] = np.linalg.lstsq(J_leg, v_des - v_other, rcond=1e-6)[0]
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(qd))):
+            raise LegControlError(f"baseline command not finite: tau {tau.tolist()}, qd* {qd.tolist()}")
         return LegCommand(q=state.q.copy(), qd=qd, tau=tau,  # the bridge clips and counts
                           stance=stance, kp=np.full(12, s.joint_kp), kd=np.full(12, s.joint_kd))

@@ -17,8 +17,10 @@ Weighted tasks (least squares)
   contact forces           f = f_mpc
   posture                  dv_j = Kp (q_nom - q) - Kd dq (small)
 Pinocchio gives M, h, the Jacobians and their drift terms; ProxSuite solves the dense
-QP, one warm-started solver per contact configuration. A failed solve is reported
-to the caller, which falls back to the baseline mapping for that tick.
+QP (common.qp.ProxQP), one warm-started solver per contact configuration. A failed
+solve is reported to the caller (:meth:`WholeBodyQP.command` raises LegControlError,
+:meth:`WholeBodyQP.solve` returns ok = False), which falls back to the baseline
+mapping for that tick.
 """
 
 from __future__ import annotations
@@ -26,18 +28,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
-import proxsuite
 
-from legged_density_planner.common.interfaces import MpcOutput
-from legged_density_planner.common.rotations import rpy_to_matrix
 from legged_density_planner.common import robot
+from legged_density_planner.common.contact import EARLY_TOUCHDOWN_FRACTION
+from legged_density_planner.common.interfaces import LegCommand, MpcOutput, RobotState
 from legged_density_planner.common.kinematics import Go1Kinematics
-from legged_density_planner.common.interfaces import RobotState
-from wbc_qp.baseline import stance_at, swing_target
-from legged_density_planner.common.interfaces import LegCommand
+from legged_density_planner.common.qp import ProxQP
+from legged_density_planner.common.rotations import rpy_to_matrix
+from wbc_qp.leg_control import LegControlError, stance_at, swing_target
 
 NV = 18
 
@@ -68,6 +70,7 @@ class WbcSettings:
     joint_kd: float = 5.0
     control_dt: float = 0.002       # integrates dv into q*, qd*
     late_speed: float = 0.3
+    early_touchdown_fraction: float = EARLY_TOUCHDOWN_FRACTION   # of a swing, see common.contact
     qp_eps_abs: float = 1e-6
     qp_max_iter: int = 200
 
@@ -78,6 +81,8 @@ class WbcSettings:
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
         if not (0.0 < self.torque_margin <= 1.0):
             raise ValueError(f"torque_margin must be in (0, 1], got {self.torque_margin}")
+        if not (0.0 <= self.early_touchdown_fraction <= 1.0):
+            raise ValueError(f"early_touchdown_fraction must be in [0, 1], got {self.early_touchdown_fraction!r}")
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,16 @@ class WbcResult:
     forces: np.ndarray        # (4, 3) contact forces of the QP (zero for swing feet)
     dv: np.ndarray            # (18,)
     timings_ms: dict          # pinocchio, build, solve
+
+
+class _Terms(NamedTuple):
+    """Pinocchio's quantities at the tick's state (world-aligned)."""
+    M: np.ndarray           # (18, 18) mass matrix
+    h: np.ndarray           # (18,) nonlinear effects (Coriolis, centrifugal, gravity)
+    Jf: np.ndarray          # (4, 3, 18) foot Jacobians
+    drift_f: np.ndarray     # (4, 3) dJ_f v
+    feet: np.ndarray        # (4, 3) foot positions
+    feet_vel: np.ndarray    # (4, 3) foot velocities
 
 
 def _log3(R) -> np.ndarray:
@@ -140,97 +155,110 @@ class WholeBodyQP:
         a_base_lin = a_lin - np.cross(a_ang, r) - np.cross(omega, np.cross(omega, r))
         return J, drift, np.concatenate([a_base_lin, a_ang])
 
+    # ---- the QP ---------------------------------------------------------------------
+    def command(self, state: RobotState, mpc: MpcOutput, update_kinematics: bool = True) -> LegCommand:
+        """The leg command of :meth:`solve`; LegControlError with the status if the QP failed."""
+        result = self.solve(state, mpc, update_kinematics)
+        if not result.ok:
+            raise LegControlError(result.status)
+        return result.command
+
     def solve(self, state: RobotState, mpc: MpcOutput, update_kinematics: bool = True) -> WbcResult:
-        s, kin = self.settings, self.kin
+        """The whole QP of one tick: terms, stance, cost, constraints, solve, torques (with timings)."""
+        s = self.settings
         t0 = time.perf_counter()
         if update_kinematics:
-            kin.update(state)
-        M = kin.mass_matrix()
-        h = kin.nle()
-        Jf = kin.foot_jacobians()                   # (4, 3, 18)
-        drift_f = kin.foot_jacobian_dot_times_v()  # (4, 3)
-        feet = kin.foot_positions()
-        feet_vel = Jf @ kin.v
-        J_base, drift_base, a_base = self._base_task(state, mpc, feet)
+            self.kin.update(state)
+        terms = self._rigid_body_terms()
+        base_task = self._base_task(state, mpc, terms.feet)
         t1 = time.perf_counter()
-
-        stance = stance_at(mpc, state.t, state.foot_contact)
+        stance = stance_at(mpc, state.t, state.foot_contact, s.early_touchdown_fraction)
         legs = np.flatnonzero(stance)
-        nc = len(legs)
-        n = NV + 3 * nc
-        Jc = Jf[legs].reshape(3 * nc, NV)
-        f_mpc = mpc.forces_at(state.t)[legs].ravel()
-
-        # cost 0.5 x^T H x + g^T x as a sum of weighted least-squares tasks |A x - b|^2
-        H = np.zeros((n, n))
-        g = np.zeros(n)
-
-        def task(A_dv, b, w, cols=slice(0, NV)):
-            H[cols, cols] += w * A_dv.T @ A_dv
-            g[cols] -= w * A_dv.T @ b
-
-        task(J_base, a_base - drift_base, s.w_base)
-        for i in range(4):
-            if stance[i] or mpc.swing[i] is None:
-                continue
-            p_des, v_des, a_des = swing_target(mpc.swing[i], state.t, s.late_speed)
-            a_i = a_des + s.swing_kp * (p_des - feet[i]) + s.swing_kd * (v_des - feet_vel[i])
-            task(Jf[i], a_i - drift_f[i], s.w_swing)
-        sel = np.zeros((12, NV))
-        sel[:, 6:] = np.eye(12)
-        dq = state.dq
-        task(sel, s.posture_kp * (self.q_nominal - state.q) - s.posture_kd * dq, s.w_posture)
-        if nc:
-            fs = slice(NV, n)
-            H[fs, fs] += s.w_force * np.eye(3 * nc)
-            g[fs] -= s.w_force * f_mpc
-        H += s.w_reg * np.eye(n)
-
-        # equalities: floating base dynamics, stance feet fixed
-        A = np.zeros((6 + 3 * nc, n))
-        b = np.zeros(6 + 3 * nc)
-        A[0:6, :NV] = M[0:6]
-        A[0:6, NV:] = -Jc[:, 0:6].T
-        b[0:6] = -h[0:6]
-        A[6:, :NV] = Jc
-        b[6:] = -drift_f[legs].ravel()
-        # inequalities: torque limits, friction pyramid, normal force bounds
-        n_in = 12 + 5 * nc
-        C = np.zeros((n_in, n))
-        lo = np.full(n_in, -1e20)
-        hi = np.zeros(n_in)
-        C[0:12, :NV] = M[6:]
-        C[0:12, NV:] = -Jc[:, 6:].T
-        limit = s.torque_margin * self.effort
-        if s.compensate_joint_friction:       # keep room for the friction feed-forward added below
-            limit = limit - self.friction - self.damping * (np.abs(dq) + 1.0)
-        lo[0:12] = -limit - h[6:]
-        hi[0:12] = limit - h[6:]
-        for j in range(nc):
-            r = 12 + 5 * j
-            c = NV + 3 * j
-            C[r:r + 4, c:c + 3] = [[1, 0, -s.mu], [-1, 0, -s.mu], [0, 1, -s.mu], [0, -1, -s.mu]]
-            C[r + 4, c + 2] = 1.0
-            lo[r + 4], hi[r + 4] = s.fz_min, s.fz_max
+        Jc = terms.Jf[legs].reshape(3 * len(legs), NV)           # stance foot Jacobians, stacked
+        H, g = self._cost(state, mpc, terms, base_task, stance, legs)
+        A, b = self._equalities(terms, Jc, legs)
+        C, lo, hi = self._inequalities(state, terms, Jc, len(legs))
         t2 = time.perf_counter()
         x, ok, status = self._qp(tuple(stance), H, g, A, b, C, lo, hi)
         t3 = time.perf_counter()
         timings = {"pinocchio": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
-        forces = np.zeros((4, 3))
         if not ok:
             self.failures += 1
-            return WbcResult(command=None, ok=False, status=status, forces=forces, dv=np.zeros(NV),
+            return WbcResult(command=None, ok=False, status=status, forces=np.zeros((4, 3)), dv=np.zeros(NV),
                              timings_ms=timings)
+        return self._torque_recovery(state, terms, Jc, stance, legs, x, timings)
+
+    def _rigid_body_terms(self) -> _Terms:
+        kin = self.kin
+        M, h = kin.mass_matrix(), kin.nle()
+        Jf = kin.foot_jacobians()
+        return _Terms(M=M, h=h, Jf=Jf, drift_f=kin.foot_jacobian_dot_times_v(), feet=kin.foot_positions(),
+                      feet_vel=Jf @ kin.v)
+
+    def _cost(self, state, mpc, terms: _Terms, base_task, stance, legs):
+        """(H, g) of 0.5 x^T H x + g^T x: the weighted tasks sum_i w_i |A_i x - b_i|^2 and w_reg |x|^2.
+
+        Base: J_b dv = a_base - dJ_b v. Swing feet: J_i dv = a_i - dJ_i v with
+        a_i = a_des + Kp (p_des - p_i) + Kd (v_des - v_i). Posture: dv_j = Kp (q_nom - q) - Kd dq.
+        Forces: f = f_mpc.
+        """
+        s = self.settings
+        nc = len(legs)
+        n = NV + 3 * nc
+        H = np.zeros((n, n))
+        g = np.zeros(n)
+        J_base, drift_base, a_base = base_task
+        _add_task(H, g, J_base, a_base - drift_base, s.w_base)
+        for i in range(4):
+            if stance[i] or mpc.swing[i] is None:
+                continue
+            p_des, v_des, a_des = swing_target(mpc.swing[i], state.t, s.late_speed)
+            a_i = a_des + s.swing_kp * (p_des - terms.feet[i]) + s.swing_kd * (v_des - terms.feet_vel[i])
+            _add_task(H, g, terms.Jf[i], a_i - terms.drift_f[i], s.w_swing)
+        _add_task(H, g, _JOINT_SELECTION, s.posture_kp * (self.q_nominal - state.q) - s.posture_kd * state.dq,
+                  s.w_posture)
+        if nc:
+            f_mpc = mpc.forces_at(state.t)[legs].ravel()
+            fs = slice(NV, n)
+            H[fs, fs] += s.w_force * np.eye(3 * nc)
+            g[fs] -= s.w_force * f_mpc
+        H += s.w_reg * np.eye(n)
+        return H, g
+
+    def _equalities(self, terms: _Terms, Jc, legs):
+        """(A, b): the floating-base dynamics rows, then the stance contact rows."""
+        A_dyn, b_dyn = floating_base_rows(terms.M, terms.h, Jc)
+        A_c, b_c = stance_contact_rows(Jc, terms.drift_f[legs].ravel())
+        return np.vstack([A_dyn, A_c]), np.concatenate([b_dyn, b_c])
+
+    def _inequalities(self, state, terms: _Terms, Jc, nc: int):
+        """(C, lo, hi): the torque limit rows, then the friction pyramid and normal force rows."""
+        s = self.settings
+        limit = s.torque_margin * self.effort
+        if s.compensate_joint_friction:       # keep room for the friction feed-forward added afterwards
+            limit = limit - self.friction - self.damping * (np.abs(state.dq) + 1.0)
+        C_tau, lo_tau, hi_tau = torque_limit_rows(terms.M, terms.h, Jc, limit)
+        C_f, lo_f, hi_f = friction_rows(nc, s.mu, s.fz_min, s.fz_max)
+        return np.vstack([C_tau, C_f]), np.concatenate([lo_tau, lo_f]), np.concatenate([hi_tau, hi_f])
+
+    def _torque_recovery(self, state, terms: _Terms, Jc, stance, legs, x, timings) -> WbcResult:
+        """tau = M_j dv + h_j - J_cj^T f (+ the URDF joint friction), and the (q*, qd*) of the tick.
+
+        The bridge holds (q*, qd*) over the tick while the joints accelerate: a qd* of the
+        tick's end would make its Kd term add Kd dt dv (as much as the leg's own inertia
+        needs); the tick's mean velocity qd* = dq + dv dt / 2 keeps that term about zero on
+        average, and q* = q + dq dt / 2 + dv dt^2 / 8 is the position at the tick's middle.
+        """
+        s = self.settings
+        nc = len(legs)
         dv, f = x[:NV], x[NV:]
+        forces = np.zeros((4, 3))
         forces[legs] = f.reshape(nc, 3)
         dt = s.control_dt
-        # The bridge holds (q*, qd*) over the tick while the joints accelerate: a qd* of the
-        # tick's end would make its Kd term add Kd dt dv (as much as the leg's own inertia
-        # needs); the tick's mean velocity keeps that term about zero on average.
+        dq = state.dq
         qd_des = dq + dv[6:] * (dt / 2)
-        # the URDF's joint Coulomb friction and viscous damping (MuJoCo simulates both)
-        tau = M[6:] @ dv + h[6:] - Jc[:, 6:].T @ f
-        if s.compensate_joint_friction:
+        tau = terms.M[6:] @ dv + terms.h[6:] - Jc[:, 6:].T @ f
+        if s.compensate_joint_friction:      # the URDF's Coulomb friction and viscous damping (MuJoCo has both)
             tau = tau + self.friction * np.tanh(qd_des / s.friction_velocity) + self.damping * qd_des
         q_des = state.q + dq * (dt / 2) + dv[6:] * (dt * dt / 8)
         cmd = LegCommand(q=q_des, qd=qd_des, tau=tau, stance=stance, kp=np.full(12, s.joint_kp),
@@ -238,26 +266,56 @@ class WholeBodyQP:
         return WbcResult(command=cmd, ok=True, status="solved", forces=forces, dv=dv, timings_ms=timings)
 
     def _qp(self, key, H, g, A, b, C, lo, hi):
-        n, n_eq, n_in = H.shape[0], A.shape[0], C.shape[0]
-        qp = self.solvers.get(key)
-        if qp is not None:
-            qp.update(H=H, g=g, A=A, b=b, C=C, l=lo, u=hi)
-            qp.solve()
-        if qp is None or qp.results.info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-            qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in)
-            qp.settings.eps_abs = self.settings.qp_eps_abs
-            qp.settings.max_iter = self.settings.qp_max_iter
-            qp.init(H, g, A, b, C, lo, hi)
-            qp.solve()
-            # ProxSuite 0.8 crashes warm-starting a QP that has no previous result
-            qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self.solvers[key] = qp
-        info = qp.results.info
-        if info.status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+        """(x, ok, status) of the QP on the warm-started ProxSuite solver of this contact set."""
+        solver = self.solvers.get(key)
+        if solver is None:
+            solver = self.solvers[key] = ProxQP(H.shape[0], A.shape[0], C.shape[0],
+                                                eps_abs=self.settings.qp_eps_abs,
+                                                max_iter=self.settings.qp_max_iter)
+        result = solver.solve(H, g, A, b, C, lo, hi)
+        if not result.ok:
             self.solvers.pop(key, None)
-            return None, False, f"QP not solved: {info.status.name}"
-        x = qp.results.x
-        if not np.all(np.isfinite(x)):
-            self.solvers.pop(key, None)
-            return None, False, "QP solution not finite"
-        return x.copy(), True, "solved"
+        return result.x, result.ok, result.status
+
+
+# ---- the rows of the QP in x = (dv, f) -------------------------------------------------
+def _add_task(H, g, A_dv, b, w):
+    """Add w |A_dv dv - b|^2 (a task on the accelerations) to 0.5 x^T H x + g^T x (up to a constant)."""
+    cols = slice(0, NV)
+    H[cols, cols] += w * A_dv.T @ A_dv
+    g[cols] -= w * A_dv.T @ b
+
+
+_JOINT_SELECTION = np.hstack([np.zeros((12, 6)), np.eye(12)])     # dv -> dv_j
+_JOINT_SELECTION.setflags(write=False)
+
+
+def floating_base_rows(M, h, Jc):
+    """(A, b) of M_b dv - J_cb^T f = -h_b: the 6 unactuated rows of M dv + h = S^T tau + J_c^T f."""
+    return np.hstack([M[0:6], -Jc[:, 0:6].T]), -h[0:6]
+
+
+def stance_contact_rows(Jc, drift_c):
+    """(A, b) of J_c dv = -dJ_c v: the stance feet do not accelerate (f has no part in them)."""
+    A = np.zeros((Jc.shape[0], NV + Jc.shape[0]))
+    A[:, :NV] = Jc
+    return A, -drift_c
+
+
+def torque_limit_rows(M, h, Jc, limit):
+    """(C, lo, hi) of -limit <= M_j dv + h_j - J_cj^T f <= limit, written on (dv, f)."""
+    return np.hstack([M[6:], -Jc[:, 6:].T]), -limit - h[6:], limit - h[6:]
+
+
+def friction_rows(nc: int, mu: float, fz_min: float, fz_max: float):
+    """(C, lo, hi) on (dv, f) of the friction pyramid |fx|, |fy| <= mu fz and fz_min <= fz <= fz_max."""
+    C = np.zeros((5 * nc, NV + 3 * nc))
+    lo = np.full(5 * nc, -1e20)
+    hi = np.zeros(5 * nc)
+    pyramid = [[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]]
+    for j in range(nc):
+        r, c = 5 * j, NV + 3 * j
+        C[r:r + 4, c:c + 3] = pyramid
+        C[r + 4, c + 2] = 1.0
+        lo[r + 4], hi[r + 4] = fz_min, fz_max
+    return C, lo, hi

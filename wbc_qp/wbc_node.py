@@ -1,8 +1,9 @@
 """wbc_node: turns the latest MPC solution into joint commands for the bridge.
 
-Mode ``qp`` (default): the whole-body QP of wbc_qp.wbc; a failed solve falls back to
-the baseline mapping for that tick (counted, logged). Mode ``baseline``: the J^T f
-mapping of wbc_qp.baseline, kept to measure the QP against.
+The policies are those of the core wbc_qp.controller.WbcController. Mode ``qp``
+(default): the whole-body QP of wbc_qp.wbc; a failed solve falls back to the baseline
+mapping for that tick (counted, logged). Mode ``baseline``: the J^T f mapping of
+wbc_qp.baseline, kept to measure the QP against.
 
 Runs once per control tick (every /joint_states + /odom + /foot_contacts of one
 stamp, 500 Hz of sim time by default), uses the latest /mpc/solution interpolated
@@ -18,7 +19,6 @@ import sys
 
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -26,15 +26,12 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner.ros import params, codec as ros_codec, topics
-from legged_density_planner.common import robot
-from legged_density_planner.common.kinematics import Go1Kinematics
 from legged_density_planner.ros.spin import run_node
-from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
-from wbc_qp.baseline import BaselineController, BaselineSettings
-from wbc_qp.wbc import WbcSettings, WholeBodyQP
+from wbc_qp.baseline import BaselineSettings
+from wbc_qp.controller import MODES, WbcController, WbcControllerSettings
+from wbc_qp.wbc import WbcSettings
 
-MODES = ("qp", "baseline")
 QP_FIELDS = ("w_base", "w_swing", "w_force", "w_posture", "base_kp_lin", "base_kd_lin", "base_kp_ang",
              "base_kd_ang", "swing_kp", "swing_kd", "mu", "fz_max", "torque_margin", "joint_kp", "joint_kd")
 
@@ -74,22 +71,14 @@ class WbcNode(Node):
         self.specs = SPECS
         self.p = params.declare(self, self.specs)
         params.install_validator(self, self.specs, self._on_parameters)
-        self.kin = Go1Kinematics()
-        self.baseline = BaselineController(self._baseline_settings(), kin=self.kin)
-        self.qp = WholeBodyQP(self._qp_settings(), kin=self.kin)
-        self.last_t = None
-        _, self.q_stand = robot.nominal_stand()
-        self.tau_stand = robot.static_stand_torques()
+        self.controller = WbcController(self._controller_settings())
         self.mpc = None            # (MpcOutput, next_update)
         self.pending = None        # the state of the tick not answered yet
         self.pending_since = 0.0
-        self.safe_stand = False
         self.gains = None
-        self.counters = {"commands": 0, "safe_stand_ticks": 0, "mpc_wait_timeouts": 0,
-                         "rejected_solutions": 0, "rejected_inputs": 0, "qp_failures": 0}
-        self.last_qp_status = ""
-        self.last_stance = np.ones(4, dtype=bool)   # legs the last command treated as stance
-        self.timer_stats = UpdateTimer()
+        # one dict: the controller's counters (commands, safe_stand_ticks, qp_failures) and the node's
+        self.counters = self.controller.counters
+        self.counters.update(mpc_wait_timeouts=0, rejected_solutions=0, rejected_inputs=0)
         self._next_status = 0.0
 
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
@@ -105,14 +94,28 @@ class WbcNode(Node):
         return BaselineSettings(swing_kp=p["baseline_swing_kp"], swing_kd=p["baseline_swing_kd"],
                                 joint_kp=p["baseline_joint_kp"], joint_kd=p["baseline_joint_kd"])
 
-    def _qp_settings(self, control_dt: float = 0.002) -> WbcSettings:
-        return WbcSettings(control_dt=control_dt, **{k: self.p[k] for k in QP_FIELDS})
+    def _qp_settings(self) -> WbcSettings:
+        return WbcSettings(**{k: self.p[k] for k in QP_FIELDS})
+
+    def _controller_settings(self) -> WbcControllerSettings:
+        p = self.p
+        return WbcControllerSettings(qp=self._qp_settings(), baseline=self._baseline_settings(), mode=p["mode"],
+                                     mpc_timeout=p["mpc_timeout"], stand_kp=p["stand_kp"], stand_kd=p["stand_kd"])
 
     def _on_parameters(self, changes: dict) -> str | None:
         self.p.update(changes)
-        self.baseline.settings = self._baseline_settings()
-        self.qp.settings = self._qp_settings(self.qp.settings.control_dt)
+        self.controller.replace_settings(self._controller_settings())
         return None
+
+    @property
+    def timer_stats(self):
+        """The UpdateTimer of the controller's updates."""
+        return self.controller.timer
+
+    @property
+    def last_stance(self):
+        """Legs the last leg command treated as stance."""
+        return self.controller.last_stance
 
     # ---- inputs ---------------------------------------------------------------------
     def _on_state(self, state) -> None:
@@ -149,55 +152,32 @@ class WbcNode(Node):
 
     def _answer(self, state) -> None:
         self.pending = None
-        t0 = time.perf_counter()
-        stale = self.mpc is None or state.t - self.mpc[0].t0 > self.p["mpc_timeout"]
-        if stale:
-            if not self.safe_stand:
-                self.get_logger().error(f"MPC solution missing or older than {self.p['mpc_timeout']} s "
-                                        f"at t = {state.t:.3f}: safe stand")
-            self.safe_stand = True
-            self.counters["safe_stand_ticks"] += 1
-            q, qd, tau = self.q_stand, np.zeros(12), self.tau_stand
-            kp, kd = np.full(12, self.p["stand_kp"]), np.full(12, self.p["stand_kd"])
-        else:
-            if self.safe_stand:
-                self.get_logger().info(f"MPC solutions are back at t = {state.t:.3f}")
-            self.safe_stand = False
-            cmd = self._leg_command(state, self.mpc[0])
-            q, qd, tau, kp, kd = cmd.q, cmd.qd, cmd.tau, cmd.kp, cmd.kd
-            self.last_stance = cmd.stance
-        gains = (tuple(kp), tuple(kd))
+        out = self.controller.update(state, None if self.mpc is None else self.mpc[0])
+        for message in out.log:
+            self._log(message)
+        cmd = out.command
+        gains = (tuple(cmd.kp), tuple(cmd.kd))
         if gains != self.gains:
             self.gains = gains
-            self.pub_gains.publish(ros_codec.joint_gains(kp, kd))
-        self.pub_cmd.publish(ros_codec.joint_command(state.t, q, qd, tau))
-        self.timer_stats.add((time.perf_counter() - t0) * 1e3)
-        self.counters["commands"] += 1
+            self.pub_gains.publish(ros_codec.joint_gains(cmd.kp, cmd.kd))
+        self.pub_cmd.publish(ros_codec.joint_command(state.t, cmd.q, cmd.qd, cmd.tau))
         if state.t >= self._next_status:
             self._next_status = state.t + 1.0 / self.p["status_rate"]
             self.publish_status(state.t)
 
-    def _leg_command(self, state, mpc):
-        """The QP's command; on a failed solve the baseline mapping for this tick (counted)."""
-        if self.last_t is not None and 0.0 < state.t - self.last_t < 0.05 \
-                and abs(state.t - self.last_t - self.qp.settings.control_dt) > 1e-9:
-            self.qp.settings = self._qp_settings(state.t - self.last_t)   # integrate over the real tick
-        self.last_t = state.t
-        if self.p["mode"] == "baseline":
-            return self.baseline.command(state, mpc)
-        result = self.qp.solve(state, mpc)
-        if result.ok:
-            return result.command
-        self.counters["qp_failures"] += 1
-        self.last_qp_status = result.status
-        self.get_logger().error(f"whole-body QP failed at t = {state.t:.3f} ({result.status}): baseline "
-                                "mapping for this tick", throttle_duration_sec=1.0)
-        return self.baseline.command(state, mpc, update_kinematics=False)
+    def _log(self, message) -> None:
+        log = {"info": self.get_logger().info, "warn": self.get_logger().warning,
+               "error": self.get_logger().error}[message.level]
+        if message.repeats:
+            log(message.text, throttle_duration_sec=1.0)
+        else:
+            log(message.text)
 
     def publish_status(self, t: float) -> None:
-        values = dict(self.counters, mode=self.p["mode"], safe_stand=self.safe_stand,
-                      last_qp_status=self.last_qp_status, **self.timer_stats.status_values())
-        level, text = ("WARN", "safe stand: no fresh MPC solution") if self.safe_stand else ("OK", "tracking")
+        c = self.controller
+        values = dict(self.counters, mode=self.p["mode"], safe_stand=c.safe_stand,
+                      last_qp_status=c.last_qp_status, **self.timer_stats.status_values())
+        level, text = ("WARN", "safe stand: no fresh MPC solution") if c.safe_stand else ("OK", "tracking")
         self.pub_status.publish(ros_codec.status(t, "wbc", level, text, values))
 
 
