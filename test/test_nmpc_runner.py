@@ -1,0 +1,161 @@
+"""NmpcRunner, the NMPC stage's policy without rclpy: reference choice, cmd_vel limits, gaits, schedule."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from centroidal_nmpc.controller import LocomotionSettings
+from centroidal_nmpc.model import from_pinocchio
+from centroidal_nmpc.mpc import MpcSettings
+from centroidal_nmpc.reference import from_twist
+from centroidal_nmpc.runner import NmpcRunner, RunnerSettings
+from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import RobotState
+
+DT = 0.03
+
+
+@pytest.fixture(scope="module")
+def model():
+    return from_pinocchio()
+
+
+def make_runner(model, gait="stand", failures=5, **limits):
+    settings = LocomotionSettings(gait=gait, mpc=MpcSettings(dt=DT, max_consecutive_failures=failures))
+    return NmpcRunner(settings, RunnerSettings(**limits), model=model)
+
+
+def standing(t: float) -> RobotState:
+    height, stand = robot.nominal_stand()
+    return RobotState(t, np.array([0.0, 0.0, height]), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3),
+                      stand, np.zeros(12), np.ones(4, bool))
+
+
+def spy_references(runner, monkeypatch) -> list:
+    """The references the runner hands to the controller, in order."""
+    seen, real = [], runner.ctl.update
+
+    def update(state, reference):
+        seen.append(reference)
+        return real(state, reference)
+    monkeypatch.setattr(runner.ctl, "update", update)
+    return seen
+
+
+def body_reference(t0: float):
+    return from_twist(t0, (0.0, 0.0), 0.0, (0.4, 0.0), 0.0, 0.3, 1.0, DT)
+
+
+def test_fresh_body_reference_is_tracked_then_cmd_vel_when_stale(model, monkeypatch):
+    runner = make_runner(model, reference_timeout=0.1)
+    seen = spy_references(runner, monkeypatch)
+    ref = body_reference(0.0)
+    runner.set_body_reference(ref, 0.0)
+    runner.set_cmd_vel(0.2, 0.1, 0.3, 0.0)
+    up = runner.update(standing(0.09))                      # 0.09 s old: fresh
+    assert up.reference_source == "body_planner" and seen[-1] is ref
+    up = runner.update(standing(0.12))                      # 0.12 s old: stale
+    assert up.reference_source == "cmd_vel" and seen[-1] is not ref
+    assert [e.level for e in up.events] == ["warning"] and "timed out" in up.events[0].text
+    pos, yaw, vel, yaw_rate = seen[-1].sample(0.12)          # the teleop twist, at yaw 0: world = body
+    np.testing.assert_allclose(vel, [0.2, 0.1, 0.0])
+    assert yaw_rate == pytest.approx(0.3)
+    up = runner.update(standing(0.15))
+    assert up.reference_source == "cmd_vel" and up.events == ()     # dropped: warned once
+    assert runner.counters["body_references"] == 1 and runner.reference_source == "cmd_vel"
+
+
+def test_cmd_vel_is_zero_after_its_timeout(model, monkeypatch):
+    runner = make_runner(model, cmd_vel_timeout=0.2)
+    seen = spy_references(runner, monkeypatch)
+    runner.set_cmd_vel(0.2, 0.0, 0.3, 0.0)
+    runner.update(standing(0.2))
+    assert seen[-1].sample(0.2)[2][0] == pytest.approx(0.2)
+    runner.update(standing(0.21))
+    _, _, vel, yaw_rate = seen[-1].sample(0.21)
+    assert np.all(vel == 0.0) and yaw_rate == 0.0
+
+
+def test_a_body_reference_arriving_during_an_update_is_kept(model, monkeypatch):
+    runner = make_runner(model, reference_timeout=0.1)
+    runner.set_body_reference(body_reference(0.0), 0.0)
+    newer = body_reference(0.2)
+    real = runner.ctl.update
+
+    def update(state, reference):          # the ROS thread delivers while the worker solves
+        runner.set_body_reference(newer, 0.2)
+        return real(state, reference)
+    monkeypatch.setattr(runner.ctl, "update", update)
+    assert runner.update(standing(0.2)).reference_source == "cmd_vel"    # the old one was stale
+    seen = spy_references(runner, monkeypatch)
+    assert runner.update(standing(0.23)).reference_source == "body_planner" and seen[-1] is newer
+
+
+def test_cmd_vel_is_clamped_counted_and_non_finite_refused(model):
+    runner = make_runner(model, max_vx=0.3, max_vy=0.2, max_wz=1.0)
+    assert runner.set_cmd_vel(0.5, -0.1, 2.0, 0.0)
+    assert runner.cmd_vel == (0.3, -0.1, 1.0) and runner.counters["clamped_cmd_vel"] == 1
+    assert not runner.set_cmd_vel(0.1, 0.2, -1.0, 0.1)                   # on the limit is not clamped
+    assert runner.counters["clamped_cmd_vel"] == 1
+    for args, field in (((np.nan, 0.0, 0.0), "vx"), ((0.0, np.inf, 0.0), "vy"), ((0.0, 0.0, -np.inf), "wz")):
+        with pytest.raises(ValueError, match=f"cmd_vel {field} must be finite"):
+            runner.set_cmd_vel(*args, 0.2)
+    with pytest.raises(ValueError, match="cmd_vel time"):
+        runner.set_cmd_vel(0.0, 0.0, 0.0, np.nan)
+    assert runner.cmd_vel == (0.1, 0.2, -1.0) and runner.counters["rejected_inputs"] == 4
+    runner.configure(replace(runner.limits, max_vx=0.05))                # at run time
+    assert runner.set_cmd_vel(0.1, 0.0, 0.0, 0.3) and runner.cmd_vel[0] == 0.05
+
+
+def test_limits_are_validated():
+    with pytest.raises(ValueError, match="max_vy"):
+        RunnerSettings(max_vy=-0.1)
+    with pytest.raises(ValueError, match="reference_timeout"):
+        RunnerSettings(reference_timeout=0.0)
+    with pytest.raises(ValueError, match="cmd_vel_timeout"):
+        RunnerSettings(cmd_vel_timeout=float("nan"))
+
+
+def test_unknown_gait_is_refused_and_a_known_one_switches(model):
+    runner = make_runner(model)
+    with pytest.raises(ValueError, match="'gallop'"):
+        runner.request_gait("gallop")
+    assert runner.requested_gait == "stand" and runner.counters["rejected_inputs"] == 1
+    with pytest.raises(ValueError, match="'gallop'"):
+        make_runner(model, gait="gallop")
+    runner.request_gait("trot")
+    up = runner.update(standing(0.0))
+    assert runner.ctl.gait == "trot" and up.events[0].level == "info" and "gait trot" in up.events[0].text
+
+
+def test_updates_are_due_every_dt(model):
+    runner = make_runner(model)
+    assert runner.next_update is None and runner.due(0.0)
+    up = runner.update(standing(0.0))
+    assert up.next_update == runner.next_update == DT
+    assert not runner.due(0.5 * DT) and runner.due(DT)
+    up = runner.update(standing(DT))
+    assert up.next_update == DT + DT and not runner.due(1.5 * DT) and runner.due(2 * DT)
+    assert runner.counters["updates"] == 2 and len(runner.timer.samples_ms) == 2
+
+
+def test_failed_solve_keeps_the_shifted_solution_then_requests_stand(model, monkeypatch):
+    runner = make_runner(model, gait="trot", failures=2)
+    good = runner.update(standing(0.0)).output
+    assert good.ok and runner.ok
+    failing = lambda *a: (None, False, "QP not solved: test", 0)  # noqa: E731
+    monkeypatch.setattr(runner.ctl.mpc, "_solve_qp", failing)
+    monkeypatch.setattr(runner.ctl.mpc, "_solve_sparse_qp", failing)
+    up = runner.update(standing(DT))
+    assert not up.output.ok and not up.output.request_stand and not runner.ok
+    np.testing.assert_array_equal(up.output.forces[:-1], good.forces[1:])
+    assert [(e.level, e.throttle_s > 0) for e in up.events] == [("error", True)]
+    assert runner.counters["failures"] == 1 and runner.requested_gait == "trot"
+    assert runner.last_status == "QP not solved: test"
+    up = runner.update(standing(2 * DT))
+    assert up.output.request_stand and runner.counters["failures"] == 2
+    assert [e.text for e in up.events][-1] == "repeated MPC failures: switching to a safe stand"
+    assert runner.requested_gait == "stand"
+    values = runner.status_values()
+    assert values["failures"] == 2 and values["last_status"] == up.output.status
