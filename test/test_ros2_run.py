@@ -1,13 +1,17 @@
-"""What `ros2 run legged_density_planner mujoco_bridge_node` does on a ROS 2 install.
+"""What `ros2 run legged_density_planner <executable>` does on a ROS 2 install.
 
 colcon (colcon-core + colcon-ros from PyPI) builds the package into a temporary
-folder; the generated setup script sets AMENT_PREFIX_PATH; ament_index_python
-resolves the package prefix; the executable under lib/legged_density_planner/ is
-started with --ros-args -p ... and must publish. Multi-process, so DDS discovery
-is limited to this host with a unique domain id.
+folder, once per session; the generated setup script sets AMENT_PREFIX_PATH;
+ament_index_python resolves the package prefix; every console script of setup.py is
+under lib/legged_density_planner/. Each node executable is started alone (in a domain
+of its own), must come up (advertise one of its topics) and exit cleanly on SIGTERM;
+the bridge started with --ros-args -p ... must publish /clock to the stand controller.
+Multi-process, so DDS discovery is limited to this host with unique domain ids.
 """
 
 import os
+import re
+import signal
 import subprocess
 import sys
 import time
@@ -15,12 +19,25 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parent.parent
-EXECUTABLES = ["mujoco_bridge_node", "stand_node", "density_planner_node", "centroidal_nmpc_node", "wbc_node",
-               "legged-nav"]
+EXECUTABLES = re.findall(r'"([\w-]+) = [\w.]+:\w+"', (REPO / "setup.py").read_text(encoding="utf-8"))
+# how each node executable, started alone, shows it is up: (arguments, "publisher" or
+# "subscriber", topic). The bridge runs realtime, which stands still until a first command.
+COMES_UP = {
+    "density_planner_node": ([], "publisher", "/plan"),
+    "mujoco_bridge_node": (["--ros-args", "-p", "mode:=realtime"], "publisher", "/clock"),
+    "stand_node": ([], "publisher", "/joint_command"),
+    "body_planner_node": ([], "publisher", "/body_reference"),
+    "centroidal_nmpc_node": ([], "publisher", "/mpc/solution"),
+    "wbc_node": ([], "publisher", "/joint_command"),
+    "bag_recorder_node": (["{tmp}/bag"], "subscriber", "/odom"),
+}
+CLI = "legged-nav"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def colcon_install(tmp_path_factory):
     base = tmp_path_factory.mktemp("colcon")
     colcon = Path(sys.executable).parent / "colcon"
@@ -112,6 +129,85 @@ def test_bad_parameter_on_the_command_line_is_named(colcon_install, tmp_path):
                             capture_output=True, text=True, timeout=60)
     assert result.returncode != 0
     assert "mode" in result.stdout + result.stderr and "warp" in result.stdout + result.stderr
+
+
+def test_every_console_script_is_checked():
+    assert len(EXECUTABLES) >= 8 and set(EXECUTABLES) == set(COMES_UP) | {CLI}
+
+
+def test_cli_help(colcon_install, tmp_path):
+    install, env = colcon_install
+    exe = install / "legged_density_planner" / "lib" / "legged_density_planner" / CLI
+    result = subprocess.run([str(exe), "--help"], env=dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF"), cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "usage: legged-nav" in result.stdout
+
+
+def test_every_node_executable_comes_up_alone_and_stops_on_sigterm(colcon_install, tmp_path, monkeypatch):
+    """All started at once, each in its own domain; a probe per domain sees its endpoint."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from ament_index_python.packages import get_package_prefix
+
+    install, env = colcon_install
+    monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
+    lib = Path(get_package_prefix("legged_density_planner")) / "lib" / "legged_density_planner"   # as ros2 run
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    base = 100 + (os.getpid() % 10) * 10            # 100-199, as the other multi-process tests
+    procs, probes, logs = {}, {}, {}
+    try:
+        for k, (exe, (args, _, _)) in enumerate(sorted(COMES_UP.items())):
+            domain = base + k
+            logs[exe] = open(tmp_path / f"{exe}.log", "w+")
+            procs[exe] = subprocess.Popen(
+                [str(lib / exe), *(a.format(tmp=tmp_path) for a in args)], cwd=tmp_path,
+                env=dict(env, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                         PYTHONUNBUFFERED="1"),
+                stdout=logs[exe], stderr=subprocess.STDOUT)
+            context = Context()
+            rclpy.init(context=context, domain_id=domain)
+            probes[exe] = (context, Node("ros2_run_probe", context=context))
+
+        def up(exe):
+            _, kind, topic = COMES_UP[exe]
+            node = probes[exe][1]
+            return (node.count_publishers(topic) if kind == "publisher" else node.count_subscribers(topic)) > 0
+
+        waiting = set(COMES_UP)
+        deadline = time.monotonic() + 240
+        while waiting and time.monotonic() < deadline:
+            waiting = {exe for exe in waiting if not up(exe) and procs[exe].poll() is None}
+            time.sleep(0.2)
+        not_up = {exe: _log(logs[exe]) for exe in COMES_UP if not up(exe)}
+        assert not not_up, f"not up: {sorted(not_up)}; their output:\n" + "\n".join(
+            f"--- {exe}\n{text}" for exe, text in not_up.items())
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for exe, proc in procs.items():
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for context, node in probes.values():
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+    codes = {exe: proc.returncode for exe, proc in procs.items()}
+    assert all(code == 0 for code in codes.values()), (codes, {e: _log(logs[e]) for e, c in codes.items() if c})
+    assert (tmp_path / "bag" / "metadata.yaml").is_file()          # the recorder finished its bag
+    for log in logs.values():
+        log.close()
+
+
+def _log(file) -> str:
+    file.flush()
+    file.seek(0)
+    return file.read()[-3000:]
 
 
 def _output(proc):
