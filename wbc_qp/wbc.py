@@ -87,7 +87,7 @@ class WbcSettings:
 
 @dataclass(frozen=True)
 class WbcResult:
-    command: LegCommand
+    command: LegCommand | None   # None unless ok
     ok: bool
     status: str
     forces: np.ndarray        # (4, 3) contact forces of the QP (zero for swing feet)
@@ -110,7 +110,8 @@ def _log3(R) -> np.ndarray:
 
 
 class WholeBodyQP:
-    """Constant: settings, limits, nominal posture. Mutable: one warm-started QP per contact set."""
+    """A LegController (wbc_qp.leg_control). Constant: settings, limits, nominal posture.
+    Mutable: one warm-started QP per contact set."""
 
     def __init__(self, settings: WbcSettings | None = None, kin: Go1Kinematics | None = None):
         self.settings = settings or WbcSettings()
