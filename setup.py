@@ -33,6 +33,7 @@ setup(
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
             "wbc_node = wbc_qp.wbc_node:main",
             "bag_recorder_node = legged_density_planner.stack.recorder_node:main",
+            "control_loop_node = legged_density_planner.stack.control_loop:main",
             "legged-nav = legged_density_planner.stack.cli:main",
         ],
     },

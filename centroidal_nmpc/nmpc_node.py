@@ -54,7 +54,10 @@ SPECS = [
 
 
 class CentroidalNmpcNode(Node):
-    def __init__(self, **kwargs):
+    """``composed=True``: part of a control loop in this process, which feeds the state at the
+    update times (:meth:`loop_due`, :meth:`loop_solve`) instead of the state topics."""
+
+    def __init__(self, composed: bool = False, **kwargs):
         super().__init__("centroidal_nmpc", **params.sim_time_by_default(kwargs))
         self.specs = SPECS
         p = params.declare(self, self.specs)
@@ -75,9 +78,9 @@ class CentroidalNmpcNode(Node):
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
         self.pub_path = self.create_publisher(Path, topics.MPC_PREDICTED_PATH, RELIABLE)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
-        # only the ticks an update is due at are deserialized (one in dt x control rate)
-        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST,
-                                                         wanted=self.runner.due)
+        if not composed:   # only the ticks an update is due at are deserialized (one in dt x control rate)
+            self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST,
+                                                             wanted=self.runner.due)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, LATCHED)  # late joiners too
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
@@ -130,8 +133,14 @@ class CentroidalNmpcNode(Node):
 
     # ---- the update -----------------------------------------------------------------
     def _on_state(self, state) -> None:
-        if not self.runner.due(state.t):
-            return
+        if self.runner.due(state.t):
+            self.loop_solve(state)
+
+    def loop_due(self, t: float) -> bool:
+        return self.runner.due(t)
+
+    def loop_solve(self, state):
+        """One update from the loop's state; published for the outside; returns the MpcOutput."""
         update = self.runner.update(state)
         for event in update.events:
             self._log(event)
@@ -140,6 +149,7 @@ class CentroidalNmpcNode(Node):
         if state.t >= self._next_status:
             self._next_status = state.t + 1.0 / self.p["status_rate"]
             self.publish_status(state.t)
+        return update.output
 
     def _log(self, event) -> None:
         """One call site per kind: rclpy fixes a site's severity and filters at its first call."""

@@ -7,16 +7,14 @@ import sys
 
 import pytest
 
-from legged_density_planner.stack import bringup
+from legged_density_planner.stack import processes
 from ros_helpers import fifo_permitted
 
 SLEEPER = ["-n", "1", "-r", "1", "import time; time.sleep(5)"]   # python -m timeit ...: a quiet 5 s
 
 
 def _start(monkeypatch, tmp_path, nice=0, rt_priority=None):
-    monkeypatch.setitem(bringup.MODULES, "sleeper", "timeit")
-    monkeypatch.setitem(bringup.NICENESS, "sleeper", nice)
-    return bringup._start_process("sleeper", SLEEPER, tmp_path, rt_priority)
+    return processes.start_process("sleeper", "timeit", SLEEPER, tmp_path, nice=nice, rt_priority=rt_priority)
 
 
 def _stop(p):
@@ -28,7 +26,7 @@ def test_node_processes_are_niced_and_get_one_blas_thread(monkeypatch, tmp_path)
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     p = _start(monkeypatch, tmp_path, nice=7)
     try:
-        assert bringup._scheduling({"sleeper": p}) == {"sleeper": "nice 7"}
+        assert processes.scheduling({"sleeper": p}) == {"sleeper": "nice 7"}
         environ = (open(f"/proc/{p.pid}/environ", "rb").read().split(b"\0"))
         assert b"OPENBLAS_NUM_THREADS=1" in environ
     finally:
@@ -44,7 +42,7 @@ def test_realtime_priority_is_passed_to_the_node_process(monkeypatch, tmp_path):
         assert b"LEGGED_NAV_RT_PRIORITY=12" in open(f"/proc/{p.pid}/environ", "rb").read().split(b"\0")
         assert not any(v.startswith(b"LEGGED_NAV_RT_PRIORITY=")
                        for v in open(f"/proc/{q.pid}/environ", "rb").read().split(b"\0"))
-        assert bringup._scheduling({"sleeper": p}) == {"sleeper": "nice 0"}   # until its node is up
+        assert processes.scheduling({"sleeper": p}) == {"sleeper": "nice 0"}   # until its node is up
     finally:
         _stop(p)
         _stop(q)

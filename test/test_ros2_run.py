@@ -33,6 +33,7 @@ COMES_UP = {
     "centroidal_nmpc_node": ([], "publisher", "/mpc/solution"),
     "wbc_node": ([], "publisher", "/joint_command"),
     "bag_recorder_node": (["{tmp}/bag"], "subscriber", "/odom"),
+    "control_loop_node": ([], "publisher", "/clock"),     # bridge + WBC, waiting for an NMPC process
 }
 CLI = "legged-nav"
 

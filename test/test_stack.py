@@ -1,4 +1,5 @@
-"""The whole stack end to end: the paper's quadruped experiments, separate processes, a new goal."""
+"""The whole stack end to end: the paper's experiments, repeatability, the process layouts,
+realtime, a new goal."""
 
 import json
 import os
@@ -7,9 +8,26 @@ import pytest
 
 from legged_density_planner.stack.bag import bag_topics, read_bag
 from legged_density_planner.stack.bringup import RunOptions, run_scenario
-from ros_helpers import fifo_permitted
 
 pytestmark = pytest.mark.slow
+
+SHORT_WALK = """
+name: short_walk
+description: A 2 m walk past one post (tests).
+start: {x: 0.0, y: 0.0, yaw: 0.0}
+goal: {x: 2.0, y: 0.0}
+obstacles:
+  - {center: [1.0, 1.0], radius: 0.15, sensing_radius: 0.5}
+robot_radius: 0.35
+max_sim_time: 20.0
+"""
+
+
+@pytest.fixture
+def short_walk(tmp_path):
+    path = tmp_path / "short_walk.yaml"
+    path.write_text(SHORT_WALK)
+    return str(path)
 
 
 def _check_safe_arrival(summary):
@@ -18,62 +36,84 @@ def _check_safe_arrival(summary):
     assert not summary["fell"]
     assert summary["obstacle_contacts"] == 0
     assert summary["clipped_steps"] == 0
+    assert summary["command_timeouts"] == 0
 
 
 @pytest.mark.parametrize("scenario", ["paper_single_obstacle", "paper_two_obstacles"])
 def test_paper_scenarios_in_lockstep(scenario, tmp_path):
     summary = run_scenario(RunOptions(scenario=scenario, out=tmp_path, quiet=True))
     _check_safe_arrival(summary)
+    assert summary["layout"] == "composed"
     assert summary["min_clearance_m"] > 0.2
     assert summary["tracking_rms_m"] < 0.15
     for key in ("planner_ms", "mpc_ms", "wbc_ms"):
         assert set(summary["timings"][key]) == {"median", "p95", "max"}
+    assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "physics"}
+    assert summary["cpu_over_compute"] > 1.0      # the process did at least its stages' work
     # the outputs: summary, a rosbag2 readable with rosbags' AnyReader, the plots
     assert json.loads((tmp_path / "summary.json").read_text())["reached_goal"]
     recorded = bag_topics(tmp_path / "bag")
-    for topic in ("/odom", "/joint_command", "/mpc/solution", "/plan", "/body_reference", "/clock"):
+    for topic in ("/odom", "/joint_states", "/foot_contacts", "/joint_command", "/mpc/solution", "/plan",
+                  "/body_reference", "/clock"):
         assert recorded[topic][1] > 0, topic
+    # the state for the outside at publish_rate (100 Hz of sim time), from t = 0 on
+    odom_times = [t for t, _ in read_bag(tmp_path / "bag", ["/odom"], decode="raw")["/odom"]]
+    assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 100
     for name in ("density_path.png", "trajectory.png", "grf.png"):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
-def test_separate_processes_reach_the_goal(tmp_path, monkeypatch):
+METRICS = ("stop_reason", "reached_goal", "final_distance_m", "min_clearance_m", "tracking_rms_m", "sim_time_s",
+           "obstacle_contacts", "clipped_steps")
+
+
+def test_lockstep_runs_write_identical_summaries(short_walk, tmp_path):
+    first = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "a", quiet=True, record=False))
+    second = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "b", quiet=True, record=False))
+    _check_safe_arrival(first)
+    assert {k: first[k] for k in METRICS} == {k: second[k] for k in METRICS}
+
+
+def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(short_walk, tmp_path, monkeypatch):
+    """--processes: the control loop (bridge + WBC) one process, NMPC, planners, recorder each
+    their own; the MPC is fed over DDS at its update ticks only, in lockstep."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(120 + os.getpid() % 50))
-    summary = run_scenario(RunOptions(scenario="open_field", out=tmp_path, processes=True, quiet=True))
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, quiet=True))
     _check_safe_arrival(summary)
-    for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "recorder"):
-        assert (tmp_path / "logs" / f"{name}.log").exists()
+    assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
+                                               "control_loop"}
     assert summary["timings"]["mpc_ms"]["median"] is not None        # read from /mpc/status
-    # the bag, written by the recorder node process, holds the run (finished on its SIGINT)
     recorded = bag_topics(tmp_path / "bag")
     for topic in ("/odom", "/joint_command", "/mpc/solution", "/plan", "/clock"):
         assert recorded[topic][1] > 0, topic
-    # lockstep: every tick, from t = 0 on (the bridge's clock waited until the recorder was matched)
+    # every MPC update had its state: one /mpc/solution per 0.03 s of sim time
+    assert recorded["/mpc/solution"][1] >= 0.95 * summary["sim_time_s"] / 0.03
+
+
+def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypatch):
+    """The fully separated mode (what `ros2 run` of each node gives): the WBC answers the
+    bridge's state over DDS, in lockstep."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(60 + os.getpid() % 50))
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, separate_wbc=True,
+                                      quiet=True))
+    _check_safe_arrival(summary)
+    for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "recorder"):
+        assert (tmp_path / "logs" / f"{name}.log").exists()
+    # lockstep with an external WBC: the state of every tick, from t = 0 on
     odom_times = [t for t, _ in read_bag(tmp_path / "bag", ["/odom"], decode="raw")["/odom"]]
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
-    assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
-                                               "wbc", "bridge"}
 
 
-def test_realtime_processes_follow_the_wall_clock_with_the_control_loop_at_fifo(tmp_path, monkeypatch):
-    """Realtime, one process per node (SCHED_FIFO by default): the bridge steps against the wall clock
-    (never ahead of it), the control loop switches to SCHED_FIFO once its nodes are up and
-    the planners stay niced, the Go1 gets commands and the run ends cleanly. Whether it
-    then walks to the goal depends on what the shared VM's host leaves of 2 cores in that
-    minute, so that is measured by benchmarks/bench_stack.py, not asserted here."""
-    if not fifo_permitted():
-        pytest.skip("SCHED_FIFO is not permitted here (needs root, CAP_SYS_NICE or RLIMIT_RTPRIO)")
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
-    summary = run_scenario(RunOptions(scenario="paper_two_obstacles", out=tmp_path, mode="realtime",
-                                      processes=True, max_sim_time=4.0, quiet=True))
-    assert summary["stop_reason"] in ("max_sim_time", "fell"), summary["stop_reason"]
-    assert summary["scheduling"] == {"recorder": "nice 10", "planner": "nice 10", "body_planner": "nice 10",
-                                     "nmpc": "fifo 20", "wbc": "fifo 30", "bridge": "fifo 30"}
-    assert 0.0 < summary["realtime_factor"] <= 1.05          # the bridge never runs ahead of the wall clock
+def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
+    """Realtime, 500 Hz, normal priority, the default bringup: the loop never steps ahead of
+    the wall clock nor on a stale command; when the machine cannot keep up, simulated time
+    slows (reported) and the robot still walks to the goal safely."""
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, mode="realtime", quiet=True))
+    _check_safe_arrival(summary)
+    assert summary["scheduling"] == {}                         # one process, nothing changed
+    assert 0.0 < summary["realtime_factor"] <= 1.02           # never ahead of the wall clock
     commands = read_bag(tmp_path / "bag", ["/joint_command"], decode="raw")["/joint_command"]
-    assert len(commands) > 0.5 * summary["sim_time_s"] * 250      # the WBC answered (a best-effort bag)
-    for name in ("bridge", "wbc", "nmpc"):
-        assert "SCHED_FIFO" in (tmp_path / "logs" / f"{name}.log").read_text()
+    assert len(commands) > 0.5 * summary["sim_time_s"] * 100   # the loop's commands, for the outside
 
 
 def test_a_new_goal_redirects_the_robot(tmp_path):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 
 import time
+from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -66,7 +67,10 @@ SPECS = [
 
 
 class WbcNode(Node):
-    def __init__(self, **kwargs):
+    """``composed=True``: the controller of a control loop in this process, which calls
+    ``loop_controller.update(state, mpc)`` every tick instead of the state topics."""
+
+    def __init__(self, composed: bool = False, **kwargs):
         super().__init__("wbc", **params.sim_time_by_default(kwargs))
         self.specs = SPECS
         self.p = params.declare(self, self.specs)
@@ -81,9 +85,13 @@ class WbcNode(Node):
         self.counters.update(mpc_wait_timeouts=0, rejected_solutions=0, rejected_inputs=0)
         self._next_status = 0.0
 
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.WBC_STATUS, RELIABLE)
+        self.loop_controller = SimpleNamespace(update=self.loop_update)   # a TickController
+        if composed:       # the loop publishes /joint_command for the outside
+            self.get_logger().info(f"WBC in {self.p['mode']} mode, in the control loop")
+            return
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
-        self.pub_status = self.create_publisher(DiagnosticArray, topics.WBC_STATUS, RELIABLE)
         self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
         self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -149,6 +157,16 @@ class WbcNode(Node):
         if self.mpc is None or (self.p["wait_for_mpc"] and self._mpc_due(state.t)):
             return          # no first MPC solution yet: the bridge holds (or damps) meanwhile
         self._answer(state)
+
+    def loop_update(self, state, mpc):
+        """The control loop's call: the command of this tick (LegCommand), logged and reported."""
+        out = self.controller.update(state, mpc)
+        for message in out.log:
+            self._log(message)
+        if state.t >= self._next_status:
+            self._next_status = state.t + 1.0 / self.p["status_rate"]
+            self.publish_status(state.t)
+        return out.command
 
     def _answer(self, state) -> None:
         self.pending = None

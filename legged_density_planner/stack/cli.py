@@ -1,6 +1,6 @@
 """legged-nav: the stack's command line.
 
-  legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes] [--video]
+  legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes] [--separate-wbc] [--video]
       the whole stack walks the Go1 to the scenario's goal; DIR gets summary.json,
       a rosbag2 of every topic (DIR/bag) and the plots
   legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video]
@@ -12,80 +12,30 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import time
 from pathlib import Path
-from legged_density_planner.common import robot
-from mujoco_bridge.bridge_node import MujocoBridgeNode
-from mujoco_bridge.stand_node import StandNode
-from legged_density_planner.stack.bringup import RunOptions, run_scenario
+
+from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
 
 
 def _stand(args) -> int:
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    overrides = [Parameter("scenario", value=args.scenario or "")]
-    if args.video:
-        overrides.append(Parameter("record_dir", value=str(out)))
-    bridge = MujocoBridgeNode(context=context, parameter_overrides=overrides)
-    stand = StandNode(context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
-    executor.add_node(bridge)
-    executor.add_node(stand)
-    nominal, _ = robot.nominal_stand()
-    heights, wall0, last_print = [], time.monotonic(), -1.0
+    options = RunOptions(scenario=args.scenario or "", out=Path(args.out), video=args.video, quiet=False)
     try:
-        while bridge.sim.time < args.seconds and not bridge.sim.fallen:
-            executor.spin_once(timeout_sec=0.1)
-            heights.append((bridge.sim.time, float(bridge.sim.data.qpos[2])))
-            if bridge.sim.time - last_print >= 1.0:
-                last_print = bridge.sim.time
-                print(f"  t = {bridge.sim.time:5.2f} s   base height {heights[-1][1]:.4f} m", flush=True)
-        wall = time.monotonic() - wall0
-        settled = [z for t, z in heights if t >= 0.5] or [heights[-1][1]]
-        summary = {
-            "scenario": args.scenario or "empty floor",
-            "sim_time_s": round(bridge.sim.time, 4),
-            "wall_time_s": round(wall, 3),
-            "realtime_factor": round(bridge.sim.time / wall, 3) if wall > 0 else None,
-            "nominal_height_m": round(nominal, 4),
-            "height_min_m": round(min(settled), 4),
-            "height_max_m": round(max(settled), 4),
-            "max_height_error_m": round(max(abs(z - nominal) for z in settled), 4),
-            "fell": bool(bridge.sim.fallen),
-            "counters": dict(bridge.sim.counters),
-        }
-        files = bridge.save_recording(out, "stand") if args.video else []
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    finally:
-        for node in (stand, bridge):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.shutdown(context=context)
+        summary = run_stand(options, args.seconds)
+    except (ScenarioError, ValueError) as exc:
+        print(f"legged-nav stand: {exc}", file=sys.stderr)
+        return 2
     print("\n  result                 value")
     for key in ("sim_time_s", "wall_time_s", "realtime_factor", "max_height_error_m", "fell"):
         print(f"  {key:<22} {summary[key]}")
-    print(f"\n  outputs in {out.resolve()}: summary.json" + "".join(f", {f.name}" for f in files))
+    files = [Path(f).name for f in summary["outputs"]]
+    print(f"\n  outputs in {options.out.resolve()}: summary.json" + "".join(f", {f}" for f in files))
     return 1 if summary["fell"] else 0
 
 
 def _run(args) -> int:
-    os.environ.setdefault("MUJOCO_GL", "osmesa")
-
     goal_changes = []
     for text in args.new_goal or []:
         try:
@@ -96,8 +46,9 @@ def _run(args) -> int:
         goal_changes.append((t, (x, y)))
     try:
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
-                             video=args.video, max_sim_time=args.max_sim_time, wbc_mode=args.wbc,
-                             goal_changes=goal_changes, record=not args.no_bag, fifo=not args.no_fifo)
+                             separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
+                             wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, fifo=args.fifo,
+                             mpc=args.mpc)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -109,7 +60,6 @@ def _run(args) -> int:
 
 
 def _figure(args) -> int:
-
     if args.which != "single-integrator":
         print(f"unknown figure {args.which!r}", file=sys.stderr)
         return 2
@@ -126,11 +76,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="shipped scenario name (config/scenarios) or YAML path")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
-    run.add_argument("--processes", action="store_true", help="each node in its own process (DDS)")
+    run.add_argument("--processes", action="store_true",
+                     help="the control loop (bridge + WBC) as one process, the NMPC, planners and recorder each in "
+                          "their own, over DDS")
+    run.add_argument("--separate-wbc", action="store_true",
+                     help="every stage a node of its own over DDS, the WBC included (with --processes: one "
+                          "process per node)")
+    run.add_argument("--mpc", choices=["inline", "thread"], default=None,
+                     help="the NMPC of a control loop in this process: in the loop's thread (lockstep default) "
+                          "or a worker thread (realtime default)")
     run.add_argument("--video", action="store_true", help="write run.gif and run.png of the walk")
-    run.add_argument("--no-fifo", action="store_true",
-                     help="realtime with --processes: keep bridge, WBC and NMPC at normal priority "
-                          "(default: SCHED_FIFO where permitted)")
+    run.add_argument("--fifo", action="store_true",
+                     help="realtime with --processes: the control loop and the NMPC at SCHED_FIFO where permitted "
+                          "(default: normal priority)")
     run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")

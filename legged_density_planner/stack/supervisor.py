@@ -1,0 +1,139 @@
+"""The supervisor of a run: sends the goal, follows the robot, measures what the summary says."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry, Path as PathMsg
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import LATEST, RELIABLE
+
+STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "wbc": topics.WBC_STATUS}
+
+
+class Supervisor:
+    """A node of the bringup: sends goals, follows the run, measures what the summary says."""
+
+    def __init__(self, context, world, options):
+        self.node = Node("supervisor", context=context,
+                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.world, self.options = world, options
+        self.goal = tuple(world.goal)
+        self.pending_goals = sorted(options.goal_changes)
+        self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
+        self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE)   # in tick()
+        self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
+                                      LATEST)
+        self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
+        self.status = {}
+        for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
+            self.node.create_subscription(DiagnosticArray, topic, self._status_callback(topic), RELIABLE)
+        self.t = 0.0
+        self.pos = None
+        self.speed = 0.0
+        self.plans = 0
+        self.min_clearance = math.inf
+        self.tracking_sq, self.tracking_n = 0.0, 0
+        self.reference = None
+        self.settled_since = None
+        self.fallen = False
+        self.last_goal_sent = -math.inf
+        self.first_tick = None
+
+    def realtime_factor(self) -> float | None:
+        """Sim seconds per wall second since the bridge's clock started (start-up left out)."""
+        if self.first_tick is None:
+            return None
+        wall = time.monotonic() - self.first_tick[0]
+        return round((self.t - self.first_tick[1]) / wall, 3) if wall > 0 else None
+
+    def destroy(self) -> None:
+        self.latest_odom.destroy()
+        self.latest_plan.destroy()
+        self.node.destroy_node()
+
+    def _status_callback(self, topic):
+        def callback(msg):
+            self.status[topic] = (ros_codec.status_values(msg), msg.status[0].message)
+        return callback
+
+    def send_goal(self, goal) -> None:
+        msg = PoseStamped(header=ros_codec.header(self.t))
+        msg.pose.position.x, msg.pose.position.y = (float(v) for v in goal)
+        msg.pose.orientation.w = 1.0
+        self.pub_goal.publish(msg)
+
+    def _on_plan(self, msg) -> None:
+        if msg.poses:
+            end = msg.poses[-1].pose.position
+            if math.hypot(end.x - self.goal[0], end.y - self.goal[1]) < 0.5:
+                self.plans += 1
+
+    def _on_reference(self, msg) -> None:
+        try:
+            self.reference = ros_codec.base_reference(msg)
+        except ValueError:
+            pass
+
+    def _on_odom(self, msg) -> None:
+        pos, _quat, v_body, _w = ros_codec.odometry_arrays(msg)
+        self.t = ros_codec.from_time(msg.header.stamp)
+        if self.first_tick is None and self.t > 0.0:    # the clock has started: (wall, sim) then
+            self.first_tick = (time.monotonic(), self.t)
+        self.pos = pos
+        self.speed = float(np.linalg.norm(v_body[:2]))
+        self.fallen = self.fallen or bool(pos[2] < 0.12)
+        for o in self.world.obstacles:
+            clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
+            self.min_clearance = min(self.min_clearance, clearance)
+        if self.reference is not None and self.plans:
+            ref_pos, _, _, _ = self.reference.sample(self.t)
+            self.tracking_sq += float(np.sum((pos[:2] - ref_pos[:2]) ** 2))
+            self.tracking_n += 1
+        within = self.distance() <= self.options.goal_tolerance and self.speed < 0.1
+        self.settled_since = (self.settled_since if self.settled_since is not None else self.t) if within else None
+
+    def distance(self) -> float:
+        if self.pos is None:
+            return math.inf
+        return math.hypot(self.pos[0] - self.goal[0], self.pos[1] - self.goal[1])
+
+    def tick(self) -> None:
+        """Take the newest /odom; send the goal until a plan to it exists; apply scheduled
+        goal changes."""
+        odom = self.latest_odom.take()
+        if odom is not None:
+            self._on_odom(odom)
+        if self.plans == 0:
+            plan = self.latest_plan.take()
+            if plan is not None:
+                self._on_plan(plan)
+        if self.pending_goals and self.t >= self.pending_goals[0][0]:
+            _, goal = self.pending_goals.pop(0)
+            self.goal, self.plans, self.settled_since = tuple(goal), 0, None
+            self.last_goal_sent = -math.inf
+        if self.plans == 0 and self.pos is not None and self.t - self.last_goal_sent >= 0.2:
+            self.send_goal(self.goal)
+            self.last_goal_sent = self.t
+
+    def done(self, max_sim_time: float) -> str | None:
+        if self.fallen:
+            return "fell"
+        if self.t >= max_sim_time:
+            return "max_sim_time"
+        if not self.pending_goals and self.settled_since is not None \
+                and self.t - self.settled_since >= self.options.settle_time:
+            return "goal_reached"
+        return None
+
+    def status_value(self, topic: str, key: str, default=None):
+        values = self.status.get(topic, ({}, ""))[0]
+        return values.get(key, default)
