@@ -28,7 +28,7 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from body_planner.core import BodyPlanner, BodyPlannerSettings
-from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.common import robot
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
@@ -101,7 +101,8 @@ class BodyPlannerNode(Node):
         self.pub_reference = self.create_publisher(MultiDOFJointTrajectory, topics.BODY_REFERENCE, RELIABLE)
         self.pub_gait = self.create_publisher(String, topics.GAIT_COMMAND, LATCHED)   # sent on change only
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BODY_PLANNER_STATUS, RELIABLE)
-        self.create_subscription(Path, topics.PLAN, self._on_plan, LATEST)   # the newest plan only
+        # the newest plan only, as CDR bytes read straight into arrays (ros.cdr)
+        self.create_subscription(Path, topics.PLAN, self._on_plan, LATEST, raw=True)
         self.odom_stamp = -math.inf
         self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)  # read by ticks and plans
         self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
@@ -137,16 +138,22 @@ class BodyPlannerNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"/odom refused, last good state kept: {exc}", throttle_duration_sec=1.0)
 
-    def _on_plan(self, msg: Path) -> None:
+    def _on_plan(self, raw: bytes) -> None:
         self._take_odom()
         now = self._now()
-        frame = msg.header.frame_id
+        try:
+            plan = cdr.decode_path(raw)
+        except ValueError as exc:
+            self.core.refuse(now, str(exc))
+            self._refused(now, str(exc))
+            return
+        frame = plan.frame_id
         if frame not in ("", ros_codec.ODOM_FRAME):
             reason = f"/plan header.frame_id {frame!r} is not {ros_codec.ODOM_FRAME!r} (no TF lookup here)"
             self.core.refuse(now, reason)
             self._refused(now, reason)
             return
-        points = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
+        points = plan.positions[:, :2]
         try:
             message = self.core.set_path(now, points, name="/plan poses")
         except ValueError as exc:
@@ -177,7 +184,7 @@ class BodyPlannerNode(Node):
             self.pub_gait.publish(String(data=update.gait))
             self.get_logger().info(f"gait {update.gait}")
         if update.reference is not None:
-            self.pub_reference.publish(ros_codec.base_reference_msg(update.reference))
+            self.pub_reference.publish(cdr.encode_base_reference(update.reference))
         if update.mode != self.mode:
             change = f"{self.mode.value} -> {update.mode.value}: {update.message}"
             if update.level == "OK":

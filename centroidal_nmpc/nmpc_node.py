@@ -23,7 +23,7 @@ from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 from centroidal_nmpc.controller import LocomotionSettings
 from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.runner import GAITS, NmpcRunner, RunnerSettings
-from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 
@@ -84,7 +84,7 @@ class CentroidalNmpcNode(Node):
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, LATCHED)  # late joiners too
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
-                                 LATEST)
+                                 LATEST, raw=True)      # CDR bytes read straight into arrays (ros.cdr)
         self.get_logger().info(
             f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, gait {p['gait']} (period {p['period']} s), "
             f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
@@ -111,9 +111,9 @@ class CentroidalNmpcNode(Node):
         except ValueError as exc:
             self.get_logger().error(f"/gait_command refused, previous kept: {exc}")
 
-    def _on_body_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    def _on_body_reference(self, raw: bytes) -> None:
         try:
-            reference = ros_codec.base_reference(msg)
+            reference = cdr.decode_base_reference(raw)
         except ValueError as exc:
             self.runner.count_rejected()
             self.get_logger().error(f"/body_reference refused, previous kept: {exc}")

@@ -9,7 +9,7 @@ mujoco_bridge:
     initial_pose: [0.0, 0.0, 0.0]   # x, y, yaw used when there is no scenario start
     physics_rate: 1000.0      # Hz; the PD law runs at every physics step
     control_rate: 500.0       # Hz; state published and one command expected per tick (realtime runs: 250)
-    clock_rate: 125.0         # Hz of /clock: every round(control/clock)-th tick (0: every tick)
+    clock_rate: 50.0          # Hz of /clock: every round(control/clock)-th tick (0: every tick)
     publish_rate: 100.0       # Hz of the state topics for the outside when the control loop runs in process
     kp: [40.0, 40.0, 40.0]    # N m / rad, per joint kind (hip, thigh, calf) or 12 values
     kd: [1.0, 1.0, 1.0]       # N m s / rad

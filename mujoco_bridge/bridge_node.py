@@ -71,7 +71,7 @@ SPECS = [
                 check=lambda v: None if len(v) == 3 else "needs 3 values (x, y, yaw)", read_only=True),
     params.Spec("physics_rate", 1000.0, "physics steps per second", 100.0, 10000.0, read_only=True),
     params.Spec("control_rate", 500.0, "control ticks per second", 10.0, 2000.0, read_only=True),
-    params.Spec("clock_rate", 125.0, "/clock per sim second: every round(control_rate / clock_rate)-th tick "
+    params.Spec("clock_rate", 50.0, "/clock per sim second: every round(control_rate / clock_rate)-th tick "
                 "(0: every tick)", 0.0, 2000.0, read_only=True),
     params.Spec("publish_rate", 100.0, "control loop in this process: /joint_states, /odom, /foot_contacts, "
                 "/joint_command per sim second for the outside, every round(control_rate / publish_rate)-th "

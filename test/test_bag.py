@@ -87,7 +87,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     assert digests[topics.ODOM] == live_hash
     assert counts == recorder.counts
     ticks, tick_ns, every = _ticks(bridge), _tick_ns(bridge), bridge.ticks_per_clock
-    assert tick_ns == 2_000_000 and every == 4            # config/bridge.yaml: 500 Hz, /clock at 125 Hz
+    assert tick_ns == 2_000_000 and every == 10           # config/bridge.yaml: 500 Hz, /clock at 50 Hz
     for name in STATE_TOPICS:
         assert counts[name] == ticks + 1 >= 500
     assert counts[topics.CLOCK] == ticks // every + 1

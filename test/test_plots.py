@@ -8,6 +8,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+from rclpy.serialization import deserialize_message
 import pytest
 from nav_msgs.msg import Path as PathMsg
 
@@ -71,7 +72,8 @@ def _synthetic_messages(duration=6.0):
     for k in range(int(duration) + 1):
         start = along(float(k))
         replan = plan_path(field, start) if k else plan
-        msgs.append((topics.PLAN, k * NS, DensityPlannerNode._path(float(k), replan)))
+        msgs.append((topics.PLAN, k * NS, deserialize_message(DensityPlannerNode.path_bytes(float(k), replan),
+                                                              PathMsg)))
     msgs.append((topics.PLAN, (int(duration) + 1) * NS, PathMsg()))     # an empty plan is skipped
     msgs.sort(key=lambda m: m[1])
     return msgs, plan

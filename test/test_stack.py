@@ -63,15 +63,21 @@ def test_paper_scenarios_in_lockstep(scenario, tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
-METRICS = ("stop_reason", "reached_goal", "final_distance_m", "min_clearance_m", "tracking_rms_m", "sim_time_s",
-           "obstacle_contacts", "clipped_steps")
+EXACT = ("stop_reason", "reached_goal", "obstacle_contacts", "clipped_steps", "command_timeouts")
+# ProxSuite 0.8's solutions differ in the last bit with the addresses of its own buffers
+# (the same QP solved twice in one process: 2.2e-16); a walking robot amplifies that to
+# about a millimetre within seconds. Everything else in a lockstep run is fixed by the
+# tick order, so two runs agree to that round-off and no more.
+CLOSE = {"final_distance_m": 0.01, "min_clearance_m": 0.01, "tracking_rms_m": 0.003, "sim_time_s": 0.1}
 
 
-def test_lockstep_runs_write_identical_summaries(short_walk, tmp_path):
+def test_lockstep_runs_agree(short_walk, tmp_path):
     first = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "a", quiet=True, record=False))
     second = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "b", quiet=True, record=False))
     _check_safe_arrival(first)
-    assert {k: first[k] for k in METRICS} == {k: second[k] for k in METRICS}
+    assert {k: first[k] for k in EXACT} == {k: second[k] for k in EXACT}
+    for key, tolerance in CLOSE.items():
+        assert abs(first[key] - second[key]) <= tolerance, (key, first[key], second[key])
 
 
 def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(short_walk, tmp_path, monkeypatch):

@@ -34,7 +34,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.planning.density import (CircularObstacle, grid_bounds, heat_map,
                                             obstacles_from_flat)
 from legged_density_planner.planning.planner import FeedbackPlanner, PlannedPath, PlannerSettings
@@ -235,8 +235,8 @@ class DensityPlannerNode(Node):
             self._publish_status(result.level, result.message)
             return
         self.counters["plans"] += 1
-        self.pub_horizon.publish(self._path(now, result.horizon_plan))
-        self.pub_plan.publish(self._path(now, result.full_plan))
+        self.pub_horizon.publish(self.path_bytes(now, result.horizon_plan))
+        self.pub_plan.publish(self.path_bytes(now, result.full_plan))
         for warning in result.warnings:
             self.get_logger().warning(warning, throttle_duration_sec=5.0)
         message = result.message if not result.warnings else "; ".join(
@@ -245,14 +245,9 @@ class DensityPlannerNode(Node):
 
     # ---- outputs ----------------------------------------------------------------------
     @staticmethod
-    def _path(now: float, plan: PlannedPath) -> Path:
-        msg = Path(header=ros_codec.header(now))
-        for (x, y), t in zip(plan.points.tolist(), plan.times.tolist()):
-            pose = PoseStamped(header=ros_codec.header(now + t))
-            pose.pose.position.x, pose.pose.position.y = x, y
-            pose.pose.orientation.w = 1.0
-            msg.poses.append(pose)
-        return msg
+    def path_bytes(now: float, plan: PlannedPath) -> bytes:
+        """The plan as a serialized nav_msgs/Path (pose k stamped now + t_k, identity orientation)."""
+        return cdr.encode_path(now, now + plan.times, plan.points)
 
     def _publish_visuals(self, now: float) -> None:
         field = self.core.field

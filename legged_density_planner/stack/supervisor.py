@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros import cdr, codec as ros_codec, topics
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 
 STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "wbc": topics.WBC_STATUS}
@@ -31,7 +31,7 @@ class Supervisor:
         self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
         self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE)   # in tick()
         self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
-                                      LATEST)
+                                      LATEST, raw=True)
         self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
         self.status = {}
         for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
@@ -71,15 +71,17 @@ class Supervisor:
         msg.pose.orientation.w = 1.0
         self.pub_goal.publish(msg)
 
-    def _on_plan(self, msg) -> None:
-        if msg.poses:
-            end = msg.poses[-1].pose.position
-            if math.hypot(end.x - self.goal[0], end.y - self.goal[1]) < 0.5:
-                self.plans += 1
-
-    def _on_reference(self, msg) -> None:
+    def _on_plan(self, raw: bytes) -> None:
         try:
-            self.reference = ros_codec.base_reference(msg)
+            positions = cdr.decode_path(raw).positions
+        except ValueError:
+            return
+        if len(positions) and math.hypot(positions[-1, 0] - self.goal[0], positions[-1, 1] - self.goal[1]) < 0.5:
+            self.plans += 1
+
+    def _on_reference(self, raw: bytes) -> None:
+        try:
+            self.reference = cdr.decode_base_reference(raw)
         except ValueError:
             pass
 
@@ -113,7 +115,7 @@ class Supervisor:
         if odom is not None:
             self._on_odom(odom)
         if self.plans == 0:
-            plan = self.latest_plan.take()
+            plan = self.latest_plan.take_raw()
             if plan is not None:
                 self._on_plan(plan)
         if self.pending_goals and self.t >= self.pending_goals[0][0]:
