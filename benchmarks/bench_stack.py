@@ -1,15 +1,20 @@
-"""The whole stack's speed: wall seconds per simulated second, real-time factor, memory.
+"""The whole stack's speed: wall and CPU seconds per simulated second, and realtime runs.
 
-Runs the paper's two-obstacle scenario four ways: lockstep in one process and lockstep
-with one process per node (DDS), both capped at --seconds of sim time; realtime with one
-process per node to the goal (the bridge, WBC and NMPC SCHED_FIFO where permitted, the
-planners and the recorder niced), and the same with --no-fifo (normal priority) to show
-what real-time scheduling is worth here. Reads each node's update-time statistics, peak memory and CPU
-seconds per simulated second (user + system, from /proc, start-up left out).
-``LEGGED_NAV_PROFILE_DIR=DIR`` writes a CPU-time cProfile of every node process
-(legged_density_planner/stack/profile.py) for the node-by-node breakdown.
+Runs the paper's two-obstacle scenario in one session, one case after another:
 
-    .venv/bin/python benchmarks/bench_stack.py [--seconds 10]
+- lockstep, the default bringup (the control loop composed in one process) and
+  --processes (the control loop one process; NMPC, planners, recorder their own), and
+  --separate-wbc (every stage a node over DDS: the message-passing loop before the
+  control loop was composed) as the comparison, each for --seconds of sim time;
+- realtime at 500 Hz and normal priority, --realtime-runs times to the goal with the
+  default bringup and with --processes, and once with every stage its own process.
+
+For each: wall s per sim s, real-time factor, CPU s per sim s per process (start-up
+left out), the stages' own update time per sim s (``compute_s_per_sim_s``: planner,
+MPC, WBC, physics, measured where they run in the bringup's process) and their ratio
+``cpu_over_compute``, and peak memory.
+
+    .venv/bin/python benchmarks/bench_stack.py [--seconds 10] [--realtime-runs 10]
 Writes benchmarks/results/stack.json.
 """
 
@@ -28,66 +33,83 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
 from legged_density_planner.stack.bringup import RunOptions, run_scenario  # noqa: E402
 
-# label, mode, processes, to the goal (else --seconds), real-time scheduling
-CASES = (("lockstep, one process", "lockstep", False, False, False),
-         ("lockstep, processes", "lockstep", True, False, False),
-         ("realtime, processes", "realtime", True, True, True),
-         ("realtime, processes, normal priority", "realtime", True, True, False))
+LOCKSTEP = (("lockstep, default (loop composed)", dict()),
+            ("lockstep, --processes", dict(processes=True)),
+            ("lockstep, --separate-wbc (messages every tick)", dict(separate_wbc=True)))
+REALTIME = (("realtime, default", dict()),
+            ("realtime, --processes", dict(processes=True)))
+SEPARATE_REALTIME = ("realtime, --separate-wbc --processes", dict(processes=True, separate_wbc=True))
+
+
+def _run(tmp: str, label: str, scenario: str, **kwargs) -> dict:
+    out = Path(tmp) / label.replace(" ", "_").replace(",", "").replace("-", "")
+    summary = run_scenario(RunOptions(scenario=scenario, out=out, quiet=True, **kwargs))
+    summary.pop("plots", None)
+    summary.pop("bag", None)
+    return summary
+
+
+def _total(values: dict) -> float:
+    return round(sum(v for v in values.values() if v is not None), 3)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="sim seconds per case")
+    parser.add_argument("--seconds", type=float, default=10.0, help="sim seconds per lockstep case")
+    parser.add_argument("--realtime-runs", type=int, default=10, help="realtime runs to the goal per layout")
     parser.add_argument("--scenario", default="paper_two_obstacles")
     args = parser.parse_args(argv)
     info = machine_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"))
     os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
-    results = {}
+    lockstep, realtime = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, mode, processes, to_goal, fifo in CASES:
-            summary = run_scenario(RunOptions(scenario=args.scenario, out=Path(tmp) / label.replace(" ", "_"),
-                                              mode=mode, processes=processes, fifo=fifo,
-                                              max_sim_time=None if to_goal else args.seconds, quiet=True))
-            summary.pop("plots", None)
-            summary.pop("bag", None)
-            results[label] = summary
+        for label, kwargs in LOCKSTEP:
+            lockstep[label] = _run(tmp, label, args.scenario, max_sim_time=args.seconds, **kwargs)
+            print(f"{label}: {lockstep[label]['wall_time_s'] / lockstep[label]['sim_time_s']:.2f} wall s per sim s",
+                  flush=True)
+        for label, kwargs in REALTIME:
+            realtime[label] = []
+            for k in range(args.realtime_runs):
+                s = _run(tmp, f"{label} {k}", args.scenario, mode="realtime", **kwargs)
+                realtime[label].append(s)
+                print(f"{label} #{k + 1}: reached {s['reached_goal']}, RTF {s['realtime_factor']}, "
+                      f"damping {s['command_timeouts']}", flush=True)
+        label, kwargs = SEPARATE_REALTIME
+        realtime[label] = [_run(tmp, label, args.scenario, mode="realtime", **kwargs)]
+
     rows = []
-    for label, s in results.items():
-        rows.append([label, s["sim_time_s"], s["wall_time_s"], s["wall_time_s"] / max(s["sim_time_s"], 1e-9),
-                     s["realtime_factor"], "yes" if s["fell"] else "no", s["stop_reason"], s["final_distance_m"],
-                     s["tracking_rms_m"]])
-    print_table(["case", "sim s", "wall s", "wall s / sim s", "RTF", "fell", "stop", "to goal m", "tracking m"],
-                rows,
-                title=f"stack on {args.scenario}, {info['nproc']} cores")
+    for label, s in lockstep.items():
+        cpu, compute = _total(s["cpu_s_per_sim_s"]), _total(s["compute_s_per_sim_s"])
+        rows.append([label, s["sim_time_s"], s["wall_time_s"] / max(s["sim_time_s"], 1e-9), cpu,
+                     compute or "-", s["cpu_over_compute"] or "-", s["tracking_rms_m"]])
+    print_table(["lockstep case", "sim s", "wall s / sim s", "CPU s / sim s", "compute s / sim s",
+                 "cpu / compute", "tracking m"], rows, title=f"stack on {args.scenario}, {info['nproc']} cores")
     rows = []
-    for label, s in results.items():
-        for key, t in s["timings"].items():
-            if t.get("median") is not None:
-                rows.append([f"{label}: {key}", t["median"], t["p95"], t["max"]])
-    print_table(["node update (ms)", "median", "p95", "max"], rows)
-    rows = [[f"{label}: {node}", mb] for label, s in results.items() for node, mb in s["peak_rss_mb"].items()]
-    print_table(["peak resident memory", "MB"], rows)
-    rows = [[f"{label}: {node}", c] for label, s in results.items() for node, c in s["cpu_s_per_sim_s"].items()]
-    rows += [[f"{label}: total", round(sum(v for v in s["cpu_s_per_sim_s"].values() if v), 3)]
-             for label, s in results.items()]
+    for label, runs in realtime.items():
+        reached = sum(r["reached_goal"] for r in runs)
+        rtf = [r["realtime_factor"] or 0.0 for r in runs]
+        cpu = [_total(r["cpu_s_per_sim_s"]) for r in runs]
+        rows.append([label, f"{reached}/{len(runs)}", min(rtf), max(rtf),
+                     sum(r["command_timeouts"] for r in runs), sum(r["dropped_ticks"] for r in runs),
+                     max(cpu), max(r["timings"]["mpc_ms"]["p95"] or 0 for r in runs)])
+    print_table(["realtime case (500 Hz, normal priority)", "reached", "RTF min", "RTF max", "damping events",
+                 "dropped ticks", "CPU s / sim s max", "MPC p95 ms max"], rows)
+    rows = [[f"{label}: {proc}", c] for label, s in lockstep.items() for proc, c in s["cpu_s_per_sim_s"].items()]
+    rows += [[f"{label}: {stage} (compute)", c] for label, s in lockstep.items()
+             for stage, c in s["compute_s_per_sim_s"].items()]
     print_table(["CPU seconds per sim second (where the time goes)", "CPU s"], rows)
-    rows = [[f"{label}: {node}", how] for label, s in results.items() for node, how in s["scheduling"].items()]
-    print_table(["scheduling of the node processes", "policy"], rows)
-    one, procs, rt, rt_normal = (results[c[0]] for c in CASES)
     out = {"benchmark": "stack", **info, "scenario": args.scenario, "sim_seconds": args.seconds,
-           "wall_per_sim_s_lockstep_one_process": one["wall_time_s"] / one["sim_time_s"],
-           "wall_per_sim_s_lockstep_processes": procs["wall_time_s"] / procs["sim_time_s"],
-           "realtime_factor_realtime_processes": rt["realtime_factor"],
-           "realtime_processes_fell": rt["fell"], "realtime_processes_sim_s": rt["sim_time_s"],
-           "realtime_processes_reached_goal": rt["reached_goal"],
-           "realtime_processes_scheduling": rt["scheduling"],
-           "realtime_factor_realtime_processes_normal_priority": rt_normal["realtime_factor"],
-           "realtime_processes_normal_priority_fell": rt_normal["fell"],
-           "realtime_processes_normal_priority_sim_s": rt_normal["sim_time_s"],
-           "peak_rss_mb": {label: s["peak_rss_mb"] for label, s in results.items()},
-           "cpu_s_per_sim_s": {label: s["cpu_s_per_sim_s"] for label, s in results.items()},
-           "timings_ms": {label: s["timings"] for label, s in results.items()},
-           "runs": results}
+           "realtime_runs": args.realtime_runs,
+           "lockstep": {label: {k: s[k] for k in ("wall_time_s", "sim_time_s", "cpu_s_per_sim_s",
+                                                  "compute_s_per_sim_s", "cpu_over_compute", "peak_rss_mb",
+                                                  "timings", "tracking_rms_m", "fell")}
+                        for label, s in lockstep.items()},
+           "wall_per_sim_s": {label: s["wall_time_s"] / s["sim_time_s"] for label, s in lockstep.items()},
+           "realtime": {label: [{k: r[k] for k in ("reached_goal", "final_distance_m", "realtime_factor",
+                                                   "command_timeouts", "dropped_ticks", "max_catch_up_ticks",
+                                                   "held_ticks", "sim_time_s", "wall_time_s", "cpu_s_per_sim_s",
+                                                   "timings", "fell", "stop_reason", "tracking_rms_m")}
+                                for r in runs] for label, runs in realtime.items()}}
     print(f"wrote {write_json(RESULTS_DIR / 'stack.json', out)}")
     return 0
 

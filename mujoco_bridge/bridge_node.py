@@ -123,7 +123,7 @@ class MujocoBridgeNode(Node):
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
         self.start_timeout = p["start_timeout"]
         self._created_wall = time.monotonic()
-        self.started = not self.start_after_nodes   # the clock may leave t = 0
+        self.started = False        # the clock may leave t = 0 (see _ready_to_start)
         self.pacer = RealtimePacer(control_dt, max_catch_up=p["max_catch_up"])
         self.watchdog = CommandWatchdog(self.lockstep_timeout, time.monotonic())
         self._rtf_window = (time.monotonic(), self.sim.time)
@@ -276,9 +276,10 @@ class MujocoBridgeNode(Node):
             self.publish_status()
 
     def _ready_to_start(self) -> bool:
-        """Whether the clock may leave t = 0: every node of ``start_after_nodes`` (the bag
-        recorder of a multi-process run, say) has a subscription on each state topic that
-        this node's publisher has matched."""
+        """Whether the clock may leave t = 0: every subscription the graph knows on the state
+        topics is matched, and every node of ``start_after_nodes`` (the bag recorder of a
+        multi-process run, say) has one. Then tick 0 goes out once more, so that a recorder
+        started first has the run from t = 0."""
         if self.started:
             return True
         waiting = set()
