@@ -132,6 +132,24 @@ class MujocoBridgeNode(Node):
         self._thread = None
         self._running = False
 
+        self._make_interfaces(p, controller, mpc, remote_mpc)
+        self.create_timer(1.0 / p["status_rate"], self.publish_status, clock=self.wall)
+        self._setup_recording(p)
+
+        self.pub_markers.publish(ros_codec.cylinder_markers(
+            self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
+            height=load_settings()["scene"]["obstacle_height"]))
+        self._publish_state()
+        self.get_logger().info(
+            f"Go1 ready in {self.mode} mode, {'control loop in process' if self.loop else 'external controller'}: "
+            f"{p['physics_rate']:.0f} Hz physics, {p['control_rate']:.0f} Hz control, "
+            f"/clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
+            f"{len(self.sim.obstacles)} obstacles, scenario {self.world.name if self.world else 'none'}")
+
+    def _make_interfaces(self, p, controller, mpc, remote_mpc) -> None:
+        """Publishers, and the control loop in process (with ``controller``) or the
+        subscriptions and timers of an external controller."""
+        control_dt = self.sim.settings.control_dt
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, RELIABLE)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
         self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
@@ -163,18 +181,6 @@ class MujocoBridgeNode(Node):
                 self.create_timer(max(control_dt, 0.002), self._realtime_tick, clock=self.wall)
             else:
                 self.create_timer(0.05, self._lockstep_watchdog, clock=self.wall)
-        self.create_timer(1.0 / p["status_rate"], self.publish_status, clock=self.wall)
-        self._setup_recording(p)
-
-        self.pub_markers.publish(ros_codec.cylinder_markers(
-            self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
-            height=load_settings()["scene"]["obstacle_height"]))
-        self._publish_state()
-        self.get_logger().info(
-            f"Go1 ready in {self.mode} mode, {'control loop in process' if self.loop else 'external controller'}: "
-            f"{p['physics_rate']:.0f} Hz physics, {p['control_rate']:.0f} Hz control, "
-            f"/clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
-            f"{len(self.sim.obstacles)} obstacles, scenario {self.world.name if self.world else 'none'}")
 
     def _make_sim(self, p) -> Go1Sim:
         settings = DriverSettings(

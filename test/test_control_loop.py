@@ -172,3 +172,34 @@ def test_pacer_and_watchdog_refuse_bad_settings_and_expire():
     assert not dog.expired(11.9) and dog.expired(12.1)
     dog.progress(12.1)
     assert not dog.expired(13.0)
+
+
+def test_spin_until_idle_drains_every_queued_message(ros_context):
+    """rclpy's zero-timeout wait yields one message per subscription per wait set: a
+    lockstep batch that published several must still see all of them before the next."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Int32
+
+    from legged_density_planner.ros.qos import RELIABLE
+    from legged_density_planner.ros.spin import spin_until_idle
+
+    executor = SingleThreadedExecutor(context=ros_context)
+    a, b = Node("a", context=ros_context), Node("b", context=ros_context)
+    got = []
+    pub = a.create_publisher(Int32, "/n", RELIABLE)
+    b.create_subscription(Int32, "/n", lambda m: got.append(m.data), RELIABLE)
+    for node in (a, b):
+        executor.add_node(node)
+    try:
+        while pub.get_subscription_count() == 0:
+            executor.spin_once(timeout_sec=0.01)
+        for batch in range(3):
+            for i in range(5):
+                pub.publish(Int32(data=10 * batch + i))
+            assert spin_until_idle(executor) >= 5
+            assert got[-5:] == [10 * batch + i for i in range(5)]
+    finally:
+        executor.shutdown()
+        a.destroy_node()
+        b.destroy_node()

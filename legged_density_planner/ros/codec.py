@@ -338,8 +338,8 @@ class LatestMessage:
     The subscription (depth 1, best effort: a lost sample is replaced by the next one)
     belongs to a hidden helper node (``_<node>_<topic>``) that no executor spins, so an
     arriving message wakes nobody: DDS keeps the newest sample and :meth:`take` takes and
-    deserializes it. (A reliable depth-1 reader here went with more 100 ms stalls of the
-    bridge in realtime runs.) A 10 Hz planner reading 250-500 Hz /odom
+    deserializes it. (A reliable depth-1 reader here went with more stalls of the bridge
+    in realtime runs.) A 10 Hz planner reading 100-500 Hz /odom
     costs nothing per /odom message; a raw callback per message, as before, cost every
     reader an executor wake-up. ``take()`` returns the message, or None when nothing new
     has arrived since the last take.

@@ -48,7 +48,7 @@ def enter_realtime(priority: int) -> tuple[int, list[str]]:
     SCHED_FIFO at ``priority``; threads started later inherit it. Returns (threads
     switched, errors). Done once the node is built: start-up (imports, models) at
     real-time priority would starve every other process for seconds and use up the
-    kernel's real-time budget (sched_rt_runtime_us), which then stalls the loop 50 ms."""
+    kernel's real-time budget (sched_rt_runtime_us), which then stalls the loop."""
     import os
 
     switched, errors = 0, []
@@ -131,15 +131,23 @@ def spin_until_idle(executor, limit: int = 10000) -> int:
     """Run every callback that is ready now, and those they make ready, without waiting;
     returns how many ran. In one process Fast DDS hands a published message to the
     subscribers before ``publish`` returns, so after a lockstep tick's /clock and state
-    this runs everything they trigger before the next tick: a repeatable order."""
-    ran = 0
+    this runs everything they trigger before the next tick: a repeatable order.
+
+    rclpy's ``wait_for_ready_callbacks(timeout_sec=0)`` yields each ready entity once per
+    wait set (one message per subscription) and then raises TimeoutException, so passes
+    are repeated until one finds nothing ready."""
+    ran = ran_this_pass = 0
     while ran < limit:
         try:
             handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=0.0)
         except TimeoutException:
-            break
+            if ran_this_pass == 0:
+                break
+            ran_this_pass = 0
+            continue
         handler()
         ran += 1
+        ran_this_pass += 1
     return ran
 
 

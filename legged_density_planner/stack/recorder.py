@@ -127,9 +127,9 @@ class BagRecorder(Node):
     Create it *before* the nodes it records so it sees their first messages (latched
     topics are re-delivered anyway). ``best_effort=True`` (realtime runs): the recorder
     takes the volatile topics best effort, so a recorder that falls behind cannot make a
-    reliable publisher wait for its acknowledgements (Fast DDS's max_blocking_time is
-    100 ms). In realtime runs with a reliable, niced recorder process the whole control
-    loop stalled for 110-120 ms about once a second; with a best-effort one it did not.
+    reliable publisher wait for its acknowledgements (up to Fast DDS's max_blocking_time);
+    a reliable, niced recorder process stalled the whole realtime control loop about once
+    a second, a best-effort one did not.
     It may then miss messages, which ``counts`` shows against the publishers' counters.
     ``counts`` holds the messages written per topic;
     :meth:`close` (also called by ``destroy_node``) finalises the bag.
@@ -174,7 +174,7 @@ class BagRecorder(Node):
 
         def callback(raw: bytes) -> None:
             stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
-            if not stamp:
+            if stamp is None:          # unstamped (or not plain CDR): the receive time, on sim time
                 stamp = clock.now().nanoseconds
             with self._lock:
                 if self._closed:
