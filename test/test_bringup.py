@@ -100,3 +100,16 @@ def test_node_processes_executor_is_chosen_by_environment(monkeypatch):
         events.shutdown()
     finally:
         rclpy.shutdown()
+
+
+def test_legged_nav_stand_runs_the_stand_controller_in_the_loop(tmp_path, capsys):
+    import json
+
+    from legged_density_planner.stack import cli
+
+    assert cli.main(["stand", "--out", str(tmp_path), "--seconds", "1.0", "--scenario", "paper_single_obstacle"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["sim_time_s"] >= 1.0 and not summary["fell"]
+    assert summary["max_height_error_m"] < 0.02 and summary["counters"]["clipped_steps"] == 0
+    assert summary["scenario"] == "paper_single_obstacle"
+    assert "max_height_error_m" in capsys.readouterr().out
