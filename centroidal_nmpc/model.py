@@ -24,7 +24,7 @@ import numpy as np
 
 from legged_density_planner.common import robot
 from legged_density_planner.common.kinematics import Go1Kinematics
-from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix
+from legged_density_planner.common.rotations import cross, matrix_to_rpy, rpy_to_matrix
 
 NX, NU = 12, 12
 GRAVITY = 9.81
@@ -83,7 +83,7 @@ class CentroidalModel:
         dX[:, 3:6] = _euler_rates_batch(rpy, omega)
         dX[:, 6:9] = f.sum(axis=1)
         dX[:, 8] -= self.mass * self.gravity
-        dX[:, 9:12] = np.cross(feet - c[:, None, :], f).sum(axis=1)
+        dX[:, 9:12] = cross(feet - c[:, None, :], f).sum(axis=1)
         return dX
 
     def jacobians(self, x, u, feet) -> tuple[np.ndarray, np.ndarray]:

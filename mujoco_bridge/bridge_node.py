@@ -140,6 +140,7 @@ class MujocoBridgeNode(Node):
             self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
             height=load_settings()["scene"]["obstacle_height"]))
         self._publish_state()
+        self._first_matched = [pub.get_subscription_count() for pub in self._state_pubs]
         self.get_logger().info(
             f"Go1 ready in {self.mode} mode, {'control loop in process' if self.loop else 'external controller'}: "
             f"{p['physics_rate']:.0f} Hz physics, {p['control_rate']:.0f} Hz control, "
@@ -300,7 +301,8 @@ class MujocoBridgeNode(Node):
             self.get_logger().error(f"starting without {', '.join(sorted(waiting))}: not matched within "
                                     f"start_timeout = {self.start_timeout} s")
         self.started = True
-        self._publish_state()   # tick 0 once more, for the nodes matched just now
+        if any(pub.get_subscription_count() > n for pub, n in zip(self._state_pubs, self._first_matched)):
+            self._publish_state()   # tick 0 once more, for the subscribers matched since it went out
         return True
 
     def _waiting_to_start(self, now: float) -> bool:
@@ -355,7 +357,8 @@ class MujocoBridgeNode(Node):
     def step_lockstep(self) -> int:
         """Lockstep, control loop in this process: step up to the next /clock tick (published
         last) and return the ticks stepped; 0 when it waits (to start, or for a remote MPC)."""
-        if not self._ready_to_start():
+        if not self.started:    # the first time ready, tick 0 is left to the subscribers first
+            self._ready_to_start()
             return 0
         stepped = 0
         with self._lock:

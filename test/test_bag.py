@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from ros_helpers import Recorder, StandCommander, spin_until
 
 from legged_density_planner.stack import bag, recorder as rec
@@ -112,7 +112,6 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     # the /odom messages in the bag are the ones published (rclpy and rosbags decoding)
     odom = [m for _, m in msgs[topics.ODOM]]
     assert odom == published_odom
-    assert [serialize_message(m) for m in odom[:5]] == [serialize_message(m) for m in published_odom[:5]]
     last = raw_odom[-1]
     assert last.pose.pose.position.z == published_odom[-1].pose.pose.position.z
     assert last.header.stamp.nanosec == published_odom[-1].header.stamp.nanosec
@@ -294,7 +293,9 @@ def test_write_bag_takes_rosbags_messages_without_rclpy(tmp_path):
     assert native.__msgtype__ == "nav_msgs/msg/Odometry"        # rosbags' dataclass of the bag's definition
     bag.write_bag(tmp_path / "b", [(topics.ODOM, 1_500_000_000, native)])
     again = bag.read_bag(tmp_path / "b", [topics.ODOM], decode="raw")[topics.ODOM]
-    assert again == [(1_500_000_000, serialize_message(rclpy_odom))]
+    # the same message (rclpy leaves CDR padding bytes uninitialised: compare fields, not bytes)
+    assert [t for t, _ in again] == [1_500_000_000]
+    assert deserialize_message(again[0][1], Odometry) == rclpy_odom
 
 
 def _one_message_bag(path, msg):

@@ -38,7 +38,7 @@ from legged_density_planner.common.contact import EARLY_TOUCHDOWN_FRACTION
 from legged_density_planner.common.interfaces import LegCommand, MpcOutput, RobotState
 from legged_density_planner.common.kinematics import Go1Kinematics
 from legged_density_planner.common.qp import ProxQP
-from legged_density_planner.common.rotations import rpy_to_matrix
+from legged_density_planner.common.rotations import cross, rpy_to_matrix
 from wbc_qp.leg_control import LegControlError, stance_at, swing_target
 
 NV = 18
@@ -148,12 +148,12 @@ class WholeBodyQP:
         Ig = kin.data.Ig.inertia                  # centroidal inertia, world-aligned
         omega = R @ state.base_ang_vel
         omega_ref = np.linalg.solve(Ig, x_ref[9:12])
-        torque = np.cross(feet - com, forces).sum(axis=0)
-        a_ang_ff = np.linalg.solve(Ig, torque - np.cross(omega, Ig @ omega))
+        torque = cross(feet - com, forces).sum(axis=0)
+        a_ang_ff = np.linalg.solve(Ig, torque - cross(omega, Ig @ omega))
         a_ang = a_ang_ff + s.base_kp_ang * _log3(R_ref @ R.T) + s.base_kd_ang * (omega_ref - omega)
         # the base origin is not the CoM: its linear acceleration differs by the rotation terms
         r = com - state.base_pos
-        a_base_lin = a_lin - np.cross(a_ang, r) - np.cross(omega, np.cross(omega, r))
+        a_base_lin = a_lin - cross(a_ang, r) - cross(omega, cross(omega, r))
         return J, drift, np.concatenate([a_base_lin, a_ang])
 
     # ---- the QP ---------------------------------------------------------------------

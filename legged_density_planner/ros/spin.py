@@ -157,7 +157,6 @@ def drive_lockstep(executor, step, ok=None, idle_wait: float = 0.002) -> None:
     something from outside); after each step everything it triggered runs to completion."""
     ok = ok or (lambda: executor.context.ok())
     while ok():
-        if step():
-            spin_until_idle(executor)
-        else:
+        if not step():
             executor.spin_once(timeout_sec=idle_wait)
+        spin_until_idle(executor)

@@ -214,10 +214,9 @@ class Runner:
         """One slice of the run: the loop up to its next /clock tick and everything that
         triggers (lockstep, loop in this process), or the executor for a short while."""
         if self.lockstep_driven:
-            if self.loop.step():
-                spin_until_idle(self.executor)
-            else:
+            if not self.loop.step():
                 self.executor.spin_once(timeout_sec=0.002)
+            spin_until_idle(self.executor)
         else:
             self.executor.spin_once(timeout_sec=0.02)
 

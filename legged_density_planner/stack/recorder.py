@@ -174,7 +174,7 @@ class BagRecorder(Node):
 
         def callback(raw: bytes) -> None:
             stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
-            if stamp is None:          # unstamped (or not plain CDR): the receive time, on sim time
+            if not stamp:              # unstamped, or stamped 0 (unset): the receive time, on sim time
                 stamp = clock.now().nanoseconds
             with self._lock:
                 if self._closed:
