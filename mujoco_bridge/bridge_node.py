@@ -354,9 +354,10 @@ class MujocoBridgeNode(Node):
             self._advance()
 
     # ---- the control loop in this process ---------------------------------------------------
-    def step_lockstep(self) -> int:
+    def step_lockstep(self, max_ticks: int | None = None) -> int:
         """Lockstep, control loop in this process: step up to the next /clock tick (published
-        last) and return the ticks stepped; 0 when it waits (to start, or for a remote MPC)."""
+        last), or ``max_ticks``, and return the ticks stepped; 0 when it waits (to start, or
+        for a remote MPC)."""
         if not self.started:    # the first time ready, tick 0 is left to the subscribers first
             self._ready_to_start()
             return 0
@@ -367,7 +368,7 @@ class MujocoBridgeNode(Node):
                     self._check_mpc_wait()
                     break
                 stepped += 1
-                if self._tick_index() % self.ticks_per_clock == 0:
+                if self.at_clock_tick() or stepped == max_ticks:
                     break
         if stepped:
             self.watchdog.progress(time.monotonic())
@@ -391,6 +392,10 @@ class MujocoBridgeNode(Node):
         self._publish_loop_tick()
         self._report_transitions(was_fallen, was_damping)
         return True
+
+    def at_clock_tick(self) -> bool:
+        """Whether the current tick is one that /clock goes out at."""
+        return self._tick_index() % self.ticks_per_clock == 0
 
     def _tick_index(self) -> int:
         return round(self.sim.time / self.sim.settings.control_dt)

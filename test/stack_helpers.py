@@ -1,4 +1,5 @@
-"""Running the locomotion nodes together in process (lockstep, one executor) for tests."""
+"""Running the locomotion nodes together in process (lockstep, one executor) for tests: the
+control loop composed as in the default bringup (bridge + WBC + NMPC inline)."""
 
 from __future__ import annotations
 
@@ -9,24 +10,22 @@ import rclpy
 from geometry_msgs.msg import Twist
 from rclpy.parameter import Parameter
 
-from legged_density_planner.common.rotations import quat_xyzw_to_rpy
-from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+from legged_density_planner.common.rotations import quat_to_matrix, quat_xyzw_to_rpy
 from legged_density_planner.ros import topics
-from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.ros.qos import RELIABLE
-from mujoco_bridge.bridge_node import MujocoBridgeNode
-from wbc_qp.wbc_node import WbcNode
+from legged_density_planner.ros.spin import spin_until_idle
+from legged_density_planner.stack.control_loop import compose
 
 
 class Walker:
-    """Bridge + NMPC + WBC + a teleop publisher on one executor; logs the base every tick."""
+    """The control loop (bridge + WBC + NMPC) + a teleop publisher on one executor; logs the
+    base every tick."""
 
     def __init__(self, executor, bridge=None, nmpc=None, wbc=None):
         ctx = executor.context
         self.executor = executor
-        self.bridge = MujocoBridgeNode(context=ctx, parameter_overrides=_overrides(bridge))
-        self.nmpc = CentroidalNmpcNode(context=ctx, parameter_overrides=_overrides(nmpc))
-        self.wbc = WbcNode(context=ctx, parameter_overrides=_overrides(wbc))
+        self.loop = compose({"bridge": bridge or {}, "nmpc": nmpc or {}, "wbc": wbc or {}}, "inline", context=ctx)
+        self.bridge, self.nmpc, self.wbc = self.loop.bridge, self.loop.nmpc, self.loop.wbc
         self.teleop = rclpy.create_node("teleop", context=ctx)
         self.pub_cmd = self.teleop.create_publisher(Twist, topics.CMD_VEL, RELIABLE)
         for node in (self.bridge, self.nmpc, self.wbc, self.teleop):
@@ -67,7 +66,10 @@ class Walker:
             if self.push is not None:
                 force, t0, t1 = self.push
                 sim.data.xfrc_applied[sim.ix.base_body, :3] = force if t0 <= sim.time < t1 else 0.0
-            self.executor.spin_once(timeout_sec=0.1)
+            if not self.bridge.step_lockstep(max_ticks=1):
+                self.executor.spin_once(timeout_sec=0.01)
+            if self.bridge.at_clock_tick():
+                spin_until_idle(self.executor)
             if sim.time > last_logged:
                 last_logged = sim.time
                 st = sim.state()
@@ -82,7 +84,3 @@ class Walker:
     def array(self, t_from: float = 0.0) -> np.ndarray:
         a = np.array(self.log)
         return a[a[:, 0] >= t_from]
-
-
-def _overrides(values):
-    return [Parameter(k, value=v) for k, v in (values or {}).items()]
