@@ -612,7 +612,7 @@ GAIT = {Mode.IDLE: None, Mode.TRACKING: "trot", Mode.STOPPING: "trot", Mode.HOLD
 
 
 @dataclass(frozen=True)
-class RobotState:
+class PlanarState:
     """What the body planner needs of the odometry: world-frame xy, yaw, velocity, yaw rate."""
 
     t: float
@@ -634,7 +634,7 @@ def _rotation(q_xyzw) -> np.ndarray:
     return quat_to_matrix(q_xyzw)
 
 
-def robot_state(t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> RobotState:
+def robot_state(t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> PlanarState:
     """From the odometry (pose in odom, twist in base); ValueError naming a bad field."""
     values = {"pose.position": pos, "pose.orientation": quat_xyzw, "twist.linear": lin_vel_body,
               "twist.angular": ang_vel_body}
@@ -651,7 +651,7 @@ def robot_state(t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> RobotSt
     R = _rotation(q / norm)
     vel = R @ arrays["twist.linear"]
     omega = R @ arrays["twist.angular"]
-    return RobotState(float(t), arrays["pose.position"][:2].copy(), math.atan2(R[1, 0], R[0, 0]),
+    return PlanarState(float(t), arrays["pose.position"][:2].copy(), math.atan2(R[1, 0], R[0, 0]),
                       vel[:2].copy(), float(omega[2]))
 
 
@@ -671,7 +671,7 @@ class BodyPlanner:
 
     def __init__(self, settings: BodyPlannerSettings | None = None):
         self.settings = self._resolved(settings or BodyPlannerSettings())
-        self.robot: RobotState | None = None
+        self.robot: PlanarState | None = None
         self.counters = {"paths": 0, "paths_refused": 0, "odometry_refused": 0, "reanchors": 0,
                          "stops": 0, "goals_reached": 0, "releases": 0, "unstitched": 0}
         self.reset()
