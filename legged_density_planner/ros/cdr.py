@@ -17,17 +17,17 @@ from typing import NamedTuple
 import numpy as np
 
 from legged_density_planner.common.interfaces import BaseReference
+from legged_density_planner.ros.layout import BASE_JOINT, reference_from_rows
 
 ENCAPSULATION = b"\x00\x01\x00\x00"      # CDR little endian, no options
 _I32_U32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
 _7D = struct.Struct("<7d")
 _6D = struct.Struct("<6d")
-BASE_JOINT = "base"
 
 
 def to_sec_nanosec(seconds: float) -> tuple[int, int]:
-    """builtin_interfaces/Time of ``seconds`` (the same rounding as ros.codec.to_time)."""
+    """(sec, nanosec) of builtin_interfaces/Time for ``seconds`` (ros.codec.to_time uses it)."""
     sec = math.floor(seconds)
     nanosec = int(round((seconds - sec) * 1e9))
     if nanosec >= 1_000_000_000:
@@ -190,6 +190,4 @@ def decode_base_reference(raw) -> BaseReference:
             r.unpack(_6D, align=8)
         sec, nanosec = r.unpack(_I32_U32)
         a[k] = (t0 + sec + nanosec * 1e-9, tx, ty, tz, 2.0 * math.atan2(qz, qw), vx, vy, vz, wz)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} is not finite")
-    return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
+    return reference_from_rows(a)

@@ -24,7 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import RobotState
 from legged_density_planner.common.rotations import quat_to_matrix
-from legged_density_planner.ros import topics
+from legged_density_planner.ros import cdr, topics
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
 from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CHANNELS,  # noqa: F401
                                                STATE_CHANNELS, SWING_FIELDS, base_reference,
@@ -36,11 +36,8 @@ BASE_FRAME = "base"
 
 
 def to_time(seconds: float) -> Time:
-    sec = math.floor(seconds)
-    nanosec = int(round((seconds - sec) * 1e9))
-    if nanosec >= 1_000_000_000:
-        sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nanosec)
+    sec, nanosec = cdr.to_sec_nanosec(seconds)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def header(seconds: float, frame: str = ODOM_FRAME) -> Header:

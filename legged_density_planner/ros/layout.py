@@ -125,7 +125,13 @@ def base_reference(msg):
         rows.append([t0 + pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
                      tr.translation.x, tr.translation.y, tr.translation.z, yaw,
                      tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z])
-    a = np.array(rows, float)
+    return reference_from_rows(rows)
+
+
+def reference_from_rows(rows) -> BaseReference:
+    """A BaseReference from rows (t, x, y, z, yaw, vx, vy, vz, yaw rate), yaw unwrapped along
+    the rows; ValueError if anything is not finite (and BaseReference's own checks)."""
+    a = np.asarray(rows, float)
     if not np.all(np.isfinite(a)):
         raise ValueError("body reference is not finite")
     return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
