@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from legged_density_planner.common import robot
 from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from mujoco_bridge.stand import StandController
 
 
 class StandNode(Node):
@@ -26,15 +25,13 @@ class StandNode(Node):
     def __init__(self, kp=40.0, kd=1.0, feedforward=True, corrupt=None, silent_after=None, **kwargs):
         kwargs.setdefault("node_name", "stand_controller")
         super().__init__(**kwargs)
-        _, self.q_stand = robot.nominal_stand()
-        self.tau = robot.static_stand_torques() if feedforward else np.zeros(robot.NUM_JOINTS)
+        self.stand = StandController(kp, kd, feedforward).command
         self.corrupt = corrupt
         self.silent_after = silent_after
         self.sent = 0
         self.pub = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
-        self.pub_gains.publish(ros_codec.joint_gains(np.full(robot.NUM_JOINTS, kp),
-                                                     np.full(robot.NUM_JOINTS, kd)))
+        self.pub_gains.publish(ros_codec.joint_gains(self.stand.kp, self.stand.kd))
         self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, RELIABLE)
 
     def _on_state(self, msg: JointState) -> None:
@@ -44,7 +41,7 @@ class StandNode(Node):
         extra = self.corrupt(t) if self.corrupt is not None else None
         if extra is not None:
             self.pub.publish(extra)
-        self.pub.publish(ros_codec.joint_command(t, self.q_stand, np.zeros(robot.NUM_JOINTS), self.tau))
+        self.pub.publish(ros_codec.joint_command(t, self.stand.q, self.stand.qd, self.stand.tau))
         self.sent += 1
 
 

@@ -157,6 +157,14 @@ def drive_lockstep(executor, step, ok=None, idle_wait: float = 0.002) -> None:
     something from outside); after each step everything it triggered runs to completion."""
     ok = ok or (lambda: executor.context.ok())
     while ok():
-        if not step():
-            executor.spin_once(timeout_sec=idle_wait)
-        spin_until_idle(executor)
+        lockstep_slice(executor, step, idle_wait)
+
+
+def lockstep_slice(executor, step, idle_wait: float = 0.002) -> int:
+    """One slice of a lockstep driver: ``step()``, waiting up to ``idle_wait`` for input from
+    outside if it stepped nothing, then every callback that became ready; returns the ticks."""
+    stepped = step()
+    if not stepped:
+        executor.spin_once(timeout_sec=idle_wait)
+    spin_until_idle(executor)
+    return stepped

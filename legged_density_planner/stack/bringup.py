@@ -36,7 +36,7 @@ from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import topics
-from legged_density_planner.ros.spin import spin_until_idle
+from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.stack import plots, processes as procs
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
@@ -214,9 +214,7 @@ class Runner:
         """One slice of the run: the loop up to its next /clock tick and everything that
         triggers (lockstep, loop in this process), or the executor for a short while."""
         if self.lockstep_driven:
-            if not self.loop.step():
-                self.executor.spin_once(timeout_sec=0.002)
-            spin_until_idle(self.executor)
+            lockstep_slice(self.executor, self.loop.step)
         else:
             self.executor.spin_once(timeout_sec=0.02)
 
@@ -354,8 +352,6 @@ def _stage_timers(runner: Runner) -> dict:
     timers = {}
     if "planner" in n:
         timers["planner"] = n["planner"].timer_stats
-    if "body_planner" in n and hasattr(n["body_planner"], "timer_stats"):
-        timers["body_planner"] = n["body_planner"].timer_stats
     if n.get("nmpc") is not None:
         timers["mpc"] = n["nmpc"].timer_stats
     if n.get("wbc") is not None:
