@@ -301,8 +301,11 @@ class MujocoBridgeNode(Node):
             self.get_logger().error(f"starting without {', '.join(sorted(waiting))}: not matched within "
                                     f"start_timeout = {self.start_timeout} s")
         self.started = True
-        if any(pub.get_subscription_count() > n for pub, n in zip(self._state_pubs, self._first_matched)):
-            self._publish_state()   # tick 0 once more, for the subscribers matched since it went out
+        # tick 0 once more for the nodes waited for (a writer that has matched a reader in another
+        # process may not yet be matched by it) and for subscribers matched since it went out
+        if self.start_after_nodes or any(pub.get_subscription_count() > n
+                                         for pub, n in zip(self._state_pubs, self._first_matched)):
+            self._publish_state()
         return True
 
     def _waiting_to_start(self, now: float) -> bool:
