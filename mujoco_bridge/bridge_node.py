@@ -419,7 +419,8 @@ class MujocoBridgeNode(Node):
         self._publish_state(self.loop.state, clock=False)
         cmd = self.loop.command
         if cmd is not None:
-            self.pub_command.publish(ros_codec.joint_command(self.sim.time, cmd.q, cmd.qd, cmd.tau))
+            # stamped with the state it answers (as an external controller stamps it)
+            self.pub_command.publish(ros_codec.joint_command(self.loop.command_time, cmd.q, cmd.qd, cmd.tau))
             gains = (tuple(cmd.kp), tuple(cmd.kd))
             if gains != self._published_gains:
                 self._published_gains = gains

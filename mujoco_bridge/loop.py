@@ -24,12 +24,14 @@ from legged_density_planner.common.interfaces import (JointCommand, LegCommand, 
                                                       TickController)
 from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.common.validation import integer_at_least, positive_number
+from legged_density_planner.ros.cdr import stamped_seconds
 from mujoco_bridge.sim import Go1Sim, SimState
 
 
 def robot_state(st: SimState) -> RobotState:
-    """What the controllers see of the driver's state (here the simulator's ground truth)."""
-    return RobotState(t=st.time, base_pos=st.base_pos, base_quat=st.base_quat, base_lin_vel=st.base_lin_vel,
+    """What the controllers see of the driver's state (here the simulator's ground truth), at
+    the time its messages are stamped with (the simulator's sum of physics steps rounded to ns)."""
+    return RobotState(t=stamped_seconds(st.time), base_pos=st.base_pos, base_quat=st.base_quat, base_lin_vel=st.base_lin_vel,
                       base_ang_vel=st.base_ang_vel, q=st.q, dq=st.dq, foot_contact=st.foot_contact)
 
 
@@ -40,6 +42,7 @@ class ControlLoop:
         self.sim, self.controller, self.mpc = sim, controller, mpc
         self.state: SimState = sim.state()
         self.command: LegCommand | None = None
+        self.command_time: float | None = None   # the state time the command answers
         self._submitted_at: float | None = None
         self._gains = None
         self.physics_timer = UpdateTimer()   # the driver's physics steps of each tick
@@ -86,7 +89,7 @@ class ControlLoop:
             self.sim.set_gains(cmd.kp, cmd.kd)
             self._gains = (np.array(cmd.kp, float), np.array(cmd.kd, float))
         self.sim.set_command(JointCommand(cmd.q, cmd.qd, cmd.tau, t))
-        self.command = cmd
+        self.command, self.command_time = cmd, t
 
 
 @dataclass

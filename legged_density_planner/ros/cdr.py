@@ -26,6 +26,14 @@ _7D = struct.Struct("<7d")
 _6D = struct.Struct("<6d")
 
 
+def stamped_seconds(seconds: float) -> float:
+    """``seconds`` as a message stamp carries it: sec + nanosec * 1e-9 of :func:`to_sec_nanosec`
+    (what a node reading the stamp sees; the control loop hands its stages the same value, so
+    a stage fed over topics, or from a bag, computes with the time the loop's stages had)."""
+    sec, nanosec = to_sec_nanosec(seconds)
+    return sec + nanosec * 1e-9
+
+
 def to_sec_nanosec(seconds: float) -> tuple[int, int]:
     """(sec, nanosec) of builtin_interfaces/Time for ``seconds`` (ros.codec.to_time uses it)."""
     sec = math.floor(seconds)
