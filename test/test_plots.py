@@ -1,6 +1,6 @@
 """plot_run on a small synthetic bag of the paper's two-obstacle scenario (written offline
 with bag.write_bag from the stack's own encoders), the arrays load_run gets from it, and
-plot_run in a process where rclpy cannot be imported."""
+the report (metrics and plots, stack.report) in a process where rclpy cannot be imported."""
 
 import subprocess
 import sys
@@ -155,14 +155,14 @@ _NO_ROS = textwrap.dedent("""
         pass
     else:
         raise SystemExit("the blocker let rclpy through")
-    from legged_density_planner.stack import plots
-    files = plots.plot_run(sys.argv[1], "paper_two_obstacles", sys.argv[2])
+    from legged_density_planner.stack import report
+    files = report.write_report(sys.argv[1], sys.argv[2], scenario="paper_two_obstacles")["plots"]
     loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("rclpy", "nav_msgs", "std_msgs"))
     print(len(files), loaded)
 """)
 
 
-def test_plot_run_needs_no_rclpy(synthetic_bag, tmp_path):
+def test_report_and_its_plots_need_no_rclpy(synthetic_bag, tmp_path):
     path, _, _ = synthetic_bag
     repo = Path(__file__).resolve().parent.parent
     result = subprocess.run([sys.executable, "-c", _NO_ROS, str(path), str(tmp_path / "out")],

@@ -26,8 +26,9 @@ from typing import NamedTuple
 
 import numpy as np
 from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderError, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from legged_density_planner.common.rotations import yaw_of_quat
@@ -111,17 +112,77 @@ def offered_qos(latched: bool) -> Qos:
                liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
 
 
-def new_writer(path, storage: str = DEFAULT_STORAGE, custom_data: dict | None = None) -> Writer:
-    """A rosbags Writer of a new bag folder ``path`` (it must not exist yet), not opened yet."""
+def new_writer(path, storage: str = DEFAULT_STORAGE, custom_data: dict | None = None,
+               compress: bool = False) -> Writer:
+    """A rosbags Writer of a new bag folder ``path`` (it must not exist yet), not opened yet;
+    ``compress``: zstd inside the storage (MCAP chunks; sqlite3: per message)."""
     writer = Writer(Path(path), version=9, storage_plugin=storage_plugin(storage))
+    if compress:
+        mode = CompressionMode.STORAGE if storage == "mcap" else CompressionMode.MESSAGE
+        writer.set_compression(mode, CompressionFormat.ZSTD)
     for key, value in (custom_data or {}).items():
         writer.set_custom_data(str(key), str(value))
     return writer
 
 
 # ---- reading --------------------------------------------------------------------------
+class BagError(ValueError):
+    """A path that is not a readable rosbag2: missing, not a bag, truncated or corrupt."""
+
+
+#: What rosbags (and the storages under it) raise for a bag it cannot read.
+READ_ERRORS = (OSError, ReaderError, AnyReaderError, KeyError, ValueError, EOFError)
+
+
 def _reader(path):
-    return AnyReader([Path(path)], default_typestore=typestore())
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag (file or folder)")
+    try:
+        return AnyReader([path], default_typestore=typestore())
+    except READ_ERRORS as exc:
+        raise BagError(f"{path}: not a readable rosbag2: {exc}") from exc
+
+
+class TopicInfo(NamedTuple):
+    """One topic of a bag: type, message count and the QoS profiles its publishers offered."""
+
+    msgtype: str
+    count: int
+    offered_qos: tuple
+
+
+class BagInfo(NamedTuple):
+    """A bag's metadata: storage, time span (ns), topics and ``custom_data``."""
+
+    path: Path
+    storage: str
+    start_ns: int
+    end_ns: int
+    topics: dict
+    custom_data: dict
+
+
+def bag_info(path) -> BagInfo:
+    """Read a rosbag2's metadata (raises :class:`BagError` for anything but a readable bag)."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag (file or folder)")
+    try:
+        with Reader(path) as reader:
+            meta = reader.storage.metadata
+            infos = {}
+            for conn in reader.connections:
+                qos = tuple(getattr(conn.ext, "offered_qos_profiles", ()) or ())
+                old = infos.get(conn.topic)
+                count = (old.count if old else 0) + int(conn.msgcount)
+                infos[conn.topic] = TopicInfo(conn.msgtype, count, qos if old is None else old.offered_qos)
+            storage = "sqlite3" if any(Path(p).suffix == ".db3" for p in getattr(reader.storage, "paths", ())) \
+                else "mcap"
+            return BagInfo(path, storage, int(reader.start_time if reader.message_count else 0),
+                           int(reader.end_time if reader.message_count else 0), infos, dict(meta.custom or {}))
+    except READ_ERRORS as exc:
+        raise BagError(f"{path}: not a readable rosbag2: {exc}") from exc
 
 
 def deserialize(raw: bytes, msgtype: str):
@@ -142,8 +203,7 @@ def deserialize(raw: bytes, msgtype: str):
 
 def bag_topics(path) -> dict[str, tuple[str, int]]:
     """topic -> (message type, message count) of a bag."""
-    with _reader(path) as reader:
-        return {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
+    return {name: (info.msgtype, info.count) for name, info in bag_info(path).topics.items()}
 
 
 def read_bag(path, topics=None, *, decode: str = "rosbags") -> dict[str, list[tuple[int, object]]]:
@@ -158,16 +218,40 @@ def read_bag(path, topics=None, *, decode: str = "rosbags") -> dict[str, list[tu
         raise ValueError(f"decode must be 'rosbags' or 'raw', got {decode!r}")
     wanted = None if topics is None else set(topics)
     out: dict[str, list[tuple[int, object]]] = {t: [] for t in (wanted or ())}
-    with _reader(path) as reader:
-        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        for c in conns:
-            out.setdefault(c.topic, [])
-        if not conns:
-            return out
-        for conn, stamp, raw in reader.messages(connections=conns):
-            msg = deserialize(raw, conn.msgtype) if decode == "rosbags" else bytes(raw)
-            out[conn.topic].append((stamp, msg))
+    try:
+        with _reader(path) as reader:
+            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            for c in conns:
+                out.setdefault(c.topic, [])
+            if not conns:
+                return out
+            for conn, stamp, raw in reader.messages(connections=conns):
+                msg = deserialize(raw, conn.msgtype) if decode == "rosbags" else bytes(raw)
+                out[conn.topic].append((stamp, msg))
+    except BagError:
+        raise
+    except READ_ERRORS as exc:
+        raise BagError(f"{path}: cannot be read to its end: {exc}") from exc
     return out
+
+
+def iter_raw(path, topics=None, start_ns: int | None = None):
+    """Yield (timestamp_ns, topic, CDR bytes) of ``topics`` (default: all) from ``start_ns``
+    on, in time order, one at a time (a bag of any size); :class:`BagError` if it breaks off."""
+    wanted = None if topics is None else set(topics)
+    stamp = None
+    try:
+        with _reader(path) as reader:
+            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            if not conns:
+                return
+            for conn, stamp, raw in reader.messages(connections=conns, start=start_ns):
+                yield stamp, conn.topic, bytes(raw)
+    except BagError:
+        raise
+    except READ_ERRORS as exc:
+        where = "at its start" if stamp is None else f"after bag time {stamp * 1e-9:.3f} s"
+        raise BagError(f"{path}: cannot be read {where}: {exc}") from exc
 
 
 def _messages(bag, topic: str) -> list:
@@ -307,4 +391,28 @@ def write_bag(path, messages, *, storage: str = DEFAULT_STORAGE, latched=None) -
                                                    offered_qos_profiles=[offered_qos(topic in latched)])
             writer.write(conns[key], int(stamp), data)
             counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def copy_bag(src, dst, topics=None, *, storage: str = DEFAULT_STORAGE, compress: bool = True,
+             custom_data: dict | None = None) -> dict[str, int]:
+    """Copy the ``topics`` (default: all) of the bag ``src`` to a new bag ``dst``, byte for
+    byte, with their types, offered QoS and the metadata's custom data (or ``custom_data``
+    instead), zstd-compressed with ``compress``: a run cut down to what a test needs.
+    Returns the messages per topic."""
+    info = bag_info(src)
+    wanted = list(info.topics) if topics is None else list(topics)
+    missing = [t for t in wanted if t not in info.topics]
+    if missing:
+        raise BagError(f"{src}: has no {missing}")
+    store = typestore()
+    counts = {t: 0 for t in wanted}
+    custom = info.custom_data if custom_data is None else custom_data
+    with new_writer(dst, storage, custom, compress=compress) as writer:
+        conns = {t: writer.add_connection(t, info.topics[t].msgtype, typestore=store,
+                                          offered_qos_profiles=list(info.topics[t].offered_qos))
+                 for t in wanted}
+        for stamp, topic, raw in iter_raw(src, wanted):
+            writer.write(conns[topic], stamp, raw)
+            counts[topic] += 1
     return counts

@@ -37,7 +37,7 @@ from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import topics
 from legged_density_planner.ros.spin import lockstep_slice
-from legged_density_planner.stack import plots, processes as procs
+from legged_density_planner.stack import plots, processes as procs, report
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
 from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
@@ -122,8 +122,10 @@ class Runner:
     """The nodes of one run (in this process or as processes), the recorder, and the loop
     that drives them; the same for a walk and for the stand."""
 
-    def __init__(self, options: RunOptions, parameters: dict, nodes: tuple, stand: bool = False):
+    def __init__(self, options: RunOptions, parameters: dict, nodes: tuple, stand: bool = False,
+                 bag_metadata: dict | None = None):
         self.options, self.parameters, self.wanted, self.stand = options, parameters, nodes, stand
+        self.bag_metadata = dict(bag_metadata or {})   # the bag's custom_data (report.bag_custom_data)
         self.supervisor_node = None     # a node of this process that sees the graph (the supervisor's)
         self.context = Context()
         rclpy.init(context=self.context)
@@ -145,7 +147,8 @@ class Runner:
     def start(self, bag_dir: Path) -> None:
         o = self.options
         if o.record and not o.processes:   # first, to hear tick 0
-            self.recorder = BagRecorder(bag_dir, context=self.context, best_effort=o.mode == "realtime")
+            self.recorder = BagRecorder(bag_dir, context=self.context, best_effort=o.mode == "realtime",
+                                        custom_data=self.bag_metadata)
             self.add(self.recorder)
         if o.processes:
             self._start_processes(bag_dir)
@@ -180,7 +183,9 @@ class Runner:
         realtime = o.fifo and o.mode == "realtime"
         if o.record:
             self.processes["recorder"] = procs.start_process(
-                "recorder", MODULES["recorder"], [str(bag_dir)] + (["--best-effort"] if o.mode == "realtime" else []),
+                "recorder", MODULES["recorder"],
+                [str(bag_dir)] + (["--best-effort"] if o.mode == "realtime" else [])
+                + [f"--custom-data={k}={v}" for k, v in self.bag_metadata.items()],
                 out, nice=NICENESS["recorder"])
             self.wait_until(lambda: self.count_subscribers(topics.ODOM) >= 1, RECORDER_START_TIMEOUT,
                             "the bag recorder process did not subscribe")
@@ -257,7 +262,9 @@ def run_scenario(options: RunOptions) -> dict:
     bag_dir = _prepare_out(options)
     parameters = node_parameters(options, world, scenario_path)
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
-    runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"))
+    alpha = parameters["planner"].get("alpha", plots.default_alpha())
+    runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"),
+                    bag_metadata=report.bag_custom_data(world, alpha))
     supervisor = Supervisor(runner.context, world, options)
     runner.supervisor_node = supervisor.node
     runner.add(supervisor.node)
@@ -429,7 +436,8 @@ def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, log
     out = options.out
     summary["bag"] = str(bag_dir) if options.record else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    summary["plots"] = [str(p) for p in plots.plot_run(bag_dir, world, out)] if options.record else []
+    summary["plots"] = report.write_report(bag_dir, out, scenario=world, summary_name=None)["plots"] \
+        if options.record else []
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))
     return summary

@@ -1,0 +1,234 @@
+"""A run's report from its bag alone: the metrics a bag determines and the three plots (no rclpy).
+
+``legged-nav report BAG --out DIR`` and ``legged-nav run`` (after a live run) both come
+here: :func:`write_report` writes ``DIR/summary.json`` (or the file named by
+``summary_name``) and the plots of :mod:`legged_density_planner.stack.plots`.
+
+**The world of a bag.** The bags ``legged-nav run`` writes carry their scenario as YAML
+in the rosbag2 metadata's ``custom_data`` (:data:`SCENARIO_KEY`) and the planner's alpha
+(:data:`ALPHA_KEY`). A bag without them (recorded by ``bag_recorder_node`` beside nodes
+started by hand) still holds the latched ``/planner/markers``: the physical, inflated
+and sensing discs and the goal sphere, from which :func:`world_from_markers` rebuilds
+the obstacles (robot radius = inflated - physical radius); the goal is the last
+``/goal_pose`` and the start the first ``/odom``. ``--scenario`` overrides both.
+
+**Metrics** (:func:`bag_metrics`), each from recorded messages only:
+
+* ``final_distance_m``: planar distance of the last ``/odom`` to the goal; ``reached_goal``:
+  at most ``goal_tolerance`` and not fallen;
+* ``min_clearance_m``: min over every ``/odom`` of ||p - c_k|| - physical radius_k;
+* ``fell``: a base height under :data:`FALL_HEIGHT` (the supervisor's rule) or a fall on
+  ``/bridge/status``;
+* ``tracking_rms_m``: sqrt(mean ||p(t) - r(t)||^2) over the ``/odom`` messages after the first
+  ``/plan``, r the newest ``/body_reference`` (stamp <= t) sampled at t, as the live supervisor does;
+* the bridge's counters (obstacle contact steps, clipped steps, command timeouts,
+  catch-up, dropped and held ticks) from its last ``/bridge/status`` (cumulative, sent at
+  2 Hz of wall time: a bag that ends between two can miss the last half second's);
+* the stages' update times (median, p95, max) from their last status messages;
+* ``sim_time_s`` (last ``/odom`` stamp) and the message count of every topic.
+
+What a bag cannot know (wall time, CPU, the real-time factor of the whole run) is left to
+the live run's summary.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from legged_density_planner.common.interfaces import CircularObstacle
+from legged_density_planner.common.scenario import Pose2D, Scenario, load_scenario, parse_scenario
+from legged_density_planner.ros import layout, topics
+from legged_density_planner.stack import bag, plots
+
+ADD, CYLINDER = 0, 3         # visualization_msgs/Marker action and type
+SCENARIO_KEY = "legged_nav.scenario"
+ALPHA_KEY = "legged_nav.alpha"
+FALL_HEIGHT = 0.12          # m: the supervisor's fall rule (base below this)
+DEFAULT_GOAL_TOLERANCE = 0.25
+STATUS_TIMINGS = (("planner_ms", topics.PLANNER_STATUS), ("mpc_ms", topics.MPC_STATUS),
+                  ("wbc_ms", topics.WBC_STATUS))
+BRIDGE_COUNTERS = ("obstacle_contact_steps", "clipped_steps", "command_timeouts", "max_catch_up_ticks",
+                   "dropped_ticks", "held_ticks", "falls")
+REPORT_TOPICS = (topics.ODOM, topics.GOAL_POSE, topics.PLAN, topics.BODY_REFERENCE, topics.PLANNER_MARKERS,
+                 topics.BRIDGE_STATUS) + tuple(t for _, t in STATUS_TIMINGS)
+
+
+class ReportError(ValueError):
+    """A bag that cannot be reported on; the message says which part is missing."""
+
+
+# ---- the world --------------------------------------------------------------------------
+def scenario_to_dict(scenario: Scenario) -> dict:
+    """The scenario as the mapping of its YAML file (``common.scenario.parse_scenario`` reads it back)."""
+    return {"name": scenario.name, "description": scenario.description,
+            "start": {"x": scenario.start.x, "y": scenario.start.y, "yaw": scenario.start.yaw},
+            "goal": {"x": scenario.goal[0], "y": scenario.goal[1]},
+            "obstacles": [{"center": list(o.center), "radius": o.physical_radius,
+                           "sensing_radius": o.sensing_radius} for o in scenario.obstacles],
+            "robot_radius": scenario.robot_radius, "max_sim_time": scenario.max_sim_time}
+
+
+def bag_custom_data(scenario: Scenario, alpha: float) -> dict[str, str]:
+    """The ``custom_data`` entries a run's bag carries so that it can be reported on alone."""
+    return {SCENARIO_KEY: yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False), ALPHA_KEY: repr(float(alpha))}
+
+
+def world_from_markers(msg, source: str = "/planner/markers") -> tuple[list[CircularObstacle], float]:
+    """The planner's obstacles (physical radius; sensing radius in the scenario's sense,
+    i.e. before inflation) and the robot radius from one ``/planner/markers`` message
+    (namespaces ``physical``, ``inflated``, ``sensing``: one cylinder per disc, diameter
+    in scale.x, in the same order; the DELETEALL before them is not a disc)."""
+    discs: dict[str, list] = {"physical": [], "inflated": [], "sensing": []}
+    for m in msg.markers:
+        if m.ns in discs and m.action == ADD and m.type == CYLINDER:
+            discs[m.ns].append((m.pose.position.x, m.pose.position.y, 0.5 * m.scale.x))
+    n = len(discs["physical"])
+    if not (len(discs["inflated"]) == len(discs["sensing"]) == n):
+        raise ReportError(f"{source}: {n} physical, {len(discs['inflated'])} inflated and "
+                          f"{len(discs['sensing'])} sensing discs (one of each per obstacle expected)")
+    robot_radius = discs["inflated"][0][2] - discs["physical"][0][2] if n else 0.0
+    obstacles = [CircularObstacle(center=(x, y), radius=r, sensing_radius=s - robot_radius)
+                 for (x, y, r), (_, _, s) in zip(discs["physical"], discs["sensing"])]
+    return obstacles, max(0.0, robot_radius)
+
+
+def bag_world(path, messages=None, scenario=None) -> tuple[Scenario, float | None, str]:
+    """(scenario, planner alpha or None, where they came from) of a bag: ``scenario`` (a
+    Scenario, a name or a path) if given, else the bag's custom data, else its markers."""
+    info = bag.bag_info(path)
+    alpha = info.custom_data.get(ALPHA_KEY)
+    alpha = float(alpha) if alpha not in (None, "") else None
+    if scenario is not None:
+        world = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return world, alpha, f"scenario {world.source}"
+    if SCENARIO_KEY in info.custom_data:
+        world = parse_scenario(yaml.safe_load(info.custom_data[SCENARIO_KEY]), f"{path} custom_data {SCENARIO_KEY}")
+        return world, alpha, "bag custom_data"
+    messages = messages if messages is not None else bag.read_bag(path, REPORT_TOPICS)
+    markers, goals, odom = (messages.get(t, []) for t in (topics.PLANNER_MARKERS, topics.GOAL_POSE, topics.ODOM))
+    if not markers or not odom:
+        raise ReportError(f"{path}: no scenario in its custom data and no {topics.PLANNER_MARKERS} and {topics.ODOM} "
+                          "to rebuild the world from: give --scenario")
+    obstacles, robot_radius = world_from_markers(markers[-1][1])
+    if goals:
+        p = goals[-1][1].pose.position
+        goal = (p.x, p.y)
+    else:
+        goal = next((m.pose.position.x, m.pose.position.y) for m in markers[-1][1].markers if m.ns == "goal")
+    pos, quat, _, _ = layout.odometry_arrays(odom[0][1])
+    start = Pose2D(float(pos[0]), float(pos[1]), float(math.atan2(2 * (quat[3] * quat[2] + quat[0] * quat[1]),
+                                                                   1 - 2 * (quat[1] ** 2 + quat[2] ** 2))))
+    world = Scenario(name=Path(path).name, start=start, goal=tuple(map(float, goal)), obstacles=tuple(obstacles),
+                     robot_radius=robot_radius, max_sim_time=math.inf, source=f"{path} {topics.PLANNER_MARKERS}")
+    return world, alpha, f"{topics.PLANNER_MARKERS} and {topics.GOAL_POSE}"
+
+
+# ---- metrics ----------------------------------------------------------------------------
+def _last_status(messages, topic) -> dict[str, str]:
+    entries = messages.get(topic, [])
+    if not entries:
+        return {}
+    msg = entries[-1][1]
+    return {kv.key: kv.value for kv in msg.status[0].values} if msg.status else {}
+
+
+def _number(value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def tracking_rms(odom, references, plans) -> float | None:
+    """sqrt(mean ||p - r||^2) over the /odom after the first /plan; r: the newest
+    /body_reference (by stamp) sampled at the odom's stamp."""
+    if not plans or not references:
+        return None
+    first_plan = layout.from_time(plans[0][1].header.stamp)
+    refs = []
+    for stamp, msg in references:
+        try:
+            refs.append((stamp, layout.base_reference(msg)))
+        except ValueError:
+            continue
+    stamps = np.array([s for s, _ in refs], np.int64)
+    total, n = 0.0, 0
+    for stamp, msg in odom:
+        t = layout.from_time(msg.header.stamp)
+        k = int(np.searchsorted(stamps, stamp, side="right")) - 1
+        if t < first_plan or k < 0:
+            continue
+        pos, _, _, _ = layout.odometry_arrays(msg)
+        ref_pos, _, _, _ = refs[k][1].sample(t)
+        total += float(np.sum((pos[:2] - ref_pos[:2]) ** 2))
+        n += 1
+    return round(math.sqrt(total / n), 4) if n else None
+
+
+def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DEFAULT_GOAL_TOLERANCE) -> dict:
+    """The summary metrics this bag determines (see the module docstring)."""
+    messages = messages if messages is not None else bag.read_bag(path, REPORT_TOPICS)
+    odom = messages.get(topics.ODOM, [])
+    if not odom:
+        raise ReportError(f"{path}: no {topics.ODOM} messages: nothing to report")
+    goal = world.goal
+    goals = messages.get(topics.GOAL_POSE, [])
+    if goals:
+        p = goals[-1][1].pose.position
+        goal = (float(p.x), float(p.y))
+    pos = np.array([layout.odometry_arrays(m)[0] for _, m in odom], float)
+    final = math.hypot(pos[-1, 0] - goal[0], pos[-1, 1] - goal[1])
+    clearance = math.inf
+    for o in world.obstacles:
+        d = np.hypot(pos[:, 0] - o.center[0], pos[:, 1] - o.center[1]) - o.physical_radius
+        clearance = min(clearance, float(d.min()))
+    bridge = _last_status(messages, topics.BRIDGE_STATUS)
+    counters = {k: int(_number(bridge.get(k)) or 0) for k in BRIDGE_COUNTERS}
+    fell = bool(pos[:, 2].min() < FALL_HEIGHT or counters.pop("falls") > 0 or bridge.get("fallen") == "True")
+    timings = {}
+    for key, topic in STATUS_TIMINGS:
+        values = _last_status(messages, topic)
+        timings[key] = {q: _number(values.get(f"update_ms_{q}")) for q in ("median", "p95", "max")}
+    counts = {t: n for t, (_, n) in sorted(bag.bag_topics(path).items())}
+    return {
+        "scenario": world.name,
+        "reached_goal": bool(final <= goal_tolerance and not fell),
+        "final_distance_m": round(final, 4),
+        "goal": list(goal),
+        "min_clearance_m": round(clearance, 4) if math.isfinite(clearance) else None,
+        "obstacle_contacts": counters.pop("obstacle_contact_steps"),
+        **counters,
+        "fell": fell,
+        "sim_time_s": round(layout.from_time(odom[-1][1].header.stamp), 3),
+        "tracking_rms_m": tracking_rms(odom, messages.get(topics.BODY_REFERENCE, []), messages.get(topics.PLAN, [])),
+        "timings": timings,
+        "message_counts": counts,
+    }
+
+
+def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
+                 goal_tolerance: float = DEFAULT_GOAL_TOLERANCE, summary_name: str | None = "summary.json") -> dict:
+    """Metrics and plots of the bag at ``path`` into ``out_dir``; returns the report
+    (``plots``: the files written). ``summary_name=None`` writes no summary file (the live
+    run writes its own, which holds these metrics and the ones a bag cannot know)."""
+    messages = bag.read_bag(path, REPORT_TOPICS)
+    world, bag_alpha, source = bag_world(path, messages, scenario)
+    report = bag_metrics(path, world, messages, goal_tolerance)
+    report["world_from"] = source
+    report["bag"] = str(path)
+    alpha = alpha if alpha is not None else bag_alpha
+    if world.max_sim_time == math.inf:   # rebuilt from markers: plotted as it is
+        world = replace(world, max_sim_time=report["sim_time_s"])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report["plots"] = [str(p) for p in plots.plot_run(path, world, out, alpha=alpha)]
+    if summary_name:
+        (out / summary_name).write_text(json.dumps(report, indent=2) + "\n")
+    return report

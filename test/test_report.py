@@ -1,0 +1,100 @@
+"""legged-nav report: the metrics a bag determines and the plots, from the bag alone
+(stack.report), checked on the committed reference run against its live summary."""
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from legged_density_planner.common.scenario import load_scenario
+from legged_density_planner.ros import topics
+from legged_density_planner.stack import bag, plots, report
+
+DATA = Path(__file__).resolve().parent / "data"
+REFERENCE = DATA / "reference_run"
+LIVE = json.loads((DATA / "reference_run_summary.json").read_text())
+SCENARIO = load_scenario(DATA / "reference_scenario.yaml")
+
+
+def test_report_of_the_reference_run_agrees_with_its_live_summary(tmp_path):
+    rep = report.write_report(REFERENCE, tmp_path)
+    written = json.loads((tmp_path / "summary.json").read_text())
+    assert written == rep
+    assert rep["world_from"] == "bag custom_data" and rep["scenario"] == LIVE["scenario"]
+    assert rep["final_distance_m"] == pytest.approx(LIVE["final_distance_m"], abs=1e-4)   # the same last /odom
+    # every /odom of the bag against the ones the live supervisor read (it polls the newest):
+    # never more clearance than it saw, and within a few millimetres of it
+    assert rep["min_clearance_m"] <= LIVE["min_clearance_m"] + 1e-4
+    assert rep["min_clearance_m"] == pytest.approx(LIVE["min_clearance_m"], abs=5e-3)
+    # the live supervisor samples the reference it holds when it reads /odom, the report the
+    # newest stamped at or before the /odom: both RMS over the same walk
+    assert rep["tracking_rms_m"] == pytest.approx(LIVE["tracking_rms_m"], abs=3e-3)
+    assert rep["fell"] is LIVE["fell"] is False and rep["obstacle_contacts"] == LIVE["obstacle_contacts"] == 0
+    assert rep["sim_time_s"] == LIVE["sim_time_s"]
+    assert rep["reached_goal"] is False          # a 5 s cut of the walk: 1.4 m to go
+    assert rep["message_counts"][topics.ODOM] == 2501
+    assert all(rep["timings"][k]["median"] > 0 for k in ("planner_ms", "mpc_ms", "wbc_ms"))
+    assert [Path(p).name for p in rep["plots"]] == list(plots.FILES)
+    assert all(Path(p).stat().st_size > 30_000 for p in rep["plots"])
+
+
+def test_the_world_is_rebuilt_from_the_planner_markers_of_a_bag_without_custom_data(tmp_path):
+    stripped = tmp_path / "bag"
+    bag.copy_bag(REFERENCE, stripped, custom_data={})
+    assert bag.bag_info(stripped).custom_data == {}
+    world, alpha, source = report.bag_world(stripped)
+    assert alpha is None and source.startswith(topics.PLANNER_MARKERS)
+    assert world.robot_radius == pytest.approx(SCENARIO.robot_radius, abs=1e-9)
+    assert world.goal == pytest.approx(SCENARIO.goal)
+    assert (world.start.x, world.start.y) == pytest.approx((SCENARIO.start.x, SCENARIO.start.y), abs=0.01)
+    assert len(world.obstacles) == len(SCENARIO.obstacles)
+    for got, want in zip(world.obstacles, SCENARIO.obstacles):
+        assert got.center == pytest.approx(want.center, abs=1e-9)
+        assert got.physical_radius == pytest.approx(want.physical_radius, abs=1e-9)
+        assert got.sensing_radius == pytest.approx(want.sensing_radius, abs=1e-9)
+    a = report.write_report(stripped, tmp_path / "a")
+    b = report.write_report(REFERENCE, tmp_path / "b")
+    for key in ("final_distance_m", "min_clearance_m", "tracking_rms_m", "fell"):
+        assert a[key] == b[key], key
+
+
+def test_a_bag_that_cannot_be_reported_on_is_a_clear_error(tmp_path):
+    with pytest.raises(bag.BagError, match="no such bag"):
+        report.write_report(tmp_path / "missing", tmp_path / "out")
+    (tmp_path / "not_a_bag").mkdir()
+    with pytest.raises(bag.BagError, match="not a readable rosbag2"):
+        report.write_report(tmp_path / "not_a_bag", tmp_path / "out")
+    no_world = tmp_path / "no_world"
+    bag.copy_bag(REFERENCE, no_world, [topics.CLOCK, topics.ODOM], custom_data={})
+    with pytest.raises(report.ReportError, match="no scenario in its custom data"):
+        report.write_report(no_world, tmp_path / "out")
+    no_odom = tmp_path / "no_odom"
+    bag.copy_bag(REFERENCE, no_odom, [topics.CLOCK, topics.PLANNER_MARKERS])
+    with pytest.raises(report.ReportError, match="no /odom"):
+        report.write_report(no_odom, tmp_path / "out")
+
+
+def test_report_command_line(tmp_path):
+    exe = Path(sys.executable).parent / "legged-nav"
+    done = subprocess.run([str(exe), "report", str(REFERENCE), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "final_distance_m" in done.stdout and (tmp_path / "out" / "summary.json").is_file()
+    bad = subprocess.run([str(exe), "report", str(tmp_path), "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "not a readable rosbag2" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_scenario_round_trips_through_the_bag_custom_data():
+    data = report.bag_custom_data(SCENARIO, 0.2)
+    world, alpha, _ = report.bag_world(REFERENCE)
+    assert alpha == pytest.approx(0.2)
+    from legged_density_planner.common.scenario import parse_scenario
+    import yaml
+    again = parse_scenario(yaml.safe_load(data[report.SCENARIO_KEY]))
+    assert again.obstacles == SCENARIO.obstacles and again.goal == SCENARIO.goal and world.goal == SCENARIO.goal
+    assert math.isfinite(again.max_sim_time)
