@@ -5,6 +5,11 @@
       a rosbag2 of every topic (DIR/bag) and the plots
   legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video]
       the Go1 standing in MuJoCo (bridge + stand controller, lockstep, one process)
+  legged-nav replay BAG [--rate R] [--loop] [--topics T ...] [--exclude T ...] [--start-offset S]
+                       [--paused] [--remap FROM:=TO ...] [--clock HZ]
+      play a rosbag2 back into the ROS graph (ros2 bag play's job), paced by its stamps
+  legged-nav report BAG --out DIR [--scenario NAME]
+      summary.json (the metrics a bag determines) and the three plots, from the bag alone
   legged-nav figure single-integrator --out DIR
       the paper's single-integrator study (Section V) as PNG
 """
@@ -15,9 +20,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
+from legged_density_planner.stack import bag, playback, report
+from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
+from legged_density_planner.stack.player import run_player
 
 
 def _stand(args) -> int:
@@ -57,6 +64,38 @@ def _run(args) -> int:
     outputs += ["run.gif", "run.png"] if args.video else []
     print(f"\n  outputs in {options.out.resolve()}: " + ", ".join(outputs))
     return 0 if summary["reached_goal"] else 1
+
+
+def _replay(args) -> int:
+    try:
+        options = playback.PlaybackOptions(
+            rate=args.rate, loop=args.loop, topics=tuple(args.topics or ()), exclude=tuple(args.exclude or ()),
+            start_offset=args.start_offset, paused=args.paused,
+            remap=tuple(playback.parse_remap(r) for r in args.remap or ()), clock_rate=args.clock,
+            progress_period=0.0 if args.quiet else 1.0)
+    except ValueError as exc:
+        print(f"legged-nav replay: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return run_player(args.bag, options)
+    except KeyboardInterrupt:      # a second Ctrl-C, after rclpy's handler is gone: still a clean exit
+        return 0
+
+
+def _report(args) -> int:
+    try:
+        summary = report.write_report(args.bag, args.out, scenario=args.scenario,
+                                      goal_tolerance=args.goal_tolerance)
+    except (bag.BagError, report.ReportError, ScenarioError) as exc:
+        print(f"legged-nav report: {exc}", file=sys.stderr)
+        return 2
+    print(f"  {summary['scenario']} (world from {summary['world_from']})")
+    for key in ("reached_goal", "final_distance_m", "min_clearance_m", "obstacle_contacts", "fell", "sim_time_s",
+                "tracking_rms_m"):
+        print(f"  {key:<22} {summary[key]}")
+    out = Path(args.out).resolve()
+    print(f"\n  outputs in {out}: summary.json, " + ", ".join(Path(p).name for p in summary["plots"]))
+    return 0
 
 
 def _figure(args) -> int:
@@ -101,6 +140,28 @@ def build_parser() -> argparse.ArgumentParser:
     stand.add_argument("--scenario", default="", help="scenario name or path (obstacles)")
     stand.add_argument("--video", action="store_true", help="write stand.gif and stand.png")
     stand.set_defaults(func=_stand)
+    replay = sub.add_parser("replay", help="play a rosbag2 back into the ROS graph, paced by its time stamps")
+    replay.add_argument("bag", help="the bag folder (metadata.yaml and its .mcap or .db3)")
+    replay.add_argument("--rate", type=float, default=1.0, help="bag seconds per wall second (default 1)")
+    replay.add_argument("--loop", action="store_true", help="start again at the end")
+    replay.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
+    replay.add_argument("--exclude", nargs="+", metavar="T", help="do not play these topics")
+    replay.add_argument("--start-offset", type=float, default=0.0, metavar="S", help="skip S s of the bag's start")
+    replay.add_argument("--paused", action="store_true",
+                        help="start paused (services ~/resume, ~/play_next of the bag_player node)")
+    replay.add_argument("--remap", action="append", metavar="FROM:=TO", help="play topic FROM on TO (repeatable)")
+    replay.add_argument("--clock", type=float, default=None, metavar="HZ",
+                        help="generate /clock at HZ instead of the bag's /clock (default: the bag's, else 100 Hz)")
+    replay.add_argument("--quiet", action="store_true", help="no progress lines")
+    replay.set_defaults(func=_replay)
+    rep = sub.add_parser("report", help="summary.json and the plots of a run from its bag alone")
+    rep.add_argument("bag", help="the bag folder")
+    rep.add_argument("--out", required=True, help="output folder")
+    rep.add_argument("--scenario", default=None,
+                     help="the world (name or YAML); default: the bag's custom data, else its /planner/markers")
+    rep.add_argument("--goal-tolerance", type=float, default=report.DEFAULT_GOAL_TOLERANCE,
+                     help="reached_goal: final distance at most this (m)")
+    rep.set_defaults(func=_report)
     fig = sub.add_parser("figure", help="draw one of the paper's figures")
     fig.add_argument("which", choices=["single-integrator"])
     fig.add_argument("--out", required=True, help="output folder")
