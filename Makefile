@@ -12,7 +12,7 @@ export MUJOCO_GL ?= osmesa
 export OPENBLAS_NUM_THREADS ?= 1
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: demo test test-fast bench deps clean
+.PHONY: demo test test-fast bench deps clean reference-bag
 
 deps: $(DEPS) $(OSMESA)
 
@@ -49,6 +49,11 @@ bench: deps
 	$(BIN)/python benchmarks/bench_nmpc.py
 	$(BIN)/python benchmarks/bench_wbc.py
 	$(BIN)/python benchmarks/bench_stack.py
+
+# Re-record test/data/reference_run, the run the bag-driven regression tests replay
+# (test/test_regression.py): after a change that is meant to alter a node's output.
+reference-bag: deps
+	$(BIN)/python test/data/make_reference_run.py
 
 clean:
 	rm -rf $(VENV) build install log out

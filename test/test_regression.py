@@ -1,0 +1,119 @@
+"""Regression from the committed reference run (test/data/reference_run, ``make reference-bag``
+re-records it): each stage's node, fed the run's recorded inputs in lockstep with its
+/clock (stack.regression.feed_node), publishes what the run recorded.
+
+Exact where lockstep makes it exact: the density planner and the body planner reproduce
+/plan and /body_reference bit for bit. The NMPC and the WBC reproduce /mpc/solution and
+/joint_command to TOLERANCE: in the run their state came from the loop as objects (base
+velocity in the world frame), here from messages (velocity in the base frame, rotated
+back), which changes the last bits; ProxSuite's solutions also differ in the last bit
+with the addresses of its buffers (README, "Repeatability"). Nothing feeds back in a
+replay, so those differences stay at that size (1e-12 here) instead of growing."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from rclpy.parameter import Parameter
+
+from body_planner.body_planner_node import BodyPlannerNode
+from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+from legged_density_planner.planning.planner_node import DensityPlannerNode
+from legged_density_planner.ros import topics
+from legged_density_planner.stack import bag, regression
+from wbc_qp.wbc_node import WbcNode
+
+DATA = Path(__file__).resolve().parent / "data"
+REFERENCE = DATA / "reference_run"
+SCENARIO = DATA / "reference_scenario.yaml"
+TOLERANCE = 1e-9
+STATE = [topics.ODOM, topics.JOINT_STATES, topics.FOOT_CONTACTS]
+
+
+def _recorded(topic):
+    return [raw for _, raw in bag.read_bag(REFERENCE, [topic], decode="raw")[topic]]
+
+
+def _check(topic, outputs, tolerance=0.0, skip=(), until=None):
+    recorded = _recorded(topic)
+    if until is not None:       # the recorded messages of the part fed
+        recorded = [r for r in recorded if regression.header_stamp(r) <= until + 1e-9]
+    replayed = [raw for _, raw in outputs[topic]]
+    worst = regression.compare(topic, bag.bag_info(REFERENCE).topics[topic].msgtype, recorded, replayed, skip)
+    assert worst.compared == len(recorded) > 10, worst
+    assert worst.value <= tolerance, f"the replay differs from the recorded run: {worst}"
+    return worst
+
+
+def test_the_reference_run_is_small_and_what_its_summary_says():
+    size = sum(f.stat().st_size for f in REFERENCE.iterdir())
+    assert size <= 5e6
+    info = bag.bag_info(REFERENCE)
+    summary = json.loads((DATA / "reference_run_summary.json").read_text())
+    assert summary["layout"] == "composed" and not summary["fell"] and summary["obstacle_contacts"] == 0
+    assert (info.end_ns - info.start_ns) * 1e-9 == pytest.approx(summary["sim_time_s"], abs=0.01)
+    assert info.topics[topics.JOINT_COMMAND].count == 2500          # every control tick of 5 s at 500 Hz
+
+
+def _planner(context):
+    return DensityPlannerNode(context=context, parameter_overrides=[
+        Parameter("scenario_file", value=str(SCENARIO)), Parameter("use_scenario_goal", value=False)])
+
+
+def test_the_density_planner_republishes_the_runs_plan():
+    out = regression.feed_node(REFERENCE, _planner, inputs=[topics.GOAL_POSE], before_clock=[topics.ODOM],
+                               outputs=[topics.PLAN])
+    _check(topics.PLAN, out)
+
+
+def test_the_body_planner_reproduces_the_body_reference():
+    out = regression.feed_node(REFERENCE, lambda ctx: BodyPlannerNode(context=ctx), inputs=[topics.PLAN],
+                               before_clock=[topics.ODOM], outputs=[topics.BODY_REFERENCE, topics.GAIT_COMMAND])
+    _check(topics.BODY_REFERENCE, out)
+    assert [bag.deserialize(raw, "std_msgs/msg/String").data for _, raw in out[topics.GAIT_COMMAND]] == ["trot"]
+
+
+def test_a_changed_node_fails_naming_the_topic_the_time_and_the_difference():
+    slower = lambda ctx: BodyPlannerNode(context=ctx, parameter_overrides=[Parameter("max_speed", value=0.4)])
+    out = regression.feed_node(REFERENCE, slower, inputs=[topics.PLAN], before_clock=[topics.ODOM],
+                               outputs=[topics.BODY_REFERENCE], until=2.0)
+    recorded = [raw for raw in _recorded(topics.BODY_REFERENCE)]
+    worst = regression.compare(topics.BODY_REFERENCE, "trajectory_msgs/msg/MultiDOFJointTrajectory",
+                               recorded, [raw for _, raw in out[topics.BODY_REFERENCE]])
+    assert worst.value > 0.01
+    text = str(worst)
+    assert text.startswith("/body_reference at t = ") and "differs by" in text and worst.stamp is not None
+
+
+@pytest.mark.slow
+def test_the_nmpc_reproduces_the_mpc_solution():
+    out = regression.feed_node(REFERENCE, lambda ctx: CentroidalNmpcNode(context=ctx),
+                               inputs=[topics.BODY_REFERENCE, topics.GAIT_COMMAND] + STATE,
+                               outputs=[topics.MPC_SOLUTION], until=3.0)
+    _check(topics.MPC_SOLUTION, out, TOLERANCE, until=3.0)
+
+
+@pytest.mark.slow
+def test_the_wbc_reproduces_the_joint_command():
+    wbc = lambda ctx: WbcNode(context=ctx, parameter_overrides=[Parameter("wait_for_mpc", value=True)])
+    out = regression.feed_node(REFERENCE, wbc, inputs=[topics.MPC_SOLUTION] + STATE, outputs=[topics.JOINT_COMMAND],
+                               until=3.0)
+    _check(topics.JOINT_COMMAND, out, TOLERANCE, until=3.0)
+
+
+def test_compare_matches_by_stamp_and_reports_what_is_missing():
+    recorded = _recorded(topics.PLAN)[:5]
+    msgtype = "nav_msgs/msg/Path"
+    same = regression.compare(topics.PLAN, msgtype, recorded, list(reversed(recorded)))
+    assert same.value == 0.0 and same.compared == 5
+    missing = regression.compare(topics.PLAN, msgtype, recorded, recorded[:4])
+    assert missing.value == float("inf") and "missing" in missing.field
+    store = bag.typestore()
+    msg = bag.deserialize(recorded[2], msgtype)
+    pose = msg.poses[3]
+    moved = replace(pose, pose=replace(pose.pose, position=replace(pose.pose.position, x=pose.pose.position.x + 0.5)))
+    msg = replace(msg, poses=msg.poses[:3] + [moved] + msg.poses[4:])
+    changed = recorded[:2] + [bytes(store.serialize_cdr(msg, msgtype))] + recorded[3:]
+    worst = regression.compare(topics.PLAN, msgtype, recorded, changed)
+    assert worst.value == pytest.approx(0.5) and worst.field == "poses[3].pose.position.x"
