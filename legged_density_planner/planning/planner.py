@@ -68,8 +68,10 @@ import numpy as np
 
 from legged_density_planner.common.validation import (check_positive_fields, integer_at_least,
                                                       nonnegative_number, number_in_range, positive_number)
+from legged_density_planner.planning.assumptions import AssumptionError, Restored, restore_assumptions  # noqa: F401
 from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
+from legged_density_planner.planning.watch import ProgressWatch, WatchSettings
 
 #: A step is accepted when rho_new >= rho_old * (1 - _RHO_SLACK) (rounding slack).
 _RHO_SLACK = 1e-12
@@ -411,17 +413,33 @@ def segments_clear_of_unsafe(field: DensityField, points) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ReplanResult:
-    """One replanning cycle: the plans (or None) and a status for diagnostics."""
+    """One replanning cycle: the plans (or None) and a status for diagnostics.
+
+    ``stop_reason`` is set when the loop has stopped (the plans then hold the robot's
+    pose): ``saddle``, ``local_maximum``, ``stalled``, ``no_progress`` (see
+    :mod:`~legged_density_planner.planning.watch`), ``refused_goal:<kind>`` (the goal
+    became impossible after an obstacle update) or ``refused_start:inside_merged``.
+    """
 
     level: str                          # "OK", "WARN" or "ERROR"
     message: str
     horizon_plan: PlannedPath | None    # the feedback plan over the horizon from the pose
     full_plan: PlannedPath | None       # the whole path from the pose to the goal
     warnings: tuple[str, ...] = ()
+    stop_reason: str = ""
 
     @property
     def ok(self) -> bool:
         return self.horizon_plan is not None
+
+
+def hold_plan(point, reason: PlanStatus, message: str) -> PlannedPath:
+    """A one-point plan that holds ``point`` (what a stopped loop publishes)."""
+    points = np.array([[float(point[0]), float(point[1])]])
+    times = np.zeros(1)
+    points.setflags(write=False)
+    times.setflags(write=False)
+    return PlannedPath(points=points, times=times, reached_goal=False, reason=reason, message=message)
 
 
 class FeedbackPlanner:
@@ -429,22 +447,36 @@ class FeedbackPlanner:
     ROS: the node converts messages and calls these methods.
 
     Obstacles are given with their *physical* radius and sensing radius; both are inflated
-    by ``robot_radius`` for planning. Every setter validates its input and raises
+    by ``robot_radius`` for planning. With ``restore`` (default) the inflated world is
+    then passed through :func:`~legged_density_planner.planning.assumptions.restore_assumptions`
+    with ``margin`` at every change of goal, obstacles or tuning: sensing radii shrunk,
+    too-close pairs merged, impossible goals refused (:class:`AssumptionError`, a
+    ValueError). ``replan(now)`` also runs a
+    :class:`~legged_density_planner.planning.watch.ProgressWatch` and stops the loop
+    (hold plans, ``stop_reason``) when the robot will not reach the goal; a new goal,
+    new obstacles or new tuning restart it. Every setter validates its input and raises
     ValueError naming the field and the value, leaving the previous state unchanged.
     """
 
     def __init__(self, settings: PlannerSettings | None = None, *, alpha: float = 0.2,
-                 robot_radius: float = 0.35, horizon: float = 2.0):
+                 robot_radius: float = 0.35, horizon: float = 2.0, margin: float = 0.1,
+                 restore: bool = True, watch: WatchSettings | None = None):
         self._settings = PlannerSettings() if settings is None else settings
         self._alpha = 0.2
         self._robot_radius = 0.0
         self._horizon = 2.0
+        self._margin = 0.1
+        self._restore = True
         self._goal: tuple[float, float] | None = None
         self._obstacles: tuple[CircularObstacle, ...] = ()
         self._pose: tuple[float, float] | None = None
         self._field: DensityField | None = None
+        self._restored: Restored | None = None
+        self._watch = ProgressWatch(watch)
+        self._stopped: ReplanResult | None = None
         self.last_good: ReplanResult | None = None
-        self.configure(alpha=alpha, robot_radius=robot_radius, horizon=horizon)
+        self.configure(alpha=alpha, robot_radius=robot_radius, horizon=horizon, margin=margin,
+                       restore=restore, watch=watch)
 
     # ---------------------------------------------------------------- state
     @property
@@ -464,6 +496,18 @@ class FeedbackPlanner:
         return self._horizon
 
     @property
+    def margin(self) -> float:
+        return self._margin
+
+    @property
+    def restore(self) -> bool:
+        return self._restore
+
+    @property
+    def watch_settings(self) -> WatchSettings:
+        return self._watch.settings
+
+    @property
     def goal(self) -> tuple[float, float] | None:
         return self._goal
 
@@ -478,6 +522,9 @@ class FeedbackPlanner:
 
     @property
     def planning_obstacles(self) -> tuple[CircularObstacle, ...]:
+        """The discs the density uses: inflated, and repaired / merged with ``restore``."""
+        if self._field is not None:
+            return self._field.obstacles
         return tuple(o.inflated(self._robot_radius) for o in self._obstacles)
 
     @property
@@ -485,19 +532,41 @@ class FeedbackPlanner:
         """The density of the current goal and inflated obstacles (None without a valid goal)."""
         return self._field
 
+    @property
+    def restored(self) -> Restored | None:
+        """What the repair did for the current field (None without a field or ``restore``)."""
+        return self._restored
+
+    @property
+    def stopped(self) -> ReplanResult | None:
+        """The result the loop repeats since it stopped (None while it plans)."""
+        return self._stopped
+
     # ---------------------------------------------------------------- setters
-    def _make_field(self, goal, obstacles, alpha, robot_radius) -> DensityField:
+    def _make(self, goal, obstacles, alpha, robot_radius, margin, restore):
         inflated = [o.inflated(robot_radius) for o in obstacles]
-        return DensityField(goal, inflated, alpha=alpha)
+        restored = None
+        if restore:
+            restored = restore_assumptions(goal, inflated, margin)
+            inflated = restored.obstacles
+        return DensityField(goal, inflated, alpha=alpha), restored
+
+    def _make_field(self, goal, obstacles, alpha, robot_radius) -> DensityField:
+        return self._make(goal, obstacles, alpha, robot_radius, self._margin, self._restore)[0]
 
     def check_goal(self, goal) -> tuple[float, float]:
-        """The goal as floats, or ValueError (non-finite, or inside an inflated unsafe set)."""
+        """The goal as floats, or ValueError (non-finite, inside an inflated unsafe set, or
+        refused by the repair: :class:`AssumptionError` with its ``kind``)."""
         field = self._make_field(goal, self._obstacles, self._alpha, self._robot_radius)
         return field.goal
 
     def set_goal(self, goal) -> None:
-        field = self._make_field(goal, self._obstacles, self._alpha, self._robot_radius)
-        self._goal, self._field = field.goal, field
+        """A new goal (the watch restarts unless it is the current goal again)."""
+        field, restored = self._make(goal, self._obstacles, self._alpha, self._robot_radius,
+                                     self._margin, self._restore)
+        if field.goal != self._goal:
+            self._restart()
+        self._goal, self._field, self._restored = field.goal, field, restored
 
     def set_obstacles(self, obstacles) -> None:
         """Replace the (physical) obstacles. Accepted even if the current goal ends up inside
@@ -506,6 +575,8 @@ class FeedbackPlanner:
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, CircularObstacle):
                 raise ValueError(f"obstacles[{i}] must be a CircularObstacle, got {ob!r}")
+        if obstacles != self._obstacles:
+            self._restart()
         self._obstacles = obstacles
         self._rebuild()
 
@@ -516,7 +587,9 @@ class FeedbackPlanner:
         self._pose = (float(pts[0, 0]), float(pts[0, 1]))
 
     def configure(self, settings: PlannerSettings | None = None, *, alpha: float | None = None,
-                  robot_radius: float | None = None, horizon: float | None = None) -> None:
+                  robot_radius: float | None = None, horizon: float | None = None,
+                  margin: float | None = None, restore: bool | None = None,
+                  watch: WatchSettings | None = None) -> None:
         """Change tuning atomically (all or nothing); ValueError names the bad field."""
         new_settings = self._settings if settings is None else settings
         if not isinstance(new_settings, PlannerSettings):
@@ -524,25 +597,41 @@ class FeedbackPlanner:
         new_alpha = self._alpha if alpha is None else alpha
         new_rr = self._robot_radius if robot_radius is None else robot_radius
         new_horizon = self._horizon if horizon is None else horizon
+        new_margin = self._margin if margin is None else margin
+        new_restore = self._restore if restore is None else restore
+        new_watch = self._watch.settings if watch is None else watch
         make_settings(new_settings, horizon=new_horizon)  # validates horizon
         nonnegative_number("robot_radius", new_rr)
+        positive_number("margin", new_margin)
+        if not isinstance(new_restore, bool):
+            raise ValueError(f"restore must be a bool, got {new_restore!r}")
+        if not isinstance(new_watch, WatchSettings):
+            raise ValueError(f"watch must be WatchSettings, got {new_watch!r}")
         DensityField((0.0, 0.0), [], alpha=new_alpha)  # validates alpha
         self._settings, self._alpha = new_settings, float(new_alpha)
         self._robot_radius, self._horizon = float(new_rr), float(new_horizon)
+        self._margin, self._restore = float(new_margin), new_restore
+        self._watch = ProgressWatch(new_watch)
+        self._restart()
         self._rebuild()
 
+    def _restart(self) -> None:
+        self._watch.reset()
+        self._stopped = None
+
     def _rebuild(self) -> None:
-        self._field = None
+        self._field, self._restored = None, None
         if self._goal is not None:
             try:
-                self._field = self._make_field(self._goal, self._obstacles, self._alpha,
-                                               self._robot_radius)
+                self._field, self._restored = self._make(self._goal, self._obstacles, self._alpha,
+                                                         self._robot_radius, self._margin, self._restore)
             except ValueError:
                 self._field = None  # replan() says why
 
     # ---------------------------------------------------------------- the cycle
     def warnings(self) -> tuple[str, ...]:
-        """Conditions outside the paper's assumptions (the planner still plans)."""
+        """Conditions outside the paper's assumptions (the planner still plans; none with
+        ``restore``, which removes them)."""
         out = []
         field = self._field
         if field is None:
@@ -555,26 +644,57 @@ class FeedbackPlanner:
                        f"(Phi(goal) = {float(field.phi(field.goal)[k]):.3g} < 1)")
         return tuple(out)
 
-    def replan(self) -> ReplanResult:
+    def notes(self) -> tuple[str, ...]:
+        """What the repair changed (radii from what to what and why, merges)."""
+        return () if self._restored is None else self._restored.notes()
+
+    def _stop(self, reason: str, message: str, status: PlanStatus) -> ReplanResult:
+        hold = hold_plan(self._pose, status, message)
+        self._stopped = ReplanResult("ERROR", f"stopped ({reason}), holding the pose: {message}",
+                                     hold, hold, stop_reason=reason)
+        return self._stopped
+
+    def replan(self, now: float | None = None) -> ReplanResult:
         """Plan from the current pose: the horizon plan and the full path. On an error the
-        result carries no plans and :attr:`last_good` is left as it was."""
+        result carries no plans and :attr:`last_good` is left as it was. With ``now`` (the
+        loop's clock, s) the progress watch runs; once it stops the loop, every cycle
+        returns the same hold result until the goal, the obstacles or the tuning change."""
         if self._goal is None:
             return ReplanResult("WARN", "waiting for a goal", None, None)
         if self._pose is None:
             return ReplanResult("WARN", "waiting for the robot pose", None, None)
+        if self._stopped is not None:
+            return self._stopped
         if self._field is None:
             try:
-                self._make_field(self._goal, self._obstacles, self._alpha, self._robot_radius)
+                self._make(self._goal, self._obstacles, self._alpha, self._robot_radius,
+                           self._margin, self._restore)
             except ValueError as exc:
-                return ReplanResult("ERROR", f"goal refused after the obstacle update: {exc}",
-                                    None, None)
+                kind = getattr(exc, "kind", "inside_unsafe")
+                return self._stop(f"refused_goal:{kind}",
+                                  f"goal refused after the obstacle update: {exc}", PlanStatus.STALLED)
             return ReplanResult("ERROR", "no density field", None, None)  # pragma: no cover
         field = self._field
+        members = None if self._restored is None else self._restored.merged_containing(self._pose)
+        if members is not None:
+            px, py = self._pose
+            inflated = [self._obstacles[i].inflated(self._robot_radius) for i in members]
+            if all(math.hypot(px - o.center[0], py - o.center[1]) > o.radius for o in inflated):
+                return self._stop("refused_start:inside_merged",
+                                  f"robot pose ({self._pose[0]:.3f}, {self._pose[1]:.3f}) lies inside the "
+                                  f"disc that encloses obstacles {list(members)} (merged because they are "
+                                  f"too close to plan between): no plan keeps the guarantees from here",
+                                  PlanStatus.STALLED)
         try:
             horizon_plan = plan_path(field, self._pose, self._settings, horizon=self._horizon)
             full_plan = plan_path(field, self._pose, self._settings)
         except ValueError as exc:  # the robot inside an inflated unsafe set
             return ReplanResult("ERROR", f"robot pose refused: {exc}", None, None)
+        if now is not None:
+            stop = self._watch.update(now, self._pose, self._goal, full_plan.reason.value,
+                                      full_plan.points[-1], full_plan.message)
+            if stop is not None:
+                return self._stop(stop.reason, stop.message, full_plan.reason)
         warnings = self.warnings()
         level = "WARN" if warnings else "OK"
         message = f"full path {full_plan.reason.value}: {full_plan.message}"
