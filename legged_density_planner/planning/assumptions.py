@@ -25,10 +25,9 @@ Where that fails:
 
 * a pair that cannot be separated, |c_i - c_j| < lo_i + lo_j (inflated discs closer than
   2m: overlapping, touching, or a gap the robot's centre could only pass with less than
-  m of ring on each side), is replaced by the
-  smallest disc enclosing both (for a disc inside the other, the larger one), repeated
-  until no pair is too close; its ring is as wide as the widest of its members'. Every
-  unsafe point of the members lies in the merged disc, so a path that avoids it avoids
+  m of ring on each side), is replaced by one disc enclosing all their input discs
+  (:func:`enclosing_all`: the smallest for a pair), repeated until no pair is too
+  close; its ring is as wide as the widest of its members'. Every unsafe point of the members lies in the merged disc, so a path that avoids it avoids
   them (safety is kept), and the merged world satisfies (A) and (B) after the repair,
   so the paper's convergence holds for it. The price: the gap between the members is
   closed (it is narrower than 2m for the robot's centre) and the detour is longer.
@@ -151,10 +150,34 @@ def enclosing_disc(a: CircularObstacle, b: CircularObstacle) -> tuple[tuple[floa
     return (ax + k * (bx - ax), ay + k * (by - ay)), radius
 
 
-def _merge_two(a: CircularObstacle, b: CircularObstacle) -> CircularObstacle:
-    center, radius = enclosing_disc(a, b)
-    ring = max(a.sensing_radius - a.radius, b.sensing_radius - b.radius)
-    inflation = max(a.inflation, b.inflation)
+def enclosing_all(discs) -> tuple[tuple[float, float], float]:
+    """(centre, radius) of a disc containing every unsafe disc of ``discs``: the smallest
+    for one or two discs; for more, the best of three centres (the smallest enclosing disc
+    of the farthest pair, the mean of the centres, and pairwise enclosure in order), each
+    with radius max_i |c - c_i| + r_i, so containment holds whichever is chosen."""
+    discs = list(discs)
+    if len(discs) == 1:
+        return discs[0].center, discs[0].radius
+    far = max(((a, b) for i, a in enumerate(discs) for b in discs[i + 1:]),
+              key=lambda p: _distance(p[0].center, p[1].center) + p[0].radius + p[1].radius)
+    chain = discs[0]
+    for d in discs[1:]:
+        c, r = enclosing_disc(chain, d)
+        chain = CircularObstacle(c, r, r + 1.0)
+    mean = (sum(d.center[0] for d in discs) / len(discs), sum(d.center[1] for d in discs) / len(discs))
+    best = None
+    for center in (enclosing_disc(*far)[0], mean, chain.center):
+        radius = max(_distance(center, d.center) + d.radius for d in discs)
+        if best is None or radius < best[1]:
+            best = (center, radius)
+    return best
+
+
+def _merged(discs) -> CircularObstacle:
+    """The disc that replaces ``discs``: enclosing them, ring as wide as the widest member's."""
+    center, radius = enclosing_all(discs)
+    ring = max(d.sensing_radius - d.radius for d in discs)
+    inflation = max(d.inflation for d in discs)
     return CircularObstacle(center, radius, radius + ring, physical_radius=radius - inflation)
 
 
@@ -244,8 +267,8 @@ def _merge_close_pairs(obstacles, m, merge):
             why = f"their inflated discs overlap by {-gap:.3f} m"
         if not merge:
             raise AssumptionError("too_close", f"{_names(members[i])} and {_names(members[j])}: {why}")
-        disc = _merge_two(discs[i], discs[j])
         new_members = tuple(sorted(members[i] + members[j]))
+        disc = _merged([obstacles[k] for k in new_members])
         merges.append(Merge(new_members, disc, f"{_names(members[i])} and {_names(members[j])}: {why}"))
         for k in (j, i):
             del discs[k]
@@ -275,19 +298,20 @@ def _repair_radii(g, discs, m) -> list[float]:
     pairs = _pairs(discs)
     if pairs:
         n = len(discs)
-        C = np.zeros((len(pairs), n))
-        u = np.empty(len(pairs))
+        C = np.vstack([np.zeros((len(pairs), n)), np.eye(n)])
+        lower = np.concatenate([np.full(len(pairs), -_NO_BOUND), lo])
+        upper = np.concatenate([np.zeros(len(pairs)), hi])
         for row, (i, j, d) in enumerate(pairs):
             C[row, i] = C[row, j] = 1.0
-            u[row] = d
-        result = ProxQP(n, 0, len(pairs), box=True, warm_start=False, eps_abs=1e-10).solve(
-            2.0 * np.eye(n), -2.0 * user, None, None, C, np.full(len(pairs), -_NO_BOUND), u, lo, hi)
-        if not result.ok:   # cannot happen for a feasible QP; the bounds are feasible
+            upper[row] = d
+        result = ProxQP(n, 0, len(pairs) + n, warm_start=False, eps_abs=1e-12, eps_rel=0.0,
+                        max_iter=10_000).solve(2.0 * np.eye(n), -2.0 * user, None, None, C, lower, upper)
+        if not result.ok:   # cannot happen: s = lo is feasible
             s = lo.copy()
         else:
             s = np.clip(result.x, lo, hi)
             # a radius the solver left where it was (to its tolerance) is the user's, exactly
-            keep = np.abs(s - np.minimum(user, hi)) <= 1e-8
+            keep = np.abs(s - np.minimum(user, hi)) <= 1e-9
             s[keep] = np.minimum(user, hi)[keep]
     out = [float(v) for v in s]
     # round down until every pair holds exactly in floating point
