@@ -27,14 +27,15 @@ Where that fails:
   2m: overlapping, touching, or a gap the robot's centre could only pass with less than
   m of ring on each side), is replaced by one disc enclosing all their input discs
   (:func:`enclosing_all`: the smallest for a pair), repeated until no pair is too
-  close; its ring is as wide as the widest of its members'. Every unsafe point of the members lies in the merged disc, so a path that avoids it avoids
-  them (safety is kept), and the merged world satisfies (A) and (B) after the repair,
+  close; its ring is as wide as the widest of its members'. Every unsafe point of
+  the members lies in the merged disc, so a path that avoids it avoids them (safety is
+  kept), and the merged world satisfies (A) and (B) after the repair,
   so the paper's convergence holds for it. The price: the gap between the members is
   closed (it is narrower than 2m for the robot's centre) and the detour is longer.
 * a goal inside a (merged or original) inflated disc, or inside its sensing disc and
   closer than 2m to the unsafe disc (no ring of width m fits between the disc and the
-  goal with a margin m), is refused
-  with :class:`AssumptionError` naming the obstacle indices and the distances.
+  goal with a margin m), is refused with :class:`AssumptionError` naming the obstacle
+  indices and the distances.
 
 Why (A) and (B) leave no trap: with the rings disjoint, at most one Phi_k differs from
 1 at any point. Outside the rings rho = V^-alpha has no critical point. In ring k,
