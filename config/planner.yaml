@@ -17,6 +17,13 @@ density_planner_node:
     near_goal_radius: 0.3             # Remark 1: pure linear attractor inside this radius, m
     near_goal_gain: 2.0               # gain of the linear attractor, 1/s
     robot_radius: 0.35                # inflation of radius and sensing radius, m
+    restore_assumptions: true         # shrink sensing radii / merge close pairs / refuse goals so the paper's assumptions hold
+    margin: 0.1                       # repair margin: narrowest ring, goal-to-ring and merge distance, m
+    critical_point_radius: 0.3        # stop when this near a path's critical end point (saddle, trap), m
+    critical_point_dwell: 1.0         # for this long, s
+    progress_timeout: 20.0            # stop when the distance to the goal has not fallen for this long, s (0: off)
+    progress_distance: 0.2            # by this much, m
+    arrival_radius: 0.3               # no progress is needed this near the goal, m
     scenario_file: ""                 # scenario name or YAML path for the obstacles (and goal)
     use_scenario_goal: true           # take the initial goal from the scenario
     grid_resolution: 0.1              # cell size of /density_grid, m

@@ -236,15 +236,65 @@ def test_obstacles_change_at_run_time_and_bad_ones_are_refused(executor, setup):
         for word in words:
             assert word in error.message
     assert [o.as_row() for o in node.core.obstacles] == [(5.0, 0.4, 1.0, 2.0)]
-    # overlapping sensing regions: planned, with a warning
+    # overlapping sensing regions: repaired (radii shrunk), planned, with a warning that says so
     world.send_obstacles([4.0, 2.0, 0.5, 1.5, 4.0, -1.5, 0.5, 1.5])
     spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.WARN and "overlap" in s.message
                                      for s in world.statuses[-3:]))
     wait_for_new_plan(executor, world)
-    # a goal inside a sensing region: planned, with a warning
+    # a goal inside a sensing region: repaired, planned, with a warning that says so
     world.send_obstacles([11.0, 0.0, 0.3, 1.5])
     spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.WARN and "sensing region" in s.message
                                      for s in world.statuses[-3:]))
+
+
+def values_of(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_assumptions_are_restored_and_stops_are_reported(executor):
+    """A goal in a sensing region: the radius shrinks, the status says from what to what
+    and why, the plan reaches the goal. A goal too close to a disc: refused, named. The
+    repair off: the trap is reported in bounded time (no_progress for a robot that does
+    not move, local_maximum at the trap) and the plans hold the pose."""
+    node = DensityPlannerNode(context=executor.context, parameter_overrides=[
+        Parameter("obstacles", Parameter.Type.DOUBLE_ARRAY, [5.0, 0.0, 0.5, 1.5]),
+        Parameter("replan_rate", value=20.0), Parameter("progress_timeout", value=2.0)])
+    world = World(executor.context)
+    executor.add_node(node)
+    executor.add_node(world)
+    world.place(0.0, 0.3)
+    # a goal too close to the disc before any goal: refused, the run has nothing to do
+    world.send_goal(5.0, 0.9)
+    spin_until(executor, world, lambda: any(values_of(s).get("stop_reason") == "refused_goal:too_close"
+                                            for s in world.statuses))
+    error = next(s for s in world.statuses if "goal refused" in s.message)
+    assert "obstacles[0]" in error.message and "0.050 m" in error.message
+    assert values_of(world.statuses[-1])["refused_goal"] == "5.0, 0.9"
+    # the goal 1.2 m behind the disc, inside its sensing region
+    world.send_goal(6.2, 0.0)
+    plan = wait_for_new_plan(executor, world, lambda p: np.linalg.norm(points(p)[-1] - [6.2, 0.0]) <= 0.05)
+    assert_avoids(points(plan), [((5.0, 0.0), 0.85)])
+    spin_until(executor, world, lambda: "1.850 -> 1.100" in values_of(world.statuses[-1]).get("assumptions", ""))
+    last = world.statuses[-1]
+    assert last.level == DiagnosticStatus.WARN and "inside its sensing region" in last.message
+    assert values_of(last)["stop_reason"] == "" and values_of(last)["refused_goal"] == ""
+    # the repair off: the flow ends at a spurious maximum; the robot (not moving) makes no progress
+    assert node.set_parameters([Parameter("restore_assumptions", value=False)])[0].successful
+    spin_until(executor, world, lambda: values_of(world.statuses[-1]).get("stop_reason") == "no_progress",
+               timeout=5.0)
+    assert world.statuses[-1].level == DiagnosticStatus.ERROR and "no progress" in world.statuses[-1].message
+    hold = wait_for_new_plan(executor, world)
+    assert np.allclose(points(hold), [[0.0, 0.3]]) and np.allclose(points(world.horizons[-1]), [[0.0, 0.3]])
+    # a new goal plans again; a robot put at the trap is stopped there after the dwell
+    world.send_goal(6.3, 0.0)
+    plan = wait_for_new_plan(executor, world, lambda p: len(p.poses) > 1)
+    trap = points(plan)[-1]
+    assert np.linalg.norm(trap - [6.3, 0.0]) > 0.3
+    world.place(*trap)
+    spin_until(executor, world, lambda: values_of(world.statuses[-1]).get("stop_reason") == "local_maximum",
+               timeout=5.0)
+    hold = wait_for_new_plan(executor, world)
+    assert np.allclose(points(hold), [trap], atol=1e-6)
 
 
 def test_parameters_are_validated_and_applied(executor, setup):
@@ -261,6 +311,8 @@ def test_parameters_are_validated_and_applied(executor, setup):
         ("max_steps", 0, ["max_steps", "0"]),
         ("grid_extent", [1.0, 2.0], ["grid_extent"]),
         ("obstacles", [1.0, 1.0, 1.0, 0.5], ["obstacles", "sensing_radius", "0.5"]),
+        ("margin", 0.0, ["margin"]),
+        ("critical_point_dwell", -1.0, ["critical_point_dwell"]),
     ]:
         result = node.set_parameters([Parameter(name, value=value)])[0]
         assert not result.successful, (name, value)

@@ -38,6 +38,7 @@ from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.planning.density import (CircularObstacle, grid_bounds, heat_map,
                                             obstacles_from_flat)
 from legged_density_planner.planning.planner import FeedbackPlanner, PlannedPath, PlannerSettings
+from legged_density_planner.planning.watch import WatchSettings
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
@@ -45,6 +46,7 @@ from legged_density_planner.common import scenario
 
 NODE_NAME = "density_planner_node"
 _D = PlannerSettings()  # the core's defaults are the node's defaults
+_W = WatchSettings()
 BIG = 1e9
 
 SPECS = [
@@ -63,6 +65,20 @@ SPECS = [
                 "Remark 1: pure linear attractor inside this radius, m", 0.0, 100.0),
     params.Spec("near_goal_gain", _D.near_goal_gain, "gain of the linear attractor, 1/s", 1e-6, 1e6),
     params.Spec("robot_radius", 0.35, "inflation of radius and sensing radius, m", 0.0, 100.0),
+    params.Spec("restore_assumptions", True,
+                "shrink sensing radii / merge close pairs / refuse goals so the paper's assumptions hold"),
+    params.Spec("margin", 0.1, "repair margin: narrowest ring, goal-to-ring and merge distance, m",
+                1e-4, 10.0),
+    params.Spec("critical_point_radius", _W.critical_point_radius,
+                "stop when this near a path's critical end point (saddle, trap), m", 1e-3, 100.0),
+    params.Spec("critical_point_dwell", _W.critical_point_dwell,
+                "for this long, s", 0.0, 1e4),
+    params.Spec("progress_timeout", _W.progress_timeout,
+                "stop when the distance to the goal has not fallen for this long, s (0: off)", 0.0, 1e6),
+    params.Spec("progress_distance", _W.progress_distance,
+                "by this much, m", 1e-4, 100.0),
+    params.Spec("arrival_radius", _W.arrival_radius,
+                "no progress is needed this near the goal, m", 1e-4, 100.0),
     params.Spec("scenario_file", "", "scenario name or YAML path for the obstacles (and goal)",
                 read_only=True),
     params.Spec("use_scenario_goal", True, "take the initial goal from the scenario", read_only=True),
@@ -75,11 +91,17 @@ SPECS = [
 ]
 SETTINGS_PARAMETERS = ("gain", "saturation", "min_speed", "dt", "method", "max_steps",
                        "max_step_length", "goal_tolerance", "near_goal_radius", "near_goal_gain")
+WATCH_PARAMETERS = ("critical_point_radius", "critical_point_dwell", "progress_timeout",
+                    "progress_distance", "arrival_radius")
 OBSTACLES_PARAMETER = "obstacles"
 
 
 def _settings_from(values: dict) -> PlannerSettings:
     return PlannerSettings(**{name: values[name] for name in SETTINGS_PARAMETERS})
+
+
+def _watch_from(values: dict) -> WatchSettings:
+    return WatchSettings(**{name: values[name] for name in WATCH_PARAMETERS})
 
 
 class DensityPlannerNode(Node):
@@ -94,10 +116,15 @@ class DensityPlannerNode(Node):
 
         self.core = FeedbackPlanner(_settings_from(self.values), alpha=self.values["alpha"],
                                     robot_radius=self.values["robot_radius"],
-                                    horizon=self.values["horizon"])
+                                    horizon=self.values["horizon"], margin=self.values["margin"],
+                                    restore=self.values["restore_assumptions"],
+                                    watch=_watch_from(self.values))
         self.counters = {"goals_refused": 0, "odom_refused": 0, "obstacles_refused": 0,
                          "parameters_refused": 0, "plans": 0, "cycles_without_plan": 0}
         self.last_refusal = ""
+        self._logged_goal = None
+        self.refused_goal = ("", "")     # (x, y) and the kind of the last goal refused, until one is accepted
+        self.stop_reason = ""
         self.timer_stats = UpdateTimer()
         self._visuals_dirty = True
         self._load_world()
@@ -143,7 +170,10 @@ class DensityPlannerNode(Node):
             try:
                 self.core.set_goal(goal)
             except ValueError as exc:
+                self._note_refused_goal(goal, exc)
                 self.get_logger().error(f"scenario goal refused: {exc}")
+        for note in self.core.notes():
+            self.get_logger().warning(f"assumptions restored: {note}")
 
     def _on_parameters(self, changes: dict) -> str | None:
         """Validate the whole new parameter set with the core; apply it or give the reason."""
@@ -154,7 +184,9 @@ class DensityPlannerNode(Node):
             if OBSTACLES_PARAMETER in changes:
                 obstacles = obstacles_from_flat(list(changes[OBSTACLES_PARAMETER] or []))
             self.core.configure(settings, alpha=merged["alpha"],
-                                robot_radius=merged["robot_radius"], horizon=merged["horizon"])
+                                robot_radius=merged["robot_radius"], horizon=merged["horizon"],
+                                margin=merged["margin"], restore=merged["restore_assumptions"],
+                                watch=_watch_from(merged))
         except (ValueError, TypeError) as exc:
             self.counters["parameters_refused"] += 1
             self.last_refusal = f"parameters {sorted(changes)}: {exc}"
@@ -187,12 +219,23 @@ class DensityPlannerNode(Node):
         try:
             self.core.set_goal((p.x, p.y))
         except ValueError as exc:
+            self._note_refused_goal((p.x, p.y), exc)
             self._refuse("goals_refused", "goal", str(exc))
             return
-        self.get_logger().info(f"new goal {self.core.goal}")
+        self.refused_goal = ("", "")
+        if self.core.goal != self._logged_goal:
+            self._logged_goal = self.core.goal
+            self.get_logger().info(f"new goal {self.core.goal}")
+            for note in self.core.notes():
+                self.get_logger().warning(f"assumptions restored: {note}")
         self._visuals_dirty = True
         for warning in self.core.warnings():
             self.get_logger().warning(warning)
+
+    def _note_refused_goal(self, goal, exc: ValueError) -> None:
+        """Remember a refused goal for the status: ``refused_goal`` "x, y" and its kind."""
+        kind = getattr(exc, "kind", "invalid")
+        self.refused_goal = (f"{float(goal[0])!r}, {float(goal[1])!r}", f"refused_goal:{kind}")
 
     def _on_odom(self, msg: Odometry) -> None:
         p = msg.pose.pose.position
@@ -209,6 +252,8 @@ class DensityPlannerNode(Node):
             return
         self.core.set_obstacles(obstacles)
         self._visuals_dirty = True
+        for note in self.core.notes():
+            self.get_logger().warning(f"assumptions restored: {note}")
         for warning in self.core.warnings():
             self.get_logger().warning(warning)
 
@@ -224,8 +269,12 @@ class DensityPlannerNode(Node):
         if self._visuals_dirty and self.core.field is not None:
             self._publish_visuals(now)
         t0 = time.perf_counter()
-        result = self.core.replan()
+        result = self.core.replan(now)
         self.timer_stats.add((time.perf_counter() - t0) * 1e3)
+        if result.stop_reason != self.stop_reason:
+            self.stop_reason = result.stop_reason
+            if result.stop_reason:
+                self.get_logger().error(result.message)
         if not result.ok:
             self.counters["cycles_without_plan"] += 1
             if result.level == "ERROR":
@@ -239,9 +288,10 @@ class DensityPlannerNode(Node):
         self.pub_plan.publish(self.path_bytes(now, result.full_plan))
         for warning in result.warnings:
             self.get_logger().warning(warning, throttle_duration_sec=5.0)
-        message = result.message if not result.warnings else "; ".join(
-            (result.message,) + result.warnings)
-        self._publish_status(result.level, message, result)
+        notes = tuple(f"assumptions restored: {n}" for n in self.core.notes())
+        message = "; ".join((result.message,) + result.warnings + notes)
+        level = "WARN" if notes and result.level == "OK" else result.level
+        self._publish_status(level, message, result)
 
     # ---- outputs ----------------------------------------------------------------------
     @staticmethod
@@ -269,8 +319,13 @@ class DensityPlannerNode(Node):
 
     def _publish_status(self, level: str, message: str, result=None) -> None:
         values = dict(self.counters)
+        stop_reason = self.stop_reason
+        if not stop_reason and self.core.goal is None and self.refused_goal[1]:
+            stop_reason = self.refused_goal[1]     # nothing to walk to: the refusal ends the run
         values.update(goal=self.core.goal, pose=self.core.pose, obstacles=len(self.core.obstacles),
-                      last_refusal=self.last_refusal, **self.timer_stats.status_values())
+                      last_refusal=self.last_refusal, stop_reason=stop_reason,
+                      refused_goal=self.refused_goal[0], refused_goal_reason=self.refused_goal[1],
+                      assumptions="; ".join(self.core.notes()), **self.timer_stats.status_values())
         if result is not None and result.full_plan is not None:
             values.update(reason=result.full_plan.reason.value,
                           full_path_length=f"{result.full_plan.length:.3f}",
