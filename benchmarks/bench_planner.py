@@ -16,6 +16,15 @@ Measured (medians over repeats, wall clock, this machine):
   valid = outside every inflated disc (Python callback), path length objective.
   If ``ompl`` cannot be imported the entries are null and the reason is recorded.
 
+* worlds: where the paper's assumptions break (a goal in a sensing region, rows of
+  posts with gaps of several widths, pockets, a start in a ring, a goal enclosed by
+  posts) beside the paper's world. Ours is the node's core (FeedbackPlanner with the
+  repair, margin 0.1 m) from the start; RRTConnect (1 s budget, ``--world-repeats``
+  runs) in the same run, valid = outside every inflated (unrepaired) disc. Per world:
+  ours reached / stop reason, RRTConnect successes, median lengths, their ratio, and
+  the smallest clearance of the segments to an inflated disc, ours and over all
+  RRTConnect paths (clearance of the robot's body = this, the inflation is its radius).
+
 Planner settings are the defaults of PlannerSettings unless a row says otherwise.
 """
 
@@ -37,7 +46,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from legged_density_planner.planning.density import DensityField  # noqa: E402
-from legged_density_planner.common.interfaces import CircularObstacle
+from legged_density_planner.common.interfaces import CircularObstacle  # noqa: E402
+from legged_density_planner.planning.assumptions import AssumptionError  # noqa: E402
 from legged_density_planner.planning.planner import (  # noqa: E402
     FeedbackPlanner,
     PlannerSettings,
@@ -193,10 +203,158 @@ def bench_ompl(repeats: int, star_repeats: int) -> dict:
     return out
 
 
+def _row(spacing, n=5, r=0.5, s=1.5, x=5.0):
+    return [CircularObstacle((x, (k - (n - 1) / 2) * spacing), r, s) for k in range(n)]
+
+
+def _pocket(step_deg, radius=2.5, r=0.4, s=1.2):
+    angles = np.radians(np.arange(-90.0, 90.0 + 1e-9, step_deg))
+    return [CircularObstacle((5.0 + radius * math.cos(a), radius * math.sin(a)), r, s) for a in angles]
+
+
+def _ring(n=8, radius=1.5, center=(8.0, 0.0)):
+    return [CircularObstacle((center[0] + radius * math.cos(2 * math.pi * k / n),
+                              center[1] + radius * math.sin(2 * math.pi * k / n)), 0.3, 0.8) for k in range(n)]
+
+
+PAPER = [CircularObstacle((3.0, 0.1), 0.5, 1.5), CircularObstacle((7.0, -1.0), 0.5, 1.5)]
+WIDE = 2 * 0.85 + 0.7          # row: 0.7 m between the inflated posts (the issue's world)
+JUST_WIDER = 2 * 0.85 + 0.25   # 0.25 m: just wider than the repair needs (2 margin = 0.2 m)
+JUST_NARROWER = 2 * 0.85 + 0.15
+OVERLAP = 2 * 0.85 - 0.1       # the inflated posts overlap: narrower than the robot
+#: name: (start, goal, physical obstacles, OMPL bounds ((x_lo, x_hi), (y_lo, y_hi)))
+WORLDS = {
+    "paper_two_obstacles": ((0.0, 0.0), (10.0, 0.0), PAPER, ((-2.0, 12.0), (-4.0, 4.0))),
+    "start_in_a_sensing_region": ((3.0, 1.3), (10.0, 0.0), PAPER, ((-2.0, 12.0), (-4.0, 4.0))),
+    "goal_behind_a_disc": ((0.0, 0.3), (6.2, 0.0), [CircularObstacle((5.0, 0.0), 0.5, 1.5)],
+                           ((-2.0, 9.0), (-4.0, 4.0))),
+    "row_gap_0.7": ((0.0, WIDE / 2), (10.0, WIDE / 2), _row(WIDE), ((-2.0, 12.0), (-8.0, 8.0))),
+    "row_gap_just_wider": ((0.0, JUST_WIDER / 2), (10.0, JUST_WIDER / 2), _row(JUST_WIDER),
+                           ((-2.0, 12.0), (-8.0, 8.0))),
+    "row_gap_just_narrower": ((0.0, JUST_NARROWER / 2), (10.0, JUST_NARROWER / 2), _row(JUST_NARROWER),
+                              ((-2.0, 12.0), (-8.0, 8.0))),
+    "row_gap_narrower_than_robot": ((0.0, OVERLAP / 2), (10.0, OVERLAP / 2), _row(OVERLAP),
+                                    ((-2.0, 12.0), (-8.0, 8.0))),
+    "pocket_wide_gaps": ((0.0, 0.5), (10.0, 0.0), _pocket(45.0), ((-2.0, 12.0), (-5.0, 5.0))),
+    "pocket_closed": ((0.0, 0.5), (10.0, 0.0), _pocket(15.0), ((-2.0, 12.0), (-5.0, 5.0))),
+    "pocket_closed_start_inside": ((5.0, 0.0), (10.0, 0.0), _pocket(15.0), ((-2.0, 12.0), (-5.0, 5.0))),
+    "goal_enclosed_by_posts": ((0.0, 0.0), (8.0, 0.0), _ring(), ((-2.0, 12.0), (-4.0, 4.0))),
+}
+
+
+def _ompl_modules():
+    try:
+        from ompl import base as ob
+        from ompl import geometric as og
+    except Exception as exc:  # noqa: BLE001 - any import failure is reported, not raised
+        return None, None, f"{type(exc).__name__}: {exc}"
+    try:
+        from ompl import util as ou
+        ou.setLogLevel(ou.LogLevel.LOG_ERROR)
+    except Exception:  # noqa: BLE001 - logging level is cosmetic
+        pass
+    return ob, og, None
+
+
+def rrtconnect(start, goal, discs, bounds, budget_s=1.0):
+    """One RRTConnect solve: (found, length, points) in the world of inflated ``discs``."""
+    ob, og, _ = _ompl_modules()
+    disc_rows = [(o.center[0], o.center[1], o.radius * o.radius) for o in discs]
+
+    def valid(state) -> bool:
+        x, y = state[0], state[1]
+        return all((x - cx) ** 2 + (y - cy) ** 2 > r2 for cx, cy, r2 in disc_rows)
+
+    space = ob.RealVectorStateSpace(2)
+    b = ob.RealVectorBounds(2)
+    for i, (lo, hi) in enumerate(bounds):
+        b.setLow(i, lo)
+        b.setHigh(i, hi)
+    space.setBounds(b)
+    ss = og.SimpleSetup(space)
+    ss.setStateValidityChecker(valid)
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(0.001)
+    s0 = space.allocState()
+    s0[0], s0[1] = start
+    s1 = space.allocState()
+    s1[0], s1[1] = goal
+    ss.setStartAndGoalStates(s0, s1)
+    ss.setPlanner(og.RRTConnect(si))
+    solved = ss.solve(budget_s)
+    if not (solved and ss.haveExactSolutionPath()):
+        return False, None, None
+    path = ss.getSolutionPath()
+    pts = np.array([[st[0], st[1]] for st in path.getStates()])
+    return True, path.length(), pts
+
+
+def polyline_clearance(discs, pts) -> float:
+    """The exact smallest distance of a polyline (its segments, not only its points) to the
+    inflated discs, minus their radius."""
+    pts = np.asarray(pts, dtype=float)
+    a, d = pts[:-1], np.diff(pts, axis=0)
+    dd = np.maximum(np.sum(d * d, axis=1), 1e-300)
+    best = math.inf
+    for o in discs:
+        c = np.asarray(o.center)
+        u = np.clip(np.sum((c - a) * d, axis=1) / dd, 0.0, 1.0)
+        closest = a + u[:, None] * d
+        best = min(best, float(np.min(np.hypot(*(closest - c).T))) - o.radius)
+    return best
+
+
+def bench_worlds(repeats: int) -> dict:
+    """Ours and RRTConnect in WORLDS (see the module docstring)."""
+    ob, _og, error = _ompl_modules()
+    out = {}
+    for name, (start, goal, physical, bounds) in WORLDS.items():
+        inflated = [o.inflated(ROBOT_RADIUS) for o in physical]
+        truth = DensityField((1e6, 1e6), inflated)        # the unsafe discs, unrepaired
+        row: dict = {"start": list(start), "goal": list(goal),
+                     "obstacles_physical": [list(o.as_row()) for o in physical]}
+        core = FeedbackPlanner(robot_radius=ROBOT_RADIUS)
+        core.set_obstacles(physical)
+        try:
+            core.set_goal(goal)
+        except AssumptionError as exc:
+            row.update(ours_reached=False, ours_stop_reason=f"refused_goal:{exc.kind}", ours_message=str(exc))
+        else:
+            core.set_pose(start)
+            t0 = time.perf_counter()
+            result = core.replan(now=0.0)
+            row["ours_ms"] = (time.perf_counter() - t0) * 1e3
+            plan = result.full_plan
+            reached = bool(plan.reached_goal and not result.stop_reason)
+            row.update(ours_reached=reached, ours_stop_reason=result.stop_reason or plan.reason.value,
+                       ours_message=result.message, assumptions=list(core.notes()))
+            if reached:
+                assert not truth.in_unsafe(plan.points).any()
+                assert segments_clear_of_unsafe(truth, plan.points).all()
+                row.update(ours_length_m=plan.length,
+                           ours_min_clearance_m=polyline_clearance(inflated, plan.points))
+        if ob is None:
+            row.update(rrtconnect_success=None, rrtconnect_error=error)
+        else:
+            runs = [rrtconnect(start, goal, inflated, bounds) for _ in range(repeats)]
+            ok = [r for r in runs if r[0]]
+            row["rrtconnect_success"] = f"{len(ok)}/{len(runs)}"
+            if ok:
+                row["rrtconnect_length_m"] = statistics.median(r[1] for r in ok)
+                row["rrtconnect_min_clearance_m"] = min(polyline_clearance(inflated, r[2]) for r in ok)
+                row["rrtconnect_segments_exactly_clear"] = all(
+                    bool(segments_clear_of_unsafe(truth, r[2]).all()) for r in ok)
+        if row.get("ours_length_m") and row.get("rrtconnect_length_m"):
+            row["length_ratio_ours_vs_rrtconnect"] = row["ours_length_m"] / row["rrtconnect_length_m"]
+        out[name] = row
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--rrtstar-repeats", type=int, default=5)
+    parser.add_argument("--world-repeats", type=int, default=10)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "planner.json")
     args = parser.parse_args(argv)
 
@@ -213,6 +371,7 @@ def main(argv=None) -> int:
     results["gradient_100k_ms"] = bench_gradient(args.repeats)
     results.update(bench_ours(args.repeats))
     results.update(bench_ompl(args.repeats, args.rrtstar_repeats))
+    results["worlds"] = bench_worlds(args.world_repeats)
 
     star = results.get("ompl_rrtstar_1s_length_m")
     conn_ms = results.get("ompl_rrtconnect_ms")
@@ -251,6 +410,14 @@ def main(argv=None) -> int:
         rows.append((f"  ours, length with alpha {a}", fmt(length, " m")))
     if not results.get("ompl_available"):
         rows.append(("OMPL", f"not available: {results['ompl_error']}"))
+    rows.append(("", ""))
+    rows.append(("world: ours reached (reason) | RRTConnect found | length ours / RRTC", "clearance ours / RRTC"))
+    for name, w in results["worlds"].items():
+        ours = "yes" if w["ours_reached"] else f"no ({w['ours_stop_reason']})"
+        rows.append((f"{name}: {ours} | {w.get('rrtconnect_success')} | "
+                     f"{fmt(w.get('ours_length_m'))} / {fmt(w.get('rrtconnect_length_m'))} m "
+                     f"= {fmt(w.get('length_ratio_ours_vs_rrtconnect'))}",
+                     f"{fmt(w.get('ours_min_clearance_m'), ' m')} / {fmt(w.get('rrtconnect_min_clearance_m'), ' m')}"))
     width = max(len(r[0]) for r in rows)
     print(f"{'benchmark'.ljust(width)}  value")
     print(f"{'-' * width}  -----")

@@ -2,6 +2,7 @@
 realtime, a new goal."""
 
 import json
+import math
 import os
 
 import pytest
@@ -127,3 +128,42 @@ def test_a_new_goal_redirects_the_robot(tmp_path):
                                       goal_changes=[(4.0, (1.5, 2.0))]))
     assert summary["goal"] == [1.5, 2.0]
     _check_safe_arrival(summary)
+
+
+GOAL_BEHIND_A_POST = """
+name: goal_behind_a_post
+description: The goal 1 m behind a post, inside its sensing region (unrepaired, the flow ends at a spurious maximum 0.4 m past the goal; tests).
+start: {x: 0.0, y: 0.3, yaw: 0.0}
+goal: {x: 3.5, y: 0.0}
+obstacles:
+  - {center: [2.5, 0.0], radius: 0.3, sensing_radius: 1.2}
+robot_radius: 0.35
+max_sim_time: 30.0
+"""
+
+GOAL_INSIDE_POSTS = """
+name: goal_inside_posts
+description: The goal inside a ring of eight posts whose gaps are narrower than the robot, so no safe path (tests).
+start: {x: 0.0, y: 0.0, yaw: 0.0}
+goal: {x: 4.0, y: 0.0}
+obstacles:
+""" + "".join(f"  - {{center: [{4.0 + 1.5 * math.cos(k * math.pi / 4):.4f}, {1.5 * math.sin(k * math.pi / 4):.4f}], "
+              f"radius: 0.3, sensing_radius: 0.8}}\n" for k in range(8)) + """robot_radius: 0.35
+max_sim_time: 30.0
+"""
+
+
+@pytest.mark.parametrize("text,reason", [(GOAL_BEHIND_A_POST, "goal_reached"),
+                                         (GOAL_INSIDE_POSTS, "refused_goal:inside_merged")])
+def test_where_the_paper_assumptions_break(text, reason, tmp_path):
+    """The goal in a sensing region is reached (the radius repaired); a goal with no safe
+    path ends the run at once with the planner's reason, the robot standing safely."""
+    path = tmp_path / "world.yaml"
+    path.write_text(text)
+    summary = run_scenario(RunOptions(scenario=str(path), out=tmp_path, quiet=True, record=False))
+    assert summary["stop_reason"] == reason, summary
+    assert not summary["fell"] and summary["obstacle_contacts"] == 0
+    if reason == "goal_reached":
+        _check_safe_arrival(summary)
+    else:
+        assert not summary["reached_goal"] and summary["sim_time_s"] < 5.0

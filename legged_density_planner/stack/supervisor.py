@@ -16,6 +16,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from legged_density_planner.ros import cdr, codec as ros_codec, topics
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 
+#: Sim seconds a run goes on after the planner stopped, at most, for the robot to stand.
+PLANNER_STOP_GRACE_S = 3.0
 STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "wbc": topics.WBC_STATUS}
 
 
@@ -47,6 +49,7 @@ class Supervisor:
         self.fallen = False
         self.last_goal_sent = -math.inf
         self.first_tick = None
+        self.planner_stop = None        # (sim time first seen, stop_reason) once the planner has stopped
 
     def realtime_factor(self) -> float | None:
         """Sim seconds per wall second since the bridge's clock started (start-up left out)."""
@@ -134,7 +137,26 @@ class Supervisor:
         if not self.pending_goals and self.settled_since is not None \
                 and self.t - self.settled_since >= self.options.settle_time:
             return "goal_reached"
+        reason = self.planner_stop_reason()
+        if reason and (self.planner_stop is None or self.planner_stop[1] != reason):
+            self.planner_stop = (self.t, reason)
+        if reason and (self.speed < 0.1 or self.t - self.planner_stop[0] >= PLANNER_STOP_GRACE_S):
+            return reason       # the planner holds the robot: the run ends once it stands
         return None
+
+    def planner_stop_reason(self) -> str:
+        """The planner's stop_reason (it holds the robot: a trap, a saddle, no progress, its goal
+        refused), or the refusal of this supervisor's goal; "" while it plans."""
+        reason = self.status_value(topics.PLANNER_STATUS, "stop_reason", "") or ""
+        refused = self.status_value(topics.PLANNER_STATUS, "refused_goal", "") or ""
+        if not reason and refused:
+            try:
+                x, y = (float(v) for v in refused.split(","))
+            except ValueError:
+                return ""
+            if math.hypot(x - self.goal[0], y - self.goal[1]) < 1e-9:
+                reason = self.status_value(topics.PLANNER_STATUS, "refused_goal_reason", "") or "refused_goal"
+        return reason
 
     def status_value(self, topic: str, key: str, default=None):
         values = self.status.get(topic, ({}, ""))[0]
