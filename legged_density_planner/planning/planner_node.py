@@ -16,7 +16,18 @@ the density as a 0-100 heat map on /density_grid and the discs on /planner/marke
 Bad input (a NaN anywhere, a goal inside an inflated unsafe set, sensing_radius not
 larger than radius, the robot inside an unsafe set, a bad parameter) is refused with a
 logged reason and an ERROR status; the last good goal, obstacles and plan are kept.
-Overlapping sensing regions and a goal inside a sensing region are warnings (WARN).
+
+With ``restore_assumptions`` (default) the paper's assumptions are restored at every
+change of goal, obstacles or parameters (planning.assumptions): sensing radii shrunk,
+too-close pairs merged; the status (WARN) and its value ``assumptions`` say which radii
+changed, from what to what and why. A goal that cannot be kept outside the rings is
+refused (ERROR naming the obstacles and distances; values ``refused_goal`` "x, y" and
+``refused_goal_reason`` ``refused_goal:<kind>``). When the progress watch
+(planning.watch) or an obstacle update ends the plan, the node publishes plans that hold
+the robot's pose and the status value ``stop_reason`` (``saddle``, ``local_maximum``,
+``stalled``, ``no_progress``, ``refused_goal:<kind>``, ``refused_start:inside_merged``;
+empty while it plans) until the goal or the obstacles change. Without
+``restore_assumptions``, overlapping rings and a goal in a ring are warnings (WARN).
 """
 
 from __future__ import annotations
