@@ -300,7 +300,7 @@ def pocket(gap_angle_deg: float, radius=2.5, r=0.4, s=1.2):
 def test_a_pocket_opening_towards_the_start():
     """Wide gaps (inflated posts 0.41 m apart): repaired rings, no trap, every start reaches the
     goal, the pocket's inside included. Narrow gaps: merged; from outside the path goes
-    around, from inside the pocket the start is refused (inside the merged disc)."""
+    around, from inside the pocket it first leaves the merged disc (the tests below)."""
     goal = (10.0, 0.0)
     wide = pocket(45.0)
     original = inflate(wide)
@@ -326,10 +326,83 @@ def test_a_pocket_opening_towards_the_start():
     result = core.replan(now=0.0)
     assert result.full_plan.reached_goal
     assert_safe_against(inflate(narrow), result.full_plan)
-    core.set_pose((5.0, 0.0))
+    core.set_pose((5.0, 0.0))      # inside the pocket: see the tests below
     result = core.replan(now=0.0)
-    assert result.stop_reason == "refused_start:inside_merged" and "obstacles [0, 1" in result.message
-    assert len(result.full_plan.points) == 1
+    assert result.full_plan.reached_goal and not result.stop_reason
+    assert_safe_against(inflate(narrow), result.full_plan)
+
+
+def walk(core, start, seconds=60.0, rate=5.0, speed=0.5):
+    """A kinematic robot: replan at ``rate`` Hz from the pose and move ``speed / rate`` metres
+    along the horizon plan. Returns (time, poses, last result)."""
+    poses = [tuple(start)]
+    t = 0.0
+    while t < seconds:
+        core.set_pose(poses[-1])
+        result = core.replan(now=t)
+        if result.stop_reason or math.dist(poses[-1], core.goal) < 0.06:
+            return t, poses, result
+        pts, left = result.horizon_plan.points, speed / rate
+        nxt = tuple(pts[-1])
+        for a, b in zip(pts[:-1], pts[1:]):
+            seg = float(np.hypot(*(b - a)))
+            if seg >= left:
+                nxt = tuple(a + (b - a) * (left / seg))
+                break
+            left -= seg
+        poses.append(nxt)
+        t += 1.0 / rate
+    return t, poses, result
+
+
+def test_a_start_inside_a_closed_pocket_escapes_and_reaches_the_goal():
+    """The benchmark's pocket_closed_start_inside: posts 15 deg apart overlap, so the pocket is
+    one merged disc that contains the start (no convex cover of the wall can leave it
+    out). The plan leaves the disc along a polyline that is exactly clear of the posts,
+    exits outside every repaired disc and off the saddle's line, then follows the
+    density; the status says so. A kinematic robot that replans from its pose reaches the
+    goal, every pose and plan safe against the unrepaired discs."""
+    goal, start = (10.0, 0.0), (5.0, 0.0)
+    narrow = pocket(15.0)
+    original = inflate(narrow)
+    core = FeedbackPlanner(robot_radius=R, margin=M)
+    core.set_obstacles(narrow)
+    core.set_goal(goal)
+    (merged,) = [ob for ob, m in zip(core.restored.obstacles, core.restored.members) if len(m) > 1]
+    assert math.dist(start, merged.center) < merged.radius           # the start is inside it
+    core.set_pose(start)
+    result = core.replan(now=0.0)
+    assert result.stop_reason == "" and result.full_plan.reached_goal, result.message
+    assert any(w.startswith("escape:") and "obstacles [0, 1, 2" in w for w in result.warnings)
+    assert "escape from the merged disc" in result.message
+    for p in (result.full_plan, result.horizon_plan):
+        assert_safe_against(original, p)
+    escape = core._escape_graph(core.restored.members.index(tuple(range(13)))).plan(start)
+    exit_ = escape.points[-1]
+    assert all(math.dist(exit_, ob.center) > ob.radius for ob in core.restored.obstacles)
+    away = np.subtract(merged.center, goal)
+    cosine = np.dot(np.subtract(exit_, merged.center), away) / (np.linalg.norm(away) * math.dist(exit_, merged.center))
+    assert cosine < math.cos(math.radians(45.0))                      # not on the saddle's line
+    assert np.allclose(result.full_plan.points[:len(escape.points)], escape.points)
+    t, poses, last = walk(core, start)
+    assert last.stop_reason == "" and math.dist(poses[-1], goal) < 0.06, (t, poses[-1], last.message)
+    assert not DensityField((1e6, 1e6), original).in_unsafe(np.array(poses)).any()
+
+
+def test_a_start_enclosed_by_posts_is_refused():
+    """Twelve overlapping posts on a circle round the start, the goal outside: no safe
+    polyline leaves the merged disc; the start is refused, naming the posts, and the
+    loop holds the pose."""
+    posts = [CircularObstacle((3.0 * math.cos(a), 3.0 * math.sin(a)), 0.5, 1.0)
+             for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)]
+    core = FeedbackPlanner(robot_radius=R, margin=M)
+    core.set_obstacles(posts)
+    core.set_goal((8.0, 0.0))
+    core.set_pose((0.5, 0.0))
+    result = core.replan(now=0.0)
+    assert result.stop_reason == "refused_start:inside_merged"
+    assert "obstacles [0, 1, 2" in result.message and "no safe polyline" in result.message
+    assert np.array_equal(result.full_plan.points, [(0.5, 0.0)])
 
 
 def random_messy_world(rng):

@@ -59,6 +59,15 @@ def test_no_progress_stop_and_its_exceptions():
     assert w.update(1.0, (0.0, 0.0), GOAL, "goal_reached", GOAL) is None
     assert w.update(5.9, (0.0, 0.0), GOAL, "goal_reached", GOAL) is None
     assert w.update(6.0, (0.0, 0.0), GOAL, "goal_reached", GOAL).reason == "no_progress"
+    # a plan that first leads away from the goal (an escape): progress along its length
+    # counts, though the straight distance grows
+    w.reset()
+    for k in range(200):
+        pose, left = (-0.04 * k, 0.0), 30.0 - 0.04 * k
+        assert w.update(0.1 * k, pose, GOAL, "goal_reached", GOAL, distance=left) is None
+    w.reset()
+    assert all(w.update(0.1 * k, (-0.04 * k, 0.0), GOAL, "goal_reached", GOAL) is None for k in range(50))
+    assert w.update(5.0, (-2.0, 0.0), GOAL, "goal_reached", GOAL).reason == "no_progress"
     # progress_timeout 0: off
     w = ProgressWatch(WatchSettings(progress_timeout=0.0))
     assert all(w.update(float(k), (0.0, 0.0), GOAL, "goal_reached", GOAL) is None for k in range(100))

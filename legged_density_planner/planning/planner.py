@@ -71,6 +71,7 @@ from legged_density_planner.common.validation import (check_positive_fields, int
 from legged_density_planner.planning.assumptions import AssumptionError, Restored, restore_assumptions  # noqa: F401
 from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
+from legged_density_planner.planning.escape import Escape, EscapeGraph
 from legged_density_planner.planning.watch import ProgressWatch, WatchSettings
 
 #: A step is accepted when rho_new >= rho_old * (1 - _RHO_SLACK) (rounding slack).
@@ -472,6 +473,7 @@ class FeedbackPlanner:
         self._pose: tuple[float, float] | None = None
         self._field: DensityField | None = None
         self._restored: Restored | None = None
+        self._escapes: dict[int, EscapeGraph] = {}
         self._watch = ProgressWatch(watch)
         self._stopped: ReplanResult | None = None
         self.last_good: ReplanResult | None = None
@@ -567,6 +569,7 @@ class FeedbackPlanner:
         if field.goal != self._goal:
             self._restart()
         self._goal, self._field, self._restored = field.goal, field, restored
+        self._escapes = {}
 
     def set_obstacles(self, obstacles) -> None:
         """Replace the (physical) obstacles. Accepted even if the current goal ends up inside
@@ -621,6 +624,7 @@ class FeedbackPlanner:
 
     def _rebuild(self) -> None:
         self._field, self._restored = None, None
+        self._escapes = {}
         if self._goal is not None:
             try:
                 self._field, self._restored = self._make(self._goal, self._obstacles, self._alpha,
@@ -654,6 +658,68 @@ class FeedbackPlanner:
                                      hold, hold, stop_reason=reason)
         return self._stopped
 
+    def _inside_merged(self, pose) -> tuple[int, tuple[int, ...]] | None:
+        """(planning index, members) of the merged disc that contains ``pose`` while no member's
+        inflated disc does, or None."""
+        if self._restored is None:
+            return None
+        px, py = pose
+        for k, (ob, members) in enumerate(zip(self._restored.obstacles, self._restored.members)):
+            if len(members) > 1 and math.hypot(px - ob.center[0], py - ob.center[1]) <= ob.radius:
+                inflated = [self._obstacles[i].inflated(self._robot_radius) for i in members]
+                if all(math.hypot(px - o.center[0], py - o.center[1]) > o.radius for o in inflated):
+                    return k, members
+                return None
+        return None
+
+    def _escape_graph(self, k: int) -> EscapeGraph:
+        """The escape graph of planning disc k (built once per world, see :mod:`.escape`)."""
+        if k not in self._escapes:
+            self._escapes[k] = EscapeGraph(self._restored.obstacles[k], self._restored.members[k],
+                                           [o.inflated(self._robot_radius) for o in self._obstacles],
+                                           self._restored.obstacles, self._goal, self._margin)
+        return self._escapes[k]
+
+    def _escape_plans(self, field: DensityField, escape: Escape) -> tuple[PlannedPath, PlannedPath]:
+        """(horizon plan, full plan): the escape polyline, timed at the flow's top speed
+        (``saturation``; max_step_length / dt if that is infinite), then the flow from its exit."""
+        s = self._settings
+        speed = s.saturation if math.isfinite(s.saturation) else s.max_step_length / s.dt
+        pts = np.asarray(escape.points, dtype=float)
+        times = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T)) / speed])
+        flow = plan_path(field, escape.exit, s)
+        message = (f"{flow.message} (after a {escape.length:.2f} m escape from the merged disc of "
+                   f"obstacles {list(escape.members)})")
+
+        def join(tail: PlannedPath | None, head_pts, head_t) -> PlannedPath:
+            if tail is None:
+                p, t = head_pts, head_t
+                reason, reached, clear = PlanStatus.HORIZON, False, escape.clearance
+                msg = f"horizon {self._horizon} s reached on the escape from the merged disc"
+            else:
+                p = np.vstack([head_pts, tail.points[1:]])
+                t = np.concatenate([head_t, head_t[-1] + tail.times[1:]])
+                reason, reached = tail.reason, tail.reached_goal
+                clear, msg = min(escape.clearance, tail.min_clearance), message
+                if tail is not flow:
+                    msg = f"{tail.message} (after the escape from the merged disc)"
+            p, t = np.array(p), np.array(t)
+            p.setflags(write=False)
+            t.setflags(write=False)
+            return PlannedPath(points=p, times=t, reached_goal=reached, reason=reason, message=msg,
+                               min_clearance=float(clear))
+
+        full = join(flow, pts, times)
+        if times[-1] >= self._horizon:
+            n = int(np.searchsorted(times, self._horizon))
+            u = (self._horizon - times[n - 1]) / (times[n] - times[n - 1])
+            cut = pts[n - 1] + u * (pts[n] - pts[n - 1])
+            horizon = join(None, np.vstack([pts[:n], cut]), np.concatenate([times[:n], [self._horizon]]))
+        else:
+            rest = plan_path(field, escape.exit, s, horizon=self._horizon - times[-1])
+            horizon = join(rest, pts, times)
+        return horizon, full
+
     def replan(self, now: float | None = None) -> ReplanResult:
         """Plan from the current pose: the horizon plan and the full path. On an error the
         result carries no plans and :attr:`last_good` is left as it was. With ``now`` (the
@@ -675,27 +741,41 @@ class FeedbackPlanner:
                                   f"goal refused after the obstacle update: {exc}", PlanStatus.STALLED)
             return ReplanResult("ERROR", "no density field", None, None)  # pragma: no cover
         field = self._field
-        members = None if self._restored is None else self._restored.merged_containing(self._pose)
-        if members is not None:
-            px, py = self._pose
-            inflated = [self._obstacles[i].inflated(self._robot_radius) for i in members]
-            if all(math.hypot(px - o.center[0], py - o.center[1]) > o.radius for o in inflated):
+        escape = None
+        inside = self._inside_merged(self._pose)
+        if inside is not None:
+            k, members = inside
+            escape = self._escape_graph(k).plan(self._pose)
+            if escape is None:
                 return self._stop("refused_start:inside_merged",
                                   f"robot pose ({self._pose[0]:.3f}, {self._pose[1]:.3f}) lies inside the "
                                   f"disc that encloses obstacles {list(members)} (merged because they are "
-                                  f"too close to plan between): no plan keeps the guarantees from here",
-                                  PlanStatus.STALLED)
+                                  f"too close to plan between) and no safe polyline leaves it: no plan "
+                                  f"keeps the guarantees from here", PlanStatus.STALLED)
         try:
-            horizon_plan = plan_path(field, self._pose, self._settings, horizon=self._horizon)
-            full_plan = plan_path(field, self._pose, self._settings)
+            if escape is None:
+                horizon_plan = plan_path(field, self._pose, self._settings, horizon=self._horizon)
+                full_plan = plan_path(field, self._pose, self._settings)
+            else:
+                horizon_plan, full_plan = self._escape_plans(field, escape)
         except ValueError as exc:  # the robot inside an inflated unsafe set
             return ReplanResult("ERROR", f"robot pose refused: {exc}", None, None)
         if now is not None:
+            # leaving a merged disc first leads away from the goal: progress is then
+            # measured along the plan (its length), not as the straight distance
             stop = self._watch.update(now, self._pose, self._goal, full_plan.reason.value,
-                                      full_plan.points[-1], full_plan.message)
+                                      full_plan.points[-1], full_plan.message,
+                                      distance=None if escape is None else full_plan.length)
             if stop is not None:
                 return self._stop(stop.reason, stop.message, full_plan.reason)
         warnings = self.warnings()
+        if escape is not None:
+            ex, ey = escape.exit
+            warnings += (f"escape: the robot is inside the disc that encloses obstacles {list(escape.members)} "
+                         f"(merged because they are too close to plan between); the plan leaves it along a "
+                         f"{escape.length:.2f} m visibility-graph polyline (exact clearance "
+                         f"{escape.clearance:.3f} m to the inflated discs) to ({ex:.3f}, {ey:.3f}), then "
+                         f"follows the density, whose convergence guarantee starts there",)
         level = "WARN" if warnings else "OK"
         message = f"full path {full_plan.reason.value}: {full_plan.message}"
         if not full_plan.reached_goal:

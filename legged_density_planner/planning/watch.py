@@ -14,7 +14,10 @@ watches turn "standing somewhere that is not the goal" into a stop with a reason
   for ``progress_timeout`` seconds while the robot is farther than ``arrival_radius``
   from the goal: ``no_progress``. Along the paper's flow rho increases, so outside the
   rings the distance to the goal falls at the flow's speed; this watch bounds the time
-  to a stop whatever else goes wrong (a robot that cannot follow its plan, say).
+  to a stop whatever else goes wrong (a robot that cannot follow its plan, say). Where
+  the plan first leads away from the goal (an escape from a merged disc, see
+  :mod:`~legged_density_planner.planning.escape`) the caller passes the plan's length
+  as the distance instead.
 
 Times are those of the caller's clock (sim time in the node). A clock that goes back
 resets both watches.
@@ -69,14 +72,19 @@ class ProgressWatch:
         self._best: float | None = None
         self._best_t = 0.0
 
-    def update(self, t: float, pose, goal, end_reason: str, end_point, end_message: str = "") -> Stop | None:
+    def update(self, t: float, pose, goal, end_reason: str, end_point, end_message: str = "",
+               distance: float | None = None) -> Stop | None:
         """One cycle at time ``t``: the robot at ``pose``, the full path from it ending at
-        ``end_point`` for ``end_reason`` (a PlanStatus value). Returns a :class:`Stop` or None."""
+        ``end_point`` for ``end_reason`` (a PlanStatus value). ``distance``: the progress
+        measure if not the straight distance to the goal (the plan's length where the plan
+        first leads away from the goal). Returns a :class:`Stop` or None."""
         s = self.settings
         if t < self._last_t:
             self.reset()
         self._last_t = t
         dist_goal = math.hypot(pose[0] - goal[0], pose[1] - goal[1])
+        if distance is not None:
+            dist_goal = max(dist_goal, float(distance))
         if end_reason in CRITICAL_ENDS:
             gap = math.hypot(pose[0] - end_point[0], pose[1] - end_point[1])
             if gap <= s.critical_point_radius:
