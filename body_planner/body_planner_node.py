@@ -6,7 +6,9 @@ replanned at 10 Hz) and /odom. Every 1 / publish_rate s of sim time it publishes
 reference over ``horizon`` from now, sampled every ``sample_dt``, continuous across
 replans, timed within the speed, yaw rate and acceleration limits, stopping at the goal.
 It sends /gait_command (std_msgs/String) when the gait it wants changes: "trot" while a
-plan is walked, "stand" once the goal is reached (the robot's pose is then held). With
+plan is walked, "stand" once the goal is reached (the robot's pose is then held) or the
+density planner has stopped (its /planner/status value ``stop_reason``: the status then
+says the robot holds because the planner stopped, not that the goal is reached). With
 no plan it publishes nothing, so the NMPC falls back to /cmd_vel. A stale plan (none for
 ``plan_timeout``) gives a safe stop on the last path, a standing hold, and after
 ``release_timeout`` the reference is given up. A refused path (empty, not finite, not in
@@ -103,6 +105,8 @@ class BodyPlannerNode(Node):
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BODY_PLANNER_STATUS, RELIABLE)
         # the newest plan only, as CDR bytes read straight into arrays (ros.cdr)
         self.create_subscription(Path, topics.PLAN, self._on_plan, LATEST, raw=True)
+        # the density planner's stop_reason: its one-point plan is then a hold, not the goal
+        self.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_planner_status, RELIABLE)
         self.odom_stamp = -math.inf
         self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)  # read by ticks and plans
         self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
@@ -137,6 +141,14 @@ class BodyPlannerNode(Node):
             self.odom_stamp = stamp
         except ValueError as exc:
             self.get_logger().error(f"/odom refused, last good state kept: {exc}", throttle_duration_sec=1.0)
+
+    def _on_planner_status(self, msg: DiagnosticArray) -> None:
+        if not msg.status:
+            return
+        reason = ros_codec.status_values(msg).get("stop_reason", "")
+        if reason != self.core.planner_stop:
+            self.core.set_planner_stop(reason)
+            self.publish_status(self._now())
 
     def _on_plan(self, raw: bytes) -> None:
         self._take_odom()

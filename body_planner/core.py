@@ -41,7 +41,10 @@ odometry, the paths from /plan, and ``update(t)`` at the publishing rate, which
 returns the reference to publish, the gait and a status. Modes: ``idle`` (no plan:
 nothing is published, the NMPC falls back to /cmd_vel), ``tracking``, ``stopping``
 (the plan went stale: decelerate to a standstill along the last path) and ``holding``
-(at the goal, or after a stop: the pose is held with the stand gait). Every refusal
+(at the goal, or after a stop: the pose is held with the stand gait). While the density
+planner reports a ``stop_reason`` (:meth:`BodyPlanner.set_planner_stop`, from its status)
+its one-point hold path is held as such: the status says the planner stopped, and no goal
+is counted as reached. Every refusal
 raises ValueError naming the field and the value; the previous reference is kept.
 """
 
@@ -694,6 +697,7 @@ class BodyPlanner:
         self.last_path_time: float | None = None
         self.reason = "waiting for a plan"
         self.last_refusal: tuple[float, str] | None = None
+        self.planner_stop = ""
 
     # ---- inputs -----------------------------------------------------------------------
     def set_robot(self, t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> None:
@@ -738,8 +742,10 @@ class BodyPlanner:
             return "holding at the goal"
         if (self.mode in (Mode.IDLE, Mode.HOLDING) and end_distance <= s.goal_tolerance
                 and robot.speed <= s.stop_speed):
+            if self.mode is Mode.HOLDING and not self.at_goal and self.planner_stop:
+                return self.reason
             self._hold(t, at_goal=True)
-            return "at the goal already: holding"
+            return self.reason if self.planner_stop else "at the goal already: holding"
         message = f"tracking a {geometry.length:.2f} m path"
         if self.trajectory is None or self.mode is Mode.IDLE:
             start = robot.carrot()
@@ -772,11 +778,30 @@ class BodyPlanner:
         start = self.trajectory.state(t) if self.trajectory is not None else robot.carrot()
         self.trajectory = join(point_geometry(robot.pos, robot.yaw), t, start, self.settings,
                                yaw=robot.yaw)
+        at_goal = at_goal and not self.planner_stop
         self.mode, self.at_goal = Mode.HOLDING, at_goal
         if at_goal:
             self.counters["goals_reached"] += 1
             self.reason = (f"goal reached: holding ({robot.pos[0]:.3f}, {robot.pos[1]:.3f}), "
                            f"yaw {robot.yaw:.3f}")
+        elif self.planner_stop:
+            self._say_planner_stopped()
+
+    def set_planner_stop(self, reason: str) -> None:
+        """The density planner's ``stop_reason`` ("" while it plans). While it is set, the
+        one-point path the planner sends is its hold: the robot holds there, and that is not
+        a goal reached. A hold adopted as "goal reached" before the planner's status said so
+        (the two topics are not ordered) is relabelled and not counted."""
+        self.planner_stop = str(reason or "")
+        if self.planner_stop and self.mode is Mode.HOLDING and self.at_goal:
+            self.at_goal = False
+            self.counters["goals_reached"] -= 1
+            self._say_planner_stopped()
+
+    def _say_planner_stopped(self) -> None:
+        robot = self.robot
+        self.reason = (f"holding ({robot.pos[0]:.3f}, {robot.pos[1]:.3f}) because the planner stopped "
+                       f"({self.planner_stop}): the goal is not reached")
 
     # ---- the cycle --------------------------------------------------------------------
     def update(self, t: float) -> Update:

@@ -434,6 +434,43 @@ def test_the_goal_is_held_standing_and_a_new_goal_restarts():
     assert loop.bp.counters["goals_reached"] == 2
 
 
+def test_the_planners_hold_after_a_stop_is_not_a_goal_reached():
+    """The density planner stops (a trap, no progress, a refused start) and sends one-point
+    plans that hold the robot: the body planner stands there and says the planner stopped,
+    counting no goal, whichever of the hold plan and the planner's status comes first."""
+    # the hold plan first (a standing robot takes it as "at the goal"), the status after it
+    planner = BodyPlanner(S)
+    planner.set_robot(0.0, *odometry_args((1.0, 0.0), 0.0))
+    planner.set_path(0.0, [[1.0, 0.0]])
+    planner.set_planner_stop("local_maximum")
+    update = planner.update(0.1)
+    assert update.mode is Mode.HOLDING and update.gait == "stand"
+    assert update.level == "WARN" and "goal reached" not in update.message
+    assert "because the planner stopped (local_maximum)" in update.message
+    assert planner.counters["goals_reached"] == 0
+    planner.set_path(0.2, [[1.0, 0.0]])                       # further holds: still not a goal
+    assert "planner stopped" in planner.update(0.3).message and planner.counters["goals_reached"] == 0
+    planner.set_planner_stop("")                              # the planner plans again
+    planner.set_path(0.4, line((1.0, 0.0), (3.0, 0.0)))
+    assert planner.update(0.5).mode is Mode.TRACKING
+    # walking: the status first, then the hold plans; the robot stops where it is
+    stopped = {"at": None}
+
+    def planner_fn(robot):
+        if loop.t < 1.5:
+            return line(robot, (4.0, 0.0))
+        if stopped["at"] is None:
+            stopped["at"] = robot.copy()
+            loop.bp.set_planner_stop("no_progress")
+        return np.array([stopped["at"]])
+
+    loop = ClosedLoop(planner_fn)
+    loop.run_until(lambda lp: lp.bp.mode is Mode.HOLDING, t_max=10.0)
+    update = loop.log[-1][1]
+    assert update.level == "WARN" and "because the planner stopped (no_progress)" in update.message
+    assert loop.bp.counters["goals_reached"] == 0 and np.linalg.norm(loop.pos - (4.0, 0.0)) > 1.0
+
+
 def test_without_a_plan_nothing_is_published():
     planner = BodyPlanner(S)
     planner.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))

@@ -119,6 +119,29 @@ def test_walks_a_plan_and_stands_at_the_goal(executor, setup):
         assert np.linalg.norm(ra.sample(rb.times[0])[0] - rb.pos[0]) < 2e-3
 
 
+def test_a_stopped_planners_hold_is_reported_as_such(executor, setup):
+    """The density planner's hold after a stop (one-point plans, stop_reason on its status):
+    the robot stands, the status says the planner stopped, no goal is counted."""
+    node, world = setup()
+    pub_status = world.create_publisher(DiagnosticArray, topics.PLANNER_STATUS, RELIABLE)
+    world.goal = (3.0, 0.0)
+    advance(executor, world, 1.0)
+    assert world.gaits == ["trot"]
+    world.goal = None
+    for _ in range(30):                                  # the planner holds the pose from now on
+        world.publish_plan([world.pos[:2].copy()])
+        pub_status.publish(ros_codec.status(world.t, "density_planner", "ERROR", "stopped (no_progress)",
+                                            {"stop_reason": "no_progress"}))
+        advance(executor, world, 0.1)
+    advance(executor, world, until=lambda: "stand" in world.gaits, timeout=5.0)
+    advance(executor, world, 0.6)
+    status = world.statuses[-1]
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["mode"] == "holding" and values["goals_reached"] == "0"
+    assert status.level == DiagnosticStatus.WARN
+    assert "because the planner stopped (no_progress)" in status.message, status.message
+
+
 def test_bad_paths_are_refused_and_the_last_reference_is_kept(executor, setup):
     node, world = setup()
     world.goal = (3.0, 0.0)
