@@ -365,6 +365,11 @@ def test_a_start_inside_a_closed_pocket_escapes_and_reaches_the_goal():
     goal, start = (10.0, 0.0), (5.0, 0.0)
     narrow = pocket(15.0)
     original = inflate(narrow)
+    # not merging is no way out: the pocket is a trap of rho, with the user's rings and
+    # with rings as thin as the margin
+    thin = [CircularObstacle(o.center, o.radius, o.radius + M) for o in original]
+    for discs in (original, thin):
+        assert plan_path(DensityField(goal, discs), (5.0, 0.3)).reason is PlanStatus.LOCAL_MAXIMUM
     core = FeedbackPlanner(robot_radius=R, margin=M)
     core.set_obstacles(narrow)
     core.set_goal(goal)

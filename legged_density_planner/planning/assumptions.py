@@ -32,6 +32,15 @@ Where that fails:
   kept), and the merged world satisfies (A) and (B) after the repair,
   so the paper's convergence holds for it. The price: the gap between the members is
   closed (it is narrower than 2m for the robot's centre) and the detour is longer.
+* a robot pose inside a merged disc but outside its members (inside a pocket of posts)
+  is not refused when a path leaves the disc: no disc world that keeps (A) and (B) can
+  leave that pose outside its unsafe set (overlapping members form one wall, and any
+  convex cover of a wall that bends round the pose contains it), so the replanning
+  loop first leaves the disc along a visibility-graph polyline that is exactly clear of
+  the members and exits outside every repaired disc, then follows the density
+  (:mod:`~legged_density_planner.planning.escape`). Safety is kept on both parts; the
+  convergence guarantee holds from the exit on, the escape itself is a
+  resolution-complete graph search. Only where no polyline leaves is the start refused;
 * a goal inside a (merged or original) inflated disc, or inside its sensing disc and
   closer than 2m to the unsafe disc (no ring of width m fits between the disc and the
   goal with a margin m), is refused with :class:`AssumptionError` naming the obstacle

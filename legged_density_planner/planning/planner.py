@@ -419,7 +419,9 @@ class ReplanResult:
     ``stop_reason`` is set when the loop has stopped (the plans then hold the robot's
     pose): ``saddle``, ``local_maximum``, ``stalled``, ``no_progress`` (see
     :mod:`~legged_density_planner.planning.watch`), ``refused_goal:<kind>`` (the goal
-    became impossible after an obstacle update) or ``refused_start:inside_merged``.
+    became impossible after an obstacle update) or ``refused_start:inside_merged`` (the
+    robot inside a merged disc, outside its members, and no safe polyline leaves the disc;
+    where one does, the plans begin with it: :mod:`~legged_density_planner.planning.escape`).
     """
 
     level: str                          # "OK", "WARN" or "ERROR"
@@ -452,7 +454,8 @@ class FeedbackPlanner:
     then passed through :func:`~legged_density_planner.planning.assumptions.restore_assumptions`
     with ``margin`` at every change of goal, obstacles or tuning: sensing radii shrunk,
     too-close pairs merged, impossible goals refused (:class:`AssumptionError`, a
-    ValueError). ``replan(now)`` also runs a
+    ValueError); a pose inside a merged disc (but outside its members) is left along an
+    escape polyline first. ``replan(now)`` also runs a
     :class:`~legged_density_planner.planning.watch.ProgressWatch` and stops the loop
     (hold plans, ``stop_reason``) when the robot will not reach the goal; a new goal,
     new obstacles or new tuning restart it. Every setter validates its input and raises

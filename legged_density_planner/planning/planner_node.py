@@ -20,13 +20,16 @@ logged reason and an ERROR status; the last good goal, obstacles and plan are ke
 With ``restore_assumptions`` (default) the paper's assumptions are restored at every
 change of goal, obstacles or parameters (planning.assumptions): sensing radii shrunk,
 too-close pairs merged; the status (WARN) and its value ``assumptions`` say which radii
-changed, from what to what and why. A goal that cannot be kept outside the rings is
+changed, from what to what and why. A robot inside a merged disc (a pocket of posts)
+first leaves it along an escape polyline (planning.escape; a WARN status says so). A
+goal that cannot be kept outside the rings is
 refused (ERROR naming the obstacles and distances; values ``refused_goal`` "x, y" and
 ``refused_goal_reason`` ``refused_goal:<kind>``). When the progress watch
 (planning.watch) or an obstacle update ends the plan, the node publishes plans that hold
 the robot's pose and the status value ``stop_reason`` (``saddle``, ``local_maximum``,
-``stalled``, ``no_progress``, ``refused_goal:<kind>``, ``refused_start:inside_merged``;
-empty while it plans) until the goal or the obstacles change. Without
+``stalled``, ``no_progress``, ``refused_goal:<kind>``, ``refused_start:inside_merged``
+where no escape exists; empty while it plans) until the goal or the obstacles change; the
+body planner reads it and reports its hold as the planner's stop, not a goal reached. Without
 ``restore_assumptions``, overlapping rings and a goal in a ring are warnings (WARN).
 """
 
