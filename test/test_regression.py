@@ -4,11 +4,13 @@ re-records it): each stage's node, fed the run's recorded inputs in lockstep wit
 
 Exact where lockstep makes it exact: the density planner and the body planner reproduce
 /plan and /body_reference bit for bit. The NMPC and the WBC reproduce /mpc/solution and
-/joint_command to TOLERANCE: in the run their state came from the loop as objects (base
-velocity in the world frame), here from messages (velocity in the base frame, rotated
-back), which changes the last bits; ProxSuite's solutions also differ in the last bit
-with the addresses of its buffers (README, "Repeatability"). Nothing feeds back in a
-replay, so those differences stay at that size (1e-12 here) instead of growing."""
+/joint_command to ten times the eps_abs their ProxSuite QPs are solved to (NMPC 1e-5,
+WBC 1e-6): in the run their state came from the loop as objects (base velocity in the
+world frame), here from messages (velocity in the base frame, rotated back), which
+changes the last bits, and ProxSuite's solutions differ in the last bit with the
+addresses of its buffers (README, "Repeatability"); such a difference can change the
+iteration at which the solver stops, so two solves agree to its tolerance, not further.
+Nothing feeds back in a replay, so the differences do not grow."""
 
 import json
 from dataclasses import replace
@@ -27,7 +29,8 @@ from wbc_qp.wbc_node import WbcNode
 DATA = Path(__file__).resolve().parent / "data"
 REFERENCE = DATA / "reference_run"
 SCENARIO = DATA / "reference_scenario.yaml"
-TOLERANCE = 1e-9
+NMPC_TOLERANCE = 1e-4      # N, m, rad: 10 x the NMPC QP's eps_abs
+WBC_TOLERANCE = 1e-5       # N m, rad, rad/s: 10 x the WBC QP's eps_abs
 STATE = [topics.ODOM, topics.JOINT_STATES, topics.FOOT_CONTACTS]
 
 
@@ -91,7 +94,7 @@ def test_the_nmpc_reproduces_the_mpc_solution():
     out = regression.feed_node(REFERENCE, lambda ctx: CentroidalNmpcNode(context=ctx),
                                inputs=[topics.BODY_REFERENCE, topics.GAIT_COMMAND] + STATE,
                                outputs=[topics.MPC_SOLUTION], until=3.0)
-    _check(topics.MPC_SOLUTION, out, TOLERANCE, until=3.0)
+    _check(topics.MPC_SOLUTION, out, NMPC_TOLERANCE, until=3.0)
 
 
 @pytest.mark.slow
@@ -99,7 +102,7 @@ def test_the_wbc_reproduces_the_joint_command():
     wbc = lambda ctx: WbcNode(context=ctx, parameter_overrides=[Parameter("wait_for_mpc", value=True)])
     out = regression.feed_node(REFERENCE, wbc, inputs=[topics.MPC_SOLUTION] + STATE, outputs=[topics.JOINT_COMMAND],
                                until=3.0)
-    _check(topics.JOINT_COMMAND, out, TOLERANCE, until=3.0)
+    _check(topics.JOINT_COMMAND, out, WBC_TOLERANCE, until=3.0)
 
 
 def test_compare_matches_by_stamp_and_reports_what_is_missing():

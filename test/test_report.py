@@ -36,6 +36,7 @@ def test_report_of_the_reference_run_agrees_with_its_live_summary(tmp_path):
     assert rep["fell"] is LIVE["fell"] is False and rep["obstacle_contacts"] == LIVE["obstacle_contacts"] == 0
     assert rep["sim_time_s"] == LIVE["sim_time_s"]
     assert rep["reached_goal"] is False          # a 5 s cut of the walk: 1.4 m to go
+    assert rep["planner_stop_reason"] == ""       # still planning
     assert rep["message_counts"][topics.ODOM] == 2501
     assert all(rep["timings"][k]["median"] > 0 for k in ("planner_ms", "mpc_ms", "wbc_ms"))
     assert [Path(p).name for p in rep["plots"]] == list(plots.FILES)

@@ -24,7 +24,8 @@ the obstacles (robot radius = inflated - physical radius); the goal is the last
 * the bridge's counters (obstacle contact steps, clipped steps, command timeouts,
   catch-up, dropped and held ticks) from its last ``/bridge/status`` (cumulative, sent at
   2 Hz of wall time: a bag that ends between two can miss the last half second's);
-* the stages' update times (median, p95, max) from their last status messages;
+* the stages' update times (median, p95, max) from their last status messages, and the
+  planner's ``stop_reason`` (empty while it plans) from its last status;
 * ``sim_time_s`` (last ``/odom`` stamp) and the message count of every topic.
 
 What a bag cannot know (wall time, CPU, the real-time factor of the whole run) is left to
@@ -209,6 +210,7 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         "sim_time_s": round(layout.from_time(odom[-1][1].header.stamp), 3),
         "tracking_rms_m": tracking_rms(odom, messages.get(topics.BODY_REFERENCE, []), messages.get(topics.PLAN, [])),
         "timings": timings,
+        "planner_stop_reason": _last_status(messages, topics.PLANNER_STATUS).get("stop_reason", ""),
         "message_counts": counts,
     }
 
