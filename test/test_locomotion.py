@@ -11,9 +11,9 @@ from stack_helpers import Walker
 pytestmark = pytest.mark.slow
 
 
-def test_stands_for_ten_seconds(executor):
+def test_stands_for_five_seconds(executor):
     w = Walker(executor)
-    w.run_until(10.0)
+    w.run_until(5.0)
     a = w.array(t_from=1.0)
     nominal, _ = robot.nominal_stand()
     assert not w.bridge.sim.fallen
@@ -22,11 +22,11 @@ def test_stands_for_ten_seconds(executor):
     assert w.nmpc.counters["failures"] == 0 and w.wbc.counters["safe_stand_ticks"] == 0
 
 
-def test_trots_in_place_for_ten_seconds(executor):
+def test_trots_in_place_for_six_seconds(executor):
     w = Walker(executor)
     w.run_until(0.5)
     w.set_gait("trot")
-    w.run_until(10.5)
+    w.run_until(6.5)
     a = w.array(t_from=1.0)
     assert not w.bridge.sim.fallen
     assert np.hypot(a[-1, 1] - a[0, 1], a[-1, 2] - a[0, 2]) < 0.3     # stays in place

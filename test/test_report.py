@@ -57,8 +57,8 @@ def test_the_world_is_rebuilt_from_the_planner_markers_of_a_bag_without_custom_d
         assert got.center == pytest.approx(want.center, abs=1e-9)
         assert got.physical_radius == pytest.approx(want.physical_radius, abs=1e-9)
         assert got.sensing_radius == pytest.approx(want.sensing_radius, abs=1e-9)
-    a = report.write_report(stripped, tmp_path / "a")
-    b = report.write_report(REFERENCE, tmp_path / "b")
+    a = report.bag_metrics(stripped, world)
+    b = report.bag_metrics(REFERENCE, SCENARIO)
     for key in ("final_distance_m", "min_clearance_m", "tracking_rms_m", "fell"):
         assert a[key] == b[key], key
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -37,7 +36,7 @@ from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import topics
 from legged_density_planner.ros.spin import lockstep_slice
-from legged_density_planner.stack import plots, processes as procs, report
+from legged_density_planner.stack import isolation, plots, processes as procs, report
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
 from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
@@ -79,6 +78,8 @@ class RunOptions:
     fifo: bool = False                  # realtime + processes: the control loop at SCHED_FIFO (optional)
     mpc: str | None = None              # composed loop in one process: inline | thread (default by mode)
     extra_parameters: dict = field(default_factory=dict)  # {node: {name: value}}
+    visible: bool = False               # one process: keep the environment's discovery (RViz) instead of OFF
+    domain_id: int | None = None        # processes: this ROS domain instead of a leased one
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
@@ -248,9 +249,6 @@ def _prepare_out(options: RunOptions) -> Path:
     bag_dir = options.out / "bag"
     if bag_dir.exists():
         shutil.rmtree(bag_dir)
-    if options.processes:   # a domain of its own, nothing beyond this machine
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
     return bag_dir
 
 
@@ -263,24 +261,27 @@ def run_scenario(options: RunOptions) -> dict:
     parameters = node_parameters(options, world, scenario_path)
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     alpha = parameters["planner"].get("alpha", plots.default_alpha())
-    runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"),
-                    bag_metadata=report.bag_custom_data(world, alpha))
-    supervisor = Supervisor(runner.context, world, options)
-    runner.supervisor_node = supervisor.node
-    runner.add(supervisor.node)
-    try:
-        wall0 = time.monotonic()
-        runner.start(bag_dir)
-        log(f"running {world.name} ({options.mode}, {options.layout}); goal {world.goal}, "
-            f"max {max_sim_time:.0f} s of sim time")
-        reason, accounting = _follow(runner, supervisor, max_sim_time, log)
-        wall = time.monotonic() - wall0
-        summary = _summary(runner, supervisor, world, reason, wall, accounting)
-    finally:
-        runner.stop()
-        runner.executor.remove_node(supervisor.node)
-        supervisor.destroy()
-        runner.shutdown()
+    with isolation.run_scope(options.processes, options.visible, options.domain_id) as scope:
+        log(f"ROS: {scope.text}")
+        runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"),
+                        bag_metadata=report.bag_custom_data(world, alpha))
+        supervisor = Supervisor(runner.context, world, options)
+        runner.supervisor_node = supervisor.node
+        runner.add(supervisor.node)
+        try:
+            wall0 = time.monotonic()
+            runner.start(bag_dir)
+            log(f"running {world.name} ({options.mode}, {options.layout}); goal {world.goal}, "
+                f"max {max_sim_time:.0f} s of sim time")
+            reason, accounting = _follow(runner, supervisor, max_sim_time, log)
+            wall = time.monotonic() - wall0
+            summary = _summary(runner, supervisor, world, reason, wall, accounting)
+            summary["ros"] = {"discovery": scope.discovery, "domain_id": scope.domain}
+        finally:
+            runner.stop()
+            runner.executor.remove_node(supervisor.node)
+            supervisor.destroy()
+            runner.shutdown()
     return _write_outputs(options, summary, bag_dir, world, log)
 
 
@@ -291,8 +292,16 @@ def run_stand(options: RunOptions, seconds: float) -> dict:
     options.record, options.processes = False, False
     bag_dir = _prepare_out(options)
     parameters = node_parameters(options, world, scenario_path)
-    runner = Runner(options, parameters, ("bridge",), stand=True)
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
+    with isolation.run_scope(False, options.visible) as scope:
+        log(f"ROS: {scope.text}")
+        summary = _stand(options, parameters, world, seconds, log)
+    (options.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _stand(options: RunOptions, parameters: dict, world, seconds: float, log) -> dict:
+    runner = Runner(options, parameters, ("bridge",), stand=True)
     try:
         wall0 = time.monotonic()
         runner.start(bag_dir)
@@ -320,7 +329,6 @@ def run_stand(options: RunOptions, seconds: float) -> dict:
     finally:
         runner.stop()
         runner.shutdown()
-    (options.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 

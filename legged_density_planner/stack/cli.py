@@ -28,7 +28,8 @@ from legged_density_planner.stack.player import run_player
 
 
 def _stand(args) -> int:
-    options = RunOptions(scenario=args.scenario or "", out=Path(args.out), video=args.video, quiet=False)
+    options = RunOptions(scenario=args.scenario or "", out=Path(args.out), video=args.video, quiet=False,
+                         visible=args.visible)
     try:
         summary = run_stand(options, args.seconds)
     except (ScenarioError, ValueError) as exc:
@@ -55,7 +56,7 @@ def _run(args) -> int:
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, fifo=args.fifo,
-                             mpc=args.mpc)
+                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -131,6 +132,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")
+    run.add_argument("--visible", action="store_true",
+                     help="one process: keep the environment's ROS discovery (for RViz) instead of none beyond "
+                          "the process")
+    run.add_argument("--domain-id", type=int, default=None, metavar="N",
+                     help="--processes: this ROS domain id instead of one leased for the run alone")
     run.add_argument("--new-goal", action="append", metavar="T,X,Y",
                      help="send a new /goal_pose (x, y) at sim time t (repeatable)")
     run.set_defaults(func=_run)
@@ -139,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     stand.add_argument("--seconds", type=float, default=5.0, help="sim seconds to run")
     stand.add_argument("--scenario", default="", help="scenario name or path (obstacles)")
     stand.add_argument("--video", action="store_true", help="write stand.gif and stand.png")
+    stand.add_argument("--visible", action="store_true", help="keep the environment's ROS discovery (for RViz)")
     stand.set_defaults(func=_stand)
     replay = sub.add_parser("replay", help="play a rosbag2 back into the ROS graph, paced by its time stamps")
     replay.add_argument("bag", help="the bag folder (metadata.yaml and its .mcap or .db3)")
