@@ -3,7 +3,6 @@
 
 import json
 import math
-import shutil
 import subprocess
 import sys
 from pathlib import Path

@@ -295,12 +295,12 @@ def run_stand(options: RunOptions, seconds: float) -> dict:
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     with isolation.run_scope(False, options.visible) as scope:
         log(f"ROS: {scope.text}")
-        summary = _stand(options, parameters, world, seconds, log)
+        summary = _stand(options, parameters, world, seconds, bag_dir, log)
     (options.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
-def _stand(options: RunOptions, parameters: dict, world, seconds: float, log) -> dict:
+def _stand(options: RunOptions, parameters: dict, world, seconds: float, bag_dir: Path, log) -> dict:
     runner = Runner(options, parameters, ("bridge",), stand=True)
     try:
         wall0 = time.monotonic()
