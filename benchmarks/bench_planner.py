@@ -145,23 +145,9 @@ def bench_ompl(repeats: int, star_repeats: int) -> dict:
         pass
 
     field = quadruped_world()
-    discs = [(o.center[0], o.center[1], o.radius * o.radius) for o in field.obstacles]
-
-    def valid(state) -> bool:
-        x, y = state[0], state[1]
-        return all((x - cx) ** 2 + (y - cy) ** 2 > r2 for cx, cy, r2 in discs)
 
     def solve(planner_cls, budget_s: float):
-        space = ob.RealVectorStateSpace(2)
-        bounds = ob.RealVectorBounds(2)
-        for i, (lo, hi) in enumerate(BOUNDS):
-            bounds.setLow(i, lo)
-            bounds.setHigh(i, hi)
-        space.setBounds(bounds)
-        ss = og.SimpleSetup(space)
-        ss.setStateValidityChecker(valid)
-        si = ss.getSpaceInformation()
-        si.setStateValidityCheckingResolution(0.001)  # 0.1 % of the extent: about 1.6 cm
+        space, ss, si = _simple_setup(ob, og, field.obstacles, BOUNDS)
         start = space.allocState()
         start[0], start[1] = START
         goal = space.allocState()
@@ -256,14 +242,14 @@ def _ompl_modules():
     return ob, og, None
 
 
-def rrtconnect(start, goal, discs, bounds, budget_s=1.0):
-    """One RRTConnect solve: (found, length, points) in the world of inflated ``discs``."""
-    ob, og, _ = _ompl_modules()
-    disc_rows = [(o.center[0], o.center[1], o.radius * o.radius) for o in discs]
+def _simple_setup(ob, og, discs, bounds):
+    """OMPL's SimpleSetup of the plane within ``bounds`` ((lo, hi) per axis), valid outside
+    every disc of ``discs`` (inflated CircularObstacles); checked every 0.1 % of the extent."""
+    rows = [(o.center[0], o.center[1], o.radius * o.radius) for o in discs]
 
     def valid(state) -> bool:
         x, y = state[0], state[1]
-        return all((x - cx) ** 2 + (y - cy) ** 2 > r2 for cx, cy, r2 in disc_rows)
+        return all((x - cx) ** 2 + (y - cy) ** 2 > r2 for cx, cy, r2 in rows)
 
     space = ob.RealVectorStateSpace(2)
     b = ob.RealVectorBounds(2)
@@ -275,6 +261,13 @@ def rrtconnect(start, goal, discs, bounds, budget_s=1.0):
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(0.001)
+    return space, ss, si
+
+
+def rrtconnect(start, goal, discs, bounds, budget_s=1.0):
+    """One RRTConnect solve: (found, length, points) in the world of inflated ``discs``."""
+    ob, og, _ = _ompl_modules()
+    space, ss, si = _simple_setup(ob, og, discs, bounds)
     s0 = space.allocState()
     s0[0], s0[1] = start
     s1 = space.allocState()
