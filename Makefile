@@ -49,6 +49,7 @@ bench: deps
 	$(BIN)/python benchmarks/bench_nmpc.py
 	$(BIN)/python benchmarks/bench_wbc.py
 	$(BIN)/python benchmarks/bench_stack.py
+	$(BIN)/python benchmarks/bench_replay.py
 
 # Re-record test/data/reference_run, the run the bag-driven regression tests replay
 # (test/test_regression.py): after a change that is meant to alter a node's output.

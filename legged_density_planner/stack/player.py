@@ -31,6 +31,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
+from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros import topics
 from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag, playback
@@ -71,7 +72,8 @@ class BagPlayer(Node):
 
     Build it, add it to an executor and call :meth:`play` (which spins that executor while
     it waits, so services and other nodes in it are served). ``published`` counts the
-    messages sent per bag topic, ``clock_ticks`` the generated /clock messages."""
+    messages sent per bag topic, ``clock_ticks`` the generated /clock messages, ``lateness``
+    how late each went out against its due wall time (ms; median, p95, max)."""
 
     def __init__(self, path, options: playback.PlaybackOptions | None = None, *, log=None, **kwargs):
         self.options = options or playback.PlaybackOptions()
@@ -93,6 +95,7 @@ class BagPlayer(Node):
         self.clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, 10)
                           if self.selection.clock == "generated" else None)
         self.published = {p.topic: 0 for p in self.selection.played}
+        self.lateness = UpdateTimer()       # ms each message went out after its due wall time
         self.clock_ticks = 0
         self.loops = 0
         self.time = playback.TimeMap(self.info.start_ns, time.monotonic(), self.options.rate, self.options.paused)
@@ -207,6 +210,8 @@ class BagPlayer(Node):
 
     def _publish(self, event) -> None:
         self._bag_now = event.stamp
+        if not self.paused:
+            self.lateness.add(max(0.0, time.monotonic() - self.time.due(event.stamp)) * 1e3)
         if event.topic is None:
             self.clock_pub.publish(ClockMsg(clock=Time(sec=event.stamp // 1_000_000_000,
                                                        nanosec=event.stamp % 1_000_000_000)))
