@@ -109,6 +109,8 @@ def test_selection_of_topics_remaps_and_the_clock():
         playback.parse_remap("/a=/b")
     with pytest.raises(ValueError, match="rate"):
         _quiet(rate=-1.0)
+    with pytest.raises(ValueError, match="rate"):
+        _quiet(rate=5000.0)             # beyond the player's rate parameter range
     with pytest.raises(ValueError, match="start_offset"):
         _quiet(start_offset=float("nan"))
     assert playback.is_latched(info.topics[topics.PLANNER_MARKERS].offered_qos)

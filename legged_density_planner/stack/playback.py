@@ -17,11 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, NamedTuple
 
-from legged_density_planner.common.validation import nonnegative_number, positive_number
+from legged_density_planner.common.validation import nonnegative_number, number_in_range, positive_number
 from legged_density_planner.ros import topics as stack_topics
 from legged_density_planner.stack import bag
 
 DEFAULT_CLOCK_RATE = 100.0      # Hz of the generated /clock when the bag has none
+RATE_RANGE = (1e-3, 1e3)        # bag seconds per wall second
 
 
 def parse_remap(text: str) -> tuple[str, str]:
@@ -49,7 +50,7 @@ class PlaybackOptions:
     progress_period: float = 1.0    # s of wall time between progress lines (0: none)
 
     def __post_init__(self):
-        positive_number("rate", self.rate)
+        number_in_range("rate", self.rate, *RATE_RANGE)
         nonnegative_number("start_offset", self.start_offset)
         if self.clock_rate is not None:
             positive_number("clock_rate", self.clock_rate)
@@ -144,7 +145,7 @@ class TimeMap:
             self.paused = False
 
     def set_rate(self, rate: float, wall: float) -> None:
-        rate = positive_number("rate", rate)
+        rate = number_in_range("rate", rate, *RATE_RANGE)
         self.anchor(self.bag_now(wall), wall)
         self.rate = rate
 

@@ -85,7 +85,8 @@ class BagPlayer(Node):
         self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.declare_parameter("rate", self.options.rate, ParameterDescriptor(
             description="playback rate (bag seconds per wall second)",
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e3, step=0.0)]))
+            floating_point_range=[FloatingPointRange(from_value=playback.RATE_RANGE[0],
+                                                     to_value=playback.RATE_RANGE[1], step=0.0)]))
         self.add_on_set_parameters_callback(self._on_parameters)
         for topic, reason in self.selection.skipped:
             self.get_logger().warning(f"{topic} skipped: {reason}")

@@ -201,10 +201,12 @@ def compare(topic: str, msgtype: str, recorded: Sequence[bytes], replayed: Seque
             va, vb = fa.get(name), fb.get(name)
             if isinstance(va, str) or isinstance(vb, str) or va is None or vb is None or va.shape != vb.shape:
                 diff = 0.0 if (isinstance(va, str) and va == vb) else math.inf
+            elif not np.array_equal(np.isnan(va), np.isnan(vb)):
+                diff = math.inf                   # NaN on one side only
             else:
-                diff = float(np.max(np.abs(va - vb))) if va.size else 0.0
-                if np.isnan(diff):
-                    diff = 0.0 if np.array_equal(np.isnan(va), np.isnan(vb)) else math.inf
+                both = ~np.isnan(va)
+                x, y = va[both], vb[both]
+                diff = float(np.max(np.where(x == y, 0.0, np.abs(x - y)))) if both.any() else 0.0   # inf == inf
             if diff > worst.value:
                 worst = Difference(topic, stamp, name, diff, n)
     return Difference(worst.topic, worst.stamp, worst.field, worst.value, n)
