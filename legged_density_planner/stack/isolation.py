@@ -76,8 +76,9 @@ def run_scope(processes: bool, visible: bool = False, domain: int | None = None)
             os.environ[DOMAIN] = str(domain)
             scope = Scope("LOCALHOST", domain, f"ROS domain {domain} (its own on this machine), discovery LOCALHOST")
         elif visible:
-            scope = Scope(os.environ.get(DISCOVERY, "SUBNET"), int(os.environ.get(DOMAIN, "0") or 0),
-                          "visible: the environment's discovery range and domain")
+            text = os.environ.get(DOMAIN, "") or "0"
+            scope = Scope(os.environ.get(DISCOVERY, "SUBNET"), int(text) if text.isdigit() else None,
+                          f"visible: the environment's discovery range and domain ({DOMAIN}={text})")
         else:
             os.environ[DISCOVERY] = "OFF"
             scope = Scope("OFF", None, "one process, discovery OFF: nothing outside this process hears it "
