@@ -155,8 +155,8 @@ def test_close_is_idempotent_and_late_messages_are_dropped(executor, tmp_path):
 
 
 def test_bag_time_is_the_stamp_or_the_receive_time(executor, tmp_path):
-    """Stamped messages at their stamp (even one far from the clock); an unstamped one, or
-    one with a zero stamp, at the recorder's sim time when it arrived."""
+    """Stamped messages at their stamp (even one far from the clock, and a stamp of 0: the
+    first tick's); an unstamped one at the recorder's sim time when it arrived."""
     from geometry_msgs.msg import Twist
     from rosgraph_msgs.msg import Clock
 
@@ -173,7 +173,7 @@ def test_bag_time_is_the_stamp_or_the_receive_time(executor, tmp_path):
     spin_until(executor, lambda: recorder.counts[topics.ODOM] == 2 and recorder.counts[topics.CMD_VEL] == 1)
     recorder.close()
     msgs = bag.read_bag(tmp_path / "bag")
-    assert sorted(t for t, _ in msgs[topics.ODOM]) == [700_000_000, 3_250_000_000]   # read in time order
+    assert [t for t, _ in msgs[topics.ODOM]] == [0, 3_250_000_000]            # read in time order
     assert [t for t, _ in msgs[topics.CMD_VEL]] == [700_000_000]
 
 

@@ -12,8 +12,10 @@ serialize round trip).
 * **Timestamps.** A message whose type starts with a stamp (a ``std_msgs/Header``, or
   the ``builtin_interfaces/Time`` of ``/clock``) is stored at that stamp, read from the
   first bytes of its CDR (no deserialization): the sim time it was published for, exact
-  whatever the ``/clock`` rate and however late the recorder took it. Other messages
-  (``/cmd_vel``, ``/gait_command``), and stamped ones with a zero stamp, are stored at the
+  whatever the ``/clock`` rate and however late the recorder took it, a stamp of 0 too (sim
+  time starts at 0: the first tick's state, command and MPC solution are stamped 0, and a
+  recorder that took them after the next /clock had stored them late). Other messages
+  (``/cmd_vel``, ``/gait_command``) are stored at the
   *receive time on the recorder's clock*, which runs on sim time (``use_sim_time`` is true
   unless the caller sets it): the last ``/clock`` the recorder has seen, 0 before the
   first one, as ``ros2 bag record --use-sim-time`` does. ``ros2 bag record`` itself uses
@@ -174,7 +176,7 @@ class BagRecorder(Node):
 
         def callback(raw: bytes) -> None:
             stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
-            if not stamp:              # unstamped, or stamped 0 (unset): the receive time, on sim time
+            if stamp is None:          # unstamped: the receive time, on sim time
                 stamp = clock.now().nanoseconds
             with self._lock:
                 if self._closed:

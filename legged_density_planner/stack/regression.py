@@ -25,7 +25,7 @@ ready after each one; at equal stamps:
 
 Every input message is seen by the node (a callback run after each), as a node in the
 lockstep bringup sees every tick it is sent. Messages are placed at their header stamp
-(the recorder stores a message stamped 0 at its receive time). :func:`compare` matches
+(``ros2 bag record`` stores receive times). :func:`compare` matches
 outputs by header stamp and returns the largest difference of any numeric field.
 """
 
@@ -127,7 +127,7 @@ def feed_node(path, make_node: Callable[[Context], Node], inputs: Sequence[str],
                    if ros_codec.starts_with_stamp(message_class(info.topics[t].msgtype))}
         messages = []
         for stamp, topic, raw in bag.iter_raw(path, fed + [stack_topics.CLOCK]):
-            if topic in stamped:        # the header stamp: the bag's time of a message stamped 0 is its receive time
+            if topic in stamped:        # the header stamp (what the stack's recorder stores; other recorders differ)
                 stamp = ros_codec.cdr_stamp_ns(raw)
             if stamp <= limit:
                 messages.append((stamp, topic, raw))
