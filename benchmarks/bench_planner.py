@@ -147,12 +147,7 @@ def bench_ompl(repeats: int, star_repeats: int) -> dict:
     field = quadruped_world()
 
     def solve(planner_cls, budget_s: float):
-        space, ss, si = _simple_setup(ob, og, field.obstacles, BOUNDS)
-        start = space.allocState()
-        start[0], start[1] = START
-        goal = space.allocState()
-        goal[0], goal[1] = GOAL
-        ss.setStartAndGoalStates(start, goal)
+        ss, si = _simple_setup(ob, og, field.obstacles, BOUNDS, START, GOAL)
         ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
         ss.setPlanner(planner_cls(si))
         t0 = time.perf_counter()
@@ -242,9 +237,10 @@ def _ompl_modules():
     return ob, og, None
 
 
-def _simple_setup(ob, og, discs, bounds):
+def _simple_setup(ob, og, discs, bounds, start, goal):
     """OMPL's SimpleSetup of the plane within ``bounds`` ((lo, hi) per axis), valid outside
-    every disc of ``discs`` (inflated CircularObstacles); checked every 0.1 % of the extent."""
+    every disc of ``discs`` (inflated CircularObstacles), checked every 0.1 % of the extent,
+    from ``start`` to ``goal``; returns it and its SpaceInformation."""
     rows = [(o.center[0], o.center[1], o.radius * o.radius) for o in discs]
 
     def valid(state) -> bool:
@@ -261,18 +257,17 @@ def _simple_setup(ob, og, discs, bounds):
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(0.001)
-    return space, ss, si
+    s0, s1 = space.allocState(), space.allocState()
+    s0[0], s0[1] = start
+    s1[0], s1[1] = goal
+    ss.setStartAndGoalStates(s0, s1)
+    return ss, si
 
 
 def rrtconnect(start, goal, discs, bounds, budget_s=1.0):
     """One RRTConnect solve: (found, length, points) in the world of inflated ``discs``."""
     ob, og, _ = _ompl_modules()
-    space, ss, si = _simple_setup(ob, og, discs, bounds)
-    s0 = space.allocState()
-    s0[0], s0[1] = start
-    s1 = space.allocState()
-    s1[0], s1[1] = goal
-    ss.setStartAndGoalStates(s0, s1)
+    ss, si = _simple_setup(ob, og, discs, bounds, start, goal)
     ss.setPlanner(og.RRTConnect(si))
     solved = ss.solve(budget_s)
     if not (solved and ss.haveExactSolutionPath()):
