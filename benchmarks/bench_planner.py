@@ -48,6 +48,7 @@ if str(ROOT) not in sys.path:
 from legged_density_planner.planning.density import DensityField  # noqa: E402
 from legged_density_planner.common.interfaces import CircularObstacle  # noqa: E402
 from legged_density_planner.planning.assumptions import AssumptionError  # noqa: E402
+from legged_density_planner.planning.escape import segment_clearance  # noqa: E402
 from legged_density_planner.planning.planner import (  # noqa: E402
     FeedbackPlanner,
     PlannerSettings,
@@ -281,15 +282,7 @@ def polyline_clearance(discs, pts) -> float:
     """The exact smallest distance of a polyline (its segments, not only its points) to the
     inflated discs, minus their radius."""
     pts = np.asarray(pts, dtype=float)
-    a, d = pts[:-1], np.diff(pts, axis=0)
-    dd = np.maximum(np.sum(d * d, axis=1), 1e-300)
-    best = math.inf
-    for o in discs:
-        c = np.asarray(o.center)
-        u = np.clip(np.sum((c - a) * d, axis=1) / dd, 0.0, 1.0)
-        closest = a + u[:, None] * d
-        best = min(best, float(np.min(np.hypot(*(closest - c).T))) - o.radius)
-    return best
+    return float(np.min(segment_clearance(pts[:-1], pts[1:], discs)))
 
 
 def bench_worlds(repeats: int) -> dict:

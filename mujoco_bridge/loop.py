@@ -31,8 +31,8 @@ from mujoco_bridge.sim import Go1Sim, SimState
 def robot_state(st: SimState) -> RobotState:
     """What the controllers see of the driver's state (here the simulator's ground truth), at
     the time its messages are stamped with (the simulator's sum of physics steps rounded to ns)."""
-    return RobotState(t=stamped_seconds(st.time), base_pos=st.base_pos, base_quat=st.base_quat, base_lin_vel=st.base_lin_vel,
-                      base_ang_vel=st.base_ang_vel, q=st.q, dq=st.dq, foot_contact=st.foot_contact)
+    return RobotState(t=stamped_seconds(st.time), base_pos=st.base_pos, base_quat=st.base_quat,
+                      base_lin_vel=st.base_lin_vel, base_ang_vel=st.base_ang_vel, q=st.q, dq=st.dq, foot_contact=st.foot_contact)
 
 
 class ControlLoop:

@@ -71,7 +71,7 @@ from legged_density_planner.common.validation import (check_positive_fields, int
 from legged_density_planner.planning.assumptions import AssumptionError, Restored, restore_assumptions  # noqa: F401
 from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
-from legged_density_planner.planning.escape import Escape, EscapeGraph
+from legged_density_planner.planning.escape import Escape, EscapeGraph, segment_clearance
 from legged_density_planner.planning.watch import ProgressWatch, WatchSettings
 
 #: A step is accepted when rho_new >= rho_old * (1 - _RHO_SLACK) (rounding slack).
@@ -395,18 +395,7 @@ def segments_clear_of_unsafe(field: DensityField, points) -> np.ndarray:
     pts = np.asarray(points, dtype=float)
     if pts.shape[0] < 2:
         return np.ones(0, dtype=bool)
-    a = pts[:-1, None, :]
-    d = (pts[1:] - pts[:-1])[:, None, :]
-    ok = np.ones(pts.shape[0] - 1, dtype=bool)
-    for ob in field.obstacles:
-        c = np.asarray(ob.center)
-        ac = c - a[:, 0, :]
-        dd = np.sum(d[:, 0, :] ** 2, axis=1)
-        u = np.divide(np.sum(ac * d[:, 0, :], axis=1), dd, out=np.zeros_like(dd), where=dd > 0)
-        u = np.clip(u, 0.0, 1.0)
-        closest = a[:, 0, :] + u[:, None] * d[:, 0, :]
-        ok &= np.hypot(*(closest - c).T) > ob.radius
-    return ok
+    return segment_clearance(pts[:-1], pts[1:], field.obstacles) > 0.0
 
 
 # --------------------------------------------------------------------------- the replanning core

@@ -29,7 +29,7 @@ from legged_density_planner.ros import cdr, topics
 from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CHANNELS,  # noqa: F401
                                                STATE_CHANNELS, SWING_FIELDS, base_reference,
                                                foot_contact_arrays, from_time, mpc_output,
-                                               odometry_arrays)
+                                               odometry_arrays, status_values)
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base"
@@ -155,10 +155,6 @@ def status(seconds: float, name: str, level: str, message: str, values: dict) ->
     st = DiagnosticStatus(level=LEVELS[level], name=name, message=message, hardware_id="go1",
                           values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
     return DiagnosticArray(header=header(seconds, ""), status=[st])
-
-
-def status_values(msg: DiagnosticArray) -> dict[str, str]:
-    return {kv.key: kv.value for kv in msg.status[0].values}
 
 
 # ---- MPC solution (centroidal_nmpc -> wbc_qp) ---------------------------------------

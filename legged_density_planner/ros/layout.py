@@ -135,3 +135,23 @@ def reference_from_rows(rows) -> BaseReference:
     if not np.all(np.isfinite(a)):
         raise ValueError("body reference is not finite")
     return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
+
+
+# ---- status -------------------------------------------------------------------------
+def status_values(msg) -> dict[str, str]:
+    """The key/value pairs of a DiagnosticArray's first status (rclpy or rosbags message)."""
+    return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+def status_number(value) -> float | None:
+    """A status value as a finite float; None where missing, unreadable or not finite."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def timings_from_status(values: dict) -> dict:
+    """A stage's update times {median, p95, max} (ms) from its status values (``update_ms_*``)."""
+    return {q: status_number(values.get(f"update_ms_{q}")) for q in ("median", "p95", "max")}

@@ -25,8 +25,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.highlevel import AnyReaderError
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderError, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -134,10 +133,15 @@ class BagError(ValueError):
 READ_ERRORS = (OSError, ReaderError, AnyReaderError, KeyError, ValueError, EOFError)
 
 
-def _reader(path):
+def _existing(path) -> Path:
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag (file or folder)")
+    return path
+
+
+def _reader(path):
+    path = _existing(path)
     try:
         return AnyReader([path], default_typestore=typestore())
     except READ_ERRORS as exc:
@@ -165,9 +169,7 @@ class BagInfo(NamedTuple):
 
 def bag_info(path) -> BagInfo:
     """Read a rosbag2's metadata (raises :class:`BagError` for anything but a readable bag)."""
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f"{path}: no such bag (file or folder)")
+    path = _existing(path)
     try:
         with Reader(path) as reader:
             meta = reader.storage.metadata
@@ -216,22 +218,11 @@ def read_bag(path, topics=None, *, decode: str = "rosbags") -> dict[str, list[tu
     """
     if decode not in ("rosbags", "raw"):
         raise ValueError(f"decode must be 'rosbags' or 'raw', got {decode!r}")
-    wanted = None if topics is None else set(topics)
-    out: dict[str, list[tuple[int, object]]] = {t: [] for t in (wanted or ())}
-    try:
-        with _reader(path) as reader:
-            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-            for c in conns:
-                out.setdefault(c.topic, [])
-            if not conns:
-                return out
-            for conn, stamp, raw in reader.messages(connections=conns):
-                msg = deserialize(raw, conn.msgtype) if decode == "rosbags" else bytes(raw)
-                out[conn.topic].append((stamp, msg))
-    except BagError:
-        raise
-    except READ_ERRORS as exc:
-        raise BagError(f"{path}: cannot be read to its end: {exc}") from exc
+    types = {name: ti.msgtype for name, ti in bag_info(path).topics.items()}
+    wanted = list(types) if topics is None else list(topics)
+    out: dict[str, list[tuple[int, object]]] = {t: [] for t in wanted}
+    for stamp, topic, raw in iter_raw(path, wanted):
+        out[topic].append((stamp, deserialize(raw, types[topic]) if decode == "rosbags" else raw))
     return out
 
 

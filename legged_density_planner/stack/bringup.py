@@ -34,7 +34,7 @@ from body_planner.body_planner_node import BodyPlannerNode
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
-from legged_density_planner.ros import topics
+from legged_density_planner.ros import layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.stack import isolation, plots, processes as procs, report
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
@@ -380,12 +380,6 @@ def _compute_seconds(runner: Runner) -> dict:
     return {k: t.total_s for k, t in _stage_timers(runner).items()}
 
 
-def _timings_from_status(values: dict) -> dict:
-    def num(v):
-        return float(v) if v not in (None, "") else None
-    return {k: num(values.get(f"update_ms_{k}")) for k in ("median", "p95", "max")}
-
-
 def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, acc: dict) -> dict:
     bridge_status = sup.status.get(topics.BRIDGE_STATUS, ({}, ""))[0]
     bridge = runner.nodes.get("bridge")
@@ -400,7 +394,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
     timers = _stage_timers(runner)
     timings = {f"{k}_ms": (timers[k].summary() if k in timers else
-                           _timings_from_status(sup.status.get(STATUS_TOPICS[n], ({}, ""))[0]))
+                           layout.timings_from_status(sup.status.get(STATUS_TOPICS[n], ({}, ""))[0]))
                for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
     final = sup.distance()
     sim_seconds = acc["t_end"] - acc["t_start"]

@@ -42,7 +42,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from legged_density_planner.ros import codec as ros_codec, topics as stack_topics
+from legged_density_planner.ros import codec as ros_codec, layout, topics as stack_topics
 from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag
 from legged_density_planner.stack.player import replay_qos
@@ -170,7 +170,7 @@ def header_stamp(raw: bytes) -> float | None:
 
 def _stamp(msg) -> float | None:
     header = getattr(msg, "header", None)
-    return None if header is None else header.stamp.sec + header.stamp.nanosec * 1e-9
+    return None if header is None else layout.from_time(header.stamp)
 
 
 def compare(topic: str, msgtype: str, recorded: Sequence[bytes], replayed: Sequence[bytes],

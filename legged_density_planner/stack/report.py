@@ -43,6 +43,7 @@ import numpy as np
 import yaml
 
 from legged_density_planner.common.interfaces import CircularObstacle
+from legged_density_planner.common.rotations import yaw_of_quat
 from legged_density_planner.common.scenario import Pose2D, Scenario, load_scenario, parse_scenario
 from legged_density_planner.ros import layout, topics
 from legged_density_planner.stack import bag, plots
@@ -50,7 +51,7 @@ from legged_density_planner.stack import bag, plots
 ADD, CYLINDER = 0, 3         # visualization_msgs/Marker action and type
 SCENARIO_KEY = "legged_nav.scenario"
 ALPHA_KEY = "legged_nav.alpha"
-FALL_HEIGHT = 0.12          # m: the supervisor's fall rule (base below this)
+FALL_HEIGHT = 0.12          # m: a base below this has fallen (the live supervisor's rule too)
 DEFAULT_GOAL_TOLERANCE = 0.25
 STATUS_TIMINGS = (("planner_ms", topics.PLANNER_STATUS), ("mpc_ms", topics.MPC_STATUS),
                   ("wbc_ms", topics.WBC_STATUS))
@@ -123,8 +124,7 @@ def bag_world(path, messages=None, scenario=None) -> tuple[Scenario, float | Non
     else:
         goal = next((m.pose.position.x, m.pose.position.y) for m in markers[-1][1].markers if m.ns == "goal")
     pos, quat, _, _ = layout.odometry_arrays(odom[0][1])
-    start = Pose2D(float(pos[0]), float(pos[1]), float(math.atan2(2 * (quat[3] * quat[2] + quat[0] * quat[1]),
-                                                                   1 - 2 * (quat[1] ** 2 + quat[2] ** 2))))
+    start = Pose2D(float(pos[0]), float(pos[1]), yaw_of_quat(quat))
     world = Scenario(name=Path(path).name, start=start, goal=tuple(map(float, goal)), obstacles=tuple(obstacles),
                      robot_radius=robot_radius, max_sim_time=math.inf, source=f"{path} {topics.PLANNER_MARKERS}")
     return world, alpha, f"{topics.PLANNER_MARKERS} and {topics.GOAL_POSE}"
@@ -136,15 +136,7 @@ def _last_status(messages, topic) -> dict[str, str]:
     if not entries:
         return {}
     msg = entries[-1][1]
-    return {kv.key: kv.value for kv in msg.status[0].values} if msg.status else {}
-
-
-def _number(value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
+    return layout.status_values(msg) if msg.status else {}
 
 
 def tracking_rms(odom, references, plans) -> float | None:
@@ -191,12 +183,9 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         d = np.hypot(pos[:, 0] - o.center[0], pos[:, 1] - o.center[1]) - o.physical_radius
         clearance = min(clearance, float(d.min()))
     bridge = _last_status(messages, topics.BRIDGE_STATUS)
-    counters = {k: int(_number(bridge.get(k)) or 0) for k in BRIDGE_COUNTERS}
+    counters = {k: int(layout.status_number(bridge.get(k)) or 0) for k in BRIDGE_COUNTERS}
     fell = bool(pos[:, 2].min() < FALL_HEIGHT or counters.pop("falls") > 0 or bridge.get("fallen") == "True")
-    timings = {}
-    for key, topic in STATUS_TIMINGS:
-        values = _last_status(messages, topic)
-        timings[key] = {q: _number(values.get(f"update_ms_{q}")) for q in ("median", "p95", "max")}
+    timings = {key: layout.timings_from_status(_last_status(messages, topic)) for key, topic in STATUS_TIMINGS}
     counts = {t: n for t, (_, n) in sorted(bag.bag_topics(path).items())}
     return {
         "scenario": world.name,

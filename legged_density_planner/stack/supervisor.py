@@ -15,6 +15,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from legged_density_planner.ros import cdr, codec as ros_codec, topics
 from legged_density_planner.ros.qos import LATEST, RELIABLE
+from legged_density_planner.stack.report import FALL_HEIGHT
 
 #: Sim seconds a run goes on after the planner stopped, at most, for the robot to stand.
 PLANNER_STOP_GRACE_S = 3.0
@@ -95,7 +96,7 @@ class Supervisor:
             self.first_tick = (time.monotonic(), self.t)
         self.pos = pos
         self.speed = float(np.linalg.norm(v_body[:2]))
-        self.fallen = self.fallen or bool(pos[2] < 0.12)
+        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT)
         for o in self.world.obstacles:
             clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
             self.min_clearance = min(self.min_clearance, clearance)
