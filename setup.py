@@ -5,7 +5,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "legged_density_planner"
-STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge"]
+STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge", "state_estimator"]
 
 setup(
     name=PACKAGE,
@@ -32,6 +32,7 @@ setup(
             "body_planner_node = body_planner.body_planner_node:main",
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
             "wbc_node = wbc_qp.wbc_node:main",
+            "state_estimator_node = state_estimator.estimator_node:main",
             "bag_recorder_node = legged_density_planner.stack.recorder_node:main",
             "control_loop_node = legged_density_planner.stack.control_loop:main",
             "legged-nav = legged_density_planner.stack.cli:main",

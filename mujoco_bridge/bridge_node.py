@@ -29,17 +29,19 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import MarkerArray
 
 from legged_density_planner.common import robot, scenario
-from legged_density_planner.common.interfaces import MpcFeed, TickController
+from legged_density_planner.common.interfaces import MpcFeed, TickController, TickEstimator
 from legged_density_planner.ros import codec as ros_codec, params, topics
+from legged_density_planner.ros.cdr import stamped_seconds
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.ros.spin import run_node
 from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer
 from mujoco_bridge.model import load_settings
 from mujoco_bridge.mpc_client import TopicMpcFeed
+from mujoco_bridge.sensors import SensorNoise
 from mujoco_bridge.sim import CommandError, DriverSettings, Go1Sim, command_from_named, per_joint
 
 
@@ -48,6 +50,12 @@ def _gains_ok(value) -> str | None:
         per_joint("gain", value)
     except ValueError as exc:
         return str(exc)
+    return None
+
+
+def _vector3_ok(value) -> str | None:
+    if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
+        return f"needs 3 finite values of at most 100 in size, got {list(value)}"
     return None
 
 
@@ -76,6 +84,23 @@ SPECS = [
     params.Spec("publish_rate", 100.0, "control loop in this process: /joint_states, /odom, /foot_contacts, "
                 "/joint_command per sim second for the outside, every round(control_rate / publish_rate)-th "
                 "tick (an external controller gets every tick)", 1.0, 2000.0, read_only=True),
+    params.Spec("state_source", "estimated", "what /odom is: estimated (a state estimator publishes it: the "
+                "control loop's, or state_estimator_node) or ground_truth (this bridge publishes the "
+                "simulator's truth on /odom too); the truth is always on /ground_truth/odom",
+                choices=("estimated", "ground_truth"), read_only=True),
+    params.Spec("imu_gyro_noise_density", 2.4e-4, "IMU gyro white noise, rad/s/sqrt(Hz)", 0.0, 1.0, read_only=True),
+    params.Spec("imu_accel_noise_density", 1.7e-3, "IMU accelerometer white noise, m/s^2/sqrt(Hz)", 0.0, 10.0,
+                read_only=True),
+    params.Spec("imu_gyro_bias", [0.001, -0.001, 0.0005], "IMU gyro bias, rad/s (x, y, z in the IMU frame)",
+                check=_vector3_ok, read_only=True),
+    params.Spec("imu_accel_bias", [0.02, -0.02, 0.01], "IMU accelerometer bias, m/s^2 (x, y, z)",
+                check=_vector3_ok, read_only=True),
+    params.Spec("imu_orientation_noise", 0.001, "IMU attitude white noise per axis, rad", 0.0, 0.5, read_only=True),
+    params.Spec("encoder_position_noise", 0.0, "joint encoder position white noise, rad", 0.0, 0.5, read_only=True),
+    params.Spec("encoder_velocity_noise", 0.0, "joint encoder velocity white noise, rad/s", 0.0, 10.0,
+                read_only=True),
+    params.Spec("sensor_seed", 0, "seed of the sensor noise (a lockstep run is repeatable)", 0, 2 ** 31 - 1,
+                read_only=True),
     params.Spec("kp", [40.0, 40.0, 40.0], "PD stiffness (1, 3 or 12 values)", check=_gains_ok),
     params.Spec("kd", [1.0, 1.0, 1.0], "PD damping (1, 3 or 12 values)", check=_gains_ok),
     params.Spec("damping_kd", 2.0, "damping-mode gain", 0.0, 50.0),
@@ -104,12 +129,13 @@ class MujocoBridgeNode(Node):
     another process) make it the control loop; without, it serves an external controller."""
 
     def __init__(self, controller: TickController | None = None, mpc: MpcFeed | None = None,
-                 remote_mpc: bool = False, **kwargs):
+                 remote_mpc: bool = False, estimator: TickEstimator | None = None, **kwargs):
         super().__init__("mujoco_bridge", **kwargs)
         self.specs = SPECS
         p = params.declare(self, self.specs)
         params.install_validator(self, self.specs, self._on_parameters)
         self.mode = p["mode"]
+        self.state_source = p["state_source"]
         self.world = scenario.load_scenario(p["scenario"]) if p["scenario"] else None
         self.sim = self._make_sim(p)
         control_dt = self.sim.settings.control_dt
@@ -132,7 +158,7 @@ class MujocoBridgeNode(Node):
         self._thread = None
         self._running = False
 
-        self._make_interfaces(p, controller, mpc, remote_mpc)
+        self._make_interfaces(p, controller, mpc, remote_mpc, estimator)
         self.create_timer(1.0 / p["status_rate"], self.publish_status, clock=self.wall)
         self._setup_recording(p)
 
@@ -147,23 +173,27 @@ class MujocoBridgeNode(Node):
             f"/clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
             f"{len(self.sim.obstacles)} obstacles, scenario {self.world.name if self.world else 'none'}")
 
-    def _make_interfaces(self, p, controller, mpc, remote_mpc) -> None:
+    def _make_interfaces(self, p, controller, mpc, remote_mpc, estimator) -> None:
         """Publishers, and the control loop in process (with ``controller``) or the
         subscriptions and timers of an external controller."""
         control_dt = self.sim.settings.control_dt
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, RELIABLE)
         self.pub_joints = self.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
         self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
+        self.pub_truth = self.create_publisher(Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE)
+        self.pub_imu = self.create_publisher(Imu, topics.IMU, RELIABLE)
         self.pub_contacts = self.create_publisher(JointState, topics.FOOT_CONTACTS, RELIABLE)
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
-        self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts)
+        self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts, self.pub_imu)
+        self._imu_variances = self.sim.sensors.noise.imu_variances(control_dt)
 
         self.loop = None
         if controller is not None:
             if remote_mpc:
                 mpc = TopicMpcFeed(self, self._publish_loop_state, retry_after=control_dt)
-            self.loop = ControlLoop(self.sim, controller, mpc)
+            self.loop = ControlLoop(self.sim, controller, mpc,
+                                    estimator if self.state_source == "estimated" else None)
             self.publish_every = max(1, round(p["control_rate"] / p["publish_rate"]))
             self.pub_command = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
             self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
@@ -189,7 +219,12 @@ class MujocoBridgeNode(Node):
             kp=p["kp"], kd=p["kd"], damping_kd=p["damping_kd"],
             command_timeout=p["command_timeout"], fall_height=p["fall_height"],
             fall_tilt=math.radians(p["fall_tilt_deg"]))
-        sim = Go1Sim(self.world.obstacles if self.world else (), settings)
+        noise = SensorNoise(gyro_noise_density=p["imu_gyro_noise_density"],
+                            accel_noise_density=p["imu_accel_noise_density"], gyro_bias=p["imu_gyro_bias"],
+                            accel_bias=p["imu_accel_bias"], orientation_noise=p["imu_orientation_noise"],
+                            joint_position_noise=p["encoder_position_noise"],
+                            joint_velocity_noise=p["encoder_velocity_noise"], seed=p["sensor_seed"])
+        sim = Go1Sim(self.world.obstacles if self.world else (), settings, sensor_noise=noise)
         x, y, yaw = p["initial_pose"]
         if self.world is not None and p["start_from_scenario"]:
             x, y, yaw = self.world.start.x, self.world.start.y, self.world.start.yaw
@@ -465,10 +500,27 @@ class MujocoBridgeNode(Node):
         t = st.time
         if clock and round(t / self.sim.settings.control_dt) % self.ticks_per_clock == 0:
             self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(t)))
-        self.pub_joints.publish(ros_codec.joint_state(t, st.q, st.dq, st.tau))
-        self.pub_odom.publish(ros_codec.odometry(t, st.base_pos, st.base_quat,
-                                                 st.base_lin_vel_body, st.base_ang_vel))
+        sensed = st.sensors
+        self.pub_joints.publish(ros_codec.joint_state(t, sensed.q, sensed.dq, st.tau))
+        truth = ros_codec.odometry(t, st.base_pos, st.base_quat, st.base_lin_vel_body, st.base_ang_vel)
+        odom = self._odom(st, truth)
+        if odom is not None:
+            self.pub_odom.publish(odom)
+        self.pub_truth.publish(truth)
         self.pub_contacts.publish(ros_codec.foot_contacts(t, st.foot_contact, st.foot_force))
+        self.pub_imu.publish(ros_codec.imu(sensed.imu, self._imu_variances))
+
+    def _odom(self, st, truth):
+        """/odom: the state the control loop's controllers use (its estimate, or the truth without
+        an estimator); for an external controller, the truth only with state_source ground_truth."""
+        if self.loop is None:
+            return truth if self.state_source == "ground_truth" else None
+        if self.loop.estimator is None:
+            return truth
+        est = self.loop.estimate
+        if est is None or abs(est.state.t - stamped_seconds(st.time)) > 1e-9:
+            return None
+        return ros_codec.estimate_odometry(est, *self._imu_variances[:2])
 
     def status_values(self) -> dict:
         now = time.monotonic()

@@ -1,7 +1,8 @@
 """The control loop the ros2_control way, and its clocks (no rclpy).
 
 Every control tick the loop reads the driver's state (the hardware interface's
-``read``), hands it to the MPC feed when an MPC update is due, calls the controller
+``read``), makes the controllers' state from it (with a state estimator from the
+sensors; without one, the simulator's ground truth), hands it to the MPC feed when an MPC update is due, calls the controller
 with the state and the newest MPC output (a controller's ``update``), and writes the
 command to the driver, which steps the physics one control period (``write``). No
 message passes between them: state and command are objects.
@@ -20,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legged_density_planner.common.interfaces import (JointCommand, LegCommand, MpcFeed, RobotState,
-                                                      TickController)
+from legged_density_planner.common.interfaces import (Estimate, JointCommand, LegCommand, MpcFeed, MpcOutput,
+                                                      RobotState, TickController, TickEstimator)
 from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.common.validation import integer_at_least, positive_number
 from legged_density_planner.ros.cdr import stamped_seconds
@@ -35,12 +36,23 @@ def robot_state(st: SimState) -> RobotState:
                       base_lin_vel=st.base_lin_vel, base_ang_vel=st.base_ang_vel, q=st.q, dq=st.dq, foot_contact=st.foot_contact)
 
 
+def planned_stance(mpc: MpcOutput | None, t: float):
+    """The stance (4,) the MPC's schedule has at ``t``, or None without an MPC output."""
+    if mpc is None:
+        return None
+    return np.asarray(mpc.contacts[mpc.node(t)], bool)
+
+
 class ControlLoop:
     """One Go1 driver, one controller called every tick, one MPC feed at its own rate."""
 
-    def __init__(self, sim: Go1Sim, controller: TickController, mpc: MpcFeed | None = None):
-        self.sim, self.controller, self.mpc = sim, controller, mpc
+    def __init__(self, sim: Go1Sim, controller: TickController, mpc: MpcFeed | None = None,
+                 estimator: TickEstimator | None = None):
+        self.sim, self.controller, self.mpc, self.estimator = sim, controller, mpc, estimator
         self.state: SimState = sim.state()
+        self.estimate: Estimate | None = None     # the estimator's output of the current tick
+        if estimator is not None:
+            self.controller_state()                 # the estimate of the first state, for its topics
         self.command: LegCommand | None = None
         self.command_time: float | None = None   # the state time the command answers
         self._submitted_at: float | None = None
@@ -58,11 +70,32 @@ class ControlLoop:
             self._submitted_at = rs.t
             self.mpc.submit(rs)
 
+    def controller_state(self) -> tuple[RobotState, str]:
+        """The state the controllers get this tick and the estimator's fault ("" if none): the
+        estimate from the sensors (with the latest MPC output's planned stance), or the ground
+        truth without an estimator."""
+        truth = robot_state(self.state)
+        if self.estimator is None:
+            return truth, ""
+        latest = self.mpc.latest() if self.mpc is not None else None
+        est = self.estimator.update(self.state.sensors, planned_stance(latest, truth.t))
+        self.estimate = est
+        if est is None:
+            return truth, "no estimate yet: the first sensor readings were bad"
+        return est.state, est.fault
+
     def tick(self, wait_for_mpc: bool) -> bool:
         """One control tick. Returns False without stepping when it has to wait: for the MPC
         update due now (``wait_for_mpc``, lockstep), or for the first MPC output, or when the
-        controller has no command yet."""
-        rs = robot_state(self.state)
+        controller has no command yet. While the estimator reports a fault the MPC is not fed
+        and the controller is called without an MPC output (its safe stand)."""
+        rs, fault = self.controller_state()
+        if fault:
+            cmd = self.controller.update(rs, None)
+            if cmd is None:
+                return False
+            self._apply_and_step(cmd, rs.t)
+            return True
         self._feed_mpc(rs)
         if self.mpc is not None:
             if wait_for_mpc and not self.mpc.ready(rs.t):
@@ -75,11 +108,16 @@ class ControlLoop:
         cmd = self.controller.update(rs, mpc_out)
         if cmd is None:
             return False
-        self.apply(cmd, rs.t)
+        self._apply_and_step(cmd, rs.t)
+        return True
+
+    def _apply_and_step(self, cmd: LegCommand, t: float) -> None:
+        self.apply(cmd, t)
         t0 = time.perf_counter()
         self.state = self.sim.step_control()
         self.physics_timer.add((time.perf_counter() - t0) * 1e3)
-        return True
+        if self.estimator is not None:
+            self.controller_state()       # the estimate goes with the state (its topics); the next tick reuses it
 
     def apply(self, cmd: LegCommand, t: float) -> None:
         """Write a command (and its gains, when they changed) to the driver."""

@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from legged_density_planner.common import robot
+from mujoco_bridge import sensors
 
 FLOOR = "floor"
 ROOT_JOINT = "root"
@@ -106,7 +107,7 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
         spheres[0].friction = np.array([contact["foot_friction"], 0.005, 0.0001])
         spheres[0].condim = 3
         body.add_site(name=foot, pos=[0, 0, 0], size=[0.005, 0, 0])
-    spec.body(robot.BASE_LINK).add_site(name="imu", pos=[0, 0, 0], size=[0.005, 0, 0])
+    sensors.add_imu(spec, robot.BASE_LINK)
 
     armature = float(settings["actuators"]["armature"])
     limits = robot.urdf_joint_limits()

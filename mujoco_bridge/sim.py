@@ -19,10 +19,11 @@ import mujoco
 import numpy as np
 
 from legged_density_planner.common import robot
-from legged_density_planner.common.interfaces import JointCommand
+from legged_density_planner.common.interfaces import JointCommand, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix, yaw_quat_xyzw
 from legged_density_planner.common.validation import check_positive_fields, nonnegative_number
 from mujoco_bridge import model as mjmodel
+from mujoco_bridge.sensors import SensorModel, SensorNoise
 
 
 class CommandError(ValueError):
@@ -111,6 +112,7 @@ class SimState:
     foot_pos: np.ndarray        # (4, 3) foot sphere centres, world frame
     damping_mode: bool
     fallen: bool
+    sensors: SensorReadings     # what the robot's own sensors measure (IMU, encoders, foot forces)
 
     @property
     def base_lin_vel_body(self) -> np.ndarray:
@@ -125,7 +127,7 @@ class Go1Sim:
     """A MuJoCo Go1 with the driver's PD law, safety logic and counters."""
 
     def __init__(self, obstacles=(), settings: DriverSettings | None = None,
-                 mujoco_settings: dict | None = None):
+                 mujoco_settings: dict | None = None, sensor_noise: SensorNoise | None = None):
         self.settings = settings or DriverSettings()
         spec = mjmodel.build_spec(obstacles, mujoco_settings)
         spec.option.timestep = self.settings.physics_dt
@@ -147,6 +149,7 @@ class Go1Sim:
         self.damping_mode = True          # no command yet: the motors only damp
         self.fallen = False
         self.last_clipped = False
+        self.sensors = SensorModel(self.model, self.settings.control_dt, sensor_noise)
         self.reset()
 
     # ---- set-up ---------------------------------------------------------------------
@@ -167,6 +170,16 @@ class Go1Sim:
         self.damping_mode = True
         self.fallen = False
         self.counters = dict.fromkeys(COUNTERS, 0)
+        self.sensors.reset()
+        self._read_sensors()
+
+    def _read_sensors(self) -> None:
+        """Sample the sensors once per physics time read (so that the noise sequence, and a
+        lockstep run, does not depend on how often the state is read)."""
+        contact, force = self.foot_contacts()
+        self._contacts, self._sensed_at = (contact, force), float(self.data.time)
+        self._readings = self.sensors.readings(self.data, self.data.qpos[self.ix.qpos].copy(),
+                                               self.data.qvel[self.ix.qvel].copy(), force)
 
     def set_gains(self, kp, kd) -> None:
         """Per-joint PD gains (1, 3 or 12 values each); refused whole if invalid."""
@@ -269,7 +282,9 @@ class Go1Sim:
         d, ix = self.data, self.ix
         r, v = ix.root_qpos, ix.root_qvel
         qw, qx, qy, qz = d.qpos[r + 3:r + 7]
-        contact, force = self.foot_contacts()
+        if self._sensed_at != d.time:
+            self._read_sensors()
+        contact, force = self._contacts
         return SimState(
             time=float(d.time),
             base_pos=d.qpos[r:r + 3].copy(),
@@ -284,4 +299,5 @@ class Go1Sim:
             foot_pos=d.site_xpos[ix.foot_site].copy(),
             damping_mode=self.damping_mode,
             fallen=self.fallen,
+            sensors=self._readings,
         )

@@ -21,10 +21,11 @@ class Walker:
     """The control loop (bridge + WBC + NMPC) + a teleop publisher on one executor; logs the
     base every tick."""
 
-    def __init__(self, executor, bridge=None, nmpc=None, wbc=None):
+    def __init__(self, executor, bridge=None, nmpc=None, wbc=None, estimator=None):
         ctx = executor.context
         self.executor = executor
-        self.loop = compose({"bridge": bridge or {}, "nmpc": nmpc or {}, "wbc": wbc or {}}, "inline", context=ctx)
+        self.loop = compose({"bridge": bridge or {}, "nmpc": nmpc or {}, "wbc": wbc or {},
+                             "estimator": estimator or {}}, "inline", context=ctx)
         self.bridge, self.nmpc, self.wbc = self.loop.bridge, self.loop.nmpc, self.loop.wbc
         self.teleop = rclpy.create_node("teleop", context=ctx)
         self.pub_cmd = self.teleop.create_publisher(Twist, topics.CMD_VEL, RELIABLE)

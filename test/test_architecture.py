@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-PACKAGES = ("legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge")
+PACKAGES = ("legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge", "state_estimator")
 
 
 def test_import_linter_contracts_are_kept():

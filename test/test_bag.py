@@ -210,7 +210,7 @@ def test_refuses_an_existing_folder_and_duplicate_topics(executor, tmp_path):
 def test_default_topics_types_and_typestore():
     specs = rec.default_topics()
     names = [s.topic for s in specs]
-    assert len(names) == len(set(names)) == 23 and names == [t.topic for t in bag.STACK_TOPICS]
+    assert len(names) == len(set(names)) == 26 and names == [t.topic for t in bag.STACK_TOPICS]
     store = bag.typestore()
     for spec in specs:
         assert rec.message_class(spec.msgtype) is spec.msg_class

@@ -5,7 +5,8 @@ Stages never import each other: they meet here. The planner takes
 the NMPC takes a :class:`RobotState` and a reference and produces an
 :class:`MpcOutput` (forces, contacts, :class:`SwingTrajectory` s, prediction), the
 whole-body controller turns that into a :class:`LegCommand`, and the driver takes a
-:class:`JointCommand`.
+:class:`JointCommand`. The driver's sensors (:class:`SensorReadings`: IMU, encoders, foot
+forces) go to the state estimator, which makes the :class:`RobotState` the controllers use.
 """
 
 from __future__ import annotations
@@ -137,6 +138,43 @@ class RobotState:
     def pin_v(self) -> np.ndarray:
         """Pinocchio free-flyer velocity: base linear and angular velocity in the base frame."""
         return np.concatenate([self.rotation.T @ self.base_lin_vel, self.base_ang_vel, self.dq])
+
+
+@dataclass(frozen=True)
+class ImuReading:
+    """One IMU sample: orientation (x, y, z, w; IMU = base frame -> world), angular velocity
+    (rad/s) and specific force a - g (m/s^2), both in the IMU frame. May hold non-finite
+    values (a broken sensor): the estimator checks them."""
+
+    t: float
+    quat: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+
+
+@dataclass(frozen=True)
+class SensorReadings:
+    """What a Go1's low-level state gives at one control tick: the IMU, the joint encoders
+    (canonical order) and the floor-on-foot forces (4, 3), world frame, FL FR RL RR."""
+
+    t: float
+    imu: ImuReading
+    q: np.ndarray
+    dq: np.ndarray
+    foot_force: np.ndarray
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One tick's state estimate: the state for the controllers, its covariances (world
+    frame), the stance it used, and the fault of this tick ("" when the readings were good;
+    the state is then the last good one)."""
+
+    state: RobotState
+    position_cov: np.ndarray     # (3, 3)
+    velocity_cov: np.ndarray     # (3, 3)
+    stance: np.ndarray           # (4,) bool
+    fault: str = ""
 
 
 # --------------------------------------------------------------------------- references
@@ -278,6 +316,14 @@ class TickController(Protocol):
 
     def update(self, state: RobotState, mpc: MpcOutput | None) -> LegCommand | None:
         """The command for this tick, or None while it has none yet (the loop then waits)."""
+
+
+class TickEstimator(Protocol):
+    """A state estimator the control loop calls every tick, before the controller."""
+
+    def update(self, readings: SensorReadings, planned_stance) -> Estimate | None:
+        """The estimate from this tick's sensors and the MPC's planned stance (4,) or None
+        (unknown); None before the first good readings."""
 
 
 class MpcFeed(Protocol):

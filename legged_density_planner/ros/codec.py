@@ -17,12 +17,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from nav_msgs.msg import OccupancyGrid, Odometry
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from legged_density_planner.common import robot
-from legged_density_planner.common.interfaces import RobotState
+from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.ros import cdr, topics
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
@@ -70,9 +70,15 @@ def joint_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 # ---- base ---------------------------------------------------------------------------
-def odometry(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> Odometry:
-    """Pose in ``odom``, twist in the ``base`` frame (REP 105 / nav_msgs convention)."""
+def odometry(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body, pose_cov=None,
+             twist_cov=None) -> Odometry:
+    """Pose in ``odom``, twist in the ``base`` frame (REP 105 / nav_msgs convention); the
+    covariances (6, 6) row-major as nav_msgs has them (x, y, z, rotation about x, y, z)."""
     msg = Odometry(header=header(seconds), child_frame_id=BASE_FRAME)
+    if pose_cov is not None:
+        msg.pose.covariance = [float(v) for v in np.asarray(pose_cov, float).ravel()]
+    if twist_cov is not None:
+        msg.twist.covariance = [float(v) for v in np.asarray(twist_cov, float).ravel()]
     msg.pose.pose = Pose(position=Point(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
                          orientation=Quaternion(x=float(quat_xyzw[0]), y=float(quat_xyzw[1]),
                                                 z=float(quat_xyzw[2]), w=float(quat_xyzw[3])))
@@ -80,6 +86,79 @@ def odometry(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> Odom
         linear=Vector3(x=float(lin_vel_body[0]), y=float(lin_vel_body[1]), z=float(lin_vel_body[2])),
         angular=Vector3(x=float(ang_vel_body[0]), y=float(ang_vel_body[1]), z=float(ang_vel_body[2])))
     return msg
+
+
+def estimate_odometry(est, orientation_var: float, rate_var: float) -> Odometry:
+    """/odom of a state estimate (common.interfaces.Estimate): the filter's covariances in the
+    message's frames (the twist's in the base frame: R^T P_v R), the orientation's and the
+    angular velocity's (the IMU's) as given."""
+    st = est.state
+    R = quat_to_matrix(st.base_quat)
+    pose_cov, twist_cov = np.zeros((6, 6)), np.zeros((6, 6))
+    pose_cov[:3, :3] = est.position_cov
+    pose_cov[3:, 3:] = np.eye(3) * orientation_var
+    twist_cov[:3, :3] = R.T @ est.velocity_cov @ R
+    twist_cov[3:, 3:] = np.eye(3) * rate_var
+    return odometry(st.t, st.base_pos, st.base_quat, R.T @ st.base_lin_vel, st.base_ang_vel, pose_cov, twist_cov)
+
+
+# ---- IMU ----------------------------------------------------------------------------
+IMU_FRAME = "imu"
+
+
+def imu(reading: ImuReading, variances=(0.0, 0.0, 0.0)) -> Imu:
+    """sensor_msgs/Imu of an ImuReading: orientation (IMU frame -> odom), angular velocity and
+    linear acceleration (specific force) in the IMU frame; diagonal covariances from the
+    (orientation, angular velocity, acceleration) variances of the sensor model."""
+    q, w, a = reading.quat, reading.gyro, reading.accel
+    msg = Imu(header=header(reading.t, IMU_FRAME))
+    msg.orientation = Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+    msg.angular_velocity = Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2]))
+    msg.linear_acceleration = Vector3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+    var_q, var_w, var_a = (float(v) for v in variances)
+    msg.orientation_covariance = [float(v) for v in (np.eye(3) * var_q).ravel()]
+    msg.angular_velocity_covariance = [float(v) for v in (np.eye(3) * var_w).ravel()]
+    msg.linear_acceleration_covariance = [float(v) for v in (np.eye(3) * var_a).ravel()]
+    return msg
+
+
+def imu_reading(msg: Imu) -> ImuReading:
+    """The ImuReading of a sensor_msgs/Imu (values as they are: the estimator checks them)."""
+    o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+    return ImuReading(t=from_time(msg.header.stamp), quat=np.array([o.x, o.y, o.z, o.w]),
+                      gyro=np.array([w.x, w.y, w.z]), accel=np.array([a.x, a.y, a.z]))
+
+
+class SensorAssembler:
+    """Joins /imu, /joint_states and /foot_contacts of the same stamp into SensorReadings (the
+    bridge publishes the three per tick with one stamp). ValueError names what is wrong."""
+
+    def __init__(self):
+        self._parts: dict[str, tuple[float, object]] = {}
+
+    def _add(self, kind: str, stamp: float, value):
+        self._parts[kind] = (stamp, value)
+        if len(self._parts) < 3 or len({s for s, _ in self._parts.values()}) != 1:
+            return None
+        q, dq = self._parts["joints"][1]
+        readings = SensorReadings(t=stamp, imu=self._parts["imu"][1], q=q, dq=dq,
+                                  foot_force=self._parts["contacts"][1])
+        self._parts.clear()
+        return readings
+
+    def add_imu(self, msg: Imu):
+        return self._add("imu", from_time(msg.header.stamp), imu_reading(msg))
+
+    def add_joints(self, msg: JointState):
+        try:
+            q, dq, _ = joint_arrays(msg)
+        except (KeyError, IndexError) as exc:
+            raise ValueError(f"joint state: {exc}") from exc
+        return self._add("joints", from_time(msg.header.stamp), (q, dq))
+
+    def add_contacts(self, msg: JointState):
+        _, force = foot_contact_arrays(msg)
+        return self._add("contacts", from_time(msg.header.stamp), force)
 
 
 # ---- feet ---------------------------------------------------------------------------

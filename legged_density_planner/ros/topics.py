@@ -8,7 +8,9 @@ from __future__ import annotations
 
 CLOCK = "/clock"                    # rosgraph_msgs/Clock, published by the bridge
 JOINT_STATES = "/joint_states"      # sensor_msgs/JointState: name, q, dq, applied effort
-ODOM = "/odom"                      # nav_msgs/Odometry: ground-truth base pose/twist, frame odom -> base
+ODOM = "/odom"                      # nav_msgs/Odometry: the estimated base pose/twist (with covariance), odom -> base
+GROUND_TRUTH_ODOM = "/ground_truth/odom"  # nav_msgs/Odometry: the simulator's true base (evaluation, plots)
+IMU = "/imu"                        # sensor_msgs/Imu: the trunk IMU (orientation, angular velocity, specific force)
 FOOT_CONTACTS = "/foot_contacts"    # sensor_msgs/JointState as a stamped named vector (ros_codec)
 OBSTACLE_MARKERS = "/obstacles/markers"  # visualization_msgs/MarkerArray (cylinders)
 OBSTACLES = "/obstacles"            # std_msgs/Float64MultiArray rows (cx, cy, r, s): run-time obstacles
@@ -37,6 +39,9 @@ MPC_PREDICTED_PATH = "/mpc/predicted_path"  # nav_msgs/Path of the predicted CoM
 MPC_STATUS = "/mpc/status"          # diagnostic_msgs/DiagnosticArray
 WBC_STATUS = "/wbc/status"          # diagnostic_msgs/DiagnosticArray
 GAIT_COMMAND = "/gait_command"      # std_msgs/String: stand | trot | pace | walk
+
+# ---- state estimation (state_estimator) -------------------------------------------------
+ESTIMATOR_STATUS = "/estimator/status"  # diagnostic_msgs/DiagnosticArray
 
 # ---- body planner (body_planner -> centroidal_nmpc) -----------------------------------
 BODY_REFERENCE = "/body_reference"  # trajectory_msgs/MultiDOFJointTrajectory, layout in ros_codec

@@ -50,6 +50,8 @@ STACK_TOPICS = tuple(StackTopic(*row) for row in (
     (topics.CLOCK, "rosgraph_msgs/msg/Clock"),
     (topics.JOINT_STATES, "sensor_msgs/msg/JointState"),
     (topics.ODOM, "nav_msgs/msg/Odometry"),
+    (topics.GROUND_TRUTH_ODOM, "nav_msgs/msg/Odometry"),
+    (topics.IMU, "sensor_msgs/msg/Imu"),
     (topics.FOOT_CONTACTS, "sensor_msgs/msg/JointState"),
     (topics.BRIDGE_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
     (topics.OBSTACLE_MARKERS, "visualization_msgs/msg/MarkerArray", True),
@@ -74,6 +76,8 @@ STACK_TOPICS = tuple(StackTopic(*row) for row in (
     (topics.MPC_PREDICTED_PATH, "nav_msgs/msg/Path"),
     (topics.MPC_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
     (topics.WBC_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
+    # state estimator
+    (topics.ESTIMATOR_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
 ))
 
 
@@ -266,8 +270,11 @@ class FootForces(NamedTuple):
     contact: np.ndarray  # (K, 4) bool
 
 
-def base_trajectory(bag, topic: str = topics.ODOM) -> BaseTrajectory:
-    """The walked base pose from /odom (header stamps)."""
+def base_trajectory(bag, topic: str | None = None) -> BaseTrajectory:
+    """The walked base pose (header stamps) from ``topic``; by default the true one,
+    /ground_truth/odom, or /odom in a bag without it."""
+    if topic is None:
+        topic = topics.GROUND_TRUTH_ODOM if _messages(bag, topics.GROUND_TRUTH_ODOM) else topics.ODOM
     rows = []
     for _, msg in _messages(bag, topic):
         pos, quat, _, _ = layout.odometry_arrays(msg)
@@ -346,7 +353,7 @@ class RunData:
     reference: BaseTrajectory
 
 
-RUN_TOPICS = (topics.ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN, topics.BODY_REFERENCE)
+RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN, topics.BODY_REFERENCE)
 
 
 def load_run(path) -> RunData:

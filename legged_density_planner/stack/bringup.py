@@ -42,13 +42,16 @@ from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, Ba
 from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from mujoco_bridge.stand import StandController
+from state_estimator.estimator_node import StateEstimatorNode
 from wbc_qp.wbc_node import WbcNode
 
 MODULES = {"planner": "legged_density_planner.planning.planner_node", "body_planner": "body_planner.body_planner_node",
            "nmpc": "centroidal_nmpc.nmpc_node", "wbc": "wbc_qp.wbc_node", "bridge": "mujoco_bridge.bridge_node",
+           "estimator": "state_estimator.estimator_node",
            "control_loop": "legged_density_planner.stack.control_loop",
            "recorder": "legged_density_planner.stack.recorder_node"}
-ROS_NAMES = {"bridge": "mujoco_bridge", "wbc": "wbc", "nmpc": "centroidal_nmpc"}   # params-file sections
+ROS_NAMES = {"bridge": "mujoco_bridge", "wbc": "wbc", "nmpc": "centroidal_nmpc",
+             "estimator": "state_estimator"}   # params-file sections
 # On fewer cores than processes, the loop that must keep up with the physics and the MPC
 # get the CPU first; the planners (10 and 20 Hz) and the bag recorder (deep queues) take
 # what is left. Only ever raised (nice > 0), so no privileges are needed.
@@ -58,6 +61,7 @@ NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 CPU_WARMUP_S = 0.5              # s of sim time before the CPU accounting starts
+STATE_SOURCES = ("estimated", "ground_truth")
 
 
 @dataclass
@@ -80,12 +84,15 @@ class RunOptions:
     extra_parameters: dict = field(default_factory=dict)  # {node: {name: value}}
     visible: bool = False               # one process: keep the environment's discovery (RViz) instead of OFF
     domain_id: int | None = None        # processes: this ROS domain instead of a leased one
+    state: str = "estimated"            # what the controllers use: estimated (IMU + legs) | ground_truth
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         if self.wbc_mode not in ("qp", "baseline"):
             raise ValueError(f"wbc_mode must be 'qp' or 'baseline', got {self.wbc_mode!r}")
+        if self.state not in STATE_SOURCES:
+            raise ValueError(f"state must be one of {list(STATE_SOURCES)}, got {self.state!r}")
         if self.mpc not in (None, "inline", "thread"):
             raise ValueError(f"mpc must be 'inline' or 'thread', got {self.mpc!r}")
         self.out = Path(self.out)
@@ -104,7 +111,8 @@ def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
         "body_planner": {},
         "nmpc": {},
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
-        "bridge": {"scenario": scenario_path, "mode": options.mode},
+        "bridge": {"scenario": scenario_path, "mode": options.mode, "state_source": options.state},
+        "estimator": {"scenario": scenario_path},
     }
     if options.processes and options.record:   # the clock waits until the recorder process hears the state
         p["bridge"]["start_after_nodes"] = [RECORDER_NODE]
@@ -177,6 +185,8 @@ class Runner:
         else:
             self.nodes["nmpc"] = CentroidalNmpcNode(context=ctx, parameter_overrides=_overrides(p["nmpc"]))
             self.nodes["wbc"] = WbcNode(context=ctx, parameter_overrides=_overrides(p["wbc"]))
+            if self.options.state == "estimated":
+                self.nodes["estimator"] = StateEstimatorNode(context=ctx, parameter_overrides=_overrides(p["estimator"]))
             self.nodes["bridge"] = MujocoBridgeNode(context=ctx, parameter_overrides=_overrides(p["bridge"]))
 
     def _start_processes(self, bag_dir: Path) -> None:
@@ -192,6 +202,7 @@ class Runner:
                             "the bag recorder process did not subscribe")
         names = [n for n in ("planner", "body_planner") if n in self.wanted] + ["nmpc"]
         names += ["wbc", "bridge"] if not self.composed else []
+        names += ["estimator"] if not self.composed and o.state == "estimated" else []
         for name in names:
             args = ["--ros-args"] + [f for key, value in self.parameters[name].items()
                                      for f in ("-p", f"{key}:={procs.ros_arg(value)}")]
@@ -200,7 +211,7 @@ class Runner:
         if self.composed:
             params_file = out / "logs" / "control_loop.yaml"
             params_file.write_text(yaml.safe_dump({ROS_NAMES[n]: {"ros__parameters": self.parameters[n]}
-                                                   for n in ("bridge", "wbc")}))
+                                                   for n in ("bridge", "wbc", "estimator")}))
             self.processes["control_loop"] = procs.start_process(
                 "control_loop", MODULES["control_loop"], ["--mpc", "topic", "--ros-args", "--params-file",
                                                           str(params_file)], out,
@@ -371,6 +382,8 @@ def _stage_timers(runner: Runner) -> dict:
         timers["mpc"] = n["nmpc"].timer_stats
     if n.get("wbc") is not None:
         timers["wbc"] = n["wbc"].timer_stats
+    if n.get("estimator") is not None:
+        timers["estimator"] = n["estimator"].estimator.timer
     if runner.loop is not None:
         timers["physics"] = runner.loop.bridge.loop.physics_timer
     return timers
@@ -395,7 +408,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
     timers = _stage_timers(runner)
     timings = {f"{k}_ms": (timers[k].summary() if k in timers else
                            layout.timings_from_status(sup.status.get(STATUS_TOPICS[n], ({}, ""))[0]))
-               for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"))}
+               for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"), ("estimator", "estimator"))}
     final = sup.distance()
     sim_seconds = acc["t_end"] - acc["t_start"]
     cpu = procs.cpu_rates(acc["cpu_start"], acc["cpu_end"], sim_seconds)
@@ -426,6 +439,8 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "layout": sup.options.layout,
         "processes": sup.options.processes,
         "wbc_mode": sup.options.wbc_mode,
+        "state": sup.options.state,
+        "estimation": sup.estimation(),     # /odom against /ground_truth/odom (None on ground truth)
         "peak_rss_mb": acc["peak_rss"],
         "cpu_s_per_sim_s": cpu,
         "compute_s_per_sim_s": compute,   # the stages' own update time (stages in this process)
@@ -451,6 +466,13 @@ def _table(summary: dict) -> str:
             ("fell", summary["fell"]), ("sim time (s)", summary["sim_time_s"]),
             ("wall time (s)", summary["wall_time_s"]), ("real-time factor", summary["realtime_factor"]),
             ("tracking RMS (m)", summary["tracking_rms_m"]), ("CPU s per sim s / compute", summary["cpu_over_compute"])]
+    est = summary.get("estimation")
+    if est:
+        rows += [("estimate: position error RMS / final (m)",
+                  f"{est['position_error_m']['rms']:.4f} / {est['position_error_m']['final']:.4f}"),
+                 ("estimate: velocity / height error RMS", f"{est['velocity_error_m_s']['rms']:.4f} m/s / "
+                                                           f"{est['height_error_m']['rms']:.4f} m"),
+                 ("estimate: tilt error RMS (deg)", f"{est['tilt_error_deg']['rms']:.3f}")]
     for key, t in summary["timings"].items():
         if t.get("median") is not None:
             rows.append((f"{key} median / p95 / max", f"{t['median']:.2f} / {t['p95']:.2f} / {t['max']:.2f}"))

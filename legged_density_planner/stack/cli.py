@@ -56,7 +56,7 @@ def _run(args) -> int:
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, fifo=args.fifo,
-                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id)
+                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mpc", choices=["inline", "thread"], default=None,
                      help="the NMPC of a control loop in this process: in the loop's thread (lockstep default) "
                           "or a worker thread (realtime default)")
+    run.add_argument("--state", choices=["estimated", "ground_truth"], default="estimated",
+                     help="what the controllers and planners use: the state estimator's /odom from the IMU, "
+                          "encoders and foot forces (default), or the simulator's ground truth")
     run.add_argument("--video", action="store_true", help="write run.gif and run.png of the walk")
     run.add_argument("--fifo", action="store_true",
                      help="realtime with --processes: the control loop and the NMPC at SCHED_FIFO where permitted "

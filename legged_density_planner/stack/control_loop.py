@@ -1,7 +1,8 @@
 """The control loop composed in one process, the ros2_control way.
 
-The bridge node is the hardware interface; the WBC node's controller is called by it
-every tick with the state as an object; the NMPC is fed at its own rate through an
+The bridge node is the hardware interface; the state estimator node's filter makes the
+state from the bridge's sensors and the WBC node's controller is called with it, every
+tick, as objects; the NMPC is fed at its own rate through an
 :class:`~legged_density_planner.common.interfaces.MpcFeed`: solved in the loop's thread
 (``inline``, lockstep: repeatable), in a worker thread (``thread``, realtime), or by an
 NMPC node in another process over /odom, /joint_states, /foot_contacts and
@@ -10,7 +11,7 @@ status and topics for the outside.
 
 ``control_loop_node [--mpc topic|inline|thread] --ros-args --params-file FILE`` runs it
 as one process (a params file with a section per node: mujoco_bridge, wbc,
-centroidal_nmpc).
+centroidal_nmpc, state_estimator).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from rclpy.parameter import Parameter
 from centroidal_nmpc.feed import InlineMpcFeed, ThreadedMpcFeed
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.ros.spin import run_nodes
-from mujoco_bridge.bridge_node import MujocoBridgeNode
+from mujoco_bridge.bridge_node import SPECS as BRIDGE_SPECS, MujocoBridgeNode
+from state_estimator.estimator_node import StateEstimatorNode
 from wbc_qp.wbc_node import WbcNode
 
 MPC_MODES = ("inline", "thread", "topic")
@@ -38,10 +40,11 @@ class ControlLoopNodes:
     wbc: WbcNode
     nmpc: CentroidalNmpcNode | None
     feed: object | None
+    estimator: StateEstimatorNode | None = None
 
     @property
     def nodes(self) -> list:
-        return [n for n in (self.bridge, self.wbc, self.nmpc) if n is not None]
+        return [n for n in (self.bridge, self.wbc, self.nmpc, self.estimator) if n is not None]
 
     def step(self) -> int:
         """Lockstep: the loop up to its next /clock tick (see MujocoBridgeNode.step_lockstep)."""
@@ -67,8 +70,9 @@ def default_mpc_mode(mode: str) -> str:
 
 
 def compose(parameters: dict, mpc: str | None = None, context=None) -> ControlLoopNodes:
-    """Build bridge, WBC and (unless ``mpc == 'topic'``) NMPC nodes wired as one control loop.
-    ``parameters``: {"bridge": {...}, "wbc": {...}, "nmpc": {...}} overrides per node."""
+    """Build bridge, WBC, (unless ``mpc == 'topic'``) NMPC and (with the bridge's ``state_source``
+    ``estimated``, the default) state-estimator nodes wired as one control loop.
+    ``parameters``: {"bridge": {...}, "wbc": {...}, "nmpc": {...}, "estimator": {...}} overrides per node."""
     mode = (parameters.get("bridge") or {}).get("mode", "lockstep")
     mpc = mpc or default_mpc_mode(mode)
     if mpc not in MPC_MODES:
@@ -80,9 +84,27 @@ def compose(parameters: dict, mpc: str | None = None, context=None) -> ControlLo
         nmpc = CentroidalNmpcNode(composed=True, parameter_overrides=_overrides(parameters.get("nmpc")), **kw)
         feed = InlineMpcFeed(nmpc.loop_due, nmpc.loop_solve) if mpc == "inline" \
             else ThreadedMpcFeed(nmpc.loop_due, nmpc.loop_solve)
+    estimator = None
+    if state_source(parameters) == "estimated":
+        estimator = StateEstimatorNode(composed=True, parameter_overrides=_overrides(
+            _estimator_parameters(parameters)), **kw)
     bridge = MujocoBridgeNode(controller=wbc.loop_controller, mpc=feed, remote_mpc=mpc == "topic",
+                              estimator=estimator.loop_estimator if estimator else None,
                               parameter_overrides=_overrides(parameters.get("bridge")), **kw)
-    return ControlLoopNodes(bridge, wbc, nmpc, feed)
+    return ControlLoopNodes(bridge, wbc, nmpc, feed, estimator)
+
+
+def state_source(parameters: dict) -> str:
+    """The bridge's ``state_source`` in ``parameters`` (its default when not given)."""
+    default = next(s.default for s in BRIDGE_SPECS if s.name == "state_source")
+    return (parameters.get("bridge") or {}).get("state_source", default)
+
+
+def _estimator_parameters(parameters: dict) -> dict:
+    """The estimator's parameters: its own, and the bridge's start pose (the filter starts there)."""
+    bridge = parameters.get("bridge") or {}
+    start = {k: bridge[k] for k in ("scenario", "start_from_scenario", "initial_pose") if k in bridge}
+    return dict(start, **(parameters.get("estimator") or {}))
 
 
 def main(argv=None) -> int:

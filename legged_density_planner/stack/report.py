@@ -12,7 +12,9 @@ and sensing discs and the goal sphere, from which :func:`world_from_markers` reb
 the obstacles (robot radius = inflated - physical radius); the goal is the last
 ``/goal_pose`` and the start the first ``/odom``. ``--scenario`` overrides both.
 
-**Metrics** (:func:`bag_metrics`), each from recorded messages only:
+**Metrics** (:func:`bag_metrics`), each from recorded messages only. "The base" is the
+robot's true motion, ``/ground_truth/odom`` (``/odom`` in a bag without it); ``/odom`` is
+what the stack used (the state estimate):
 
 * ``final_distance_m``: planar distance of the last ``/odom`` to the goal; ``reached_goal``:
   at most ``goal_tolerance`` and not fallen;
@@ -26,7 +28,9 @@ the obstacles (robot radius = inflated - physical radius); the goal is the last
   2 Hz of wall time: a bag that ends between two can miss the last half second's);
 * the stages' update times (median, p95, max) from their last status messages, and the
   planner's ``stop_reason`` (empty while it plans) from its last status;
-* ``sim_time_s`` (last ``/odom`` stamp) and the message count of every topic.
+* ``sim_time_s`` (last ``/odom`` stamp) and the message count of every topic;
+* ``estimation``: /odom against /ground_truth/odom at equal stamps (:func:`estimation_errors`),
+  or None when /odom is the truth.
 
 What a bag cannot know (wall time, CPU, the real-time factor of the whole run) is left to
 the live run's summary.
@@ -43,7 +47,7 @@ import numpy as np
 import yaml
 
 from legged_density_planner.common.interfaces import CircularObstacle
-from legged_density_planner.common.rotations import yaw_of_quat
+from legged_density_planner.common.rotations import quat_to_matrix, quat_xyzw_to_rpy, yaw_of_quat
 from legged_density_planner.common.scenario import Pose2D, Scenario, load_scenario, parse_scenario
 from legged_density_planner.ros import layout, topics
 from legged_density_planner.stack import bag, plots
@@ -57,7 +61,7 @@ STATUS_TIMINGS = (("planner_ms", topics.PLANNER_STATUS), ("mpc_ms", topics.MPC_S
                   ("wbc_ms", topics.WBC_STATUS))
 BRIDGE_COUNTERS = ("obstacle_contact_steps", "clipped_steps", "command_timeouts", "max_catch_up_ticks",
                    "dropped_ticks", "held_ticks", "falls")
-REPORT_TOPICS = (topics.ODOM, topics.GOAL_POSE, topics.PLAN, topics.BODY_REFERENCE, topics.PLANNER_MARKERS,
+REPORT_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.GOAL_POSE, topics.PLAN, topics.BODY_REFERENCE, topics.PLANNER_MARKERS,
                  topics.BRIDGE_STATUS) + tuple(t for _, t in STATUS_TIMINGS)
 
 
@@ -165,10 +169,53 @@ def tracking_rms(odom, references, plans) -> float | None:
     return round(math.sqrt(total / n), 4) if n else None
 
 
+def odom_sample(msg) -> tuple:
+    """(stamp, position (3,), quaternion (4,), world velocity (3,)) of an Odometry message."""
+    pos, quat, v_body, _ = layout.odometry_arrays(msg)
+    return layout.from_time(msg.header.stamp), pos, quat, quat_to_matrix(quat) @ v_body
+
+
+def estimation_errors(pairs) -> dict | None:
+    """The estimate against the truth over ``pairs`` of (truth, estimate) samples of one stamp,
+    each (position (3,), quaternion (4,), world velocity (3,)): horizontal position error
+    (rms and at the last pair), velocity error norm (rms), height error (rms), and tilt error
+    sqrt(d_roll^2 + d_pitch^2) (rms, degrees). None without pairs."""
+    if not pairs:
+        return None
+    truth = [np.array([p[k] for p, _ in pairs]) for k in range(3)]
+    est = [np.array([e[k] for _, e in pairs]) for k in range(3)]
+    dp = est[0] - truth[0]
+    horizontal = np.hypot(dp[:, 0], dp[:, 1])
+    rpy = lambda quats: np.array([quat_xyzw_to_rpy(q)[:2] for q in quats])  # noqa: E731
+    tilt = np.degrees(np.linalg.norm(rpy(est[1]) - rpy(truth[1]), axis=1))
+    rms = lambda v: round(float(np.sqrt(np.mean(np.square(v)))), 5)  # noqa: E731
+    return {"position_error_m": {"rms": rms(horizontal), "final": round(float(horizontal[-1]), 5)},
+            "velocity_error_m_s": {"rms": rms(np.linalg.norm(est[2] - truth[2], axis=1))},
+            "height_error_m": {"rms": rms(dp[:, 2])},
+            "tilt_error_deg": {"rms": rms(tilt)},
+            "samples": len(pairs)}
+
+
+def bag_estimation(messages) -> dict | None:
+    """estimation_errors of the bag's /odom against its /ground_truth/odom, matched by stamp
+    (None when the bag has no ground truth, or /odom is the truth itself)."""
+    truth = {s[0]: s[1:] for s in (odom_sample(m) for _, m in messages.get(topics.GROUND_TRUTH_ODOM, []))}
+    pairs = []
+    for _, msg in messages.get(topics.ODOM, []):
+        stamp, *estimate = odom_sample(msg)
+        if stamp in truth:
+            pairs.append((truth[stamp], estimate))
+    if pairs and all(np.array_equal(t[0], e[0]) and np.array_equal(t[2], e[2]) for t, e in pairs):
+        return None     # ground truth on /odom: nothing was estimated
+    return estimation_errors(pairs)
+
+
 def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DEFAULT_GOAL_TOLERANCE) -> dict:
-    """The summary metrics this bag determines (see the module docstring)."""
+    """The summary metrics this bag determines (see the module docstring): of the robot's
+    true motion (/ground_truth/odom; /odom in a bag that has no ground truth), and of the
+    estimate against it."""
     messages = messages if messages is not None else bag.read_bag(path, REPORT_TOPICS)
-    odom = messages.get(topics.ODOM, [])
+    odom = messages.get(topics.GROUND_TRUTH_ODOM) or messages.get(topics.ODOM, [])
     if not odom:
         raise ReportError(f"{path}: no {topics.ODOM} messages: nothing to report")
     goal = world.goal
@@ -200,6 +247,7 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         "tracking_rms_m": tracking_rms(odom, messages.get(topics.BODY_REFERENCE, []), messages.get(topics.PLAN, [])),
         "timings": timings,
         "planner_stop_reason": _last_status(messages, topics.PLANNER_STATUS).get("stop_reason", ""),
+        "estimation": bag_estimation(messages),
         "message_counts": counts,
     }
 

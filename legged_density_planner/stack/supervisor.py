@@ -1,4 +1,6 @@
-"""The supervisor of a run: sends the goal, follows the robot, measures what the summary says."""
+"""The supervisor of a run: sends the goal, follows the robot (its true motion,
+/ground_truth/odom), measures what the summary says, and the state estimate (/odom)
+against the truth."""
 
 from __future__ import annotations
 
@@ -15,11 +17,13 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from legged_density_planner.ros import cdr, codec as ros_codec, topics
 from legged_density_planner.ros.qos import LATEST, RELIABLE
-from legged_density_planner.stack.report import FALL_HEIGHT
+from legged_density_planner.stack.report import FALL_HEIGHT, odom_sample, estimation_errors
 
 #: Sim seconds a run goes on after the planner stopped, at most, for the robot to stand.
 PLANNER_STOP_GRACE_S = 3.0
-STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "wbc": topics.WBC_STATUS}
+TRUTHS_KEPT = 200   # true samples kept to match an estimate of the same stamp that comes later
+STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "wbc": topics.WBC_STATUS,
+                 "estimator": topics.ESTIMATOR_STATUS}
 
 
 class Supervisor:
@@ -32,7 +36,12 @@ class Supervisor:
         self.goal = tuple(world.goal)
         self.pending_goals = sorted(options.goal_changes)
         self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
+        # the robot's true motion is what the run is judged on; /odom (the estimate) against it
+        self.latest_truth = ros_codec.LatestMessage(self.node, Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE)
         self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE)   # in tick()
+        self.estimated = options.state == "estimated"
+        self.truths: dict = {}              # stamp -> (pos, quat, world velocity) of recent truths
+        self.estimation_pairs: list = []    # (truth, estimate) at equal stamps
         self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
                                       LATEST, raw=True)
         self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
@@ -60,6 +69,7 @@ class Supervisor:
         return round((self.t - self.first_tick[1]) / wall, 3) if wall > 0 else None
 
     def destroy(self) -> None:
+        self.latest_truth.destroy()
         self.latest_odom.destroy()
         self.latest_plan.destroy()
         self.node.destroy_node()
@@ -115,9 +125,18 @@ class Supervisor:
     def tick(self) -> None:
         """Take the newest /odom; send the goal until a plan to it exists; apply scheduled
         goal changes."""
+        truth = self.latest_truth.take()
+        if truth is not None:
+            self._on_odom(truth)
+            stamp, *sample = odom_sample(truth)
+            self.truths[stamp] = sample
+            if len(self.truths) > TRUTHS_KEPT:
+                self.truths.pop(next(iter(self.truths)))
         odom = self.latest_odom.take()
-        if odom is not None:
-            self._on_odom(odom)
+        if odom is not None and self.estimated:
+            stamp, *estimate = odom_sample(odom)
+            if stamp in self.truths:
+                self.estimation_pairs.append((self.truths[stamp], estimate))
         if self.plans == 0:
             plan = self.latest_plan.take_raw()
             if plan is not None:
@@ -158,6 +177,10 @@ class Supervisor:
             if math.hypot(x - self.goal[0], y - self.goal[1]) < 1e-9:
                 reason = self.status_value(topics.PLANNER_STATUS, "refused_goal_reason", "") or "refused_goal"
         return reason
+
+    def estimation(self) -> dict | None:
+        """The estimate against the truth over the run (report.estimation_errors), None without an estimator."""
+        return estimation_errors(self.estimation_pairs) if self.estimated else None
 
     def status_value(self, topic: str, key: str, default=None):
         values = self.status.get(topic, ({}, ""))[0]

@@ -1,0 +1,153 @@
+"""The simulated Go1's sensors: the IMU from MuJoCo's sensors, and the joint encoders (no rclpy).
+
+MuJoCo computes, at the ``imu`` site on the trunk (the base frame), a ``framequat``
+(orientation), a ``gyro`` (angular velocity, site frame) and an ``accelerometer``
+(specific force a - g, site frame); they are the values of the last physics step's
+forward pass, one physics step old, as a real IMU's samples are a little late. The
+model adds what a MEMS IMU adds:
+
+- white noise per sample of standard deviation ``density * sqrt(rate)`` (a noise
+  density in units/sqrt(Hz) sampled at the control rate), on the gyro and the
+  accelerometer;
+- a constant bias (a vector, in the IMU frame) on each;
+- on the orientation (the IMU's own attitude filter), a small random rotation of
+  ``orientation_noise`` rad standard deviation per axis.
+
+Encoders: joint positions and velocities with optional white noise. All noise comes
+from one seeded generator, so a lockstep run is repeatable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import ImuReading, SensorReadings
+from legged_density_planner.common.validation import integer_at_least, nonnegative_number
+
+IMU_SITE = "imu"
+IMU_SENSORS = (("imu_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT, 4),
+               ("imu_gyro", mujoco.mjtSensor.mjSENS_GYRO, 3),
+               ("imu_accel", mujoco.mjtSensor.mjSENS_ACCELEROMETER, 3))
+
+
+def add_imu(spec: mujoco.MjSpec, body: str) -> None:
+    """An ``imu`` site at the origin of ``body`` with the three IMU sensors on it."""
+    spec.body(body).add_site(name=IMU_SITE, pos=[0, 0, 0], size=[0.005, 0, 0])
+    for name, kind, _ in IMU_SENSORS:
+        sensor = spec.add_sensor()
+        sensor.name, sensor.type = name, kind
+        sensor.objtype, sensor.objname = mujoco.mjtObj.mjOBJ_SITE, IMU_SITE
+
+
+def _vector3(name: str, value) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {np.asarray(value).tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Noise of the simulated sensors (the bridge's parameters give the defaults and their source)."""
+
+    gyro_noise_density: float = 0.0          # rad/s/sqrt(Hz)
+    accel_noise_density: float = 0.0         # m/s^2/sqrt(Hz)
+    gyro_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))    # rad/s, IMU frame
+    accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))   # m/s^2, IMU frame
+    orientation_noise: float = 0.0           # rad per axis
+    joint_position_noise: float = 0.0        # rad
+    joint_velocity_noise: float = 0.0        # rad/s
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("gyro_noise_density", "accel_noise_density", "orientation_noise",
+                     "joint_position_noise", "joint_velocity_noise"):
+            object.__setattr__(self, name, nonnegative_number(name, getattr(self, name)))
+        object.__setattr__(self, "gyro_bias", _vector3("gyro_bias", self.gyro_bias))
+        object.__setattr__(self, "accel_bias", _vector3("accel_bias", self.accel_bias))
+        integer_at_least("seed", self.seed, 0)
+
+    def imu_variances(self, sample_dt: float) -> tuple[float, float, float]:
+        """Per-sample variances of (orientation per axis, angular velocity, acceleration) noise,
+        as the /imu message states them (the biases are not in them: they are unknown)."""
+        return (self.orientation_noise ** 2, self.gyro_noise_density ** 2 / sample_dt,
+                self.accel_noise_density ** 2 / sample_dt)
+
+
+def _small_rotation_quat(rotvec: np.ndarray) -> np.ndarray:
+    """Quaternion (x, y, z, w) of the rotation by the vector ``rotvec`` (axis * angle)."""
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-12:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    axis = rotvec / angle
+    return np.concatenate([axis * math.sin(angle / 2), [math.cos(angle / 2)]])
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
+class SensorModel:
+    """Reads the IMU sensors of a compiled model and adds the noise of ``SensorNoise``.
+
+    ``fault`` (None, "nan" or "frozen") makes the IMU broken: its values non-finite, or
+    the same sample (with its old stamp) again and again, as a sensor that stopped.
+    """
+
+    def __init__(self, model: mujoco.MjModel, sample_dt: float, noise: SensorNoise | None = None):
+        self.noise = noise or SensorNoise()
+        self.sample_dt = sample_dt
+        self._address = {}
+        for name, kind, size in IMU_SENSORS:
+            sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+            if sid < 0:
+                raise KeyError(f"sensor {name} is not in the MuJoCo model (see sensors.add_imu)")
+            self._address[name] = slice(int(model.sensor_adr[sid]), int(model.sensor_adr[sid]) + size)
+        self.reset()
+
+    def reset(self) -> None:
+        self.rng = np.random.default_rng(self.noise.seed)
+        self.fault: str | None = None
+        self._last_imu: ImuReading | None = None
+
+    def _white(self, density: float) -> np.ndarray:
+        if density == 0.0:
+            return np.zeros(3)
+        return self.rng.normal(0.0, density / math.sqrt(self.sample_dt), 3)
+
+    def imu(self, data: mujoco.MjData) -> ImuReading:
+        """The IMU sample of now (MuJoCo's values plus noise and bias, or the fault's)."""
+        if self.fault == "frozen" and self._last_imu is not None:
+            return self._last_imu
+        n, a = self.noise, self._address
+        w, x, y, z = data.sensordata[a["imu_quat"]]
+        quat = np.array([x, y, z, w])
+        if n.orientation_noise > 0.0:
+            quat = quat_multiply(quat, _small_rotation_quat(self.rng.normal(0.0, n.orientation_noise, 3)))
+        gyro = data.sensordata[a["imu_gyro"]] + n.gyro_bias + self._white(n.gyro_noise_density)
+        accel = data.sensordata[a["imu_accel"]] + n.accel_bias + self._white(n.accel_noise_density)
+        if self.fault == "nan":
+            gyro = np.full(3, np.nan)
+        reading = ImuReading(t=float(data.time), quat=quat, gyro=gyro, accel=accel)
+        self._last_imu = reading
+        return reading
+
+    def readings(self, data: mujoco.MjData, q: np.ndarray, dq: np.ndarray, foot_force: np.ndarray) -> SensorReadings:
+        """IMU, encoders (with their noise) and foot forces of now."""
+        n = self.noise
+        if n.joint_position_noise > 0.0:
+            q = q + self.rng.normal(0.0, n.joint_position_noise, robot.NUM_JOINTS)
+        if n.joint_velocity_noise > 0.0:
+            dq = dq + self.rng.normal(0.0, n.joint_velocity_noise, robot.NUM_JOINTS)
+        return SensorReadings(t=float(data.time), imu=self.imu(data), q=q, dq=dq, foot_force=foot_force)

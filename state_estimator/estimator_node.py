@@ -1,0 +1,188 @@
+"""state_estimator_node: the Go1's base state from its IMU, joint encoders and foot forces.
+
+The policies and the mathematics are those of the core state_estimator.estimator
+(a linear Kalman filter: IMU prediction, leg-kinematics correction of the stance feet).
+
+- **on its own** (``ros2 run ... state_estimator_node``): joins /imu, /joint_states and
+  /foot_contacts of one stamp, takes the planned stance from the latest /mpc/solution,
+  and publishes /odom (nav_msgs/Odometry with covariances) stamped with the readings'
+  time; /estimator/status says what it did (faults, counters, update times).
+- **composed** (the control loop of the bringup): ``loop_estimator.update(readings,
+  planned_stance)`` is called by the loop every tick; the bridge publishes /odom.
+
+A fault (IMU not finite, not a unit quaternion, stale; encoders not finite) is
+reported on the status and in the log; /odom is not published for it (on its own)
+and the loop stands the robot (composed).
+"""
+
+from __future__ import annotations
+
+import sys
+from types import SimpleNamespace
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+from trajectory_msgs.msg import JointTrajectory
+from nav_msgs.msg import Odometry
+
+from legged_density_planner.common import scenario
+from legged_density_planner.ros import codec as ros_codec, params, topics
+from legged_density_planner.ros.qos import LATEST, RELIABLE
+from legged_density_planner.ros.spin import run_node
+from state_estimator.estimator import EstimatorSettings, StateEstimator
+from state_estimator.kalman import KalmanSettings
+
+KALMAN_FIELDS = ("accel_noise", "foot_drift", "foot_position_noise", "foot_velocity_noise", "foot_height_noise",
+                 "swing_factor", "foot_radius", "initial_position_std", "initial_velocity_std")
+
+
+def _scenario_ok(value) -> str | None:
+    if not value:
+        return None
+    try:
+        scenario.load_scenario(value)
+    except (scenario.ScenarioError, OSError) as exc:
+        return str(exc)
+    return None
+
+
+SPECS = [
+    params.Spec("scenario", "", "scenario name or YAML path: the start pose is the filter's initial x, y",
+                check=_scenario_ok, read_only=True),
+    params.Spec("start_from_scenario", True, "start at the scenario's start pose", read_only=True),
+    params.Spec("initial_pose", [0.0, 0.0, 0.0], "x, y, yaw of the base at start (without a scenario start)",
+                check=lambda v: None if len(v) == 3 else "needs 3 values (x, y, yaw)", read_only=True),
+    params.Spec("accel_noise", 0.2, "prediction error of the IMU acceleration, m/s^2/sqrt(Hz)", 1e-6, 100.0),
+    params.Spec("foot_drift", 0.01, "random walk of a stance foot (slip), m/sqrt(s)", 1e-6, 10.0),
+    params.Spec("foot_position_noise", 0.005, "leg kinematics position error, m", 1e-6, 1.0),
+    params.Spec("foot_velocity_noise", 0.08, "relative foot velocity error, m/s", 1e-6, 10.0),
+    params.Spec("foot_height_noise", 0.005, "stance foot height off the floor, m", 1e-6, 1.0),
+    params.Spec("swing_factor", 1e4, "variance multiplier of a swing foot", 1.0, 1e12),
+    params.Spec("foot_radius", 0.02, "height of the foot sphere centre on the floor, m", 0.0, 0.2),
+    params.Spec("initial_position_std", 0.01, "initial position standard deviation, m", 1e-6, 10.0),
+    params.Spec("initial_velocity_std", 0.05, "initial velocity standard deviation, m/s", 1e-6, 10.0),
+    params.Spec("contact_force", 1.0, "a foot pushed harder than this (N) touches the floor: the contact flag "
+                "the controllers get", 0.0, 500.0),
+    params.Spec("stance_force", 20.0, "a foot pushed harder than this (N), and in stance in the MPC's "
+                "schedule, anchors the filter", 0.0, 500.0),
+    params.Spec("imu_timeout", 0.02, "s: an IMU sample older than this is stale (a fault)", 1e-4, 10.0),
+    params.Spec("max_dt", 0.05, "s: the longest gap the filter predicts over", 1e-4, 1.0),
+    params.Spec("orientation_std", 0.002, "the orientation standard deviation /odom states, rad", 1e-6, 1.0),
+    params.Spec("angular_velocity_std", 0.01, "the angular velocity standard deviation /odom states, rad/s",
+                1e-6, 10.0),
+    params.Spec("status_rate", 2.0, "status messages per sim second", 0.1, 50.0),
+]
+
+
+def settings_from(p: dict) -> EstimatorSettings:
+    return EstimatorSettings(kalman=KalmanSettings(**{k: p[k] for k in KALMAN_FIELDS}),
+                             contact_force=p["contact_force"], stance_force=p["stance_force"], imu_timeout=p["imu_timeout"], max_dt=p["max_dt"],
+                             orientation_std=p["orientation_std"], angular_velocity_std=p["angular_velocity_std"])
+
+
+class StateEstimatorNode(Node):
+    """``composed=True``: the estimator of a control loop in this process, called as
+    ``loop_estimator.update(readings, planned_stance)`` every tick."""
+
+    def __init__(self, composed: bool = False, **kwargs):
+        super().__init__("state_estimator", **params.sim_time_by_default(kwargs))
+        self.specs = SPECS
+        self.p = params.declare(self, self.specs)
+        params.install_validator(self, self.specs, self._on_parameters)
+        self.estimator = StateEstimator(settings_from(self.p), self._initial_xy())
+        self.counters = self.estimator.counters
+        self.counters.update(rejected_inputs=0, rejected_solutions=0)
+        self.planned = None            # the latest MPC output (its contact schedule)
+        self._next_status = 0.0
+        self._reported_fault = ""
+        self.pub_status = self.create_publisher(DiagnosticArray, topics.ESTIMATOR_STATUS, RELIABLE)
+        self.loop_estimator = SimpleNamespace(update=self.loop_update)   # a TickEstimator
+        if composed:
+            self.get_logger().info("state estimator in the control loop")
+            return
+        self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
+        self.assembler = ros_codec.SensorAssembler()
+        for msg_type, topic, add in ((Imu, topics.IMU, self.assembler.add_imu),
+                                     (JointState, topics.JOINT_STATES, self.assembler.add_joints),
+                                     (JointState, topics.FOOT_CONTACTS, self.assembler.add_contacts)):
+            self.create_subscription(msg_type, topic, self._reading_callback(add), LATEST)
+        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
+        self.get_logger().info("state estimator: /imu, /joint_states, /foot_contacts -> /odom")
+
+    def _initial_xy(self):
+        p = self.p
+        x, y, _ = p["initial_pose"]
+        if p["scenario"] and p["start_from_scenario"]:
+            start = scenario.load_scenario(p["scenario"]).start
+            x, y = start.x, start.y
+        return (x, y)
+
+    def _on_parameters(self, changes: dict) -> str | None:
+        self.p.update(changes)
+        self.estimator.settings = settings_from(self.p)
+        self.estimator.filter.settings = self.estimator.settings.kalman
+        return None
+
+    # ---- inputs (on its own) -----------------------------------------------------------
+    def _reading_callback(self, add):
+        def callback(msg):
+            try:
+                readings = add(msg)
+            except ValueError as exc:
+                self.counters["rejected_inputs"] += 1
+                self.get_logger().error(f"sensor message rejected: {exc}", throttle_duration_sec=1.0)
+                return
+            if readings is not None:
+                self._on_readings(readings)
+        return callback
+
+    def _on_solution(self, msg: JointTrajectory) -> None:
+        try:
+            self.planned = ros_codec.mpc_output(msg)
+        except ValueError as exc:
+            self.counters["rejected_solutions"] += 1
+            self.get_logger().error(f"MPC solution rejected, previous kept: {exc}", throttle_duration_sec=1.0)
+
+    def _on_readings(self, readings) -> None:
+        planned = None
+        if self.planned is not None:
+            planned = self.planned.contacts[self.planned.node(readings.t)]
+        est = self.loop_update(readings, planned)
+        if est is not None and not est.fault:
+            self.pub_odom.publish(ros_codec.estimate_odometry(est, self.p["orientation_std"] ** 2,
+                                                              self.p["angular_velocity_std"] ** 2))
+
+    # ---- the control loop's call --------------------------------------------------------
+    def loop_update(self, readings, planned_stance):
+        """The estimate of this tick (common.interfaces.Estimate), its faults logged and reported."""
+        est = self.estimator.update(readings, planned_stance)
+        fault = self.estimator.fault
+        if fault != self._reported_fault:
+            if fault:
+                self.get_logger().error(f"state estimate: {fault} at t = {readings.t:.3f} s: the last good "
+                                        "state is kept (the control loop stands the robot)")
+            else:
+                self.get_logger().info(f"state estimate: sensors good again at t = {readings.t:.3f} s")
+            self._reported_fault = fault
+            self.publish_status(readings.t)
+        elif readings.t >= self._next_status:
+            self.publish_status(readings.t)
+        return est
+
+    def publish_status(self, t: float) -> None:
+        self._next_status = t + 1.0 / self.p["status_rate"]
+        values = dict(self.estimator.status_values(), **self.estimator.timer.status_values())
+        values.update(rejected_inputs=self.counters["rejected_inputs"],
+                      rejected_solutions=self.counters["rejected_solutions"])
+        fault = self.estimator.fault
+        level, text = ("ERROR", f"fault: {fault}") if fault else ("OK", "estimating")
+        self.pub_status.publish(ros_codec.status(t, "state_estimator", level, text, values))
+
+
+def main(args=None) -> int:
+    return run_node(StateEstimatorNode, "state_estimator_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
