@@ -11,6 +11,20 @@ mujoco_bridge:
     control_rate: 500.0       # Hz; state published and one command expected per tick (realtime runs: 250)
     clock_rate: 50.0          # Hz of /clock: every round(control/clock)-th tick (0: every tick)
     publish_rate: 100.0       # Hz of the state topics for the outside when the control loop runs in process
+    state_source: estimated   # estimated: /odom from a state estimator; ground_truth: the truth on /odom too
+    # Simulated sensors. IMU noise densities are a MEMS IMU's of the Go1's class, from the Bosch
+    # BMI088 datasheet (gyro 0.014 deg/s/sqrt(Hz) = 2.4e-4 rad/s/sqrt(Hz); accelerometer
+    # 175 ug/sqrt(Hz) = 1.7e-3 m/s^2/sqrt(Hz)). The biases are residuals after a calibration
+    # (about 0.06 deg/s and 2 mg), and the attitude noise (0.06 deg) is a figure chosen for the
+    # IMU's own attitude filter: Unitree does not publish these for the Go1.
+    imu_gyro_noise_density: 0.00024   # rad/s/sqrt(Hz)
+    imu_accel_noise_density: 0.0017   # m/s^2/sqrt(Hz)
+    imu_gyro_bias: [0.001, -0.001, 0.0005]   # rad/s, IMU frame
+    imu_accel_bias: [0.02, -0.02, 0.01]      # m/s^2, IMU frame
+    imu_orientation_noise: 0.001  # rad per axis
+    encoder_position_noise: 0.0   # rad (the Go1's encoders: off by default)
+    encoder_velocity_noise: 0.0   # rad/s
+    sensor_seed: 0            # seed of the sensor noise
     kp: [40.0, 40.0, 40.0]    # N m / rad, per joint kind (hip, thigh, calf) or 12 values
     kd: [1.0, 1.0, 1.0]       # N m s / rad
     damping_kd: 2.0           # damping mode: tau = -damping_kd * qd

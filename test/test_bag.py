@@ -41,7 +41,8 @@ def _record_stand(executor, path, storage, seconds=1.0):
     executor.add_node(StandCommander(executor.context, parameter_overrides=[
         Parameter("use_sim_time", value=True)]))
     bridge = MujocoBridgeNode(context=executor.context,
-                              parameter_overrides=[Parameter("scenario", value="paper_two_obstacles")])
+                              parameter_overrides=[Parameter("scenario", value="paper_two_obstacles"),
+                                                   Parameter("state_source", value="ground_truth")])
     executor.add_node(bridge)
     spin_until(executor, lambda: bridge.sim.time >= seconds, timeout=60)
     # spin on until the recorder has taken every tick published so far (the bridge goes on

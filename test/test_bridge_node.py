@@ -19,6 +19,8 @@ from ros_helpers import Recorder, StandCommander, spin_until
 
 
 def make_bridge(executor, **overrides):
+    """The bridge for an external controller; on ground truth (/odom too) unless told otherwise."""
+    overrides = {"state_source": "ground_truth", **overrides}
     node = MujocoBridgeNode(context=executor.context,
                             parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
     executor.add_node(node)
@@ -207,6 +209,7 @@ def test_clock_waits_for_the_named_nodes_then_starts(executor):
     """start_after_nodes: the clock stays at t = 0 (commands coming in) until the named node
     is matched on every state topic, so that a late recorder still gets tick 0 on."""
     from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
 
     bridge = make_bridge(executor, start_after_nodes=["test_recorder"], start_timeout=60.0)
     executor.add_node(StandCommander(executor.context))
@@ -214,7 +217,8 @@ def test_clock_waits_for_the_named_nodes_then_starts(executor):
     spin_until(executor, lambda: time.monotonic() - t0 > 0.5)
     assert bridge.sim.time == 0.0 and bridge.got_first_command and not bridge.started
     rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE), (topics.JOINT_STATES, JointState, RELIABLE),
-                                      (topics.FOOT_CONTACTS, JointState, RELIABLE), (topics.CLOCK, Clock, RELIABLE)],
+                                      (topics.FOOT_CONTACTS, JointState, RELIABLE), (topics.CLOCK, Clock, RELIABLE),
+                                      (topics.IMU, Imu, RELIABLE)],
                    keep_all=(topics.ODOM,))
     executor.add_node(rec)
     spin_until(executor, lambda: bridge.sim.time >= 0.2, timeout=30)
@@ -230,3 +234,23 @@ def test_clock_starts_anyway_after_start_timeout(executor):
     t0 = time.monotonic()
     spin_until(executor, lambda: bridge.sim.time >= 0.1, timeout=30)
     assert time.monotonic() - t0 >= 0.3 and bridge.started
+
+
+def test_on_the_estimate_the_bridge_publishes_sensors_and_truth_but_no_odom(executor):
+    """state_source estimated (the default) for an external controller: /imu, /joint_states,
+    /foot_contacts and /ground_truth/odom every tick; /odom is the estimator's to publish."""
+    from sensor_msgs.msg import Imu
+
+    bridge = make_bridge(executor, state_source="estimated")
+    executor.add_node(StandCommander(executor.context))
+    rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE), (topics.GROUND_TRUTH_ODOM, Odometry, RELIABLE),
+                                      (topics.IMU, Imu, RELIABLE)], keep_all=(topics.GROUND_TRUTH_ODOM, topics.IMU))
+    executor.add_node(rec)
+    spin_until(executor, lambda: bridge.sim.time >= 0.2, timeout=60)
+    assert topics.ODOM not in rec.last
+    truth, imu = rec.all[topics.GROUND_TRUTH_ODOM][-1], rec.all[topics.IMU][-1]
+    assert truth.header.stamp == imu.header.stamp and imu.header.frame_id == "imu"
+    q = imu.orientation
+    pos, quat, _, _ = ros_codec.odometry_arrays(truth)
+    assert abs(abs(q.x * quat[0] + q.y * quat[1] + q.z * quat[2] + q.w * quat[3]) - 1.0) < 1e-3
+    assert imu.linear_acceleration.z > 5.0 and imu.angular_velocity_covariance[0] > 0.0

@@ -24,6 +24,7 @@ NODES = {
     "nmpc": ("centroidal_nmpc.nmpc_node", "CentroidalNmpcNode", "nmpc.yaml", "centroidal_nmpc"),
     "wbc": ("wbc_qp.wbc_node", "WbcNode", "wbc.yaml", "wbc"),
     "bridge": ("mujoco_bridge.bridge_node", "MujocoBridgeNode", "bridge.yaml", "mujoco_bridge"),
+    "estimator": ("state_estimator.estimator_node", "StateEstimatorNode", "estimator.yaml", "state_estimator"),
 }
 
 

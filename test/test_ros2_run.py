@@ -32,6 +32,7 @@ COMES_UP = {
     "body_planner_node": ([], "publisher", "/body_reference"),
     "centroidal_nmpc_node": ([], "publisher", "/mpc/solution"),
     "wbc_node": ([], "publisher", "/joint_command"),
+    "state_estimator_node": ([], "publisher", "/odom"),
     "bag_recorder_node": (["{tmp}/bag"], "subscriber", "/odom"),
     "control_loop_node": ([], "publisher", "/clock"),     # bridge + WBC, waiting for an NMPC process
 }

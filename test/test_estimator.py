@@ -1,0 +1,328 @@
+"""The state estimator: the Kalman filter against known trajectories (no MuJoCo), the leg
+kinematics and the IMU against MuJoCo, faults, the node on its own, and (slow) the filter's
+consistency and accuracy on a trot in MuJoCo."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+
+from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import ImuReading, JointCommand, SensorReadings
+from legged_density_planner.common.rotations import quat_to_matrix, quat_xyzw_to_rpy, yaw_quat_xyzw
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import RELIABLE
+from mujoco_bridge.loop import ControlLoop, robot_state
+from mujoco_bridge.sensors import SensorNoise
+from mujoco_bridge.sim import Go1Sim
+from mujoco_bridge.stand import StandController
+from ros_helpers import Recorder, spin_until
+from state_estimator.estimator import EstimatorSettings, StateEstimator, imu_fault
+from state_estimator.estimator_node import StateEstimatorNode
+from state_estimator.kalman import GRAVITY, KalmanSettings, LinearKalmanFilter
+
+CHI2_3_95 = 7.815     # 95 % quantile of chi^2 with 3 degrees of freedom
+CHI2_3_025 = 0.216    # 2.5 % quantile
+
+
+def _synthetic_walk(kf, seconds=4.0, dt=0.002, accel_noise=0.0, rng=None):
+    """A base moving with a(t) = (0.3 sin t, 0.2 cos 2t, 0) over four planted feet; the filter
+    is fed the exact relative foot positions and velocities (plus noise on the acceleration)."""
+    feet = np.array([[0.2, 0.15, 0.02], [0.2, -0.15, 0.02], [-0.2, 0.15, 0.02], [-0.2, -0.15, 0.02]])
+    p, v = np.array([0.0, 0.0, 0.3]), np.zeros(3)
+    kf.initialize(p, feet - p)
+    stance = np.ones(4, bool)
+    errors = []
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        a = np.array([0.3 * math.sin(t), 0.2 * math.cos(2 * t), 0.0])
+        p = p + v * dt + 0.5 * a * dt * dt
+        v = v + a * dt
+        measured = a + (rng.normal(0, accel_noise, 3) if rng is not None else 0.0)
+        kf.predict(measured, dt, stance)
+        kf.correct(feet - p, -np.tile(v, (4, 1)), stance)    # u_i = -v for planted feet
+        errors.append((kf.position - p, kf.velocity - v, kf.P[3:6, 3:6].copy()))
+    return errors
+
+
+def test_filter_follows_a_known_trajectory_exactly_without_noise():
+    kf = LinearKalmanFilter()
+    errors = _synthetic_walk(kf)
+    pos_err = max(np.abs(e[0]).max() for e in errors)
+    vel_err = max(np.abs(e[1]).max() for e in errors)
+    assert pos_err < 1e-9 and vel_err < 1e-9
+
+
+def test_filter_is_consistent_on_noisy_acceleration():
+    """With the acceleration noise the filter assumes, the velocity NEES stays in its chi^2 bounds."""
+    dt, sigma = 0.002, 0.5
+    kf = LinearKalmanFilter(KalmanSettings(accel_noise=sigma * math.sqrt(dt)))   # white noise of std sigma per sample
+    errors = _synthetic_walk(kf, dt=dt, accel_noise=sigma, rng=np.random.default_rng(3))
+    nees = np.array([e_v @ np.linalg.solve(P, e_v) for _, e_v, P in errors])
+    assert np.mean(nees < CHI2_3_95) > 0.9
+    assert CHI2_3_025 < nees.mean() < CHI2_3_95
+
+
+def test_a_swing_foot_is_let_go_and_re_anchored_at_touchdown():
+    kf = LinearKalmanFilter()
+    feet = np.array([[0.2, 0.15, 0.02], [0.2, -0.15, 0.02], [-0.2, 0.15, 0.02], [-0.2, -0.15, 0.02]])
+    p = np.array([0.0, 0.0, 0.3])
+    kf.initialize(p, feet - p)
+    moved = feet.copy()
+    moved[0] += [0.1, 0.0, 0.0]            # foot 0 stepped 10 cm forward while in swing
+    swing = np.array([False, True, True, True])
+    for _ in range(50):
+        kf.predict(np.zeros(3), 0.002, swing)
+        kf.correct(moved - p, np.zeros((4, 3)), swing)
+    assert np.allclose(kf.feet[0], moved[0], atol=5e-3)           # followed the kinematics
+    assert np.allclose(kf.position, p, atol=1e-4)                  # the base did not follow the foot
+
+
+def test_settings_refuse_bad_values_naming_them():
+    with pytest.raises(ValueError, match="accel_noise"):
+        KalmanSettings(accel_noise=-1.0)
+    with pytest.raises(ValueError, match="swing_factor"):
+        KalmanSettings(swing_factor=0.5)
+    with pytest.raises(ValueError, match="imu_timeout"):
+        EstimatorSettings(imu_timeout=float("nan"))
+    with pytest.raises(ValueError, match="gyro_bias"):
+        SensorNoise(gyro_bias=[0.0, 0.0])
+
+
+class StandingSim(Go1Sim):
+    """A Go1 at (0.5, -0.3), yaw 0.7, that holds the SRDF stance: the stand command is sent
+    again before every control step (the driver damps after command_timeout without one)."""
+
+    def __init__(self, noise=None):
+        super().__init__(sensor_noise=noise)
+        height, self._stand = robot.nominal_stand()
+        self._tau = robot.static_stand_torques()
+        self.reset([0.5, -0.3, height], yaw=0.7)
+
+    def step_control(self):
+        self.set_command(JointCommand(self._stand, np.zeros(12), self._tau, self.time))
+        return super().step_control()
+
+
+def _standing_sim(noise=None):
+    return StandingSim(noise)
+
+
+def test_imu_reads_mujocos_orientation_rate_and_specific_force():
+    sim = _standing_sim()
+    for _ in range(200):
+        st = sim.step_control()
+    imu = st.sensors.imu
+    # orientation and rate are those of the base (one physics step old); at rest a = 0: f = -g
+    assert abs(abs(float(np.dot(imu.quat, st.base_quat))) - 1.0) < 1e-4
+    assert np.allclose(imu.gyro, st.base_ang_vel, atol=0.05)
+    assert np.allclose(quat_to_matrix(imu.quat) @ imu.accel, -GRAVITY, atol=0.3)
+
+
+def test_sensor_noise_has_the_configured_spread_and_bias_and_repeats_with_its_seed():
+    noise = SensorNoise(gyro_noise_density=2.4e-4, accel_noise_density=1.7e-3, gyro_bias=[0.01, 0.0, 0.0],
+                        orientation_noise=0.001, seed=5)
+    clean, noisy, again = _standing_sim(), _standing_sim(noise), _standing_sim(noise)
+    gyro_err, first = [], []
+    for _ in range(400):
+        a, b, c = clean.step_control(), noisy.step_control(), again.step_control()
+        gyro_err.append(b.sensors.imu.gyro - a.sensors.imu.gyro)
+        first.append(np.array_equal(b.sensors.imu.accel, c.sensors.imu.accel))
+    gyro_err = np.array(gyro_err)
+    expected_std = 2.4e-4 / math.sqrt(clean.settings.control_dt)
+    assert all(first)                                            # the same seed, the same noise
+    assert abs(gyro_err[:, 0].mean() - 0.01) < 3 * expected_std / math.sqrt(len(gyro_err))
+    assert 0.8 < gyro_err[:, 1].std() / expected_std < 1.2
+
+
+def test_leg_kinematics_put_the_feet_where_mujoco_has_them():
+    sim = _standing_sim()
+    est = StateEstimator(initial_xy=(0.5, -0.3))
+    for _ in range(100):
+        st = sim.step_control()
+    r_b, _, _ = est.kin.relative(st.q, st.dq)
+    R = quat_to_matrix(st.base_quat)
+    assert np.allclose(st.base_pos + r_b @ R.T, st.foot_pos, atol=1e-6)
+
+
+def test_standing_estimate_matches_the_truth():
+    sim = _standing_sim(SensorNoise(gyro_noise_density=2.4e-4, accel_noise_density=1.7e-3, orientation_noise=0.001))
+    est = StateEstimator(initial_xy=(0.5, -0.3))
+    for _ in range(1000):
+        st = sim.step_control()
+        out = est.update(st.sensors, None)
+    assert not out.fault and out.stance.all()
+    assert np.linalg.norm(out.state.base_pos - st.base_pos) < 0.01
+    assert np.linalg.norm(out.state.base_lin_vel - st.base_lin_vel) < 0.02
+    assert abs(out.state.yaw - 0.7) < 0.01
+
+
+def _readings(t, quat=(0, 0, 0, 1), gyro=(0, 0, 0), accel=(0, 0, 9.81), imu_t=None, q=None):
+    _, stand = robot.nominal_stand()
+    imu = ImuReading(t if imu_t is None else imu_t, np.array(quat, float), np.array(gyro, float),
+                     np.array(accel, float))
+    return SensorReadings(t, imu, stand if q is None else q, np.zeros(12), np.tile([0.0, 0.0, 40.0], (4, 1)))
+
+
+@pytest.mark.parametrize("bad, reason", [
+    (dict(gyro=(math.nan, 0, 0)), "imu gyro is not finite"),
+    (dict(accel=(0, math.inf, 0)), "imu accel is not finite"),
+    (dict(quat=(0, 0, 0, 3.0)), "not 1"),
+    (dict(imu_t=0.5), "imu stale"),
+    (dict(q=np.full(12, math.nan)), "encoder q"),
+])
+def test_bad_or_stale_sensors_are_a_fault_and_the_last_good_state_is_kept(bad, reason):
+    est = StateEstimator()
+    good = est.update(_readings(1.0), None)
+    assert reason in imu_fault(_readings(1.002, **bad), 0.02)
+    out = est.update(_readings(1.002, **bad), None)
+    assert reason in out.fault and est.counters["faults"] == 1
+    assert np.array_equal(out.state.base_pos, good.state.base_pos) and out.state.t == 1.002
+    assert np.all(np.isfinite(out.state.base_lin_vel))
+    back = est.update(_readings(1.004), None)
+    assert back.fault == "" and est.fault == ""
+
+
+def test_an_imu_fault_in_the_loop_stands_the_robot_and_the_mpc_is_not_fed():
+    """The loop with a stand controller and a 'walking' MPC stand-in: while the IMU gives NaN the
+    controller is called without MPC output (its safe stand), and the MPC gets no state."""
+    sim = _standing_sim()
+
+    class Feed:
+        submitted = []
+
+        def due(self, t):
+            return True
+
+        def submit(self, state):
+            self.submitted.append(state.t)
+
+        def ready(self, t):
+            return True
+
+        def latest(self):
+            return SimpleNamespace(contacts=np.ones((1, 4), bool), node=lambda t: 0)
+
+    calls = []
+
+    class Controller:
+        def __init__(self):
+            self.stand = StandController()
+
+        def update(self, state, mpc):
+            calls.append((state.t, mpc))
+            return self.stand.update(state, None)
+
+    feed = Feed()
+    loop = ControlLoop(sim, Controller(), feed, StateEstimator(initial_xy=(0.5, -0.3)))
+    for _ in range(50):
+        loop.tick(wait_for_mpc=False)
+    sim.sensors.fault = "nan"
+    loop.tick(wait_for_mpc=False)      # this tick's sample was taken before the fault
+    n_fed = len(feed.submitted)
+    for _ in range(100):
+        loop.tick(wait_for_mpc=False)
+    assert len(feed.submitted) == n_fed                           # not fed while faulty
+    assert "imu gyro is not finite" in loop.estimate.fault
+    sim.sensors.fault = None
+    for _ in range(50):
+        loop.tick(wait_for_mpc=False)
+    assert len(feed.submitted) > n_fed and loop.estimate.fault == ""
+    assert not sim.fallen
+
+
+def test_a_frozen_imu_is_stale_after_its_timeout():
+    sim = _standing_sim()
+    est = StateEstimator(EstimatorSettings(imu_timeout=0.02))
+    for _ in range(20):
+        est.update(sim.step_control().sensors, None)
+    sim.sensors.fault = "frozen"
+    faults = [est.update(sim.step_control().sensors, None).fault for _ in range(20)]
+    assert faults[:10] == [""] * 10 and "imu stale" in faults[-1]
+
+
+def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
+    """/imu, /joint_states and /foot_contacts of one stamp in, /odom of that stamp out with the
+    filter's covariance; a NaN IMU message gives no /odom and a fault on the status."""
+    from sensor_msgs.msg import Imu, JointState
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    node = StateEstimatorNode(context=executor.context, parameter_overrides=[
+        Parameter("initial_pose", value=[1.0, 2.0, 0.0])])
+    rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE),
+                                      (topics.ESTIMATOR_STATUS, DiagnosticArray, RELIABLE)], keep_all=(topics.ODOM,))
+    pub = rec.create_publisher
+    pubs = {topics.IMU: pub(Imu, topics.IMU, RELIABLE), topics.JOINT_STATES: pub(JointState, topics.JOINT_STATES, RELIABLE),
+            topics.FOOT_CONTACTS: pub(JointState, topics.FOOT_CONTACTS, RELIABLE)}
+    for n in (node, rec):
+        executor.add_node(n)
+    spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()), timeout=10)
+    _, stand = robot.nominal_stand()
+
+    def send(t, gyro=(0.0, 0.0, 0.0)):
+        reading = ImuReading(t, np.array(yaw_quat_xyzw(0.0)), np.array(gyro), np.array([0.0, 0.0, 9.81]))
+        pubs[topics.IMU].publish(ros_codec.imu(reading))
+        pubs[topics.JOINT_STATES].publish(ros_codec.joint_state(t, stand, np.zeros(12), np.zeros(12)))
+        pubs[topics.FOOT_CONTACTS].publish(ros_codec.foot_contacts(t, np.ones(4, bool), np.tile([0, 0, 40.0], (4, 1))))
+
+    for k in range(5):      # one tick at a time: the subscriptions keep the newest message only
+        send(0.002 * k)
+        spin_until(executor, lambda: len(rec.all[topics.ODOM]) == k + 1, timeout=10)
+    last = rec.all[topics.ODOM][-1]
+    pos, _, _, _ = ros_codec.odometry_arrays(last)
+    assert abs(pos[0] - 1.0) < 1e-3 and abs(pos[1] - 2.0) < 1e-3
+    assert ros_codec.from_time(last.header.stamp) == pytest.approx(0.008)
+    assert last.pose.covariance[0] > 0 and np.isfinite(last.twist.covariance).all()
+    send(0.010, gyro=(math.nan, 0.0, 0.0))
+
+    def fault_reported():
+        status = rec.last.get(topics.ESTIMATOR_STATUS)
+        return status is not None and status.status[0].message.startswith("fault: imu gyro is not finite")
+
+    spin_until(executor, fault_reported, timeout=10)
+    assert len(rec.all[topics.ODOM]) == 5
+    send(0.012)
+    spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 6, timeout=10)
+
+
+@pytest.mark.slow
+def test_on_a_trot_the_estimate_is_consistent_and_close_to_the_truth(executor):
+    """The control loop walks on the estimate (sensor noise at its defaults): a trot forward and
+    a turn. Velocity NEES: at least 95 % of ticks under the chi^2_3 95 % bound and its mean
+    inside the two-sided 95 % interval of one sample; errors well inside the issue's bounds."""
+    from stack_helpers import Walker
+
+    w = Walker(executor)
+    loop = w.bridge.loop
+    rows = []
+    step = loop._apply_and_step
+
+    def logged(cmd, t):
+        step(cmd, t)
+        est, truth = loop.estimate, robot_state(loop.state)
+        e_v = est.state.base_lin_vel - truth.base_lin_vel
+        tilt = quat_xyzw_to_rpy(est.state.base_quat)[:2] - quat_xyzw_to_rpy(truth.base_quat)[:2]
+        rows.append([truth.t, *(est.state.base_pos - truth.base_pos), *e_v,
+                     float(e_v @ np.linalg.solve(est.velocity_cov, e_v)), float(np.degrees(np.linalg.norm(tilt)))])
+
+    loop._apply_and_step = logged
+    w.start_trotting()
+    w.command(0.5, 0.0, 0.0)
+    w.run_until(4.0)
+    w.command(0.3, 0.0, 0.4)
+    w.run_until(6.0)
+    assert not w.bridge.sim.fallen
+    a = np.array(rows)
+    walking = a[a[:, 0] > 1.0]
+    nees = walking[:, 7]
+    assert np.mean(nees < CHI2_3_95) >= 0.95, np.mean(nees < CHI2_3_95)
+    assert CHI2_3_025 < nees.mean() < 9.35, nees.mean()
+    assert np.hypot(a[-1, 1], a[-1, 2]) < 0.05                     # horizontal drift over the walk
+    assert np.sqrt(np.mean(np.sum(walking[:, 4:7] ** 2, axis=1))) < 0.05
+    assert np.sqrt(np.mean(walking[:, 3] ** 2)) < 0.01
+    assert np.sqrt(np.mean(walking[:, 8] ** 2)) < 0.5
