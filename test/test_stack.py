@@ -7,6 +7,8 @@ import os
 
 import pytest
 
+from legged_density_planner.ros import topics
+from legged_density_planner.stack import report
 from legged_density_planner.stack.bag import bag_topics, read_bag
 from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
@@ -40,16 +42,33 @@ def _check_safe_arrival(summary):
     assert summary["command_timeouts"] == 0
 
 
-@pytest.mark.parametrize("scenario", ["paper_single_obstacle", "paper_two_obstacles"])
+def _check_estimate(summary, bag_dir):
+    """The state estimate the run walked on, against the truth (the live summary and the bag agree)."""
+    est = summary["estimation"]
+    assert summary["state"] == "estimated" and est["samples"] > 0.9 * summary["sim_time_s"] * 100
+    assert est["position_error_m"]["final"] < 0.10, est
+    assert est["velocity_error_m_s"]["rms"] < 0.05, est
+    assert est["height_error_m"]["rms"] < 0.01, est
+    assert est["tilt_error_deg"]["rms"] < 0.5, est
+    from_bag = report.bag_estimation(read_bag(bag_dir, [topics.ODOM, topics.GROUND_TRUTH_ODOM]))
+    assert from_bag["samples"] >= est["samples"]           # the bag has every message, the live run polls
+    assert abs(from_bag["position_error_m"]["final"] - est["position_error_m"]["final"]) < 0.01
+    assert abs(from_bag["velocity_error_m_s"]["rms"] - est["velocity_error_m_s"]["rms"]) < 0.01
+
+
+@pytest.mark.parametrize("scenario", ["paper_single_obstacle", "paper_two_obstacles", "cluttered"])
 def test_paper_scenarios_in_lockstep(scenario, tmp_path):
+    """The paper's two worlds and the cluttered one, on the state estimate (the default):
+    reached (judged on the truth), safe, and the estimate within its bounds."""
     summary = run_scenario(RunOptions(scenario=scenario, out=tmp_path, quiet=True))
     _check_safe_arrival(summary)
+    _check_estimate(summary, tmp_path / "bag")
     assert summary["layout"] == "composed"
     assert summary["min_clearance_m"] > 0.2
     assert summary["tracking_rms_m"] < 0.15
-    for key in ("planner_ms", "mpc_ms", "wbc_ms"):
+    for key in ("planner_ms", "mpc_ms", "wbc_ms", "estimator_ms"):
         assert set(summary["timings"][key]) == {"median", "p95", "max"}
-    assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "physics"}
+    assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "estimator", "physics"}
     assert summary["cpu_over_compute"] > 1.0      # the process did at least its stages' work
     # the outputs: summary, a rosbag2 readable with rosbags' AnyReader, the plots
     assert json.loads((tmp_path / "summary.json").read_text())["reached_goal"]
@@ -104,8 +123,9 @@ def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypa
     summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, separate_wbc=True,
                                       quiet=True))
     _check_safe_arrival(summary)
-    for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "recorder"):
+    for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "estimator", "recorder"):
         assert (tmp_path / "logs" / f"{name}.log").exists()
+    assert summary["estimation"]["velocity_error_m_s"]["rms"] < 0.05      # state_estimator_node's /odom
     # lockstep with an external WBC: the state of every tick, from t = 0 on
     odom_times = [t for t, _ in read_bag(tmp_path / "bag", ["/odom"], decode="raw")["/odom"]]
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
