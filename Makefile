@@ -48,6 +48,7 @@ bench: deps
 	$(BIN)/python benchmarks/bench_planner.py
 	$(BIN)/python benchmarks/bench_nmpc.py
 	$(BIN)/python benchmarks/bench_wbc.py
+	$(BIN)/python benchmarks/bench_estimator.py
 	$(BIN)/python benchmarks/bench_stack.py
 	$(BIN)/python benchmarks/bench_replay.py
 
