@@ -38,9 +38,7 @@ def robot_state(st: SimState) -> RobotState:
 
 def planned_stance(mpc: MpcOutput | None, t: float):
     """The stance (4,) the MPC's schedule has at ``t``, or None without an MPC output."""
-    if mpc is None:
-        return None
-    return np.asarray(mpc.contacts[mpc.node(t)], bool)
+    return None if mpc is None else mpc.contacts_at(t)
 
 
 class ControlLoop:

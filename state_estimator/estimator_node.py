@@ -139,15 +139,13 @@ class StateEstimatorNode(Node):
 
     def _on_solution(self, msg: JointTrajectory) -> None:
         try:
-            self.planned = ros_codec.mpc_output(msg)
+            self.planned = ros_codec.mpc_output(msg)[0]     # (MpcOutput, time of its next update)
         except ValueError as exc:
             self.counters["rejected_solutions"] += 1
             self.get_logger().error(f"MPC solution rejected, previous kept: {exc}", throttle_duration_sec=1.0)
 
     def _on_readings(self, readings) -> None:
-        planned = None
-        if self.planned is not None:
-            planned = self.planned.contacts[self.planned.node(readings.t)]
+        planned = None if self.planned is None else self.planned.contacts_at(readings.t)
         est = self.loop_update(readings, planned)
         if est is not None and not est.fault:
             self.pub_odom.publish(ros_codec.estimate_odometry(est, self.p["orientation_std"] ** 2,

@@ -13,7 +13,7 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 
 from legged_density_planner.common import robot
-from legged_density_planner.common.interfaces import ImuReading, JointCommand, SensorReadings
+from legged_density_planner.common.interfaces import ImuReading, JointCommand, MpcOutput, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix, quat_xyzw_to_rpy, yaw_quat_xyzw
 from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.ros.qos import RELIABLE
@@ -206,7 +206,7 @@ def test_an_imu_fault_in_the_loop_stands_the_robot_and_the_mpc_is_not_fed():
             return True
 
         def latest(self):
-            return SimpleNamespace(contacts=np.ones((1, 4), bool), node=lambda t: 0)
+            return SimpleNamespace(contacts_at=lambda t: np.ones(4, bool))
 
     calls = []
 
@@ -249,8 +249,9 @@ def test_a_frozen_imu_is_stale_after_its_timeout():
 def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
     """/imu, /joint_states and /foot_contacts of one stamp in, /odom of that stamp out with the
     filter's covariance; a NaN IMU message gives no /odom and a fault on the status."""
-    from sensor_msgs.msg import Imu, JointState
     from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Imu, JointState
+    from trajectory_msgs.msg import JointTrajectory
 
     node = StateEstimatorNode(context=executor.context, parameter_overrides=[
         Parameter("initial_pose", value=[1.0, 2.0, 0.0])])
@@ -278,6 +279,17 @@ def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
     assert abs(pos[0] - 1.0) < 1e-3 and abs(pos[1] - 2.0) < 1e-3
     assert ros_codec.from_time(last.header.stamp) == pytest.approx(0.008)
     assert last.pose.covariance[0] > 0 and np.isfinite(last.twist.covariance).all()
+    # the MPC's schedule (its planned stance) comes in on /mpc/solution: rear legs in swing
+    contacts = np.tile([True, True, False, False], (4, 1))
+    plan = MpcOutput(t0=0.0, dt=0.03, forces=np.zeros((4, 12)), contacts=contacts, states=np.zeros((5, 12)),
+                     swing=(None,) * 4, stance_now=contacts[0], gait="trot", ok=True, status="ok", timings_ms={})
+    pub_plan = rec.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
+    spin_until(executor, lambda: pub_plan.get_subscription_count() > 0, timeout=10)
+    pub_plan.publish(ros_codec.mpc_solution(plan, 0.03))
+    spin_until(executor, lambda: node.planned is not None, timeout=10)
+    send(0.008 + 1e-3)
+    spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 6, timeout=10)
+    assert node.estimator.last.stance.tolist() == [True, True, False, False]
     send(0.010, gyro=(math.nan, 0.0, 0.0))
 
     def fault_reported():
@@ -285,9 +297,9 @@ def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
         return status is not None and status.status[0].message.startswith("fault: imu gyro is not finite")
 
     spin_until(executor, fault_reported, timeout=10)
-    assert len(rec.all[topics.ODOM]) == 5
+    assert len(rec.all[topics.ODOM]) == 6       # none for the faulty readings
     send(0.012)
-    spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 6, timeout=10)
+    spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 7, timeout=10)
 
 
 @pytest.mark.slow
@@ -326,3 +338,27 @@ def test_on_a_trot_the_estimate_is_consistent_and_close_to_the_truth(executor):
     assert np.sqrt(np.mean(np.sum(walking[:, 4:7] ** 2, axis=1))) < 0.05
     assert np.sqrt(np.mean(walking[:, 3] ** 2)) < 0.01
     assert np.sqrt(np.mean(walking[:, 8] ** 2)) < 0.5
+
+
+@pytest.mark.slow
+def test_a_broken_imu_while_trotting_stands_the_robot_and_the_walk_resumes(executor):
+    """0.4 s of NaN from the IMU mid-trot: the estimator reports it, the WBC holds its safe
+    stand meanwhile (no fall), and once the IMU is back the trot resumes."""
+    from stack_helpers import Walker
+
+    w = Walker(executor)
+    w.start_trotting()
+    w.command(0.3, 0.0, 0.0)
+    w.run_until(2.0)
+    sensors, wbc, est = w.bridge.sim.sensors, w.wbc.controller, w.loop.estimator.estimator
+    stand_ticks = wbc.counters["safe_stand_ticks"]
+    sensors.fault = "nan"
+    w.run_until(2.4)
+    assert est.counters["faults"] == 1 and "imu gyro is not finite" in est.last_fault_reason
+    assert wbc.counters["safe_stand_ticks"] - stand_ticks >= 190        # nearly every tick of the 0.4 s
+    x_fault = w.bridge.sim.state().base_pos[0]
+    sensors.fault = None
+    w.run_until(4.5)
+    assert not w.bridge.sim.fallen
+    assert est.fault == "" and not wbc.safe_stand
+    assert w.bridge.sim.state().base_pos[0] > x_fault + 0.2             # walking again

@@ -45,11 +45,13 @@ def _check_safe_arrival(summary):
 def _check_estimate(summary, bag_dir):
     """The state estimate the run walked on, against the truth (the live summary and the bag agree)."""
     est = summary["estimation"]
-    assert summary["state"] == "estimated" and est["samples"] > 0.9 * summary["sim_time_s"] * 100
+    # the supervisor polls the newest /odom and /ground_truth/odom: pairs at about its 50 Hz
+    assert summary["state"] == "estimated" and est["samples"] > 0.4 * summary["sim_time_s"] * 100
     assert est["position_error_m"]["final"] < 0.10, est
     assert est["velocity_error_m_s"]["rms"] < 0.05, est
     assert est["height_error_m"]["rms"] < 0.01, est
     assert est["tilt_error_deg"]["rms"] < 0.5, est
+    assert est["faults"] == 0
     from_bag = report.bag_estimation(read_bag(bag_dir, [topics.ODOM, topics.GROUND_TRUTH_ODOM]))
     assert from_bag["samples"] >= est["samples"]           # the bag has every message, the live run polls
     assert abs(from_bag["position_error_m"]["final"] - est["position_error_m"]["final"]) < 0.01

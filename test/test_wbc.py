@@ -120,7 +120,8 @@ def _tracking(walker, t_from):
 
 
 def _trot_with_turn(executor, mode):
-    w = Walker(executor, wbc={"mode": mode})
+    # the two leg controllers compared on the same exact state: the simulator's truth
+    w = Walker(executor, wbc={"mode": mode}, bridge={"state_source": "ground_truth"})
     w.start_trotting()
     w.command(vx=0.5)
     w.run_until(6.0)

@@ -285,6 +285,10 @@ class MpcOutput:
     def node(self, t: float) -> int:
         return int(min(max(math.floor((t - self.t0) / self.dt + 1e-9), 0), len(self.forces) - 1))
 
+    def contacts_at(self, t: float) -> np.ndarray:
+        """(4,) bool: the legs the schedule has in stance at time t (piecewise constant per node)."""
+        return np.asarray(self.contacts[self.node(t)], bool)
+
     def forces_at(self, t: float) -> np.ndarray:
         """(4, 3) contact forces to apply at time t (piecewise constant per node)."""
         return self.forces[self.node(t)].reshape(4, 3)

@@ -182,6 +182,8 @@ class Runner:
         if self.composed:
             self.loop = compose(p, self.options.mpc, context=ctx)
             self.nodes.update(nmpc=self.loop.nmpc, wbc=self.loop.wbc, bridge=self.loop.bridge)
+            if self.loop.estimator is not None:
+                self.nodes["estimator"] = self.loop.estimator
         else:
             self.nodes["nmpc"] = CentroidalNmpcNode(context=ctx, parameter_overrides=_overrides(p["nmpc"]))
             self.nodes["wbc"] = WbcNode(context=ctx, parameter_overrides=_overrides(p["wbc"]))
@@ -440,13 +442,26 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "processes": sup.options.processes,
         "wbc_mode": sup.options.wbc_mode,
         "state": sup.options.state,
-        "estimation": sup.estimation(),     # /odom against /ground_truth/odom (None on ground truth)
+        "estimation": _estimation(runner, sup),   # /odom against /ground_truth/odom (None on ground truth)
         "peak_rss_mb": acc["peak_rss"],
         "cpu_s_per_sim_s": cpu,
         "compute_s_per_sim_s": compute,   # the stages' own update time (stages in this process)
         "cpu_over_compute": round(total_cpu / total_compute, 3) if total_compute > 0 else None,
         "scheduling": acc["scheduling"],
     }
+
+
+def _estimation(runner: Runner, sup: Supervisor) -> dict | None:
+    """The supervisor's estimate-against-truth errors and the estimator's fault count."""
+    errors = sup.estimation()
+    if errors is None:
+        return None
+    node = runner.nodes.get("estimator")
+    if node is not None:
+        faults = node.estimator.counters["faults"]
+    else:
+        faults = layout.status_number(sup.status_value(topics.ESTIMATOR_STATUS, "faults"))
+    return dict(errors, faults=int(faults) if faults is not None else None)
 
 
 def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, log) -> dict:
