@@ -225,15 +225,44 @@ def restore_assumptions(goal, obstacles: Iterable[CircularObstacle], margin: flo
     return restored
 
 
+@dataclass(frozen=True)
+class Violation:
+    """One broken assumption: ``kind`` is ``sensing_overlap`` (obstacles ``obstacles``) or
+    ``<label>_in_sensing`` (the named point inside obstacle ``obstacles[0]``'s sensing disc)."""
+
+    kind: str
+    obstacles: tuple[int, ...]
+    message: str
+
+
+def violations(obstacles, points) -> list[Violation]:
+    """Every breach of (A) and (B), tested exactly as :func:`restore_assumptions` tests them,
+    for the (inflated) ``obstacles`` and the named ``points`` ({label: (x, y)}; (A) is stated
+    for the goal, a generated world also asks it of the start): a point at distance
+    <= s_k from centre k, and a pair with s_i + s_j > |c_i - c_j|. Empty when both hold."""
+    obstacles = tuple(obstacles)
+    out = []
+    for i, a in enumerate(obstacles):
+        for label, p in points.items():
+            d = _distance(p, a.center)
+            if not d > a.sensing_radius:
+                out.append(Violation(f"{label}_in_sensing", (i,),
+                                     f"{label} ({p[0]:.3f}, {p[1]:.3f}) is {d:.3f} m from the centre of "
+                                     f"obstacles[{i}], inside its sensing radius {a.sensing_radius:.3f} m"))
+        for j in range(i + 1, len(obstacles)):
+            b = obstacles[j]
+            d = _distance(a.center, b.center)
+            if a.sensing_radius + b.sensing_radius > d:
+                out.append(Violation("sensing_overlap", (i, j),
+                                     f"the sensing regions of obstacles[{i}] and obstacles[{j}] overlap: centres "
+                                     f"{d:.3f} m apart, sensing radii {a.sensing_radius:.3f} + "
+                                     f"{b.sensing_radius:.3f} m"))
+    return out
+
+
 def _satisfied(g, obstacles) -> bool:
     """(A) and (B) exactly: goal outside every sensing disc, sensing discs disjoint."""
-    for i, a in enumerate(obstacles):
-        if not _distance(g, a.center) > a.sensing_radius:
-            return False
-        for b in obstacles[i + 1:]:
-            if a.sensing_radius + b.sensing_radius > _distance(a.center, b.center):
-                return False
-    return True
+    return not violations(obstacles, {"goal": g})
 
 
 def _check_goal(g, discs, members, m) -> None:
