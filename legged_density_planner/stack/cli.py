@@ -12,6 +12,10 @@
       summary.json (the metrics a bag determines) and the three plots, from the bag alone
   legged-nav figure single-integrator --out DIR
       the paper's single-integrator study (Section V) as PNG
+  legged-nav sweep --worlds N --seed S --out DIR [--jobs J | --scheduler tcp://HOST:8786] [--timeout S]
+                   [--discs LO HI] [--goal-distance LO HI] [--radius LO HI] [--ring LO HI] ...
+      the whole stack on N random worlds (a process each); DIR gets results.csv, results.json,
+      report.md, worlds.png and worlds/world_NNN/; an interrupted sweep resumes from results.csv
 """
 
 from __future__ import annotations
@@ -22,9 +26,10 @@ from pathlib import Path
 
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
-from legged_density_planner.stack import bag, playback, report
+from legged_density_planner.stack import bag, playback, report, sweep as sweeps
 from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
 from legged_density_planner.stack.player import run_player
+from legged_density_planner.stack.worlds import GeneratorError, GeneratorParams
 
 
 def _stand(args) -> int:
@@ -108,6 +113,35 @@ def _figure(args) -> int:
     return 0
 
 
+GENERATOR_OPTIONS = ("discs", "radius", "ring", "goal_distance", "goal_direction_deg", "yaw_offset_deg", "lateral",
+                     "sim_time_base", "sim_time_per_metre", "max_tries")
+
+
+def _sweep(args) -> int:
+    given = {k: getattr(args, k) for k in GENERATOR_OPTIONS if getattr(args, k) is not None}
+    try:
+        options = sweeps.SweepOptions(worlds=args.worlds, seed=args.seed, out=Path(args.out), jobs=args.jobs,
+                                      scheduler=args.scheduler, timeout=args.timeout, state=args.state,
+                                      generator=GeneratorParams(**{k: tuple(v) if isinstance(v, list) else v
+                                                                   for k, v in given.items()}),
+                                      keep_bags=not args.no_bags, retry_failed=args.retry_failed, quiet=args.quiet)
+        result = sweeps.sweep(options)
+    except (sweeps.SweepError, GeneratorError) as exc:
+        print(f"legged-nav sweep: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("legged-nav sweep: interrupted; the same command resumes from results.csv", file=sys.stderr)
+        return 130
+    a = result["aggregate"]
+    print(f"\n  {a['succeeded']}/{a['worlds']} worlds reached the goal; completed {a['completed']}, failed "
+          f"{a['failed']}, timed out {a['timeout']}; falls {a['falls']}, worlds with contacts "
+          f"{a['worlds_with_contacts']}")
+    print(f"  outputs in {options.out.resolve()}: results.csv, results.json, report.md, worlds.png, worlds/")
+    if result["interrupted"]:
+        return 130
+    return 0 if a["succeeded"] == a["worlds"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="legged-nav", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -176,6 +210,39 @@ def build_parser() -> argparse.ArgumentParser:
     fig.add_argument("which", choices=["single-integrator"])
     fig.add_argument("--out", required=True, help="output folder")
     fig.set_defaults(func=_figure)
+    sw = sub.add_parser("sweep", help="the whole stack on N random worlds, with results, report and grid",
+                        description="Random worlds (the generator of legged_density_planner.stack.worlds; its "
+                                    "defaults in brackets), each run by the whole stack in a process of its own.")
+    sw.add_argument("--worlds", type=int, required=True, metavar="N", help="number of worlds")
+    sw.add_argument("--seed", type=int, required=True, metavar="S", help="world i of seed S is always the same")
+    sw.add_argument("--out", required=True, help="output folder (a sweep resumes into its own folder)")
+    sw.add_argument("--jobs", type=int, default=1, metavar="J", help="worlds run at once on this machine (1)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run the worlds on a Dask cluster, e.g. tcp://HOST:8786 (the optional extra 'sweep')")
+    sw.add_argument("--timeout", type=float, default=None, metavar="S",
+                    help=f"wall-clock seconds per world before it is killed and a timeout row "
+                         f"({sweeps.TIMEOUT_BASE_S:g} + {sweeps.TIMEOUT_PER_SIM_S:g} x its max_sim_time)")
+    sw.add_argument("--state", choices=sweeps.STATES, default="estimated",
+                    help="what the controllers use (as legged-nav run --state)")
+    sw.add_argument("--no-bags", action="store_true", help="delete each world's bag once its paths and plots are made")
+    sw.add_argument("--retry-failed", action="store_true", help="on resume, run failed and timed-out worlds again")
+    sw.add_argument("--quiet", action="store_true", help="no progress line")
+    d = GeneratorParams()
+    for name, kind, help_ in (
+            ("discs", int, "number of discs, uniform integer"), ("radius", float, "physical disc radius, m"),
+            ("ring", float, "sensing radius minus radius, m"), ("goal_distance", float, "m from the start"),
+            ("goal_direction_deg", float, "direction of the goal, deg"),
+            ("yaw_offset_deg", float, "start yaw minus the goal direction, deg")):
+        sw.add_argument(f"--{name.replace('_', '-')}", type=kind, nargs=2, metavar=("LO", "HI"), default=None,
+                        help=f"{help_} [{' '.join(f'{v:g}' for v in getattr(d, name))}]")
+    for name, kind, metavar, help_ in (
+            ("lateral", float, "M", "largest offset of disc centres across the start-goal line, m"),
+            ("sim_time_base", float, "S", "max_sim_time = base + per-metre x goal distance: base, s"),
+            ("sim_time_per_metre", float, "S", "max_sim_time per m of goal distance, s"),
+            ("max_tries", int, "N", "rejected draws of one world before the parameters are refused")):
+        sw.add_argument(f"--{name.replace('_', '-')}", type=kind, default=None, metavar=metavar,
+                        help=f"{help_} [{getattr(d, name):g}]")
+    sw.set_defaults(func=_sweep)
     return parser
 
 
