@@ -172,7 +172,8 @@ def _rows():
         elif w.index == 4:
             rows.append(dict(base, status="timeout", reason="wall-clock timeout: killed after 9 s"))
         else:
-            extra = dict(fell=True, reached_goal=False, stop_reason="fell", obstacle_contacts=12) if w.index == 2 else {}
+            fell = dict(fell=True, reached_goal=False, stop_reason="fell", obstacle_contacts=12)
+            extra = fell if w.index == 2 else {}
             rows.append(dict(base, status="ok", reason=None, **report.flatten(_summary(w.index, **extra))))
     return worlds, rows
 
@@ -208,10 +209,10 @@ def test_aggregate_and_report_from_synthetic_rows(tmp_path):
 
 # ---- the sweep with fake world runners -------------------------------------------------------
 
-FAKE_SUMMARY = ("import json, sys; json.dump({'scenario': 'fake', 'stop_reason': 'goal_reached', 'reached_goal': True, "
-                "'fell': False, 'obstacle_contacts': 0, 'min_clearance_m': 0.4, 'timings': {'mpc_ms': {'median': 3.0}}}, "
-                "open('summary.json', 'w')); json.dump({'plan': [[0, 0], [1, 0]], 'walked': [[0, 0], [1, 0.1]]}, "
-                "open('paths.json', 'w'))")
+FAKE_SUMMARY = ("import json; json.dump({'scenario': 'fake', 'stop_reason': 'goal_reached', 'reached_goal': True, "
+                "'fell': False, 'obstacle_contacts': 0, 'min_clearance_m': 0.4, "
+                "'timings': {'mpc_ms': {'median': 3.0}}}, open('summary.json', 'w')); "
+                "json.dump({'plan': [[0, 0], [1, 0]], 'walked': [[0, 0], [1, 0.1]]}, open('paths.json', 'w'))")
 OK = [sys.executable, "-c", FAKE_SUMMARY]
 CRASH = [sys.executable, "-c", "import sys; print('starting'); raise RuntimeError('the bridge blew up')"]
 KILLED = [sys.executable, "-c", "import os, signal; os.kill(os.getpid(), signal.SIGKILL)"]

@@ -350,9 +350,10 @@ def worlds_figure(path, scenarios: list[Scenario], paths: list, rows: list, max_
         else:
             ax.axis("off")
     shown = "" if n == len(scenarios) else f" (the first {n} of {len(scenarios)})"
-    fig.suptitle(f"{len(scenarios)} world{'s' if len(scenarios) != 1 else ''}{shown}\ndiscs (black), unsafe (red) and sensing (blue, dashed) after "
-                 f"inflation;\nstart with its yaw, goal (star), first plan (orange, dashed), walked path (green)",
-                 fontsize=8)
+    plural = "" if len(scenarios) == 1 else "s"
+    fig.suptitle(f"{len(scenarios)} world{plural}{shown}\ndiscs (black), unsafe (red) and sensing (blue, dashed) "
+                 f"after inflation;\nstart with its yaw, goal (star), first plan (orange, dashed), walked path "
+                 f"(green)", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
