@@ -21,7 +21,7 @@ $(DEPS): requirements.txt setup.py package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements.txt
-	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip install --quiet --no-build-isolation -e ".[sweep]"   # with the optional Dask extra
 	touch $@
 
 # Offscreen rendering (pictures and videos of runs) needs Debian's libosmesa6.

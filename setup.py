@@ -6,6 +6,8 @@ from setuptools import find_packages, setup
 
 PACKAGE = "legged_density_planner"
 STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge", "state_estimator"]
+# Optional: legged-nav sweep --scheduler (a Dask cluster); requirements.txt names it, make deps installs it.
+EXTRAS = {"sweep": ["dask[distributed]>=2024.1,<2028"]}
 
 setup(
     name=PACKAGE,
@@ -19,6 +21,7 @@ setup(
         (f"share/{PACKAGE}/urdf", glob("urdf/*")),
     ],
     install_requires=["setuptools"],
+    extras_require=EXTRAS,
     zip_safe=True,
     maintainer="legged_density_planner developers",
     maintainer_email="dev@legged-density-planner.invalid",
