@@ -358,7 +358,7 @@ class Progress:
     def show(self, finished: bool = False) -> None:
         self.finished += int(finished)
         if not self.quiet:
-            self.stream.write(("\r" + self.line()) if self.tty else self.line() + "\n")
+            self.stream.write(("\r\033[K" + self.line()) if self.tty else self.line() + "\n")
             self.stream.flush()
 
     def note(self, text: str) -> None:

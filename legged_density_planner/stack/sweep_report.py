@@ -7,7 +7,7 @@
   world's parameters (:meth:`GeneratedWorld.parameters`) and every scalar of its
   ``summary.json`` flattened by :func:`flatten` (``timings.mpc_ms.median`` ->
   ``timings_mpc_ms_median``; lists of scalars get an index, ``goal_0``; the file lists
-  ``plots`` and ``bag`` are left out).
+  ``plots`` and ``bag`` are left out; a non-finite number becomes None).
 * **Files.** ``results.csv`` (columns: the union over the rows, in order of first
   appearance; empty cell = None) is rewritten whole, atomically, after every world, and
   is what an interrupted sweep resumes from (:func:`read_csv` turns the cells back into
@@ -82,7 +82,7 @@ def flatten(value, prefix: str = "") -> dict:
             for i, v in enumerate(value):
                 out[f"{prefix}_{i}"] = v
     else:
-        out[prefix] = value
+        out[prefix] = None if isinstance(value, float) and not math.isfinite(value) else value
     return out
 
 
