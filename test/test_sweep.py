@@ -7,8 +7,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -160,6 +162,7 @@ def test_flatten_names_every_scalar():
     assert (flat["goal_0"], flat["goal_1"]) == (2.0, 0.5)
     assert flat["ros_discovery"] == "OFF"
     assert "plots" not in flat and "bag" not in flat and "plots_0" not in flat
+    assert report.flatten({"a": {"b": float("nan")}, "c": float("inf")}) == {"a_b": None, "c": None}
 
 
 def _rows():
@@ -322,6 +325,66 @@ def test_resuming_into_another_sweeps_folder_is_refused(tmp_path):
         sweeps.sweep(_options(tmp_path, worlds=2, generator=other), runner=_fake_ok)
     with pytest.raises(sweeps.SweepError, match=r"state 'estimated' \(now 'ground_truth'\)"):
         sweeps.sweep(_options(tmp_path, worlds=2, state="ground_truth"), runner=_fake_ok)
+
+
+HANG_WITH_PID = [sys.executable, "-c", "import os, time; open('pid', 'w').write(str(os.getpid())); time.sleep(120)"]
+
+
+def _hang(task):
+    return sweeps.run_world(task, command=HANG_WITH_PID)
+
+
+def _terminate_when_started(pid_files, deadline_s: float = 60.0) -> threading.Thread:
+    """SIGTERM to this process (as `kill` would) once every world process has started."""
+    def watch():
+        deadline = time.monotonic() + deadline_s
+        while time.monotonic() < deadline:
+            if all(p.exists() and p.read_text() for p in pid_files):
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            time.sleep(0.1)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
+
+
+def _assert_dead(pid_files):
+    for p in pid_files:
+        pid = int(p.read_text())
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail(f"world process {pid} still runs after the sweep was stopped")
+
+
+def _stopped_sweep(tmp_path, **kw):
+    out = tmp_path / "sweep"
+    pids = [sweeps.world_dir(out, i) / "pid" for i in range(2)]
+    watcher = _terminate_when_started(pids)
+    t0 = time.monotonic()
+    result = sweeps.sweep(_options(tmp_path, worlds=3, timeout=100.0, **kw), runner=_hang)
+    watcher.join()
+    assert result["interrupted"] and result["rows"] == [] and time.monotonic() - t0 < 60.0
+    _assert_dead(pids)
+    assert report.read_csv(out / "results.csv") == []
+
+
+def test_sigterm_stops_the_worlds_in_flight(tmp_path):
+    _stopped_sweep(tmp_path, jobs=2)
+
+
+def test_stopping_a_dask_sweep_kills_the_worlds_on_the_workers(tmp_path):
+    distributed = pytest.importorskip("distributed", reason="the optional extra 'sweep' (dask[distributed]) is "
+                                                            "not installed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
+            as cluster:
+        _stopped_sweep(tmp_path, scheduler=cluster.scheduler_address)
 
 
 def test_progress_line():
