@@ -535,6 +535,7 @@ class MujocoBridgeNode(Node):
                       control_loop="in_process" if self.loop else "external",
                       waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",
+                      estimator_fault=self.loop.fault if self.loop is not None else "",
                       last_reject_reason=self.last_reject_reason)
         return values
 
@@ -542,6 +543,8 @@ class MujocoBridgeNode(Node):
         values = self.status_values()
         if self.sim.fallen:
             level, text = "ERROR", "fallen"
+        elif self.loop is not None and self.loop.fault:
+            level, text = "ERROR", f"safe stand: state estimate lost ({self.loop.fault})"
         elif self.sim.damping_mode and self.got_first_command:
             level, text = "WARN", "damping mode: command timeout"
         elif self.free_running:

@@ -49,6 +49,7 @@ class ControlLoop:
         self.sim, self.controller, self.mpc, self.estimator = sim, controller, mpc, estimator
         self.state: SimState = sim.state()
         self.estimate: Estimate | None = None     # the estimator's output of the current tick
+        self.fault = ""    # the first estimator fault: it latches the safe stand (a safety checker's way)
         if estimator is not None:
             self.controller_state()                 # the estimate of the first state, for its topics
         self.command: LegCommand | None = None
@@ -85,10 +86,13 @@ class ControlLoop:
     def tick(self, wait_for_mpc: bool) -> bool:
         """One control tick. Returns False without stepping when it has to wait: for the MPC
         update due now (``wait_for_mpc``, lockstep), or for the first MPC output, or when the
-        controller has no command yet. While the estimator reports a fault the MPC is not fed
-        and the controller is called without an MPC output (its safe stand)."""
+        controller has no command yet. Once the estimator has reported a fault the MPC is not
+        fed and the controller is called without an MPC output (its safe stand), for the rest
+        of the run: a robot whose state was lost does not walk on by itself."""
         rs, fault = self.controller_state()
-        if fault:
+        if fault and not self.fault:
+            self.fault = f"t = {rs.t:.3f} s: {fault}"
+        if self.fault:
             cmd = self.controller.update(rs, None)
             if cmd is None:
                 return False

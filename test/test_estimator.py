@@ -189,8 +189,9 @@ def test_bad_or_stale_sensors_are_a_fault_and_the_last_good_state_is_kept(bad, r
 
 
 def test_an_imu_fault_in_the_loop_stands_the_robot_and_the_mpc_is_not_fed():
-    """The loop with a stand controller and a 'walking' MPC stand-in: while the IMU gives NaN the
-    controller is called without MPC output (its safe stand), and the MPC gets no state."""
+    """The loop with a stand controller and a 'walking' MPC stand-in: from the first NaN of the
+    IMU on, the controller is called without MPC output (its safe stand) and the MPC gets no
+    state, also once the IMU is good again (the fault latches)."""
     sim = _standing_sim()
 
     class Feed:
@@ -232,8 +233,8 @@ def test_an_imu_fault_in_the_loop_stands_the_robot_and_the_mpc_is_not_fed():
     sim.sensors.fault = None
     for _ in range(50):
         loop.tick(wait_for_mpc=False)
-    assert len(feed.submitted) > n_fed and loop.estimate.fault == ""
-    assert not sim.fallen
+    assert loop.estimate.fault == "" and "imu gyro is not finite" in loop.fault   # latched
+    assert len(feed.submitted) == n_fed and not sim.fallen
 
 
 def test_a_frozen_imu_is_stale_after_its_timeout():
@@ -341,9 +342,9 @@ def test_on_a_trot_the_estimate_is_consistent_and_close_to_the_truth(executor):
 
 
 @pytest.mark.slow
-def test_a_broken_imu_while_trotting_stands_the_robot_and_the_walk_resumes(executor):
-    """0.4 s of NaN from the IMU mid-trot: the estimator reports it, the WBC holds its safe
-    stand meanwhile (no fall), and once the IMU is back the trot resumes."""
+def test_a_broken_imu_while_trotting_stands_the_robot_and_it_stays_standing(executor):
+    """0.4 s of NaN from the IMU mid-trot: the estimator reports it, the loop latches the WBC's
+    safe stand (the MPC is not fed any more), and the robot stands on, after the IMU is back too."""
     from stack_helpers import Walker
 
     w = Walker(executor)
@@ -355,10 +356,12 @@ def test_a_broken_imu_while_trotting_stands_the_robot_and_the_walk_resumes(execu
     sensors.fault = "nan"
     w.run_until(2.4)
     assert est.counters["faults"] == 1 and "imu gyro is not finite" in est.last_fault_reason
-    assert wbc.counters["safe_stand_ticks"] - stand_ticks >= 190        # nearly every tick of the 0.4 s
-    x_fault = w.bridge.sim.state().base_pos[0]
+    assert "imu gyro is not finite" in w.bridge.loop.fault
     sensors.fault = None
     w.run_until(4.5)
-    assert not w.bridge.sim.fallen
-    assert est.fault == "" and not wbc.safe_stand
-    assert w.bridge.sim.state().base_pos[0] > x_fault + 0.2             # walking again
+    assert est.fault == "" and "imu gyro is not finite" in w.bridge.loop.fault    # good again, still latched
+    assert wbc.counters["safe_stand_ticks"] - stand_ticks >= 0.98 * 2.5 / 0.002
+    st = w.bridge.sim.state()
+    assert not st.fallen and st.base_pos[2] > 0.2 and np.linalg.norm(st.base_lin_vel) < 0.05
+    status = w.bridge.status_values()
+    assert "imu gyro is not finite" in status["estimator_fault"]

@@ -184,12 +184,17 @@ class WbcNode(Node):
             self.publish_status(state.t)
 
     def _log(self, message) -> None:
-        log = {"info": self.get_logger().info, "warn": self.get_logger().warning,
-               "error": self.get_logger().error}[message.level]
-        if message.repeats:
-            log(message.text, throttle_duration_sec=1.0)
+        """One call site per kind: rclpy fixes a site's severity and filters at its first call
+        (a second severity from one line raises ValueError)."""
+        log, text = self.get_logger(), message.text
+        if message.level == "info":
+            log.info(text)
+        elif message.level == "warn":
+            log.warning(text)
+        elif message.repeats:
+            log.error(text, throttle_duration_sec=1.0)
         else:
-            log(message.text)
+            log.error(text)
 
     def publish_status(self, t: float) -> None:
         c = self.controller
