@@ -38,6 +38,17 @@ def stats(values) -> dict:
             "mean": float(a.mean()), "n": int(a.size)}
 
 
+def trot_reference(ctl, teleop, state, speed: float = 0.5, turn_after: float | None = None, wz: float = 0.4):
+    """The benchmarks' teleoperated trot: stand, trot from 0.3 s, walk at ``speed`` from 0.8 s
+    (turning at ``wz`` after ``turn_after``); the MPC reference of this update."""
+    if state.t >= 0.3 and ctl.gait != "trot":
+        ctl.request_gait("trot", state.t)
+    v = (speed, 0.0) if state.t >= 0.8 else (0.0, 0.0)
+    w = wz if state.t >= 0.8 and turn_after is not None and state.t > turn_after else 0.0
+    return teleop.reference(state.t, state.base_pos[:2], state.yaw, v, w, ctl.base_height,
+                            ctl.settings.mpc.horizon + 0.1, ctl.settings.mpc.dt)
+
+
 def trot(qp_form: str, seconds: float, speed: float = 0.5) -> dict:
     settings = LocomotionSettings()
     settings = dataclasses.replace(settings, mpc=dataclasses.replace(settings.mpc, qp_form=qp_form))
@@ -53,11 +64,7 @@ def trot(qp_form: str, seconds: float, speed: float = 0.5) -> dict:
         state = RobotState(st.time, st.base_pos, st.base_quat, st.base_lin_vel, st.base_ang_vel, st.q, st.dq,
                            st.foot_contact)
         if k % every == 0:
-            if state.t >= 0.3 and ctl.gait != "trot":
-                ctl.request_gait("trot", state.t)
-            v = (speed, 0.0) if state.t >= 0.8 else (0.0, 0.0)
-            ref = teleop.reference(state.t, state.base_pos[:2], state.yaw, v, 0.0, ctl.base_height,
-                                   settings.mpc.horizon + 0.1, settings.mpc.dt)
+            ref = trot_reference(ctl, teleop, state, speed)
             t0 = time.perf_counter()
             out = ctl.update(state, ref)
             total = (time.perf_counter() - t0) * 1e3

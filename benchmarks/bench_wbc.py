@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
-from bench_nmpc import stats  # noqa: E402
+from bench_nmpc import stats, trot_reference  # noqa: E402
 from centroidal_nmpc.controller import LocomotionController  # noqa: E402
 from centroidal_nmpc.reference import TwistIntegrator  # noqa: E402
 from legged_density_planner.common.kinematics import RobotState  # noqa: E402
@@ -46,12 +46,7 @@ def main(argv=None) -> int:
         state = RobotState(st.time, st.base_pos, st.base_quat, st.base_lin_vel, st.base_ang_vel, st.q, st.dq,
                            st.foot_contact)
         if k % every == 0:
-            if state.t >= 0.3 and ctl.gait != "trot":
-                ctl.request_gait("trot", state.t)
-            v, wz = ((0.5, 0.0), 0.4 if state.t > 4.0 else 0.0) if state.t >= 0.8 else ((0.0, 0.0), 0.0)
-            ref = teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, ctl.base_height,
-                                   ctl.settings.mpc.horizon + 0.1, ctl.settings.mpc.dt)
-            out = ctl.update(state, ref)
+            out = ctl.update(state, trot_reference(ctl, teleop, state, 0.5, turn_after=4.0))
         t0 = time.perf_counter()
         result = qp.solve(state, out)
         t1 = time.perf_counter()

@@ -59,21 +59,11 @@ def _vector3_ok(value) -> str | None:
     return None
 
 
-def _scenario_ok(value) -> str | None:
-    if not value:
-        return None
-    try:
-        scenario.load_scenario(value)
-    except (scenario.ScenarioError, OSError) as exc:
-        return str(exc)
-    return None
-
-
 SPECS = [
     params.Spec("mode", "lockstep", "lockstep: physics waits for each tick's command; realtime: wall clock",
                 choices=("lockstep", "realtime"), read_only=True),
     params.Spec("scenario", "", "scenario name or YAML path (obstacles, start pose)",
-                check=_scenario_ok, read_only=True),
+                check=scenario.scenario_problem, read_only=True),
     params.Spec("start_from_scenario", True, "start at the scenario's start pose", read_only=True),
     params.Spec("initial_pose", [0.0, 0.0, 0.0], "x, y, yaw of the base at start (without a scenario start)",
                 check=lambda v: None if len(v) == 3 else "needs 3 values (x, y, yaw)", read_only=True),

@@ -37,19 +37,9 @@ KALMAN_FIELDS = ("accel_noise", "foot_drift", "foot_position_noise", "foot_veloc
                  "swing_factor", "foot_radius", "initial_position_std", "initial_velocity_std")
 
 
-def _scenario_ok(value) -> str | None:
-    if not value:
-        return None
-    try:
-        scenario.load_scenario(value)
-    except (scenario.ScenarioError, OSError) as exc:
-        return str(exc)
-    return None
-
-
 SPECS = [
     params.Spec("scenario", "", "scenario name or YAML path: the start pose is the filter's initial x, y",
-                check=_scenario_ok, read_only=True),
+                check=scenario.scenario_problem, read_only=True),
     params.Spec("start_from_scenario", True, "start at the scenario's start pose", read_only=True),
     params.Spec("initial_pose", [0.0, 0.0, 0.0], "x, y, yaw of the base at start (without a scenario start)",
                 check=lambda v: None if len(v) == 3 else "needs 3 values (x, y, yaw)", read_only=True),

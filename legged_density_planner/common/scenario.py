@@ -146,3 +146,14 @@ def parse_scenario(raw, source: str = "<dict>") -> Scenario:
     return Scenario(name=name, start=start, goal=goal, obstacles=tuple(obstacles),
                     robot_radius=robot_radius, max_sim_time=max_sim_time, source=source,
                     description=str(raw.get("description", "")))
+
+
+def scenario_problem(value: str) -> str | None:
+    """Why a parameter naming a scenario (name or path; "" = none) cannot be used, or None."""
+    if not value:
+        return None
+    try:
+        load_scenario(value)
+    except (ScenarioError, OSError) as exc:
+        return str(exc)
+    return None

@@ -129,38 +129,6 @@ def imu_reading(msg: Imu) -> ImuReading:
                       gyro=np.array([w.x, w.y, w.z]), accel=np.array([a.x, a.y, a.z]))
 
 
-class SensorAssembler:
-    """Joins /imu, /joint_states and /foot_contacts of the same stamp into SensorReadings (the
-    bridge publishes the three per tick with one stamp). ValueError names what is wrong."""
-
-    def __init__(self):
-        self._parts: dict[str, tuple[float, object]] = {}
-
-    def _add(self, kind: str, stamp: float, value):
-        self._parts[kind] = (stamp, value)
-        if len(self._parts) < 3 or len({s for s, _ in self._parts.values()}) != 1:
-            return None
-        q, dq = self._parts["joints"][1]
-        readings = SensorReadings(t=stamp, imu=self._parts["imu"][1], q=q, dq=dq,
-                                  foot_force=self._parts["contacts"][1])
-        self._parts.clear()
-        return readings
-
-    def add_imu(self, msg: Imu):
-        return self._add("imu", from_time(msg.header.stamp), imu_reading(msg))
-
-    def add_joints(self, msg: JointState):
-        try:
-            q, dq, _ = joint_arrays(msg)
-        except (KeyError, IndexError) as exc:
-            raise ValueError(f"joint state: {exc}") from exc
-        return self._add("joints", from_time(msg.header.stamp), (q, dq))
-
-    def add_contacts(self, msg: JointState):
-        _, force = foot_contact_arrays(msg)
-        return self._add("contacts", from_time(msg.header.stamp), force)
-
-
 # ---- feet ---------------------------------------------------------------------------
 def foot_contacts(seconds: float, contact, force) -> JointState:
     table = np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
@@ -297,35 +265,29 @@ def cdr_stamp_ns(raw: bytes) -> int | None:
     return sec * 1_000_000_000 + nanosec
 
 
-class StateAssembler:
-    """Joins /odom, /joint_states and /foot_contacts of the same stamp into a RobotState.
+class StampJoiner:
+    """Joins one message of each of ``KINDS`` with the same stamp (the bridge publishes them per
+    tick with one stamp): ``add_*`` from the callbacks returns :meth:`join`'s value once all of
+    a stamp are in, else None. A message that cannot be decoded raises ValueError naming what
+    is wrong."""
 
-    The bridge publishes the three per tick with one stamp; a node calls ``add_*``
-    from its callbacks and gets the RobotState back once all three of a stamp are in.
-    A message that cannot be decoded raises ValueError naming what is wrong.
-    """
+    KINDS: tuple = ()
 
     def __init__(self):
         self._parts: dict[str, tuple[float, object]] = {}
         self.last = None
 
+    def join(self, stamp: float, parts: dict):
+        raise NotImplementedError
+
     def _add(self, kind: str, stamp: float, value):
         self._parts[kind] = (stamp, value)
-        if len(self._parts) < 3 or len({s for s, _ in self._parts.values()}) != 1:
+        if len(self._parts) < len(self.KINDS) or len({s for s, _ in self._parts.values()}) != 1:
             return None
-
-        (pos, quat, v_body, w_body) = self._parts["odom"][1]
-        q, dq = self._parts["joints"][1]
-        contact = self._parts["contacts"][1]
-        state = RobotState(t=stamp, base_pos=pos, base_quat=quat,
-                           base_lin_vel=quat_to_matrix(quat) @ v_body, base_ang_vel=w_body,
-                           q=q, dq=dq, foot_contact=contact)
+        out = self.join(stamp, {k: v for k, (_, v) in self._parts.items()})
         self._parts.clear()
-        self.last = state
-        return state
-
-    def add_odom(self, msg: Odometry):
-        return self._add("odom", from_time(msg.header.stamp), odometry_arrays(msg))
+        self.last = out
+        return out
 
     def add_joints(self, msg: JointState):
         try:
@@ -335,8 +297,36 @@ class StateAssembler:
         return self._add("joints", from_time(msg.header.stamp), (q, dq))
 
     def add_contacts(self, msg: JointState):
-        contact, _ = foot_contact_arrays(msg)
-        return self._add("contacts", from_time(msg.header.stamp), contact)
+        return self._add("contacts", from_time(msg.header.stamp), foot_contact_arrays(msg))
+
+
+class StateAssembler(StampJoiner):
+    """Joins /odom, /joint_states and /foot_contacts of the same stamp into a RobotState."""
+
+    KINDS = ("odom", "joints", "contacts")
+
+    def join(self, stamp: float, parts: dict) -> RobotState:
+        pos, quat, v_body, w_body = parts["odom"]
+        q, dq = parts["joints"]
+        return RobotState(t=stamp, base_pos=pos, base_quat=quat, base_lin_vel=quat_to_matrix(quat) @ v_body,
+                          base_ang_vel=w_body, q=q, dq=dq, foot_contact=parts["contacts"][0])
+
+    def add_odom(self, msg: Odometry):
+        return self._add("odom", from_time(msg.header.stamp), odometry_arrays(msg))
+
+
+class SensorAssembler(StampJoiner):
+    """Joins /imu, /joint_states and /foot_contacts of the same stamp into SensorReadings (the
+    bridge publishes the three per tick with one stamp). ValueError names what is wrong."""
+
+    KINDS = ("imu", "joints", "contacts")
+
+    def join(self, stamp: float, parts: dict) -> SensorReadings:
+        q, dq = parts["joints"]
+        return SensorReadings(t=stamp, imu=parts["imu"], q=q, dq=dq, foot_force=parts["contacts"][1])
+
+    def add_imu(self, msg: Imu):
+        return self._add("imu", from_time(msg.header.stamp), imu_reading(msg))
 
 
 # ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------
