@@ -121,6 +121,12 @@ class StateEstimator:
         self._t: float | None = None
         self._radius_z = np.array([0.0, 0.0, self.settings.kalman.foot_radius])
 
+    def replace_settings(self, settings: EstimatorSettings) -> None:
+        """New settings from the next update on (the filter's state is kept)."""
+        self.settings = settings
+        self.filter.configure(settings.kalman)
+        self._radius_z = np.array([0.0, 0.0, settings.kalman.foot_radius])
+
     def reset(self, initial_xy=None) -> None:
         if initial_xy is not None:
             self.initial_xy = np.asarray(initial_xy, float)

@@ -109,9 +109,13 @@ class StateEstimatorNode(Node):
         return (x, y)
 
     def _on_parameters(self, changes: dict) -> str | None:
-        self.p.update(changes)
-        self.estimator.settings = settings_from(self.p)
-        self.estimator.filter.settings = self.estimator.settings.kalman
+        values = dict(self.p, **changes)
+        try:
+            settings = settings_from(values)
+        except ValueError as exc:
+            return str(exc)
+        self.p = values
+        self.estimator.replace_settings(settings)
         return None
 
     # ---- inputs (on its own) -----------------------------------------------------------

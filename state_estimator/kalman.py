@@ -84,7 +84,11 @@ class LinearKalmanFilter:
         self.x = np.zeros(N_STATE)
         self.P = np.eye(N_STATE)
         self.initialized = False
-        s = self.settings
+        self.configure(self.settings)
+
+    def configure(self, settings: KalmanSettings) -> None:
+        """New noise settings from now on (the state and its covariance are kept)."""
+        self.settings = s = settings
         self._variance = np.concatenate([np.full(3 * N_FEET, s.foot_position_noise ** 2),
                                          np.full(3 * N_FEET, s.foot_velocity_noise ** 2),
                                          np.full(N_FEET, s.foot_height_noise ** 2)])

@@ -303,6 +303,18 @@ def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
     spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 7, timeout=10)
 
 
+def test_parameters_set_at_run_time_reach_the_filter_and_bad_ones_are_refused(executor):
+    node = StateEstimatorNode(context=executor.context)
+    executor.add_node(node)
+    assert node.set_parameters([Parameter("foot_velocity_noise", value=0.5)])[0].successful
+    assert node.estimator.filter.measurement_variance(np.ones(4, bool))[12] == pytest.approx(0.25)
+    for name, value in (("foot_velocity_noise", -1.0), ("swing_factor", 0.5), ("accel_noise", math.nan)):
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and name in result.reason, (name, result.reason)
+    assert node.p["foot_velocity_noise"] == 0.5
+    assert node.estimator.filter.measurement_variance(np.ones(4, bool))[12] == pytest.approx(0.25)
+
+
 @pytest.mark.slow
 def test_on_a_trot_the_estimate_is_consistent_and_close_to_the_truth(executor):
     """The control loop walks on the estimate (sensor noise at its defaults): a trot forward and
