@@ -2,16 +2,20 @@
 
 Two ways to be driven:
 
-- **external controller** (``ros2 run ... mujoco_bridge_node``): the state goes out on
-  /joint_states, /odom, /foot_contacts every control tick and /joint_command (q*, qd*,
+- **external controller** (``ros2 run ... mujoco_bridge_node``): the sensors go out on
+  /imu, /joint_states and /foot_contacts every control tick, the truth on
+  /ground_truth/odom (and on /odom with ``state_source`` ground_truth; else a
+  state_estimator_node publishes /odom), and /joint_command (q*, qd*,
   tau_ff per named joint) and /joint_gains come back. Lockstep: physics advances one tick
   when the command for the current tick has arrived. Realtime: a tick steps when its
   command has arrived; a command later than ``late_command_hold`` holds the last one, as
   a motor driver does (damping after ``command_timeout``), and simulated time slows while
   it waits.
 - **control loop** (the stack's bringup, ``control_loop_node``): a controller object is
-  called every tick in this process (:class:`mujoco_bridge.loop.ControlLoop`) and the
-  state topics go out at ``publish_rate`` for the outside (RViz, bags, the planners).
+  called every tick in this process (:class:`mujoco_bridge.loop.ControlLoop`), after the
+  state estimator (when one is given) made its state from the sensors; the state topics
+  go out at ``publish_rate`` for the outside (RViz, bags, the planners), /odom being the
+  state the controllers used.
 
 Both publish /clock, /obstacles/markers and /bridge/status.
 """
