@@ -23,12 +23,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
-from bench_nmpc import stats, trot_reference  # noqa: E402
+from bench_nmpc import stats, step_with, trot_reference  # noqa: E402
 from centroidal_nmpc.controller import LocomotionController  # noqa: E402
 from centroidal_nmpc.reference import TwistIntegrator  # noqa: E402
 from mujoco_bridge.loop import planned_stance, robot_state  # noqa: E402
 from mujoco_bridge.sensors import SensorNoise  # noqa: E402
-from mujoco_bridge.sim import DriverSettings, Go1Sim, JointCommand  # noqa: E402
+from mujoco_bridge.sim import DriverSettings, Go1Sim  # noqa: E402
 from state_estimator.estimator import StateEstimator  # noqa: E402
 from wbc_qp.wbc import WholeBodyQP  # noqa: E402
 
@@ -62,12 +62,9 @@ def main(argv=None) -> int:
             errors.append(np.concatenate([estimate.state.base_pos - state.base_pos,
                                           estimate.state.base_lin_vel - state.base_lin_vel]))
         cmd = result.command
-        sim.set_gains(cmd.kp, cmd.kd)
-        sim.set_command(JointCommand(cmd.q, cmd.qd, cmd.tau, sim.time))
-        st = sim.step_control()
+        st = step_with(sim, cmd)
         k += 1
-        if st.fallen:
-            print(f"the robot fell at t = {st.time:.2f} s", file=sys.stderr)
+        if st is None:
             return 1
     s = {name: stats(v) for name, v in times.items()}
     print_table(["per control tick (ms)", "median", "p95", "max"],

@@ -49,6 +49,18 @@ def trot_reference(ctl, teleop, state, speed: float = 0.5, turn_after: float | N
                             ctl.settings.mpc.horizon + 0.1, ctl.settings.mpc.dt)
 
 
+def step_with(sim, cmd):
+    """Write a leg command (and its gains) to the driver and step one control tick; the new
+    state, or None (with a line on stderr) when the robot fell."""
+    sim.set_gains(cmd.kp, cmd.kd)
+    sim.set_command(JointCommand(cmd.q, cmd.qd, cmd.tau, sim.time))
+    st = sim.step_control()
+    if st.fallen:
+        print(f"the robot fell at t = {st.time:.2f} s", file=sys.stderr)
+        return None
+    return st
+
+
 def trot(qp_form: str, seconds: float, speed: float = 0.5) -> dict:
     settings = LocomotionSettings()
     settings = dataclasses.replace(settings, mpc=dataclasses.replace(settings.mpc, qp_form=qp_form))

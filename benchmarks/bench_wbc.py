@@ -20,11 +20,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
-from bench_nmpc import stats, trot_reference  # noqa: E402
+from bench_nmpc import stats, step_with, trot_reference  # noqa: E402
 from centroidal_nmpc.controller import LocomotionController  # noqa: E402
 from centroidal_nmpc.reference import TwistIntegrator  # noqa: E402
 from legged_density_planner.common.kinematics import RobotState  # noqa: E402
-from mujoco_bridge.sim import DriverSettings, Go1Sim, JointCommand  # noqa: E402
+from mujoco_bridge.sim import DriverSettings, Go1Sim  # noqa: E402
 from wbc_qp.baseline import BaselineController  # noqa: E402
 from wbc_qp.wbc import WholeBodyQP  # noqa: E402
 
@@ -60,12 +60,9 @@ def main(argv=None) -> int:
         if not result.ok:
             failures += 1
         cmd = result.command if result.ok else baseline.command(state, out)
-        sim.set_gains(cmd.kp, cmd.kd)
-        sim.set_command(JointCommand(cmd.q, cmd.qd, cmd.tau, sim.time))
-        st = sim.step_control()
+        st = step_with(sim, cmd)
         k += 1
-        if st.fallen:
-            print(f"the robot fell at t = {st.time:.2f} s", file=sys.stderr)
+        if st is None:
             return 1
     table = [[name, *(stats(rows[name])[q] for q in ("median", "p95", "max"))]
              for name in ("total", "pinocchio", "build", "solve", "baseline")]
