@@ -57,7 +57,8 @@ def test_stale_mpc_means_a_safe_stand_and_fresh_mpc_tracking_again(mpc):
     out = c.update(_state(0.106), fresh)
     assert out.mode == TRACKING and not c.safe_stand
     assert [m.level for m in out.log] == ["info"] and "back" in out.log[0].text
-    assert c.counters == {"commands": 5, "safe_stand_ticks": 3, "qp_failures": 0}
+    assert c.counters == {"commands": 5, "safe_stand_ticks": 3, "qp_failures": 0, "clamped_commands": 0,
+                          "nonfinite_commands": 0}
     assert c.timer.count == 5
 
 
@@ -125,3 +126,23 @@ def test_replaced_settings_switch_the_mode_and_the_stand_gains(mpc):
     assert c.update(_state(1.0), mpc).command.kp[0] == 12.0
     with pytest.raises(ValueError, match="mode"):
         WbcControllerSettings(mode="mpc")
+
+
+def test_a_command_never_leaves_past_the_urdf_limits(mpc, monkeypatch):
+    """A leg controller's command past the URDF limits is clamped to them (counted); one that
+    is not finite becomes the safe stand (counted), whatever the leg controller returns."""
+    c = WbcController()
+    limits = robot.urdf_joint_limits()
+    n = robot.NUM_JOINTS
+    wild = LegCommand(q=np.full(n, 50.0), qd=np.full(n, -1e6), tau=np.full(n, 1e299), stance=np.ones(4, bool),
+                      kp=np.full(n, 40.0), kd=np.ones(n))
+    monkeypatch.setattr(c.qp, "command", lambda state, mpc: wild)
+    out = c.update(_state(0.0), mpc)
+    assert out.mode == TRACKING and c.counters["clamped_commands"] == 1
+    np.testing.assert_array_equal(out.command.q, limits.upper)
+    np.testing.assert_array_equal(out.command.qd, -limits.velocity)
+    np.testing.assert_array_equal(out.command.tau, limits.effort)
+    monkeypatch.setattr(c.qp, "command", lambda state, mpc: dataclasses.replace(wild, tau=np.full(n, np.nan)))
+    out = c.update(_state(0.002), mpc)
+    assert out.mode == SAFE_STAND and c.counters["nonfinite_commands"] == 1
+    assert _is_stand(out.command, c.settings) and "not finite" in out.log[-1].text

@@ -87,7 +87,11 @@ class WbcController:
         self._tick_dt: float | None = None     # the measured control period, once adapted
         self.last_t: float | None = None       # time of the last tracking tick
         self.safe_stand = False
-        self.counters = {"commands": 0, "safe_stand_ticks": 0, "qp_failures": 0}
+        self.counters = {"commands": 0, "safe_stand_ticks": 0, "qp_failures": 0, "clamped_commands": 0,
+                         "nonfinite_commands": 0}
+        limits = robot.urdf_joint_limits()
+        self._bounds = {"q": (limits.lower, limits.upper), "qd": (-limits.velocity, limits.velocity),
+                        "tau": (-limits.effort, limits.effort)}
         self.last_qp_status = ""
         self.last_stance = np.ones(len(robot.LEGS), dtype=bool)   # legs the last leg command treated as stance
         self.timer = UpdateTimer()
@@ -121,7 +125,7 @@ class WbcController:
         if mpc is None or state.t - mpc.t0 > self.settings.mpc_timeout:
             out = self._enter_safe_stand(state)
         else:
-            out = self._track(state, mpc)
+            out = self._bounded(state, self._track(state, mpc))
         self.counters["commands"] += 1
         self.timer.add((time.perf_counter() - t0) * 1e3)
         return out
@@ -159,6 +163,23 @@ class WbcController:
                 return WbcOutput(self._stand, SAFE_STAND, log + (self._no_command(state, "baseline", exc2),))
         self.last_stance = cmd.stance
         return WbcOutput(cmd, mode, log)
+
+    def _bounded(self, state: RobotState, out: WbcOutput) -> WbcOutput:
+        """The command within the URDF limits: q*, qd* and tau_ff clamped to the joint's
+        position, velocity and effort limits (counted); a command that is not finite is
+        replaced by the safe stand (counted and logged)."""
+        cmd = out.command
+        arrays = {"q": cmd.q, "qd": cmd.qd, "tau": cmd.tau, "kp": cmd.kp, "kd": cmd.kd}
+        if not all(np.all(np.isfinite(a)) for a in arrays.values()):
+            self.counters["nonfinite_commands"] += 1
+            return WbcOutput(self._stand, SAFE_STAND, out.log + (LogMessage(
+                "error", f"leg command at t = {state.t:.3f} is not finite: safe stand for this tick", repeats=True),))
+        clamped = {k: np.clip(arrays[k], *self._bounds[k]) for k in self._bounds}
+        if any(np.any(clamped[k] != arrays[k]) for k in clamped):
+            self.counters["clamped_commands"] += 1
+            cmd = replace(cmd, **clamped)
+            return WbcOutput(cmd, out.mode, out.log)
+        return out
 
     def _adapt_control_dt(self, t: float) -> None:
         """Integrate over the real tick: the QP's control_dt becomes the time since the last tracking tick."""

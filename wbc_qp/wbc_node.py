@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner.ros import params, codec as ros_codec, topics
+from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_solution_near, check_stamp
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 from wbc_qp.baseline import BaselineSettings
@@ -82,8 +83,9 @@ class WbcNode(Node):
         self.gains = None
         # one dict: the controller's counters (commands, safe_stand_ticks, qp_failures) and the node's
         self.counters = self.controller.counters
-        self.counters.update(mpc_wait_timeouts=0, rejected_solutions=0, rejected_inputs=0)
+        self.counters.update(mpc_wait_timeouts=0)
         self._next_status = 0.0
+        self.refusals = InputRefusals(self, lambda: self.publish_status(self._now()))
 
         self.pub_status = self.create_publisher(DiagnosticArray, topics.WBC_STATUS, RELIABLE)
         self.loop_controller = SimpleNamespace(update=self.loop_update)   # a TickController
@@ -92,7 +94,7 @@ class WbcNode(Node):
             return
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
-        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST)
+        self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.refusals, LATEST)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
         self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"WBC in {self.p['mode']} mode, waiting for MPC: {self.p['wait_for_mpc']}")
@@ -130,13 +132,20 @@ class WbcNode(Node):
         self.pending, self.pending_since = state, time.monotonic()
         self._try_answer()
 
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _on_solution(self, msg: JointTrajectory) -> None:
         try:
-            self.mpc = ros_codec.mpc_output(msg)
+            check_numbers(msg)
+            check_frame("header.frame_id", msg.header.frame_id, (ros_codec.ODOM_FRAME,))
+            mpc = ros_codec.mpc_output(msg)
+            check_stamp("header.stamp", mpc[0].t0, self._now(), self.p["mpc_timeout"], ros_codec.STATE_MAX_AHEAD)
+            check_solution_near(mpc[0], self.assembler.last)
         except ValueError as exc:
-            self.counters["rejected_solutions"] += 1
-            self.get_logger().error(f"MPC solution rejected, previous kept: {exc}")
+            self.refusals.refuse(topics.MPC_SOLUTION, str(exc))
             return
+        self.mpc = mpc
         self._try_answer()
 
     def _mpc_due(self, t: float) -> bool:
@@ -198,7 +207,7 @@ class WbcNode(Node):
 
     def publish_status(self, t: float) -> None:
         c = self.controller
-        values = dict(self.counters, mode=self.p["mode"], safe_stand=c.safe_stand,
+        values = dict(self.counters, **self.refusals.status_values(), mode=self.p["mode"], safe_stand=c.safe_stand,
                       last_qp_status=c.last_qp_status, **self.timer_stats.status_values())
         level, text = ("WARN", "safe stand: no fresh MPC solution") if c.safe_stand else ("OK", "tracking")
         self.pub_status.publish(ros_codec.status(t, "wbc", level, text, values))

@@ -25,6 +25,7 @@ from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.ros import cdr, topics
+from legged_density_planner.ros.inputs import check_frame, check_numbers, check_stamp
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
 from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CHANNELS,  # noqa: F401
                                                STATE_CHANNELS, SWING_FIELDS, base_reference,
@@ -62,11 +63,35 @@ def joint_gains(kp, kd) -> JointState:
                       velocity=[float(v) for v in kd])
 
 
+def named_values(msg, expected, fields=("position", "velocity", "effort"), optional=("effort",)) -> list:
+    """The arrays ``fields`` of a JointState-like ``msg`` reordered from ``msg.name`` to ``expected``;
+    ValueError for unknown, duplicated or missing names, or an array whose length is not the
+    number of names (an ``optional`` one may be empty, read as zeros)."""
+    names = list(msg.name)
+    if len(set(names)) != len(names):
+        raise ValueError(f"name has duplicated entries: {sorted({n for n in names if names.count(n) > 1})}")
+    unknown = [n for n in names if n not in expected]
+    missing = [n for n in expected if n not in names]
+    if unknown or missing:
+        raise ValueError(f"name must be exactly {list(expected)}: unknown {unknown}, missing {missing}")
+    perm = robot.permutation(names, expected)
+    out = []
+    for field in fields:
+        values = np.asarray(getattr(msg, field), float)
+        if field in optional and values.size == 0:
+            out.append(np.zeros(len(names)))
+            continue
+        if values.shape != (len(names),):
+            raise ValueError(f"{field} has {values.size} values for {len(names)} names")
+        out.append(values[perm])
+    return out
+
+
 def joint_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q, dq, effort) of a JointState reordered to the canonical joint order by name."""
-    perm = robot.permutation(list(msg.name), robot.JOINT_NAMES)
-    return (np.asarray(msg.position, float)[perm], np.asarray(msg.velocity, float)[perm],
-            np.asarray(msg.effort, float)[perm] if len(msg.effort) else np.zeros(len(perm)))
+    """(q, dq, effort) of a JointState reordered to the canonical joint order by name
+    (ValueError naming what is wrong: see :func:`named_values`)."""
+    q, dq, tau = named_values(msg, robot.JOINT_NAMES)
+    return q, dq, tau
 
 
 # ---- base ---------------------------------------------------------------------------
@@ -290,14 +315,57 @@ class StampJoiner:
         return out
 
     def add_joints(self, msg: JointState):
-        try:
-            q, dq, _ = joint_arrays(msg)
-        except (KeyError, IndexError) as exc:
-            raise ValueError(f"joint state: {exc}") from exc
+        q, dq, _ = joint_arrays(msg)
+        check_joint_ranges(q, dq)
         return self._add("joints", from_time(msg.header.stamp), (q, dq))
 
     def add_contacts(self, msg: JointState):
-        return self._add("contacts", from_time(msg.header.stamp), foot_contact_arrays(msg))
+        (values,) = named_values(msg, FOOT_CHANNELS, fields=("position",), optional=())
+        table = values.reshape(len(topics.FOOT_ORDER), len(topics.CONTACT_FIELDS))
+        if not np.all(np.isin(table[:, 0], (0.0, 1.0))):
+            raise ValueError(f"foot contact flags must be 0 or 1, got {table[:, 0].tolist()}")
+        force = table[:, 1:4]
+        if np.max(np.abs(force)) > MAX_FOOT_FORCE:
+            raise ValueError(f"foot forces must be within {MAX_FOOT_FORCE:g} N, got {force.tolist()}")
+        return self._add("contacts", from_time(msg.header.stamp), (table[:, 0] > 0.5, force.copy()))
+
+
+# Range checks of a state at the boundary (beyond these a state is absurd, not merely bad).
+MAX_FOOT_FORCE = 5_000.0       # N per axis: about 40 x the Go1's weight
+MAX_BASE_POSITION = 10_000.0   # m from the odom origin
+MAX_BASE_SPEED = 20.0          # m/s
+MAX_BASE_RATE = 50.0           # rad/s
+JOINT_LIMIT_MARGIN = 0.2       # rad beyond the URDF position limits
+JOINT_SPEED_FACTOR = 3.0       # x the URDF velocity limit
+QUAT_NORM_TOLERANCE = 1e-3
+
+
+def check_joint_ranges(q, dq) -> None:
+    """q within the URDF limits +- JOINT_LIMIT_MARGIN, |dq| within JOINT_SPEED_FACTOR x the
+    velocity limits; ValueError naming the joint and the value."""
+    lim = robot.urdf_joint_limits()
+    for label, values, low, high in (("position", q, lim.lower - JOINT_LIMIT_MARGIN, lim.upper + JOINT_LIMIT_MARGIN),
+                                     ("velocity", dq, -JOINT_SPEED_FACTOR * lim.velocity,
+                                      JOINT_SPEED_FACTOR * lim.velocity)):
+        bad = np.flatnonzero((values < low) | (values > high))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"{label} of {robot.JOINT_NAMES[i]} is {values[i]!r}, outside "
+                             f"[{low[i]:.3f}, {high[i]:.3f}]")
+
+
+def checked_odometry_arrays(msg):
+    """:func:`odometry_arrays` with the base's ranges checked (a unit quaternion, the position
+    within MAX_BASE_POSITION, speed and rate within their bounds); the quaternion normalized."""
+    pos, quat, v, w = odometry_arrays(msg)
+    norm = float(np.linalg.norm(quat))
+    if not abs(norm - 1.0) <= QUAT_NORM_TOLERANCE:
+        raise ValueError(f"pose.orientation must be a unit quaternion, got {quat.tolist()} (norm {norm!r})")
+    for label, value, bound in (("pose.position", pos, MAX_BASE_POSITION), ("twist.linear", v, MAX_BASE_SPEED),
+                                ("twist.angular", w, MAX_BASE_RATE)):
+        if not np.max(np.abs(value)) <= bound:
+            raise ValueError(f"{label} must be within {bound:g}, got {value.tolist()}")
+    return pos, quat / norm, v, w
 
 
 class StateAssembler(StampJoiner):
@@ -312,7 +380,7 @@ class StateAssembler(StampJoiner):
                           base_ang_vel=w_body, q=q, dq=dq, foot_contact=parts["contacts"][0])
 
     def add_odom(self, msg: Odometry):
-        return self._add("odom", from_time(msg.header.stamp), odometry_arrays(msg))
+        return self._add("odom", from_time(msg.header.stamp), checked_odometry_arrays(msg))
 
 
 class SensorAssembler(StampJoiner):
@@ -355,10 +423,19 @@ def base_reference_msg(reference):
     return msg
 
 
-def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> StateAssembler:
+# the frames a state message may be in: header.frame_id (and Odometry's child_frame_id)
+STATE_FRAMES = {topics.ODOM: ((ODOM_FRAME,), (BASE_FRAME,)), topics.JOINT_STATES: (("", BASE_FRAME),),
+                topics.FOOT_CONTACTS: ((ODOM_FRAME,),)}
+STATE_MAX_AGE = 1.0     # s of sim time: an older state message is refused
+STATE_MAX_AHEAD = 0.5   # s of sim time: so is one stamped further ahead of the node's clock
+
+
+def subscribe_robot_state(node, on_state, refusals, qos, wanted=None) -> StateAssembler:
     """Subscribe ``node`` to /odom, /joint_states and /foot_contacts; call ``on_state(RobotState)``
-    once per tick when all three of a stamp are in. A message that cannot be decoded is
-    refused with a log line and counted in ``counters["rejected_inputs"]``.
+    once per tick when all three of a stamp are in. A message that is not finite, too
+    long, stamped more than STATE_MAX_AGE before or STATE_MAX_AHEAD after the node's clock,
+    or cannot be decoded is refused: ``refusals`` (a ros.inputs.InputRefusals) counts it
+    with its reason, and the message's tick is not used.
 
     ``wanted(t) -> bool``: for a node that needs only some ticks (the NMPC: one in 15). The
     subscriptions are then raw, each message's stamp is read from its CDR bytes and only
@@ -369,18 +446,28 @@ def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> S
 
     assembler = StateAssembler()
 
-    def guard(add, msg_type):
+    def guard(add, msg_type, topic):
+        frames = STATE_FRAMES[topic]
         def callback(msg):
             if wanted is not None:
                 stamp = cdr_stamp_ns(msg)
                 if stamp is not None and not wanted(stamp * 1e-9):
                     return
-                msg = deserialize_message(msg, msg_type)
+                try:
+                    msg = deserialize_message(msg, msg_type)
+                except Exception as exc:   # noqa: BLE001 - malformed bytes are an input error
+                    refusals.refuse(topic, f"cannot be deserialized: {exc}")
+                    return
             try:
+                check_numbers(msg)
+                check_frame("header.frame_id", msg.header.frame_id, frames[0])
+                if len(frames) > 1:
+                    check_frame("child_frame_id", msg.child_frame_id, frames[1])
+                check_stamp("header.stamp", from_time(msg.header.stamp), node.get_clock().now().nanoseconds * 1e-9,
+                            STATE_MAX_AGE, STATE_MAX_AHEAD)
                 state = add(msg)
             except ValueError as exc:
-                counters["rejected_inputs"] = counters.get("rejected_inputs", 0) + 1
-                node.get_logger().error(f"state message rejected: {exc}", throttle_duration_sec=1.0)
+                refusals.refuse(topic, str(exc))
                 return
             if state is not None:
                 on_state(state)
@@ -390,7 +477,7 @@ def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> S
     for msg_type, topic, add in ((Odometry, topics.ODOM, assembler.add_odom),
                                  (JointState, topics.JOINT_STATES, assembler.add_joints),
                                  (JointState, topics.FOOT_CONTACTS, assembler.add_contacts)):
-        node.create_subscription(msg_type, topic, guard(add, msg_type), qos, raw=raw)
+        node.create_subscription(msg_type, topic, guard(add, msg_type, topic), qos, raw=raw)
     return assembler
 
 

@@ -69,14 +69,63 @@ MPC_CHANNELS = (
 )
 
 
+MAX_MPC_POINTS = 1_000
+MAX_MPC_FORCE = 1_000.0         # N per axis (the NMPC's fz_max is far below)
+MAX_MPC_POSITION = 10_000.0     # m: CoM and swing positions from the odom origin
+MAX_MPC_MOMENTUM = 1_000.0      # normalized centroidal momentum and angles
+MAX_MPC_HORIZON = 10.0          # s: node spacing times nodes, next update after t0
+MAX_SWING_HEIGHT = 1.0          # m
+
+
+def _check_mpc_ranges(table, points) -> None:
+    """Absolute ranges of a decoded MPC table (ValueError naming the channel and the value)."""
+    col = {name: i for i, name in enumerate(MPC_CHANNELS)}
+
+    def within(names, low, high):
+        idx = [col[n] for n in names]
+        block = table[:, idx]
+        bad = np.argwhere((block < low) | (block > high))
+        if bad.size:
+            k, j = bad[0]
+            raise ValueError(f"MPC solution {names[j]} of point {k} is {block[k, j]!r}, outside [{low:g}, {high:g}]")
+
+    within([f"{leg}_f{a}" for leg in robot.LEGS for a in "xyz"], -MAX_MPC_FORCE, MAX_MPC_FORCE)
+    within([n for n in MPC_CHANNELS if n.endswith(("_contact", "_stance_now", "_swing_active"))
+            or n in ("ok", "request_stand", "gait_is_stand")], 0.0, 1.0)
+    within(["com_x", "com_y", "com_z"], -MAX_MPC_POSITION, MAX_MPC_POSITION)
+    within(list(STATE_CHANNELS[3:]), -MAX_MPC_MOMENTUM, MAX_MPC_MOMENTUM)
+    within([f"{leg}_swing_{f}" for leg in robot.LEGS for f in ("x0", "y0", "z0", "x1", "y1", "z1")],
+           -MAX_MPC_POSITION, MAX_MPC_POSITION)
+    within([f"{leg}_swing_height" for leg in robot.LEGS], 0.0, MAX_SWING_HEIGHT)
+    times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points])
+    steps = np.diff(times)
+    if not (np.all(steps > 0) and times[-1] <= MAX_MPC_HORIZON):
+        raise ValueError(f"MPC solution time_from_start must increase and stay within {MAX_MPC_HORIZON:g} s, "
+                         f"got {times[:4].tolist()}...")
+    row = table[0]
+    for leg in robot.LEGS:
+        t0, t1 = row[col[f"{leg}_swing_t0"]], row[col[f"{leg}_swing_t1"]]
+        if row[col[f"{leg}_swing_active"]] > 0.5 and not t0 < t1 <= t0 + MAX_MPC_HORIZON:
+            raise ValueError(f"MPC solution {leg} swing must have t0 < t1 <= t0 + {MAX_MPC_HORIZON:g} s, "
+                             f"got {t0!r}, {t1!r}")
+
+
 def mpc_output(msg):
     """Decode /mpc/solution into (MpcOutput, next_update). Raises ValueError on a bad layout."""
 
     if tuple(msg.joint_names) != MPC_CHANNELS:
-        raise ValueError("MPC solution has an unexpected channel layout")
+        raise ValueError(f"MPC solution joint_names must be the {len(MPC_CHANNELS)} channels of "
+                         f"ros.layout.MPC_CHANNELS, got {len(msg.joint_names)} names starting "
+                         f"{list(msg.joint_names)[:3]}")
+    if not 2 <= len(msg.points) <= MAX_MPC_POINTS:
+        raise ValueError(f"MPC solution must have 2 to {MAX_MPC_POINTS} points, got {len(msg.points)}")
+    lengths = {len(p.positions) for p in msg.points}
+    if lengths != {len(MPC_CHANNELS)}:
+        raise ValueError(f"MPC solution points must have {len(MPC_CHANNELS)} positions each, got {sorted(lengths)}")
     table = np.array([p.positions for p in msg.points], dtype=float)
-    if table.ndim != 2 or table.shape[0] < 2 or not np.all(np.isfinite(table)):
-        raise ValueError("MPC solution must have >= 2 finite points")
+    if not np.all(np.isfinite(table)):
+        raise ValueError("MPC solution must be finite")
+    _check_mpc_ranges(table, msg.points)
     col = {name: i for i, name in enumerate(MPC_CHANNELS)}
     forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
     contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
@@ -95,7 +144,11 @@ def mpc_output(msg):
                     gait="stand" if row[col["gait_is_stand"]] > 0.5 else "walking",
                     ok=row[col["ok"]] > 0.5, status="", timings_ms={},
                     request_stand=row[col["request_stand"]] > 0.5)
-    return out, float(row[col["next_update"]])
+    next_update = float(row[col["next_update"]])
+    if not out.t0 <= next_update <= out.t0 + MAX_MPC_HORIZON:
+        raise ValueError(f"MPC solution next_update {next_update!r} must be within [t0, t0 + "
+                         f"{MAX_MPC_HORIZON:g} s] (t0 = {out.t0!r})")
+    return out, next_update
 
 
 # ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------

@@ -1,0 +1,277 @@
+"""Hostile messages on every topic a node subscribes to (issue 14).
+
+Each rig runs one node in process on sim time, feeds it good messages until it publishes,
+then, for every hostile version of each input (test/hostile.py: NaN, inf and 1e300 in
+every field, wrong lengths in every dimension, unknown and duplicated names, wrong frame
+ids, empty and oversized messages, stamps far in the past and future, plus the rig's
+finite-but-absurd cases), checks that
+
+- the node refuses it: its ``refusals`` count for the topic goes up, with a reason;
+- the node keeps running (no exception out of the executor) and answers the next good
+  message with a new output;
+- nothing it publishes meanwhile is non-finite or out of range (the rig's bounds:
+  the URDF limits for joint commands, the force box for the MPC, ...);
+
+and that the node's status topic carries the count and the last reason.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+import hostile
+from centroidal_nmpc.controller import LocomotionController
+from centroidal_nmpc.reference import from_twist
+from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import RobotState
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from legged_density_planner.ros.spin import spin_until_idle
+
+DT = 0.002
+LIMITS = robot.urdf_joint_limits()
+STATE_TOPICS = (topics.ODOM, topics.JOINT_STATES, topics.FOOT_CONTACTS)
+
+
+def standing_state(t: float) -> RobotState:
+    height, q = robot.nominal_stand()
+    return RobotState(t, np.array([0.0, 0.0, height]), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3),
+                      q, np.zeros(12), np.ones(4, bool))
+
+
+def state_messages(state: RobotState) -> dict:
+    contact_force = np.tile([0.0, 0.0, robot.go1_mass() * 9.81 / 4], (4, 1)) if hasattr(robot, "go1_mass") \
+        else np.tile([0.0, 0.0, 30.0], (4, 1))
+    return {topics.ODOM: ros_codec.odometry(state.t, state.base_pos, state.base_quat, state.base_lin_vel,
+                                            state.base_ang_vel),
+            topics.JOINT_STATES: ros_codec.joint_state(state.t, state.q, state.dq, np.zeros(12)),
+            topics.FOOT_CONTACTS: ros_codec.foot_contacts(state.t, state.foot_contact, contact_force)}
+
+
+class Sink(Node):
+    """Every message of the rig's output topics, checked as it comes: non-finite or absurd
+    numbers (``limit``) and the rig's own range checks are collected in ``problems``."""
+
+    def __init__(self, context, outputs: dict, limit: float = 1e6):
+        super().__init__("hostile_sink", context=context)
+        self.case = "start"
+        self.count = {t: 0 for t in outputs}
+        self.problems: list[str] = []
+        for topic, (msg_type, check) in outputs.items():
+            self.create_subscription(msg_type, topic, self._make(topic, check, limit), RELIABLE)
+
+    def _make(self, topic, check, limit):
+        def callback(msg):
+            self.count[topic] += 1
+            bad = hostile.bad_numbers(msg, limit)
+            if check is not None:
+                bad += check(msg)
+            self.problems += [f"{self.case}: {topic} {b}" for b in bad]
+        return callback
+
+
+class Rig:
+    """One node under test, its sim clock, its good inputs and a sink on its outputs."""
+
+    inputs: dict = {}       # topic -> message type
+    outputs: dict = {}      # topic -> (message type, check(msg) -> [problems] or None)
+    answer_topic = ""       # the output a good input must produce
+    accepted: dict = {}     # (topic, case) -> why the node may take that message as it is
+    status_topic = ""
+    max_ticks = 200         # ticks of sim time the node may take to answer a good input
+
+    def __init__(self, executor, node):
+        self.executor = executor
+        self.node = node
+        ctx = executor.context
+        self.t = 1.0
+        self.io = Node("hostile_io", context=ctx)
+        self.pub_clock = self.io.create_publisher(Clock, topics.CLOCK, RELIABLE)
+        self.pubs = {t: self.io.create_publisher(m, t, LATCHED if t in self.latched else RELIABLE)
+                     for t, m in self.inputs.items()}
+        self.sink = Sink(ctx, self.outputs)
+        self.status = []
+        self.io.create_subscription(DiagnosticArray, self.status_topic, self.status.append, RELIABLE)
+        for n in (node, self.io, self.sink):
+            executor.add_node(n)
+
+    latched = ()
+
+    def spin(self):
+        spin_until_idle(self.executor)
+
+    def publish(self, topic, msg):
+        self.pubs[topic].publish(msg)
+        self.spin()
+
+    def tick(self, replace: dict | None = None):
+        """One control tick: t += DT, /clock and the rig's per-tick inputs (``replace``: a
+        message instead of the good one on a topic)."""
+        self.t = round(self.t + DT, 9)
+        self.pub_clock.publish(Clock(clock=ros_codec.to_time(self.t)))
+        self.spin()
+        for topic, msg in self.per_tick(self.t).items():
+            self.pubs[topic].publish((replace or {}).get(topic, msg))
+        self.spin()
+
+    def per_tick(self, t: float) -> dict:
+        return {}
+
+    def good(self, topic: str):
+        """A good message on ``topic`` now."""
+        return self.per_tick(self.t)[topic]
+
+    def inject(self, topic: str, msg) -> None:
+        if topic in self.per_tick(self.t):
+            self.tick(replace={topic: msg})
+        else:
+            self.publish(topic, msg)
+
+    def answered_since(self, count: int) -> bool:
+        return self.sink.count[self.answer_topic] > count
+
+    def refresh(self) -> None:
+        """Good messages of the inputs the node needs fresh before it answers (default none)."""
+
+    def recover(self, topic: str) -> None:
+        """Good inputs until the node answers (fails after max_ticks)."""
+        count = self.sink.count[self.answer_topic]
+        self.refresh()
+        if topic not in self.per_tick(self.t):
+            self.publish(topic, self.good(topic))
+        for _ in range(self.max_ticks):
+            self.tick()
+            if self.answered_since(count):
+                return
+        raise AssertionError(f"{type(self).__name__}: no {self.answer_topic} within {self.max_ticks} ticks "
+                             f"after a good {topic} (case {self.sink.case})")
+
+    def cases(self, topic: str) -> list:
+        return hostile.variants(self.good(topic), self.t) + self.absurd(topic)
+
+    def absurd(self, topic: str) -> list:
+        """Finite but absurd messages on ``topic`` (case, message)."""
+        return []
+
+
+def exercise(rig: Rig, topic: str) -> list[tuple[str, str]]:
+    """Every hostile case on ``topic``; returns (case, reason) and asserts the contract."""
+    rig.tick()
+    rig.recover(topic)
+    results, not_refused = [], []
+    for case, msg in rig.cases(topic):
+        rig.sink.case = f"{topic} {case}"
+        before = rig.node.refusals.count(topic)
+        rig.inject(topic, msg)
+        if rig.node.refusals.count(topic) == before and (topic, case) not in rig.accepted:
+            not_refused.append(case)
+        results.append((case, rig.node.refusals.last))
+        rig.recover(topic)
+    assert not not_refused, f"{topic}: not refused: {not_refused}"
+    assert not rig.sink.problems, rig.sink.problems[:10]
+    return results
+
+
+def check_status(rig: Rig) -> None:
+    """The node's status reports the refusals: the count and the last reason."""
+    rig.status.clear()
+    rig.node.refusals._last_publish = -math.inf
+    rig.node.refusals.refuse("/test", "a refusal to see on the status topic")
+    rig.spin()
+    assert rig.status, f"no status on {rig.status_topic} after a refusal"
+    values = ros_codec.status_values(rig.status[-1])
+    assert int(values["refused_inputs"]) == rig.node.refusals.total
+    assert values["last_refused"] == "/test: a refusal to see on the status topic"
+
+
+# ---- whole-body controller -----------------------------------------------------------------
+def within_joint_limits(msg: JointState) -> list[str]:
+    try:
+        q, qd, tau = ros_codec.joint_arrays(msg)
+    except ValueError as exc:
+        return [f"not a joint command: {exc}"]
+    bad = []
+    for label, values, low, high in (("q*", q, LIMITS.lower, LIMITS.upper),
+                                     ("qd*", qd, -LIMITS.velocity, LIMITS.velocity),
+                                     ("tau_ff", tau, -LIMITS.effort, LIMITS.effort)):
+        out = np.flatnonzero((values < low - 1e-9) | (values > high + 1e-9))
+        bad += [f"{label} of {robot.JOINT_NAMES[i]} = {values[i]!r} past the URDF limit" for i in out]
+    return bad
+
+
+def gains_in_range(msg: JointState) -> list[str]:
+    kp, kd = np.asarray(msg.position), np.asarray(msg.velocity)
+    return [] if np.all((kp >= 0) & (kp <= 1000)) and np.all((kd >= 0) & (kd <= 100)) else [f"gains {kp}, {kd}"]
+
+
+class WbcRig(Rig):
+    inputs = {topics.ODOM: Odometry, topics.JOINT_STATES: JointState, topics.FOOT_CONTACTS: JointState,
+              topics.MPC_SOLUTION: JointTrajectory}
+    outputs = {topics.JOINT_COMMAND: (JointState, within_joint_limits),
+               topics.JOINT_GAINS: (JointState, gains_in_range)}
+    answer_topic = topics.JOINT_COMMAND
+    status_topic = topics.WBC_STATUS
+    accepted = {(topics.JOINT_STATES, "effort: empty"): "effort is optional (the WBC reads q and dq)",
+                (topics.MPC_SOLUTION, "points: one short"): "a horizon one node shorter is a valid solution"}
+
+    def __init__(self, executor):
+        from rclpy.parameter import Parameter
+
+        from wbc_qp.wbc_node import WbcNode
+
+        node = WbcNode(context=executor.context, parameter_overrides=[Parameter("wait_for_mpc", value=False)])
+        super().__init__(executor, node)
+        self.ctl = LocomotionController()
+
+    def per_tick(self, t):
+        return state_messages(standing_state(t))
+
+    def refresh(self):
+        self.publish(topics.MPC_SOLUTION, self.good(topics.MPC_SOLUTION))
+
+    def good(self, topic):
+        if topic == topics.MPC_SOLUTION:
+            state = standing_state(self.t)
+            ref = from_twist(self.t, (0.0, 0.0), 0.0, (0.0, 0.0), 0.0, self.ctl.base_height, 1.0, 0.03)
+            out = self.ctl.update(state, ref)
+            return ros_codec.mpc_solution(out, self.t + 0.03)
+        return super().good(topic)
+
+    def absurd(self, topic):
+        if topic == topics.MPC_SOLUTION:
+            cases = []
+            for label, channel, value in (("forces of 1e6 N", "FL_fz", 1e6),
+                                          ("a CoM a kilometre away", "com_x", 1000.0),
+                                          ("next update 100 s ahead", "next_update", self.t + 100.0)):
+                msg = self.good(topic)
+                i = list(msg.joint_names).index(channel)
+                for p in msg.points:
+                    p.positions[i] = value
+                cases.append((label, msg))
+            return cases
+        if topic == topics.JOINT_STATES:
+            msg = self.good(topic)
+            msg.position[0] = 10.0
+            return [("a hip at 10 rad", msg)]
+        if topic == topics.ODOM:
+            msg = self.good(topic)
+            msg.twist.twist.linear.x = 500.0
+            return [("the base at 500 m/s", msg)]
+        return []
+
+
+@pytest.mark.parametrize("topic", list(WbcRig.inputs))
+def test_wbc_refuses_hostile_inputs(executor, topic):
+    rig = WbcRig(executor)
+    results = exercise(rig, topic)
+    assert all(reason for _, reason in results)
+    check_status(rig)
