@@ -24,6 +24,7 @@ from centroidal_nmpc.controller import LocomotionSettings
 from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.runner import GAITS, NmpcRunner, RunnerSettings
 from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
+from legged_density_planner.ros.inputs import InputRefusals, check_numbers
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 
@@ -74,12 +75,13 @@ class CentroidalNmpcNode(Node):
         # the runner's, under the names the stack and the tests read
         self.ctl, self.counters, self.timer_stats = self.runner.ctl, self.runner.counters, self.runner.timer
         self._next_status = 0.0
+        self.refusals = InputRefusals(self, lambda: self.publish_status(self._now()))
 
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
         self.pub_path = self.create_publisher(Path, topics.MPC_PREDICTED_PATH, RELIABLE)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
         if not composed:   # only the ticks an update is due at are deserialized (one in dt x control rate)
-            self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.counters, LATEST,
+            self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.refusals, LATEST,
                                                              wanted=self.runner.due)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, LATCHED)  # late joiners too
@@ -107,25 +109,29 @@ class CentroidalNmpcNode(Node):
 
     def _on_gait_command(self, msg: String) -> None:
         try:
-            self.runner.request_gait(msg.data)
+            self.runner.request_gait(msg.data[:100])
         except ValueError as exc:
-            self.get_logger().error(f"/gait_command refused, previous kept: {exc}")
+            self.refusals.refuse(topics.GAIT_COMMAND, str(exc))
 
     def _on_body_reference(self, raw: bytes) -> None:
         try:
             reference = cdr.decode_base_reference(raw)
         except ValueError as exc:
             self.runner.count_rejected()
-            self.get_logger().error(f"/body_reference refused, previous kept: {exc}")
+            self.refusals.refuse(topics.BODY_REFERENCE, str(exc))
             return
-        self.runner.set_body_reference(reference, self._now())
+        try:
+            self.runner.set_body_reference(reference, self._now())
+        except ValueError as exc:
+            self.refusals.refuse(topics.BODY_REFERENCE, str(exc))
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         raw = [msg.linear.x, msg.linear.y, msg.angular.z]
         try:
+            check_numbers(msg)
             clamped = self.runner.set_cmd_vel(*raw, self._now())
         except ValueError as exc:
-            self.get_logger().error(f"/cmd_vel refused, previous kept: {exc}")
+            self.refusals.refuse(topics.CMD_VEL, str(exc))
             return
         if clamped:
             self.get_logger().warning(f"/cmd_vel {raw} clamped to {list(self.runner.cmd_vel)}",
@@ -166,7 +172,7 @@ class CentroidalNmpcNode(Node):
     def publish_status(self, t: float) -> None:
         r = self.runner
         self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if r.ok else "WARN",
-                                                 r.last_status, r.status_values()))
+                                                 r.last_status, {**r.status_values(), **self.refusals.status_values()}))
 
 
 def main(args=None) -> int:

@@ -27,6 +27,7 @@ from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.common.validation import finite_number
 
 GAITS = ("stand", "trot", "pace", "walk")
+MAX_REFERENCE_OFFSET = 2.0   # m between a body reference at its receipt and the robot's last base
 COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references")
 
 
@@ -91,6 +92,7 @@ class NmpcRunner:
         self._cmd = (np.zeros(2), 0.0)              # clamped (vx, vy), wz
         self._cmd_time = -math.inf
         self._body: tuple[BaseReference, float] | None = None     # (reference, sim time received)
+        self._last_base: np.ndarray | None = None                 # base position of the last update
 
     # ---- inputs (any thread) ------------------------------------------------------------
     @property
@@ -124,6 +126,16 @@ class NmpcRunner:
         if not isinstance(reference, BaseReference):
             self._refuse(f"body reference must be a BaseReference, got {type(reference).__name__}")
         self._check_time("body reference time", t)
+        timeout = self._limits.reference_timeout
+        if reference.times[-1] < t - timeout or reference.times[0] > t + timeout:
+            self._refuse(f"body reference spans [{reference.times[0]:.3f}, {reference.times[-1]:.3f}] s, not "
+                         f"within reference_timeout = {timeout:g} s of now ({t:.3f} s)")
+        base = self._last_base
+        if base is not None:
+            offset = float(np.linalg.norm(reference.sample(t)[0][:2] - base[:2]))
+            if offset > MAX_REFERENCE_OFFSET:
+                self._refuse(f"body reference is {offset:.3g} m from the robot at {t:.3f} s (at most "
+                             f"{MAX_REFERENCE_OFFSET:g} m)")
         with self._lock:
             self._body = (reference, t)
             self.counters["body_references"] += 1
@@ -198,6 +210,7 @@ class NmpcRunner:
             if not out.ok:
                 self.counters["failures"] += 1
         self.next_update = next_update
+        self._last_base = np.array(state.base_pos, float)
         self.reference_source = source
         self.last_status = out.status
         self.timer.add((time.perf_counter() - t_start) * 1e3)

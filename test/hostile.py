@@ -122,6 +122,14 @@ def variants(good, now: float, *, oversize: int = OVERSIZE, skip=()):
     return out
 
 
+def restamp(case: str, msg, now: float):
+    """``msg`` stamped for injection at ``now`` (the stamp cases keep their offset from now)."""
+    if hasattr(msg, "header"):
+        offset = {"stamp far in the past": -PAST_S, "stamp far in the future": FUTURE_S}.get(case, 0.0)
+        _stamp(msg, max(now + offset, 0.0))
+    return msg
+
+
 def _stamp(msg, seconds: float) -> None:
     msg.header.stamp.sec = int(seconds)
     msg.header.stamp.nanosec = int(round((seconds - int(seconds)) * 1e9)) % 1_000_000_000

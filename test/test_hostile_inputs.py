@@ -22,11 +22,13 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import Twist, Vector3
+from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import hostile
 from centroidal_nmpc.controller import LocomotionController
@@ -49,8 +51,7 @@ def standing_state(t: float) -> RobotState:
 
 
 def state_messages(state: RobotState) -> dict:
-    contact_force = np.tile([0.0, 0.0, robot.go1_mass() * 9.81 / 4], (4, 1)) if hasattr(robot, "go1_mass") \
-        else np.tile([0.0, 0.0, 30.0], (4, 1))
+    contact_force = np.tile([0.0, 0.0, 30.0], (4, 1))       # about a quarter of the Go1's weight each
     return {topics.ODOM: ros_codec.odometry(state.t, state.base_pos, state.base_quat, state.base_lin_vel,
                                             state.base_ang_vel),
             topics.JOINT_STATES: ros_codec.joint_state(state.t, state.q, state.dq, np.zeros(12)),
@@ -93,7 +94,7 @@ class Rig:
         self.executor = executor
         self.node = node
         ctx = executor.context
-        self.t = 1.0
+        self.t = 200.0      # s: far enough from 0 for a stamp "far in the past"
         self.io = Node("hostile_io", context=ctx)
         self.pub_clock = self.io.create_publisher(Clock, topics.CLOCK, RELIABLE)
         self.pubs = {t: self.io.create_publisher(m, t, LATCHED if t in self.latched else RELIABLE)
@@ -130,11 +131,12 @@ class Rig:
         """A good message on ``topic`` now."""
         return self.per_tick(self.t)[topic]
 
-    def inject(self, topic: str, msg) -> None:
+    def inject(self, topic: str, case: str, msg) -> None:
+        """``msg`` stamped now (on a per-tick topic: with the next tick, instead of its good message)."""
         if topic in self.per_tick(self.t):
-            self.tick(replace={topic: msg})
+            self.tick(replace={topic: hostile.restamp(case, msg, round(self.t + DT, 9))})
         else:
-            self.publish(topic, msg)
+            self.publish(topic, hostile.restamp(case, msg, self.t))
 
     def answered_since(self, count: int) -> bool:
         return self.sink.count[self.answer_topic] > count
@@ -171,7 +173,7 @@ def exercise(rig: Rig, topic: str) -> list[tuple[str, str]]:
     for case, msg in rig.cases(topic):
         rig.sink.case = f"{topic} {case}"
         before = rig.node.refusals.count(topic)
-        rig.inject(topic, msg)
+        rig.inject(topic, case, msg)
         if rig.node.refusals.count(topic) == before and (topic, case) not in rig.accepted:
             not_refused.append(case)
         results.append((case, rig.node.refusals.last))
@@ -272,6 +274,78 @@ class WbcRig(Rig):
 @pytest.mark.parametrize("topic", list(WbcRig.inputs))
 def test_wbc_refuses_hostile_inputs(executor, topic):
     rig = WbcRig(executor)
+    results = exercise(rig, topic)
+    assert all(reason for _, reason in results)
+    check_status(rig)
+
+
+# ---- centroidal NMPC -------------------------------------------------------------------------
+def solution_in_range(msg: JointTrajectory) -> list[str]:
+    try:
+        out, _ = ros_codec.mpc_output(msg)
+    except ValueError as exc:
+        return [f"not a valid MPC solution: {exc}"]
+    fz = out.forces.reshape(-1, 4, 3)[:, :, 2]
+    return [] if np.all((fz >= -1e-6) & (fz <= 160.0 + 1e-6)) else [f"fz outside [0, 160] N: {fz.min()}, {fz.max()}"]
+
+
+class NmpcRig(Rig):
+    inputs = {topics.ODOM: Odometry, topics.JOINT_STATES: JointState, topics.FOOT_CONTACTS: JointState,
+              topics.CMD_VEL: Twist, topics.GAIT_COMMAND: String, topics.BODY_REFERENCE: MultiDOFJointTrajectory}
+    outputs = {topics.MPC_SOLUTION: (JointTrajectory, solution_in_range), topics.MPC_PREDICTED_PATH: (Path, None)}
+    answer_topic = topics.MPC_SOLUTION
+    status_topic = topics.MPC_STATUS
+    latched = (topics.GAIT_COMMAND,)
+    accepted = {(topics.JOINT_STATES, "effort: empty"): "effort is optional (the NMPC reads q and dq)",
+                (topics.BODY_REFERENCE, "points: one short"): "a reference one sample shorter is valid",
+                (topics.CMD_VEL, "empty message"): "a zero twist is a stop"}
+
+    def __init__(self, executor):
+        from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+
+        super().__init__(executor, CentroidalNmpcNode(context=executor.context))
+
+    def per_tick(self, t):
+        return state_messages(standing_state(t))
+
+    def inject(self, topic, case, msg):
+        """State messages on a tick an update is due at (only those are read)."""
+        if topic in STATE_TOPICS:
+            while not self.node.runner.due(round(self.t + DT, 9)):
+                self.tick()
+        super().inject(topic, case, msg)
+
+    def good(self, topic):
+        from rclpy.serialization import deserialize_message
+
+        from legged_density_planner.ros import cdr
+
+        if topic == topics.CMD_VEL:
+            return Twist()
+        if topic == topics.GAIT_COMMAND:
+            return String(data="stand")
+        if topic == topics.BODY_REFERENCE:
+            height, _ = robot.nominal_stand()
+            ref = from_twist(self.t, (0.0, 0.0), 0.0, (0.0, 0.0), 0.0, height, 1.0, 0.03)
+            return deserialize_message(cdr.encode_base_reference(ref), MultiDOFJointTrajectory)
+        return super().good(topic)
+
+    def absurd(self, topic):
+        if topic == topics.BODY_REFERENCE:
+            far = self.good(topic)
+            for p in far.points:
+                p.transforms[0].translation.x = 1000.0
+            fast = self.good(topic)
+            fast.points[1].velocities[0].linear.x = 1e6
+            return [("a reference a kilometre away", far), ("a reference at 1e6 m/s", fast)]
+        if topic == topics.CMD_VEL:
+            return [("1e300 m/s", Twist(linear=Vector3(x=1e300)))]
+        return []
+
+
+@pytest.mark.parametrize("topic", list(NmpcRig.inputs))
+def test_nmpc_refuses_hostile_inputs(executor, topic):
+    rig = NmpcRig(executor)
     results = exercise(rig, topic)
     assert all(reason for _, reason in results)
     check_status(rig)

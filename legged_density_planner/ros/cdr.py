@@ -17,9 +17,10 @@ from typing import NamedTuple
 import numpy as np
 
 from legged_density_planner.common.interfaces import BaseReference
-from legged_density_planner.ros.layout import BASE_JOINT, reference_from_rows
+from legged_density_planner.ros.layout import BASE_JOINT, check_reference_ranges, reference_from_rows
 
 ENCAPSULATION = b"\x00\x01\x00\x00"      # CDR little endian, no options
+MAX_POINTS = 10_000      # poses of a path or points of a body reference that are decoded
 _I32_U32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
 _7D = struct.Struct("<7d")
@@ -138,7 +139,7 @@ def decode_path(raw) -> PathData:
     r = _Reader(raw, "nav_msgs/Path")
     stamp = r.time()
     frame = r.string()
-    n = r.count()
+    n = r.count(limit=MAX_POINTS)
     stamps, rows = np.empty(n), np.empty((n, 7))
     for i in range(n):
         stamps[i] = r.time()
@@ -179,23 +180,32 @@ def decode_base_reference(raw) -> BaseReference:
     what = "body reference"
     r = _Reader(raw, what)
     t0 = r.time()
-    r.string()
+    frame = r.string()
+    if frame not in ("", "odom"):
+        raise ValueError(f"{what} header.frame_id {frame!r} must be 'odom' (no TF lookup here)")
     names = [r.string() for _ in range(r.count(limit=1024))]
     if names != [BASE_JOINT]:
         raise ValueError(f"{what} must have joint_names ['{BASE_JOINT}'], got {names}")
-    n = r.count()
+    n = r.count(limit=MAX_POINTS)
     if n == 0:
         raise ValueError(f"{what} has no points")
     a = np.empty((n, 9))
     for k in range(n):
         if r.count() != 1:
             raise ValueError(f"{what} point {k} needs one transform and one velocity")
-        tx, ty, tz, _qx, _qy, qz, qw = r.unpack(_7D, align=8)
+        tx, ty, tz, qx, qy, qz, qw = r.unpack(_7D, align=8)
+        if not (abs(qx) <= 1e-6 and abs(qy) <= 1e-6 and abs(qz * qz + qw * qw - 1.0) <= 1e-3):
+            raise ValueError(f"{what} point {k} rotation must be a unit yaw-only quaternion, got "
+                             f"{[qx, qy, qz, qw]}")
         if r.count() != 1:
             raise ValueError(f"{what} point {k} needs one transform and one velocity")
-        vx, vy, vz, _wx, _wy, wz = r.unpack(_6D, align=8)
+        vx, vy, vz, wx, wy, wz = r.unpack(_6D, align=8)
+        if not all(math.isfinite(v) and abs(v) <= 1e100 for v in (wx, wy)):
+            raise ValueError(f"{what} point {k} velocities[0].angular must be finite, got {[wx, wy, wz]}")
         for _ in range(r.count(limit=1024)):      # accelerations (not used)
             r.unpack(_6D, align=8)
         sec, nanosec = r.unpack(_I32_U32)
         a[k] = (t0 + sec + nanosec * 1e-9, tx, ty, tz, 2.0 * math.atan2(qz, qw), vx, vy, vz, wz)
-    return reference_from_rows(a)
+    reference = reference_from_rows(a)
+    check_reference_ranges(reference)
+    return reference

@@ -451,8 +451,15 @@ def subscribe_robot_state(node, on_state, refusals, qos, wanted=None) -> StateAs
         def callback(msg):
             if wanted is not None:
                 stamp = cdr_stamp_ns(msg)
-                if stamp is not None and not wanted(stamp * 1e-9):
-                    return
+                if stamp is not None:
+                    try:       # the stamp first: a message outside the window is refused, not skipped
+                        check_stamp("header.stamp", stamp * 1e-9, node.get_clock().now().nanoseconds * 1e-9,
+                                    STATE_MAX_AGE, STATE_MAX_AHEAD)
+                    except ValueError as exc:
+                        refusals.refuse(topic, str(exc))
+                        return
+                    if not wanted(stamp * 1e-9):
+                        return
                 try:
                     msg = deserialize_message(msg, msg_type)
                 except Exception as exc:   # noqa: BLE001 - malformed bytes are an input error

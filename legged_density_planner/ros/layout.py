@@ -178,7 +178,9 @@ def base_reference(msg):
         rows.append([t0 + pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9,
                      tr.translation.x, tr.translation.y, tr.translation.z, yaw,
                      tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.z])
-    return reference_from_rows(rows)
+    reference = reference_from_rows(rows)
+    check_reference_ranges(reference)
+    return reference
 
 
 def reference_from_rows(rows) -> BaseReference:
@@ -188,6 +190,25 @@ def reference_from_rows(rows) -> BaseReference:
     if not np.all(np.isfinite(a)):
         raise ValueError("body reference is not finite")
     return BaseReference(times=a[:, 0], pos=a[:, 1:4], yaw=np.unwrap(a[:, 4]), vel=a[:, 5:8], yaw_rate=a[:, 8])
+
+
+MAX_REFERENCE_SPEED = 20.0     # m/s
+MAX_REFERENCE_RATE = 50.0      # rad/s
+MAX_REFERENCE_SPAN = 3600.0    # s from the first to the last sample
+
+
+def check_reference_ranges(reference: BaseReference) -> None:
+    """A base reference within absolute ranges: positions within MAX_MPC_POSITION of the odom
+    origin, speeds, yaw rates and the time span within their bounds (ValueError otherwise)."""
+    for label, values, bound in (("pos", reference.pos, MAX_MPC_POSITION), ("vel", reference.vel, MAX_REFERENCE_SPEED),
+                                 ("yaw_rate", reference.yaw_rate, MAX_REFERENCE_RATE),
+                                 ("yaw", reference.yaw, MAX_MPC_MOMENTUM)):
+        worst = float(np.max(np.abs(values)))
+        if not worst <= bound:
+            raise ValueError(f"body reference {label} must be within {bound:g}, got {worst!r}")
+    span = float(reference.times[-1] - reference.times[0])
+    if span > MAX_REFERENCE_SPAN:
+        raise ValueError(f"body reference spans {span:g} s, more than {MAX_REFERENCE_SPAN:g} s")
 
 
 # ---- status -------------------------------------------------------------------------
