@@ -40,6 +40,7 @@ from legged_density_planner.common import robot, scenario
 from legged_density_planner.common.interfaces import MpcFeed, TickController, TickEstimator
 from legged_density_planner.ros import codec as ros_codec, params, topics
 from legged_density_planner.ros.cdr import stamped_seconds
+from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.ros.spin import run_node
 from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer
@@ -136,7 +137,8 @@ class MujocoBridgeNode(Node):
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
         self.lockstep_timeout = p["lockstep_timeout"]
         self.late_command_hold = p["late_command_hold"]
-        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0}
+        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "stale_commands": 0}
+        self.refusals = InputRefusals(self, self.publish_status)
         self.last_reject_reason = ""
         self.got_first_command = False
         self.free_running = False
@@ -251,15 +253,27 @@ class MujocoBridgeNode(Node):
         return None
 
     # ---- an external controller's inputs --------------------------------------------------
+    def _refuse_command(self, topic: str, reason: str) -> None:
+        self.sim.reject_command()
+        self.last_reject_reason = reason
+        self.refusals.refuse(topic, reason)
+
     def _on_command(self, msg: JointState) -> None:
-        try:
-            cmd = command_from_named(msg.name, msg.position, msg.velocity, msg.effort,
-                                     ros_codec.from_time(msg.header.stamp))
-        except (CommandError, KeyError) as exc:
-            self.sim.reject_command()
-            self.last_reject_reason = str(exc)
-            self.get_logger().error(f"joint command rejected, last good command kept: {exc}",
-                                    throttle_duration_sec=1.0)
+        """An external controller's command: refused (counted, last good command kept, the
+        watchdog not fed) when its names, lengths, numbers or limits are wrong, its frame is
+        not the joints', or its stamp is older than command_timeout or ahead of this tick."""
+        try:     # command_from_named checks the names, lengths, numbers and limits
+            check_frame("header.frame_id", msg.header.frame_id, ("", ros_codec.BASE_FRAME))
+            stamp = ros_codec.from_time(msg.header.stamp)
+            now = stamped_seconds(self.sim.time)
+            if stamp < now - self.sim.settings.command_timeout:
+                self.counters["stale_commands"] += 1
+                raise CommandError(f"stale command: stamp {stamp:.6f} s is older than command_timeout = "
+                                   f"{self.sim.settings.command_timeout:g} s (sim time {now:.6f} s)")
+            check_stamp("header.stamp", stamp, now, self.sim.settings.command_timeout, 1e-6)
+            cmd = command_from_named(msg.name, msg.position, msg.velocity, msg.effort, stamp)
+        except (ValueError, KeyError) as exc:
+            self._refuse_command(topics.JOINT_COMMAND, str(exc))
             return
         self.sim.set_command(cmd)
         self.got_first_command = True
@@ -273,12 +287,12 @@ class MujocoBridgeNode(Node):
 
     def _on_gains(self, msg: JointState) -> None:
         try:
-            perm = robot.permutation(list(msg.name), robot.JOINT_NAMES)
-            self.sim.set_gains([msg.position[i] for i in perm], [msg.velocity[i] for i in perm])
-        except (KeyError, ValueError, IndexError) as exc:
-            self.last_reject_reason = f"gains: {exc}"
-            self.sim.reject_command()
-            self.get_logger().error(f"joint gains rejected, previous gains kept: {exc}")
+            check_numbers(msg, max_sequence=robot.NUM_JOINTS)
+            check_frame("header.frame_id", msg.header.frame_id, ("", ros_codec.BASE_FRAME))
+            kp, kd = ros_codec.named_values(msg, robot.JOINT_NAMES, fields=("position", "velocity"), optional=())
+            self.sim.set_gains(kp, kd)
+        except (KeyError, ValueError) as exc:
+            self._refuse_command(topics.JOINT_GAINS, f"gains: {exc}")
 
     def _command_for_current_tick(self) -> bool:
         c = self.sim.command
@@ -522,7 +536,7 @@ class MujocoBridgeNode(Node):
         if now - w0 > 0.5:
             self.realtime_factor = (self.sim.time - s0) / (now - w0)
             self._rtf_window = (now, self.sim.time)
-        values = dict(self.sim.counters, **self.counters)
+        values = dict(self.sim.counters, **self.counters, **self.refusals.status_values())
         values.update(mode=self.mode, sim_time=f"{self.sim.time:.4f}", fallen=self.sim.fallen,
                       damping_mode=self.sim.damping_mode, overruns=self.pacer.overruns,
                       max_catch_up_ticks=self.pacer.max_catch_up_ticks, dropped_ticks=self.pacer.dropped_ticks,

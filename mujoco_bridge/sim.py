@@ -26,6 +26,11 @@ from mujoco_bridge import model as mjmodel
 from mujoco_bridge.sensors import SensorModel, SensorNoise
 
 
+COMMAND_POSITION_MARGIN = 0.1   # rad a q* may lie beyond the URDF position limits
+COMMAND_SPEED_FACTOR = 3.0      # x the URDF velocity limit a qd* may reach
+MAX_KP, MAX_KD = 1_000.0, 100.0  # N m / rad, N m s / rad: the largest gains the driver takes
+
+
 class CommandError(ValueError):
     """A joint command that the driver refuses (the reason is the message)."""
 
@@ -92,7 +97,18 @@ def command_from_named(names, q, qd, tau, stamp: float = 0.0) -> JointCommand:
             first = int(np.flatnonzero(bad)[0])
             raise CommandError(f"{label} of {names[first]} is {arr[first]!r} (not finite)")
     perm = robot.permutation(names, robot.JOINT_NAMES)
-    return JointCommand(arrays[0][perm], arrays[1][perm], arrays[2][perm], float(stamp))
+    q, qd, tau = (a[perm] for a in arrays)
+    lim = robot.urdf_joint_limits()
+    for label, values, low, high in (
+            ("position (q*)", q, lim.lower - COMMAND_POSITION_MARGIN, lim.upper + COMMAND_POSITION_MARGIN),
+            ("velocity (qd*)", qd, -COMMAND_SPEED_FACTOR * lim.velocity, COMMAND_SPEED_FACTOR * lim.velocity),
+            ("effort (tau_ff)", tau, -lim.effort - 1e-9, lim.effort + 1e-9)):
+        bad = np.flatnonzero((values < low) | (values > high))
+        if bad.size:
+            i = int(bad[0])
+            raise CommandError(f"{label} of {robot.JOINT_NAMES[i]} is {values[i]!r}, outside the URDF limits "
+                               f"[{low[i]:.4g}, {high[i]:.4g}]")
+    return JointCommand(q, qd, tau, float(stamp))
 
 
 @dataclass(frozen=True)
@@ -182,8 +198,11 @@ class Go1Sim:
                                                self.data.qvel[self.ix.qvel].copy(), force)
 
     def set_gains(self, kp, kd) -> None:
-        """Per-joint PD gains (1, 3 or 12 values each); refused whole if invalid."""
+        """Per-joint PD gains (1, 3 or 12 values each, at most MAX_KP and MAX_KD); refused whole if invalid."""
         kp, kd = per_joint("kp", kp), per_joint("kd", kd)
+        for name, gains, bound in (("kp", kp, MAX_KP), ("kd", kd, MAX_KD)):
+            if np.max(gains) > bound:
+                raise ValueError(f"{name} must be at most {bound:g}, got {np.max(gains)!r}")
         self.kp, self.kd = kp, kd
 
     def set_command(self, command: JointCommand) -> None:

@@ -22,6 +22,8 @@ BAD_FLOATS = (("nan", math.nan), ("inf", math.inf), ("1e300", 1e300))
 NAME_FIELDS = ("name", "joint_names")
 OVERSIZE = 100_000
 PAST_S, FUTURE_S = 100.0, 1e6      # s before / after the rig's sim time
+STAMP_OFFSETS = {"stamp far in the past": -PAST_S, "stamp far in the future": FUTURE_S,
+                 "stamped 0.5 s ago (past command_timeout)": -0.5}   # case -> stamp minus now at injection
 
 
 def copy(msg):
@@ -125,7 +127,7 @@ def variants(good, now: float, *, oversize: int = OVERSIZE, skip=()):
 def restamp(case: str, msg, now: float):
     """``msg`` stamped for injection at ``now`` (the stamp cases keep their offset from now)."""
     if hasattr(msg, "header"):
-        offset = {"stamp far in the past": -PAST_S, "stamp far in the future": FUTURE_S}.get(case, 0.0)
+        offset = STAMP_OFFSETS.get(case, 0.0)
         _stamp(msg, max(now + offset, 0.0))
     return msg
 

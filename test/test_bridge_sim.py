@@ -110,10 +110,22 @@ def test_bad_commands_are_refused_with_a_reason(mutate, reason):
 
 def test_named_command_is_reordered_by_name():
     mj_order = [f"{leg}_{k}_joint" for leg in ("FR", "FL", "RR", "RL") for k in robot.JOINT_KINDS]
-    values = np.arange(12.0)
+    _, stand = robot.nominal_stand()
+    values = stand[robot.permutation(robot.JOINT_NAMES, mj_order)] + 0.01 * np.arange(12.0)  # within the limits
     cmd = command_from_named(mj_order, values, values, values)
     for i, name in enumerate(robot.JOINT_NAMES):
         assert cmd.q[i] == values[mj_order.index(name)]
+
+
+def test_a_command_past_the_urdf_limits_is_refused_naming_the_joint():
+    _, stand = robot.nominal_stand()
+    limits = robot.urdf_joint_limits()
+    zeros = np.zeros(12)
+    for field, value in (("q", limits.upper[2] + 0.5), ("qd", 5 * limits.velocity[2]), ("tau", 2 * limits.effort[2])):
+        arrays = {"q": stand.copy(), "qd": zeros.copy(), "tau": zeros.copy()}
+        arrays[field][2] = value
+        with pytest.raises(CommandError, match=f"{robot.JOINT_NAMES[2]} is .*outside the URDF limits"):
+            command_from_named(robot.JOINT_NAMES, arrays["q"], arrays["qd"], arrays["tau"])
 
 
 def test_drop_with_zero_gains_is_a_fall():

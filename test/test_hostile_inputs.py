@@ -26,7 +26,7 @@ from geometry_msgs.msg import Twist, Vector3
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -166,7 +166,8 @@ class Rig:
 
 
 def exercise(rig: Rig, topic: str) -> list[tuple[str, str]]:
-    """Every hostile case on ``topic``; returns (case, reason) and asserts the contract."""
+    """Every hostile case on ``topic``; asserts the contract and returns (case, what the node
+    did: "refused: <reason>" or "taken: <why that is right>")."""
     rig.tick()
     rig.recover(topic)
     results, not_refused = [], []
@@ -174,9 +175,13 @@ def exercise(rig: Rig, topic: str) -> list[tuple[str, str]]:
         rig.sink.case = f"{topic} {case}"
         before = rig.node.refusals.count(topic)
         rig.inject(topic, case, msg)
-        if rig.node.refusals.count(topic) == before and (topic, case) not in rig.accepted:
+        if rig.node.refusals.count(topic) > before:
+            assert rig.node.refusals.last.startswith(f"{topic}: "), rig.node.refusals.last
+            results.append((case, "refused: " + rig.node.refusals.last[len(topic) + 2:]))
+        elif (topic, case) in rig.accepted:
+            results.append((case, "taken: " + rig.accepted[(topic, case)]))
+        else:
             not_refused.append(case)
-        results.append((case, rig.node.refusals.last))
         rig.recover(topic)
     assert not not_refused, f"{topic}: not refused: {not_refused}"
     assert not rig.sink.problems, rig.sink.problems[:10]
@@ -274,8 +279,7 @@ class WbcRig(Rig):
 @pytest.mark.parametrize("topic", list(WbcRig.inputs))
 def test_wbc_refuses_hostile_inputs(executor, topic):
     rig = WbcRig(executor)
-    results = exercise(rig, topic)
-    assert all(reason for _, reason in results)
+    exercise(rig, topic)
     check_status(rig)
 
 
@@ -346,6 +350,92 @@ class NmpcRig(Rig):
 @pytest.mark.parametrize("topic", list(NmpcRig.inputs))
 def test_nmpc_refuses_hostile_inputs(executor, topic):
     rig = NmpcRig(executor)
-    results = exercise(rig, topic)
-    assert all(reason for _, reason in results)
+    exercise(rig, topic)
     check_status(rig)
+
+
+# ---- MuJoCo bridge (serving an external controller) --------------------------------------------
+class BridgeRig(Rig):
+    """The bridge in lockstep with an external controller: a good command for the current
+    tick advances the simulation one tick (and publishes the state)."""
+
+    inputs = {topics.JOINT_COMMAND: JointState, topics.JOINT_GAINS: JointState}
+    outputs = {topics.JOINT_STATES: (JointState, None), topics.ODOM: (Odometry, None), topics.IMU: (Imu, None),
+               topics.FOOT_CONTACTS: (JointState, None), topics.GROUND_TRUTH_ODOM: (Odometry, None)}
+    answer_topic = topics.JOINT_STATES
+    status_topic = topics.BRIDGE_STATUS
+    latched = (topics.JOINT_GAINS,)
+    accepted = {(topics.JOINT_GAINS, "stamp far in the past"): "gains hold until changed (latched): no stamp is read",
+                (topics.JOINT_GAINS, "stamp far in the future"): "gains hold until changed (latched): no stamp is read",
+                (topics.JOINT_GAINS, "effort: one short"): "the gains message reads position (Kp) and velocity (Kd)",
+                (topics.JOINT_GAINS, "effort: one long"): "the gains message reads position (Kp) and velocity (Kd)",
+                (topics.JOINT_GAINS, "effort: empty"): "the gains message reads position (Kp) and velocity (Kd)"}
+
+    def __init__(self, executor):
+        from rclpy.parameter import Parameter
+
+        from mujoco_bridge.bridge_node import MujocoBridgeNode
+
+        node = MujocoBridgeNode(context=executor.context, parameter_overrides=[
+            Parameter("state_source", value="ground_truth")])
+        super().__init__(executor, node)
+        _, self.q_stand = robot.nominal_stand()
+        while node.sim.time < 0.5:      # away from t = 0, so that a stamp can be stale
+            self.tick()
+
+    def tick(self, replace=None):
+        """A good command for the current tick (the bridge steps on it)."""
+        self.t = self.node.sim.time
+        self.publish(topics.JOINT_COMMAND, self.good(topics.JOINT_COMMAND))
+
+    def inject(self, topic, case, msg):
+        self.t = self.node.sim.time
+        self.publish(topic, hostile.restamp(case, msg, self.t))
+
+    def good(self, topic):
+        if topic == topics.JOINT_GAINS:
+            return ros_codec.joint_gains(np.full(12, 40.0), np.full(12, 1.0))
+        return ros_codec.joint_command(self.node.sim.time, self.q_stand, np.zeros(12),
+                                       robot.static_stand_torques())
+
+    def absurd(self, topic):
+        if topic == topics.JOINT_COMMAND:
+            cases = []
+            for label, field, value in (("q* of 50 rad", "position", 50.0), ("qd* of 1e4 rad/s", "velocity", 1e4),
+                                        ("tau_ff of 1e4 N m", "effort", 1e4)):
+                msg = self.good(topic)
+                getattr(msg, field)[0] = value
+                cases.append((label, msg))
+            stale = self.good(topic)
+            stale.header.stamp = ros_codec.to_time(max(self.node.sim.time - 0.5, 0.0))
+            cases.append(("stamped 0.5 s ago (past command_timeout)", stale))
+            return cases
+        if topic == topics.JOINT_GAINS:
+            return [("kp of 1e6", ros_codec.joint_gains(np.full(12, 1e6), np.full(12, 1.0)))]
+        return []
+
+
+@pytest.mark.parametrize("topic", list(BridgeRig.inputs))
+def test_bridge_refuses_hostile_inputs(executor, topic):
+    rig = BridgeRig(executor)
+    exercise(rig, topic)
+    check_status(rig)
+
+
+def test_a_stale_command_is_refused_counted_and_does_not_feed_the_watchdog(executor):
+    """Commands stamped older than command_timeout keep coming; the bridge refuses each,
+    counts it, and falls into damping mode command_timeout after the last good command."""
+    rig = BridgeRig(executor)
+    rig.recover(topics.JOINT_COMMAND)
+    sim = rig.node.sim
+    t_good = sim.time
+    stale_stamp = max(t_good - 0.5, 0.0)
+    timeout = sim.settings.command_timeout
+    refused_before = rig.node.counters["stale_commands"]
+    while sim.time < t_good + timeout + 0.05:
+        msg = rig.good(topics.JOINT_COMMAND)
+        msg.header.stamp = ros_codec.to_time(stale_stamp)
+        rig.publish(topics.JOINT_COMMAND, msg)
+        sim.step_control()      # the lockstep watchdog's free run, as the bridge does without commands
+    assert rig.node.counters["stale_commands"] - refused_before >= 1
+    assert sim.damping_mode, "a stale command fed the watchdog"
