@@ -28,6 +28,7 @@ from nav_msgs.msg import Odometry
 
 from legged_density_planner.common import scenario
 from legged_density_planner.ros import codec as ros_codec, params, topics
+from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
 from state_estimator.estimator import EstimatorSettings, StateEstimator
@@ -82,7 +83,7 @@ class StateEstimatorNode(Node):
         params.install_validator(self, self.specs, self._on_parameters)
         self.estimator = StateEstimator(settings_from(self.p), self._initial_xy())
         self.counters = self.estimator.counters
-        self.counters.update(rejected_inputs=0, rejected_solutions=0)
+        self.refusals = InputRefusals(self, lambda: self.publish_status(self.get_clock().now().nanoseconds * 1e-9))
         self.planned = None            # the latest MPC output (its contact schedule)
         self._next_status = 0.0
         self._reported_fault = ""
@@ -93,10 +94,10 @@ class StateEstimatorNode(Node):
             return
         self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
         self.assembler = ros_codec.SensorAssembler()
-        for msg_type, topic, add in ((Imu, topics.IMU, self.assembler.add_imu),
-                                     (JointState, topics.JOINT_STATES, self.assembler.add_joints),
-                                     (JointState, topics.FOOT_CONTACTS, self.assembler.add_contacts)):
-            self.create_subscription(msg_type, topic, self._reading_callback(add), LATEST)
+        ros_codec.subscribe_joined(self, ((Imu, topics.IMU, self.assembler.add_imu),
+                                          (JointState, topics.JOINT_STATES, self.assembler.add_joints),
+                                          (JointState, topics.FOOT_CONTACTS, self.assembler.add_contacts)),
+                                   self._on_readings, self.refusals, LATEST)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
         self.get_logger().info("state estimator: /imu, /joint_states, /foot_contacts -> /odom")
 
@@ -119,24 +120,18 @@ class StateEstimatorNode(Node):
         return None
 
     # ---- inputs (on its own) -----------------------------------------------------------
-    def _reading_callback(self, add):
-        def callback(msg):
-            try:
-                readings = add(msg)
-            except ValueError as exc:
-                self.counters["rejected_inputs"] += 1
-                self.get_logger().error(f"sensor message rejected: {exc}", throttle_duration_sec=1.0)
-                return
-            if readings is not None:
-                self._on_readings(readings)
-        return callback
-
     def _on_solution(self, msg: JointTrajectory) -> None:
+        """The MPC's contact schedule (checked as the WBC checks a solution)."""
         try:
-            self.planned = ros_codec.mpc_output(msg)[0]     # (MpcOutput, time of its next update)
+            check_numbers(msg)
+            check_frame("header.frame_id", msg.header.frame_id, (ros_codec.ODOM_FRAME,))
+            planned = ros_codec.mpc_output(msg)[0]     # (MpcOutput, time of its next update)
+            check_stamp("header.stamp", planned.t0, self.get_clock().now().nanoseconds * 1e-9,
+                        ros_codec.STATE_MAX_AGE, ros_codec.STATE_MAX_AHEAD)
         except ValueError as exc:
-            self.counters["rejected_solutions"] += 1
-            self.get_logger().error(f"MPC solution rejected, previous kept: {exc}", throttle_duration_sec=1.0)
+            self.refusals.refuse(topics.MPC_SOLUTION, str(exc))
+            return
+        self.planned = planned
 
     def _on_readings(self, readings) -> None:
         planned = None if self.planned is None else self.planned.contacts_at(readings.t)
@@ -165,8 +160,7 @@ class StateEstimatorNode(Node):
     def publish_status(self, t: float) -> None:
         self._next_status = t + 1.0 / self.p["status_rate"]
         values = dict(self.estimator.status_values(), **self.estimator.timer.status_values())
-        values.update(rejected_inputs=self.counters["rejected_inputs"],
-                      rejected_solutions=self.counters["rejected_solutions"])
+        values.update(self.refusals.status_values())
         fault = self.estimator.fault
         level, text = ("ERROR", f"fault: {fault}") if fault else ("OK", "estimating")
         self.pub_status.publish(ros_codec.status(t, "state_estimator", level, text, values))

@@ -220,6 +220,12 @@ def gains_in_range(msg: JointState) -> list[str]:
     return [] if np.all((kp >= 0) & (kp <= 1000)) and np.all((kd >= 0) & (kd <= 100)) else [f"gains {kp}, {kd}"]
 
 
+def standing_solution(ctl: LocomotionController, t: float) -> JointTrajectory:
+    """The NMPC's solution for the robot standing at the origin at ``t``."""
+    ref = from_twist(t, (0.0, 0.0), 0.0, (0.0, 0.0), 0.0, ctl.base_height, 1.0, 0.03)
+    return ros_codec.mpc_solution(ctl.update(standing_state(t), ref), t + 0.03)
+
+
 class WbcRig(Rig):
     inputs = {topics.ODOM: Odometry, topics.JOINT_STATES: JointState, topics.FOOT_CONTACTS: JointState,
               topics.MPC_SOLUTION: JointTrajectory}
@@ -247,10 +253,7 @@ class WbcRig(Rig):
 
     def good(self, topic):
         if topic == topics.MPC_SOLUTION:
-            state = standing_state(self.t)
-            ref = from_twist(self.t, (0.0, 0.0), 0.0, (0.0, 0.0), 0.0, self.ctl.base_height, 1.0, 0.03)
-            out = self.ctl.update(state, ref)
-            return ros_codec.mpc_solution(out, self.t + 0.03)
+            return standing_solution(self.ctl, self.t)
         return super().good(topic)
 
     def absurd(self, topic):
@@ -439,3 +442,49 @@ def test_a_stale_command_is_refused_counted_and_does_not_feed_the_watchdog(execu
         sim.step_control()      # the lockstep watchdog's free run, as the bridge does without commands
     assert rig.node.counters["stale_commands"] - refused_before >= 1
     assert sim.damping_mode, "a stale command fed the watchdog"
+
+
+# ---- state estimator (on its own) ---------------------------------------------------------------
+class EstimatorRig(Rig):
+    inputs = {topics.IMU: Imu, topics.JOINT_STATES: JointState, topics.FOOT_CONTACTS: JointState,
+              topics.MPC_SOLUTION: JointTrajectory}
+    outputs = {topics.ODOM: (Odometry, None)}
+    answer_topic = topics.ODOM
+    status_topic = topics.ESTIMATOR_STATUS
+    accepted = {(topics.JOINT_STATES, "effort: empty"): "effort is optional (the estimator reads q and dq)",
+                (topics.MPC_SOLUTION, "points: one short"): "a horizon one node shorter is a valid solution"}
+
+    def __init__(self, executor):
+        from state_estimator.estimator_node import StateEstimatorNode
+
+        super().__init__(executor, StateEstimatorNode(context=executor.context))
+        self.ctl = LocomotionController()
+
+    def per_tick(self, t):
+        from legged_density_planner.common.interfaces import ImuReading
+
+        msgs = state_messages(standing_state(t))
+        reading = ImuReading(t=t, quat=np.array([0.0, 0.0, 0.0, 1.0]), gyro=np.zeros(3), accel=np.array([0, 0, 9.81]))
+        return {topics.IMU: ros_codec.imu(reading), topics.JOINT_STATES: msgs[topics.JOINT_STATES],
+                topics.FOOT_CONTACTS: msgs[topics.FOOT_CONTACTS]}
+
+    def good(self, topic):
+        if topic == topics.MPC_SOLUTION:
+            return standing_solution(self.ctl, self.t)
+        return super().good(topic)
+
+    def absurd(self, topic):
+        if topic == topics.IMU:
+            spin = self.good(topic)
+            spin.angular_velocity.z = 1000.0
+            return [("a gyro at 1000 rad/s", spin)]
+        if topic == topics.MPC_SOLUTION:
+            return WbcRig.absurd(self, topic)[:1]
+        return []
+
+
+@pytest.mark.parametrize("topic", list(EstimatorRig.inputs))
+def test_estimator_refuses_hostile_inputs(executor, topic):
+    rig = EstimatorRig(executor)
+    exercise(rig, topic)
+    check_status(rig)

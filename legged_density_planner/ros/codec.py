@@ -338,6 +338,8 @@ MAX_BASE_RATE = 50.0           # rad/s
 JOINT_LIMIT_MARGIN = 0.2       # rad beyond the URDF position limits
 JOINT_SPEED_FACTOR = 3.0       # x the URDF velocity limit
 QUAT_NORM_TOLERANCE = 1e-3
+MAX_GYRO = 50.0                # rad/s (a BMI088 saturates at 34.9)
+MAX_ACCEL = 300.0              # m/s^2 (a BMI088 saturates at 24 g)
 
 
 def check_joint_ranges(q, dq) -> None:
@@ -394,7 +396,15 @@ class SensorAssembler(StampJoiner):
         return SensorReadings(t=stamp, imu=parts["imu"], q=q, dq=dq, foot_force=parts["contacts"][1])
 
     def add_imu(self, msg: Imu):
-        return self._add("imu", from_time(msg.header.stamp), imu_reading(msg))
+        reading = imu_reading(msg)
+        norm = float(np.linalg.norm(reading.quat))
+        if not abs(norm - 1.0) <= QUAT_NORM_TOLERANCE:
+            raise ValueError(f"orientation must be a unit quaternion, got {reading.quat.tolist()} (norm {norm!r})")
+        for label, value, bound in (("angular_velocity", reading.gyro, MAX_GYRO), ("linear_acceleration", reading.accel,
+                                                                                    MAX_ACCEL)):
+            if not np.max(np.abs(value)) <= bound:
+                raise ValueError(f"{label} must be within {bound:g} (the sensor's range), got {value.tolist()}")
+        return self._add("imu", reading.t, reading)
 
 
 # ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------
@@ -425,17 +435,18 @@ def base_reference_msg(reference):
 
 # the frames a state message may be in: header.frame_id (and Odometry's child_frame_id)
 STATE_FRAMES = {topics.ODOM: ((ODOM_FRAME,), (BASE_FRAME,)), topics.JOINT_STATES: (("", BASE_FRAME),),
-                topics.FOOT_CONTACTS: ((ODOM_FRAME,),)}
+                topics.FOOT_CONTACTS: ((ODOM_FRAME,),), topics.IMU: ((IMU_FRAME,),)}
 STATE_MAX_AGE = 1.0     # s of sim time: an older state message is refused
 STATE_MAX_AHEAD = 0.5   # s of sim time: so is one stamped further ahead of the node's clock
 
 
-def subscribe_robot_state(node, on_state, refusals, qos, wanted=None) -> StateAssembler:
-    """Subscribe ``node`` to /odom, /joint_states and /foot_contacts; call ``on_state(RobotState)``
-    once per tick when all three of a stamp are in. A message that is not finite, too
-    long, stamped more than STATE_MAX_AGE before or STATE_MAX_AHEAD after the node's clock,
-    or cannot be decoded is refused: ``refusals`` (a ros.inputs.InputRefusals) counts it
-    with its reason, and the message's tick is not used.
+def subscribe_joined(node, parts, on_joined, refusals, qos, wanted=None) -> None:
+    """Subscribe ``node`` to the ``parts`` [(message type, topic, add)] a StampJoiner joins by
+    stamp, and call ``on_joined(value)`` whenever ``add`` completes a stamp. A message that is
+    not finite, too long, in another frame (STATE_FRAMES), stamped more than STATE_MAX_AGE
+    before or STATE_MAX_AHEAD after the node's clock, or that ``add`` refuses (ValueError) is
+    refused: ``refusals`` (a ros.inputs.InputRefusals) counts it with its reason, and its tick
+    is not used.
 
     ``wanted(t) -> bool``: for a node that needs only some ticks (the NMPC: one in 15). The
     subscriptions are then raw, each message's stamp is read from its CDR bytes and only
@@ -444,17 +455,18 @@ def subscribe_robot_state(node, on_state, refusals, qos, wanted=None) -> StateAs
     """
     from rclpy.serialization import deserialize_message
 
-    assembler = StateAssembler()
+    def now() -> float:
+        return node.get_clock().now().nanoseconds * 1e-9
 
     def guard(add, msg_type, topic):
         frames = STATE_FRAMES[topic]
+
         def callback(msg):
             if wanted is not None:
                 stamp = cdr_stamp_ns(msg)
                 if stamp is not None:
                     try:       # the stamp first: a message outside the window is refused, not skipped
-                        check_stamp("header.stamp", stamp * 1e-9, node.get_clock().now().nanoseconds * 1e-9,
-                                    STATE_MAX_AGE, STATE_MAX_AHEAD)
+                        check_stamp("header.stamp", stamp * 1e-9, now(), STATE_MAX_AGE, STATE_MAX_AHEAD)
                     except ValueError as exc:
                         refusals.refuse(topic, str(exc))
                         return
@@ -470,21 +482,27 @@ def subscribe_robot_state(node, on_state, refusals, qos, wanted=None) -> StateAs
                 check_frame("header.frame_id", msg.header.frame_id, frames[0])
                 if len(frames) > 1:
                     check_frame("child_frame_id", msg.child_frame_id, frames[1])
-                check_stamp("header.stamp", from_time(msg.header.stamp), node.get_clock().now().nanoseconds * 1e-9,
-                            STATE_MAX_AGE, STATE_MAX_AHEAD)
-                state = add(msg)
+                check_stamp("header.stamp", from_time(msg.header.stamp), now(), STATE_MAX_AGE, STATE_MAX_AHEAD)
+                joined = add(msg)
             except ValueError as exc:
                 refusals.refuse(topic, str(exc))
                 return
-            if state is not None:
-                on_state(state)
+            if joined is not None:
+                on_joined(joined)
         return callback
 
-    raw = wanted is not None
-    for msg_type, topic, add in ((Odometry, topics.ODOM, assembler.add_odom),
-                                 (JointState, topics.JOINT_STATES, assembler.add_joints),
-                                 (JointState, topics.FOOT_CONTACTS, assembler.add_contacts)):
-        node.create_subscription(msg_type, topic, guard(add, msg_type, topic), qos, raw=raw)
+    for msg_type, topic, add in parts:
+        node.create_subscription(msg_type, topic, guard(add, msg_type, topic), qos, raw=wanted is not None)
+
+
+def subscribe_robot_state(node, on_state, refusals, qos, wanted=None) -> StateAssembler:
+    """:func:`subscribe_joined` for /odom, /joint_states and /foot_contacts: ``on_state(RobotState)``
+    once per tick when all three of a stamp are in."""
+    assembler = StateAssembler()
+    subscribe_joined(node, ((Odometry, topics.ODOM, assembler.add_odom),
+                            (JointState, topics.JOINT_STATES, assembler.add_joints),
+                            (JointState, topics.FOOT_CONTACTS, assembler.add_contacts)),
+                     on_state, refusals, qos, wanted)
     return assembler
 
 
