@@ -11,6 +11,7 @@ published downstream: a number that is not finite or larger than ``limit`` in ma
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 
@@ -49,6 +50,7 @@ def _label(path) -> str:
     return "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in path).lstrip(".")
 
 
+@functools.lru_cache(maxsize=None)
 def _element_type(type_str: str) -> str:
     m = re.match(r"sequence<([^,>]+)(,\s*\d+)?>$", type_str) or re.match(r"([^\[]+)\[\d+\]$", type_str)
     return m.group(1) if m else type_str
@@ -137,20 +139,33 @@ def _stamp(msg, seconds: float) -> None:
     msg.header.stamp.nanosec = int(round((seconds - int(seconds)) * 1e9)) % 1_000_000_000
 
 
+@functools.lru_cache(maxsize=None)
+def _fields(msg_type) -> tuple:
+    """(name, element type, is a sequence or array, is a message) of each field of a message type."""
+    out = []
+    for name, type_str in msg_type.get_fields_and_field_types().items():
+        elem = _element_type(type_str)
+        out.append((name, elem, _is_sequence(type_str) or _is_array(type_str), "/" in elem))
+    return tuple(out)
+
+
 def bad_numbers(msg, limit: float, prefix: str = "") -> list[str]:
-    """Labels of the numbers in ``msg`` that are not finite or exceed ``limit`` in magnitude."""
+    """Labels of the numbers in ``msg`` that are not finite or exceed ``limit`` in magnitude
+    (a nav_msgs/Path's poses are read as one array)."""
+    if type(msg).__name__ == "Path" and msg.poses:
+        p = np.array([[q.pose.position.x, q.pose.position.y, q.pose.position.z, q.pose.orientation.x,
+                       q.pose.orientation.y, q.pose.orientation.z, q.pose.orientation.w] for q in msg.poses])
+        wrong = ~np.isfinite(p) | (np.abs(np.nan_to_num(p)) > limit)
+        return [f"{prefix}poses = {p[wrong][:3].tolist()}"] if wrong.any() else []
     bad = []
-    for name, type_str in msg.get_fields_and_field_types().items():
-        value, elem, label = getattr(msg, name), _element_type(type_str), prefix + name
+    for name, elem, many, nested in _fields(type(msg)):
+        value, label = getattr(msg, name), prefix + name
         if elem in FLOAT_TYPES:
             arr = np.asarray(value, dtype=float).ravel()
             wrong = ~np.isfinite(arr) | (np.abs(np.where(np.isfinite(arr), arr, 0.0)) > limit)
             if wrong.any():
                 bad.append(f"{label} = {arr[wrong][:3].tolist()}")
-        elif "/" in elem:
-            if _is_sequence(type_str) or _is_array(type_str):
-                for i, item in enumerate(value):
-                    bad += bad_numbers(item, limit, f"{label}[{i}].")
-            else:
-                bad += bad_numbers(value, limit, f"{label}.")
+        elif nested:
+            for i, item in enumerate(value if many else [value]):
+                bad += bad_numbers(item, limit, f"{label}[{i}]." if many else f"{label}.")
     return bad

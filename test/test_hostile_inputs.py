@@ -22,12 +22,12 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist, Vector3
+from geometry_msgs.msg import PoseStamped, Twist, Vector3
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import hostile
@@ -89,6 +89,7 @@ class Rig:
     accepted: dict = {}     # (topic, case) -> why the node may take that message as it is
     status_topic = ""
     max_ticks = 200         # ticks of sim time the node may take to answer a good input
+    dt = DT                 # s of sim time per tick
 
     def __init__(self, executor, node):
         self.executor = executor
@@ -117,7 +118,7 @@ class Rig:
     def tick(self, replace: dict | None = None):
         """One control tick: t += DT, /clock and the rig's per-tick inputs (``replace``: a
         message instead of the good one on a topic)."""
-        self.t = round(self.t + DT, 9)
+        self.t = round(self.t + self.dt, 9)
         self.pub_clock.publish(Clock(clock=ros_codec.to_time(self.t)))
         self.spin()
         for topic, msg in self.per_tick(self.t).items():
@@ -134,7 +135,7 @@ class Rig:
     def inject(self, topic: str, case: str, msg) -> None:
         """``msg`` stamped now (on a per-tick topic: with the next tick, instead of its good message)."""
         if topic in self.per_tick(self.t):
-            self.tick(replace={topic: hostile.restamp(case, msg, round(self.t + DT, 9))})
+            self.tick(replace={topic: hostile.restamp(case, msg, round(self.t + self.dt, 9))})
         else:
             self.publish(topic, hostile.restamp(case, msg, self.t))
 
@@ -486,5 +487,83 @@ class EstimatorRig(Rig):
 @pytest.mark.parametrize("topic", list(EstimatorRig.inputs))
 def test_estimator_refuses_hostile_inputs(executor, topic):
     rig = EstimatorRig(executor)
+    exercise(rig, topic)
+    check_status(rig)
+
+
+# ---- density planner --------------------------------------------------------------------------
+def plan_near_robot(msg: Path) -> list[str]:
+    if not msg.poses:
+        return ["an empty plan"]
+    p = msg.poses[0].pose.position
+    return [] if math.hypot(p.x, p.y) <= 1.0 else [f"a plan starting at ({p.x}, {p.y}), away from the robot"]
+
+
+class PlannerRig(Rig):
+    """The density planner on the paper's two-obstacle world, the robot standing at the start."""
+
+    inputs = {topics.GOAL_POSE: PoseStamped, topics.OBSTACLES: Float64MultiArray, topics.ODOM: Odometry}
+    outputs = {topics.PLAN: (Path, plan_near_robot), topics.PLAN_HORIZON: (Path, plan_near_robot)}
+    answer_topic = topics.PLAN
+    status_topic = topics.PLANNER_STATUS
+    dt = 0.02
+    max_ticks = 20
+    replan_ticks = 6         # a little more than one replan period (0.1 s) of ticks
+    accepted = {(topics.OBSTACLES, "data: one short"): None, (topics.OBSTACLES, "data: one long"): None}
+
+    def __init__(self, executor):
+        from rclpy.parameter import Parameter
+
+        from legged_density_planner.planning.planner_node import DensityPlannerNode
+
+        node = DensityPlannerNode(context=executor.context, parameter_overrides=[
+            Parameter("scenario_file", value="paper_two_obstacles"), Parameter("use_scenario_goal", value=False)])
+        super().__init__(executor, node)
+        self.tick()
+        self.publish(topics.GOAL_POSE, self.good(topics.GOAL_POSE))
+
+    def good(self, topic):
+        if topic == topics.GOAL_POSE:
+            msg = PoseStamped(header=ros_codec.header(self.t))
+            msg.pose.position.x, msg.pose.orientation.w = 10.0, 1.0
+            return msg
+        if topic == topics.OBSTACLES:
+            return Float64MultiArray(data=[3.0, 0.1, 0.5, 1.5, 7.0, -1.0, 0.5, 1.5])
+        return ros_codec.odometry(self.t, [0.0, 0.0, 0.27], [0, 0, 0, 1.0], np.zeros(3), np.zeros(3))
+
+    def refresh(self):
+        self.publish(topics.ODOM, self.good(topics.ODOM))
+
+    def inject(self, topic, case, msg):
+        super().inject(topic, case, msg)
+        for _ in range(self.replan_ticks):     # /odom is read at the next replan
+            self.tick()
+
+    def absurd(self, topic):
+        if topic == topics.GOAL_POSE:
+            far = self.good(topic)
+            far.pose.position.x = 1e6
+            return [("a goal 1000 km away", far)]
+        if topic == topics.OBSTACLES:
+            return [("a disc of sensing radius 1e6 m", Float64MultiArray(data=[3.0, 0.1, 0.5, 1e6])),
+                    ("a disc 1e90 m away", Float64MultiArray(data=[1e90, 0.0, 0.5, 1.5]))]
+        if topic == topics.ODOM:
+            far = self.good(topic)
+            far.pose.pose.position.x = 1e5
+            return [("the robot 100 km away", far)]
+        return []
+
+
+PlannerRig.accepted = {
+    (topics.GOAL_POSE, "empty message"): "a goal at the odom origin with an unset stamp and frame, as a bare "
+                                         "`ros2 topic pub` sends it",
+    (topics.OBSTACLES, "empty message"): "no obstacles is a world (the scenario's discs stay: /obstacles adds to them)",
+    (topics.OBSTACLES, "data: empty"): "no obstacles is a world (the scenario's discs stay: /obstacles adds to them)",
+    (topics.OBSTACLES, "data: one short"): None, (topics.OBSTACLES, "data: one long"): None}
+
+
+@pytest.mark.parametrize("topic", list(PlannerRig.inputs))
+def test_planner_refuses_hostile_inputs(executor, topic):
+    rig = PlannerRig(executor)
     exercise(rig, topic)
     check_status(rig)

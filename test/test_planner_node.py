@@ -177,8 +177,8 @@ def test_bad_goals_are_refused_and_the_old_plan_stays(executor, setup):
     wait_for_new_plan(executor, world)
     for bad, words in [((3.2, 0.3), ["inside", "obstacles[0]"]),      # inside an inflated disc
                        ((3.6, 0.1), ["inside", "obstacles[0]"]),      # only inside the inflation
-                       ((float("nan"), 1.0), ["goal[0]", "nan"]),
-                       ((1.0, float("inf")), ["goal[1]", "inf"])]:
+                       ((float("nan"), 1.0), ["pose.position.x", "nan"]),
+                       ((1.0, float("inf")), ["pose.position.y", "inf"])]:
         n_status = len(world.statuses)
         world.send_goal(*bad)
         spin_until(executor, world, lambda: any(s.level == DiagnosticStatus.ERROR

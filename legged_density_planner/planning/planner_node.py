@@ -35,6 +35,7 @@ body planner reads it and reports its hold as the planner's stop, not a goal rea
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -53,6 +54,7 @@ from legged_density_planner.planning.density import (CircularObstacle, grid_boun
                                             obstacles_from_flat)
 from legged_density_planner.planning.planner import FeedbackPlanner, PlannedPath, PlannerSettings
 from legged_density_planner.planning.watch import WatchSettings
+from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
@@ -62,6 +64,10 @@ NODE_NAME = "density_planner_node"
 _D = PlannerSettings()  # the core's defaults are the node's defaults
 _W = WatchSettings()
 BIG = 1e9
+MAX_GOAL_DISTANCE = 10_000.0   # m: goals and obstacle centres beyond this from the odom origin are refused
+MAX_OBSTACLE_RADIUS = 1_000.0  # m: the largest sensing radius of an obstacle on /obstacles
+MAX_OBSTACLES = 256            # discs on one /obstacles message
+GOAL_MAX_AGE = 60.0            # s: a goal stamped longer ago is refused (stamp 0: unset, taken)
 
 SPECS = [
     params.Spec("alpha", 0.2, "exponent of V = ||x - goal||^2 in rho", 1e-6, 100.0),
@@ -136,6 +142,11 @@ class DensityPlannerNode(Node):
         self.counters = {"goals_refused": 0, "odom_refused": 0, "obstacles_refused": 0,
                          "parameters_refused": 0, "plans": 0, "cycles_without_plan": 0}
         self.last_refusal = ""
+        self._refusal_text = ""
+        # every refusal gets its status: the planner's inputs are slow (goals, obstacles, /odom read at 10 Hz)
+        self.refusals = InputRefusals(self, lambda: self._publish_status("ERROR", self._refusal_text
+                                                                         or f"input refused: {self.refusals.last}"),
+                                      status_interval=0.0)
         self._logged_goal = None
         self.refused_goal = ("", "")     # (x, y) and the kind of the last goal refused, until one is accepted
         self.stop_reason = ""
@@ -216,25 +227,39 @@ class DensityPlannerNode(Node):
         return None
 
     # ---- inputs -----------------------------------------------------------------------
-    def _refuse(self, counter: str, what: str, reason: str) -> None:
+    def _refuse(self, counter: str, what: str, reason: str, topic: str) -> None:
         self.counters[counter] += 1
         self.last_refusal = f"{what}: {reason}"
-        self.get_logger().error(f"{what} refused, last good state kept: {reason}",
-                                throttle_duration_sec=1.0)
-        self._publish_status("ERROR", f"{what} refused: {reason}")
+        self._refusal_text = f"{what} refused: {reason}"
+        self.refusals.refuse(topic, reason)
+        self._refusal_text = ""
+
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        frame = msg.header.frame_id
-        if frame not in ("", ros_codec.ODOM_FRAME):
-            self._refuse("goals_refused", "goal", f"frame_id {frame!r} is not "
-                                                 f"{ros_codec.ODOM_FRAME!r} (no TF lookup here)")
-            return
+        """A goal (x, y) in odom; refused when not finite, beyond MAX_GOAL_DISTANCE, stamped
+        (0 means unset) more than GOAL_MAX_AGE ago or ahead of the clock, or in another frame."""
         p = msg.pose.position
+        try:
+            check_numbers(msg)
+            check_frame("header.frame_id", msg.header.frame_id, ("", ros_codec.ODOM_FRAME))
+            stamp = ros_codec.from_time(msg.header.stamp)
+            if stamp != 0.0:
+                check_stamp("header.stamp", stamp, self._now(), GOAL_MAX_AGE, ros_codec.STATE_MAX_AHEAD)
+            o = msg.pose.orientation
+            norm = math.sqrt(o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w)
+            if not abs(norm - 1.0) <= 1e-3:
+                raise ValueError(f"pose.orientation must be a unit quaternion (the goal's heading is free, but the "
+                                 f"pose must be one), got ({o.x!r}, {o.y!r}, {o.z!r}, {o.w!r})")
+            if not max(abs(p.x), abs(p.y)) <= MAX_GOAL_DISTANCE:
+                raise ValueError(f"goal ({p.x!r}, {p.y!r}) must be within {MAX_GOAL_DISTANCE:g} m of the odom origin")
+        except ValueError as exc:
+            self._refuse("goals_refused", "goal", str(exc), topics.GOAL_POSE)
+            return
         try:
             self.core.set_goal((p.x, p.y))
         except ValueError as exc:
             self._note_refused_goal((p.x, p.y), exc)
-            self._refuse("goals_refused", "goal", str(exc))
+            self._refuse("goals_refused", "goal", str(exc), topics.GOAL_POSE)
             return
         self.refused_goal = ("", "")
         if self.core.goal != self._logged_goal:
@@ -251,18 +276,33 @@ class DensityPlannerNode(Node):
         kind = getattr(exc, "kind", "invalid")
         self.refused_goal = (f"{float(goal[0])!r}, {float(goal[1])!r}", f"refused_goal:{kind}")
 
-    def _on_odom(self, msg: Odometry) -> None:
-        p = msg.pose.pose.position
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_odom(self, msg: Odometry) -> bool:
+        """The robot's pose from /odom (checked as every state input is); False if refused."""
         try:
-            self.core.set_pose((p.x, p.y))
+            pos = ros_codec.checked_odometry(msg, self._now())[0]
+            self.core.set_pose((pos[0], pos[1]))
         except ValueError as exc:
-            self._refuse("odom_refused", "odometry", str(exc))
+            self._refuse("odom_refused", "odometry", str(exc), topics.ODOM)
+            return False
+        return True
 
     def _on_obstacles(self, msg: Float64MultiArray) -> None:
         try:
+            if len(msg.data) > 4 * MAX_OBSTACLES:
+                raise ValueError(f"{topics.OBSTACLES} holds {len(msg.data)} numbers: at most {MAX_OBSTACLES} discs "
+                                 f"({4 * MAX_OBSTACLES} numbers)")
             obstacles = obstacles_from_flat(list(msg.data), name=topics.OBSTACLES)
+            for i, o in enumerate(obstacles):
+                if not (max(abs(o.center[0]), abs(o.center[1])) <= MAX_GOAL_DISTANCE
+                        and o.sensing_radius <= MAX_OBSTACLE_RADIUS):
+                    raise ValueError(f"{topics.OBSTACLES}[{i}] must lie within {MAX_GOAL_DISTANCE:g} m of the origin "
+                                     f"with a sensing radius of at most {MAX_OBSTACLE_RADIUS:g} m, got centre "
+                                     f"{tuple(o.center)}, sensing radius {o.sensing_radius!r}")
         except ValueError as exc:
-            self._refuse("obstacles_refused", "obstacles", str(exc))
+            self._refuse("obstacles_refused", "obstacles", str(exc), topics.OBSTACLES)
             return
         self.core.set_obstacles(obstacles)
         self._visuals_dirty = True
@@ -273,10 +313,9 @@ class DensityPlannerNode(Node):
 
     # ---- the cycle --------------------------------------------------------------------
     def replan(self) -> None:
-        now = self.get_clock().now().nanoseconds * 1e-9
+        now = self._now()
         odom = self.odom.take()
-        if odom is not None:
-            self._on_odom(odom)
+        if odom is not None and self._on_odom(odom):
             # the plan starts at this pose: stamp it no earlier than the pose (a descheduled
             # node runs its /clock callback late; /odom is taken fresh from DDS)
             now = max(now, ros_codec.from_time(odom.header.stamp))
@@ -337,7 +376,7 @@ class DensityPlannerNode(Node):
         if not stop_reason and self.core.goal is None and self.refused_goal[1]:
             stop_reason = self.refused_goal[1]     # nothing to walk to: the refusal ends the run
         values.update(goal=self.core.goal, pose=self.core.pose, obstacles=len(self.core.obstacles),
-                      last_refusal=self.last_refusal, stop_reason=stop_reason,
+                      last_refusal=self.last_refusal, stop_reason=stop_reason, **self.refusals.status_values(),
                       refused_goal=self.refused_goal[0], refused_goal_reason=self.refused_goal[1],
                       assumptions="; ".join(self.core.notes()), **self.timer_stats.status_values())
         if result is not None and result.full_plan is not None:

@@ -440,6 +440,19 @@ STATE_MAX_AGE = 1.0     # s of sim time: an older state message is refused
 STATE_MAX_AHEAD = 0.5   # s of sim time: so is one stamped further ahead of the node's clock
 
 
+def checked_odometry(msg, now: float, max_age: float = None, max_ahead: float = None):
+    """The arrays of an /odom message a node reads by itself (not joined by stamp), after the
+    same checks as a joined one: numbers, frames, stamp (STATE_MAX_AGE / STATE_MAX_AHEAD by
+    default) and ranges. ValueError names what is wrong."""
+    check_numbers(msg)
+    frames = STATE_FRAMES[topics.ODOM]
+    check_frame("header.frame_id", msg.header.frame_id, frames[0])
+    check_frame("child_frame_id", msg.child_frame_id, frames[1])
+    check_stamp("header.stamp", from_time(msg.header.stamp), now, STATE_MAX_AGE if max_age is None else max_age,
+                STATE_MAX_AHEAD if max_ahead is None else max_ahead)
+    return checked_odometry_arrays(msg)
+
+
 def subscribe_joined(node, parts, on_joined, refusals, qos, wanted=None) -> None:
     """Subscribe ``node`` to the ``parts`` [(message type, topic, add)] a StampJoiner joins by
     stamp, and call ``on_joined(value)`` whenever ``add`` completes a stamp. A message that is
