@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
@@ -32,10 +34,16 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from body_planner.core import BodyPlanner, BodyPlannerSettings
 from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.common import robot
+from legged_density_planner.ros.inputs import InputRefusals, check_stamp
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
 
 NODE_NAME = "body_planner"
+PLANNER_STATUS_NAME = "density_planner_node"   # the status name of legged_density_planner's node
+MAX_STATUS_VALUES = 200
+MAX_REASON_LENGTH = 200     # characters of a stop_reason kept
+STATUS_MAX_AGE = 5.0        # s: an older planner status is refused
+MAX_PLAN_COORDINATE = 10_000.0   # m from the odom origin
 
 
 def _odd(value) -> str | None:
@@ -99,6 +107,8 @@ class BodyPlannerNode(Node):
         self.gait_sent: str | None = None
         self.mode = self.core.mode
         self._next_status = -math.inf
+        # every refusal gets its status: the inputs are slow (/plan at 10 Hz, /odom read at publish_rate)
+        self.refusals = InputRefusals(self, lambda: self.publish_status(self._now()), status_interval=0.0)
 
         self.pub_reference = self.create_publisher(MultiDOFJointTrajectory, topics.BODY_REFERENCE, RELIABLE)
         self.pub_gait = self.create_publisher(String, topics.GAIT_COMMAND, LATCHED)   # sent on change only
@@ -115,6 +125,9 @@ class BodyPlannerNode(Node):
             f"body planner: max_speed {s.max_speed} m/s, max_yaw_rate {s.max_yaw_rate} rad/s, "
             f"max_accel {s.max_accel} m/s^2, height {s.height:.3f} m, reference {s.horizon} s "
             f"every {s.sample_dt} s at {self.values['publish_rate']:g} Hz")
+
+    def _clock_now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _now(self) -> float:
         """Sim time: the node clock, or the newest /odom stamp where that is ahead. /odom is
@@ -137,15 +150,31 @@ class BodyPlannerNode(Node):
     def _on_odom(self, msg: Odometry) -> None:
         try:
             stamp = ros_codec.from_time(msg.header.stamp)
-            self.core.set_robot(stamp, *ros_codec.odometry_arrays(msg))
+            arrays = ros_codec.checked_odometry(msg, self.get_clock().now().nanoseconds * 1e-9)
+            self.core.set_robot(stamp, *arrays)
             self.odom_stamp = stamp
         except ValueError as exc:
-            self.get_logger().error(f"/odom refused, last good state kept: {exc}", throttle_duration_sec=1.0)
+            self.refusals.refuse(topics.ODOM, str(exc))
 
     def _on_planner_status(self, msg: DiagnosticArray) -> None:
-        if not msg.status:
+        """The density planner's stop_reason: only from a status of the planner (by name),
+        stamped within STATUS_MAX_AGE, with at most MAX_STATUS_VALUES values."""
+        try:
+            if not msg.status:
+                raise ValueError("status is empty")
+            st = msg.status[0]
+            if st.name != PLANNER_STATUS_NAME:
+                raise ValueError(f"status[0].name {st.name[:100]!r} is not the density planner's "
+                                 f"{PLANNER_STATUS_NAME!r}")
+            if len(msg.status) > 1 or len(st.values) > MAX_STATUS_VALUES:
+                raise ValueError(f"a planner status has one entry of at most {MAX_STATUS_VALUES} values, got "
+                                 f"{len(msg.status)} entries, {len(st.values)} values")
+            check_stamp("header.stamp", ros_codec.from_time(msg.header.stamp), self._clock_now(), STATUS_MAX_AGE,
+                        ros_codec.STATE_MAX_AHEAD)
+        except ValueError as exc:
+            self.refusals.refuse(topics.PLANNER_STATUS, str(exc))
             return
-        reason = ros_codec.status_values(msg).get("stop_reason", "")
+        reason = ros_codec.status_values(msg).get("stop_reason", "")[:MAX_REASON_LENGTH]
         if reason != self.core.planner_stop:
             self.core.set_planner_stop(reason)
             self.publish_status(self._now())
@@ -155,15 +184,21 @@ class BodyPlannerNode(Node):
         now = self._now()
         try:
             plan = cdr.decode_path(raw)
+            frame = plan.frame_id
+            if frame not in ("", ros_codec.ODOM_FRAME):
+                raise ValueError(f"/plan header.frame_id {frame!r} is not {ros_codec.ODOM_FRAME!r} (no TF lookup here)")
+            check_stamp("/plan header.stamp", plan.stamp, self._clock_now(), self.values["plan_timeout"],
+                        ros_codec.STATE_MAX_AHEAD)
+            for label, values, bound in (("positions", plan.positions, MAX_PLAN_COORDINATE),
+                                         ("orientations", plan.orientations, 1.0 + 1e-6)):
+                bad = np.flatnonzero(~np.all(np.isfinite(values) & (np.abs(np.nan_to_num(values)) <= bound), axis=1))
+                if bad.size:
+                    i = int(bad[0])
+                    raise ValueError(f"/plan poses[{i}] {label} {values[i].tolist()} must be finite and within "
+                                     f"{bound:g} in magnitude")
         except ValueError as exc:
             self.core.refuse(now, str(exc))
             self._refused(now, str(exc))
-            return
-        frame = plan.frame_id
-        if frame not in ("", ros_codec.ODOM_FRAME):
-            reason = f"/plan header.frame_id {frame!r} is not {ros_codec.ODOM_FRAME!r} (no TF lookup here)"
-            self.core.refuse(now, reason)
-            self._refused(now, reason)
             return
         points = plan.positions[:, :2]
         try:
@@ -178,8 +213,7 @@ class BodyPlannerNode(Node):
 
     def _refused(self, now: float, reason: str) -> None:
         kept = "last good reference kept" if self.core.trajectory is not None else "no reference"
-        self.get_logger().error(f"path refused ({kept}): {reason}", throttle_duration_sec=1.0)
-        self.publish_status(now)
+        self.refusals.refuse(topics.PLAN, f"path refused ({kept}): {reason}")
 
     # ---- the cycle --------------------------------------------------------------------
     def _take_odom(self) -> None:
@@ -214,7 +248,8 @@ class BodyPlannerNode(Node):
             level, message = self.core.status(now)
         else:
             level, message = update.level, update.message
-        values = dict(self.core.counters, mode=self.core.mode.value, gait=self.gait_sent or "",
+        values = dict(self.core.counters, **self.refusals.status_values(), mode=self.core.mode.value,
+                      gait=self.gait_sent or "",
                       **self.core.describe(now))
         self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
 

@@ -109,7 +109,7 @@ def variants(good, now: float, *, oversize: int = OVERSIZE, skip=()):
             add(f"{label}: empty", lambda m, p=path: _set(m, p, []))
             add(f"{label}: {oversize} elements",
                 lambda m, p=path: _set(m, p, (list(_get(m, p)) * (oversize // len(_get(m, p)) + 1))[:oversize]))
-        if path[-1] in NAME_FIELDS and elem == "string" and len(value):
+        if path[-1] in NAME_FIELDS and elem == "string" and _is_sequence(type_str) and len(value):
             add(f"{label}: unknown name", lambda m, p=path: _set(m, p + (0,), "not_a_joint"))
             if len(value) >= 2:
                 add(f"{label}: duplicated name", lambda m, p=path: _set(m, p + (1,), _get(m, p)[0]))

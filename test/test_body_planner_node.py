@@ -130,7 +130,7 @@ def test_a_stopped_planners_hold_is_reported_as_such(executor, setup):
     world.goal = None
     for _ in range(30):                                  # the planner holds the pose from now on
         world.publish_plan([world.pos[:2].copy()])
-        pub_status.publish(ros_codec.status(world.t, "density_planner", "ERROR", "stopped (no_progress)",
+        pub_status.publish(ros_codec.status(world.t, "density_planner_node", "ERROR", "stopped (no_progress)",
                                             {"stop_reason": "no_progress"}))
         advance(executor, world, 0.1)
     advance(executor, world, until=lambda: "stand" in world.gaits, timeout=5.0)

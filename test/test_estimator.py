@@ -293,11 +293,12 @@ def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
     assert node.estimator.last.stance.tolist() == [True, True, False, False]
     send(0.010, gyro=(math.nan, 0.0, 0.0))
 
-    def fault_reported():
+    def refusal_reported():     # refused at the node's boundary, before the filter (which keeps its state)
         status = rec.last.get(topics.ESTIMATOR_STATUS)
-        return status is not None and status.status[0].message.startswith("fault: imu gyro is not finite")
+        return status is not None and ros_codec.status_values(status)["last_refused"].startswith(
+            "/imu: angular_velocity.x must be finite")
 
-    spin_until(executor, fault_reported, timeout=10)
+    spin_until(executor, refusal_reported, timeout=10)
     assert len(rec.all[topics.ODOM]) == 6       # none for the faulty readings
     send(0.012)
     spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 7, timeout=10)

@@ -567,3 +567,76 @@ def test_planner_refuses_hostile_inputs(executor, topic):
     rig = PlannerRig(executor)
     exercise(rig, topic)
     check_status(rig)
+
+
+# ---- body planner ---------------------------------------------------------------------------------
+def reference_near_robot(msg: MultiDOFJointTrajectory) -> list[str]:
+    try:
+        ref = ros_codec.base_reference(msg)
+    except ValueError as exc:
+        return [f"not a valid body reference: {exc}"]
+    far = float(np.max(np.linalg.norm(ref.pos[:, :2], axis=1)))
+    return [] if far <= 2.0 else [f"a reference {far:.3g} m from the robot within its horizon"]
+
+
+class BodyPlannerRig(PlannerRig):
+    """The body planner with the robot standing at the origin and a straight plan to (10, 0)."""
+
+    inputs = {topics.PLAN: Path, topics.PLANNER_STATUS: DiagnosticArray, topics.ODOM: Odometry}
+    outputs = {topics.BODY_REFERENCE: (MultiDOFJointTrajectory, reference_near_robot),
+               topics.GAIT_COMMAND: (String, None)}
+    answer_topic = topics.BODY_REFERENCE
+    status_topic = topics.BODY_PLANNER_STATUS
+    dt = 0.01
+    max_ticks = 30
+    replan_ticks = 6         # a little more than one publish period (0.05 s)
+    accepted = {(topics.PLAN, "poses: one short"): "a plan one pose shorter is a plan",
+                (topics.PLAN, "poses: one long"): "a plan with its last pose twice is a plan",
+                (topics.PLANNER_STATUS, "header.frame_id = 'elsewhere'"): "a status has no frame",
+                (topics.PLANNER_STATUS, "status[0].values: one short"): "the stop_reason may be left out (none)",
+                (topics.PLANNER_STATUS, "status[0].values: one long"): "a value twice: the last one counts",
+                (topics.PLANNER_STATUS, "status[0].values: empty"): "no values: no stop_reason",
+                (topics.PLANNER_STATUS, "status[0].values: 100000 elements"): None}
+
+    def __init__(self, executor):
+        from body_planner.body_planner_node import BodyPlannerNode
+
+        Rig.__init__(self, executor, BodyPlannerNode(context=executor.context))
+        self.tick()
+
+    def refresh(self):
+        super().refresh()
+        self.publish(topics.PLAN, self.good(topics.PLAN))
+
+    def good(self, topic):
+        from rclpy.serialization import deserialize_message
+
+        from legged_density_planner.ros import cdr
+
+        if topic == topics.PLAN:
+            x = np.linspace(0.0, 10.0, 101)
+            raw = cdr.encode_path(self.t, self.t + x / 0.5, np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]))
+            return deserialize_message(raw, Path)
+        if topic == topics.PLANNER_STATUS:
+            return ros_codec.status(self.t, "density_planner_node", "OK", "planning", {"stop_reason": ""})
+        return super().good(topic)
+
+    def absurd(self, topic):
+        if topic == topics.PLAN:
+            far = self.good(topic)
+            for p in far.poses:
+                p.pose.position.x += 1000.0
+            return [("a plan starting a kilometre away", far)]
+        if topic == topics.PLANNER_STATUS:
+            return [("a status of another node", ros_codec.status(self.t, "impostor", "OK", "", {"stop_reason": "x"}))]
+        return super().absurd(topic)
+
+
+BodyPlannerRig.accepted.pop((topics.PLANNER_STATUS, "status[0].values: 100000 elements"))
+
+
+@pytest.mark.parametrize("topic", list(BodyPlannerRig.inputs))
+def test_body_planner_refuses_hostile_inputs(executor, topic):
+    rig = BodyPlannerRig(executor)
+    exercise(rig, topic)
+    check_status(rig)
