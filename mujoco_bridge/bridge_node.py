@@ -187,7 +187,9 @@ class MujocoBridgeNode(Node):
         self.loop = None
         if controller is not None:
             if remote_mpc:
-                mpc = TopicMpcFeed(self, self._publish_loop_state, retry_after=control_dt)
+                mpc = TopicMpcFeed(self, self._publish_loop_state, retry_after=control_dt, refusals=self.refusals,
+                                   robot_state=lambda: self.loop.state if self.loop is not None else None,
+                                   now=lambda: stamped_seconds(self.sim.time))
             self.loop = ControlLoop(self.sim, controller, mpc,
                                     estimator if self.state_source == "estimated" else None)
             self.publish_every = max(1, round(p["control_rate"] / p["publish_rate"]))

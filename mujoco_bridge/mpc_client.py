@@ -13,6 +13,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner.common.interfaces import MpcOutput, RobotState
 from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
 from legged_density_planner.ros.qos import LATEST
 
 EPS = 1e-9
@@ -21,22 +22,27 @@ EPS = 1e-9
 class TopicMpcFeed:
     """Submit = publish the tick's state; ready = a solution whose next update lies ahead."""
 
-    def __init__(self, node, publish_state: Callable[[], None], retry_after: float):
+    def __init__(self, node, publish_state: Callable[[], None], retry_after: float, refusals,
+                 robot_state: Callable[[], RobotState | None], now: Callable[[], float]):
         self._publish_state = publish_state
         self._retry_after = retry_after     # s of sim time: re-send the state if no solution came
         self._latest: MpcOutput | None = None
         self._next_update: float | None = None
         self._sent_at: float | None = None
-        self.rejected = 0
-        self.last_error = ""
+        self._refusals, self._robot_state, self._now = refusals, robot_state, now
         node.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
 
     def _on_solution(self, msg: JointTrajectory) -> None:
+        """A solution, checked as the WBC node checks one (numbers, frame, layout and ranges,
+        stamp, distance from the robot); a refused one is counted and the last good one kept."""
         try:
+            check_numbers(msg)
+            check_frame("header.frame_id", msg.header.frame_id, (ros_codec.ODOM_FRAME,))
             out, next_update = ros_codec.mpc_output(msg)
+            check_stamp("header.stamp", out.t0, self._now(), ros_codec.STATE_MAX_AGE, ros_codec.STATE_MAX_AHEAD)
+            check_solution_near(out, self._robot_state())
         except ValueError as exc:
-            self.rejected += 1
-            self.last_error = str(exc)
+            self._refusals.refuse(topics.MPC_SOLUTION, str(exc))
             return
         self._latest, self._next_update = out, next_update
 

@@ -102,7 +102,8 @@ class Rig:
                      for t, m in self.inputs.items()}
         self.sink = Sink(ctx, self.outputs)
         self.status = []
-        self.io.create_subscription(DiagnosticArray, self.status_topic, self.status.append, RELIABLE)
+        if self.status_topic:
+            self.io.create_subscription(DiagnosticArray, self.status_topic, self.status.append, RELIABLE)
         for n in (node, self.io, self.sink):
             executor.add_node(n)
 
@@ -640,3 +641,64 @@ def test_body_planner_refuses_hostile_inputs(executor, topic):
     rig = BodyPlannerRig(executor)
     exercise(rig, topic)
     check_status(rig)
+
+
+# ---- stand controller and the control loop's feed from an NMPC process -------------------------------
+class StandRig(Rig):
+    """stand_node answering the bridge's /joint_states (it has no status topic: its refusals are
+    counted and logged)."""
+
+    inputs = {topics.JOINT_STATES: JointState}
+    outputs = {topics.JOINT_COMMAND: (JointState, within_joint_limits), topics.JOINT_GAINS: (JointState, gains_in_range)}
+    answer_topic = topics.JOINT_COMMAND
+    accepted = {(topics.JOINT_STATES, "effort: empty"): "effort is optional"}
+
+    def __init__(self, executor):
+        from mujoco_bridge.stand_node import StandNode
+
+        super().__init__(executor, StandNode(context=executor.context))
+
+    def per_tick(self, t):
+        return {topics.JOINT_STATES: state_messages(standing_state(t))[topics.JOINT_STATES]}
+
+
+def test_stand_node_refuses_hostile_joint_states(executor):
+    rig = StandRig(executor)
+    exercise(rig, topics.JOINT_STATES)
+
+
+class FeedRig(Rig):
+    """The control loop's TopicMpcFeed (the loop of ``--processes``, its NMPC in another process):
+    a solution is taken when ``latest()`` becomes it."""
+
+    inputs = {topics.MPC_SOLUTION: JointTrajectory}
+    outputs = {}
+    accepted = WbcRig.accepted
+
+    def __init__(self, executor):
+        from legged_density_planner.ros.inputs import InputRefusals
+        from mujoco_bridge.mpc_client import TopicMpcFeed
+
+        node = Node("control_loop_under_test", context=executor.context)
+        node.refusals = InputRefusals(node)
+        super().__init__(executor, node)
+        self.feed = TopicMpcFeed(node, lambda: None, retry_after=DT, refusals=node.refusals,
+                                 robot_state=lambda: standing_state(self.t), now=lambda: self.t)
+        self.ctl = LocomotionController()
+
+    def good(self, topic):
+        return standing_solution(self.ctl, self.t)
+
+    def recover(self, topic):
+        before = self.feed.latest()
+        self.tick()
+        self.publish(topic, self.good(topic))
+        assert self.feed.latest() is not before, f"a good solution not taken after case {self.sink.case}"
+        assert self.feed.ready(self.t)
+
+    absurd = WbcRig.absurd
+
+
+def test_the_control_loops_mpc_feed_refuses_hostile_solutions(executor):
+    rig = FeedRig(executor)
+    exercise(rig, topics.MPC_SOLUTION)
