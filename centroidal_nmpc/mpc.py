@@ -251,7 +251,9 @@ class CentroidalNMPC:
         else:
             self.ws.failures_total += 1
             self.ws.failures_in_a_row += 1
-            U = self.initial_guess(problem, U_ref)
+            # the fallback (shifted previous solution, gravity shares) within the force box: the
+            # gravity shares about a reference CoM far from the feet can exceed fz_max
+            U = np.clip(self.initial_guess(problem, U_ref).ravel(), lo, hi).reshape(n, NU)
             self.ws.U = U
             if self.ws.failures_in_a_row >= s.max_consecutive_failures:
                 status = f"repeated failures ({self.ws.failures_in_a_row}): {status}"

@@ -81,7 +81,7 @@ class NmpcRunner:
         make_gait("trot", settings.period, settings.duty)      # validates period and duty
         self.ctl = LocomotionController(settings, model)
         self.teleop = TwistIntegrator()
-        self.timer = UpdateTimer()
+        self.timer = UpdateTimer(period_ms=settings.mpc.dt * 1e3)   # an update longer than dt is an overrun
         self.counters = {name: 0 for name in COUNTERS}
         self.next_update: float | None = None
         self.last_status = "no update yet"

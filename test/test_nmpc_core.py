@@ -1,6 +1,7 @@
 """Centroidal model, NMPC, gait schedule, FSM, footholds and swing (cores, no ROS)."""
 
 import math
+from dataclasses import replace as dataclasses_replace
 
 import numpy as np
 import pinocchio as pin
@@ -246,3 +247,33 @@ def test_twist_integrator_follows_the_command_and_bounds_its_lead():
     assert r.yaw[-1] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="pos"):
         BaseReference(np.arange(3.0), np.zeros((2, 3)), np.zeros(3), np.zeros((3, 3)), np.zeros(3))
+
+
+def test_the_worst_accepted_reference_cannot_make_a_solve_unbounded(monkeypatch):
+    """A reference at the edge of what the NMPC takes (2 m off, 20 m/s, spinning at 50 rad/s)
+    is solved within the iteration bound (SQP iterations x ProxSuite's max_iter, twice for a
+    cold retry) and its forces stay in the box: the solve time is bounded by iterations,
+    whatever the input; overruns of the period are counted and reported."""
+    from centroidal_nmpc.controller import LocomotionController
+    from centroidal_nmpc.runner import NmpcRunner, RunnerSettings
+
+    runner = NmpcRunner(LocomotionController().settings, RunnerSettings())
+    ctl = runner.ctl
+    solutions = []
+    solve = ctl.mpc.solve
+    monkeypatch.setattr(ctl.mpc, "solve", lambda problem: solutions.append(solve(problem)) or solutions[-1])
+    state = standing_state()
+    k = 70
+    times = np.linspace(0.0, 2.0, k)
+    wild = BaseReference(times=times, pos=np.column_stack([np.full(k, 2.0), np.zeros(k), np.full(k, 0.3)]),
+                         yaw=50.0 * times, vel=np.tile([20.0, 0.0, 0.0], (k, 1)), yaw_rate=np.full(k, 50.0))
+    runner.set_body_reference(wild, 0.0)
+    for i in range(5):
+        update = runner.update(dataclasses_replace(state, t=i * ctl.settings.mpc.dt))
+        fz = update.output.forces.reshape(-1, 4, 3)[:, :, 2]
+        assert np.all(np.isfinite(update.output.forces))
+        assert fz.max() <= ctl.settings.mpc.fz_max + 1e-6
+    s = ctl.settings.mpc
+    assert max(sol.qp_iterations for sol in solutions) <= 2 * s.sqp_iterations * s.qp_max_iter
+    values = runner.status_values()
+    assert values["update_ms_period"] == f"{s.dt * 1e3:g}" and int(values["update_overruns"]) == runner.timer.overruns

@@ -94,7 +94,7 @@ class WbcController:
                         "tau": (-limits.effort, limits.effort)}
         self.last_qp_status = ""
         self.last_stance = np.ones(len(robot.LEGS), dtype=bool)   # legs the last leg command treated as stance
-        self.timer = UpdateTimer()
+        self.timer = UpdateTimer(period_ms=settings.qp.control_dt * 1e3)   # a tick longer than the control period
         self.replace_settings(settings)
 
     def replace_settings(self, settings: WbcControllerSettings) -> None:

@@ -150,7 +150,7 @@ class DensityPlannerNode(Node):
         self._logged_goal = None
         self.refused_goal = ("", "")     # (x, y) and the kind of the last goal refused, until one is accepted
         self.stop_reason = ""
-        self.timer_stats = UpdateTimer()
+        self.timer_stats = UpdateTimer(period_ms=1e3 / self.values["replan_rate"])
         self._visuals_dirty = True
         self._load_world()
 
@@ -222,6 +222,7 @@ class DensityPlannerNode(Node):
             self.timer.cancel()
             self.destroy_timer(self.timer)
             self.timer = self.create_timer(1.0 / changes["replan_rate"], self.replan)
+            self.timer_stats.period_ms = 1e3 / changes["replan_rate"]
         self.values = merged
         self._visuals_dirty = True
         return None
