@@ -5,6 +5,7 @@ passes its own range, choices and check, and a node built without any config fil
 from __future__ import annotations
 
 import importlib
+import math
 
 import pytest
 import yaml
@@ -109,3 +110,55 @@ def test_defaults_are_declarable_within_their_descriptors(node, ros_context):
         assert all(_same(values[s.name], s.default) for s in _specs(node))
     finally:
         bare.destroy_node()
+
+
+def _hostile_values(spec) -> list:
+    """Values a run-time change of ``spec`` must refuse: the wrong type, and for a number NaN,
+    +-inf, 1e300 and just past each end of its range; for choices an unknown one."""
+    d = spec.default
+    if isinstance(d, bool):
+        return ["yes", 1.5]
+    if isinstance(d, (int, float)):
+        values = ["fast", [1.0, 2.0]]
+        if isinstance(d, float):
+            values += [math.nan, math.inf, -math.inf, 1e300]
+        if spec.low is not None:
+            step = 1 if isinstance(d, int) else max(abs(spec.high - spec.low) * 1e-3, 1e-9)
+            values += [type(d)(spec.low - step), type(d)(spec.high + step)]
+        return values
+    if isinstance(d, str):
+        return [3.0] + (["not_a_choice"] if spec.choices else [])
+    if isinstance(d, list):
+        return ["not a list"] + ([[math.nan] * max(len(d), 1)] if d and isinstance(d[0], float) else [])
+    return []
+
+
+@pytest.mark.parametrize("node", sorted(NODES))
+def test_bad_parameter_values_at_run_time_are_refused_with_the_reason(node, ros_context):
+    """Every parameter of every node, set at run time to a hostile value: refused, with a
+    reason naming the parameter (or rclpy's type error), and the node keeps its value."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.parameter import Parameter
+
+    module, cls, _, _ = NODES[node]
+    instance = getattr(importlib.import_module(module), cls)(context=ros_context)
+    try:
+        tried = refused = 0
+        for spec in _specs(node):
+            before = instance.get_parameter(spec.name).value
+            for value in _hostile_values(spec):
+                tried += 1
+                try:
+                    result = instance.set_parameters([Parameter(spec.name, value=value)])[0]
+                except (InvalidParameterTypeException, InvalidParameterValueException, TypeError) as exc:
+                    refused += 1
+                    assert spec.name in str(exc) or "type" in str(exc).lower(), exc
+                    continue
+                assert not result.successful, f"{node}: {spec.name} = {value!r} was taken"
+                assert result.reason, f"{node}: {spec.name} = {value!r} refused without a reason"
+                refused += 1
+                after = instance.get_parameter(spec.name).value
+                assert after == before or (after != after and before != before), f"{spec.name} changed to {after!r}"
+        assert refused == tried and tried > 0
+    finally:
+        instance.destroy_node()

@@ -69,6 +69,15 @@ MAX_OBSTACLE_RADIUS = 1_000.0  # m: the largest sensing radius of an obstacle on
 MAX_OBSTACLES = 256            # discs on one /obstacles message
 GOAL_MAX_AGE = 60.0            # s: a goal stamped longer ago is refused (stamp 0: unset, taken)
 
+def _extent_problem(v) -> str | None:
+    """grid_extent: [0.0] (automatic) or finite x_min < x_max, y_min < y_max within MAX_GOAL_DISTANCE."""
+    if list(v) == [0.0]:
+        return None
+    if len(v) != 4 or not all(math.isfinite(x) and abs(x) <= MAX_GOAL_DISTANCE for x in v):
+        return f"needs [0.0] or 4 finite values within {MAX_GOAL_DISTANCE:g} m"
+    return None if v[0] < v[2] and v[1] < v[3] else "needs x_min < x_max and y_min < y_max"
+
+
 SPECS = [
     params.Spec("alpha", 0.2, "exponent of V = ||x - goal||^2 in rho", 1e-6, 100.0),
     params.Spec("gain", _D.gain, "u = gain * grad rho", 1e-6, 1e6),
@@ -105,7 +114,7 @@ SPECS = [
     params.Spec("grid_resolution", 0.1, "cell size of /density_grid, m", 1e-3, 100.0),
     params.Spec("grid_margin", 2.0, "margin of the automatic grid extent, m", 0.0, 1e4),
     params.Spec("grid_extent", [0.0], "x_min, y_min, x_max, y_max of /density_grid ([0.0]: automatic)",
-                check=lambda v: None if len(v) in (1, 4) else "needs 4 values or [0.0]"),
+                check=lambda v: _extent_problem(v)),
     params.Spec("marker_height", 0.5, "height of the obstacle cylinders in /planner/markers, m",
                 0.0, 100.0),
 ]
