@@ -702,3 +702,32 @@ class FeedRig(Rig):
 def test_the_control_loops_mpc_feed_refuses_hostile_solutions(executor):
     rig = FeedRig(executor)
     exercise(rig, topics.MPC_SOLUTION)
+
+
+RIGS = (WbcRig, NmpcRig, BridgeRig, EstimatorRig, PlannerRig, BodyPlannerRig, StandRig, FeedRig)
+
+
+def table() -> str:
+    """The README's table: per node and input topic, the cases tried, refused and taken (why)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    rows = ["| node | topic | cases | refused | taken as valid (why) |", "|---|---|---|---|---|"]
+    for rig_type in RIGS:
+        for topic in rig_type.inputs:
+            ctx = Context()
+            rclpy.init(context=ctx)
+            executor = SingleThreadedExecutor(context=ctx)
+            rig = rig_type(executor)
+            results = exercise(rig, topic)
+            taken = sorted({r[len("taken: "):] + f" ({c})" for c, r in results if r.startswith("taken")})
+            refused = sum(r.startswith("refused") for _, r in results)
+            rows.append(f"| {rig.node.get_name()} | `{topic}` | {len(results)} | {refused} | {'; '.join(taken)} |")
+            executor.shutdown()
+            rclpy.shutdown(context=ctx)
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":      # python test/test_hostile_inputs.py: the table for the README
+    print(table())
