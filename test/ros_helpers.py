@@ -19,6 +19,15 @@ from legged_density_planner.ros.qos import RELIABLE
 from mujoco_bridge.stand_node import StandNode
 
 
+def fully_qualified_topics(namespace: str = "/"):
+    """``ros.topics`` with every name fully qualified in ``namespace`` (a bag's names of the
+    stack's topics; live nodes in that namespace take them as well)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**{k: topics.resolve(v, namespace) if k.isupper() and isinstance(v, str) else v
+                              for k, v in vars(topics).items() if not k.startswith("_")})
+
+
 def StandCommander(context, **kwargs):  # noqa: N802 - reads like the node class it makes
     """A StandNode on the test's Context."""
     return StandNode(context=context, **kwargs)

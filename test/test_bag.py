@@ -6,13 +6,15 @@ import pytest
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_helpers import Recorder, StandCommander, spin_until
+from ros_helpers import fully_qualified_topics, Recorder, StandCommander, spin_until
 
 from legged_density_planner.stack import bag, recorder as rec
 from legged_density_planner.common import robot
-from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros import codec as ros_codec
 from legged_density_planner.ros.qos import RELIABLE
 from mujoco_bridge.bridge_node import MujocoBridgeNode
+
+topics = fully_qualified_topics()    # the bag's names of the stack's topics (root namespace)
 
 STATE_TOPICS = (topics.JOINT_STATES, topics.ODOM, topics.FOOT_CONTACTS)
 
@@ -81,7 +83,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
                 raw_odom.append(reader.deserialize(raw, conn.msgtype))
 
     # every topic of the stack is in the bag, with its type; the live ones have messages
-    assert set(counts) == {s.topic for s in rec.default_topics()}
+    assert set(counts) == {"/" + s.topic for s in rec.default_topics()}
     assert msgtypes[topics.ODOM] == "nav_msgs/msg/Odometry"
     assert msgtypes[topics.CLOCK] == "rosgraph_msgs/msg/Clock"
     assert msgtypes[topics.BODY_REFERENCE] == "trajectory_msgs/msg/MultiDOFJointTrajectory"
@@ -219,7 +221,7 @@ def test_default_topics_types_and_typestore():
         # the offline writer's QoS is the live publisher profile
         latched = spec.qos.durability.name == "TRANSIENT_LOCAL"
         assert bag.offered_qos(latched) == rec.rosbags_qos(spec.qos), spec.topic
-    latched = {s.topic for s in specs if s.qos.durability.name == "TRANSIENT_LOCAL"}
+    latched = {"/" + s.topic for s in specs if s.qos.durability.name == "TRANSIENT_LOCAL"}
     assert latched == {topics.JOINT_GAINS, topics.OBSTACLE_MARKERS, topics.DENSITY_GRID,
                        topics.PLANNER_MARKERS, topics.GAIT_COMMAND}
     with pytest.raises(ValueError):
@@ -279,7 +281,7 @@ def test_recorder_node_arguments():
 
 
 def test_best_effort_recorder_keeps_latched_topics_reliable():
-    specs = {s.topic: s.qos for s in rec.default_topics()}
+    specs = {"/" + s.topic: s.qos for s in rec.default_topics()}
     odom, gains = rec._deep(specs[topics.ODOM], 1000, True), rec._deep(specs[topics.JOINT_GAINS], 1000, True)
     assert odom.reliability.name == "BEST_EFFORT" and odom.depth == 1000
     assert gains.reliability.name == "RELIABLE" and gains.durability.name == "TRANSIENT_LOCAL"

@@ -22,9 +22,11 @@ from rclpy.parameter import Parameter
 from body_planner.body_planner_node import BodyPlannerNode
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.planning.planner_node import DensityPlannerNode
-from legged_density_planner.ros import topics
+from ros_helpers import fully_qualified_topics
 from legged_density_planner.stack import bag, regression
 from wbc_qp.wbc_node import WbcNode
+
+topics = fully_qualified_topics()    # the bag's names of the stack's topics (root namespace)
 
 DATA = Path(__file__).resolve().parent / "data"
 REFERENCE = DATA / "reference_run"

@@ -23,9 +23,12 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros import codec as ros_codec
 from legged_density_planner.stack import bag, playback, recorder
 from legged_density_planner.stack.player import BagPlayer
+from ros_helpers import fully_qualified_topics
+
+topics = fully_qualified_topics()    # the bag's names of the stack's topics (root namespace)
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "reference_run"
 DEEP = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)

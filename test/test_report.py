@@ -10,8 +10,10 @@ from pathlib import Path
 import pytest
 
 from legged_density_planner.common.scenario import load_scenario
-from legged_density_planner.ros import topics
 from legged_density_planner.stack import bag, plots, report
+from ros_helpers import fully_qualified_topics
+
+topics = fully_qualified_topics()    # the bag's names of the stack's topics (root namespace)
 
 DATA = Path(__file__).resolve().parent / "data"
 REFERENCE = DATA / "reference_run"

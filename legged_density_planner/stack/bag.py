@@ -16,6 +16,11 @@ topics is :class:`legged_density_planner.stack.recorder.BagRecorder` (rclpy).
   (:func:`offered_qos`), so that ``ros2 bag play`` re-latches the latched ones.
 * **Time.** A bag stores each message at a time stamp in ns; the recorder uses the
   message's header stamp where it has one (see its module).
+* **Namespaces.** A bag stores fully qualified names (``/robot1/odom`` for a run under
+  ``--namespace robot1``). The readers take the stack's relative names
+  (``ros.topics``) and resolve them in the bag's namespace (:func:`bag_namespace`:
+  its ``custom_data`` :data:`NAMESPACE_KEY`, else found from its topic names); an
+  absolute name is read as it is.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from legged_density_planner.ros import layout, topics
 
 STORAGES = ("mcap", "sqlite3")
 DEFAULT_STORAGE = "mcap"
+NAMESPACE_KEY = "ros_namespace"     # custom_data: the namespace the run's nodes were in
 
 
 class StackTopic(NamedTuple):
@@ -207,6 +213,30 @@ def deserialize(raw: bytes, msgtype: str):
     return msg
 
 
+def _resolve(topic: str, namespace: str | None) -> str:
+    return topics.resolve(topic, namespace or topics.ROOT)
+
+
+def bag_namespace(info: BagInfo) -> str:
+    """The namespace a bag's run was in: its custom data's :data:`NAMESPACE_KEY`, else the
+    prefix under which most of :data:`STACK_TOPICS` are found ("/" for none)."""
+    given = info.custom_data.get(NAMESPACE_KEY)
+    if given:
+        return topics.normalize_namespace(given)
+    votes: dict[str, int] = {}
+    for name in info.topics:
+        for t in STACK_TOPICS:
+            if name.endswith("/" + t.topic):
+                prefix = name[:-len(t.topic) - 1] or topics.ROOT
+                votes[prefix] = votes.get(prefix, 0) + 1
+    return max(votes, key=lambda k: (votes[k], k == topics.ROOT)) if votes else topics.ROOT
+
+
+def resolve_in(info: BagInfo, topic: str) -> str:
+    """The bag's name of the stack's ``topic`` (:func:`bag_namespace`)."""
+    return topics.resolve(topic, bag_namespace(info))
+
+
 def bag_topics(path) -> dict[str, tuple[str, int]]:
     """topic -> (message type, message count) of a bag."""
     return {name: (info.msgtype, info.count) for name, info in bag_info(path).topics.items()}
@@ -222,26 +252,32 @@ def read_bag(path, topics=None, *, decode: str = "rosbags") -> dict[str, list[tu
     """
     if decode not in ("rosbags", "raw"):
         raise ValueError(f"decode must be 'rosbags' or 'raw', got {decode!r}")
-    types = {name: ti.msgtype for name, ti in bag_info(path).topics.items()}
-    wanted = list(types) if topics is None else list(topics)
+    info = bag_info(path)
+    namespace = bag_namespace(info)
+    wanted = list(info.topics) if topics is None else list(topics)
     out: dict[str, list[tuple[int, object]]] = {t: [] for t in wanted}
-    for stamp, topic, raw in iter_raw(path, wanted):
-        out[topic].append((stamp, deserialize(raw, types[topic]) if decode == "rosbags" else raw))
+    for stamp, topic, raw in iter_raw(path, wanted, namespace=namespace):
+        msgtype = info.topics[_resolve(topic, namespace)].msgtype
+        out[topic].append((stamp, deserialize(raw, msgtype) if decode == "rosbags" else raw))
     return out
 
 
-def iter_raw(path, topics=None, start_ns: int | None = None):
+def iter_raw(path, topics=None, start_ns: int | None = None, namespace: str | None = None):
     """Yield (timestamp_ns, topic, CDR bytes) of ``topics`` (default: all) from ``start_ns``
-    on, in time order, one at a time (a bag of any size); :class:`BagError` if it breaks off."""
-    wanted = None if topics is None else set(topics)
+    on, in time order, one at a time (a bag of any size); :class:`BagError` if it breaks off.
+    A relative name is read in ``namespace`` (default: :func:`bag_namespace`) and yielded as
+    it was asked for."""
+    if topics is not None and namespace is None and any(not t.startswith("/") for t in topics):
+        namespace = bag_namespace(bag_info(path))
+    asked = None if topics is None else {_resolve(t, namespace): t for t in topics}
     stamp = None
     try:
         with _reader(path) as reader:
-            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            conns = [c for c in reader.connections if asked is None or c.topic in asked]
             if not conns:
                 return
             for conn, stamp, raw in reader.messages(connections=conns, start=start_ns):
-                yield stamp, conn.topic, bytes(raw)
+                yield stamp, conn.topic if asked is None else asked[conn.topic], bytes(raw)
     except BagError:
         raise
     except READ_ERRORS as exc:
@@ -253,7 +289,7 @@ def _messages(bag, topic: str) -> list:
     """The (timestamp, message) list of ``topic`` from a path or a :func:`read_bag` dict."""
     if isinstance(bag, (str, Path)):
         bag = read_bag(bag, [topic])
-    return bag.get(topic, [])
+    return bag.get(topic, bag.get(topics.resolve(topic), []))   # read by the stack's name, or the bag's (root)
 
 
 class BaseTrajectory(NamedTuple):
@@ -364,20 +400,25 @@ def load_run(path) -> RunData:
 
 
 # ---- writing offline ------------------------------------------------------------------
-def write_bag(path, messages, *, storage: str = DEFAULT_STORAGE, latched=None) -> dict[str, int]:
+def write_bag(path, messages, *, storage: str = DEFAULT_STORAGE, latched=None,
+              namespace: str = topics.ROOT) -> dict[str, int]:
     """Write ``messages``, an iterable of (topic, timestamp_ns, message), to a new bag (no
     ROS graph involved: for synthetic runs, tests and converters). A message is a
     :class:`Serialized` (CDR bytes and type; ``recorder.serialized`` makes one of an
     rclpy message) or a message of :func:`typestore` (serialized here). A topic's
     ``offered_qos_profiles`` is :func:`offered_qos`, latched for the topics in ``latched``
-    (default: the latched ones of :data:`STACK_TOPICS`). Returns the number of messages
-    written per topic."""
+    (default: the latched ones of :data:`STACK_TOPICS`). Relative names are stored
+    resolved in ``namespace`` (and it goes in the custom data unless it is the root).
+    Returns the number of messages written per fully qualified topic."""
     latched = {t.topic for t in STACK_TOPICS if t.latched} if latched is None else set(latched)
+    latched = {topics.resolve(t, namespace) for t in latched}
     store = typestore()
     conns: dict[tuple[str, str], object] = {}
     counts: dict[str, int] = {}
-    with new_writer(path, storage) as writer:
+    custom = {NAMESPACE_KEY: namespace} if namespace != topics.ROOT else None
+    with new_writer(path, storage, custom) as writer:
         for topic, stamp, msg in messages:
+            topic = topics.resolve(topic, namespace)
             if isinstance(msg, Serialized):
                 msgtype, data = msg
             else:
@@ -399,7 +440,8 @@ def copy_bag(src, dst, topics=None, *, storage: str = DEFAULT_STORAGE, compress:
     instead), zstd-compressed with ``compress``: a run cut down to what a test needs.
     Returns the messages per topic."""
     info = bag_info(src)
-    wanted = list(info.topics) if topics is None else list(topics)
+    namespace = bag_namespace(info)
+    wanted = list(info.topics) if topics is None else [_resolve(t, namespace) for t in topics]
     missing = [t for t in wanted if t not in info.topics]
     if missing:
         raise BagError(f"{src}: has no {missing}")

@@ -13,6 +13,10 @@ Layouts (``RunOptions``):
   recorder each in their own, over DDS (as on a robot whose control computer runs the loop);
 - ``separate_wbc``: every stage a node of its own wired over DDS, the WBC included
   (what ``ros2 run`` of each node gives); with ``processes``, one process per node.
+
+``namespace`` puts every node of the run under a ROS namespace (several robots on one
+domain): the Context (in this process) and every node process get
+``--ros-args -r __ns:=/NS -r /clock:=/NS/clock`` (:func:`namespace_ros_args`).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import layout, topics
+from legged_density_planner.ros.topics import ROOT, normalize_namespace
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.stack import isolation, plots, processes as procs, report
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
@@ -85,6 +90,7 @@ class RunOptions:
     visible: bool = False               # one process: keep the environment's discovery (RViz) instead of OFF
     domain_id: int | None = None        # processes: this ROS domain instead of a leased one
     state: str = "estimated"            # what the controllers use: estimated (IMU + legs) | ground_truth
+    namespace: str = ROOT               # every node under this ROS namespace ("/": none)
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
@@ -95,11 +101,35 @@ class RunOptions:
             raise ValueError(f"state must be one of {list(STATE_SOURCES)}, got {self.state!r}")
         if self.mpc not in (None, "inline", "thread"):
             raise ValueError(f"mpc must be 'inline' or 'thread', got {self.mpc!r}")
+        self.namespace = checked_namespace(self.namespace)
         self.out = Path(self.out)
 
     @property
     def layout(self) -> str:
         return ("separate" if self.separate_wbc else "composed") + ("_processes" if self.processes else "")
+
+
+def checked_namespace(namespace: str) -> str:
+    """``namespace`` as an absolute ROS namespace ("robot1" -> "/robot1"); a ValueError
+    naming the value when ROS refuses it (rclpy's ``validate_namespace``)."""
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+
+    value = normalize_namespace(namespace)
+    try:
+        validate_namespace(value)
+    except InvalidNamespaceException as exc:
+        reason = str(exc).splitlines()[0].rstrip(":").replace("Invalid namespace: ", "")
+        raise ValueError(f"namespace {namespace!r} is not a valid ROS namespace: {reason}") from None
+    return value
+
+
+def namespace_ros_args(namespace: str) -> list[str]:
+    """The ROS arguments that put a process's (or a Context's) nodes under ``namespace``,
+    their /clock included (rclpy's TimeSource subscribes to the absolute /clock)."""
+    if namespace == ROOT:
+        return []
+    return ["-r", f"__ns:={namespace}", "-r", f"/clock:={topics.resolve(topics.CLOCK, namespace)}"]
 
 
 def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
@@ -137,7 +167,8 @@ class Runner:
         self.bag_metadata = dict(bag_metadata or {})   # the bag's custom_data (report.bag_custom_data)
         self.supervisor_node = None     # a node of this process that sees the graph (the supervisor's)
         self.context = Context()
-        rclpy.init(context=self.context)
+        ns_args = namespace_ros_args(options.namespace)
+        rclpy.init(context=self.context, args=["--ros-args", *ns_args] if ns_args else None)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes: dict = {}
         self.loop: ControlLoopNodes | None = None
@@ -194,11 +225,13 @@ class Runner:
     def _start_processes(self, bag_dir: Path) -> None:
         o, out = self.options, self.options.out
         realtime = o.fifo and o.mode == "realtime"
+        ns_args = namespace_ros_args(o.namespace)
         if o.record:
             self.processes["recorder"] = procs.start_process(
                 "recorder", MODULES["recorder"],
                 [str(bag_dir)] + (["--best-effort"] if o.mode == "realtime" else [])
-                + [f"--custom-data={k}={v}" for k, v in self.bag_metadata.items()],
+                + [f"--custom-data={k}={v}" for k, v in self.bag_metadata.items()]
+                + (["--ros-args", *ns_args] if ns_args else []),
                 out, nice=NICENESS["recorder"])
             self.wait_until(lambda: self.count_subscribers(topics.ODOM) >= 1, RECORDER_START_TIMEOUT,
                             "the bag recorder process did not subscribe")
@@ -206,16 +239,17 @@ class Runner:
         names += ["wbc", "bridge"] if not self.composed else []
         names += ["estimator"] if not self.composed and o.state == "estimated" else []
         for name in names:
-            args = ["--ros-args"] + [f for key, value in self.parameters[name].items()
-                                     for f in ("-p", f"{key}:={procs.ros_arg(value)}")]
+            args = ["--ros-args", *ns_args] + [f for key, value in self.parameters[name].items()
+                                               for f in ("-p", f"{key}:={procs.ros_arg(value)}")]
             self.processes[name] = procs.start_process(name, MODULES[name], args, out, nice=NICENESS.get(name, 0),
                                                        rt_priority=REALTIME_PRIORITY.get(name) if realtime else None)
         if self.composed:
             params_file = out / "logs" / "control_loop.yaml"
-            params_file.write_text(yaml.safe_dump({ROS_NAMES[n]: {"ros__parameters": self.parameters[n]}
+            section = (lambda name: name) if o.namespace == ROOT else (lambda name: f"{o.namespace}/{name}")
+            params_file.write_text(yaml.safe_dump({section(ROS_NAMES[n]): {"ros__parameters": self.parameters[n]}
                                                    for n in ("bridge", "wbc", "estimator")}))
             self.processes["control_loop"] = procs.start_process(
-                "control_loop", MODULES["control_loop"], ["--mpc", "topic", "--ros-args", "--params-file",
+                "control_loop", MODULES["control_loop"], ["--mpc", "topic", "--ros-args", *ns_args, "--params-file",
                                                           str(params_file)], out,
                 rt_priority=REALTIME_PRIORITY["control_loop"] if realtime else None)
 
@@ -275,7 +309,7 @@ def run_scenario(options: RunOptions) -> dict:
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     alpha = parameters["planner"].get("alpha", plots.default_alpha())
     with isolation.run_scope(options.processes, options.visible, options.domain_id) as scope:
-        log(f"ROS: {scope.text}")
+        log(f"ROS: {scope.text}" + (f", namespace {options.namespace}" if options.namespace != ROOT else ""))
         runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"),
                         bag_metadata=report.bag_custom_data(world, alpha))
         supervisor = Supervisor(runner.context, world, options)
@@ -289,7 +323,7 @@ def run_scenario(options: RunOptions) -> dict:
             reason, accounting = _follow(runner, supervisor, max_sim_time, log)
             wall = time.monotonic() - wall0
             summary = _summary(runner, supervisor, world, reason, wall, accounting)
-            summary["ros"] = {"discovery": scope.discovery, "domain_id": scope.domain}
+            summary["ros"] = {"discovery": scope.discovery, "domain_id": scope.domain, "namespace": options.namespace}
         finally:
             runner.stop()
             runner.executor.remove_node(supervisor.node)
@@ -307,7 +341,7 @@ def run_stand(options: RunOptions, seconds: float) -> dict:
     parameters = node_parameters(options, world, scenario_path)
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     with isolation.run_scope(False, options.visible) as scope:
-        log(f"ROS: {scope.text}")
+        log(f"ROS: {scope.text}" + (f", namespace {options.namespace}" if options.namespace != ROOT else ""))
         summary = _stand(options, parameters, world, seconds, bag_dir, log)
     (options.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

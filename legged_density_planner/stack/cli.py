@@ -1,9 +1,10 @@
 """legged-nav: the stack's command line.
 
   legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes] [--separate-wbc] [--video]
+                 [--namespace NS] [--domain-id N]
       the whole stack walks the Go1 to the scenario's goal; DIR gets summary.json,
       a rosbag2 of every topic (DIR/bag) and the plots
-  legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video]
+  legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video] [--namespace NS]
       the Go1 standing in MuJoCo (bridge + stand controller, lockstep, one process)
   legged-nav replay BAG [--rate R] [--loop] [--topics T ...] [--exclude T ...] [--start-offset S]
                        [--paused] [--remap FROM:=TO ...] [--clock HZ]
@@ -33,9 +34,9 @@ from legged_density_planner.stack.worlds import GeneratorError, GeneratorParams
 
 
 def _stand(args) -> int:
-    options = RunOptions(scenario=args.scenario or "", out=Path(args.out), video=args.video, quiet=False,
-                         visible=args.visible)
     try:
+        options = RunOptions(scenario=args.scenario or "", out=Path(args.out), video=args.video, quiet=False,
+                             visible=args.visible, namespace=args.namespace)
         summary = run_stand(options, args.seconds)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav stand: {exc}", file=sys.stderr)
@@ -61,7 +62,8 @@ def _run(args) -> int:
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, fifo=args.fifo,
-                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state)
+                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
+                             namespace=args.namespace)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -174,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "the process")
     run.add_argument("--domain-id", type=int, default=None, metavar="N",
                      help="--processes: this ROS domain id instead of one leased for the run alone")
+    run.add_argument("--namespace", default="/", metavar="NS",
+                     help="every node of the run under this ROS namespace (its topics /NS/odom, ..., its clock "
+                          "/NS/clock), as for several robots on one domain (default: none)")
     run.add_argument("--new-goal", action="append", metavar="T,X,Y",
                      help="send a new /goal_pose (x, y) at sim time t (repeatable)")
     run.set_defaults(func=_run)
@@ -183,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     stand.add_argument("--scenario", default="", help="scenario name or path (obstacles)")
     stand.add_argument("--video", action="store_true", help="write stand.gif and stand.png")
     stand.add_argument("--visible", action="store_true", help="keep the environment's ROS discovery (for RViz)")
+    stand.add_argument("--namespace", default="/", metavar="NS", help="the nodes under this ROS namespace")
     stand.set_defaults(func=_stand)
     replay = sub.add_parser("replay", help="play a rosbag2 back into the ROS graph, paced by its time stamps")
     replay.add_argument("bag", help="the bag folder (metadata.yaml and its .mcap or .db3)")

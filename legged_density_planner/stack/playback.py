@@ -80,12 +80,14 @@ class Selection:
     skipped: list                 # [(topic, reason)]
     clock: str                    # "bag" (its /clock is played), "generated" or "none"
     clock_rate: float | None
+    clock_topic: str = "/clock"   # the bag's clock (in its namespace), played or generated
 
 
 def select(info: bag.BagInfo, options: PlaybackOptions, known_type=lambda msgtype: True) -> Selection:
     """Which of the bag's topics are played (``--topics``, ``--exclude``, ``known_type``:
-    a type the player can publish) and where /clock comes from."""
+    a type the player can publish) and where /clock comes from (the bag's clock topic: ``/NS/clock`` for a run under a namespace)."""
     remap = dict(options.remap)
+    clock = bag.resolve_in(info, stack_topics.CLOCK)
     missing = [t for t in options.topics if t not in info.topics]
     played, skipped = [], [(t, "not in the bag") for t in missing]
     for topic, ti in sorted(info.topics.items()):
@@ -94,18 +96,19 @@ def select(info: bag.BagInfo, options: PlaybackOptions, known_type=lambda msgtyp
         if topic in options.exclude:
             skipped.append((topic, "excluded"))
             continue
-        if topic == stack_topics.CLOCK and options.clock_rate is not None:
-            skipped.append((topic, f"/clock generated at {options.clock_rate:g} Hz instead"))
+        if topic == clock and options.clock_rate is not None:
+            skipped.append((topic, f"{clock} generated at {options.clock_rate:g} Hz instead"))
             continue
         if not known_type(ti.msgtype):
             skipped.append((topic, f"unknown message type {ti.msgtype}"))
             continue
         played.append(PlayedTopic(topic, remap.get(topic, topic), ti.msgtype, ti.offered_qos))
-    if any(p.topic == stack_topics.CLOCK for p in played):
-        return Selection(played, skipped, "bag", None)
-    if stack_topics.CLOCK in options.exclude:
-        return Selection(played, skipped, "none", None)
-    return Selection(played, skipped, "generated", options.clock_rate or DEFAULT_CLOCK_RATE)
+    if any(p.topic == clock for p in played):
+        return Selection(played, skipped, "bag", None, clock)
+    if clock in options.exclude:
+        return Selection(played, skipped, "none", None, clock)
+    return Selection(played, skipped, "generated", options.clock_rate or DEFAULT_CLOCK_RATE,
+                     remap.get(clock, clock))
 
 
 def is_latched(offered_qos) -> bool:

@@ -32,7 +32,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from legged_density_planner.common.timing import UpdateTimer
-from legged_density_planner.ros import topics
 from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag, playback
 from legged_density_planner.stack.recorder import message_class
@@ -93,7 +92,7 @@ class BagPlayer(Node):
         self.publishers_by_topic = {
             p.topic: self.create_publisher(message_class(p.msgtype), p.name, replay_qos(p.offered_qos))
             for p in self.selection.played}
-        self.clock_pub = (self.create_publisher(ClockMsg, topics.CLOCK, 10)
+        self.clock_pub = (self.create_publisher(ClockMsg, self.selection.clock_topic, 10)
                           if self.selection.clock == "generated" else None)
         self.published = {p.topic: 0 for p in self.selection.played}
         self.lateness = UpdateTimer()       # ms each message went out after its due wall time

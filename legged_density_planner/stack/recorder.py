@@ -91,9 +91,11 @@ def serialized(msg) -> bag.Serialized:
 
 def read_rclpy(path, topics=None) -> dict[str, list[tuple[int, object]]]:
     """``bag.read_bag`` with every message deserialized by rclpy into its rclpy message class."""
-    types = {name: message_class(msgtype) for name, (msgtype, _) in bag.bag_topics(path).items()}
-    return {topic: [(stamp, deserialize_message(raw, types[topic])) for stamp, raw in rows]
-            for topic, rows in bag.read_bag(path, topics, decode="raw").items()}
+    info = bag.bag_info(path)
+    rows = bag.read_bag(path, topics, decode="raw")
+    types = {topic: message_class(info.topics[bag.resolve_in(info, topic)].msgtype) for topic in rows if rows[topic]}
+    return {topic: [(stamp, deserialize_message(raw, types[topic])) for stamp, raw in msgs]
+            for topic, msgs in rows.items()}
 
 
 def rosbags_qos(profile: QoSProfile) -> Qos:
@@ -134,7 +136,8 @@ class BagRecorder(Node):
     a second, a best-effort one did not.
     It may then miss messages, which ``counts`` shows against the publishers' counters.
     ``counts`` holds the messages written per topic;
-    :meth:`close` (also called by ``destroy_node``) finalises the bag.
+    :meth:`close` (also called by ``destroy_node``) finalises the bag. Relative names are
+    recorded as the node resolves them (in its namespace, which goes in the custom data).
     """
 
     def __init__(self, path, topic_specs=None, *, storage: str = bag.DEFAULT_STORAGE, depth: int = 1000,
@@ -150,18 +153,21 @@ class BagRecorder(Node):
         self.path = Path(path)
         self.storage = storage
         self.specs = specs
-        self.counts = {s.topic: 0 for s in specs}
+        self.counts = {self.resolve_topic_name(s.topic): 0 for s in specs}   # by the bag's names
         self.dropped_after_close = 0
         self._lock = threading.Lock()
         self._closed = False
         self._writer = writer
         store = bag.typestore()
         try:
+            if self.get_namespace() != "/":     # the readers resolve the stack's names in it
+                writer.set_custom_data(bag.NAMESPACE_KEY, self.get_namespace())
             writer.open()
             for spec in specs:
-                conn = self._writer.add_connection(spec.topic, spec.msgtype, typestore=store,
+                name = self.resolve_topic_name(spec.topic)
+                conn = self._writer.add_connection(name, spec.msgtype, typestore=store,
                                                    offered_qos_profiles=[rosbags_qos(spec.qos)])
-                callback = self._make_callback(spec.topic, conn, ros_codec.starts_with_stamp(spec.msg_class))
+                callback = self._make_callback(name, conn, ros_codec.starts_with_stamp(spec.msg_class))
                 self.create_subscription(spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort),
                                          raw=True)
         except BaseException:

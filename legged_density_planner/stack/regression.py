@@ -73,13 +73,13 @@ class _Feeder(Node):
         super().__init__("regression_feeder", context=context)
         self.pubs = {}
         for topic in list(inputs) + [stack_topics.CLOCK]:
-            ti = info.topics.get(topic)
+            ti = info.topics.get(bag.resolve_in(info, topic))
             if ti is None:
                 raise ValueError(f"{info.path}: no {topic} recorded (a needed input)")
             self.pubs[topic] = self.create_publisher(message_class(ti.msgtype), topic, replay_qos(ti.offered_qos))
         self.collected: dict[str, list[tuple[int, bytes]]] = {t: [] for t in outputs}
         for topic in outputs:
-            ti = info.topics.get(topic)
+            ti = info.topics.get(bag.resolve_in(info, topic))
             if ti is None:
                 raise ValueError(f"{info.path}: no {topic} recorded (nothing to compare with)")
             self.create_subscription(message_class(ti.msgtype), topic, self._collector(topic), _COLLECT, raw=True)
@@ -124,7 +124,7 @@ def feed_node(path, make_node: Callable[[Context], Node], inputs: Sequence[str],
         spin_until_idle(executor)
         limit = math.inf if until is None else int(round(until * 1e9))
         stamped = {t for t in fed + [stack_topics.CLOCK]
-                   if ros_codec.starts_with_stamp(message_class(info.topics[t].msgtype))}
+                   if ros_codec.starts_with_stamp(message_class(info.topics[bag.resolve_in(info, t)].msgtype))}
         messages = []
         for stamp, topic, raw in bag.iter_raw(path, fed + [stack_topics.CLOCK]):
             if topic in stamped:        # the header stamp (what the stack's recorder stores; other recorders differ)

@@ -118,8 +118,10 @@ def bag_world(path, messages=None, scenario=None) -> tuple[Scenario, float | Non
         return world, alpha, "bag custom_data"
     messages = messages if messages is not None else bag.read_bag(path, REPORT_TOPICS)
     markers, goals, odom = (messages.get(t, []) for t in (topics.PLANNER_MARKERS, topics.GOAL_POSE, topics.ODOM))
+    name = lambda topic: bag.resolve_in(info, topic)   # noqa: E731 - the bag's name of a topic
     if not markers or not odom:
-        raise ReportError(f"{path}: no scenario in its custom data and no {topics.PLANNER_MARKERS} and {topics.ODOM} "
+        raise ReportError(f"{path}: no scenario in its custom data and no {name(topics.PLANNER_MARKERS)} and "
+                          f"{name(topics.ODOM)} "
                           "to rebuild the world from: give --scenario")
     obstacles, robot_radius = world_from_markers(markers[-1][1])
     if goals:
@@ -130,8 +132,8 @@ def bag_world(path, messages=None, scenario=None) -> tuple[Scenario, float | Non
     pos, quat, _, _ = layout.odometry_arrays(odom[0][1])
     start = Pose2D(float(pos[0]), float(pos[1]), yaw_of_quat(quat))
     world = Scenario(name=Path(path).name, start=start, goal=tuple(map(float, goal)), obstacles=tuple(obstacles),
-                     robot_radius=robot_radius, max_sim_time=math.inf, source=f"{path} {topics.PLANNER_MARKERS}")
-    return world, alpha, f"{topics.PLANNER_MARKERS} and {topics.GOAL_POSE}"
+                     robot_radius=robot_radius, max_sim_time=math.inf, source=f"{path} {name(topics.PLANNER_MARKERS)}")
+    return world, alpha, f"{name(topics.PLANNER_MARKERS)} and {name(topics.GOAL_POSE)}"
 
 
 # ---- metrics ----------------------------------------------------------------------------
@@ -217,7 +219,7 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
     messages = messages if messages is not None else bag.read_bag(path, REPORT_TOPICS)
     odom = messages.get(topics.GROUND_TRUTH_ODOM) or messages.get(topics.ODOM, [])
     if not odom:
-        raise ReportError(f"{path}: no {topics.ODOM} messages: nothing to report")
+        raise ReportError(f"{path}: no {bag.resolve_in(bag.bag_info(path), topics.ODOM)} messages: nothing to report")
     goal = world.goal
     goals = messages.get(topics.GOAL_POSE, [])
     if goals:
@@ -249,6 +251,7 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         "planner_stop_reason": _last_status(messages, topics.PLANNER_STATUS).get("stop_reason", ""),
         "estimation": bag_estimation(messages),
         "message_counts": counts,
+        "namespace": bag.bag_namespace(bag.bag_info(path)),
     }
 
 
