@@ -84,4 +84,4 @@ def test_two_runs_at_once_each_reach_their_own_goal(tmp_path):
         assert "discovery OFF" in out
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         assert summary["goal"] == goal and summary["reached_goal"] and not summary["fell"], summary
-        assert summary["ros"] == {"discovery": "OFF", "domain_id": None}
+        assert summary["ros"] == {"discovery": "OFF", "domain_id": None, "namespace": "/"}

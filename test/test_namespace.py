@@ -1,0 +1,205 @@
+"""Several robots on one domain: the stack under a ROS namespace (legged-nav run --namespace).
+
+Names resolve under the namespace, a namespaced node pair talks (its /clock included) and
+does not hear another namespace, a bad namespace is refused naming it, a bag recorded
+under a namespace keeps its fully qualified names and is read and reported by the
+stack's names; and, slow, two multi-process runs on one domain at once each reach their goal."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+
+from legged_density_planner.ros import codec as ros_codec, topics
+from legged_density_planner.ros.qos import RELIABLE
+from legged_density_planner.stack import bag, cli, isolation, playback, recorder as rec, report
+from legged_density_planner.stack.bringup import RunOptions, checked_namespace, namespace_ros_args
+from ros_helpers import spin_until
+
+DATA = Path(__file__).resolve().parent / "data"
+REFERENCE = DATA / "reference_run"
+LEGGED_NAV = Path(sys.executable).parent / "legged-nav"
+
+
+def test_names_resolve_in_a_namespace():
+    assert topics.resolve(topics.ODOM) == "/odom"
+    assert topics.resolve(topics.GROUND_TRUTH_ODOM, "/robot1") == "/robot1/ground_truth/odom"
+    assert topics.resolve("/parameter_events", "/robot1") == "/parameter_events"     # absolute stays
+    assert checked_namespace("robot1") == checked_namespace("/robot1") == "/robot1"
+    assert checked_namespace("") == checked_namespace("/") == "/"
+    assert namespace_ros_args("/") == []
+    assert namespace_ros_args("/a/b") == ["-r", "__ns:=/a/b", "-r", "/clock:=/a/b/clock"]
+
+
+@pytest.mark.parametrize("bad", ["robot 1", "/1robot", "robot1/", "a//b", "r-1"])
+def test_a_bad_namespace_is_refused_naming_it(bad, tmp_path, capsys):
+    with pytest.raises(ValueError, match=f"namespace {bad!r} is not a valid ROS namespace"):
+        RunOptions(scenario="open_field", out=tmp_path, namespace=bad)
+    assert cli.main(["run", "open_field", "--out", str(tmp_path), "--namespace", bad]) == 2
+    assert f"namespace {bad!r}" in capsys.readouterr().err
+
+
+@pytest.fixture
+def namespaced_context():
+    """A Context whose nodes are under /robot1, their /clock too (as the bringup makes it)."""
+    context = Context()
+    rclpy.init(context=context, args=["--ros-args", *namespace_ros_args("/robot1")])
+    executor = SingleThreadedExecutor(context=context)
+    yield context, executor
+    executor.shutdown()
+    rclpy.shutdown(context=context)
+
+
+def test_a_namespaced_node_pair_talks_on_its_own_clock_and_not_to_another_namespace(namespaced_context):
+    context, executor = namespaced_context
+    bridge = Node("mujoco_bridge", context=context)
+    # another robot's bridge (its own arguments: the Context's __ns remap would win over namespace=)
+    other = Node("mujoco_bridge", namespace="/robot2", context=context, use_global_arguments=False)
+    planner = Node("density_planner", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    for node in (bridge, other, planner):
+        executor.add_node(node)
+    got = []
+    planner.create_subscription(Odometry, topics.ODOM, lambda m: got.append(m.header.stamp.sec), RELIABLE)
+    status = planner.create_publisher(Clock, "~/status", RELIABLE)
+    clock = bridge.create_publisher(Clock, topics.CLOCK, RELIABLE)
+    odom = bridge.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    clock2 = other.create_publisher(Clock, topics.CLOCK, RELIABLE)
+    odom2 = other.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    assert (bridge.get_namespace(), clock.topic_name, odom.topic_name) == ("/robot1", "/robot1/clock", "/robot1/odom")
+    assert (clock2.topic_name, odom2.topic_name) == ("/robot2/clock", "/robot2/odom")
+    assert status.topic_name == "/robot1/density_planner/status"             # private names still work
+    spin_until(executor, lambda: odom.get_subscription_count() == 1)
+    assert odom2.get_subscription_count() == 0
+    for k in range(5):
+        clock.publish(Clock(clock=ros_codec.to_time(1.0 + k)))
+        clock2.publish(Clock(clock=ros_codec.to_time(100.0 + k)))
+        odom.publish(ros_codec.odometry(1.0 + k, [0, 0, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+        odom2.publish(ros_codec.odometry(100.0 + k, [0, 0, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+        executor.spin_once(timeout_sec=0.05)
+    spin_until(executor, lambda: len(got) == 5 and planner.get_clock().now().nanoseconds == 5_000_000_000)
+    assert got == [1, 2, 3, 4, 5]      # its own robot's messages only, and its own robot's /clock
+
+
+def _namespaced_copy(src, dst, namespace, custom_data: bool = True):
+    """The bag ``src`` (recorded in the root namespace) as if recorded under ``namespace``."""
+    info = bag.bag_info(src)
+    rows = ((name[1:] if custom_data else topics.resolve(name[1:], namespace), stamp,
+             bag.Serialized(info.topics[name].msgtype, raw))
+            for stamp, name, raw in bag.iter_raw(src))
+    latched = {t for t, ti in info.topics.items() if playback.is_latched(ti.offered_qos)}
+    return bag.write_bag(dst, rows, namespace=namespace if custom_data else "/",
+                         latched={t[1:] if custom_data else topics.resolve(t[1:], namespace) for t in latched})
+
+
+@pytest.mark.parametrize("custom_data", [True, False], ids=["custom_data", "detected"])
+def test_a_bag_recorded_under_a_namespace_is_read_and_reported_by_the_stack_names(tmp_path, custom_data):
+    namespaced = tmp_path / "bag"
+    counts = _namespaced_copy(REFERENCE, namespaced, "/robot1", custom_data)
+    info = bag.bag_info(namespaced)
+    assert "/robot1/odom" in counts and "/odom" not in info.topics
+    assert (bag.NAMESPACE_KEY in info.custom_data) == custom_data
+    assert bag.bag_namespace(info) == "/robot1"
+    assert bag.bag_namespace(bag.bag_info(REFERENCE)) == "/"
+    ours = bag.read_bag(namespaced, [topics.ODOM, topics.CLOCK], decode="raw")
+    theirs = bag.read_bag(REFERENCE, [topics.ODOM, topics.CLOCK], decode="raw")
+    assert ours == theirs and len(ours[topics.ODOM]) > 100
+    assert playback.select(info, playback.PlaybackOptions()).clock_topic == "/robot1/clock"
+    assert playback.select(info, playback.PlaybackOptions(clock_rate=50.0)).clock_topic == "/robot1/clock"
+
+    out = tmp_path / "report"
+    assert cli.main(["report", str(namespaced), "--out", str(out), "--scenario",
+                     str(DATA / "reference_scenario.yaml")]) == 0
+    got = json.loads((out / "summary.json").read_text())
+    want = report.write_report(REFERENCE, tmp_path / "reference", scenario=str(DATA / "reference_scenario.yaml"))
+    assert got["namespace"] == "/robot1" and want["namespace"] == "/"
+    for key in ("reached_goal", "final_distance_m", "min_clearance_m", "fell", "sim_time_s", "tracking_rms_m",
+                "timings", "estimation", "obstacle_contacts"):
+        assert got[key] == want[key], key
+    assert got["message_counts"]["/robot1/odom"] == want["message_counts"]["/odom"]
+    # without --scenario (and without the custom data's scenario) the world comes from its markers
+    world, _, source = report.bag_world(namespaced)
+    assert source == "/robot1/planner/markers and /robot1/goal_pose" and len(world.obstacles) == 1
+
+
+def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced_context, tmp_path):
+    context, executor = namespaced_context
+    specs = [rec.TopicSpec(topics.CLOCK, Clock, RELIABLE), rec.TopicSpec(topics.ODOM, Odometry, RELIABLE)]
+    recorder = rec.BagRecorder(tmp_path / "bag", specs, context=context)
+    bridge = Node("mujoco_bridge", context=context)
+    executor.add_node(recorder)
+    executor.add_node(bridge)
+    clock = bridge.create_publisher(Clock, topics.CLOCK, RELIABLE)
+    odom = bridge.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    # /robot1/clock: the recorder's subscription and its TimeSource's (/clock, remapped)
+    spin_until(executor, lambda: odom.get_subscription_count() == 1 and clock.get_subscription_count() == 2)
+    clock.publish(Clock(clock=ros_codec.to_time(0.5)))
+    odom.publish(ros_codec.odometry(0.5, [1, 2, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+    spin_until(executor, lambda: sum(recorder.counts.values()) == 2)
+    executor.remove_node(recorder)
+    recorder.destroy_node()
+    bridge.destroy_node()
+    info = bag.bag_info(tmp_path / "bag")
+    assert set(info.topics) == {"/robot1/clock", "/robot1/odom"} == set(recorder.counts)
+    assert info.custom_data[bag.NAMESPACE_KEY] == "/robot1"
+    base = bag.base_trajectory(tmp_path / "bag")
+    assert (base.t[0], base.x[0], base.y[0]) == (0.5, 1.0, 2.0)
+
+
+WALK = """
+name: {name}
+description: A 1.5 m walk (tests, two robots on one domain).
+start: {{x: 0.0, y: 0.0, yaw: 0.0}}
+goal: {{x: {gx}, y: {gy}}}
+obstacles: []
+robot_radius: 0.35
+max_sim_time: 15.0
+"""
+
+
+@pytest.mark.slow
+def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
+    """Two --processes runs on the same ROS domain (discovery LOCALHOST: each hears the
+    other's graph), robot1 and robot2, started together with goals at right angles. A run
+    whose planner took the other's /goal_pose, or whose loop took the other's /clock or
+    commands, would walk off or fall. robot2's bag is recorded (by the recorder process,
+    under its namespace) and reported."""
+    lease = isolation.DomainLease()            # a domain nothing else on this machine uses
+    env = {k: v for k, v in os.environ.items() if k not in (isolation.DISCOVERY, isolation.DOMAIN)}
+    procs = []
+    try:
+        for name, gx, gy, bag_args in (("robot1", 1.5, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.5, [])):
+            world = tmp_path / f"{name}.yaml"
+            world.write_text(WALK.format(name=name, gx=gx, gy=gy))
+            procs.append(subprocess.Popen(
+                [str(LEGGED_NAV), "run", str(world), "--out", str(tmp_path / name), "--processes",
+                 "--domain-id", str(lease.domain), "--namespace", name] + bag_args,
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+        outputs = [p.communicate(timeout=1200)[0] for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        lease.release()
+    for name, goal, proc, out in zip(("robot1", "robot2"), ([1.5, 0.0], [0.0, 1.5]), procs, outputs):
+        assert proc.returncode == 0, out[-3000:]
+        assert f"namespace /{name}" in out
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        assert summary["goal"] == goal and summary["reached_goal"] and not summary["fell"], summary
+        assert summary["ros"] == {"discovery": "LOCALHOST", "domain_id": lease.domain, "namespace": f"/{name}"}
+    info = bag.bag_info(tmp_path / "robot2" / "bag")
+    assert info.custom_data[bag.NAMESPACE_KEY] == "/robot2"
+    assert all(t.startswith("/robot2/") for t in info.topics), sorted(info.topics)
+    assert info.topics["/robot2/odom"].count > 100 and info.topics["/robot2/clock"].count > 100
+    reported = report.write_report(tmp_path / "robot2" / "bag", tmp_path / "robot2_report")
+    assert reported["reached_goal"] and reported["goal"] == [0.0, 1.5] and reported["namespace"] == "/robot2"
