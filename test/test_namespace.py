@@ -197,6 +197,8 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         assert summary["goal"] == goal and summary["reached_goal"] and not summary["fell"], summary
         assert summary["ros"] == {"discovery": "LOCALHOST", "domain_id": lease.domain, "namespace": f"/{name}"}
+        # the control loop's params file (sections by fully qualified node name) reached its bridge
+        assert f"scenario {name}" in (tmp_path / name / "logs" / "control_loop.log").read_text()
     info = bag.bag_info(tmp_path / "robot2" / "bag")
     assert info.custom_data[bag.NAMESPACE_KEY] == "/robot2"
     assert all(t.startswith("/robot2/") for t in info.topics), sorted(info.topics)
