@@ -54,7 +54,7 @@ def play(rate: float) -> dict:
                        log=lambda s: None)
     executor.add_node(sink)
     executor.add_node(player)
-    while not player.publishers_by_topic[topics.ODOM].get_subscription_count():
+    while not player.publishers_by_topic[topics.resolve(topics.ODOM)].get_subscription_count():
         executor.spin_once(timeout_sec=0.02)
     t0 = time.perf_counter()
     player.play(executor)

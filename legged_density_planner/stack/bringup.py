@@ -31,16 +31,18 @@ from pathlib import Path
 import rclpy
 import yaml
 from rclpy.context import Context
+from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.validate_namespace import validate_namespace
 
 from body_planner.body_planner_node import BodyPlannerNode
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import layout, topics
-from legged_density_planner.ros.topics import ROOT, normalize_namespace
 from legged_density_planner.ros.spin import lockstep_slice
+from legged_density_planner.ros.topics import ROOT, normalize_namespace
 from legged_density_planner.stack import isolation, plots, processes as procs, report
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
@@ -112,9 +114,6 @@ class RunOptions:
 def checked_namespace(namespace: str) -> str:
     """``namespace`` as an absolute ROS namespace ("robot1" -> "/robot1"); a ValueError
     naming the value when ROS refuses it (rclpy's ``validate_namespace``)."""
-    from rclpy.exceptions import InvalidNamespaceException
-    from rclpy.validate_namespace import validate_namespace
-
     value = normalize_namespace(namespace)
     try:
         validate_namespace(value)
