@@ -131,6 +131,24 @@ def test_a_bag_recorded_under_a_namespace_is_read_and_reported_by_the_stack_name
     assert source == "/robot1/planner/markers and /robot1/goal_pose" and len(world.obstacles) == 1
 
 
+def test_a_namespaced_bag_feeds_a_node_as_the_same_bag_in_the_root_namespace(tmp_path):
+    """regression.feed_node reads the stack's names in the bag's namespace; the node under
+    test (root namespace) gets them on its usual names and reproduces the recorded output."""
+    from body_planner.body_planner_node import BodyPlannerNode
+    from legged_density_planner.stack import regression
+
+    namespaced = tmp_path / "bag"
+    _namespaced_copy(REFERENCE, namespaced, "/robot1")
+    until = 2.0
+    out = regression.feed_node(namespaced, lambda ctx: BodyPlannerNode(context=ctx), inputs=[topics.PLAN],
+                               before_clock=[topics.ODOM], outputs=[topics.BODY_REFERENCE], until=until)
+    recorded = [raw for _, raw in bag.read_bag(namespaced, [topics.BODY_REFERENCE], decode="raw")[topics.BODY_REFERENCE]
+                if regression.header_stamp(raw) <= until + 1e-9]
+    worst = regression.compare(topics.BODY_REFERENCE, "trajectory_msgs/msg/MultiDOFJointTrajectory", recorded,
+                               [raw for _, raw in out[topics.BODY_REFERENCE]])
+    assert worst.compared == len(recorded) > 10 and worst.value == 0.0, worst
+
+
 def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced_context, tmp_path):
     context, executor = namespaced_context
     specs = [rec.TopicSpec(topics.CLOCK, Clock, RELIABLE), rec.TopicSpec(topics.ODOM, Odometry, RELIABLE)]
