@@ -178,8 +178,9 @@ def exercise(rig: Rig, topic: str) -> list[tuple[str, str]]:
         before = rig.node.refusals.count(topic)
         rig.inject(topic, case, msg)
         if rig.node.refusals.count(topic) > before:
-            assert rig.node.refusals.last.startswith(f"{topic}: "), rig.node.refusals.last
-            results.append((case, "refused: " + rig.node.refusals.last[len(topic) + 2:]))
+            full = rig.node.resolve_topic_name(topic)
+            assert rig.node.refusals.last.startswith(f"{full}: "), rig.node.refusals.last
+            results.append((case, "refused: " + rig.node.refusals.last[len(full) + 2:]))
         elif (topic, case) in rig.accepted:
             results.append((case, "taken: " + rig.accepted[(topic, case)]))
         else:
@@ -194,7 +195,7 @@ def check_status(rig: Rig) -> None:
     """The node's status reports the refusals: the count and the last reason."""
     rig.status.clear()
     rig.node.refusals._last_publish = -math.inf
-    rig.node.refusals.refuse("/test", "a refusal to see on the status topic")
+    rig.node.refusals.refuse("test", "a refusal to see on the status topic")
     rig.spin()
     assert rig.status, f"no status on {rig.status_topic} after a refusal"
     values = ros_codec.status_values(rig.status[-1])

@@ -47,13 +47,20 @@ class InputRefusals:
         """Count a refused message on ``topic``, log it and report it on the status topic."""
         self.total += 1
         self.by_topic[topic] = self.by_topic.get(topic, 0) + 1
-        self.last = f"{topic}: {reason}"
+        self.last = f"{self._full_name(topic)}: {reason}"
         self._node.get_logger().error(f"input refused, last good state kept: {self.last}",
                                       throttle_duration_sec=1.0)
         now = time.monotonic()
         if self._publish is not None and now - self._last_publish >= self._interval:
             self._last_publish = now
             self._publish()
+
+    def _full_name(self, topic: str) -> str:
+        """The topic as the node resolves it (its namespace applied), for the log and the status."""
+        try:
+            return self._node.resolve_topic_name(topic)
+        except Exception:   # noqa: BLE001 - a name rclpy cannot resolve is reported as given
+            return topic
 
     def status_values(self) -> dict:
         values = {"refused_inputs": self.total, "last_refused": self.last}
