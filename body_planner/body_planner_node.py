@@ -80,6 +80,8 @@ SPECS = [
     params.Spec("plan_timeout", 1.0, "sim s without a new /plan before a safe stop", 0.01, 60.0),
     params.Spec("release_timeout", 5.0, "sim s without a new /plan before the reference is given up",
                 0.02, 3600.0),
+    params.Spec("path_lookahead", 50.0, "metres of each /plan that are used (bounds the work per plan), m",
+                1.0, 1000.0),
     params.Spec("publish_rate", 20.0, "reference messages per second of sim time", 0.5, 200.0,
                 read_only=True),
     params.Spec("status_rate", 2.0, "status messages per second of sim time", 0.1, 50.0),

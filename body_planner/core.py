@@ -99,6 +99,7 @@ class BodyPlannerSettings:
     sample_dt: float = 0.03           # s, sampling of the published reference
     plan_timeout: float = 1.0         # s without a new path before a safe stop
     release_timeout: float = 5.0      # s without a new path before the reference is given up (/cmd_vel)
+    path_lookahead: float = 50.0      # m of a path that is used (the rest waits for the next replan)
 
     def __post_init__(self) -> None:
         positive = [f.name for f in fields(self)
@@ -138,6 +139,16 @@ def validate_path(points, name: str = "path") -> np.ndarray:
         raise ValueError(f"{name}[{k}] = ({a[k, 0]!r}, {a[k, 1]!r}) is not finite "
                          f"({int(bad.sum())} of {len(a)} points)")
     return a
+
+
+def truncated(points: np.ndarray, length: float) -> np.ndarray:
+    """The path up to arc length ``length`` (cut at the first point past it): the cost of
+    smoothing and timing then stays bounded however long the plan is. A cut path ends far
+    beyond the stopping distance, and the planner's next replan extends it."""
+    s = arc_length(points)
+    if s[-1] <= length:
+        return points
+    return points[:int(np.searchsorted(s, length)) + 1]
 
 
 def arc_length(points: np.ndarray) -> np.ndarray:
@@ -734,6 +745,7 @@ class BodyPlanner:
             self._refuse(t, f"{name}[0] = ({raw[0, 0]:.3f}, {raw[0, 1]:.3f}) is {offset:.3f} m from the "
                             f"robot at ({robot.pos[0]:.3f}, {robot.pos[1]:.3f}) "
                             f"(max_start_offset {s.max_start_offset} m)")
+        raw = truncated(raw, s.path_lookahead)
         geometry = smooth_path(raw, s)
         self.counters["paths"] += 1
         self.last_path_time = t

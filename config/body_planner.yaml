@@ -27,5 +27,6 @@ body_planner:
     sample_dt: 0.03           # s between reference samples (the NMPC's node spacing)
     plan_timeout: 1.0         # s of sim time without a /plan (published at 10 Hz) -> safe stop
     release_timeout: 5.0      # s of sim time without a /plan -> stop publishing (/cmd_vel takes over)
+    path_lookahead: 50.0      # m of each /plan that is used (the rest waits for the next replan)
     publish_rate: 20.0        # Hz (sim time) of /body_reference
     status_rate: 2.0          # Hz (sim time) of /body_planner/status

@@ -521,3 +521,21 @@ def test_robot_state_from_odometry():
     assert state.yaw_rate == pytest.approx(0.4) and np.allclose(state.pos, (1.0, 2.0))
     with pytest.raises(ValueError, match="pose.orientation"):
         robot_state(1.0, [0, 0, 0], [0, 0, 0, 0], [0, 0, 0], [0, 0, 0])
+
+
+def test_a_long_path_costs_no_more_than_its_lookahead():
+    """A 10 km path is cut at path_lookahead: the trajectory covers only that much, far
+    beyond the stopping distance, and the robot does not stop at the cut."""
+    from body_planner.core import BodyPlanner, BodyPlannerSettings, truncated
+    from legged_density_planner.common import robot
+
+    x = np.linspace(0.0, 10_000.0, 10_000)
+    points = np.column_stack([x, np.zeros_like(x)])
+    cut = truncated(points, 50.0)
+    assert 50.0 <= cut[-1, 0] <= 51.1 and len(cut) == 51
+    bp = BodyPlanner(BodyPlannerSettings(height=robot.nominal_stand()[0]))
+    bp.set_robot(0.0, [0.0, 0.0, 0.27], [0, 0, 0, 1.0], [0, 0, 0], [0, 0, 0])
+    bp.set_path(0.0, points)
+    update = bp.update(0.05)
+    assert update.gait == "trot" and update.reference is not None
+    assert bp.trajectory.geometry.length <= 51.1

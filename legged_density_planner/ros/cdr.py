@@ -20,7 +20,8 @@ from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.ros.layout import BASE_JOINT, check_reference_ranges, reference_from_rows
 
 ENCAPSULATION = b"\x00\x01\x00\x00"      # CDR little endian, no options
-MAX_POINTS = 10_000      # poses of a path or points of a body reference that are decoded
+MAX_POINTS = 10_000      # points of a body reference that are decoded
+MAX_PATH_POSES = 50_000  # poses of a path (the planner's default max_steps gives at most 20,001)
 _I32_U32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
 _7D = struct.Struct("<7d")
@@ -139,7 +140,7 @@ def decode_path(raw) -> PathData:
     r = _Reader(raw, "nav_msgs/Path")
     stamp = r.time()
     frame = r.string()
-    n = r.count(limit=MAX_POINTS)
+    n = r.count(limit=MAX_PATH_POSES)
     stamps, rows = np.empty(n), np.empty((n, 7))
     for i in range(n):
         stamps[i] = r.time()
