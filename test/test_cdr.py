@@ -59,7 +59,7 @@ def test_bad_bytes_are_refused_naming_the_message():
         cdr.decode_path(b"\x00\x00\x00\x00" + raw[4:])
     bad = _reference()
     object.__setattr__(bad, "yaw", np.full(len(bad.times), np.nan))
-    with pytest.raises(ValueError, match="not finite"):
+    with pytest.raises(ValueError, match="rotation must be a unit yaw-only quaternion, got .*nan"):
         cdr.decode_base_reference(cdr.encode_base_reference(bad))
     msg = codec.base_reference_msg(_reference(n=3))
     msg.joint_names = ["torso"]
