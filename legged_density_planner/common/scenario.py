@@ -11,9 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+from legged_density_planner.common import faults as fault_specs
 from legged_density_planner.common.interfaces import CircularObstacle
 
-KNOWN_KEYS = {"name", "description", "start", "goal", "obstacles", "robot_radius", "max_sim_time"}
+KNOWN_KEYS = {"name", "description", "start", "goal", "obstacles", "robot_radius", "max_sim_time", "faults"}
 
 
 class ScenarioError(ValueError):
@@ -37,6 +38,7 @@ class Scenario:
     max_sim_time: float
     source: str = "<dict>"
     description: str = ""
+    faults: tuple = ()          # faults.Fault, injected by the bringup
 
     def planning_obstacles(self) -> tuple:
         """The unsafe sets the planner uses: each disc inflated by the robot radius."""
@@ -143,9 +145,13 @@ def parse_scenario(raw, source: str = "<dict>") -> Scenario:
             if math.hypot(px - o.center[0], py - o.center[1]) <= o.radius + robot_radius:
                 raise ScenarioError(f"{source}: {label} ({px}, {py}) lies inside obstacles[{k}] "
                                     f"inflated by robot_radius {robot_radius}")
+    try:
+        faults = fault_specs.parse_faults(raw.get("faults"))
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: {exc}") from exc
     return Scenario(name=name, start=start, goal=goal, obstacles=tuple(obstacles),
                     robot_radius=robot_radius, max_sim_time=max_sim_time, source=source,
-                    description=str(raw.get("description", "")))
+                    description=str(raw.get("description", "")), faults=faults)
 
 
 def scenario_problem(value: str) -> str | None:
