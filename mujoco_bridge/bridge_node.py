@@ -29,6 +29,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -136,7 +137,7 @@ class MujocoBridgeNode(Node):
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
         self.lockstep_timeout = p["lockstep_timeout"]
         self.late_command_hold = p["late_command_hold"]
-        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0}
+        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "wrenches": 0}
         self.last_reject_reason = ""
         self.got_first_command = False
         self.free_running = False
@@ -179,6 +180,7 @@ class MujocoBridgeNode(Node):
         self.pub_contacts = self.create_publisher(JointState, topics.FOOT_CONTACTS, RELIABLE)
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
+        self.create_subscription(WrenchStamped, topics.BASE_WRENCH, self._on_wrench, RELIABLE)
         self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts, self.pub_imu)
         self._imu_variances = self.sim.sensors.noise.imu_variances(control_dt)
 
@@ -249,6 +251,23 @@ class MujocoBridgeNode(Node):
             with self._lock:
                 self.sim.set_gains(changes.get("kp", self.sim.kp), changes.get("kd", self.sim.kd))
         return None
+
+    # ---- a push on the trunk (fault injection, like Gazebo's wrench plugin) -------------------
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        f, m = msg.wrench.force, msg.wrench.torque
+        if msg.header.frame_id not in ("", "world", "odom"):
+            self.last_reject_reason = f"base wrench: frame_id must be world or odom, got {msg.header.frame_id!r}"
+            self.get_logger().error(self.last_reject_reason)
+            return
+        try:
+            with self._lock:
+                self.sim.apply_base_wrench((f.x, f.y, f.z), (m.x, m.y, m.z))
+        except ValueError as exc:
+            self.last_reject_reason = str(exc)
+            self.get_logger().error(f"base wrench refused: {exc}")
+            return
+        self.counters["wrenches"] += 1
+        self.get_logger().info(f"base wrench at t = {self.sim.time:.3f} s: force ({f.x:g}, {f.y:g}, {f.z:g}) N")
 
     # ---- an external controller's inputs --------------------------------------------------
     def _on_command(self, msg: JointState) -> None:

@@ -193,6 +193,19 @@ class Go1Sim:
     def reject_command(self) -> None:
         self.counters["rejected_commands"] += 1
 
+    def apply_base_wrench(self, force, torque=(0.0, 0.0, 0.0)) -> None:
+        """A world-frame force (N) and torque (N m) on the trunk at its CoM, held until the
+        next call (zeros end it); refused whole unless finite and at most 1e4 in size."""
+        w = np.concatenate([np.asarray(force, dtype=float).reshape(3), np.asarray(torque, dtype=float).reshape(3)])
+        if not np.all(np.isfinite(w)) or np.any(np.abs(w) > 1e4):
+            raise ValueError(f"base wrench must be 6 finite values of at most 1e4, got {w.tolist()}")
+        self.data.xfrc_applied[self.ix.base_body, :] = w
+
+    @property
+    def base_wrench(self) -> np.ndarray:
+        """The world-frame (force, torque) applied on the trunk now."""
+        return self.data.xfrc_applied[self.ix.base_body].copy()
+
     @property
     def time(self) -> float:
         return float(self.data.time)

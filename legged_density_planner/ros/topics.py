@@ -15,6 +15,7 @@ FOOT_CONTACTS = "/foot_contacts"    # sensor_msgs/JointState as a stamped named 
 OBSTACLE_MARKERS = "/obstacles/markers"  # visualization_msgs/MarkerArray (cylinders)
 OBSTACLES = "/obstacles"            # std_msgs/Float64MultiArray rows (cx, cy, r, s): run-time obstacles
 BRIDGE_STATUS = "/bridge/status"    # diagnostic_msgs/DiagnosticArray
+BASE_WRENCH = "/bridge/base_wrench"  # geometry_msgs/WrenchStamped: world-frame push on the trunk, held until the next
 JOINT_COMMAND = "/joint_command"    # sensor_msgs/JointState: position=q*, velocity=qd*, effort=tau_ff
 JOINT_GAINS = "/joint_gains"        # sensor_msgs/JointState: position=Kp, velocity=Kd (transient local)
 GOAL_POSE = "/goal_pose"            # geometry_msgs/PoseStamped (as RViz publishes it)
