@@ -96,7 +96,7 @@ class StateEstimatorNode(Node):
         for msg_type, topic, add in ((Imu, topics.IMU, self.assembler.add_imu),
                                      (JointState, topics.JOINT_STATES, self.assembler.add_joints),
                                      (JointState, topics.FOOT_CONTACTS, self.assembler.add_contacts)):
-            self.create_subscription(msg_type, topic, self._reading_callback(add), LATEST)
+            self.create_subscription(msg_type, topic, ros_codec.faulty(topic, self._reading_callback(add)), LATEST)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
         self.get_logger().info("state estimator: /imu, /joint_states, /foot_contacts -> /odom")
 

@@ -21,7 +21,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from legged_density_planner.common import robot
+from legged_density_planner.common import faults as fault_specs, robot
 from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.ros import cdr, topics
@@ -390,8 +390,55 @@ def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> S
     for msg_type, topic, add in ((Odometry, topics.ODOM, assembler.add_odom),
                                  (JointState, topics.JOINT_STATES, assembler.add_joints),
                                  (JointState, topics.FOOT_CONTACTS, assembler.add_contacts)):
-        node.create_subscription(msg_type, topic, guard(add, msg_type), qos, raw=raw)
+        node.create_subscription(msg_type, topic, faulty(topic, guard(add, msg_type)), qos, raw=raw)
     return assembler
+
+
+# ---- drop and delay faults on the topics between nodes (fault injection) ----------------------
+TOPIC_FAULTS_ENV = "LEGGED_NAV_TOPIC_FAULTS"   # JSON {topic: {fraction, ms, seed}}: node processes of a run
+_topic_faults: dict | None = None              # this process's (install_topic_faults), else the environment's
+
+
+def install_topic_faults(spec: dict | None) -> None:
+    """The drop and delay faults of this process's readers ({topic: {fraction, ms, seed}},
+    faults.topic_faults); None: those of the environment (``LEGGED_NAV_TOPIC_FAULTS``)."""
+    global _topic_faults
+    _topic_faults = None if spec is None else dict(spec)
+
+
+def topic_fault(topic: str) -> fault_specs.TopicFault | None:
+    """A new reader's drop/delay filter of ``topic``, or None when it has no fault."""
+    spec = _topic_faults
+    if spec is None:
+        import json
+        import os
+
+        text = os.environ.get(TOPIC_FAULTS_ENV, "")
+        spec = json.loads(text) if text else {}
+    entry = spec.get(topic)
+    return None if not entry else fault_specs.TopicFault(entry.get("fraction", 0.0), entry.get("ms", 0.0),
+                                                         entry.get("seed", 0))
+
+
+def _message_stamp(msg) -> float | None:
+    if isinstance(msg, (bytes, bytearray)):
+        ns = cdr_stamp_ns(msg)
+        return None if ns is None else ns * 1e-9
+    header = getattr(msg, "header", None)
+    return None if header is None else from_time(header.stamp)
+
+
+def faulty(topic: str, callback):
+    """``callback`` behind the topic's drop/delay fault (unchanged when it has none)."""
+    fault = topic_fault(topic)
+    if fault is None:
+        return callback
+
+    def filtered(msg):
+        for m in fault.admit(_message_stamp(msg), msg):
+            callback(m)
+    filtered.fault = fault
+    return filtered
 
 
 class LatestMessage:
@@ -407,7 +454,8 @@ class LatestMessage:
     has arrived since the last take.
     """
 
-    def __init__(self, node, msg_type, topic: str, qos):
+    def __init__(self, node, msg_type, topic: str, qos, faults: bool = True):
+        """``faults``: subject to the topic's drop/delay fault (a run's judge is not)."""
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -417,6 +465,7 @@ class LatestMessage:
                           start_parameter_services=False,
                           parameter_overrides=[Parameter("start_type_description_service", value=False)])
         self._type = msg_type
+        self.fault = topic_fault(topic) if faults else None
         self._sub = self._node.create_subscription(
             msg_type, topic, lambda _msg: None,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=qos.durability), raw=True)
@@ -427,6 +476,9 @@ class LatestMessage:
         with self._sub.handle:
             while (taken := self._sub.handle.take_message(self._type, True)) is not None:
                 newest = taken[0]
+        if newest is not None and self.fault is not None:
+            passed = self.fault.admit(_message_stamp(newest), newest)
+            newest = passed[-1] if passed else None
         return newest
 
     def take(self):

@@ -37,8 +37,9 @@ class Supervisor:
         self.pending_goals = sorted(options.goal_changes)
         self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
         # the robot's true motion is what the run is judged on; /odom (the estimate) against it
-        self.latest_truth = ros_codec.LatestMessage(self.node, Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE)
-        self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE)   # in tick()
+        self.latest_truth = ros_codec.LatestMessage(self.node, Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE,
+                                                    faults=False)
+        self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE, faults=False)
         self.estimated = options.state == "estimated"
         self.truths: dict = {}              # stamp -> (pos, quat, world velocity) of recent truths
         self.estimation_pairs: list = []    # (truth, estimate) at equal stamps
