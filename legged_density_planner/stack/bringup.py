@@ -32,11 +32,12 @@ from rclpy.parameter import Parameter
 
 from body_planner.body_planner_node import BodyPlannerNode
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
-from legged_density_planner.common import robot, scenario as scenarios
+from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
 from legged_density_planner.planning.planner_node import DensityPlannerNode
-from legged_density_planner.ros import layout, topics
+from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.stack import isolation, plots, processes as procs, report
+from legged_density_planner.stack.injector import FaultInjector
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
 from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
@@ -85,6 +86,7 @@ class RunOptions:
     visible: bool = False               # one process: keep the environment's discovery (RViz) instead of OFF
     domain_id: int | None = None        # processes: this ROS domain instead of a leased one
     state: str = "estimated"            # what the controllers use: estimated (IMU + legs) | ground_truth
+    faults: list = field(default_factory=list)   # faults.Fault beyond the scenario's (--fault)
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
@@ -102,7 +104,14 @@ class RunOptions:
         return ("separate" if self.separate_wbc else "composed") + ("_processes" if self.processes else "")
 
 
-def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
+def run_faults(options: RunOptions, world) -> tuple:
+    """The faults of a run: the scenario's, then the command line's, checked against the layout."""
+    faults = tuple(world.faults if world else ()) + tuple(options.faults)
+    fault_specs.check_layout(faults, options.processes, options.separate_wbc, options.state)
+    return faults
+
+
+def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -> dict:
     """The parameters each node runs with (beyond its defaults)."""
     lockstep = options.mode == "lockstep"
     p = {
@@ -118,6 +127,7 @@ def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
         p["bridge"]["start_after_nodes"] = [RECORDER_NODE]
     if options.video:
         p["bridge"]["record_dir"] = str(options.out)
+    p["bridge"].update(fault_specs.noise_parameters(faults))
     for node, extra in options.extra_parameters.items():
         p[node].update(extra)
     return p
@@ -144,6 +154,8 @@ class Runner:
         self.processes: dict = {}
         self.recorder = None
         self.composed = not options.separate_wbc
+        self.process_env: dict = {}     # added to each node process's environment (topic faults)
+        self._process_specs: dict = {}  # name -> start_process arguments (for a restart)
 
     @property
     def lockstep_driven(self) -> bool:
@@ -195,7 +207,7 @@ class Runner:
         o, out = self.options, self.options.out
         realtime = o.fifo and o.mode == "realtime"
         if o.record:
-            self.processes["recorder"] = procs.start_process(
+            self.processes["recorder"] = procs.start_process(     # never under the topic faults
                 "recorder", MODULES["recorder"],
                 [str(bag_dir)] + (["--best-effort"] if o.mode == "realtime" else [])
                 + [f"--custom-data={k}={v}" for k, v in self.bag_metadata.items()],
@@ -208,16 +220,25 @@ class Runner:
         for name in names:
             args = ["--ros-args"] + [f for key, value in self.parameters[name].items()
                                      for f in ("-p", f"{key}:={procs.ros_arg(value)}")]
-            self.processes[name] = procs.start_process(name, MODULES[name], args, out, nice=NICENESS.get(name, 0),
-                                                       rt_priority=REALTIME_PRIORITY.get(name) if realtime else None)
+            self._start(name, MODULES[name], args, nice=NICENESS.get(name, 0),
+                        rt_priority=REALTIME_PRIORITY.get(name) if realtime else None)
         if self.composed:
             params_file = out / "logs" / "control_loop.yaml"
             params_file.write_text(yaml.safe_dump({ROS_NAMES[n]: {"ros__parameters": self.parameters[n]}
                                                    for n in ("bridge", "wbc", "estimator")}))
-            self.processes["control_loop"] = procs.start_process(
-                "control_loop", MODULES["control_loop"], ["--mpc", "topic", "--ros-args", "--params-file",
-                                                          str(params_file)], out,
-                rt_priority=REALTIME_PRIORITY["control_loop"] if realtime else None)
+            self._start("control_loop", MODULES["control_loop"], ["--mpc", "topic", "--ros-args", "--params-file",
+                                                                  str(params_file)],
+                        rt_priority=REALTIME_PRIORITY["control_loop"] if realtime else None)
+
+    def _start(self, name: str, module: str, args: list, **kw) -> None:
+        self._process_specs[name] = (module, args, kw)
+        self.processes[name] = procs.start_process(name, module, args, self.options.out, env=self.process_env, **kw)
+
+    def restart_process(self, name: str) -> None:
+        """Start a node process again as it was first started (after a kill)."""
+        module, args, kw = self._process_specs[name]
+        self.processes[name] = procs.start_process(name, module, args, self.options.out, env=self.process_env,
+                                                   append_log=True, **kw)
 
     def count_subscribers(self, topic: str) -> int:
         return self.supervisor_node.count_subscribers(topic)
@@ -237,8 +258,9 @@ class Runner:
         else:
             self.executor.spin_once(timeout_sec=0.02)
 
-    def dead_processes(self) -> list[str]:
-        return [n for n, p in self.processes.items() if p.poll() is not None]
+    def dead_processes(self, killed=()) -> list[str]:
+        """The node processes that exited, but for those in ``killed`` (a kill fault)."""
+        return [n for n, p in self.processes.items() if p.poll() is not None and n not in killed]
 
     def stop(self) -> None:
         if self.loop is not None:
@@ -270,27 +292,42 @@ def run_scenario(options: RunOptions) -> dict:
     world = scenarios.load_scenario(options.scenario)
     scenario_path = str(scenarios.resolve(options.scenario).resolve())
     max_sim_time = options.max_sim_time or world.max_sim_time
+    faults = run_faults(options, world)
     bag_dir = _prepare_out(options)
-    parameters = node_parameters(options, world, scenario_path)
+    parameters = node_parameters(options, world, scenario_path, faults)
     log = (lambda *a: None) if options.quiet else (lambda *a: print(*a, flush=True))
     alpha = parameters["planner"].get("alpha", plots.default_alpha())
+    metadata = report.bag_custom_data(world, alpha)
+    if faults:
+        metadata["faults"] = json.dumps([f.describe() for f in faults], separators=(",", ":"))
+    topic_faults = fault_specs.topic_faults(faults)
     with isolation.run_scope(options.processes, options.visible, options.domain_id) as scope:
         log(f"ROS: {scope.text}")
+        if faults:
+            log("faults: " + "; ".join(json.dumps(f.describe()) for f in faults))
         runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"),
-                        bag_metadata=report.bag_custom_data(world, alpha))
+                        bag_metadata=metadata)
+        if topic_faults:
+            runner.process_env[ros_codec.TOPIC_FAULTS_ENV] = json.dumps(topic_faults)
+        ros_codec.install_topic_faults(topic_faults)     # this process's readers (before its nodes)
         supervisor = Supervisor(runner.context, world, options)
         runner.supervisor_node = supervisor.node
         runner.add(supervisor.node)
+        injector = FaultInjector(supervisor.node, faults, runner)
         try:
             wall0 = time.monotonic()
             runner.start(bag_dir)
             log(f"running {world.name} ({options.mode}, {options.layout}); goal {world.goal}, "
                 f"max {max_sim_time:.0f} s of sim time")
-            reason, accounting = _follow(runner, supervisor, max_sim_time, log)
+            reason, accounting = _follow(runner, supervisor, max_sim_time, log, injector)
             wall = time.monotonic() - wall0
             summary = _summary(runner, supervisor, world, reason, wall, accounting)
             summary["ros"] = {"discovery": scope.discovery, "domain_id": scope.domain}
+            summary["faults"] = injector.applied
+            summary["topic_faults"] = _topic_fault_counts(runner, topic_faults)
         finally:
+            injector.finish(supervisor.t)
+            ros_codec.install_topic_faults(None)
             runner.stop()
             runner.executor.remove_node(supervisor.node)
             supervisor.destroy()
@@ -345,7 +382,19 @@ def _stand(options: RunOptions, parameters: dict, world, seconds: float, bag_dir
     return summary
 
 
-def _follow(runner: Runner, supervisor: Supervisor, max_sim_time: float, log) -> tuple[str, dict]:
+def _topic_fault_counts(runner: Runner, topic_faults: dict) -> dict:
+    """The drop/delay faults and, for the readers in this process, the messages dropped and passed."""
+    out = {}
+    for topic, spec in topic_faults.items():
+        readers = [node.odom.fault for name, node in runner.nodes.items()
+                   if name in ("planner", "body_planner") and topic == topics.ODOM and node.odom.fault is not None]
+        out[topic] = dict(spec, readers_in_this_process=len(readers), dropped=sum(r.dropped for r in readers),
+                          passed=sum(r.passed for r in readers))
+    return out
+
+
+def _follow(runner: Runner, supervisor: Supervisor, max_sim_time: float, log,
+            injector: FaultInjector | None = None) -> tuple[str, dict]:
     """Drive the run until it ends; returns the reason and the CPU / compute accounting."""
     wall0, next_print, reason = time.monotonic(), 0.0, None
     acc = {"cpu_start": None, "t_start": 0.0, "compute_start": None, "scheduling": {}}
@@ -353,13 +402,15 @@ def _follow(runner: Runner, supervisor: Supervisor, max_sim_time: float, log) ->
     while reason is None:
         runner.spin()
         supervisor.tick()
+        if injector is not None:
+            injector.tick(supervisor.t)
         reason = supervisor.done(max_sim_time)
         if acc["cpu_start"] is None and supervisor.t >= CPU_WARMUP_S:   # start-up (imports, models) left out
             acc.update(cpu_start=procs.cpu_seconds(runner.processes), t_start=supervisor.t,
                        compute_start=_compute_seconds(runner), scheduling=procs.scheduling(runner.processes))
         if time.monotonic() - wall0 > wall_limit:
             reason = "wall_timeout"
-        dead = runner.dead_processes()
+        dead = runner.dead_processes(injector.killed if injector is not None else ())
         if dead:
             reason = f"process exited: {', '.join(dead)}"
         if supervisor.t >= next_print:

@@ -1,8 +1,9 @@
 """legged-nav: the stack's command line.
 
   legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes] [--separate-wbc] [--video]
+                 [--fault TYPE:key=value,... ...]
       the whole stack walks the Go1 to the scenario's goal; DIR gets summary.json,
-      a rosbag2 of every topic (DIR/bag) and the plots
+      a rosbag2 of every topic (DIR/bag) and the plots; --fault adds to the scenario's faults
   legged-nav stand --out DIR [--seconds S] [--scenario NAME] [--video]
       the Go1 standing in MuJoCo (bridge + stand controller, lockstep, one process)
   legged-nav replay BAG [--rate R] [--loop] [--topics T ...] [--exclude T ...] [--start-offset S]
@@ -24,6 +25,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from legged_density_planner.common import faults as fault_specs
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
 from legged_density_planner.stack import bag, playback, report, sweep as sweeps
@@ -58,10 +60,12 @@ def _run(args) -> int:
             return 2
         goal_changes.append((t, (x, y)))
     try:
+        faults = [fault_specs.parse_cli_fault(text) for text in args.fault or []]
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, fifo=args.fifo,
-                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state)
+                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
+                             faults=faults)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -176,6 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="--processes: this ROS domain id instead of one leased for the run alone")
     run.add_argument("--new-goal", action="append", metavar="T,X,Y",
                      help="send a new /goal_pose (x, y) at sim time t (repeatable)")
+    run.add_argument("--fault", action="append", metavar="TYPE:K=V,...",
+                     help="inject a fault (repeatable; README 'Faults'), e.g. shove:t=4,duration=0.1,force=0/60/0, "
+                          "kill:node=nmpc,t=5, restart:node=nmpc,t=7, freeze:node=planner,t=3,duration=0.2, "
+                          "drop:topic=/odom,fraction=0.05, delay:topic=/odom,ms=50, noise:sensor=imu,"
+                          "gyro_noise_density=0.01")
     run.set_defaults(func=_run)
     stand = sub.add_parser("stand", help="the Go1 standing in MuJoCo, with its outputs")
     stand.add_argument("--out", required=True, help="output folder")

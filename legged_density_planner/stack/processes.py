@@ -26,18 +26,20 @@ def ros_arg(value) -> str:
     return json.dumps(value)
 
 
-def start_process(name: str, module: str, args: list, out: Path, nice: int = 0, rt_priority: int | None = None):
-    """One node process (``python -m module args``), its output in ``out/logs/NAME.log``;
-    at ``nice``; with ``rt_priority`` it runs SCHED_FIFO at that priority, where
-    permitted, from the moment its nodes are built."""
+def start_process(name: str, module: str, args: list, out: Path, nice: int = 0, rt_priority: int | None = None,
+                  env: dict | None = None, append_log: bool = False):
+    """One node process (``python -m module args``), its output in ``out/logs/NAME.log``
+    (``append_log``: after the earlier run's, for a restart); at ``nice``; with
+    ``rt_priority`` it runs SCHED_FIFO at that priority, where permitted, from the moment
+    its nodes are built; ``env``: variables added to this process's environment."""
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", module] + args
     profile_dir = os.environ.get("LEGGED_NAV_PROFILE_DIR")
     if profile_dir:   # LEGGED_NAV_PROFILE_DIR: a CPU-time cProfile of each node process
         cmd[1:3] = ["-m", PROFILER, str(Path(profile_dir) / f"{name}.prof"), module]
-    log_file = open(logs / f"{name}.log", "w", encoding="utf-8")
-    env = dict(NODE_ENV, **os.environ)
+    log_file = open(logs / f"{name}.log", "a" if append_log else "w", encoding="utf-8")
+    env = dict(NODE_ENV, **os.environ, **(env or {}))
     env.pop(RT_PRIORITY_ENV, None)
     if rt_priority:   # the node switches itself once it is up (spin.enter_realtime)
         env[RT_PRIORITY_ENV] = str(rt_priority)
