@@ -30,6 +30,7 @@ mujoco_bridge:
     damping_kd: 2.0           # damping mode: tau = -damping_kd * qd
     command_timeout: 0.1      # s of sim time without a command -> damping mode
     lockstep_timeout: 2.0     # s of wall time waiting for a command before free-running
+    mpc_lost_after: 2         # control loop, lockstep: lockstep_timeouts without an MPC update -> safe stand until it answers
     late_command_hold: 0.02   # realtime, external controller: s of wall time a tick waits for its command
     max_catch_up: 5           # realtime: ticks stepped at once to catch up; a larger backlog slows sim time
     start_after_nodes: [""]   # node names (e.g. bag_recorder) the clock waits for on every state topic

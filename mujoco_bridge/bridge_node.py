@@ -102,6 +102,8 @@ SPECS = [
     params.Spec("command_timeout", 0.1, "sim seconds without a command before damping mode", 0.001, 10.0),
     params.Spec("lockstep_timeout", 2.0, "wall seconds to wait for a tick's command (or MPC update)",
                 0.01, 600.0),
+    params.Spec("mpc_lost_after", 2, "lockstep, control loop in this process: lockstep_timeouts without an MPC "
+                "update before the MPC is given up on (safe stand until it answers again)", 1, 1000),
     params.Spec("late_command_hold", 0.02, "realtime, external controller: wall seconds a tick waits for "
                 "its command before it steps with the last one", 0.0, 1.0),
     params.Spec("max_catch_up", 5, "realtime: ticks stepped at once to catch up with the wall clock; a "
@@ -137,7 +139,9 @@ class MujocoBridgeNode(Node):
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
         self.lockstep_timeout = p["lockstep_timeout"]
         self.late_command_hold = p["late_command_hold"]
-        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "wrenches": 0}
+        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "wrenches": 0,
+                         "mpc_lost": 0}
+        self.mpc_lost_after = p["mpc_lost_after"]
         self.last_reject_reason = ""
         self.got_first_command = False
         self.free_running = False
@@ -430,6 +434,13 @@ class MujocoBridgeNode(Node):
         if self.watchdog.expired(now):
             self.counters["mpc_wait_timeouts"] += 1
             self.watchdog.progress(now)
+            if self.counters["mpc_wait_timeouts"] >= self.mpc_lost_after and self.loop.mpc is not None:
+                self.loop.mpc_lost_at(f"no MPC update within {self.mpc_lost_after} x {self.lockstep_timeout} s wall")
+                self.counters["mpc_lost"] += 1
+                self.get_logger().error(f"MPC lost at t = {self.sim.time:.3f} s: safe stand, lockstep goes on "
+                                        "without it until it answers again")
+                self.publish_status()
+                return
             self.get_logger().error(f"no MPC update for t = {self.sim.time:.3f} s within {self.lockstep_timeout} s "
                                     "wall: the state goes out again")
             self._publish_state(self.loop.state, clock=False)
@@ -549,6 +560,7 @@ class MujocoBridgeNode(Node):
                       waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",
                       estimator_fault=self.loop.fault if self.loop is not None else "",
+                      mpc_lost=self.loop.mpc_lost if self.loop is not None else "",
                       last_reject_reason=self.last_reject_reason)
         return values
 
@@ -558,6 +570,8 @@ class MujocoBridgeNode(Node):
             level, text = "ERROR", "fallen"
         elif self.loop is not None and self.loop.fault:
             level, text = "ERROR", f"safe stand: state estimate lost ({self.loop.fault})"
+        elif self.loop is not None and self.loop.mpc_lost:
+            level, text = "ERROR", f"safe stand: MPC lost ({self.loop.mpc_lost})"
         elif self.sim.damping_mode and self.got_first_command:
             level, text = "WARN", "damping mode: command timeout"
         elif self.free_running:

@@ -52,6 +52,9 @@ class ControlLoop:
         self.fault = ""    # the first estimator fault: it latches the safe stand (a safety checker's way)
         if estimator is not None:
             self.controller_state()                 # the estimate of the first state, for its topics
+        self.mpc_lost = ""   # lockstep: why the MPC was given up on ("" while it answers); see mpc_lost_at
+        self.mpc_back_within = 0.1   # s of sim time: a new output this fresh ends mpc_lost
+        self._lost_t0 = -math.inf
         self.command: LegCommand | None = None
         self.command_time: float | None = None   # the state time the command answers
         self._submitted_at: float | None = None
@@ -99,6 +102,16 @@ class ControlLoop:
             self._apply_and_step(cmd, rs.t)
             return True
         self._feed_mpc(rs)
+        if self.mpc_lost:
+            latest = self.mpc.latest()
+            if latest is not None and latest.t0 > self._lost_t0 and rs.t - latest.t0 <= self.mpc_back_within + 1e-9:
+                self.mpc_lost = ""          # it answers again: the walk resumes (and lockstep waits again)
+            else:
+                cmd = self.controller.update(rs, None)     # the controller's safe stand
+                if cmd is None:
+                    return False
+                self._apply_and_step(cmd, rs.t)
+                return True
         if self.mpc is not None:
             if wait_for_mpc and not self.mpc.ready(rs.t):
                 return False
@@ -112,6 +125,15 @@ class ControlLoop:
             return False
         self._apply_and_step(cmd, rs.t)
         return True
+
+    def mpc_lost_at(self, reason: str) -> None:
+        """Give up waiting for the MPC (lockstep: it did not answer): from this tick the loop steps
+        with the controller's safe stand, feeding the MPC at its due ticks, until an output at
+        most ``mpc_back_within`` old and newer than the last before the loss comes."""
+        if self.mpc is not None and not self.mpc_lost:
+            self.mpc_lost = f"t = {self.state.time:.3f} s: {reason}"
+            latest = self.mpc.latest()
+            self._lost_t0 = -math.inf if latest is None else latest.t0
 
     def _apply_and_step(self, cmd: LegCommand, t: float) -> None:
         self.apply(cmd, t)

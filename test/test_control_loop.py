@@ -203,3 +203,44 @@ def test_spin_until_idle_drains_every_queued_message(ros_context):
         executor.shutdown()
         a.destroy_node()
         b.destroy_node()
+
+
+class SilentFeed:
+    """A remote MPC feed that answers only while ``alive``: its outputs carry t0 (``answer``)."""
+
+    def __init__(self):
+        self.alive, self.out, self.submitted = True, None, []
+
+    def due(self, t):
+        return True
+
+    def submit(self, state):
+        self.submitted.append(state.t)
+        if self.alive:
+            self.out = type("Out", (), {"t0": state.t})()
+
+    def ready(self, t):
+        return self.alive and self.out is not None
+
+    def latest(self):
+        return self.out
+
+
+def test_a_lost_mpc_means_the_safe_stand_until_it_answers_again():
+    sim = Go1Sim()
+    controller, feed = Recording(), SilentFeed()
+    loop = ControlLoop(sim, controller, feed)
+    for _ in range(10):
+        assert loop.tick(wait_for_mpc=True)
+    feed.alive = False                                  # killed: lockstep would wait for ever
+    assert not loop.tick(wait_for_mpc=True)
+    loop.mpc_lost_at("no MPC update")
+    assert loop.mpc_lost.startswith(f"t = {sim.time:.3f} s: no MPC update")
+    n = len(controller.calls)
+    for _ in range(100):                                # 0.2 s: the loop goes on, the controller without MPC
+        assert loop.tick(wait_for_mpc=True)
+    assert all(mpc is None for _, mpc in controller.calls[n:])
+    assert len(feed.submitted) >= 100                   # still fed: a restarted MPC hears the state
+    feed.alive = True                                   # restarted: its next answer is fresh
+    assert loop.tick(wait_for_mpc=True) and loop.mpc_lost == ""
+    assert controller.calls[-1][1] is feed.out
