@@ -446,9 +446,12 @@ class MujocoBridgeNode(Node):
             self._publish_state(self.loop.state, clock=False)
 
     def _loop_tick(self, wait_for_mpc: bool) -> bool:
-        was_fallen, was_damping = self.sim.fallen, self.sim.damping_mode
+        was_fallen, was_damping, was_lost = self.sim.fallen, self.sim.damping_mode, self.loop.mpc_lost
         if not self.loop.tick(wait_for_mpc):
             return False
+        if was_lost and not self.loop.mpc_lost:
+            self.get_logger().info(f"the MPC answers again at t = {self.sim.time:.3f} s: walking on, lockstep "
+                                   "waits for it again")
         self.got_first_command = True
         self._after_step(self.loop.state)
         self._publish_loop_tick()

@@ -476,6 +476,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "final_distance_m": round(final, 4),
         "goal": list(sup.goal),
         "min_clearance_m": round(sup.min_clearance, 4) if math.isfinite(sup.min_clearance) else None,
+        "min_base_height_m": round(sup.min_height, 4) if math.isfinite(sup.min_height) else None,
         "obstacle_contacts": int(counters.get("obstacle_contact_steps", 0)),
         "clipped_steps": int(counters.get("clipped_steps", 0)),
         "command_timeouts": int(counters.get("command_timeouts", 0)),   # driver in damping mode

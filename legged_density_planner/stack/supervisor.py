@@ -54,6 +54,7 @@ class Supervisor:
         self.speed = 0.0
         self.plans = 0
         self.min_clearance = math.inf
+        self.min_height = math.inf      # the lowest true base height after the start
         self.tracking_sq, self.tracking_n = 0.0, 0
         self.reference = None
         self.settled_since = None
@@ -108,6 +109,7 @@ class Supervisor:
         self.pos = pos
         self.speed = float(np.linalg.norm(v_body[:2]))
         self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT)
+        self.min_height = min(self.min_height, float(pos[2]))
         for o in self.world.obstacles:
             clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
             self.min_clearance = min(self.min_clearance, clearance)
