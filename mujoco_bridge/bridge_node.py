@@ -144,6 +144,7 @@ class MujocoBridgeNode(Node):
         self.mpc_lost_after = p["mpc_lost_after"]
         self.last_reject_reason = ""
         self.got_first_command = False
+        self._reported_lowered = False
         self.free_running = False
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
         self.start_timeout = p["start_timeout"]
@@ -330,6 +331,10 @@ class MujocoBridgeNode(Node):
                 f"damping mode at t = {self.sim.time:.3f} s: the last command (stamp "
                 f"{c.stamp if c else float('nan'):.3f} s) is older than command_timeout = "
                 f"{self.sim.settings.command_timeout} s")
+        if self.sim.lowered and not self._reported_lowered:
+            self._reported_lowered = True
+            self.get_logger().error(f"laid down by the damping mode at t = {self.sim.time:.3f} s (upright: not a fall)")
+            self.publish_status()
         if self.sim.fallen and not was_fallen:
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
@@ -571,6 +576,8 @@ class MujocoBridgeNode(Node):
         values = self.status_values()
         if self.sim.fallen:
             level, text = "ERROR", "fallen"
+        elif self.sim.lowered:
+            level, text = "ERROR", "lying: laid down by the damping mode (no commands)"
         elif self.loop is not None and self.loop.fault:
             level, text = "ERROR", f"safe stand: state estimate lost ({self.loop.fault})"
         elif self.loop is not None and self.loop.mpc_lost:

@@ -120,7 +120,7 @@ class SimState:
 
 
 COUNTERS = ("physics_steps", "falls", "obstacle_contact_steps", "command_timeouts",
-            "rejected_commands", "clipped_steps")
+            "rejected_commands", "clipped_steps", "damped_down")
 
 
 class Go1Sim:
@@ -148,6 +148,7 @@ class Go1Sim:
         self._last_command_time = -math.inf
         self.damping_mode = True          # no command yet: the motors only damp
         self.fallen = False
+        self.lowered = False              # the damping mode laid the robot down (upright; not a fall)
         self.last_clipped = False
         self.sensors = SensorModel(self.model, self.settings.control_dt, sensor_noise)
         self.reset()
@@ -169,6 +170,7 @@ class Go1Sim:
         self._last_command_time = -math.inf
         self.damping_mode = True
         self.fallen = False
+        self.lowered = False
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.sensors.reset()
         self._read_sensors()
@@ -268,8 +270,15 @@ class Go1Sim:
         height = self.data.qpos[r + 2]
         w, x, y, _z = self.data.qpos[r + 3:r + 7]
         cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # z-axis of the trunk against world z
-        fell = bool(bad_floor or height < self.settings.fall_height
-                    or cos_tilt < math.cos(self.settings.fall_tilt))
+        tipped = cos_tilt < math.cos(self.settings.fall_tilt)
+        down = bool(bad_floor or height < self.settings.fall_height)
+        if down and not tipped and self.damping_mode and self.command is not None and not self.fallen:
+            # the commands stopped and the damping lowered the trunk to the floor, upright: lying, not a fall
+            if not self.lowered:
+                self.counters["damped_down"] += 1
+            self.lowered = True
+            down = False
+        fell = bool(down or tipped)
         if fell and not self.fallen:
             self.counters["falls"] += 1
         self.fallen = self.fallen or fell

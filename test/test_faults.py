@@ -280,3 +280,30 @@ def test_an_unfinished_freeze_is_thawed_when_the_run_ends():
     finally:
         runner.processes["planner"].kill()
         runner.processes["planner"].wait()
+
+
+def test_damping_lays_a_robot_whose_commands_stopped_down_without_a_fall():
+    """What a killed WBC leaves: the driver's damping mode after command_timeout lowers the trunk
+    to the floor, upright; that is lying, not a fall (a tip past fall_tilt still is)."""
+    from mujoco_bridge.loop import ControlLoop
+    from mujoco_bridge.stand import StandController
+
+    sim = Go1Sim()
+    loop = ControlLoop(sim, StandController())
+    while sim.time < 0.5:
+        loop.tick(True)
+    heights = []
+    while sim.time < 3.0:               # no more commands
+        sim.step_control()
+        heights.append(sim.data.qpos[2])
+    assert sim.damping_mode and sim.lowered and not sim.fallen
+    assert sim.counters["damped_down"] == 1 and sim.counters["falls"] == 0
+    assert min(heights) < 0.12
+    sim.apply_base_wrench((0.0, 0.0, 0.0), (200.0, 0.0, 0.0))    # rolled over while lying
+    for _ in range(500):
+        sim.step_control()
+    assert sim.fallen
+    fresh = Go1Sim()                  # no command ever: the start, not a robot laid down
+    for _ in range(1000):
+        fresh.step_control()
+    assert fresh.fallen and not fresh.lowered

@@ -455,7 +455,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         fell = bool(bridge.sim.fallen or sup.fallen)
     else:
         counters = {k: int(bridge_status.get(k, 0)) for k in ("obstacle_contact_steps", "falls", "clipped_steps",
-                                                              "command_timeouts", "max_catch_up_ticks",
+                                                              "command_timeouts", "max_catch_up_ticks", "damped_down",
                                                               "dropped_ticks", "held_ticks")}
         fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
     timers = _stage_timers(runner)
@@ -480,6 +480,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "obstacle_contacts": int(counters.get("obstacle_contact_steps", 0)),
         "clipped_steps": int(counters.get("clipped_steps", 0)),
         "command_timeouts": int(counters.get("command_timeouts", 0)),   # driver in damping mode
+        "damped_down": bool(counters.get("damped_down", 0)),   # the damping mode laid the robot down (not a fall)
         "max_catch_up_ticks": int(counters.get("max_catch_up_ticks", 0)),   # realtime: the loop's worst lateness
         "dropped_ticks": int(counters.get("dropped_ticks", 0)),   # realtime: simulated time given up to keep up
         "held_ticks": int(counters.get("held_ticks", 0)),   # realtime, external WBC: late commands held

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from legged_density_planner.ros import cdr, codec as ros_codec, topics
+from legged_density_planner.ros import cdr, codec as ros_codec, layout, topics
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.stack.report import FALL_HEIGHT, odom_sample, estimation_errors
 
@@ -108,7 +108,7 @@ class Supervisor:
             self.first_tick = (time.monotonic(), self.t)
         self.pos = pos
         self.speed = float(np.linalg.norm(v_body[:2]))
-        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT)
+        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT and not self.laid_down())
         self.min_height = min(self.min_height, float(pos[2]))
         for o in self.world.obstacles:
             clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
@@ -119,6 +119,10 @@ class Supervisor:
             self.tracking_n += 1
         within = self.distance() <= self.options.goal_tolerance and self.speed < 0.1
         self.settled_since = (self.settled_since if self.settled_since is not None else self.t) if within else None
+
+    def laid_down(self) -> bool:
+        """The bridge's damping mode laid the robot down, upright (its commands stopped): low, not fallen."""
+        return (layout.status_number(self.status_value(topics.BRIDGE_STATUS, "damped_down")) or 0) > 0
 
     def distance(self) -> float:
         if self.pos is None:
