@@ -1,0 +1,123 @@
+"""Faults injected into whole runs (README "Faults"): what a user should expect of each, in lockstep."""
+
+import os
+
+import numpy as np
+import pytest
+
+from legged_density_planner.common import robot
+from legged_density_planner.ros import topics
+from legged_density_planner.stack import bag
+from legged_density_planner.stack.bringup import RunOptions, run_scenario
+
+pytestmark = pytest.mark.slow
+
+WALK = """
+name: fault_walk
+description: A 3 m walk on an open floor, with faults (tests).
+start: {x: 0.0, y: 0.0, yaw: 0.0}
+goal: {x: 3.0, y: 0.0}
+obstacles: []
+robot_radius: 0.35
+max_sim_time: 25.0
+faults:
+"""
+
+
+def _world(tmp_path, faults: str) -> str:
+    path = tmp_path / "fault_walk.yaml"
+    path.write_text(WALK + faults)
+    return str(path)
+
+
+def _arrived(summary):
+    assert summary["reached_goal"], summary
+    assert not summary["fell"] and summary["final_distance_m"] <= 0.25
+
+
+def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
+    """60 N sideways for 0.1 s at t = 3 s while trotting, 5 % of /odom lost on its way to both
+    planners (the state topic that crosses nodes in the composed loop): the goal is reached."""
+    world = _world(tmp_path, "  - {type: shove, t: 3.0, duration: 0.1, force: [0, 60, 0]}\n"
+                             "  - {type: drop, topic: /odom, fraction: 0.05, seed: 1}\n")
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", quiet=True))
+    _arrived(summary)
+    (on, t_on), (off, t_off) = [(f["action"], f["at_sim_time_s"]) for f in summary["faults"]]
+    assert (on, off) == ("shove_on", "shove_off") and 3.0 <= t_on < 3.05 and t_off - t_on == pytest.approx(0.1, abs=0.03)
+    drops = summary["topic_faults"]["/odom"]
+    assert drops["readers_in_this_process"] == 2 and drops["dropped"] > 0
+    assert 0.02 < drops["dropped"] / (drops["dropped"] + drops["passed"]) < 0.1
+    truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
+    during = (truth.t >= 3.0) & (truth.t <= 4.0)
+    pushed = np.max(np.abs(truth.y[during] - truth.y[np.searchsorted(truth.t, 3.0)]))
+    assert pushed > 0.02, pushed         # the shove moved the robot
+    assert summary["min_base_height_m"] > 0.2, summary["min_base_height_m"]
+    print(f"shove: lateral displacement {pushed:.3f} m; min base height {summary['min_base_height_m']} m; "
+          f"final distance {summary['final_distance_m']} m; /odom drops {drops}")
+
+
+def test_nmpc_killed_stands_restarted_walks_on_planner_killed_stops_at_its_plan_end(tmp_path, monkeypatch):
+    """--processes, lockstep. A 200 ms freeze of each process on the way (no fall: the clock waits
+    for a frozen node). The NMPC process killed at t = 3 s while trotting: the control loop gives
+    its update up (mpc_lost_after lockstep timeouts) and the WBC holds the safe stand; restarted
+    at t = 5 s, it answers again and the walk goes on. The planner killed at t = 7.5 s: the body
+    planner walks its last plan to the end (here the goal) and the robot stops there."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
+    world = _world(tmp_path, "\n".join("  - " + f for f in (
+        "{type: freeze, node: nmpc, t: 1.5, duration: 0.2}", "{type: freeze, node: planner, t: 2.0, duration: 0.2}",
+        "{type: freeze, node: body_planner, t: 2.5, duration: 0.2}",
+        "{type: kill, node: nmpc, t: 3.0}", "{type: restart, node: nmpc, t: 5.0}",
+        "{type: freeze, node: control_loop, t: 6.5, duration: 0.2}", "{type: kill, node: planner, t: 7.5}")) + "\n")
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, quiet=True,
+                                      max_sim_time=40.0))
+    _arrived(summary)
+    assert summary["min_base_height_m"] > 0.2
+    applied = [(f["action"], f.get("node"), f["at_sim_time_s"]) for f in summary["faults"]]
+    assert [a[:2] for a in applied if a[0] != "thaw"] == [
+        ("freeze", "nmpc"), ("freeze", "planner"), ("freeze", "body_planner"), ("kill", "nmpc"),
+        ("restart", "nmpc"), ("freeze", "control_loop"), ("kill", "planner")]
+    assert sum(a[0] == "thaw" for a in applied) == 4
+    at = {(a[0], a[1]): a[2] for a in applied}
+    t_kill, t_restart = at[("kill", "nmpc")], at[("restart", "nmpc")]
+    assert 3.0 <= t_kill < 3.1 and 5.0 <= t_restart < 5.1
+    bag_dir = tmp_path / "run" / "bag"
+    truth = bag.base_trajectory(bag_dir, topics.GROUND_TRUTH_ODOM)
+    feet = bag.foot_forces(bag_dir)
+    nominal, _ = robot.nominal_stand()
+    stood = (truth.t >= t_kill + 0.3) & (truth.t < t_restart)
+    speed = np.hypot(np.diff(truth.x), np.diff(truth.y)) / np.maximum(np.diff(truth.t), 1e-9)
+    assert np.max(speed[stood[1:]]) < 0.1                            # still from 0.3 s after the kill
+    assert np.all(np.abs(truth.z[stood] - nominal) < 0.05)
+    on_floor = (feet.t >= t_kill + 0.3) & (feet.t < t_restart)
+    assert feet.contact[on_floor].all()                             # on four feet
+    assert truth.x[-1] - truth.x[np.searchsorted(truth.t, t_restart)] > 1.0   # and walked on
+    plans = bag.planned_paths(bag_dir, with_times=True)
+    t_plan, last_plan = plans[-1][0], plans[-1][1]
+    assert t_plan <= at[("kill", "planner")] + 0.05                 # no plan after the planner's kill
+    end = np.asarray(last_plan)[-1, :2]
+    stop = np.hypot(truth.x[-1] - end[0], truth.y[-1] - end[1])
+    assert stop < 0.25
+    print(f"NMPC kill at {t_kill} s: max speed {np.max(speed[stood[1:]]):.3f} m/s, height error "
+          f"{np.max(np.abs(truth.z[stood] - nominal)):.3f} m from {t_kill + 0.3:.2f} s; restart at {t_restart} s; "
+          f"planner kill at {at[('kill', 'planner')]} s, last plan at {t_plan:.2f} s, stopped {stop:.3f} m from its "
+          f"end; final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m")
+
+
+def test_wbc_killed_the_bridge_damping_lays_the_robot_down_without_a_fall(tmp_path, monkeypatch):
+    """--processes --separate-wbc, lockstep: a 200 ms freeze of the bridge, the WBC and the
+    estimator (no fall), then the WBC process killed at t = 3 s while trotting. The bridge waits
+    for its command (lockstep_timeout), free-runs, and after command_timeout its damping mode
+    lowers the robot to the floor, upright: lying, not fallen."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(220 + os.getpid() % 30))
+    world = _world(tmp_path, "\n".join("  - " + f for f in (
+        "{type: freeze, node: bridge, t: 1.5, duration: 0.2}", "{type: freeze, node: wbc, t: 2.0, duration: 0.2}",
+        "{type: freeze, node: estimator, t: 2.5, duration: 0.2}", "{type: kill, node: wbc, t: 3.0}")) + "\n")
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
+                                      quiet=True, max_sim_time=6.0))
+    assert not summary["fell"], summary
+    assert summary["damped_down"] and summary["command_timeouts"] >= 1
+    truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
+    before = truth.t < 3.0
+    assert np.min(truth.z[before]) > 0.2                            # walking until the kill
+    print(f"WBC kill: base height {truth.z[-1]:.3f} m at {truth.t[-1]:.2f} s (lowest "
+          f"{summary['min_base_height_m']} m), command timeouts {summary['command_timeouts']}")
