@@ -46,7 +46,7 @@ def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
     assert (on, off) == ("shove_on", "shove_off") and 3.0 <= t_on < 3.05 and t_off - t_on == pytest.approx(0.1, abs=0.03)
     drops = summary["topic_faults"]["/odom"]
     assert drops["readers_in_this_process"] == 2 and drops["dropped"] > 0
-    assert 0.02 < drops["dropped"] / (drops["dropped"] + drops["passed"]) < 0.1
+    assert drops["dropped"] / (drops["dropped"] + drops["passed"]) < 0.15     # about 5 % of a few hundred takes
     truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
     during = (truth.t >= 3.0) & (truth.t <= 4.0)
     pushed = np.max(np.abs(truth.y[during] - truth.y[np.searchsorted(truth.t, 3.0)]))

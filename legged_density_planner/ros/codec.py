@@ -397,13 +397,15 @@ def subscribe_robot_state(node, on_state, counters: dict, qos, wanted=None) -> S
 # ---- drop and delay faults on the topics between nodes (fault injection) ----------------------
 TOPIC_FAULTS_ENV = "LEGGED_NAV_TOPIC_FAULTS"   # JSON {topic: {fraction, ms, seed}}: node processes of a run
 _topic_faults: dict | None = None              # this process's (install_topic_faults), else the environment's
+_readers = 0                                   # readers given a fault so far in this process
 
 
 def install_topic_faults(spec: dict | None) -> None:
     """The drop and delay faults of this process's readers ({topic: {fraction, ms, seed}},
     faults.topic_faults); None: those of the environment (``LEGGED_NAV_TOPIC_FAULTS``)."""
-    global _topic_faults
+    global _topic_faults, _readers
     _topic_faults = None if spec is None else dict(spec)
+    _readers = 0
 
 
 def topic_fault(topic: str) -> fault_specs.TopicFault | None:
@@ -416,8 +418,12 @@ def topic_fault(topic: str) -> fault_specs.TopicFault | None:
         text = os.environ.get(TOPIC_FAULTS_ENV, "")
         spec = json.loads(text) if text else {}
     entry = spec.get(topic)
-    return None if not entry else fault_specs.TopicFault(entry.get("fraction", 0.0), entry.get("ms", 0.0),
-                                                         entry.get("seed", 0))
+    if not entry:
+        return None
+    global _readers
+    _readers += 1       # each reader its own drops (seeded by the order the readers are made in)
+    return fault_specs.TopicFault(entry.get("fraction", 0.0), entry.get("ms", 0.0),
+                                  entry.get("seed", 0) * 1000 + _readers)
 
 
 def _message_stamp(msg) -> float | None:
