@@ -30,6 +30,14 @@ def _world(tmp_path, faults: str) -> str:
     return str(path)
 
 
+def _max_speed(truth, t0: float, t1: float, window: float = 0.2) -> float:
+    """The largest planar speed of the base over ``window`` s steps between t0 and t1 (m/s)."""
+    ts = np.arange(t0, t1 - window + 1e-9, 0.02)
+    x, y = np.interp(ts, truth.t, truth.x), np.interp(ts, truth.t, truth.y)
+    x1, y1 = np.interp(ts + window, truth.t, truth.x), np.interp(ts + window, truth.t, truth.y)
+    return float(np.max(np.hypot(x1 - x, y1 - y)) / window)
+
+
 def _arrived(summary):
     assert summary["reached_goal"], summary
     assert not summary["fell"] and summary["final_distance_m"] <= 0.25
@@ -56,18 +64,17 @@ def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
           f"final distance {summary['final_distance_m']} m; /odom drops {drops}")
 
 
-def test_nmpc_killed_stands_restarted_walks_on_planner_killed_stops_at_its_plan_end(tmp_path, monkeypatch):
+def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeypatch):
     """--processes, lockstep. A 200 ms freeze of each process on the way (no fall: the clock waits
     for a frozen node). The NMPC process killed at t = 3 s while trotting: the control loop gives
     its update up (mpc_lost_after lockstep timeouts) and the WBC holds the safe stand; restarted
-    at t = 5 s, it answers again and the walk goes on. The planner killed at t = 7.5 s: the body
-    planner walks its last plan to the end (here the goal) and the robot stops there."""
+    at t = 5 s, it answers again and the walk goes on to the goal."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
     world = _world(tmp_path, "\n".join("  - " + f for f in (
         "{type: freeze, node: nmpc, t: 1.5, duration: 0.2}", "{type: freeze, node: planner, t: 2.0, duration: 0.2}",
         "{type: freeze, node: body_planner, t: 2.5, duration: 0.2}",
         "{type: kill, node: nmpc, t: 3.0}", "{type: restart, node: nmpc, t: 5.0}",
-        "{type: freeze, node: control_loop, t: 6.5, duration: 0.2}", "{type: kill, node: planner, t: 7.5}")) + "\n")
+        "{type: freeze, node: control_loop, t: 6.5, duration: 0.2}")) + "\n")
     summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, quiet=True,
                                       max_sim_time=40.0))
     _arrived(summary)
@@ -75,7 +82,7 @@ def test_nmpc_killed_stands_restarted_walks_on_planner_killed_stops_at_its_plan_
     applied = [(f["action"], f.get("node"), f["at_sim_time_s"]) for f in summary["faults"]]
     assert [a[:2] for a in applied if a[0] != "thaw"] == [
         ("freeze", "nmpc"), ("freeze", "planner"), ("freeze", "body_planner"), ("kill", "nmpc"),
-        ("restart", "nmpc"), ("freeze", "control_loop"), ("kill", "planner")]
+        ("restart", "nmpc"), ("freeze", "control_loop")]
     assert sum(a[0] == "thaw" for a in applied) == 4
     at = {(a[0], a[1]): a[2] for a in applied}
     t_kill, t_restart = at[("kill", "nmpc")], at[("restart", "nmpc")]
@@ -85,39 +92,57 @@ def test_nmpc_killed_stands_restarted_walks_on_planner_killed_stops_at_its_plan_
     feet = bag.foot_forces(bag_dir)
     nominal, _ = robot.nominal_stand()
     stood = (truth.t >= t_kill + 0.3) & (truth.t < t_restart)
-    speed = np.hypot(np.diff(truth.x), np.diff(truth.y)) / np.maximum(np.diff(truth.t), 1e-9)
-    assert np.max(speed[stood[1:]]) < 0.1                            # still from 0.3 s after the kill
+    speed = _max_speed(truth, t_kill + 0.3, t_restart)
+    assert speed < 0.1                                              # still from 0.3 s after the kill
     assert np.all(np.abs(truth.z[stood] - nominal) < 0.05)
     on_floor = (feet.t >= t_kill + 0.3) & (feet.t < t_restart)
     assert feet.contact[on_floor].all()                             # on four feet
     assert truth.x[-1] - truth.x[np.searchsorted(truth.t, t_restart)] > 1.0   # and walked on
-    plans = bag.planned_paths(bag_dir, with_times=True)
-    t_plan, last_plan = plans[-1][0], plans[-1][1]
-    assert t_plan <= at[("kill", "planner")] + 0.05                 # no plan after the planner's kill
-    end = np.asarray(last_plan)[-1, :2]
-    stop = np.hypot(truth.x[-1] - end[0], truth.y[-1] - end[1])
-    assert stop < 0.25
-    print(f"NMPC kill at {t_kill} s: max speed {np.max(speed[stood[1:]]):.3f} m/s, height error "
+    print(f"NMPC kill at {t_kill} s: max speed {speed:.3f} m/s, height error "
           f"{np.max(np.abs(truth.z[stood] - nominal)):.3f} m from {t_kill + 0.3:.2f} s; restart at {t_restart} s; "
-          f"planner kill at {at[('kill', 'planner')]} s, last plan at {t_plan:.2f} s, stopped {stop:.3f} m from its "
-          f"end; final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m")
+          f"final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m")
 
 
-def test_wbc_killed_the_bridge_damping_lays_the_robot_down_without_a_fall(tmp_path, monkeypatch):
+def _distance_to_path(x, y, points) -> float:
+    p = np.asarray(points, float)
+    a, b = p[:-1], p[1:]
+    ab = b - a
+    u = np.clip(np.einsum("ij,ij->i", np.array([x, y]) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
+                0.0, 1.0)
+    return float(np.min(np.hypot(*(a + u[:, None] * ab - np.array([x, y])).T)))
+
+
+def test_planner_killed_stops_on_its_last_plan_then_wbc_killed_is_damped_down(tmp_path, monkeypatch):
     """--processes --separate-wbc, lockstep: a 200 ms freeze of the bridge, the WBC and the
-    estimator (no fall), then the WBC process killed at t = 3 s while trotting. The bridge waits
-    for its command (lockstep_timeout), free-runs, and after command_timeout its damping mode
-    lowers the robot to the floor, upright: lying, not fallen."""
+    estimator (no fall). The planner killed at t = 2 s while walking: its plan goes stale and
+    the body planner stops the robot on the last plan (plan_timeout, then a deceleration). The
+    WBC process killed at t = 5 s: the bridge waits for its command (lockstep_timeout),
+    free-runs, and after command_timeout its damping mode lowers the robot to the floor,
+    upright: lying, not fallen."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(220 + os.getpid() % 30))
     world = _world(tmp_path, "\n".join("  - " + f for f in (
-        "{type: freeze, node: bridge, t: 1.5, duration: 0.2}", "{type: freeze, node: wbc, t: 2.0, duration: 0.2}",
-        "{type: freeze, node: estimator, t: 2.5, duration: 0.2}", "{type: kill, node: wbc, t: 3.0}")) + "\n")
+        "{type: freeze, node: bridge, t: 1.0, duration: 0.2}", "{type: freeze, node: wbc, t: 1.3, duration: 0.2}",
+        "{type: freeze, node: estimator, t: 1.6, duration: 0.2}", "{type: kill, node: planner, t: 2.0}",
+        "{type: kill, node: wbc, t: 5.0}")) + "\n")
     summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
-                                      quiet=True, max_sim_time=6.0))
+                                      quiet=True, max_sim_time=8.0))
     assert not summary["fell"], summary
     assert summary["damped_down"] and summary["command_timeouts"] >= 1
-    truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
-    before = truth.t < 3.0
-    assert np.min(truth.z[before]) > 0.2                            # walking until the kill
-    print(f"WBC kill: base height {truth.z[-1]:.3f} m at {truth.t[-1]:.2f} s (lowest "
-          f"{summary['min_base_height_m']} m), command timeouts {summary['command_timeouts']}")
+    at = {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}
+    t_planner, t_wbc = at[("kill", "planner")], at[("kill", "wbc")]
+    bag_dir = tmp_path / "run" / "bag"
+    truth = bag.base_trajectory(bag_dir, topics.GROUND_TRUTH_ODOM)
+    assert np.min(truth.z[truth.t < t_wbc]) > 0.2                   # on its feet until the WBC's kill
+    plans = bag.planned_paths(bag_dir)
+    t_plan, last_plan = plans[-1]
+    assert t_plan <= t_planner + 0.05                               # no plan after the planner's kill
+    i_stop = np.searchsorted(truth.t, t_planner + 2.5)
+    speed = _max_speed(truth, t_planner + 2.5, t_wbc)
+    assert speed < 0.1                                              # stopped ...
+    off_path = _distance_to_path(truth.x[i_stop], truth.y[i_stop], last_plan)
+    assert off_path < 0.1                                           # ... on its last plan
+    assert truth.x[i_stop] > truth.x[np.searchsorted(truth.t, t_planner)]   # after walking some of it
+    print(f"planner kill at {t_planner} s: max speed {speed:.3f} m/s from {t_planner + 2.5:.2f} s, {off_path:.3f} m off its last plan at x = {truth.x[i_stop]:.2f} m "
+          f"(plan end {np.asarray(last_plan)[-1]}); WBC kill at {t_wbc} s: base height {truth.z[-1]:.3f} m at "
+          f"{truth.t[-1]:.2f} s (lowest {summary['min_base_height_m']} m), command timeouts "
+          f"{summary['command_timeouts']}")
