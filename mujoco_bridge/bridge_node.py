@@ -142,6 +142,7 @@ class MujocoBridgeNode(Node):
         self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "wrenches": 0,
                          "mpc_lost": 0}
         self.mpc_lost_after = p["mpc_lost_after"]
+        self._mpc_waits = 0
         self.last_reject_reason = ""
         self.got_first_command = False
         self._reported_lowered = False
@@ -432,6 +433,7 @@ class MujocoBridgeNode(Node):
                     break
         if stepped:
             self.watchdog.progress(time.monotonic())
+            self._mpc_waits = 0
         return stepped
 
     def _check_mpc_wait(self) -> None:
@@ -439,7 +441,9 @@ class MujocoBridgeNode(Node):
         if self.watchdog.expired(now):
             self.counters["mpc_wait_timeouts"] += 1
             self.watchdog.progress(now)
-            if self.counters["mpc_wait_timeouts"] >= self.mpc_lost_after and self.loop.mpc is not None:
+            self._mpc_waits += 1       # lockstep timeouts while waiting for this tick's update
+            answered = self.loop.mpc is not None and self.loop.mpc.latest() is not None   # one that never did is not lost
+            if answered and self._mpc_waits >= self.mpc_lost_after:
                 self.loop.mpc_lost_at(f"no MPC update within {self.mpc_lost_after} x {self.lockstep_timeout} s wall")
                 self.counters["mpc_lost"] += 1
                 self.get_logger().error(f"MPC lost at t = {self.sim.time:.3f} s: safe stand, lockstep goes on "
