@@ -29,6 +29,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -102,6 +103,8 @@ SPECS = [
     params.Spec("command_timeout", 0.1, "sim seconds without a command before damping mode", 0.001, 10.0),
     params.Spec("lockstep_timeout", 2.0, "wall seconds to wait for a tick's command (or MPC update)",
                 0.01, 600.0),
+    params.Spec("mpc_lost_after", 2, "lockstep, control loop in this process: lockstep_timeouts without an MPC "
+                "update before the MPC is given up on (safe stand until it answers again)", 1, 1000),
     params.Spec("late_command_hold", 0.02, "realtime, external controller: wall seconds a tick waits for "
                 "its command before it steps with the last one", 0.0, 1.0),
     params.Spec("max_catch_up", 5, "realtime: ticks stepped at once to catch up with the wall clock; a "
@@ -137,10 +140,14 @@ class MujocoBridgeNode(Node):
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
         self.lockstep_timeout = p["lockstep_timeout"]
         self.late_command_hold = p["late_command_hold"]
-        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "stale_commands": 0}
+        self.counters = {"lockstep_timeouts": 0, "held_ticks": 0, "mpc_wait_timeouts": 0, "stale_commands": 0,
+                         "wrenches": 0, "mpc_lost": 0}
         self.refusals = InputRefusals(self, self.publish_status)
+        self.mpc_lost_after = p["mpc_lost_after"]
+        self._mpc_waits = 0
         self.last_reject_reason = ""
         self.got_first_command = False
+        self._reported_lowered = False
         self.free_running = False
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
         self.start_timeout = p["start_timeout"]
@@ -181,6 +188,7 @@ class MujocoBridgeNode(Node):
         self.pub_contacts = self.create_publisher(JointState, topics.FOOT_CONTACTS, RELIABLE)
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
+        self.create_subscription(WrenchStamped, topics.BASE_WRENCH, self._on_wrench, RELIABLE)
         self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts, self.pub_imu)
         self._imu_variances = self.sim.sensors.noise.imu_variances(control_dt)
 
@@ -252,6 +260,23 @@ class MujocoBridgeNode(Node):
                 self.sim.set_gains(changes.get("kp", self.sim.kp), changes.get("kd", self.sim.kd))
         return None
 
+    # ---- a push on the trunk (fault injection, like Gazebo's wrench plugin) -------------------
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        f, m = msg.wrench.force, msg.wrench.torque
+        if msg.header.frame_id not in ("", "world", "odom"):
+            self.last_reject_reason = f"base wrench: frame_id must be world or odom, got {msg.header.frame_id!r}"
+            self.get_logger().error(self.last_reject_reason)
+            return
+        try:
+            with self._lock:
+                self.sim.apply_base_wrench((f.x, f.y, f.z), (m.x, m.y, m.z))
+        except ValueError as exc:
+            self.last_reject_reason = str(exc)
+            self.get_logger().error(f"base wrench refused: {exc}")
+            return
+        self.counters["wrenches"] += 1
+        self.get_logger().info(f"base wrench at t = {self.sim.time:.3f} s: force ({f.x:g}, {f.y:g}, {f.z:g}) N")
+
     # ---- an external controller's inputs --------------------------------------------------
     def _refuse_command(self, topic: str, reason: str) -> None:
         self.sim.reject_command()
@@ -321,6 +346,10 @@ class MujocoBridgeNode(Node):
                 f"damping mode at t = {self.sim.time:.3f} s: the last command (stamp "
                 f"{c.stamp if c else float('nan'):.3f} s) is older than command_timeout = "
                 f"{self.sim.settings.command_timeout} s")
+        if self.sim.lowered and not self._reported_lowered:
+            self._reported_lowered = True
+            self.get_logger().error(f"laid down by the damping mode at t = {self.sim.time:.3f} s (upright: not a fall)")
+            self.publish_status()
         if self.sim.fallen and not was_fallen:
             self.get_logger().error(f"fall detected at t = {self.sim.time:.3f} s")
             self.publish_status()
@@ -418,6 +447,7 @@ class MujocoBridgeNode(Node):
                     break
         if stepped:
             self.watchdog.progress(time.monotonic())
+            self._mpc_waits = 0
         return stepped
 
     def _check_mpc_wait(self) -> None:
@@ -425,14 +455,26 @@ class MujocoBridgeNode(Node):
         if self.watchdog.expired(now):
             self.counters["mpc_wait_timeouts"] += 1
             self.watchdog.progress(now)
+            self._mpc_waits += 1       # lockstep timeouts while waiting for this tick's update
+            answered = self.loop.mpc is not None and self.loop.mpc.latest() is not None   # one that never did is not lost
+            if answered and self._mpc_waits >= self.mpc_lost_after:
+                self.loop.mpc_lost_at(f"no MPC update within {self.mpc_lost_after} x {self.lockstep_timeout} s wall")
+                self.counters["mpc_lost"] += 1
+                self.get_logger().error(f"MPC lost at t = {self.sim.time:.3f} s: safe stand, lockstep goes on "
+                                        "without it until it answers again")
+                self.publish_status()
+                return
             self.get_logger().error(f"no MPC update for t = {self.sim.time:.3f} s within {self.lockstep_timeout} s "
                                     "wall: the state goes out again")
             self._publish_state(self.loop.state, clock=False)
 
     def _loop_tick(self, wait_for_mpc: bool) -> bool:
-        was_fallen, was_damping = self.sim.fallen, self.sim.damping_mode
+        was_fallen, was_damping, was_lost = self.sim.fallen, self.sim.damping_mode, self.loop.mpc_lost
         if not self.loop.tick(wait_for_mpc):
             return False
+        if was_lost and not self.loop.mpc_lost:
+            self.get_logger().info(f"the MPC answers again at t = {self.sim.time:.3f} s: walking on, lockstep "
+                                   "waits for it again")
         self.got_first_command = True
         self._after_step(self.loop.state)
         self._publish_loop_tick()
@@ -544,6 +586,7 @@ class MujocoBridgeNode(Node):
                       waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",
                       estimator_fault=self.loop.fault if self.loop is not None else "",
+                      mpc_lost=self.loop.mpc_lost if self.loop is not None else "",
                       last_reject_reason=self.last_reject_reason)
         return values
 
@@ -551,8 +594,12 @@ class MujocoBridgeNode(Node):
         values = self.status_values()
         if self.sim.fallen:
             level, text = "ERROR", "fallen"
+        elif self.sim.lowered:
+            level, text = "ERROR", "lying: laid down by the damping mode (no commands)"
         elif self.loop is not None and self.loop.fault:
             level, text = "ERROR", f"safe stand: state estimate lost ({self.loop.fault})"
+        elif self.loop is not None and self.loop.mpc_lost:
+            level, text = "ERROR", f"safe stand: MPC lost ({self.loop.mpc_lost})"
         elif self.sim.damping_mode and self.got_first_command:
             level, text = "WARN", "damping mode: command timeout"
         elif self.free_running:
