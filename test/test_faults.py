@@ -307,3 +307,40 @@ def test_damping_lays_a_robot_whose_commands_stopped_down_without_a_fall():
     for _ in range(1000):
         fresh.step_control()
     assert fresh.fallen and not fresh.lowered
+
+
+def test_the_control_loop_gives_a_silent_mpc_up_and_takes_it_back(executor):
+    """The composed loop with its NMPC over topics (as with --processes), in lockstep: an NMPC
+    that stops answering (its node no longer spun) is given up after mpc_lost_after
+    lockstep timeouts, the loop goes on with the WBC's safe stand, and the NMPC's next answer
+    ends it."""
+    from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+    from legged_density_planner.ros.spin import lockstep_slice
+    from legged_density_planner.stack.control_loop import compose
+
+    loop = compose({"bridge": {"lockstep_timeout": 0.05, "mpc_lost_after": 2, "state_source": "ground_truth"}},
+                   "topic", context=executor.context)
+    nmpc = CentroidalNmpcNode(context=executor.context)
+    for node in loop.nodes + [nmpc]:
+        executor.add_node(node)
+    sim = loop.bridge.sim
+
+    def run(done, wall=120.0):
+        deadline = time.monotonic() + wall
+        while not done():
+            assert time.monotonic() < deadline, f"sim time {sim.time:.3f} s"
+            lockstep_slice(executor, loop.step)
+
+    run(lambda: sim.time >= 0.3)
+    assert loop.bridge.counters["mpc_lost"] == 0
+    executor.remove_node(nmpc)                       # silent from here
+    t_silent = sim.time
+    run(lambda: sim.time >= t_silent + 0.3)          # the loop went on without it
+    assert loop.bridge.counters["mpc_lost"] == 1 and loop.bridge.loop.mpc_lost
+    assert loop.wbc.controller.safe_stand
+    executor.add_node(nmpc)
+    run(lambda: not loop.bridge.loop.mpc_lost)
+    run(lambda: not loop.wbc.controller.safe_stand)
+    assert not sim.fallen and sim.time < t_silent + 1.5
+    executor.remove_node(nmpc)
+    nmpc.destroy_node()
