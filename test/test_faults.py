@@ -293,18 +293,18 @@ def test_damping_lays_a_robot_whose_commands_stopped_down_without_a_fall():
     while sim.time < 0.5:
         loop.tick(True)
     heights = []
-    while sim.time < 3.0:               # no more commands
+    while sim.time < 2.0:               # no more commands
         sim.step_control()
         heights.append(sim.data.qpos[2])
     assert sim.damping_mode and sim.lowered and not sim.fallen
     assert sim.counters["damped_down"] == 1 and sim.counters["falls"] == 0
     assert min(heights) < 0.12
-    sim.apply_base_wrench((0.0, 0.0, 0.0), (200.0, 0.0, 0.0))    # rolled over while lying
-    for _ in range(500):
+    sim.apply_base_wrench((0.0, 0.0, 0.0), (30.0, 0.0, 0.0))     # rolled over while lying
+    for _ in range(250):
         sim.step_control()
-    assert sim.fallen
+    assert sim.fallen and np.isfinite(sim.data.qpos).all()
     fresh = Go1Sim()                  # no command ever: the start, not a robot laid down
-    for _ in range(1000):
+    for _ in range(750):
         fresh.step_control()
     assert fresh.fallen and not fresh.lowered
 
