@@ -22,12 +22,12 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Twist, Vector3
+from geometry_msgs.msg import PoseStamped, Twist, Vector3
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
 import hostile
@@ -89,6 +89,7 @@ class Rig:
     accepted: dict = {}     # (topic, case) -> why the node may take that message as it is
     status_topic = ""
     max_ticks = 200         # ticks of sim time the node may take to answer a good input
+    dt = DT                 # s of sim time per tick
 
     def __init__(self, executor, node):
         self.executor = executor
@@ -117,7 +118,7 @@ class Rig:
     def tick(self, replace: dict | None = None):
         """One control tick: t += DT, /clock and the rig's per-tick inputs (``replace``: a
         message instead of the good one on a topic)."""
-        self.t = round(self.t + DT, 9)
+        self.t = round(self.t + self.dt, 9)
         self.pub_clock.publish(Clock(clock=ros_codec.to_time(self.t)))
         self.spin()
         for topic, msg in self.per_tick(self.t).items():
@@ -134,7 +135,7 @@ class Rig:
     def inject(self, topic: str, case: str, msg) -> None:
         """``msg`` stamped now (on a per-tick topic: with the next tick, instead of its good message)."""
         if topic in self.per_tick(self.t):
-            self.tick(replace={topic: hostile.restamp(case, msg, round(self.t + DT, 9))})
+            self.tick(replace={topic: hostile.restamp(case, msg, round(self.t + self.dt, 9))})
         else:
             self.publish(topic, hostile.restamp(case, msg, self.t))
 
@@ -486,5 +487,156 @@ class EstimatorRig(Rig):
 @pytest.mark.parametrize("topic", list(EstimatorRig.inputs))
 def test_estimator_refuses_hostile_inputs(executor, topic):
     rig = EstimatorRig(executor)
+    exercise(rig, topic)
+    check_status(rig)
+
+
+# ---- density planner --------------------------------------------------------------------------
+def plan_near_robot(msg: Path) -> list[str]:
+    if not msg.poses:
+        return ["an empty plan"]
+    p = msg.poses[0].pose.position
+    return [] if math.hypot(p.x, p.y) <= 1.0 else [f"a plan starting at ({p.x}, {p.y}), away from the robot"]
+
+
+class PlannerRig(Rig):
+    """The density planner on the paper's two-obstacle world, the robot standing at the start."""
+
+    inputs = {topics.GOAL_POSE: PoseStamped, topics.OBSTACLES: Float64MultiArray, topics.ODOM: Odometry}
+    outputs = {topics.PLAN: (Path, plan_near_robot), topics.PLAN_HORIZON: (Path, plan_near_robot)}
+    answer_topic = topics.PLAN
+    status_topic = topics.PLANNER_STATUS
+    dt = 0.02
+    max_ticks = 20
+    replan_ticks = 6         # a little more than one replan period (0.1 s) of ticks
+    accepted = {(topics.OBSTACLES, "data: one short"): None, (topics.OBSTACLES, "data: one long"): None}
+
+    def __init__(self, executor):
+        from rclpy.parameter import Parameter
+
+        from legged_density_planner.planning.planner_node import DensityPlannerNode
+
+        node = DensityPlannerNode(context=executor.context, parameter_overrides=[
+            Parameter("scenario_file", value="paper_two_obstacles"), Parameter("use_scenario_goal", value=False)])
+        super().__init__(executor, node)
+        self.tick()
+        self.publish(topics.GOAL_POSE, self.good(topics.GOAL_POSE))
+
+    def good(self, topic):
+        if topic == topics.GOAL_POSE:
+            msg = PoseStamped(header=ros_codec.header(self.t))
+            msg.pose.position.x, msg.pose.orientation.w = 10.0, 1.0
+            return msg
+        if topic == topics.OBSTACLES:
+            return Float64MultiArray(data=[3.0, 0.1, 0.5, 1.5, 7.0, -1.0, 0.5, 1.5])
+        return ros_codec.odometry(self.t, [0.0, 0.0, 0.27], [0, 0, 0, 1.0], np.zeros(3), np.zeros(3))
+
+    def refresh(self):
+        self.publish(topics.ODOM, self.good(topics.ODOM))
+
+    def inject(self, topic, case, msg):
+        super().inject(topic, case, msg)
+        for _ in range(self.replan_ticks):     # /odom is read at the next replan
+            self.tick()
+
+    def absurd(self, topic):
+        if topic == topics.GOAL_POSE:
+            far = self.good(topic)
+            far.pose.position.x = 1e6
+            return [("a goal 1000 km away", far)]
+        if topic == topics.OBSTACLES:
+            return [("a disc of sensing radius 1e6 m", Float64MultiArray(data=[3.0, 0.1, 0.5, 1e6])),
+                    ("a disc 1e90 m away", Float64MultiArray(data=[1e90, 0.0, 0.5, 1.5]))]
+        if topic == topics.ODOM:
+            far = self.good(topic)
+            far.pose.pose.position.x = 1e5
+            return [("the robot 100 km away", far)]
+        return []
+
+
+PlannerRig.accepted = {
+    (topics.GOAL_POSE, "empty message"): "a goal at the odom origin with an unset stamp and frame, as a bare "
+                                         "`ros2 topic pub` sends it",
+    (topics.OBSTACLES, "empty message"): "no obstacles is a world (the scenario's discs stay: /obstacles adds to them)",
+    (topics.OBSTACLES, "data: empty"): "no obstacles is a world (the scenario's discs stay: /obstacles adds to them)",
+    (topics.OBSTACLES, "data: one short"): None, (topics.OBSTACLES, "data: one long"): None}
+
+
+@pytest.mark.parametrize("topic", list(PlannerRig.inputs))
+def test_planner_refuses_hostile_inputs(executor, topic):
+    rig = PlannerRig(executor)
+    exercise(rig, topic)
+    check_status(rig)
+
+
+# ---- body planner ---------------------------------------------------------------------------------
+def reference_near_robot(msg: MultiDOFJointTrajectory) -> list[str]:
+    try:
+        ref = ros_codec.base_reference(msg)
+    except ValueError as exc:
+        return [f"not a valid body reference: {exc}"]
+    far = float(np.max(np.linalg.norm(ref.pos[:, :2], axis=1)))
+    return [] if far <= 2.0 else [f"a reference {far:.3g} m from the robot within its horizon"]
+
+
+class BodyPlannerRig(PlannerRig):
+    """The body planner with the robot standing at the origin and a straight plan to (10, 0)."""
+
+    inputs = {topics.PLAN: Path, topics.PLANNER_STATUS: DiagnosticArray, topics.ODOM: Odometry}
+    outputs = {topics.BODY_REFERENCE: (MultiDOFJointTrajectory, reference_near_robot),
+               topics.GAIT_COMMAND: (String, None)}
+    answer_topic = topics.BODY_REFERENCE
+    status_topic = topics.BODY_PLANNER_STATUS
+    dt = 0.01
+    max_ticks = 30
+    replan_ticks = 6         # a little more than one publish period (0.05 s)
+    accepted = {(topics.PLAN, "poses: one short"): "a plan one pose shorter is a plan",
+                (topics.PLAN, "poses: one long"): "a plan with its last pose twice is a plan",
+                (topics.PLANNER_STATUS, "header.frame_id = 'elsewhere'"): "a status has no frame",
+                (topics.PLANNER_STATUS, "status[0].values: one short"): "the stop_reason may be left out (none)",
+                (topics.PLANNER_STATUS, "status[0].values: one long"): "a value twice: the last one counts",
+                (topics.PLANNER_STATUS, "status[0].values: empty"): "no values: no stop_reason",
+                (topics.PLANNER_STATUS, "status[0].values: 100000 elements"): None}
+
+    def __init__(self, executor):
+        from body_planner.body_planner_node import BodyPlannerNode
+
+        Rig.__init__(self, executor, BodyPlannerNode(context=executor.context))
+        self.tick()
+
+    def refresh(self):
+        super().refresh()
+        self.publish(topics.PLAN, self.good(topics.PLAN))
+
+    def good(self, topic):
+        from rclpy.serialization import deserialize_message
+
+        from legged_density_planner.ros import cdr
+
+        if topic == topics.PLAN:
+            x = np.linspace(0.0, 10.0, 101)
+            raw = cdr.encode_path(self.t, self.t + x / 0.5, np.column_stack([x, np.zeros_like(x), np.zeros_like(x)]))
+            return deserialize_message(raw, Path)
+        if topic == topics.PLANNER_STATUS:
+            return ros_codec.status(self.t, "density_planner_node", "OK", "planning", {"stop_reason": ""})
+        return super().good(topic)
+
+    def absurd(self, topic):
+        if topic == topics.PLAN:
+            far = self.good(topic)
+            for p in far.poses:
+                p.pose.position.x += 1000.0
+            return [("a plan starting a kilometre away", far)]
+        if topic == topics.PLANNER_STATUS:
+            return [("a status of another node", ros_codec.status(self.t, "impostor", "OK", "", {"stop_reason": "x"}))]
+        return super().absurd(topic)
+
+
+BodyPlannerRig.accepted.pop((topics.PLANNER_STATUS, "status[0].values: 100000 elements"))
+
+
+@pytest.mark.parametrize("topic", list(BodyPlannerRig.inputs))
+def test_body_planner_refuses_hostile_inputs(executor, topic):
+    rig = BodyPlannerRig(executor)
     exercise(rig, topic)
     check_status(rig)
