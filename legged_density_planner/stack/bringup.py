@@ -410,6 +410,8 @@ def _follow(runner: Runner, supervisor: Supervisor, max_sim_time: float, log,
                        compute_start=_compute_seconds(runner), scheduling=procs.scheduling(runner.processes))
         if time.monotonic() - wall0 > wall_limit:
             reason = "wall_timeout"
+        if injector is not None and injector.killed & {"control_loop", "bridge"}:
+            reason = "fault: the simulator's process was killed"     # its clock stops: nothing more to follow
         dead = runner.dead_processes(injector.killed if injector is not None else ())
         if dead:
             reason = f"process exited: {', '.join(dead)}"
