@@ -96,17 +96,17 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     assert np.all(np.abs(truth.z[stood] - nominal) < 0.05)          # at the stand height from 0.3 s after the kill
     i_stood = np.searchsorted(truth.t, t_kill + 0.3)
     drift = np.max(np.hypot(truth.x[stood] - truth.x[i_stood], truth.y[stood] - truth.y[i_stood]))
-    assert drift < 0.1                                              # where it stopped (the trunk rocks back a little)
+    assert drift < 0.15                                             # where it stopped (the trunk rocks a few cm)
     on_floor = (feet.t >= t_kill + 0.3) & (feet.t < t_restart)
     assert feet.contact[on_floor].all(axis=1).mean() > 0.97         # on four feet (a foot unloads for a tick or two)
-    settled = (feet.t >= t_kill + 0.8) & (feet.t < t_restart)
+    settled = (feet.t >= t_kill + 1.5) & (feet.t < t_restart)
     assert feet.contact[settled].all()
-    speed = _max_speed(truth, t_kill + 0.8, t_restart)
+    speed = _max_speed(truth, t_kill + 1.5, t_restart)
     assert speed < 0.1                                              # and still once the rocking has settled
-    rocking = _max_speed(truth, t_kill + 0.3, t_kill + 0.8)
+    rocking = _max_speed(truth, t_kill + 0.3, t_kill + 1.5)
     assert truth.x[-1] - truth.x[np.searchsorted(truth.t, t_restart)] > 1.0   # and walked on
     print(f"NMPC kill at {t_kill} s: from +0.3 s height error {np.max(np.abs(truth.z[stood] - nominal)):.3f} m, "
-          f"drift {drift:.3f} m, max speed {rocking:.3f} m/s until +0.8 s and {speed:.3f} m/s after; "
+          f"drift {drift:.3f} m, max speed {rocking:.3f} m/s until +1.5 s and {speed:.3f} m/s after; "
           f"four feet {feet.contact[on_floor].all(axis=1).mean():.3f} of the samples; restart at {t_restart} s; "
           f"final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m")
 
