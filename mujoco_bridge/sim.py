@@ -136,7 +136,7 @@ class SimState:
 
 
 COUNTERS = ("physics_steps", "falls", "obstacle_contact_steps", "command_timeouts",
-            "rejected_commands", "clipped_steps")
+            "rejected_commands", "clipped_steps", "damped_down")
 
 
 class Go1Sim:
@@ -164,6 +164,7 @@ class Go1Sim:
         self._last_command_time = -math.inf
         self.damping_mode = True          # no command yet: the motors only damp
         self.fallen = False
+        self.lowered = False              # the damping mode laid the robot down (upright; not a fall)
         self.last_clipped = False
         self.sensors = SensorModel(self.model, self.settings.control_dt, sensor_noise)
         self.reset()
@@ -185,6 +186,7 @@ class Go1Sim:
         self._last_command_time = -math.inf
         self.damping_mode = True
         self.fallen = False
+        self.lowered = False
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.sensors.reset()
         self._read_sensors()
@@ -211,6 +213,19 @@ class Go1Sim:
 
     def reject_command(self) -> None:
         self.counters["rejected_commands"] += 1
+
+    def apply_base_wrench(self, force, torque=(0.0, 0.0, 0.0)) -> None:
+        """A world-frame force (N) and torque (N m) on the trunk at its CoM, held until the
+        next call (zeros end it); refused whole unless finite and at most 1e4 in size."""
+        w = np.concatenate([np.asarray(force, dtype=float).reshape(3), np.asarray(torque, dtype=float).reshape(3)])
+        if not np.all(np.isfinite(w)) or np.any(np.abs(w) > 1e4):
+            raise ValueError(f"base wrench must be 6 finite values of at most 1e4, got {w.tolist()}")
+        self.data.xfrc_applied[self.ix.base_body, :] = w
+
+    @property
+    def base_wrench(self) -> np.ndarray:
+        """The world-frame (force, torque) applied on the trunk now."""
+        return self.data.xfrc_applied[self.ix.base_body].copy()
 
     @property
     def time(self) -> float:
@@ -274,8 +289,15 @@ class Go1Sim:
         height = self.data.qpos[r + 2]
         w, x, y, _z = self.data.qpos[r + 3:r + 7]
         cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # z-axis of the trunk against world z
-        fell = bool(bad_floor or height < self.settings.fall_height
-                    or cos_tilt < math.cos(self.settings.fall_tilt))
+        tipped = cos_tilt < math.cos(self.settings.fall_tilt)
+        down = bool(bad_floor or height < self.settings.fall_height)
+        if down and not tipped and self.damping_mode and self.command is not None and not self.fallen:
+            # the commands stopped and the damping lowered the trunk to the floor, upright: lying, not a fall
+            if not self.lowered:
+                self.counters["damped_down"] += 1
+            self.lowered = True
+            down = False
+        fell = bool(down or tipped)
         if fell and not self.fallen:
             self.counters["falls"] += 1
         self.fallen = self.fallen or fell

@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Twist, Vector3
+from geometry_msgs.msg import PoseStamped, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -365,7 +365,7 @@ class BridgeRig(Rig):
     """The bridge in lockstep with an external controller: a good command for the current
     tick advances the simulation one tick (and publishes the state)."""
 
-    inputs = {topics.JOINT_COMMAND: JointState, topics.JOINT_GAINS: JointState}
+    inputs = {topics.JOINT_COMMAND: JointState, topics.JOINT_GAINS: JointState, topics.BASE_WRENCH: WrenchStamped}
     outputs = {topics.JOINT_STATES: (JointState, None), topics.ODOM: (Odometry, None), topics.IMU: (Imu, None),
                topics.FOOT_CONTACTS: (JointState, None), topics.GROUND_TRUTH_ODOM: (Odometry, None)}
     answer_topic = topics.JOINT_STATES
@@ -401,6 +401,8 @@ class BridgeRig(Rig):
     def good(self, topic):
         if topic == topics.JOINT_GAINS:
             return ros_codec.joint_gains(np.full(12, 40.0), np.full(12, 1.0))
+        if topic == topics.BASE_WRENCH:
+            return WrenchStamped(header=ros_codec.header(self.node.sim.time, "world"))      # no push
         return ros_codec.joint_command(self.node.sim.time, self.q_stand, np.zeros(12),
                                        robot.static_stand_torques())
 
@@ -418,6 +420,10 @@ class BridgeRig(Rig):
             return cases
         if topic == topics.JOINT_GAINS:
             return [("kp of 1e6", ros_codec.joint_gains(np.full(12, 1e6), np.full(12, 1.0)))]
+        if topic == topics.BASE_WRENCH:
+            push = self.good(topic)
+            push.wrench.force.y = 1e6
+            return [("a push of 1e6 N", push)]
         return []
 
 

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from legged_density_planner.ros import cdr, codec as ros_codec, topics
+from legged_density_planner.ros import cdr, codec as ros_codec, layout, topics
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.stack.report import FALL_HEIGHT, odom_sample, estimation_errors
 
@@ -37,8 +37,9 @@ class Supervisor:
         self.pending_goals = sorted(options.goal_changes)
         self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
         # the robot's true motion is what the run is judged on; /odom (the estimate) against it
-        self.latest_truth = ros_codec.LatestMessage(self.node, Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE)
-        self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE)   # in tick()
+        self.latest_truth = ros_codec.LatestMessage(self.node, Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE,
+                                                    faults=False)
+        self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE, faults=False)
         self.estimated = options.state == "estimated"
         self.truths: dict = {}              # stamp -> (pos, quat, world velocity) of recent truths
         self.estimation_pairs: list = []    # (truth, estimate) at equal stamps
@@ -53,6 +54,7 @@ class Supervisor:
         self.speed = 0.0
         self.plans = 0
         self.min_clearance = math.inf
+        self.min_height = math.inf      # the lowest true base height after the start
         self.tracking_sq, self.tracking_n = 0.0, 0
         self.reference = None
         self.settled_since = None
@@ -106,7 +108,8 @@ class Supervisor:
             self.first_tick = (time.monotonic(), self.t)
         self.pos = pos
         self.speed = float(np.linalg.norm(v_body[:2]))
-        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT)
+        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT and not self.laid_down())
+        self.min_height = min(self.min_height, float(pos[2]))
         for o in self.world.obstacles:
             clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
             self.min_clearance = min(self.min_clearance, clearance)
@@ -116,6 +119,10 @@ class Supervisor:
             self.tracking_n += 1
         within = self.distance() <= self.options.goal_tolerance and self.speed < 0.1
         self.settled_since = (self.settled_since if self.settled_since is not None else self.t) if within else None
+
+    def laid_down(self) -> bool:
+        """The bridge's damping mode laid the robot down, upright (its commands stopped): low, not fallen."""
+        return (layout.status_number(self.status_value(topics.BRIDGE_STATUS, "damped_down")) or 0) > 0
 
     def distance(self) -> float:
         if self.pos is None:
