@@ -24,7 +24,7 @@ NAME_FIELDS = ("name", "joint_names")
 OVERSIZE = 100_000
 PAST_S, FUTURE_S = 100.0, 1e6      # s before / after the rig's sim time
 STAMP_OFFSETS = {"stamp far in the past": -PAST_S, "stamp far in the future": FUTURE_S,
-                 "stamped 0.5 s ago (past command_timeout)": -0.5}   # case -> stamp minus now at injection
+                 "stamped 0.5 s ago (past command_timeout)": -0.5, "stamped 1.2 s ago": -1.2}   # case -> stamp minus now at injection
 
 
 def copy(msg):

@@ -220,7 +220,8 @@ def test_the_bridge_takes_a_wrench_from_its_topic(executor):
     msg.header.frame_id = "base"
     msg.wrench.force.y = 10.0
     pub.publish(msg)
-    spin_until(executor, lambda: "frame_id must be world" in bridge.last_reject_reason)
+    spin_until(executor, lambda: "header.frame_id 'base' must be one of" in bridge.last_reject_reason)
+    assert bridge.refusals.count(topics.BASE_WRENCH) == 1
     assert bridge.sim.base_wrench[1] == 60.0
 
 

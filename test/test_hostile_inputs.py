@@ -371,7 +371,10 @@ class BridgeRig(Rig):
     answer_topic = topics.JOINT_STATES
     status_topic = topics.BRIDGE_STATUS
     latched = (topics.JOINT_GAINS,)
-    accepted = {(topics.JOINT_GAINS, "stamp far in the past"): "gains hold until changed (latched): no stamp is read",
+    accepted = {(topics.BASE_WRENCH, "stamp far in the past"): "here the past stamp is 0 (sim time 1.5 s), "
+                                                                "which means unset: see 'stamped 1.2 s ago'",
+                (topics.BASE_WRENCH, "empty message"): "a zero wrench ends a push",
+                (topics.JOINT_GAINS, "stamp far in the past"): "gains hold until changed (latched): no stamp is read",
                 (topics.JOINT_GAINS, "stamp far in the future"): "gains hold until changed (latched): no stamp is read",
                 (topics.JOINT_GAINS, "effort: one short"): "the gains message reads position (Kp) and velocity (Kd)",
                 (topics.JOINT_GAINS, "effort: one long"): "the gains message reads position (Kp) and velocity (Kd)",
@@ -386,7 +389,7 @@ class BridgeRig(Rig):
             Parameter("state_source", value="ground_truth")])
         super().__init__(executor, node)
         _, self.q_stand = robot.nominal_stand()
-        while node.sim.time < 0.5:      # away from t = 0, so that a stamp can be stale
+        while node.sim.time < 1.5:      # away from t = 0, so that a stamp can be stale
             self.tick()
 
     def tick(self, replace=None):
@@ -423,7 +426,7 @@ class BridgeRig(Rig):
         if topic == topics.BASE_WRENCH:
             push = self.good(topic)
             push.wrench.force.y = 1e6
-            return [("a push of 1e6 N", push)]
+            return [("a push of 1e6 N", push), ("stamped 1.2 s ago", self.good(topic))]
         return []
 
 

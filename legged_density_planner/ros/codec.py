@@ -543,7 +543,8 @@ def topic_fault(topic: str) -> fault_specs.TopicFault | None:
 
         text = os.environ.get(TOPIC_FAULTS_ENV, "")
         spec = json.loads(text) if text else {}
-    entry = spec.get("/" + topic.lstrip("/"))     # faults name the stack's topics as in the root namespace
+    root = {"/" + k.lstrip("/"): v for k, v in spec.items()}   # the stack's topics as in the root namespace
+    entry = root.get("/" + topic.lstrip("/"))
     if not entry:
         return None
     global _readers

@@ -133,9 +133,6 @@ def namespace_ros_args(namespace: str) -> list[str]:
     return ["-r", f"__ns:={namespace}", "-r", f"/clock:={topics.resolve(topics.CLOCK, namespace)}"]
 
 
-def node_parameters(options: RunOptions, world, scenario_path: str) -> dict:
-
-
 def run_faults(options: RunOptions, world) -> tuple:
     """The faults of a run: the scenario's, then the command line's, checked against the layout."""
     faults = tuple(world.faults if world else ()) + tuple(options.faults)
