@@ -733,7 +733,7 @@ def table() -> str:
             results = exercise(rig, topic)
             taken = sorted({r[len("taken: "):] + f" ({c})" for c, r in results if r.startswith("taken")})
             refused = sum(r.startswith("refused") for _, r in results)
-            rows.append(f"| {rig.node.get_name()} | `{topic}` | {len(results)} | {refused} | {'; '.join(taken)} |")
+            rows.append(f"| {rig.node.get_name()} | `{rig.node.resolve_topic_name(topic)}` | {len(results)} | {refused} | {'; '.join(taken)} |")
             executor.shutdown()
             rclpy.shutdown(context=ctx)
     return "\n".join(rows)
