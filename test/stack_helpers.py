@@ -17,6 +17,18 @@ from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack.control_loop import compose
 
 
+# A scenario file of a 1.5 m walk to (gx, gy) in an empty world (tests of concurrent runs).
+WALK_TEMPLATE = """
+name: {name}
+description: A 1.5 m walk (tests of runs at the same time).
+start: {{x: 0.0, y: 0.0, yaw: 0.0}}
+goal: {{x: {gx}, y: {gy}}}
+obstacles: []
+robot_radius: 0.35
+max_sim_time: 15.0
+"""
+
+
 class Walker:
     """The control loop (bridge + WBC + NMPC) + a teleop publisher on one executor; logs the
     base every tick."""

@@ -282,12 +282,6 @@ class WbcRig(Rig):
         return []
 
 
-@pytest.mark.parametrize("topic", list(WbcRig.inputs))
-def test_wbc_refuses_hostile_inputs(executor, topic):
-    rig = WbcRig(executor)
-    exercise(rig, topic)
-    check_status(rig)
-
 
 # ---- centroidal NMPC -------------------------------------------------------------------------
 def solution_in_range(msg: JointTrajectory) -> list[str]:
@@ -352,12 +346,6 @@ class NmpcRig(Rig):
             return [("1e300 m/s", Twist(linear=Vector3(x=1e300)))]
         return []
 
-
-@pytest.mark.parametrize("topic", list(NmpcRig.inputs))
-def test_nmpc_refuses_hostile_inputs(executor, topic):
-    rig = NmpcRig(executor)
-    exercise(rig, topic)
-    check_status(rig)
 
 
 # ---- MuJoCo bridge (serving an external controller) --------------------------------------------
@@ -430,12 +418,6 @@ class BridgeRig(Rig):
         return []
 
 
-@pytest.mark.parametrize("topic", list(BridgeRig.inputs))
-def test_bridge_refuses_hostile_inputs(executor, topic):
-    rig = BridgeRig(executor)
-    exercise(rig, topic)
-    check_status(rig)
-
 
 def test_a_stale_command_is_refused_counted_and_does_not_feed_the_watchdog(executor):
     """Commands stamped older than command_timeout keep coming; the bridge refuses each,
@@ -494,12 +476,6 @@ class EstimatorRig(Rig):
             return WbcRig.absurd(self, topic)[:1]
         return []
 
-
-@pytest.mark.parametrize("topic", list(EstimatorRig.inputs))
-def test_estimator_refuses_hostile_inputs(executor, topic):
-    rig = EstimatorRig(executor)
-    exercise(rig, topic)
-    check_status(rig)
 
 
 # ---- density planner --------------------------------------------------------------------------
@@ -573,12 +549,6 @@ PlannerRig.accepted = {
     (topics.OBSTACLES, "data: one short"): None, (topics.OBSTACLES, "data: one long"): None}
 
 
-@pytest.mark.parametrize("topic", list(PlannerRig.inputs))
-def test_planner_refuses_hostile_inputs(executor, topic):
-    rig = PlannerRig(executor)
-    exercise(rig, topic)
-    check_status(rig)
-
 
 # ---- body planner ---------------------------------------------------------------------------------
 def reference_near_robot(msg: MultiDOFJointTrajectory) -> list[str]:
@@ -646,12 +616,6 @@ class BodyPlannerRig(PlannerRig):
 BodyPlannerRig.accepted.pop((topics.PLANNER_STATUS, "status[0].values: 100000 elements"))
 
 
-@pytest.mark.parametrize("topic", list(BodyPlannerRig.inputs))
-def test_body_planner_refuses_hostile_inputs(executor, topic):
-    rig = BodyPlannerRig(executor)
-    exercise(rig, topic)
-    check_status(rig)
-
 
 # ---- stand controller and the control loop's feed from an NMPC process -------------------------------
 class StandRig(Rig):
@@ -670,11 +634,6 @@ class StandRig(Rig):
 
     def per_tick(self, t):
         return {topics.JOINT_STATES: state_messages(standing_state(t))[topics.JOINT_STATES]}
-
-
-def test_stand_node_refuses_hostile_joint_states(executor):
-    rig = StandRig(executor)
-    exercise(rig, topics.JOINT_STATES)
 
 
 class FeedRig(Rig):
@@ -709,12 +668,22 @@ class FeedRig(Rig):
     absurd = WbcRig.absurd
 
 
-def test_the_control_loops_mpc_feed_refuses_hostile_solutions(executor):
-    rig = FeedRig(executor)
-    exercise(rig, topics.MPC_SOLUTION)
+@pytest.mark.parametrize("rig_type", [StandRig, FeedRig])
+def test_stand_node_and_the_control_loops_mpc_feed_refuse_hostile_inputs(executor, rig_type):
+    (topic,) = rig_type.inputs
+    exercise(rig_type(executor), topic)
 
 
 RIGS = (WbcRig, NmpcRig, BridgeRig, EstimatorRig, PlannerRig, BodyPlannerRig, StandRig, FeedRig)
+WITH_STATUS = RIGS[:6]      # stand_node has no status topic; the feed reports on the bridge's
+
+
+@pytest.mark.parametrize("rig_type, topic", [(r, t) for r in WITH_STATUS for t in r.inputs],
+                         ids=[f"{r.__name__}-{t}" for r in WITH_STATUS for t in r.inputs])
+def test_every_node_refuses_hostile_inputs(executor, rig_type, topic):
+    rig = rig_type(executor)
+    exercise(rig, topic)
+    check_status(rig)
 
 
 def table() -> str:

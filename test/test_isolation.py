@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from legged_density_planner.stack import isolation
+from stack_helpers import WALK_TEMPLATE
 
 LEGGED_NAV = Path(sys.executable).parent / "legged-nav"
 HOLD = "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_CREAT | os.O_RDWR); " \
@@ -56,15 +57,6 @@ def test_run_scope_sets_and_restores_the_environment(monkeypatch):
         assert scope.domain == 42 and os.environ[isolation.DOMAIN] == "42"
 
 
-WALK = """
-name: {name}
-description: A 1.5 m walk (tests, two runs at once).
-start: {{x: 0.0, y: 0.0, yaw: 0.0}}
-goal: {{x: {gx}, y: {gy}}}
-obstacles: []
-robot_radius: 0.35
-max_sim_time: 15.0
-"""
 
 
 @pytest.mark.slow
@@ -75,7 +67,7 @@ def test_two_runs_at_once_each_reach_their_own_goal(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in (isolation.DISCOVERY, isolation.DOMAIN)}
     for name, gx, gy in (("east", 1.5, 0.0), ("north", 0.0, 1.5)):
         world = tmp_path / f"{name}.yaml"
-        world.write_text(WALK.format(name=name, gx=gx, gy=gy))
+        world.write_text(WALK_TEMPLATE.format(name=name, gx=gx, gy=gy))
         procs.append(subprocess.Popen([str(LEGGED_NAV), "run", str(world), "--out", str(tmp_path / name), "--no-bag"],
                                       env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
     outputs = [p.communicate(timeout=600)[0] for p in procs]

@@ -25,6 +25,7 @@ from legged_density_planner.ros.qos import RELIABLE
 from legged_density_planner.stack import bag, cli, isolation, playback, recorder as rec, report
 from legged_density_planner.stack.bringup import RunOptions, checked_namespace, namespace_ros_args
 from ros_helpers import spin_until
+from stack_helpers import WALK_TEMPLATE
 
 DATA = Path(__file__).resolve().parent / "data"
 REFERENCE = DATA / "reference_run"
@@ -173,15 +174,6 @@ def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced
     assert (base.t[0], base.x[0], base.y[0]) == (0.5, 1.0, 2.0)
 
 
-WALK = """
-name: {name}
-description: A 1.5 m walk (tests, two robots on one domain).
-start: {{x: 0.0, y: 0.0, yaw: 0.0}}
-goal: {{x: {gx}, y: {gy}}}
-obstacles: []
-robot_radius: 0.35
-max_sim_time: 15.0
-"""
 
 
 @pytest.mark.slow
@@ -197,7 +189,7 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     try:
         for name, gx, gy, bag_args in (("robot1", 1.5, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.5, [])):
             world = tmp_path / f"{name}.yaml"
-            world.write_text(WALK.format(name=name, gx=gx, gy=gy))
+            world.write_text(WALK_TEMPLATE.format(name=name, gx=gx, gy=gy))
             procs.append(subprocess.Popen(
                 [str(LEGGED_NAV), "run", str(world), "--out", str(tmp_path / name), "--processes",
                  "--domain-id", str(lease.domain), "--namespace", name] + bag_args,
