@@ -420,7 +420,8 @@ def _topic_fault_counts(runner: Runner, topic_faults: dict) -> dict:
     out = {}
     for topic, spec in topic_faults.items():
         readers = [node.odom.fault for name, node in runner.nodes.items()
-                   if name in ("planner", "body_planner") and topic == topics.ODOM and node.odom.fault is not None]
+                   if name in ("planner", "body_planner") and topic.lstrip("/") == topics.ODOM.lstrip("/")
+                   and node.odom.fault is not None]      # faults name topics as in the root namespace
         out[topic] = dict(spec, readers_in_this_process=len(readers), dropped=sum(r.dropped for r in readers),
                           passed=sum(r.passed for r in readers))
     return out
