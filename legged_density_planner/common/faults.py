@@ -23,6 +23,8 @@ import random
 from collections import deque
 from dataclasses import dataclass, field
 
+from legged_density_planner.common.validation import number_from_text
+
 FAULT_TYPES = ("shove", "kill", "restart", "freeze", "drop", "delay", "noise")
 STATE_TOPICS = ("/odom", "/joint_states", "/foot_contacts", "/imu")
 PROCESS_NODES = ("planner", "body_planner", "nmpc", "wbc", "estimator", "bridge", "control_loop")
@@ -164,22 +166,13 @@ def check_sequence(faults, where: str = "faults") -> None:
                              f"{f.node!r} before it")
 
 
-def _cli_scalar(text: str):
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
 def _cli_value(text: str):
     """A number, a vector of numbers ``a/b/c``, or else the text (a topic such as /odom)."""
     if "/" in text:
-        parts = [_cli_scalar(v) for v in text.split("/")]
+        parts = [number_from_text(v) for v in text.split("/")]
         if all(isinstance(v, (int, float)) for v in parts):
             return parts
-    return _cli_scalar(text)
+    return number_from_text(text)
 
 
 def parse_cli_fault(text: str) -> Fault:

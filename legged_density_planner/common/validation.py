@@ -93,3 +93,13 @@ def point2(name: str, value) -> tuple[float, float]:
     if arr.shape != (2,):
         raise ValueError(f"{name} must have shape (2,), got shape {arr.shape} ({value!r})")
     return (finite_number(f"{name}[0]", float(arr[0])), finite_number(f"{name}[1]", float(arr[1])))
+
+
+def number_from_text(text: str):
+    """``text`` as an int, else a float, else the text itself (command-line and CSV values)."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from legged_density_planner.common.scenario import Scenario
+from legged_density_planner.common.validation import number_from_text
 from legged_density_planner.ros import topics
 from legged_density_planner.stack import bag as bags, plots
 
@@ -115,12 +116,7 @@ def _parse(column: str, text: str):
         return text
     if text in ("True", "False"):
         return text == "True"
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
+    return number_from_text(text)
 
 
 def _atomic_write(path: Path, text: str) -> None:
