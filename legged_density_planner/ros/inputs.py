@@ -16,6 +16,7 @@ than ``max_ahead``).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import Callable
@@ -68,36 +69,39 @@ class InputRefusals:
         return values
 
 
-def _element(type_str: str) -> str:
-    if type_str.startswith("sequence<"):
-        return type_str[len("sequence<"):].split(",")[0].rstrip(">")
-    return type_str.split("[")[0]
-
-
-def _many(type_str: str) -> bool:
-    return type_str.startswith("sequence<") or type_str.endswith("]")
+@functools.lru_cache(maxsize=None)
+def _fields(msg_type) -> tuple:
+    """(name, is a float, is a sequence or array, is a message) of each field of a message type."""
+    out = []
+    for name, type_str in msg_type.get_fields_and_field_types().items():
+        many = type_str.startswith("sequence<") or type_str.endswith("]")
+        elem = type_str[len("sequence<"):].split(",")[0].rstrip(">") if type_str.startswith("sequence<") \
+            else type_str.split("[")[0]
+        out.append((name, elem in _FLOATS, many, "/" in elem))
+    return tuple(out)
 
 
 def check_numbers(msg, *, limit: float = MAX_ABS_COORDINATE, max_sequence: int = MAX_SEQUENCE,
                   prefix: str = "") -> None:
     """Every float of ``msg`` is finite with |x| <= ``limit`` and no sequence has more than
     ``max_sequence`` elements; ValueError names the first field that is not so."""
-    for name, type_str in msg.get_fields_and_field_types().items():
-        value, elem, label = getattr(msg, name), _element(type_str), prefix + name
-        if _many(type_str) and len(value) > max_sequence:
+    for name, is_float, many, nested in _fields(type(msg)):
+        value, label = getattr(msg, name), prefix + name
+        if many and len(value) > max_sequence:
             raise ValueError(f"{label} has {len(value)} elements, more than {max_sequence}")
-        if elem in _FLOATS:
+        if is_float and not many:
+            if not (math.isfinite(value) and abs(value) <= limit):
+                raise ValueError(f"{label} must be finite with |x| <= {limit:g}, got {float(value)!r}")
+        elif is_float:
             arr = np.asarray(value, dtype=float).ravel()
             ok = np.isfinite(arr) & (np.abs(np.where(np.isfinite(arr), arr, 0.0)) <= limit)
             if not ok.all():
                 i = int(np.flatnonzero(~ok)[0])
-                where = f"[{i}]" if _many(type_str) else ""
-                raise ValueError(f"{label}{where} must be finite with |x| <= {limit:g}, got {float(arr[i])!r}")
-        elif "/" in elem:
-            items = value if _many(type_str) else [value]
-            for i, item in enumerate(items):
+                raise ValueError(f"{label}[{i}] must be finite with |x| <= {limit:g}, got {float(arr[i])!r}")
+        elif nested:
+            for i, item in enumerate(value if many else (value,)):
                 check_numbers(item, limit=limit, max_sequence=max_sequence,
-                              prefix=f"{label}[{i}]." if _many(type_str) else f"{label}.")
+                              prefix=f"{label}[{i}]." if many else f"{label}.")
 
 
 def check_stamp(label: str, stamp: float, now: float, max_age: float, max_ahead: float) -> None:
