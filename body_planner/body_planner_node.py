@@ -27,7 +27,6 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry, Path
-from rclpy.node import Node
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -35,6 +34,7 @@ from body_planner.core import BodyPlanner, BodyPlannerSettings
 from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.common import robot
 from legged_density_planner.ros.inputs import InputRefusals, check_stamp
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
 
@@ -95,7 +95,7 @@ def settings_from(values: dict) -> BodyPlannerSettings:
     return BodyPlannerSettings(height=robot.nominal_stand()[0], **fields)
 
 
-class BodyPlannerNode(Node):
+class BodyPlannerNode(StackNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **params.sim_time_by_default(kwargs))
         self.specs = SPECS

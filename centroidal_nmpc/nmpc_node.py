@@ -16,7 +16,6 @@ from dataclasses import replace
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Path
-from rclpy.node import Node
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -25,6 +24,7 @@ from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.runner import GAITS, NmpcRunner, RunnerSettings
 from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.ros.inputs import InputRefusals, check_numbers
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 
@@ -54,7 +54,7 @@ SPECS = [
 ]
 
 
-class CentroidalNmpcNode(Node):
+class CentroidalNmpcNode(StackNode):
     """``composed=True``: part of a control loop in this process, which feeds the state at the
     update times (:meth:`loop_due`, :meth:`loop_solve`) instead of the state topics."""
 

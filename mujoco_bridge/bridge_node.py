@@ -32,7 +32,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import MarkerArray
@@ -42,6 +41,7 @@ from legged_density_planner.common.interfaces import MpcFeed, TickController, Ti
 from legged_density_planner.ros import codec as ros_codec, params, topics
 from legged_density_planner.ros.cdr import stamped_seconds
 from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.ros.spin import run_node
 from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer
@@ -125,7 +125,7 @@ SPECS = [
 WRENCH_MAX_AGE = 1.0    # s of sim time: an older push is refused
 
 
-class MujocoBridgeNode(Node):
+class MujocoBridgeNode(StackNode):
     """The driver node. ``controller`` (and ``mpc``, or ``remote_mpc`` for an NMPC node in
     another process) make it the control loop; without, it serves an external controller."""
 

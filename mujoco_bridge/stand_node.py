@@ -9,18 +9,18 @@ from __future__ import annotations
 
 import sys
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from legged_density_planner.common import robot
 from legged_density_planner.ros import codec as ros_codec, params, topics
 from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from mujoco_bridge.stand import StandController
 
 
-class StandNode(Node):
+class StandNode(StackNode):
     """``corrupt(t)`` may return an extra (bad) message to send before the good one at tick t;
     ``silent_after`` stops answering from that sim time on (both for fault-injection tests)."""
 

@@ -21,7 +21,6 @@ import sys
 from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 from nav_msgs.msg import Odometry
@@ -29,6 +28,7 @@ from nav_msgs.msg import Odometry
 from legged_density_planner.common import scenario
 from legged_density_planner.ros import codec as ros_codec, params, topics
 from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
 from state_estimator.estimator import EstimatorSettings, StateEstimator
@@ -72,7 +72,7 @@ def settings_from(p: dict) -> EstimatorSettings:
                              orientation_std=p["orientation_std"], angular_velocity_std=p["angular_velocity_std"])
 
 
-class StateEstimatorNode(Node):
+class StateEstimatorNode(StackNode):
     """``composed=True``: the estimator of a control loop in this process, called as
     ``loop_estimator.update(readings, planned_stance)`` every tick."""
 

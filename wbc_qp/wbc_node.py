@@ -22,12 +22,12 @@ from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner.ros import params, codec as ros_codec, topics
 from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_solution_near, check_stamp
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 from wbc_qp.baseline import BaselineSettings
@@ -67,7 +67,7 @@ SPECS = [
 ]
 
 
-class WbcNode(Node):
+class WbcNode(StackNode):
     """``composed=True``: the controller of a control loop in this process, which calls
     ``loop_controller.update(state, mpc)`` every tick instead of the state topics."""
 

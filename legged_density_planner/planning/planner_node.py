@@ -43,7 +43,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import ParameterDescriptor
 from std_msgs.msg import Float64MultiArray
@@ -55,6 +54,7 @@ from legged_density_planner.planning.density import (CircularObstacle, grid_boun
 from legged_density_planner.planning.planner import FeedbackPlanner, PlannedPath, PlannerSettings
 from legged_density_planner.planning.watch import WatchSettings
 from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
@@ -133,7 +133,7 @@ def _watch_from(values: dict) -> WatchSettings:
     return WatchSettings(**{name: values[name] for name in WATCH_PARAMETERS})
 
 
-class DensityPlannerNode(Node):
+class DensityPlannerNode(StackNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **params.sim_time_by_default(kwargs))
         self.specs = SPECS

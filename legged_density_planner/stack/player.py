@@ -26,12 +26,12 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from legged_density_planner.common.timing import UpdateTimer
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag, playback
 from legged_density_planner.stack.recorder import message_class
@@ -66,7 +66,7 @@ def replay_qos(offered_qos) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-class BagPlayer(Node):
+class BagPlayer(StackNode):
     """Plays the bag at ``path`` with ``options`` (:class:`playback.PlaybackOptions`).
 
     Build it, add it to an executor and call :meth:`play` (which spins that executor while

@@ -36,12 +36,12 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
 from legged_density_planner.ros import codec as ros_codec, params
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.stack import bag
 
@@ -124,7 +124,7 @@ def _deep(profile: QoSProfile, depth: int, best_effort: bool = False) -> QoSProf
                       durability=profile.durability)
 
 
-class BagRecorder(Node):
+class BagRecorder(StackNode):
     """Writes every message of ``topic_specs`` (default: :func:`default_topics`) to the rosbag2
     folder ``path`` (created; it must not exist yet), at the times the module docstring says.
 

@@ -43,6 +43,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from legged_density_planner.ros import codec as ros_codec, layout, topics as stack_topics
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag
 from legged_density_planner.stack.player import replay_qos
@@ -66,7 +67,7 @@ class Difference:
         return f"{self.topic}{where}: {self.field} differs by {self.value:.3g} ({self.compared} messages compared)"
 
 
-class _Feeder(Node):
+class _Feeder(StackNode):
     """Publishes recorded bytes and collects the node's outputs as bytes."""
 
     def __init__(self, context, info: bag.BagInfo, inputs, outputs):

@@ -11,11 +11,11 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path as PathMsg
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from legged_density_planner.ros import cdr, codec as ros_codec, layout, topics
+from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.stack.report import FALL_HEIGHT, odom_sample, estimation_errors
 
@@ -30,7 +30,7 @@ class Supervisor:
     """A node of the bringup: sends goals, follows the run, measures what the summary says."""
 
     def __init__(self, context, world, options):
-        self.node = Node("supervisor", context=context,
+        self.node = StackNode("supervisor", context=context,
                          parameter_overrides=[Parameter("use_sim_time", value=True)])
         self.world, self.options = world, options
         self.goal = tuple(world.goal)
