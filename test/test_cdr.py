@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import math
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
+from geometry_msgs.msg import Twist
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -65,3 +69,61 @@ def test_bad_bytes_are_refused_naming_the_message():
     msg.joint_names = ["torso"]
     with pytest.raises(ValueError, match="joint_names"):
         cdr.decode_base_reference(serialize_message(msg))
+
+
+@pytest.mark.parametrize("frame", ["", "o", "odo", "odom", "odom_12", "map_frame"])
+def test_every_alignment_of_the_records_matches_rclpy(frame):
+    """The frame id's length moves where the record arrays start (ros.cdr writes the first
+    elements one by one until they are aligned): each case against rclpy, both ways."""
+    rng = np.random.default_rng(len(frame))
+    for n in (1, 2, 3, 40):
+        xyz, quat = rng.normal(0, 5, (n, 3)), rng.normal(0, 1, (n, 4))
+        stamps = 3.0 + 0.05 * np.arange(n)
+        raw = cdr.encode_path(3.0, stamps, xyz, frame_id=frame, orientations=quat)
+        msg = deserialize_message(raw, Path)
+        assert [p.header.frame_id for p in msg.poses] == [frame] * n
+        assert [(p.pose.position.x, p.pose.orientation.w) for p in msg.poses] == list(zip(xyz[:, 0], quat[:, 3]))
+        assert [(p.header.stamp.sec, p.header.stamp.nanosec) for p in msg.poses] == [
+            cdr.to_sec_nanosec(t) for t in stamps]
+        data = cdr.decode_path(serialize_message(msg))
+        np.testing.assert_array_equal(data.positions, xyz)
+        np.testing.assert_array_equal(data.orientations, quat)
+        np.testing.assert_array_equal(data.stamps, [cdr.to_sec_nanosec(t)[0] + cdr.to_sec_nanosec(t)[1] * 1e-9
+                                                    for t in stamps])
+        ref = _reference(n=n)
+        old = codec.base_reference_msg(ref)
+        old.header.frame_id = frame
+        assert deserialize_message(cdr.encode_base_reference(ref, frame_id=frame), MultiDOFJointTrajectory) == old
+        if frame in ("", "odom"):
+            decoded, expected = cdr.decode_base_reference(serialize_message(old)), layout.base_reference(old)
+            for field in ("times", "pos", "yaw", "vel", "yaw_rate"):
+                np.testing.assert_array_equal(getattr(decoded, field), getattr(expected, field))
+
+
+def test_irregular_elements_are_read_one_by_one():
+    """Poses with frame ids of different lengths and points with accelerations do not fit one
+    record layout: they are read element by element, with the same result as rclpy's."""
+    msg = deserialize_message(cdr.encode_path(1.0, [1.0, 1.1, 1.2, 1.3], np.arange(12.0).reshape(4, 3)), Path)
+    msg.poses[2].header.frame_id = "a_much_longer_frame"
+    data = cdr.decode_path(serialize_message(msg))
+    np.testing.assert_array_equal(data.positions, np.arange(12.0).reshape(4, 3))
+    old = codec.base_reference_msg(_reference(n=5))
+    old.points[3].accelerations = [Twist()]
+    decoded, expected = cdr.decode_base_reference(serialize_message(old)), layout.base_reference(old)
+    for field in ("times", "pos", "yaw", "vel", "yaw_rate"):
+        np.testing.assert_array_equal(getattr(decoded, field), getattr(expected, field))
+    old.points[4].velocities[0].angular.x = float("nan")
+    with pytest.raises(ValueError, match="point 4 velocities"):
+        cdr.decode_base_reference(serialize_message(old))
+
+
+def test_the_predicted_path_is_the_mpc_prediction_as_rclpy_reads_it():
+    out = SimpleNamespace(t0=3.21, dt=0.03, states=np.random.default_rng(1).normal(size=(11, 12)))
+    msg = deserialize_message(codec.predicted_path(out), Path)
+    assert msg.header.frame_id == "odom" and codec.from_time(msg.header.stamp) == pytest.approx(3.21)
+    assert len(msg.poses) == 11
+    for k, pose in enumerate(msg.poses):
+        assert pose.header.stamp == codec.to_time(out.t0 + k * out.dt)
+        p, o = pose.pose.position, pose.pose.orientation
+        assert (p.x, p.y, p.z) == tuple(out.states[k, :3])
+        assert (o.x, o.y, o.z, o.w) == (0.0, 0.0, math.sin(out.states[k, 5] / 2), math.cos(out.states[k, 5] / 2))

@@ -6,6 +6,11 @@ read with ``struct`` straight from and into arrays, in the wire format rclpy its
 uses (little-endian plain CDR, XCDR1: a 4-byte encapsulation header, then each
 primitive aligned to its size counted from the end of that header). A publisher takes
 these bytes as they are; a ``raw=True`` subscription hands them over. No rclpy here.
+
+Past the first element, the poses of a Path whose frame ids are all one string and the
+points of a body reference without accelerations are records of one size and layout,
+so they are written and read as one numpy structured array; anything else (mixed frame
+ids, accelerations) goes element by element, as the first element does.
 """
 
 from __future__ import annotations
@@ -66,6 +71,10 @@ class _Writer:
     def time(self, seconds: float) -> None:
         self.pack(_I32_U32, *to_sec_nanosec(seconds))
 
+    def offset(self) -> int:
+        """The position counted from the end of the encapsulation header (alignment origin)."""
+        return len(self.buf) - 4
+
 
 class _Reader:
     def __init__(self, raw, what: str):
@@ -105,6 +114,34 @@ class _Reader:
         return sec + nanosec * 1e-9
 
 
+def _stamps_sec_nanosec(seconds, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`to_sec_nanosec` of every element of ``seconds`` (ValueError if one is not a
+    finite time an int32 ``sec`` holds)."""
+    s = np.asarray(seconds, float)
+    if not np.all(np.isfinite(s)) or (s.size and not (-2.0 ** 31 <= s.min() and s.max() < 2.0 ** 31 - 1)):
+        raise ValueError(f"{what}: stamps must be finite and within int32 seconds")
+    sec = np.floor(s)
+    nanosec = np.rint((s - sec) * 1e9)        # round half to even, as Python's round()
+    carry = nanosec >= 1e9
+    return (sec + carry).astype(np.int64), np.where(carry, nanosec - 1e9, nanosec).astype(np.int64)
+
+
+def _pose_dtype(frame_bytes: int) -> np.dtype:
+    """A PoseStamped starting 8-aligned: stamp, frame_id (u32 length with the NUL, bytes), pad, 7 doubles."""
+    pose_at = 12 + frame_bytes + (-(12 + frame_bytes)) % 8
+    return np.dtype({"names": ["sec", "nanosec", "length", "frame", "pose"],
+                     "formats": ["<i4", "<u4", "<u4", f"S{frame_bytes}", ("<f8", 7)],
+                     "offsets": [0, 4, 8, 12, pose_at], "itemsize": pose_at + 56})
+
+
+# A MultiDOFJointTrajectoryPoint starting at 4 mod 8 with one transform, one velocity and no
+# acceleration: counts, the doubles (8-aligned), time_from_start; it ends at 4 mod 8 again.
+_POINT_DTYPE = np.dtype({"names": ["n_transforms", "transform", "n_velocities", "velocity", "n_accelerations",
+                                   "sec", "nanosec"],
+                         "formats": ["<u4", ("<f8", 7), "<u4", ("<f8", 6), "<u4", "<i4", "<u4"],
+                         "offsets": [0, 4, 60, 68, 116, 120, 124], "itemsize": 128})
+
+
 # ---- nav_msgs/Path ----------------------------------------------------------------------
 class PathData(NamedTuple):
     stamp: float
@@ -120,18 +157,31 @@ def encode_path(stamp: float, stamps, positions, frame_id: str = "odom", orienta
     p = np.asarray(positions, float)
     n = len(p)
     p = p.reshape(n, p.shape[-1] if p.ndim == 2 else 2)
-    xyz = np.zeros((n, 3))
-    xyz[:, :p.shape[1]] = p
-    quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)) if orientations is None else np.asarray(orientations, float)
-    rows = np.column_stack([xyz, quat]).tolist()
+    rows = np.zeros((n, 7))
+    rows[:, :p.shape[1]] = p
+    if orientations is None:
+        rows[:, 6] = 1.0
+    else:
+        rows[:, 3:] = orientations
+    stamps = np.asarray(stamps, float)
     w = _Writer()
     w.time(stamp)
     w.string(frame_id)
     w.pack(_U32, n)
-    for t, row in zip(np.asarray(stamps, float).tolist(), rows):
-        w.time(t)
+    first = 0
+    while first < n and w.offset() % 8:        # element by element until the records are 8-aligned
+        w.time(float(stamps[first]))
         w.string(frame_id)
-        w.pack(_7D, *row, align=8)
+        w.pack(_7D, *rows[first].tolist(), align=8)
+        first += 1
+    if first < n:
+        frame = frame_id.encode("utf-8")
+        records = np.zeros(n - first, _pose_dtype(len(frame) + 1))
+        records["sec"], records["nanosec"] = _stamps_sec_nanosec(stamps[first:], "nav_msgs/Path")
+        records["length"] = len(frame) + 1
+        records["frame"] = frame
+        records["pose"] = rows[first:]
+        w.buf += records.tobytes()
     return bytes(w.buf)
 
 
@@ -142,11 +192,36 @@ def decode_path(raw) -> PathData:
     frame = r.string()
     n = r.count(limit=MAX_PATH_POSES)
     stamps, rows = np.empty(n), np.empty((n, 7))
-    for i in range(n):
+    i = 0
+    while i < n:
+        if r.pos % 8 == 4 and r.pos + 12 <= len(r.raw):      # 8-aligned: try the rest as records
+            (length,) = _U32.unpack_from(r.raw, r.pos + 8)
+            if 0 < length <= 1 << 16:
+                records = _uniform_poses(r, length, n - i)
+                if records is not None:
+                    stamps[i:] = records["sec"] + records["nanosec"] * 1e-9
+                    rows[i:] = records["pose"]
+                    break
         stamps[i] = r.time()
         r.string()
         rows[i] = r.unpack(_7D, align=8)
+        i += 1
     return PathData(stamp, frame, stamps, rows[:, :3], rows[:, 3:])
+
+
+def _uniform_poses(r: _Reader, frame_bytes: int, n: int):
+    """The next ``n`` poses as records if every frame_id has ``frame_bytes`` bytes (NUL-ended),
+    else None with ``r`` where it was."""
+    dtype = _pose_dtype(frame_bytes)
+    if r.pos + n * dtype.itemsize > len(r.raw):
+        return None
+    records = np.frombuffer(r.raw, dtype, count=n, offset=r.pos)
+    terminators = np.frombuffer(r.raw, np.uint8, count=n * dtype.itemsize, offset=r.pos)[
+        12 + frame_bytes - 1::dtype.itemsize]
+    if not (np.all(records["length"] == frame_bytes) and not np.any(terminators)):
+        return None
+    r.pos += n * dtype.itemsize
+    return records
 
 
 # ---- /body_reference: trajectory_msgs/MultiDOFJointTrajectory -----------------------------
@@ -154,23 +229,41 @@ def encode_base_reference(reference: BaseReference, frame_id: str = "odom") -> b
     """The body reference (layout in ros.layout): header.stamp = t0; point k holds the pose
     (translation, yaw-only rotation), the velocity (linear, angular.z = yaw rate) and
     time_from_start = t_k - t0."""
-    t0 = float(reference.times[0])
+    times = np.asarray(reference.times, float)
+    t0 = float(times[0])
+    n = len(times)
+    half = [0.5 * y for y in reference.yaw.tolist()]            # math.sin/cos, as rclpy's encoders use
+    transforms = np.zeros((n, 7))
+    transforms[:, 0:3] = reference.pos
+    transforms[:, 5] = [math.sin(h) for h in half]
+    transforms[:, 6] = [math.cos(h) for h in half]
+    velocities = np.zeros((n, 6))
+    velocities[:, 0:3] = reference.vel
+    velocities[:, 5] = reference.yaw_rate
+    dt = times - t0
+    sec = np.floor(dt)
+    nanosec = np.minimum(np.rint((dt - sec) * 1e9), 999_999_999)
     w = _Writer()
     w.time(t0)
     w.string(frame_id)
     w.pack(_U32, 1)
     w.string(BASE_JOINT)
-    w.pack(_U32, len(reference.times))
-    for t, p, yaw, v, yaw_rate in zip(reference.times.tolist(), reference.pos.tolist(), reference.yaw.tolist(),
-                                      reference.vel.tolist(), reference.yaw_rate.tolist()):
+    w.pack(_U32, n)
+    first = 0
+    while first < n and w.offset() % 8 != 4:     # element by element until the points are records
         w.pack(_U32, 1)
-        w.pack(_7D, p[0], p[1], p[2], 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2), align=8)
+        w.pack(_7D, *transforms[first].tolist(), align=8)
         w.pack(_U32, 1)
-        w.pack(_6D, v[0], v[1], v[2], 0.0, 0.0, yaw_rate, align=8)
+        w.pack(_6D, *velocities[first].tolist(), align=8)
         w.pack(_U32, 0)
-        dt = t - t0
-        sec = int(math.floor(dt))
-        w.pack(_I32_U32, sec, min(int(round((dt - sec) * 1e9)), 999_999_999))
+        w.pack(_I32_U32, int(sec[first]), int(nanosec[first]))
+        first += 1
+    if first < n:
+        points = np.zeros(n - first, _POINT_DTYPE)
+        points["n_transforms"] = points["n_velocities"] = 1
+        points["transform"], points["velocity"] = transforms[first:], velocities[first:]
+        points["sec"], points["nanosec"] = sec[first:], nanosec[first:]
+        w.buf += points.tobytes()
     return bytes(w.buf)
 
 
@@ -190,23 +283,55 @@ def decode_base_reference(raw) -> BaseReference:
     n = r.count(limit=MAX_POINTS)
     if n == 0:
         raise ValueError(f"{what} has no points")
-    a = np.empty((n, 9))
-    for k in range(n):
+    transforms, velocities = np.empty((n, 7)), np.empty((n, 6))
+    offsets = np.empty((n, 2))   # time_from_start: sec, nanosec
+    k = 0
+    while k < n:
+        if r.pos % 8 == 0 and _uniform_points(r, n - k, transforms[k:], velocities[k:], offsets[k:]):
+            break
         if r.count() != 1:
             raise ValueError(f"{what} point {k} needs one transform and one velocity")
-        tx, ty, tz, qx, qy, qz, qw = r.unpack(_7D, align=8)
-        if not (abs(qx) <= 1e-6 and abs(qy) <= 1e-6 and abs(qz * qz + qw * qw - 1.0) <= 1e-3):
-            raise ValueError(f"{what} point {k} rotation must be a unit yaw-only quaternion, got "
-                             f"{[qx, qy, qz, qw]}")
+        transforms[k] = r.unpack(_7D, align=8)
         if r.count() != 1:
             raise ValueError(f"{what} point {k} needs one transform and one velocity")
-        vx, vy, vz, wx, wy, wz = r.unpack(_6D, align=8)
-        if not all(math.isfinite(v) and abs(v) <= 1e100 for v in (wx, wy)):
-            raise ValueError(f"{what} point {k} velocities[0].angular must be finite, got {[wx, wy, wz]}")
+        velocities[k] = r.unpack(_6D, align=8)
         for _ in range(r.count(limit=1024)):      # accelerations (not used)
             r.unpack(_6D, align=8)
-        sec, nanosec = r.unpack(_I32_U32)
-        a[k] = (t0 + sec + nanosec * 1e-9, tx, ty, tz, 2.0 * math.atan2(qz, qw), vx, vy, vz, wz)
+        offsets[k] = r.unpack(_I32_U32)
+        k += 1
+    qx, qy, qz, qw = transforms[:, 3], transforms[:, 4], transforms[:, 5], transforms[:, 6]
+    unit_yaw = (np.abs(qx) <= 1e-6) & (np.abs(qy) <= 1e-6) & (np.abs(qz * qz + qw * qw - 1.0) <= 1e-3)
+    if not np.all(unit_yaw):
+        k = int(np.argmin(unit_yaw))
+        raise ValueError(f"{what} point {k} rotation must be a unit yaw-only quaternion, got "
+                         f"{transforms[k, 3:].tolist()}")
+    angular = velocities[:, 3:5]
+    finite = np.all(np.isfinite(angular) & (np.abs(angular) <= 1e100), axis=1)
+    if not np.all(finite):
+        k = int(np.argmin(finite))
+        raise ValueError(f"{what} point {k} velocities[0].angular must be finite, got {velocities[k, 3:].tolist()}")
+    a = np.empty((n, 9))
+    a[:, 0] = t0 + offsets[:, 0] + offsets[:, 1] * 1e-9
+    a[:, 1:4] = transforms[:, 0:3]
+    a[:, 4] = [2.0 * math.atan2(z, w) for z, w in zip(qz.tolist(), qw.tolist())]
+    a[:, 5:8] = velocities[:, 0:3]
+    a[:, 8] = velocities[:, 5]
     reference = reference_from_rows(a)
     check_reference_ranges(reference)
     return reference
+
+
+def _uniform_points(r: _Reader, n: int, transforms, velocities, offsets) -> bool:
+    """Read the next ``n`` points as :data:`_POINT_DTYPE` records into the arrays if each has one
+    transform, one velocity and no acceleration (``r`` at 4 mod 8); else False, ``r`` unmoved."""
+    size = n * _POINT_DTYPE.itemsize
+    if r.pos + size > len(r.raw):
+        return False
+    points = np.frombuffer(r.raw, _POINT_DTYPE, count=n, offset=r.pos)
+    if not (np.all(points["n_transforms"] == 1) and np.all(points["n_velocities"] == 1)
+            and not np.any(points["n_accelerations"])):
+        return False
+    transforms[:], velocities[:] = points["transform"], points["velocity"]
+    offsets[:, 0], offsets[:, 1] = points["sec"], points["nanosec"]
+    r.pos += size
+    return True

@@ -257,19 +257,15 @@ def mpc_solution(out, next_update: float):
     return msg
 
 
-def predicted_path(out):
-    """/mpc/predicted_path: the MpcOutput's predicted CoM x_k (stamped t0 + k dt, yaw only) as a nav_msgs/Path."""
-    from geometry_msgs.msg import PoseStamped
-    from nav_msgs.msg import Path
-
-    path = Path(header=header(out.t0))
-    for k, x in enumerate(out.states):
-        pose = PoseStamped(header=header(out.t0 + k * out.dt))
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in x[0:3])
-        yaw = float(x[5])
-        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
-        path.poses.append(pose)
-    return path
+def predicted_path(out) -> bytes:
+    """/mpc/predicted_path: the MpcOutput's predicted CoM x_k (stamped t0 + k dt, yaw only) as
+    nav_msgs/Path CDR bytes (ros.cdr)."""
+    n = len(out.states)
+    half = [0.5 * yaw for yaw in out.states[:, 5].tolist()]
+    quat = np.zeros((n, 4))
+    quat[:, 2], quat[:, 3] = [math.sin(h) for h in half], [math.cos(h) for h in half]
+    return cdr.encode_path(out.t0, out.t0 + np.arange(n) * out.dt, out.states[:, 0:3], frame_id=ODOM_FRAME,
+                           orientations=quat)
 
 
 def starts_with_stamp(msg_class: type) -> bool:
