@@ -147,9 +147,9 @@ class WholeBodyQP:
         R_ref = rpy_to_matrix([0.0, 0.0, x_ref[5]] if s.level_attitude else x_ref[3:6])
         Ig = kin.data.Ig.inertia                  # centroidal inertia, world-aligned
         omega = R @ state.base_ang_vel
-        omega_ref = np.linalg.solve(Ig, x_ref[9:12])
         torque = cross(feet - com, forces).sum(axis=0)
-        a_ang_ff = np.linalg.solve(Ig, torque - cross(omega, Ig @ omega))
+        # one solve, two right-hand sides: omega_ref = Ig^-1 L_ref and a_ang_ff = Ig^-1 (tau - omega x Ig omega)
+        omega_ref, a_ang_ff = np.linalg.solve(Ig, np.column_stack([x_ref[9:12], torque - cross(omega, Ig @ omega)])).T
         a_ang = a_ang_ff + s.base_kp_ang * _log3(R_ref @ R.T) + s.base_kd_ang * (omega_ref - omega)
         # the base origin is not the CoM: its linear acceleration differs by the rotation terms
         r = com - state.base_pos

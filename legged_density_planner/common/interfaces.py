@@ -101,6 +101,10 @@ def obstacles_from_flat(values: Sequence[float], name: str = "obstacles") -> lis
 # --------------------------------------------------------------------------- the robot
 
 
+_STATE_FIELDS = (("base_pos", 3), ("base_quat", 4), ("base_lin_vel", 3), ("base_ang_vel", 3), ("q", 12), ("dq", 12),
+                 ("foot_contact", 4))
+
+
 @dataclass(frozen=True)
 class RobotState:
     """What the state estimator (here: the simulator's ground truth) reports."""
@@ -115,13 +119,19 @@ class RobotState:
     foot_contact: np.ndarray    # (4,) bool, FL FR RL RR
 
     def __post_init__(self):
-        for name, size in (("base_pos", 3), ("base_quat", 4), ("base_lin_vel", 3), ("base_ang_vel", 3),
-                           ("q", 12), ("dq", 12), ("foot_contact", 4)):
-            value = np.asarray(getattr(self, name))
-            if value.shape != (size,):
-                raise ValueError(f"robot state {name} must have {size} values, got shape {value.shape}")
-            if not np.all(np.isfinite(value.astype(float))):
-                raise ValueError(f"robot state {name} is not finite: {value.tolist()}")
+        values = [getattr(self, name) for name, _ in _STATE_FIELDS]
+        for (name, size), value in zip(_STATE_FIELDS, values):
+            if np.shape(value) != (size,):
+                raise ValueError(f"robot state {name} must have {size} values, got shape {np.shape(value)}")
+        try:        # one finiteness test of all the numbers; the field is found only on failure
+            finite = bool(np.isfinite(np.concatenate(values, dtype=float)).all())
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
+            for (name, _), value in zip(_STATE_FIELDS, values):
+                value = np.asarray(value)
+                if not np.all(np.isfinite(value.astype(float))):
+                    raise ValueError(f"robot state {name} is not finite: {value.tolist()}")
 
     @property
     def rotation(self) -> np.ndarray:

@@ -26,13 +26,21 @@ def skew(v) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
 def cross(a, b) -> np.ndarray:
-    """a x b over the last axis (length 3), with numpy's own arithmetic: the products and
-    differences np.cross computes, without its axis handling (which costs more than the
-    arithmetic for the stack's few vectors)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    """a x b over the last axis (length 3): (a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0), the
+    products and differences np.cross computes, without its axis handling (which costs more
+    than the arithmetic for the stack's few vectors). Two single vectors go through Python
+    floats (the same IEEE operations), batches through numpy."""
+    if np.ndim(a) == 1 and np.ndim(b) == 1:
+        a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else a
+        b0, b1, b2 = b.tolist() if isinstance(b, np.ndarray) else b
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    a, b = np.asarray(a), np.asarray(b)
+    return np.take(a, _NEXT, -1) * np.take(b, _PREV, -1) - np.take(a, _PREV, -1) * np.take(b, _NEXT, -1)
 
 
 def rot_x(a):
