@@ -25,6 +25,7 @@ mapping for that tick.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ from legged_density_planner.common.contact import EARLY_TOUCHDOWN_FRACTION
 from legged_density_planner.common.interfaces import LegCommand, MpcOutput, RobotState
 from legged_density_planner.common.kinematics import Go1Kinematics
 from legged_density_planner.common.qp import ProxQP
-from legged_density_planner.common.rotations import cross, rpy_to_matrix
+from legged_density_planner.common.rotations import cross, rot_z, rpy_to_matrix
 from wbc_qp.leg_control import LegControlError, stance_at, swing_target
 
 NV = 18
@@ -144,7 +145,7 @@ class WholeBodyQP:
         v_com = kin.centroidal_momentum()[0:3] / mass
         a_lin = a_ff + s.base_kp_lin * (x_ref[0:3] - com) + s.base_kd_lin * (x_ref[6:9] / mass - v_com)
         R = state.rotation
-        R_ref = rpy_to_matrix([0.0, 0.0, x_ref[5]] if s.level_attitude else x_ref[3:6])
+        R_ref = rot_z(x_ref[5]) if s.level_attitude else rpy_to_matrix(x_ref[3:6])
         Ig = kin.data.Ig.inertia                  # centroidal inertia, world-aligned
         omega = R @ state.base_ang_vel
         torque = cross(feet - com, forces).sum(axis=0)
@@ -216,14 +217,15 @@ class WholeBodyQP:
             p_des, v_des, a_des = swing_target(mpc.swing[i], state.t, s.late_speed)
             a_i = a_des + s.swing_kp * (p_des - terms.feet[i]) + s.swing_kd * (v_des - terms.feet_vel[i])
             _add_task(H, g, terms.Jf[i], a_i - terms.drift_f[i], s.w_swing)
-        _add_task(H, g, _JOINT_SELECTION, s.posture_kp * (self.q_nominal - state.q) - s.posture_kd * state.dq,
-                  s.w_posture)
+        # the posture task's A is the joint selection [0 I]: w I on the joint block of H
+        diagonal = H.reshape(-1)[::n + 1]          # a view of H's diagonal
+        diagonal[6:NV] += s.w_posture
+        g[6:NV] -= s.w_posture * (s.posture_kp * (self.q_nominal - state.q) - s.posture_kd * state.dq)
         if nc:
             f_mpc = mpc.forces_at(state.t)[legs].ravel()
-            fs = slice(NV, n)
-            H[fs, fs] += s.w_force * np.eye(3 * nc)
-            g[fs] -= s.w_force * f_mpc
-        H += s.w_reg * np.eye(n)
+            diagonal[NV:] += s.w_force
+            g[NV:] -= s.w_force * f_mpc
+        diagonal += s.w_reg
         return H, g
 
     def _equalities(self, terms: _Terms, Jc, legs):
@@ -287,10 +289,6 @@ def _add_task(H, g, A_dv, b, w):
     g[cols] -= w * A_dv.T @ b
 
 
-_JOINT_SELECTION = np.hstack([np.zeros((12, 6)), np.eye(12)])     # dv -> dv_j
-_JOINT_SELECTION.setflags(write=False)
-
-
 def floating_base_rows(M, h, Jc):
     """(A, b) of M_b dv - J_cb^T f = -h_b: the 6 unactuated rows of M dv + h = S^T tau + J_c^T f."""
     return np.hstack([M[0:6], -Jc[:, 0:6].T]), -h[0:6]
@@ -308,8 +306,10 @@ def torque_limit_rows(M, h, Jc, limit):
     return np.hstack([M[6:], -Jc[:, 6:].T]), -limit - h[6:], limit - h[6:]
 
 
+@functools.lru_cache(maxsize=64)
 def friction_rows(nc: int, mu: float, fz_min: float, fz_max: float):
-    """(C, lo, hi) on (dv, f) of the friction pyramid |fx|, |fy| <= mu fz and fz_min <= fz <= fz_max."""
+    """(C, lo, hi) on (dv, f) of the friction pyramid |fx|, |fy| <= mu fz and fz_min <= fz <= fz_max
+    (read-only arrays, built once per set of arguments)."""
     C = np.zeros((5 * nc, NV + 3 * nc))
     lo = np.full(5 * nc, -1e20)
     hi = np.zeros(5 * nc)
@@ -319,4 +319,6 @@ def friction_rows(nc: int, mu: float, fz_min: float, fz_max: float):
         C[r:r + 4, c:c + 3] = pyramid
         C[r + 4, c + 2] = 1.0
         lo[r + 4], hi[r + 4] = fz_min, fz_max
+    for a in (C, lo, hi):
+        a.setflags(write=False)
     return C, lo, hi
