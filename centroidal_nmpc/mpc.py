@@ -156,6 +156,7 @@ class CentroidalNMPC:
         self.Q = np.tile(w_x, n)                                          # diagonal, nodes 1..N
         self.R = s.w_force
         self.ws = _Workspace()
+        self._cin = None      # the sparse form's constant inequality matrix, see _sparse_inequalities
 
     def reset(self) -> None:
         self.ws = _Workspace()
@@ -309,29 +310,24 @@ class CentroidalNMPC:
         t1 = time.perf_counter()
         B = B.copy()
         B.reshape(n, NX, NU)[:, :, :] *= np.repeat(problem.contacts, 3, axis=1)[:, None, :]  # swing: no effect
-        rows, cols, vals = [], [], []
-        blk = np.arange(NX)
-        for k in range(n):             # dx_{k+1} - A_k dx_k - B_k du_k = 0
-            r = k * NX + blk
-            blocks = [(k * NX, np.eye(NX)), (nx + k * NU, -B[k])]
-            if k > 0:
-                blocks.append(((k - 1) * NX, -A[k]))
-            for c0, M in blocks:
-                rr, cc = np.nonzero(M)
-                rows.append(r[rr])
-                cols.append(c0 + cc)
-                vals.append(M[rr, cc])
-        Aeq = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                            shape=(nx, nx + nu))
+        # dx_{k+1} - A_k dx_k - B_k du_k = 0: the nonzeros of every block at once (I, -B_k, -A_k for k >= 1)
+        diag = np.arange(nx)
+        kb, rb, cb = np.nonzero(B.reshape(n, NX, NU))
+        ka, ra, ca = np.nonzero(A[1:])
+        ka = ka + 1
+        rows = np.concatenate([diag, kb * NX + rb, ka * NX + ra])
+        cols = np.concatenate([diag, nx + kb * NU + cb, (ka - 1) * NX + ca])
+        vals = np.concatenate([np.ones(nx), -B.reshape(n, NX, NU)[kb, rb, cb], -A[ka, ra, ca]])
+        Aeq = sp.csc_matrix((vals, (rows, cols)), shape=(nx, nx + nu))
         u_flat = U.ravel()
         q_u = np.full(nu, self.R)
         q_u[swing] = 1.0
-        H = sp.diags(np.concatenate([self.Q, q_u]), format="csc")
+        n_z = nx + nu
+        H = sp.csc_matrix((np.concatenate([self.Q, q_u]), np.arange(n_z), np.arange(n_z + 1)), shape=(n_z, n_z))
         g = np.concatenate([self.Q * (X[1:] - problem.x_ref[1:]).ravel(),
                             self.R * (U - U_ref).ravel()])
         g[nx + swing] = 0.0
-        Cu = sp.vstack([sp.csr_matrix(self.C), sp.identity(nu, format="csr")])
-        Cin = sp.hstack([sp.csr_matrix((Cu.shape[0], nx)), Cu], format="csc")
+        Cin = self._sparse_inequalities(nx, nu)
         l_in = np.concatenate([np.full(self.C.shape[0], -1e20), lo - u_flat])
         u_in = np.concatenate([-self.C @ u_flat, hi - u_flat])
         t2 = time.perf_counter()
@@ -350,6 +346,15 @@ class CentroidalNMPC:
         t3 = time.perf_counter()
         timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
         return (x[nx:].copy() if ok else None), ok, status, iters, timings
+
+    def _sparse_inequalities(self, nx: int, nu: int):
+        """[0 C; 0 I] on z = (dx, du): the friction pyramids and the force box (built once, constant)."""
+        import scipy.sparse as sp
+
+        if self._cin is None:
+            Cu = sp.vstack([sp.csr_matrix(self.C), sp.identity(nu, format="csr")])
+            self._cin = sp.hstack([sp.csr_matrix((Cu.shape[0], nx)), Cu], format="csc")
+        return self._cin
 
     def _solve_sparse_qp(self, H, g, A, b, C, lower, upper):
         """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""
