@@ -23,6 +23,7 @@ class Go1Kinematics:
         self.foot_ids = [self.model.getFrameId(f) for f in robot.FOOT_FRAMES]
         self.leg_dofs = [np.arange(6 + 3 * i, 9 + 3 * i) for i in range(len(robot.LEGS))]
         self.state: RobotState | None = None
+        self._lower = np.tril_indices(self.model.nv, -1)
 
     def update(self, state: RobotState) -> None:
         q, v = state.pin_q(), state.pin_v()
@@ -61,5 +62,7 @@ class Go1Kinematics:
         return self.data.nle.copy()
 
     def mass_matrix(self) -> np.ndarray:
-        M = self.data.M
-        return np.triu(M) + np.triu(M, 1).T
+        """M (nv, nv), symmetric: Pinocchio's CRBA fills the upper triangle, copied to the lower."""
+        M = self.data.M.copy()
+        M[self._lower] = M.T[self._lower]
+        return M
