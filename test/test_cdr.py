@@ -127,3 +127,10 @@ def test_the_predicted_path_is_the_mpc_prediction_as_rclpy_reads_it():
         p, o = pose.pose.position, pose.pose.orientation
         assert (p.x, p.y, p.z) == tuple(out.states[k, :3])
         assert (o.x, o.y, o.z, o.w) == (0.0, 0.0, math.sin(out.states[k, 5] / 2), math.cos(out.states[k, 5] / 2))
+
+
+def test_a_huge_quaternion_is_refused_without_a_numpy_warning():
+    msg = codec.base_reference_msg(_reference(n=30))
+    msg.points[17].transforms[0].rotation.z = 1e300
+    with pytest.raises(ValueError, match="point 17 rotation must be a unit yaw-only quaternion"):
+        cdr.decode_base_reference(serialize_message(msg))

@@ -300,7 +300,8 @@ def decode_base_reference(raw) -> BaseReference:
         offsets[k] = r.unpack(_I32_U32)
         k += 1
     qx, qy, qz, qw = transforms[:, 3], transforms[:, 4], transforms[:, 5], transforms[:, 6]
-    unit_yaw = (np.abs(qx) <= 1e-6) & (np.abs(qy) <= 1e-6) & (np.abs(qz * qz + qw * qw - 1.0) <= 1e-3)
+    with np.errstate(over="ignore", invalid="ignore"):     # a huge or NaN component is simply not unit
+        unit_yaw = (np.abs(qx) <= 1e-6) & (np.abs(qy) <= 1e-6) & (np.abs(qz * qz + qw * qw - 1.0) <= 1e-3)
     if not np.all(unit_yaw):
         k = int(np.argmin(unit_yaw))
         raise ValueError(f"{what} point {k} rotation must be a unit yaw-only quaternion, got "
