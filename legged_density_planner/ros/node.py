@@ -3,7 +3,7 @@
 rclpy gives every publisher and subscription two event handlers by default (warnings
 for an incompatible QoS or type). Each is a Waitable that every executor wait adds to
 its wait set, polls and enters, so in a process with tens of endpoints they cost more
-than the endpoints themselves (benchmarks/bench_stack.py measures a wait). The stack's
+than the endpoints themselves (benchmarks/bench_overhead.py measures a wait). The stack's
 QoS profiles are fixed in :mod:`legged_density_planner.ros.qos` and tested to match,
 and an outside tool such as RViz keeps its own handlers and reports a mismatch on its
 side. A caller who wants the events passes ``event_callbacks`` as usual.
