@@ -13,7 +13,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner.common.interfaces import MpcOutput, RobotState
 from legged_density_planner.ros import codec as ros_codec, topics
-from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
 from legged_density_planner.ros.qos import LATEST
 
 EPS = 1e-9
@@ -36,11 +35,8 @@ class TopicMpcFeed:
         """A solution, checked as the WBC node checks one (numbers, frame, layout and ranges,
         stamp, distance from the robot); a refused one is counted and the last good one kept."""
         try:
-            check_numbers(msg)
-            check_frame("header.frame_id", msg.header.frame_id, (ros_codec.ODOM_FRAME,))
-            out, next_update = ros_codec.mpc_output(msg)
-            check_stamp("header.stamp", out.t0, self._now(), ros_codec.STATE_MAX_AGE, ros_codec.STATE_MAX_AHEAD)
-            check_solution_near(out, self._robot_state())
+            out, next_update = ros_codec.checked_mpc_solution(msg, self._now(), ros_codec.STATE_MAX_AGE,
+                                                              self._robot_state())
         except ValueError as exc:
             self._refusals.refuse(topics.MPC_SOLUTION, str(exc))
             return

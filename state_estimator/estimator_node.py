@@ -27,7 +27,7 @@ from nav_msgs.msg import Odometry
 
 from legged_density_planner.common import scenario
 from legged_density_planner.ros import codec as ros_codec, params, topics
-from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
+from legged_density_planner.ros.inputs import InputRefusals
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
@@ -123,11 +123,8 @@ class StateEstimatorNode(StackNode):
     def _on_solution(self, msg: JointTrajectory) -> None:
         """The MPC's contact schedule (checked as the WBC checks a solution)."""
         try:
-            check_numbers(msg)
-            check_frame("header.frame_id", msg.header.frame_id, (ros_codec.ODOM_FRAME,))
-            planned = ros_codec.mpc_output(msg)[0]     # (MpcOutput, time of its next update)
-            check_stamp("header.stamp", planned.t0, self.get_clock().now().nanoseconds * 1e-9,
-                        ros_codec.STATE_MAX_AGE, ros_codec.STATE_MAX_AHEAD)
+            planned = ros_codec.checked_mpc_solution(msg, self.get_clock().now().nanoseconds * 1e-9,
+                                                     ros_codec.STATE_MAX_AGE)[0]
         except ValueError as exc:
             self.refusals.refuse(topics.MPC_SOLUTION, str(exc))
             return

@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from legged_density_planner.ros import params, codec as ros_codec, topics
-from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_solution_near, check_stamp
+from legged_density_planner.ros.inputs import InputRefusals
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
@@ -137,11 +137,7 @@ class WbcNode(StackNode):
 
     def _on_solution(self, msg: JointTrajectory) -> None:
         try:
-            check_numbers(msg)
-            check_frame("header.frame_id", msg.header.frame_id, (ros_codec.ODOM_FRAME,))
-            mpc = ros_codec.mpc_output(msg)
-            check_stamp("header.stamp", mpc[0].t0, self._now(), self.p["mpc_timeout"], ros_codec.STATE_MAX_AHEAD)
-            check_solution_near(mpc[0], self.assembler.last)
+            mpc = ros_codec.checked_mpc_solution(msg, self._now(), self.p["mpc_timeout"], self.assembler.last)
         except ValueError as exc:
             self.refusals.refuse(topics.MPC_SOLUTION, str(exc))
             return

@@ -25,7 +25,7 @@ from legged_density_planner.common import faults as fault_specs, robot
 from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.ros import cdr, topics
-from legged_density_planner.ros.inputs import check_frame, check_numbers, check_stamp
+from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
 from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CHANNELS,  # noqa: F401
                                                STATE_CHANNELS, SWING_FIELDS, base_reference,
@@ -231,6 +231,20 @@ def status(seconds: float, name: str, level: str, message: str, values: dict) ->
 
 # ---- MPC solution (centroidal_nmpc -> wbc_qp) ---------------------------------------
 # layout: ros.layout.MPC_CHANNELS (decoded by mpc_output)
+def checked_mpc_solution(msg, now: float, max_age: float, near=None):
+    """(MpcOutput, time of its next update) of an /mpc/solution, as every reader takes one:
+    finite numbers, the odom frame, the layout and ranges (ros.layout), a stamp at most
+    ``max_age`` old and STATE_MAX_AHEAD ahead of ``now``, and the first predicted CoM within
+    ros.inputs.MAX_MPC_OFFSET of ``near`` (a RobotState; None: not compared). ValueError
+    naming the field and value otherwise."""
+    check_numbers(msg)
+    check_frame("header.frame_id", msg.header.frame_id, (ODOM_FRAME,))
+    out, next_update = mpc_output(msg)
+    check_stamp("header.stamp", out.t0, now, max_age, STATE_MAX_AHEAD)
+    check_solution_near(out, near)
+    return out, next_update
+
+
 def mpc_solution(out, next_update: float):
     """Encode a centroidal_nmpc.controller.MpcOutput."""
     from builtin_interfaces.msg import Duration
@@ -440,13 +454,21 @@ def checked_odometry(msg, now: float, max_age: float = None, max_ahead: float = 
     """The arrays of an /odom message a node reads by itself (not joined by stamp), after the
     same checks as a joined one: numbers, frames, stamp (STATE_MAX_AGE / STATE_MAX_AHEAD by
     default) and ranges. ValueError names what is wrong."""
+    check_state_header(msg, topics.ODOM, now, max_age, max_ahead)
+    return checked_odometry_arrays(msg)
+
+
+def check_state_header(msg, topic: str, now: float, max_age: float = None, max_ahead: float = None) -> None:
+    """A state message's numbers all finite, its frames those of STATE_FRAMES[topic] (and the
+    child frame, for /odom) and its stamp within STATE_MAX_AGE before / STATE_MAX_AHEAD after
+    ``now`` (or the given window); ValueError naming the field and value otherwise."""
     check_numbers(msg)
-    frames = STATE_FRAMES[topics.ODOM]
+    frames = STATE_FRAMES[topic]
     check_frame("header.frame_id", msg.header.frame_id, frames[0])
-    check_frame("child_frame_id", msg.child_frame_id, frames[1])
+    if len(frames) > 1:
+        check_frame("child_frame_id", msg.child_frame_id, frames[1])
     check_stamp("header.stamp", from_time(msg.header.stamp), now, STATE_MAX_AGE if max_age is None else max_age,
                 STATE_MAX_AHEAD if max_ahead is None else max_ahead)
-    return checked_odometry_arrays(msg)
 
 
 def subscribe_joined(node, parts, on_joined, refusals, qos, wanted=None) -> None:
@@ -468,8 +490,6 @@ def subscribe_joined(node, parts, on_joined, refusals, qos, wanted=None) -> None
         return node.get_clock().now().nanoseconds * 1e-9
 
     def guard(add, msg_type, topic):
-        frames = STATE_FRAMES[topic]
-
         def callback(msg):
             if wanted is not None:
                 stamp = cdr_stamp_ns(msg)
@@ -487,11 +507,7 @@ def subscribe_joined(node, parts, on_joined, refusals, qos, wanted=None) -> None
                     refusals.refuse(topic, f"cannot be deserialized: {exc}")
                     return
             try:
-                check_numbers(msg)
-                check_frame("header.frame_id", msg.header.frame_id, frames[0])
-                if len(frames) > 1:
-                    check_frame("child_frame_id", msg.child_frame_id, frames[1])
-                check_stamp("header.stamp", from_time(msg.header.stamp), now(), STATE_MAX_AGE, STATE_MAX_AHEAD)
+                check_state_header(msg, topic, now())
                 joined = add(msg)
             except ValueError as exc:
                 refusals.refuse(topic, str(exc))
