@@ -9,6 +9,7 @@ needs no ROS install, and are re-exported here.
 
 from __future__ import annotations
 
+import array
 import math
 import struct
 
@@ -45,11 +46,23 @@ def header(seconds: float, frame: str = ODOM_FRAME) -> Header:
     return Header(stamp=to_time(seconds), frame_id=frame)
 
 
+def _doubles(values) -> array.array:
+    """A sequence<double> field's value: an array('d'), which rclpy's setters take without a
+    per-element check (a list of floats is checked element by element)."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(values, dtype=float).ravel().tobytes())
+    return out
+
+
+def _covariance(values) -> np.ndarray:
+    """A fixed-size double[] field's value: a float64 numpy array, which rclpy takes as it is."""
+    return np.array(values, dtype=float).ravel()
+
+
 # ---- joints -------------------------------------------------------------------------
 def joint_state(seconds: float, q, dq, tau) -> JointState:
     return JointState(header=header(seconds, ""), name=list(robot.JOINT_NAMES),
-                      position=[float(v) for v in q], velocity=[float(v) for v in dq],
-                      effort=[float(v) for v in tau])
+                      position=_doubles(q), velocity=_doubles(dq), effort=_doubles(tau))
 
 
 def joint_command(seconds: float, q_des, qd_des, tau_ff) -> JointState:
@@ -59,8 +72,7 @@ def joint_command(seconds: float, q_des, qd_des, tau_ff) -> JointState:
 
 def joint_gains(kp, kd) -> JointState:
     """The bridge's PD gains: position = Kp, velocity = Kd, per named joint."""
-    return JointState(name=list(robot.JOINT_NAMES), position=[float(v) for v in kp],
-                      velocity=[float(v) for v in kd])
+    return JointState(name=list(robot.JOINT_NAMES), position=_doubles(kp), velocity=_doubles(kd))
 
 
 def named_values(msg, expected, fields=("position", "velocity", "effort"), optional=("effort",)) -> list:
@@ -101,9 +113,9 @@ def odometry(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body, pose_co
     covariances (6, 6) row-major as nav_msgs has them (x, y, z, rotation about x, y, z)."""
     msg = Odometry(header=header(seconds), child_frame_id=BASE_FRAME)
     if pose_cov is not None:
-        msg.pose.covariance = [float(v) for v in np.asarray(pose_cov, float).ravel()]
+        msg.pose.covariance = _covariance(pose_cov)
     if twist_cov is not None:
-        msg.twist.covariance = [float(v) for v in np.asarray(twist_cov, float).ravel()]
+        msg.twist.covariance = _covariance(twist_cov)
     msg.pose.pose = Pose(position=Point(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
                          orientation=Quaternion(x=float(quat_xyzw[0]), y=float(quat_xyzw[1]),
                                                 z=float(quat_xyzw[2]), w=float(quat_xyzw[3])))
@@ -141,9 +153,9 @@ def imu(reading: ImuReading, variances=(0.0, 0.0, 0.0)) -> Imu:
     msg.angular_velocity = Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2]))
     msg.linear_acceleration = Vector3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
     var_q, var_w, var_a = (float(v) for v in variances)
-    msg.orientation_covariance = [float(v) for v in (np.eye(3) * var_q).ravel()]
-    msg.angular_velocity_covariance = [float(v) for v in (np.eye(3) * var_w).ravel()]
-    msg.linear_acceleration_covariance = [float(v) for v in (np.eye(3) * var_a).ravel()]
+    msg.orientation_covariance = _covariance(np.eye(3) * var_q)
+    msg.angular_velocity_covariance = _covariance(np.eye(3) * var_w)
+    msg.linear_acceleration_covariance = _covariance(np.eye(3) * var_a)
     return msg
 
 
@@ -157,8 +169,7 @@ def imu_reading(msg: Imu) -> ImuReading:
 # ---- feet ---------------------------------------------------------------------------
 def foot_contacts(seconds: float, contact, force) -> JointState:
     table = np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
-    return JointState(header=header(seconds), name=list(FOOT_CHANNELS),
-                      position=[float(v) for v in table.ravel()])
+    return JointState(header=header(seconds), name=list(FOOT_CHANNELS), position=_doubles(table))
 
 
 # ---- obstacles ----------------------------------------------------------------------
