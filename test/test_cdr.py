@@ -134,3 +134,39 @@ def test_a_huge_quaternion_is_refused_without_a_numpy_warning():
     msg.points[17].transforms[0].rotation.z = 1e300
     with pytest.raises(ValueError, match="point 17 rotation must be a unit yaw-only quaternion"):
         cdr.decode_base_reference(serialize_message(msg))
+
+
+def test_irregular_elements_try_the_record_layout_once(monkeypatch):
+    """Frame ids of two lengths in turn (or accelerations on every point) defeat the record
+    layout: the decoders try it once and then read element by element, rather than trying
+    again at every aligned element (quadratic in the length of a hostile message)."""
+    calls = {"poses": 0, "points": 0}
+    uniform_poses, uniform_points = cdr._uniform_poses, cdr._uniform_points
+
+    def counting_poses(*args):
+        calls["poses"] += 1
+        return uniform_poses(*args)
+
+    def counting_points(*args):
+        calls["points"] += 1
+        return uniform_points(*args)
+
+    monkeypatch.setattr(cdr, "_uniform_poses", counting_poses)
+    monkeypatch.setattr(cdr, "_uniform_points", counting_points)
+    n = 2000
+    w = cdr._Writer()
+    w.time(1.0)
+    w.string("odom")
+    w.pack(cdr._U32, n)
+    for i in range(n):
+        w.time(1.0 + i)
+        w.string("odom" if i % 2 else "odom_long_frame")
+        w.pack(cdr._7D, float(i), 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, align=8)
+    data = cdr.decode_path(bytes(w.buf))
+    np.testing.assert_array_equal(data.positions[:, 0], np.arange(n))
+    msg = codec.base_reference_msg(_reference(n=300))
+    for point in msg.points:
+        point.accelerations = [Twist()]
+    decoded = cdr.decode_base_reference(serialize_message(msg))
+    np.testing.assert_array_equal(decoded.pos, layout.base_reference(msg).pos)
+    assert calls["poses"] == 1 and calls["points"] <= 1

@@ -192,9 +192,10 @@ def decode_path(raw) -> PathData:
     frame = r.string()
     n = r.count(limit=MAX_PATH_POSES)
     stamps, rows = np.empty(n), np.empty((n, 7))
-    i = 0
+    i, tried = 0, False
     while i < n:
-        if r.pos % 8 == 4 and r.pos + 12 <= len(r.raw):      # 8-aligned: try the rest as records
+        if not tried and r.pos % 8 == 4 and r.pos + 12 <= len(r.raw):   # 8-aligned: the rest as records?
+            tried = True       # once: a path that does not fit is read pose by pose (linear time)
             (length,) = _U32.unpack_from(r.raw, r.pos + 8)
             if 0 < length <= 1 << 16:
                 records = _uniform_poses(r, length, n - i)
@@ -285,10 +286,12 @@ def decode_base_reference(raw) -> BaseReference:
         raise ValueError(f"{what} has no points")
     transforms, velocities = np.empty((n, 7)), np.empty((n, 6))
     offsets = np.empty((n, 2))   # time_from_start: sec, nanosec
-    k = 0
+    k, tried = 0, False
     while k < n:
-        if r.pos % 8 == 0 and _uniform_points(r, n - k, transforms[k:], velocities[k:], offsets[k:]):
-            break
+        if not tried and r.pos % 8 == 0:     # once: points that do not fit are read one by one (linear time)
+            tried = True
+            if _uniform_points(r, n - k, transforms[k:], velocities[k:], offsets[k:]):
+                break
         if r.count() != 1:
             raise ValueError(f"{what} point {k} needs one transform and one velocity")
         transforms[k] = r.unpack(_7D, align=8)
