@@ -97,8 +97,12 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     i_stood = np.searchsorted(truth.t, t_kill + 0.3)
     drift = np.max(np.hypot(truth.x[stood] - truth.x[i_stood], truth.y[stood] - truth.y[i_stood]))
     assert drift < 0.15                                             # where it stopped (the trunk rocks a few cm)
-    on_floor = (feet.t >= t_kill + 0.3) & (feet.t < t_restart)
-    assert feet.contact[on_floor].all(axis=1).mean() > 0.97         # on four feet (a foot unloads for a tick or two)
+    # on four feet (a foot unloads for a tick or two) from 0.5 s after the kill: the loop steps on
+    # the last MPC output until mpc_lost_after (2) due updates have timed out, up to about 0.09 s
+    # of sim time, so a swing can lift off just before the safe stand; its joint PD then takes
+    # about 0.3 s to put that foot down (a kill at a touchdown: all four down at +0.344 s)
+    on_floor = (feet.t >= t_kill + 0.5) & (feet.t < t_restart)
+    assert feet.contact[on_floor].all(axis=1).mean() > 0.97
     settled = (feet.t >= t_kill + 1.5) & (feet.t < t_restart)
     assert feet.contact[settled].all()
     speed = _max_speed(truth, t_kill + 1.5, t_restart)
