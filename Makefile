@@ -1,6 +1,6 @@
 # Two commands do all set-up on a fresh machine (idempotent):
 #   make demo   - the main job: the Go1 walks the paper's two-obstacle scenario, outputs in out/demo
-#   make test   - the test suite (pytest); `make test-fast` skips the slow closed-loop runs
+#   make test   - the test suite (pytest on both cores); `make test-fast` skips the slow closed-loop runs
 SHELL := /bin/bash
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
@@ -35,12 +35,12 @@ $(OSMESA):
 demo: deps
 	$(BIN)/legged-nav run paper_two_obstacles --out $(OUT) --video
 
+# Both cores, then the realtime tests alone; one closing line (test/run_suite.py, README "Tests").
 test: deps
-	@$(BIN)/python -m pytest; rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: that is a failure"; exit 1; fi; exit $$rc
+	$(BIN)/python test/run_suite.py
 
 test-fast: deps
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python test/run_suite.py -m "not slow"
 
 bench: deps
 	$(BIN)/python -m pip install --quiet "ompl>=2,<3"   # the planner benchmark's comparison (optional dependency)

@@ -148,6 +148,7 @@ def test_bad_parameters_are_refused_naming_parameter_and_value(executor):
     np.testing.assert_allclose(bridge.sim.kp[:3], [50.0, 60.0, 70.0])
 
 
+@pytest.mark.serial      # realtime: the machine to itself, after the parallel phase
 def test_realtime_mode_never_runs_ahead_of_the_wall_clock(executor):
     """Realtime with an external controller: physics steps only on commands it has (or holds
     within late_command_hold), never ahead of the wall clock; how close it keeps up depends

@@ -147,7 +147,8 @@ def test_a_namespaced_bag_feeds_a_node_as_the_same_bag_in_the_root_namespace(tmp
                 if regression.header_stamp(raw) <= until + 1e-9]
     worst = regression.compare(topics.BODY_REFERENCE, "trajectory_msgs/msg/MultiDOFJointTrajectory", recorded,
                                [raw for _, raw in out[topics.BODY_REFERENCE]])
-    assert worst.compared == len(recorded) > 10 and worst.value == 0.0, worst
+    # the recorded run's tolerance for another CPU (test_regression.BODY_TOLERANCE)
+    assert worst.compared == len(recorded) > 10 and worst.value <= 1e-9, worst
 
 
 def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced_context, tmp_path):

@@ -2,8 +2,9 @@
 re-records it): each stage's node, fed the run's recorded inputs in lockstep with its
 /clock (stack.regression.feed_node), publishes what the run recorded.
 
-Exact where lockstep makes it exact: the density planner and the body planner reproduce
-/plan and /body_reference bit for bit. The NMPC and the WBC reproduce /mpc/solution and
+Against the bag, within what another CPU's floating point changes (REFERENCE_CPU below):
+the body planner's /body_reference to 1e-9, the density planner's /plan to 0.1 m as a
+path; exact agreement is asserted where it holds, between two replays on this machine. The NMPC and the WBC reproduce /mpc/solution and
 /joint_command to ten times the eps_abs their ProxSuite QPs are solved to (NMPC 1e-5,
 WBC 1e-6): in the run their state came from the loop as objects (base velocity in the
 world frame), here from messages (velocity in the base frame, rotated back), which
@@ -16,6 +17,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
@@ -34,14 +36,24 @@ SCENARIO = DATA / "reference_scenario.yaml"
 NMPC_TOLERANCE = 1e-4      # N, m, rad: 10 x the NMPC QP's eps_abs
 WBC_TOLERANCE = 1e-5       # N m, rad, rad/s: 10 x the WBC QP's eps_abs
 STATE = [topics.ODOM, topics.JOINT_STATES, topics.FOOT_CONTACTS]
+# REFERENCE_CPU: the bag was recorded on an Intel Xeon. Replayed on an AMD EPYC (AVX2, no
+# AVX-512: numpy's SIMD maths takes other paths) /body_reference differs by 3.7e-14 and /plan
+# not at all; with glibc's FMA variants of libm switched off as well
+# (GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX,-FMA4, an older CPU's libm),
+# /body_reference still by 3.7e-14, but /plan's gradient flow, which heads almost straight at
+# the disc (the flow's saddle in front of it amplifies a 1e-9 step difference), ends as a
+# path up to 0.046 m from the recorded one (README, "Repeatability").
+BODY_TOLERANCE = 1e-9      # m, m/s, rad/s: 2.7e4 x the measured spread
+PLAN_TOLERANCE = 0.1       # m: the largest distance between the recorded and the replayed path
 
 
 def _recorded(topic):
     return [raw for _, raw in bag.read_bag(REFERENCE, [topic], decode="raw")[topic]]
 
 
-def _check(topic, outputs, tolerance=0.0, skip=(), until=None):
-    recorded = _recorded(topic)
+def _check(topic, outputs, tolerance=0.0, skip=(), until=None, recorded=None):
+    """``outputs`` against the bag's messages on ``topic`` (or against ``recorded``)."""
+    recorded = _recorded(topic) if recorded is None else recorded
     if until is not None:       # the recorded messages of the part fed
         recorded = [r for r in recorded if regression.header_stamp(r) <= until + 1e-9]
     replayed = [raw for _, raw in outputs[topic]]
@@ -66,17 +78,66 @@ def _planner(context):
         Parameter("scenario_file", value=str(SCENARIO)), Parameter("use_scenario_goal", value=False)])
 
 
+def _paths(raws):
+    """stamp -> (n, 2) positions of /plan messages."""
+    out = {}
+    for raw in raws:
+        msg = bag.deserialize(raw, "nav_msgs/msg/Path")
+        out[regression.header_stamp(raw)] = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses])
+    return out
+
+
+def _path_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest distance of a pose of either path to the other path's polyline (m)."""
+    def one_way(points, line):
+        if len(line) == 1:
+            return float(np.max(np.hypot(*(points - line[0]).T)))
+        p0, d = line[:-1], np.diff(line, axis=0)
+        u = np.clip(np.einsum("mk,nk->mn", points, d) - np.einsum("nk,nk->n", p0, d), 0, None)
+        u = np.clip(u / np.maximum(np.einsum("nk,nk->n", d, d), 1e-18), 0.0, 1.0)
+        nearest = p0[None] + u[..., None] * d[None]
+        return float(np.max(np.min(np.linalg.norm(points[:, None] - nearest, axis=2), axis=1)))
+    if len(a) == 0 or len(b) == 0:
+        return 0.0 if len(a) == len(b) else float("inf")
+    return max(one_way(a, b), one_way(b, a))
+
+
+def _planner_replay():
+    return regression.feed_node(REFERENCE, _planner, inputs=[topics.GOAL_POSE], before_clock=[topics.ODOM],
+                                outputs=[topics.PLAN])
+
+
 def test_the_density_planner_republishes_the_runs_plan():
-    out = regression.feed_node(REFERENCE, _planner, inputs=[topics.GOAL_POSE], before_clock=[topics.ODOM],
-                               outputs=[topics.PLAN])
-    _check(topics.PLAN, out)
+    out = _planner_replay()
+    recorded, replayed = _paths(_recorded(topics.PLAN)), _paths([raw for _, raw in out[topics.PLAN]])
+    assert set(replayed) == set(recorded) and len(recorded) > 10        # a plan at every recorded stamp
+    worst = max(_path_distance(recorded[t], replayed[t]) for t in recorded)
+    assert worst <= PLAN_TOLERANCE, f"a replayed /plan is {worst:.4f} m from the recorded one"
+    # two replays on one machine: bit for bit
+    again = _planner_replay()
+    _check(topics.PLAN, again, 0.0, recorded=[raw for _, raw in out[topics.PLAN]])
+
+
+def test_the_path_distance_is_the_largest_gap_between_two_polylines():
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    assert _path_distance(line, line) == 0.0
+    assert _path_distance(line, line[::2]) == 0.0                     # the same polyline, fewer poses
+    assert _path_distance(line, line + [0.0, 0.03]) == pytest.approx(0.03)
+    assert _path_distance(line, line[:2]) == pytest.approx(1.0)        # one ends a metre short
+    assert _path_distance(line, np.zeros((0, 2))) == float("inf")
+
+
+def _body_replay():
+    return regression.feed_node(REFERENCE, lambda ctx: BodyPlannerNode(context=ctx), inputs=[topics.PLAN],
+                                before_clock=[topics.ODOM], outputs=[topics.BODY_REFERENCE, topics.GAIT_COMMAND])
 
 
 def test_the_body_planner_reproduces_the_body_reference():
-    out = regression.feed_node(REFERENCE, lambda ctx: BodyPlannerNode(context=ctx), inputs=[topics.PLAN],
-                               before_clock=[topics.ODOM], outputs=[topics.BODY_REFERENCE, topics.GAIT_COMMAND])
-    _check(topics.BODY_REFERENCE, out)
+    out = _body_replay()
+    _check(topics.BODY_REFERENCE, out, BODY_TOLERANCE)
     assert [bag.deserialize(raw, "std_msgs/msg/String").data for _, raw in out[topics.GAIT_COMMAND]] == ["trot"]
+    # two replays on one machine: bit for bit
+    _check(topics.BODY_REFERENCE, _body_replay(), 0.0, recorded=[raw for _, raw in out[topics.BODY_REFERENCE]])
 
 
 def test_a_changed_node_fails_naming_the_topic_the_time_and_the_difference():

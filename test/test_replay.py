@@ -323,12 +323,24 @@ def test_a_replay_in_another_process_drives_a_sim_time_node(tmp_path, monkeypatc
         "sensor_msgs.msg", fromlist=["JointState"]).JointState, DEEP)], name="sim_time_node",
         parameter_overrides=[Parameter("use_sim_time", value=True)])
     executor.add_node(node)
-    proc = subprocess.Popen([str(LEGGED_NAV), "replay", str(REFERENCE), "--rate", "2", "--quiet",
+    # paused until discovery has matched the player's publishers to this node (on a busy
+    # machine that can take longer than the 2.5 s the replay lasts), then resumed by its service
+    proc = subprocess.Popen([str(LEGGED_NAV), "replay", str(REFERENCE), "--rate", "2", "--quiet", "--paused",
                              "--topics", topics.CLOCK, topics.ODOM, topics.JOINT_STATES],
                             env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    from std_srvs.srv import Trigger
+
+    resume = node.create_client(Trigger, "/bag_player/resume")
     try:
-        seen_times = []
         deadline = time.monotonic() + 90.0
+        while not (resume.service_is_ready() and all(node.count_publishers(t) >= 1 for t in
+                                                       (topics.CLOCK, topics.ODOM, topics.JOINT_STATES))):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[1]
+            executor.spin_once(timeout_sec=0.05)
+        future = resume.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=30)
+        assert future.result().success
+        seen_times = []
         while proc.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
             seen_times.append(node.get_clock().now().nanoseconds * 1e-9)

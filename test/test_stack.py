@@ -26,6 +26,12 @@ max_sim_time: 20.0
 """
 
 
+# The fully separated layout steps the WBC over DDS every tick (the slowest layout): a walk
+# of 1.2 m past a post is what its test needs to reach a goal on it.
+SEPARATE_WALK = SHORT_WALK.replace("name: short_walk", "name: separate_walk").replace(
+    "A 2 m walk", "A 1.2 m walk").replace("x: 2.0, y: 0.0}", "x: 1.2, y: 0.0}").replace("[1.0, 1.0]", "[0.6, 0.9]")
+
+
 @pytest.fixture
 def short_walk(tmp_path):
     path = tmp_path / "short_walk.yaml"
@@ -58,31 +64,69 @@ def _check_estimate(summary, bag_dir):
     assert abs(from_bag["velocity_error_m_s"]["rms"] - est["velocity_error_m_s"]["rms"]) < 0.01
 
 
-@pytest.mark.parametrize("scenario", ["paper_single_obstacle", "paper_two_obstacles", "cluttered"])
-def test_paper_scenarios_in_lockstep(scenario, tmp_path):
-    """The paper's two worlds and the cluttered one, on the state estimate (the default):
-    reached (judged on the truth), safe, and the estimate within its bounds."""
-    summary = run_scenario(RunOptions(scenario=scenario, out=tmp_path, quiet=True))
+# One lockstep run of each of the paper's two worlds and the cluttered one, on the state
+# estimate (the default), made once (conftest.closed_loop) and looked at by the five tests
+# below; its xdist_group keeps them on one worker. Sim time: to the goal (the scenario's
+# max_sim_time bounds it), since reaching it safely is what is asserted.
+PAPER_WORLDS = [pytest.param(name, marks=pytest.mark.xdist_group(f"run:{name}"))
+                for name in ("paper_single_obstacle", "paper_two_obstacles", "cluttered")]
+
+
+@pytest.fixture(scope="module", params=PAPER_WORLDS)
+def paper_run(request, closed_loop):
+    return closed_loop(request.param)
+
+
+def test_a_paper_world_is_reached_safely(paper_run):
+    """Reached (judged on the truth), no fall, no contact, no clipped torque, clear of the discs."""
+    summary = paper_run.summary
     _check_safe_arrival(summary)
-    _check_estimate(summary, tmp_path / "bag")
     assert summary["layout"] == "composed"
     assert summary["min_clearance_m"] > 0.2
     assert summary["tracking_rms_m"] < 0.15
+
+
+def test_a_paper_world_is_walked_on_an_estimate_within_its_bounds(paper_run):
+    _check_estimate(paper_run.summary, paper_run.bag)
+
+
+def test_a_paper_run_reports_its_timings_and_cpu(paper_run):
+    summary = paper_run.summary
     for key in ("planner_ms", "mpc_ms", "wbc_ms", "estimator_ms"):
         assert set(summary["timings"][key]) == {"median", "p95", "max"}
     assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "estimator", "physics"}
     assert summary["cpu_over_compute"] > 1.0      # the process did at least its stages' work
-    # the outputs: summary, a rosbag2 readable with rosbags' AnyReader, the plots
-    assert json.loads((tmp_path / "summary.json").read_text())["reached_goal"]
-    recorded = bag_topics(tmp_path / "bag")
+
+
+def test_a_paper_run_writes_its_summary_bag_and_plots(paper_run):
+    """The outputs: summary, a rosbag2 readable with rosbags' AnyReader, the plots."""
+    summary, out = paper_run.summary, paper_run.out
+    assert json.loads((out / "summary.json").read_text())["reached_goal"]
+    recorded = bag_topics(paper_run.bag)
     for topic in ("/odom", "/joint_states", "/foot_contacts", "/joint_command", "/mpc/solution", "/plan",
                   "/body_reference", "/clock"):
         assert recorded[topic][1] > 0, topic
     # the state for the outside at publish_rate (100 Hz of sim time), from t = 0 on
-    odom_times = [t for t, _ in read_bag(tmp_path / "bag", ["/odom"], decode="raw")["/odom"]]
+    odom_times = [t for t, _ in read_bag(paper_run.bag, ["/odom"], decode="raw")["/odom"]]
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 100
     for name in ("density_path.png", "trajectory.png", "grf.png"):
-        assert (tmp_path / name).stat().st_size > 10_000
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_the_report_of_a_paper_run_agrees_with_its_live_summary(paper_run, tmp_path):
+    """`legged-nav report` of the run's bag alone (the world from its custom data) against the
+    live summary: the same verdicts, and the metrics within what polling the newest /odom
+    (live) against every /odom (bag) can change."""
+    live = paper_run.summary
+    rep = report.write_report(paper_run.bag, tmp_path)
+    assert rep["world_from"] == "bag custom_data" and rep["scenario"] == live["scenario"]
+    for key in ("reached_goal", "fell", "obstacle_contacts"):
+        assert rep[key] == live[key], key
+    assert rep["final_distance_m"] == pytest.approx(live["final_distance_m"], abs=0.01)
+    assert rep["min_clearance_m"] <= live["min_clearance_m"] + 1e-4
+    assert rep["min_clearance_m"] == pytest.approx(live["min_clearance_m"], abs=5e-3)
+    assert rep["tracking_rms_m"] == pytest.approx(live["tracking_rms_m"], abs=3e-3)
+    assert rep["sim_time_s"] == pytest.approx(live["sim_time_s"], abs=0.01)
 
 
 EXACT = ("stop_reason", "reached_goal", "obstacle_contacts", "clipped_steps", "command_timeouts")
@@ -118,11 +162,13 @@ def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(s
     assert recorded["/mpc/solution"][1] >= 0.95 * summary["sim_time_s"] / 0.03
 
 
-def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypatch):
+def test_every_stage_its_own_process_wbc_over_dds(tmp_path, monkeypatch):
     """The fully separated mode (what `ros2 run` of each node gives): the WBC answers the
     bridge's state over DDS, in lockstep."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(60 + os.getpid() % 50))
-    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, separate_wbc=True,
+    world = tmp_path / "separate_walk.yaml"
+    world.write_text(SEPARATE_WALK)
+    summary = run_scenario(RunOptions(scenario=str(world), out=tmp_path, processes=True, separate_wbc=True,
                                       quiet=True))
     _check_safe_arrival(summary)
     for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "estimator", "recorder"):
@@ -133,6 +179,7 @@ def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypa
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
 
 
+@pytest.mark.serial      # realtime: the machine to itself, after the parallel phase
 def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
     """Realtime, 500 Hz, normal priority, the default bringup: the loop never steps ahead of
     the wall clock nor on a stale command; when the machine cannot keep up, simulated time

@@ -69,6 +69,11 @@ NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 CPU_WARMUP_S = 0.5              # s of sim time before the CPU accounting starts
+# A lockstep run is bounded by its sim time; this wall-time limit only catches a hang. The
+# slowest layout (--separate-wbc) took 10.8 wall s per sim s on a slow day (README, "Status"):
+# the limit leaves room for a machine three times slower than that, busy with another run.
+WALL_LIMIT_S_PER_SIM_S = 100.0
+WALL_LIMIT_MIN_S = 1800.0
 STATE_SOURCES = ("estimated", "ground_truth")
 
 
@@ -432,7 +437,7 @@ def _follow(runner: Runner, supervisor: Supervisor, max_sim_time: float, log,
     """Drive the run until it ends; returns the reason and the CPU / compute accounting."""
     wall0, next_print, reason = time.monotonic(), 0.0, None
     acc = {"cpu_start": None, "t_start": 0.0, "compute_start": None, "scheduling": {}}
-    wall_limit = max(600.0, 30.0 * max_sim_time)
+    wall_limit = max(WALL_LIMIT_MIN_S, WALL_LIMIT_S_PER_SIM_S * max_sim_time)
     while reason is None:
         runner.spin()
         supervisor.tick()
