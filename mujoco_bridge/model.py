@@ -1,7 +1,7 @@
 """Build the MuJoCo Go1 from the example-robot-data URDF with mujoco.MjSpec (no rclpy).
 
 What is added to the URDF comes from ``urdf/go1_mujoco.yaml``: the free joint, a
-floor, one torque motor per joint limited to the URDF effort, foot contact
+floor, one PD actuator per joint limited to the URDF effort (the driver's law), foot contact
 friction, and vertical cylinder obstacles placed from a scenario.
 """
 
@@ -118,9 +118,16 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
         act.name = name
         act.target = name
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_motor()
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        act.ctrlrange = np.array([-effort, effort])
+        # the driver's PD law in MuJoCo (mujoco_bridge.sim): a general actuator of force
+        # ctrl + biasprm[1] q + biasprm[2] qd, ctrl = tau_ff + Kp q* + Kd qd*, bias -Kp q - Kd qd,
+        # limited to the URDF effort (Go1Sim sets the gains)
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        act.gainprm = np.array([1.0] + [0.0] * 9)
+        act.biasprm = np.zeros(10)
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = np.array([-effort, effort])
 
     scene = settings["scene"]
     world = spec.worldbody

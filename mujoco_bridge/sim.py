@@ -4,9 +4,12 @@ At every physics step the driver applies, per joint,
 
     tau = tau_ff + Kp (q* - q) + Kd (qd* - qd)
 
-clipped to the URDF effort limit (each clipped step is counted). Like a real
-driver it falls back to damping mode (tau = -Kd_damp qd) when no command has
-arrived for longer than a timeout, and it detects falls and obstacle contacts.
+clipped to the URDF effort limit (each clipped step is counted). The law runs inside
+MuJoCo, as one general actuator per joint (mujoco_bridge.model): gain 1 on
+ctrl = tau_ff + Kp q* + Kd qd*, bias -Kp q - Kd qd, force range the URDF effort; a
+command sets ctrl, the gains set the bias. Like a real driver it falls back to damping
+mode (tau = -Kd_damp qd: ctrl 0, bias -Kd_damp qd) when no command has arrived for
+longer than a timeout, and it detects falls and obstacle contacts.
 All vectors are in the canonical joint order of ``legged_density_planner.common.robot``.
 """
 
@@ -157,6 +160,13 @@ class Go1Sim:
         self._foot_set = set(int(g) for g in self.ix.foot_geom)
         self._obstacle_set = set(int(g) for g in self.ix.obstacle_geoms)
         self._robot_set = set(int(g) for g in self.ix.robot_geoms)
+        self._foot_leg = {int(g): leg for leg, g in enumerate(self.ix.foot_geom)}
+        acts = np.asarray(self.ix.actuator, dtype=int)
+        if not np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))):
+            raise robot.RobotDescriptionError(f"the joint actuators must be consecutive, got ids {acts.tolist()}")
+        self._actuators = slice(int(acts[0]), int(acts[0]) + len(acts))   # canonical joint order
+        self._pd_mode = None              # what the actuators hold: "pd", "damping" (None: not set yet)
+        self._gains_in_model = None       # the (kp, kd) arrays the actuators' bias holds in "pd"
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.kp = self.settings.kp.copy()
         self.kd = self.settings.kd.copy()
@@ -181,6 +191,8 @@ class Go1Sim:
         qx, qy, qz, qw = yaw_quat_xyzw(yaw)
         self.data.qpos[r + 3:r + 7] = [qw, qx, qy, qz]  # MuJoCo stores w first
         self.data.qpos[self.ix.qpos] = joints
+        self._pd_mode = None
+        self._set_damping()
         mujoco.mj_forward(self.model, self.data)
         self.command = None
         self._last_command_time = -math.inf
@@ -206,10 +218,33 @@ class Go1Sim:
             if np.max(gains) > bound:
                 raise ValueError(f"{name} must be at most {bound:g}, got {np.max(gains)!r}")
         self.kp, self.kd = kp, kd
+        if self._pd_mode == "pd":
+            self._set_pd()
 
     def set_command(self, command: JointCommand) -> None:
         self.command = command
         self._last_command_time = self.data.time
+        if self._pd_mode == "pd":
+            self._set_pd()
+
+    # ---- the driver's law in the actuators ---------------------------------------------
+    def _set_pd(self) -> None:
+        """The actuators apply tau_ff + Kp (q* - q) + Kd (qd* - qd) of the command."""
+        c, a = self.command, self._actuators
+        self.data.ctrl[a] = c.tau + self.kp * c.q + self.kd * c.qd
+        if self._pd_mode != "pd" or self._gains_in_model is not (self.kp, self.kd):
+            self.model.actuator_biasprm[a, 1] = -self.kp
+            self.model.actuator_biasprm[a, 2] = -self.kd
+            self._gains_in_model = (self.kp, self.kd)
+        self._pd_mode = "pd"
+
+    def _set_damping(self) -> None:
+        """The actuators apply -Kd_damp qd."""
+        a = self._actuators
+        self.data.ctrl[a] = 0.0
+        self.model.actuator_biasprm[a, 1] = 0.0
+        self.model.actuator_biasprm[a, 2] = -self.settings.damping_kd
+        self._pd_mode, self._gains_in_model = "damping", None
 
     def reject_command(self) -> None:
         self.counters["rejected_commands"] += 1
@@ -236,28 +271,27 @@ class Go1Sim:
         return self._mass
 
     # ---- stepping -------------------------------------------------------------------
-    def _torque(self) -> np.ndarray:
-        q = self.data.qpos[self.ix.qpos]
-        dq = self.data.qvel[self.ix.qvel]
+    def _update_mode(self) -> None:
+        """Command or damping mode for the next physics step (a stale command times out)."""
         stale = self.data.time - self._last_command_time > self.settings.command_timeout + 1e-12
         if self.command is None or stale:
             if not self.damping_mode and self.command is not None:
                 self.counters["command_timeouts"] += 1
             self.damping_mode = True
-            return -self.settings.damping_kd * dq
+            if self._pd_mode != "damping":
+                self._set_damping()
+            return
         self.damping_mode = False
-        c = self.command
-        return c.tau + self.kp * (c.q - q) + self.kd * (c.qd - dq)
+        if self._pd_mode != "pd":
+            self._set_pd()
 
     def step_physics(self) -> None:
-        tau = self._torque()
-        clipped = np.abs(tau) > self.effort_limit
-        self.last_clipped = bool(clipped.any())
+        self._update_mode()
+        mujoco.mj_step(self.model, self.data)
+        # the force MuJoCo applied, after its force range: at the limit exactly when clipped
+        self.last_clipped = bool((np.abs(self.data.actuator_force[self._actuators]) >= self.effort_limit).any())
         if self.last_clipped:
             self.counters["clipped_steps"] += 1
-            tau = np.clip(tau, -self.effort_limit, self.effort_limit)
-        self.data.ctrl[self.ix.actuator] = tau
-        mujoco.mj_step(self.model, self.data)
         self.counters["physics_steps"] += 1
         self._check_contacts_and_fall()
 
@@ -268,20 +302,17 @@ class Go1Sim:
         return self.state()
 
     def _check_contacts_and_fall(self) -> None:
-        ncon = self.data.ncon
         bad_floor = False
-        if ncon:
-            g1 = self.data.contact.geom1[:ncon]
-            g2 = self.data.contact.geom2[:ncon]
+        if self.data.ncon:
             touching_obstacle = False
-            for a, b in zip(g1.tolist(), g2.tolist()):
-                pair = (a, b) if a in self._robot_set else (b, a)
-                if pair[0] not in self._robot_set:
+            robots, obstacles, feet = self._robot_set, self._obstacle_set, self._foot_set
+            for a, b in self.data.contact.geom.tolist():
+                mine, other = (a, b) if a in robots else (b, a)
+                if mine not in robots:
                     continue
-                other = pair[1]
-                if other in self._obstacle_set:
+                if other in obstacles:
                     touching_obstacle = True
-                elif other == self.ix.floor_geom and pair[0] not in self._foot_set:
+                elif other == self.ix.floor_geom and mine not in feet:
                     bad_floor = True
             if touching_obstacle:
                 self.counters["obstacle_contact_steps"] += 1
@@ -308,15 +339,18 @@ class Go1Sim:
         contact = np.zeros(len(robot.LEGS), dtype=bool)
         force = np.zeros((len(robot.LEGS), 3))
         wrench = np.zeros(6)
-        for i in range(self.data.ncon):
+        legs = self._foot_leg
+        for i, (g1, g2) in enumerate(self.data.contact.geom.tolist()):
+            leg1, leg2 = legs.get(g1, -1), legs.get(g2, -1)
+            if leg1 < 0 and leg2 < 0:
+                continue
             con = self.data.contact[i]
-            for leg, geom in enumerate(self.ix.foot_geom):
-                if geom not in (con.geom1, con.geom2):
-                    continue
-                mujoco.mj_contactForce(self.model, self.data, i, wrench)
-                f_world = con.frame.reshape(3, 3).T @ wrench[:3]  # force of geom1 on geom2
-                force[leg] += f_world if con.geom2 == geom else -f_world
-                contact[leg] = True
+            mujoco.mj_contactForce(self.model, self.data, i, wrench)
+            f_world = con.frame.reshape(3, 3).T @ wrench[:3]  # force of geom1 on geom2
+            for leg, sign in sorted(((leg1, -1.0), (leg2, 1.0))):
+                if leg >= 0:
+                    force[leg] += f_world if sign > 0 else -f_world
+                    contact[leg] = True
         return contact, force
 
     def state(self) -> SimState:
@@ -334,7 +368,7 @@ class Go1Sim:
             base_ang_vel=d.qvel[v + 3:v + 6].copy(),  # free joint: body-frame angular velocity
             q=d.qpos[ix.qpos].copy(),
             dq=d.qvel[ix.qvel].copy(),
-            tau=d.ctrl[ix.actuator].copy(),
+            tau=d.actuator_force[ix.actuator].copy(),
             foot_contact=contact,
             foot_force=force,
             foot_pos=d.site_xpos[ix.foot_site].copy(),

@@ -65,6 +65,9 @@ def main(argv=None) -> int:
     parser.add_argument("-m", dest="marker", default=None, help="a marker expression for both phases")
     parser.add_argument("--workers", type=int, default=WORKERS, help="xdist workers of the parallel phase")
     args, extra = parser.parse_known_args(argv)
+    # Ctrl-C is ours to pass on, even where this process was started with SIGINT ignored
+    # (an interpreter that starts with SIGINT ignored keeps it so; an xdist worker's children do)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     narrow = f"({args.marker}) and " if args.marker else ""
     pytest = [sys.executable, "-m", "pytest"]
     totals = {"passed": 0, "failed": 0, "skipped": 0}

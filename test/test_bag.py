@@ -278,6 +278,52 @@ def test_recorder_node_arguments():
     assert (o.out_dir, o.storage, o.best_effort) == ("/tmp/y", "sqlite3", True)
     with pytest.raises(SystemExit):
         recorder_node.parse_args(["bag_recorder_node", "/tmp/z", "--storage", "rosbag1"])
+    o = recorder_node.parse_args(["bag_recorder_node", "/tmp/w", "--wait-for", "odom=state_estimator"])
+    assert o.wait_for == {"odom": "state_estimator"}
+    with pytest.raises(SystemExit):
+        recorder_node.parse_args(["bag_recorder_node", "/tmp/v", "--wait-for", "odom"])
+
+
+def test_the_recorder_takes_the_other_topics_once_it_hears_the_node_it_waits_for(executor, tmp_path):
+    """wait_for_publishers: /odom first; /joint_states (a topic the bridge's start waits on)
+    only once a node named state_estimator publishes /odom and that publisher is matched."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    specs = [rec.TopicSpec(topics.JOINT_STATES, JointState, RELIABLE), rec.TopicSpec(topics.ODOM, Odometry, RELIABLE)]
+    with pytest.raises(ValueError, match=r"wait_for_publishers names topics that are not recorded: \['imu'\]"):
+        rec.BagRecorder(tmp_path / "bad", specs, context=executor.context, wait_for_publishers={"imu": "x"})
+    recorder = rec.BagRecorder(tmp_path / "bag", specs, context=executor.context,
+                               wait_for_publishers={topics.ODOM: "state_estimator"})
+    bridge = Node("mujoco_bridge", context=executor.context)
+    for node in (recorder, bridge):
+        executor.add_node(node)
+    joints = bridge.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
+    bridge.create_publisher(Odometry, topics.ODOM, RELIABLE)      # the bridge's /odom: not the one waited for
+    spin_until(executor, lambda: recorder.count_publishers(topics.ODOM) == 1, timeout=10)
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.02)
+    assert recorder.waiting_for() == [topics.ODOM] and joints.get_subscription_count() == 0
+    estimator = Node("state_estimator", context=executor.context)
+    executor.add_node(estimator)
+    odom = estimator.create_publisher(Odometry, topics.ODOM, RELIABLE)
+    spin_until(executor, lambda: joints.get_subscription_count() == 1, timeout=10)
+    assert recorder.waiting_for() == []
+    odom.publish(ros_codec.odometry(0.0, [0, 0, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+    joints.publish(ros_codec.joint_state(0.0, *robot.nominal_stand()[1:], np.zeros(12), np.zeros(12)))
+    spin_until(executor, lambda: recorder.counts[topics.ODOM] == 1 and recorder.counts[topics.JOINT_STATES] == 1)
+
+
+def test_the_recorder_takes_the_other_topics_after_its_wait_timeout(executor, tmp_path):
+    from sensor_msgs.msg import JointState
+
+    specs = [rec.TopicSpec(topics.JOINT_STATES, JointState, RELIABLE), rec.TopicSpec(topics.ODOM, Odometry, RELIABLE)]
+    recorder = rec.BagRecorder(tmp_path / "bag", specs, context=executor.context,
+                               wait_for_publishers={topics.ODOM: "state_estimator"}, wait_timeout=0.3)
+    executor.add_node(recorder)
+    joints = recorder.create_publisher(JointState, topics.JOINT_STATES, RELIABLE)
+    spin_until(executor, lambda: joints.get_subscription_count() == 1, timeout=10)
+    assert recorder.waiting_for() == [topics.ODOM]       # never heard: subscribed anyway (and logged)
 
 
 def test_best_effort_recorder_keeps_latched_topics_reliable():

@@ -31,8 +31,23 @@ def test_pd_law_is_applied_at_each_physics_step():
     sim.set_command(cmd)
     q, dq = sim.data.qpos[sim.ix.qpos].copy(), sim.data.qvel[sim.ix.qvel].copy()
     sim.step_physics()
+    # the force MuJoCo's actuators applied in that step (from the state at its start)
     expected = 0.3 + 30.0 * (q_target - q) + 0.5 * (0.1 - dq)
-    np.testing.assert_allclose(sim.data.ctrl[sim.ix.actuator], expected)
+    np.testing.assert_allclose(sim.data.actuator_force[sim.ix.actuator], expected, rtol=0, atol=1e-12)
+    # new gains take effect at the next step; so does the damping mode after the command timeout
+    sim.set_gains(10.0, 2.0)
+    q, dq = sim.data.qpos[sim.ix.qpos].copy(), sim.data.qvel[sim.ix.qvel].copy()
+    sim.step_physics()
+    np.testing.assert_allclose(sim.data.actuator_force[sim.ix.actuator],
+                               0.3 + 10.0 * (q_target - q) + 2.0 * (0.1 - dq), rtol=0, atol=1e-12)
+    while sim.time <= sim.settings.command_timeout + 0.002:
+        sim.step_physics()
+    dq = sim.data.qvel[sim.ix.qvel].copy()
+    sim.step_physics()
+    assert sim.damping_mode and sim.counters["command_timeouts"] == 1
+    np.testing.assert_allclose(sim.data.actuator_force[sim.ix.actuator], -sim.settings.damping_kd * dq,
+                               rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(sim.state().tau, sim.data.actuator_force[sim.ix.actuator])
 
 
 def test_torques_are_clipped_to_the_urdf_limits_and_counted():
@@ -40,8 +55,11 @@ def test_torques_are_clipped_to_the_urdf_limits_and_counted():
     tau = np.full(12, 100.0)
     sim.set_command(JointCommand(sim.data.qpos[sim.ix.qpos].copy(), np.zeros(12), tau, 0.0))
     sim.step_control()
-    np.testing.assert_allclose(sim.data.ctrl[sim.ix.actuator], robot.urdf_joint_limits().effort)
+    np.testing.assert_allclose(sim.data.actuator_force[sim.ix.actuator], robot.urdf_joint_limits().effort)
     assert sim.counters["clipped_steps"] == sim.settings.substeps
+    sim.set_command(stand_command(sim))          # within the limits: not clipped
+    sim.step_control()
+    assert sim.counters["clipped_steps"] == sim.settings.substeps and not sim.last_clipped
 
 
 def test_stands_and_foot_forces_sum_to_weight():
@@ -88,7 +106,7 @@ def test_command_timeout_gives_damping_mode():
     assert sim.counters["command_timeouts"] == 1
     dq = sim.data.qvel[sim.ix.qvel]
     sim.step_physics()
-    np.testing.assert_allclose(sim.data.ctrl[sim.ix.actuator], -2.0 * dq, atol=1e-12)
+    np.testing.assert_allclose(sim.data.actuator_force[sim.ix.actuator], -2.0 * dq, rtol=0, atol=1e-12)
     sim.set_command(stand_command(sim))                 # a fresh command ends damping mode
     sim.step_physics()
     assert not sim.damping_mode

@@ -26,8 +26,9 @@ def test_limits_come_from_the_urdf(engines):
     expected = np.tile([23.7, 23.7, 35.55], 4)
     np.testing.assert_allclose(limits.effort, expected)
     np.testing.assert_allclose(pmodel.effortLimit[6:], expected)
-    np.testing.assert_allclose(mj.actuator_ctrlrange[ix.actuator, 1], expected)
-    np.testing.assert_allclose(mj.actuator_ctrlrange[ix.actuator, 0], -expected)
+    np.testing.assert_allclose(mj.actuator_forcerange[ix.actuator, 1], expected)     # the PD actuators' force
+    np.testing.assert_allclose(mj.actuator_forcerange[ix.actuator, 0], -expected)
+    assert mj.actuator_forcelimited[ix.actuator].all() and not mj.actuator_ctrllimited[ix.actuator].any()
     np.testing.assert_allclose(mj.dof_damping[ix.qvel], limits.damping)
     np.testing.assert_allclose(mj.dof_frictionloss[ix.qvel], limits.friction)
     np.testing.assert_allclose(mj.jnt_range[[mj.dof_jntid[d] for d in ix.qvel]],

@@ -3,7 +3,11 @@
 # these are the simulator's own settings (contacts, actuators, scene).
 physics:
   timestep: 0.001          # s (1 kHz physics; the PD law is applied at every step)
-  integrator: implicitfast # implicit in joint damping, stable with stiff PD gains
+  # Euler: implicit in joint damping (stable with it), explicit in the actuators' PD law
+  # (mujoco_bridge.sim), as a motor driver applies it once per step. implicitfast would
+  # integrate the law's Kd term implicitly as well: other dynamics (README, "The driver's
+  # PD law runs inside MuJoCo").
+  integrator: euler
   cone: elliptic
   iterations: 50
 contacts:

@@ -247,6 +247,10 @@ class Runner:
                 "recorder", MODULES["recorder"],
                 [str(bag_dir)] + (["--best-effort"] if o.mode == "realtime" else [])
                 + [f"--custom-data={k}={v}" for k, v in self.bag_metadata.items()]
+                # the separate layout's /odom comes from state_estimator_node: the recorder (and so
+                # the bridge's clock, which waits for the recorder) waits until it hears that node
+                + ([f"--wait-for={topics.ODOM}=state_estimator"] if not self.composed and o.state == "estimated"
+                   else [])
                 + (["--ros-args", *ns_args] if ns_args else []),
                 out, nice=NICENESS["recorder"])
             self.wait_until(lambda: self.count_subscribers(topics.ODOM) >= 1, RECORDER_START_TIMEOUT,

@@ -235,6 +235,11 @@ class BagPlayer(StackNode):
                                       self.paused)
 
 
+def _interrupted(player) -> None:
+    if player is not None:
+        print(f"\nlegged-nav replay: interrupted at {player.progress_text()}", file=sys.stderr)
+
+
 def run_player(path, options: playback.PlaybackOptions, args=None) -> int:
     """The ``legged-nav replay`` process: play, then exit 0 (also on Ctrl-C, mid-bag); a
     path that is not a readable bag, or a bag that breaks off, prints why and exits 2."""
@@ -249,8 +254,13 @@ def run_player(path, options: playback.PlaybackOptions, args=None) -> int:
         print(f"legged-nav replay: {exc}", file=sys.stderr)
         status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        if player is not None:
-            print(f"\nlegged-nav replay: interrupted at {player.progress_text()}", file=sys.stderr)
+        _interrupted(player)
+    except Exception:
+        # rclpy's SIGINT handler shuts the context down at once: a wait set built after that
+        # raises RCLError (context not valid). That is Ctrl-C too, not a crash (as run_node).
+        if rclpy.ok():
+            raise
+        _interrupted(player)
     finally:
         if player is not None:
             player.destroy_node()

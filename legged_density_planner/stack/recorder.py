@@ -33,9 +33,11 @@ from __future__ import annotations
 
 import importlib
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import rclpy.clock
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -46,6 +48,7 @@ from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.stack import bag
 
 NODE_NAME = "bag_recorder"
+WAIT_FOR_PUBLISHERS_TIMEOUT = 30.0   # s of wall time (BagRecorder's wait_for_publishers)
 
 
 @dataclass(frozen=True)
@@ -135,13 +138,20 @@ class BagRecorder(StackNode):
     a reliable, niced recorder process stalled the whole realtime control loop about once
     a second, a best-effort one did not.
     It may then miss messages, which ``counts`` shows against the publishers' counters.
+    ``wait_for_publishers`` {topic: node name}: the recorder subscribes to those topics
+    first and to the others only once each has a publisher of that node and every
+    publisher the graph knows on it is matched (or after ``wait_timeout`` wall seconds,
+    logged). A bridge that waits for the recorder's subscriptions before its clock leaves
+    t = 0 (``start_after_nodes``) then also waits until the recorder hears a topic another
+    process publishes (the separate layout's /odom, from state_estimator_node).
     ``counts`` holds the messages written per topic;
     :meth:`close` (also called by ``destroy_node``) finalises the bag. Relative names are
     recorded as the node resolves them (in its namespace, which goes in the custom data).
     """
 
     def __init__(self, path, topic_specs=None, *, storage: str = bag.DEFAULT_STORAGE, depth: int = 1000,
-                 custom_data: dict | None = None, best_effort: bool = False, **kwargs):
+                 custom_data: dict | None = None, best_effort: bool = False, wait_for_publishers: dict | None = None,
+                 wait_timeout: float = WAIT_FOR_PUBLISHERS_TIMEOUT, **kwargs):
         specs = list(default_topics() if topic_specs is None else topic_specs)
         names = [s.topic for s in specs]
         if len(set(names)) != len(names):
@@ -163,19 +173,56 @@ class BagRecorder(StackNode):
             if self.get_namespace() != "/":     # the readers resolve the stack's names in it
                 writer.set_custom_data(bag.NAMESPACE_KEY, self.get_namespace())
             writer.open()
+            wait = dict(wait_for_publishers or {})
+            unknown = set(wait) - set(names)
+            if unknown:
+                raise ValueError(f"wait_for_publishers names topics that are not recorded: {sorted(unknown)}")
+            self._deferred, self._waited = [], {}
             for spec in specs:
                 name = self.resolve_topic_name(spec.topic)
                 conn = self._writer.add_connection(name, spec.msgtype, typestore=store,
                                                    offered_qos_profiles=[rosbags_qos(spec.qos)])
                 callback = self._make_callback(name, conn, ros_codec.starts_with_stamp(spec.msg_class))
-                self.create_subscription(spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort),
-                                         raw=True)
+                args = (spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort))
+                if not wait or spec.topic in wait:
+                    sub = self.create_subscription(*args, raw=True)
+                    if spec.topic in wait:
+                        self._waited[spec.topic] = (sub, wait[spec.topic])
+                else:
+                    self._deferred.append(args)
+            if self._deferred:
+                self._wait_deadline = time.monotonic() + wait_timeout
+                self._wait_timer = self.create_timer(0.05, self._subscribe_the_rest,
+                                                     clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
         except BaseException:
             self._closed = True
             self._writer.abort()
             super().destroy_node()
             raise
         self.get_logger().info(f"recording {len(specs)} topics to {self.path} ({storage})")
+
+    def waiting_for(self) -> list[str]:
+        """The topics of ``wait_for_publishers`` not heard yet (empty once all are matched)."""
+        waiting = []
+        for topic, (sub, node_name) in self._waited.items():
+            infos = self.get_publishers_info_by_topic(sub.topic_name)
+            if node_name not in {i.node_name for i in infos} or sub.get_publisher_count() < len(infos):
+                waiting.append(topic)
+        return waiting
+
+    def _subscribe_the_rest(self) -> None:
+        waiting = self.waiting_for()
+        if waiting and time.monotonic() < self._wait_deadline:
+            return
+        if waiting:
+            self.get_logger().error(f"subscribing to the rest without {', '.join(waiting)}: no match within "
+                                    "the wait timeout")
+        self._wait_timer.cancel()
+        self.destroy_timer(self._wait_timer)
+        for args in self._deferred:
+            self.create_subscription(*args, raw=True)
+        self._deferred = []
+        self.get_logger().info("every topic subscribed" + (f" (after {', '.join(self._waited)})" if self._waited else ""))
 
     def _make_callback(self, topic: str, connection, stamped: bool):
         clock = self.get_clock()

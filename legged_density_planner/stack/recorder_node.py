@@ -2,7 +2,7 @@
 is not available with the PyPI ROS 2; this records every topic of the stack).
 
     ros2 run legged_density_planner bag_recorder_node OUT_DIR [--storage mcap|sqlite3] [--best-effort]
-        [--custom-data KEY=VALUE ...]
+        [--custom-data KEY=VALUE ...] [--wait-for TOPIC=NODE ...]
 
 OUT_DIR must not exist yet. The bag is finished (index, metadata.yaml) on Ctrl-C or
 SIGTERM. See :class:`legged_density_planner.stack.recorder.BagRecorder` for the topics, QoS and
@@ -26,6 +26,9 @@ def parse_args(argv):
     parser.add_argument("--storage", choices=bag.STORAGES, default=bag.DEFAULT_STORAGE)
     parser.add_argument("--best-effort", action="store_true",
                         help="take the volatile topics best effort: never slow a publisher down (realtime)")
+    parser.add_argument("--wait-for", action="append", default=[], metavar="TOPIC=NODE",
+                        help="subscribe to the other topics once TOPIC has a matched publisher of node NODE "
+                             "(repeatable; BagRecorder's wait_for_publishers)")
     parser.add_argument("--custom-data", action="append", default=[], metavar="KEY=VALUE",
                         help="an entry of the bag's metadata custom_data (repeatable)")
     options = parser.parse_args(remove_ros_args(argv)[1:])
@@ -33,6 +36,10 @@ def parse_args(argv):
         options.custom_data = dict(item.split("=", 1) for item in options.custom_data)
     except ValueError:
         parser.error(f"--custom-data needs KEY=VALUE, got {options.custom_data!r}")
+    try:
+        options.wait_for = dict(item.split("=", 1) for item in options.wait_for)
+    except ValueError:
+        parser.error(f"--wait-for needs TOPIC=NODE, got {options.wait_for!r}")
     return options
 
 
@@ -40,7 +47,8 @@ def main(args=None) -> int:
     argv = sys.argv if args is None else args
     options = parse_args(argv)
     return run_node(lambda: recorder.BagRecorder(options.out_dir, storage=options.storage,
-                                                 best_effort=options.best_effort, custom_data=options.custom_data),
+                                                 best_effort=options.best_effort, custom_data=options.custom_data,
+                                                 wait_for_publishers=options.wait_for),
                     "bag_recorder_node", argv)
 
 
