@@ -104,6 +104,18 @@ def imu_fault(readings: SensorReadings, timeout: float) -> str:
     return ""
 
 
+def unjoined_sensors(stamps: dict, kinds, since: float, timeout: float) -> tuple[float, list]:
+    """Which sensors keep a tick from joining, and the tick: ``stamps`` {kind: stamp} of the
+    parts held for a join (every kind must arrive with one stamp), ``since`` the stamp of the
+    last joined tick (or of the first message). The tick is the newest stamp held; a kind
+    is late when its part is older than that tick by more than ``timeout`` (s), or missing
+    while the tick is more than ``timeout`` after ``since``. (tick, []) while nothing is late."""
+    newest = max(stamps.values())
+    late = [k for k in kinds if (k in stamps and newest - stamps[k] > timeout + 1e-9)
+            or (k not in stamps and newest - since > timeout + 1e-9)]
+    return newest, late
+
+
 class StateEstimator:
     """Constant: settings and the leg kinematics. Mutable: the filter, the last good estimate,
     the fault state, counters and update times."""
@@ -160,14 +172,22 @@ class StateEstimator:
         return self.last
 
     def _on_fault(self, reason: str, readings: SensorReadings) -> None:
+        self.report_fault(reason, readings.t)
+
+    def report_fault(self, reason: str, t: float) -> Estimate | None:
+        """A tick at ``t`` that cannot be used, found by the caller (the node on its own: its
+        sensors did not join, see :func:`unjoined_sensors`): the same latch as a fault of the
+        readings. Counted, ``fault`` set until good readings come again, the last good state
+        kept (returned, stamped ``t``, with the reason)."""
         if not self.fault:
             self.counters["faults"] += 1
         self.fault, self.last_fault_reason = reason, reason
         self.counters["faulty_ticks"] += 1
-        self._t = readings.t
+        self._t = t
         if self.last is not None:
-            self.last = Estimate(replace(self.last.state, t=readings.t), self.last.position_cov,
+            self.last = Estimate(replace(self.last.state, t=t), self.last.position_cov,
                                  self.last.velocity_cov, np.zeros(4, bool), reason)
+        return self.last
 
     def _estimate(self, readings: SensorReadings, planned_stance) -> None:
         s, kf, imu = self.settings, self.filter, readings.imu

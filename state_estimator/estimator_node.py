@@ -12,7 +12,9 @@ The policies and the mathematics are those of the core state_estimator.estimator
 
 A fault (IMU not finite, not a unit quaternion, stale; encoders not finite) is
 reported on the status and in the log; /odom is not published for it (on its own)
-and the loop stands the robot (composed).
+and the loop stands the robot (composed). On its own, a tick whose three topics have
+not joined within ``imu_timeout`` (one of them late or missing: an IMU whose stamp stops
+advancing, say) is the same fault, named with the late topic, status WARN.
 """
 
 from __future__ import annotations
@@ -31,8 +33,12 @@ from legged_density_planner.ros.inputs import InputRefusals
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.ros.spin import run_node
-from state_estimator.estimator import EstimatorSettings, StateEstimator
+from state_estimator.estimator import EstimatorSettings, StateEstimator, unjoined_sensors
 from state_estimator.kalman import KalmanSettings
+
+# the topics of the SensorAssembler's kinds (a late one is named in the fault)
+JOINED_TOPICS = {"imu": topics.IMU, "joints": topics.JOINT_STATES, "contacts": topics.FOOT_CONTACTS}
+LATE_PREFIX = "sensors not joined:"
 
 KALMAN_FIELDS = ("accel_noise", "foot_drift", "foot_position_noise", "foot_velocity_noise", "foot_height_noise",
                  "swing_factor", "foot_radius", "initial_position_std", "initial_velocity_std")
@@ -94,9 +100,13 @@ class StateEstimatorNode(StackNode):
             return
         self.pub_odom = self.create_publisher(Odometry, topics.ODOM, RELIABLE)
         self.assembler = ros_codec.SensorAssembler()
-        ros_codec.subscribe_joined(self, ((Imu, topics.IMU, self.assembler.add_imu),
-                                          (JointState, topics.JOINT_STATES, self.assembler.add_joints),
-                                          (JointState, topics.FOOT_CONTACTS, self.assembler.add_contacts)),
+        self._joined_at = None         # stamp of the last joined tick (or of the first message)
+        self._late_tick = None         # the newest tick already reported as not joined
+        self._joined_topics = {k: self.resolve_topic_name(t) for k, t in JOINED_TOPICS.items()}   # /ns/imu, ...
+        a = self.assembler
+        ros_codec.subscribe_joined(self, ((Imu, topics.IMU, self._watched(a.add_imu)),
+                                          (JointState, topics.JOINT_STATES, self._watched(a.add_joints)),
+                                          (JointState, topics.FOOT_CONTACTS, self._watched(a.add_contacts))),
                                    self._on_readings, self.refusals, LATEST)
         self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
         self.get_logger().info("state estimator: /imu, /joint_states, /foot_contacts -> /odom")
@@ -130,7 +140,38 @@ class StateEstimatorNode(StackNode):
             return
         self.planned = planned
 
+    def _watched(self, add):
+        """``add`` of the assembler, then the join watch: a part that completes no tick may
+        show that a tick cannot join (a sensor late by more than imu_timeout)."""
+        def watched(msg):
+            joined = add(msg)
+            if joined is None:
+                self._check_join()
+            return joined
+        return watched
+
+    def _check_join(self) -> None:
+        """A tick whose sensors have not joined within imu_timeout is a fault of the estimator
+        (counted, on the status as WARN naming the late topic, the last good state kept), once
+        per tick; the next joined tick ends it."""
+        pending = self.assembler.pending()
+        if not pending:
+            return
+        if self._joined_at is None:
+            self._joined_at = min(pending.values())
+        tick, late = unjoined_sensors(pending, ros_codec.SensorAssembler.KINDS, self._joined_at, self.p["imu_timeout"])
+        if not late or (self._late_tick is not None and tick <= self._late_tick):
+            return
+        self._late_tick = tick
+        names = self._joined_topics
+        held = ", ".join(f"{names[k]} at t = {pending[k]:.4f} s" if k in pending
+                         else f"no {names[k]} since t = {self._joined_at:.4f} s" for k in late)
+        reason = (f"{LATE_PREFIX} {', '.join(names[k] for k in late)} late for the tick at t = {tick:.4f} s "
+                  f"({held}; imu_timeout {self.p['imu_timeout']} s): no /odom")
+        self._report(self.estimator.report_fault(reason, tick), tick)
+
     def _on_readings(self, readings) -> None:
+        self._joined_at = readings.t
         planned = None if self.planned is None else self.planned.contacts_at(readings.t)
         est = self.loop_update(readings, planned)
         if est is not None and not est.fault:
@@ -140,18 +181,21 @@ class StateEstimatorNode(StackNode):
     # ---- the control loop's call --------------------------------------------------------
     def loop_update(self, readings, planned_stance):
         """The estimate of this tick (common.interfaces.Estimate), its faults logged and reported."""
-        est = self.estimator.update(readings, planned_stance)
+        return self._report(self.estimator.update(readings, planned_stance), readings.t)
+
+    def _report(self, est, t: float):
+        """Log a fault when it starts or changes and when it ends; the status then at once."""
         fault = self.estimator.fault
         if fault != self._reported_fault:
             if fault:
-                self.get_logger().error(f"state estimate: {fault} at t = {readings.t:.3f} s: the last good "
+                self.get_logger().error(f"state estimate: {fault} at t = {t:.3f} s: the last good "
                                         "state is kept (the control loop stands the robot)")
             else:
-                self.get_logger().info(f"state estimate: sensors good again at t = {readings.t:.3f} s")
+                self.get_logger().info(f"state estimate: sensors good again at t = {t:.3f} s")
             self._reported_fault = fault
-            self.publish_status(readings.t)
-        elif readings.t >= self._next_status:
-            self.publish_status(readings.t)
+            self.publish_status(t)
+        elif t >= self._next_status:
+            self.publish_status(t)
         return est
 
     def publish_status(self, t: float) -> None:
@@ -159,7 +203,10 @@ class StateEstimatorNode(StackNode):
         values = dict(self.estimator.status_values(), **self.estimator.timer.status_values())
         values.update(self.refusals.status_values())
         fault = self.estimator.fault
-        level, text = ("ERROR", f"fault: {fault}") if fault else ("OK", "estimating")
+        # never OK while no estimate goes out: a tick that did not join is a WARN (the sensors
+        # may come again), a sensor value that cannot be used an ERROR
+        level = ("WARN" if fault.startswith(LATE_PREFIX) else "ERROR") if fault else "OK"
+        text = f"fault: {fault}" if fault else "estimating"
         self.pub_status.publish(ros_codec.status(t, "state_estimator", level, text, values))
 
 

@@ -22,7 +22,7 @@ from mujoco_bridge.sensors import SensorNoise
 from mujoco_bridge.sim import Go1Sim
 from mujoco_bridge.stand import StandController
 from ros_helpers import Recorder, spin_until
-from state_estimator.estimator import EstimatorSettings, StateEstimator, imu_fault
+from state_estimator.estimator import EstimatorSettings, StateEstimator, imu_fault, unjoined_sensors
 from state_estimator.estimator_node import StateEstimatorNode
 from state_estimator.kalman import GRAVITY, KalmanSettings, LinearKalmanFilter
 
@@ -302,6 +302,67 @@ def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
     assert len(rec.all[topics.ODOM]) == 6       # none for the faulty readings
     send(0.012)
     spin_until(executor, lambda: len(rec.all[topics.ODOM]) == 7, timeout=10)
+
+
+def test_unjoined_sensors_names_the_late_or_missing_kind():
+    kinds = ("imu", "joints", "contacts")
+    assert unjoined_sensors({"imu": 1.0, "joints": 1.0}, kinds, 0.998, 0.02) == (1.0, [])      # arriving
+    assert unjoined_sensors({"imu": 0.9, "joints": 1.0, "contacts": 1.0}, kinds, 0.9, 0.02) == (1.0, ["imu"])
+    assert unjoined_sensors({"imu": 0.985, "joints": 1.0, "contacts": 1.0}, kinds, 0.98, 0.02) == (1.0, [])
+    assert unjoined_sensors({"joints": 1.0, "contacts": 1.0}, kinds, 0.95, 0.02) == (1.0, ["imu"])  # missing
+    assert unjoined_sensors({"imu": 1.1, "joints": 1.0}, kinds, 1.0, 0.02) == (1.1, ["joints", "contacts"])
+
+
+def test_the_node_on_its_own_reports_a_stale_imu_that_keeps_ticks_from_joining(executor):
+    """Issue "Four defects...", 2: an IMU whose stamp stops advancing (0.1 s older than the
+    tick at the end, inside the 1 s every state input may have) was joined with nothing, so
+    the node published no /odom and said OK. Now each tick not joined within imu_timeout is a
+    counted fault, WARN on the status naming /imu, the status never OK while no /odom goes
+    out, and the next joined tick ends it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Imu, JointState
+
+    from legged_density_planner.ros.spin import spin_until_idle
+
+    node = StateEstimatorNode(context=executor.context)
+    rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE),
+                                      (topics.ESTIMATOR_STATUS, DiagnosticArray, RELIABLE)],
+                   keep_all=(topics.ODOM, topics.ESTIMATOR_STATUS))
+    pub = rec.create_publisher
+    pubs = {topics.IMU: pub(Imu, topics.IMU, RELIABLE), topics.JOINT_STATES: pub(JointState, topics.JOINT_STATES, RELIABLE),
+            topics.FOOT_CONTACTS: pub(JointState, topics.FOOT_CONTACTS, RELIABLE)}
+    for n in (node, rec):
+        executor.add_node(n)
+    spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()), timeout=10)
+    _, stand = robot.nominal_stand()
+
+    def send(t, imu_t):
+        reading = ImuReading(imu_t, np.array(yaw_quat_xyzw(0.0)), np.zeros(3), np.array([0.0, 0.0, 9.81]))
+        pubs[topics.IMU].publish(ros_codec.imu(reading))
+        pubs[topics.JOINT_STATES].publish(ros_codec.joint_state(t, stand, np.zeros(12), np.zeros(12)))
+        pubs[topics.FOOT_CONTACTS].publish(ros_codec.foot_contacts(t, np.ones(4, bool), np.tile([0, 0, 40.0], (4, 1))))
+        for _ in range(3):      # in one process a message is handed over before publish returns
+            spin_until_idle(executor)
+
+    dt, frozen_at = 0.002, 0.010
+    for k in range(6):
+        send(k * dt, k * dt)
+    assert len(rec.all[topics.ODOM]) == 6
+    statuses = len(rec.all[topics.ESTIMATOR_STATUS])
+    ticks = [round(frozen_at + k * dt, 6) for k in range(1, 51)]      # to 0.11 s: the IMU 0.1 s behind
+    for t in ticks:
+        send(t, frozen_at)
+    assert len(rec.all[topics.ODOM]) == 6                          # no tick joined
+    late = [t for t in ticks if t - frozen_at > node.p["imu_timeout"] + 1e-9]
+    assert node.estimator.counters["faulty_ticks"] == len(late) and node.estimator.counters["faults"] == 1
+    assert node.estimator.fault.startswith("sensors not joined: /imu late for the tick at t = 0.1100 s")
+    after = [ros_codec.status_values(m) | {"level": m.status[0].level} for m in rec.all[topics.ESTIMATOR_STATUS][statuses:]]
+    assert after and all(v["fault"].startswith("sensors not joined: /imu late") for v in after), after
+    assert all(v["level"] == b"\x01" for v in after)              # WARN, never OK
+    send(ticks[-1] + dt, ticks[-1] + dt)                           # the IMU comes again
+    assert len(rec.all[topics.ODOM]) == 7 and node.estimator.fault == ""
+    last = rec.all[topics.ESTIMATOR_STATUS][-1]
+    assert last.status[0].level == b"\x00" and int(ros_codec.status_values(last)["faulty_ticks"]) == len(late)
 
 
 def test_parameters_set_at_run_time_reach_the_filter_and_bad_ones_are_refused(executor):

@@ -326,6 +326,10 @@ class StampJoiner:
     def join(self, stamp: float, parts: dict):
         raise NotImplementedError
 
+    def pending(self) -> dict[str, float]:
+        """{kind: stamp} of the parts held for a join (empty right after one)."""
+        return {kind: stamp for kind, (stamp, _) in self._parts.items()}
+
     def _add(self, kind: str, stamp: float, value):
         self._parts[kind] = (stamp, value)
         if len(self._parts) < len(self.KINDS) or len({s for s, _ in self._parts.values()}) != 1:
