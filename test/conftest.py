@@ -13,7 +13,6 @@ their own after the parallel one.
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -247,23 +247,31 @@ def test_a_frozen_imu_is_stale_after_its_timeout():
     assert faults[:10] == [""] * 10 and "imu stale" in faults[-1]
 
 
-def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
-    """/imu, /joint_states and /foot_contacts of one stamp in, /odom of that stamp out with the
-    filter's covariance; a NaN IMU message gives no /odom and a fault on the status."""
+def _node_with_sensor_publishers(executor, overrides, keep_status=False):
+    """A StateEstimatorNode on its own, and a Recorder that publishes its three sensor topics
+    and keeps every /odom (and status) it answers with."""
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu, JointState
-    from trajectory_msgs.msg import JointTrajectory
 
-    node = StateEstimatorNode(context=executor.context, parameter_overrides=[
-        Parameter("initial_pose", value=[1.0, 2.0, 0.0])])
+    node = StateEstimatorNode(context=executor.context, parameter_overrides=overrides)
     rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE),
-                                      (topics.ESTIMATOR_STATUS, DiagnosticArray, RELIABLE)], keep_all=(topics.ODOM,))
+                                      (topics.ESTIMATOR_STATUS, DiagnosticArray, RELIABLE)],
+                   keep_all=(topics.ODOM,) + ((topics.ESTIMATOR_STATUS,) if keep_status else ()))
     pub = rec.create_publisher
     pubs = {topics.IMU: pub(Imu, topics.IMU, RELIABLE), topics.JOINT_STATES: pub(JointState, topics.JOINT_STATES, RELIABLE),
             topics.FOOT_CONTACTS: pub(JointState, topics.FOOT_CONTACTS, RELIABLE)}
     for n in (node, rec):
         executor.add_node(n)
     spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()), timeout=10)
+    return node, rec, pubs
+
+
+def test_the_node_on_its_own_publishes_odom_from_the_sensor_topics(executor):
+    """/imu, /joint_states and /foot_contacts of one stamp in, /odom of that stamp out with the
+    filter's covariance; a NaN IMU message gives no /odom and a fault on the status."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    node, rec, pubs = _node_with_sensor_publishers(executor, [Parameter("initial_pose", value=[1.0, 2.0, 0.0])])
     _, stand = robot.nominal_stand()
 
     def send(t, gyro=(0.0, 0.0, 0.0)):
@@ -319,21 +327,9 @@ def test_the_node_on_its_own_reports_a_stale_imu_that_keeps_ticks_from_joining(e
     the node published no /odom and said OK. Now each tick not joined within imu_timeout is a
     counted fault, WARN on the status naming /imu, the status never OK while no /odom goes
     out, and the next joined tick ends it."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import Imu, JointState
-
     from legged_density_planner.ros.spin import spin_until_idle
 
-    node = StateEstimatorNode(context=executor.context)
-    rec = Recorder(executor.context, [(topics.ODOM, Odometry, RELIABLE),
-                                      (topics.ESTIMATOR_STATUS, DiagnosticArray, RELIABLE)],
-                   keep_all=(topics.ODOM, topics.ESTIMATOR_STATUS))
-    pub = rec.create_publisher
-    pubs = {topics.IMU: pub(Imu, topics.IMU, RELIABLE), topics.JOINT_STATES: pub(JointState, topics.JOINT_STATES, RELIABLE),
-            topics.FOOT_CONTACTS: pub(JointState, topics.FOOT_CONTACTS, RELIABLE)}
-    for n in (node, rec):
-        executor.add_node(n)
-    spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()), timeout=10)
+    node, rec, pubs = _node_with_sensor_publishers(executor, [], keep_status=True)
     _, stand = robot.nominal_stand()
 
     def send(t, imu_t):
