@@ -373,6 +373,7 @@ def test_parameters_set_at_run_time_reach_the_filter_and_bad_ones_are_refused(ex
     assert node.estimator.filter.measurement_variance(np.ones(4, bool))[12] == pytest.approx(0.25)
 
 
+# Sim 6 s: 3 s straight and 2 s turning after the 1 s start: the NEES statistics need 2500 ticks.
 @pytest.mark.slow
 def test_on_a_trot_the_estimate_is_consistent_and_close_to_the_truth(executor):
     """The control loop walks on the estimate (sensor noise at its defaults): a trot forward and
@@ -411,6 +412,7 @@ def test_on_a_trot_the_estimate_is_consistent_and_close_to_the_truth(executor):
     assert np.sqrt(np.mean(walking[:, 8] ** 2)) < 0.5
 
 
+# Sim 4.5 s: a trot to 2 s, the IMU broken for 0.4 s, 2.1 s of the stand it latches.
 @pytest.mark.slow
 def test_a_broken_imu_while_trotting_stands_the_robot_and_it_stays_standing(executor):
     """0.4 s of NaN from the IMU mid-trot: the estimator reports it, the loop latches the WBC's

@@ -43,6 +43,7 @@ def _arrived(summary):
     assert not summary["fell"] and summary["final_distance_m"] <= 0.25
 
 
+# Sim: to the 3 m goal (about 9 s), since surviving the shove at 3 s means arriving.
 def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
     """60 N sideways for 0.1 s at t = 3 s while trotting, 5 % of /odom lost on its way to both
     planners (the state topic that crosses nodes in the composed loop): the goal is reached."""
@@ -64,6 +65,7 @@ def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
           f"final distance {summary['final_distance_m']} m; /odom drops {drops}")
 
 
+# Sim: to the goal; the kill at 3 s and the restart at 5 s leave 1.5 s to settle, then the walk on.
 def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeypatch):
     """--processes, lockstep. A 200 ms freeze of each process on the way (no fall: the clock waits
     for a frozen node). The NMPC process killed at t = 3 s while trotting: the control loop gives
@@ -124,6 +126,7 @@ def _distance_to_path(x, y, points) -> float:
     return float(np.min(np.hypot(*(a + u[:, None] * ab - np.array([x, y])).T)))
 
 
+# Sim 8 s: freezes to 1.8 s, planner kill at 2 s and stop by 4.5 s, WBC kill at 5 s, lying by about 7 s.
 def test_planner_killed_stops_on_its_last_plan_then_wbc_killed_is_damped_down(tmp_path, monkeypatch):
     """--processes --separate-wbc, lockstep: a 200 ms freeze of the bridge, the WBC and the
     estimator (no fall). The planner killed at t = 2 s while walking: its plan goes stale and

@@ -59,6 +59,7 @@ def test_run_scope_sets_and_restores_the_environment(monkeypatch):
 
 
 
+# Sim: two 1.5 m walks to their goals (WALK_TEMPLATE), at once.
 @pytest.mark.slow
 def test_two_runs_at_once_each_reach_their_own_goal(tmp_path):
     """Two default (one-process, lockstep) runs started together with goals at right angles:

@@ -11,6 +11,7 @@ from stack_helpers import Walker
 pytestmark = pytest.mark.slow
 
 
+# Sim 5 s: the stand is judged from 1 s on, after the start's settling, over 4 s.
 def test_stands_for_five_seconds(executor):
     w = Walker(executor)
     w.run_until(5.0)
@@ -22,6 +23,7 @@ def test_stands_for_five_seconds(executor):
     assert w.nmpc.counters["failures"] == 0 and w.wbc.counters["safe_stand_ticks"] == 0
 
 
+# Sim 6.5 s: 0.5 s of stand, then 12 trot cycles (0.48 s each) for the drift bound.
 def test_trots_in_place_for_six_seconds(executor):
     w = Walker(executor)
     w.run_until(0.5)
@@ -34,6 +36,7 @@ def test_trots_in_place_for_six_seconds(executor):
     assert w.bridge.sim.counters["clipped_steps"] == 0
 
 
+# Sim 11 s: 2 s to get up to speed, then 8 s for the mean speed to within 10 %.
 def test_trots_forward_at_half_a_metre_per_second(executor):
     w = Walker(executor)
     w.start_trotting()
@@ -48,6 +51,7 @@ def test_trots_forward_at_half_a_metre_per_second(executor):
     assert w.nmpc.counters["failures"] == 0
 
 
+# Sim 7 s: from 2 s on the turn rate is steady; 5 s of it is 2.5 rad, enough for 15 %.
 def test_turns_in_place(executor):
     w = Walker(executor)
     w.start_trotting()
@@ -61,6 +65,7 @@ def test_turns_in_place(executor):
     assert np.hypot(a[-1, 1] - a[0, 1], a[-1, 2] - a[0, 2]) < 0.3
 
 
+# Sim 12 s: 6 s on the 1 m circle (2.4 rad), then 1 s to stop and 2 s to stand.
 def test_walks_a_circle_then_stops_and_stands(executor):
     w = Walker(executor)
     w.start_trotting()

@@ -177,6 +177,7 @@ def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced
 
 
 
+# Sim: two 1.5 m walks to their goals (WALK_TEMPLATE), at once, on one domain.
 @pytest.mark.slow
 def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     """Two --processes runs on the same ROS domain (discovery LOCALHOST: each hears the

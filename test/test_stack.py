@@ -14,22 +14,18 @@ from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
 pytestmark = pytest.mark.slow
 
+# A 1.2 m walk past a post: the shortest walk that reaches a goal, for the tests of the
+# layouts, repeatability and realtime (what they assert is a walk to a goal, not its length).
 SHORT_WALK = """
 name: short_walk
-description: A 2 m walk past one post (tests).
+description: A 1.2 m walk past one post (tests).
 start: {x: 0.0, y: 0.0, yaw: 0.0}
-goal: {x: 2.0, y: 0.0}
+goal: {x: 1.2, y: 0.0}
 obstacles:
-  - {center: [1.0, 1.0], radius: 0.15, sensing_radius: 0.5}
+  - {center: [0.6, 0.9], radius: 0.15, sensing_radius: 0.5}
 robot_radius: 0.35
 max_sim_time: 20.0
 """
-
-
-# The fully separated layout steps the WBC over DDS every tick (the slowest layout): a walk
-# of 1.2 m past a post is what its test needs to reach a goal on it.
-SEPARATE_WALK = SHORT_WALK.replace("name: short_walk", "name: separate_walk").replace(
-    "A 2 m walk", "A 1.2 m walk").replace("x: 2.0, y: 0.0}", "x: 1.2, y: 0.0}").replace("[1.0, 1.0]", "[0.6, 0.9]")
 
 
 @pytest.fixture
@@ -137,6 +133,7 @@ EXACT = ("stop_reason", "reached_goal", "obstacle_contacts", "clipped_steps", "c
 CLOSE = {"final_distance_m": 0.01, "min_clearance_m": 0.01, "tracking_rms_m": 0.003, "sim_time_s": 0.1}
 
 
+# Sim: the 1.2 m short walk to its goal, twice: the comparison is of a whole walk.
 def test_lockstep_runs_agree(short_walk, tmp_path):
     first = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "a", quiet=True, record=False))
     second = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "b", quiet=True, record=False))
@@ -146,6 +143,7 @@ def test_lockstep_runs_agree(short_walk, tmp_path):
         assert abs(first[key] - second[key]) <= tolerance, (key, first[key], second[key])
 
 
+# Sim: the 1.2 m short walk to its goal.
 def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(short_walk, tmp_path, monkeypatch):
     """--processes: the control loop (bridge + WBC) one process, NMPC, planners, recorder each
     their own; the MPC is fed over DDS at its update ticks only, in lockstep."""
@@ -162,13 +160,12 @@ def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(s
     assert recorded["/mpc/solution"][1] >= 0.95 * summary["sim_time_s"] / 0.03
 
 
-def test_every_stage_its_own_process_wbc_over_dds(tmp_path, monkeypatch):
+# Sim: the 1.2 m short walk to its goal (the slowest layout).
+def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypatch):
     """The fully separated mode (what `ros2 run` of each node gives): the WBC answers the
     bridge's state over DDS, in lockstep."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(60 + os.getpid() % 50))
-    world = tmp_path / "separate_walk.yaml"
-    world.write_text(SEPARATE_WALK)
-    summary = run_scenario(RunOptions(scenario=str(world), out=tmp_path, processes=True, separate_wbc=True,
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, separate_wbc=True,
                                       quiet=True))
     _check_safe_arrival(summary)
     for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "estimator", "recorder"):
@@ -179,6 +176,7 @@ def test_every_stage_its_own_process_wbc_over_dds(tmp_path, monkeypatch):
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
 
 
+# Sim: the 1.2 m short walk to its goal, in wall time.
 @pytest.mark.serial      # realtime: the machine to itself, after the parallel phase
 def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
     """Realtime, 500 Hz, normal priority, the default bringup: the loop never steps ahead of
@@ -192,6 +190,7 @@ def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
     assert len(commands) > 0.5 * summary["sim_time_s"] * 100   # the loop's commands, for the outside
 
 
+# Sim: 4 s toward the first goal, then to the new one (the arrival is what is asserted).
 def test_a_new_goal_redirects_the_robot(tmp_path):
     summary = run_scenario(RunOptions(scenario="open_field", out=tmp_path, quiet=True,
                                       goal_changes=[(4.0, (1.5, 2.0))]))
@@ -224,6 +223,7 @@ max_sim_time: 30.0
 
 @pytest.mark.parametrize("text,reason", [(GOAL_BEHIND_A_POST, "goal_reached"),
                                          (GOAL_INSIDE_POSTS, "refused_goal:inside_merged")])
+# Sim: to the goal, or the refusal within 5 s.
 def test_where_the_paper_assumptions_break(text, reason, tmp_path):
     """The goal in a sensing region is reached (the radius repaired); a goal with no safe
     path ends the run at once with the planner's reason, the robot standing safely."""

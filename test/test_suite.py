@@ -38,6 +38,7 @@ def test_an_init_of_rclpys_default_context_installs_rclpys_sigint_handler():
         rclpy.shutdown()
 
 
+# Sim: about 3 s of a trot, then Ctrl-C.
 @pytest.mark.slow
 def test_ctrl_c_in_a_closed_loop_test_ends_the_suite_within_ten_seconds_with_its_summary(tmp_path):
     """`make test`'s runner in a session of its own (as a terminal's foreground group), a

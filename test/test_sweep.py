@@ -413,6 +413,7 @@ def _check_walked(out, rows):
     assert "2/2 (100 %)" in (out / "report.md").read_text()
 
 
+# Sim: two generated worlds of 2-2.5 m, each walked to its goal.
 @pytest.mark.slow
 def test_sweep_of_two_short_worlds_with_two_jobs(tmp_path):
     out = tmp_path / "sweep"
@@ -430,6 +431,7 @@ def test_sweep_of_two_short_worlds_with_two_jobs(tmp_path):
     assert proc.returncode == 0 and "2 worlds done in results.csv, 0 to run" in proc.stdout
 
 
+# Sim: two generated worlds of 2-2.5 m, each walked to its goal.
 @pytest.mark.slow
 def test_sweep_on_a_dask_cluster_of_two_workers(tmp_path):
     distributed = pytest.importorskip("distributed", reason="the optional extra 'sweep' (dask[distributed]) is "

@@ -130,6 +130,7 @@ def _trot_with_turn(executor, mode):
     return w
 
 
+# Sim 11 s, twice (QP, baseline): 5 s straight at 0.5 m/s, then 5 s turning; tracking judged from 3 s on.
 @pytest.mark.slow
 def test_qp_tracks_better_than_the_baseline_within_limits(executor):
     results = {}
@@ -161,6 +162,7 @@ def test_qp_tracks_better_than_the_baseline_within_limits(executor):
         assert qp[key] <= 0.7 * base[key], (key, qp, base)
 
 
+# Sim 8 s: 3 s of trot at 0.3 m/s, the 70 N shove at 4 s, 4 s of recovery (judged from 3.5 s).
 @pytest.mark.slow
 def test_lateral_shove_while_trotting(executor):
     w = Walker(executor)
