@@ -113,3 +113,39 @@ def test_legged_nav_stand_runs_the_stand_controller_in_the_loop(tmp_path, capsys
     assert summary["max_height_error_m"] < 0.02 and summary["counters"]["clipped_steps"] == 0
     assert summary["scenario"] == "paper_single_obstacle"
     assert "max_height_error_m" in capsys.readouterr().out
+
+
+_ON_SIGINT = """
+import signal, sys, time
+path, ignore = sys.argv[1], sys.argv[2] == "ignore"
+def on_sigint(*_):
+    open(path, "a").write(f"sigint {time.monotonic()}\\n")
+    if not ignore:
+        time.sleep(0.3)            # a bag to finish
+        open(path, "a").write(f"exit {time.monotonic()}\\n")
+        sys.exit(0)
+signal.signal(signal.SIGINT, on_sigint)
+open(path, "w").write("ready\\n")
+while True:
+    time.sleep(0.05)
+"""
+
+
+def test_stop_processes_stops_the_recorder_last_and_kills_what_outlives_its_grace(tmp_path):
+    """SIGINT to the node processes first; the recorder only once they have exited (it then
+    finishes its bag with the CPU to itself); one that ignores SIGINT is killed after its grace."""
+    import time
+
+    files = {name: tmp_path / f"{name}.txt" for name in ("nmpc", "stubborn", "recorder")}
+    started = {name: subprocess.Popen([sys.executable, "-c", _ON_SIGINT, str(path),
+                                       "ignore" if name == "stubborn" else "exit"])
+               for name, path in files.items()}
+    deadline = time.monotonic() + 30
+    while not all(p.exists() and p.read_text().startswith("ready") for p in files.values()):
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    killed = processes.stop_processes(started, {"stubborn": 0.5, "recorder": 10.0})
+    assert killed == ["stubborn"] and started["stubborn"].returncode == -9
+    events = {name: dict(line.split() for line in path.read_text().splitlines()[1:]) for name, path in files.items()}
+    assert float(events["recorder"]["sigint"]) >= float(events["nmpc"]["exit"])     # after the others
+    assert "exit" in events["recorder"] and started["recorder"].returncode == 0

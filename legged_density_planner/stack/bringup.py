@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,6 +69,7 @@ NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
 # CAP_SYS_NICE or RLIMIT_RTPRIO); each process switches once its nodes are built.
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
+RECORDER_STOP_GRACE = 120.0     # s of wall time the recorder process has to finish its bag (index, metadata)
 CPU_WARMUP_S = 0.5              # s of sim time before the CPU accounting starts
 # A lockstep run is bounded by its sim time; this wall-time limit only catches a hang. The
 # slowest layout (--separate-wbc) took 10.8 wall s per sim s on a slow day (README, "Status"):
@@ -310,7 +312,10 @@ class Runner:
         for name in list(self.nodes)[::-1]:
             self.executor.remove_node(self.nodes[name])
             self.nodes[name].destroy_node()
-        procs.stop_processes(self.processes)
+        killed = procs.stop_processes(self.processes, {"recorder": RECORDER_STOP_GRACE})
+        if killed:
+            print(f"legged-nav: killed {', '.join(killed)} (not exited within its grace after SIGINT)"
+                  + ("; the bag may be cut off" if "recorder" in killed else ""), file=sys.stderr)
         if self.recorder is not None:
             self.recorder.close()
             self.executor.remove_node(self.recorder)

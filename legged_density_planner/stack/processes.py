@@ -99,13 +99,26 @@ def cpu_rates(start, end, sim_seconds: float) -> dict:
             else None for k in end}
 
 
-def stop_processes(processes: dict) -> None:
-    for p in processes.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in processes.values():
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+STOP_GRACE_S = 10.0       # wall s a node process has to exit after SIGINT before it is killed
+LAST = ("recorder",)      # stopped after the others, each with its own grace (a bag to finish)
+
+
+def stop_processes(processes: dict, grace: dict | None = None) -> list[str]:
+    """SIGINT to every process, those of LAST once the others have exited (a bag recorder
+    then finishes its bag with the CPU to itself); a process still running after its grace
+    (``grace`` {name: s}, default STOP_GRACE_S) is killed. Returns the names killed."""
+    grace = grace or {}
+    killed = []
+    for group in ([n for n in processes if n not in LAST], [n for n in processes if n in LAST]):
+        for name in group:
+            if processes[name].poll() is None:
+                processes[name].send_signal(signal.SIGINT)
+        for name in group:
+            p = processes[name]
+            try:
+                p.wait(timeout=grace.get(name, STOP_GRACE_S))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+                killed.append(name)
+    return killed
