@@ -14,7 +14,11 @@ export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: demo test test-fast bench deps clean reference-bag
 
+# numba's kernels compiled once into its on-disk cache (a few seconds when nothing changed)
+KERNEL_MODULES := wbc_qp.kernels
+
 deps: $(DEPS) $(OSMESA)
+	@$(BIN)/python -c 'import importlib, sys; [importlib.import_module(m) for m in sys.argv[1:]]' $(KERNEL_MODULES)
 
 $(DEPS): requirements.txt setup.py package.xml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed, found " + sys.version' 

@@ -16,7 +16,9 @@ Weighted tasks (least squares)
   swing feet               J_i dv + dJ_i v = a_i: swing feed-forward + PD
   contact forces           f = f_mpc
   posture                  dv_j = Kp (q_nom - q) - Kd dq (small)
-Pinocchio gives M, h, the Jacobians and their drift terms; ProxSuite solves the dense
+Pinocchio gives M, h, the Jacobians and their drift terms; numba kernels
+(:mod:`wbc_qp.kernels`) build the base task, the cost and the constraints from them and
+recover the torques from the solution; ProxSuite solves the dense
 QP (common.qp.ProxQP), one warm-started solver per contact configuration. A failed
 solve is reported to the caller (:meth:`WholeBodyQP.command` raises LegControlError,
 :meth:`WholeBodyQP.solve` returns ok = False), which falls back to the baseline
@@ -25,7 +27,6 @@ mapping for that tick.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from dataclasses import dataclass
@@ -39,7 +40,8 @@ from legged_density_planner.common.contact import EARLY_TOUCHDOWN_FRACTION
 from legged_density_planner.common.interfaces import LegCommand, MpcOutput, RobotState
 from legged_density_planner.common.kinematics import Go1Kinematics
 from legged_density_planner.common.qp import ProxQP
-from legged_density_planner.common.rotations import cross, rot_z, rpy_to_matrix
+from legged_density_planner.common.rotations import rot_z, rpy_to_matrix
+from wbc_qp import kernels
 from wbc_qp.leg_control import LegControlError, stance_at, swing_target
 
 NV = 18
@@ -103,7 +105,7 @@ class _Terms(NamedTuple):
     Jf: np.ndarray          # (4, 3, 18) foot Jacobians
     drift_f: np.ndarray     # (4, 3) dJ_f v
     feet: np.ndarray        # (4, 3) foot positions
-    feet_vel: np.ndarray    # (4, 3) foot velocities
+    v: np.ndarray           # (18,) generalised velocity (Pinocchio's order)
 
 
 def _log3(R) -> np.ndarray:
@@ -118,8 +120,12 @@ class WholeBodyQP:
         self.settings = settings or WbcSettings()
         self.kin = kin or Go1Kinematics()
         limits = robot.urdf_joint_limits()
-        self.effort, self.friction, self.damping = limits.effort, limits.friction, limits.damping
-        _, self.q_nominal = robot.nominal_stand()
+        # writable float copies: the kernels' signatures take mutable arrays
+        self.effort, self.friction, self.damping = (np.array(a, float) for a in
+                                                    (limits.effort, limits.friction, limits.damping))
+        _, q_nominal = robot.nominal_stand()
+        self.q_nominal = np.array(q_nominal, float)
+        self._gains_of = None    # the settings whose gains and weights _gains() holds
         self.base_frame = self.kin.model.getFrameId(robot.BASE_LINK)
         self.solvers: dict = {}
         self.failures = 0
@@ -127,9 +133,21 @@ class WholeBodyQP:
     def reset(self) -> None:
         self.solvers = {}
 
+    def _gains(self):
+        """(base gains (4,), cost weights (9,)) as the kernels take them, of the current settings
+        (which the controller may replace between ticks)."""
+        s = self.settings
+        if self._gains_of is not s:
+            self._base_gains = np.array([s.base_kp_lin, s.base_kd_lin, s.base_kp_ang, s.base_kd_ang], float)
+            self._cost_weights = np.array([s.w_base, s.w_swing, s.w_force, s.w_posture, s.w_reg, s.swing_kp,
+                                           s.swing_kd, s.posture_kp, s.posture_kd], float)
+            self._gains_of = s
+        return self._base_gains, self._cost_weights
+
     # ---- tasks ----------------------------------------------------------------------
     def _base_task(self, state: RobotState, mpc: MpcOutput, feet: np.ndarray):
-        """(J (6, 18), drift (6,), desired classical acceleration (6,)), world-aligned."""
+        """(J (6, 18), drift (6,), desired classical acceleration (6,)), world-aligned
+        (:func:`wbc_qp.kernels.base_acceleration`)."""
         s, kin = self.settings, self.kin
         J = pin.getFrameJacobian(kin.model, kin.data, self.base_frame, pin.LOCAL_WORLD_ALIGNED)
         drift = pin.getFrameClassicalAcceleration(kin.model, kin.data, self.base_frame,
@@ -139,23 +157,13 @@ class WholeBodyQP:
         k = min(int(a), len(mpc.states) - 2)
         x_ref = (1 - (a - k)) * mpc.states[k] + (a - k) * mpc.states[k + 1]
         mass = kin.data.mass[0]
-        forces = mpc.forces_at(state.t)
-        a_ff = forces.sum(axis=0) / mass + np.array([0.0, 0.0, -9.81])
-        com = kin.com()
-        v_com = kin.centroidal_momentum()[0:3] / mass
-        a_lin = a_ff + s.base_kp_lin * (x_ref[0:3] - com) + s.base_kd_lin * (x_ref[6:9] / mass - v_com)
         R = state.rotation
         R_ref = rot_z(x_ref[5]) if s.level_attitude else rpy_to_matrix(x_ref[3:6])
-        Ig = kin.data.Ig.inertia                  # centroidal inertia, world-aligned
-        omega = R @ state.base_ang_vel
-        torque = cross(feet - com, forces).sum(axis=0)
-        # one solve, two right-hand sides: omega_ref = Ig^-1 L_ref and a_ang_ff = Ig^-1 (tau - omega x Ig omega)
-        omega_ref, a_ang_ff = np.linalg.solve(Ig, np.column_stack([x_ref[9:12], torque - cross(omega, Ig @ omega)])).T
-        a_ang = a_ang_ff + s.base_kp_ang * _log3(R_ref @ R.T) + s.base_kd_ang * (omega_ref - omega)
-        # the base origin is not the CoM: its linear acceleration differs by the rotation terms
-        r = com - state.base_pos
-        a_base_lin = a_lin - cross(a_ang, r) - cross(omega, cross(omega, r))
-        return J, drift, np.concatenate([a_base_lin, a_ang])
+        a_base = kernels.base_acceleration(
+            x_ref, kin.com(), kin.centroidal_momentum()[0:3] / mass, mpc.forces_at(state.t), feet, mass, R,
+            np.asarray(state.base_ang_vel, float), kin.data.Ig.inertia, _log3(R_ref @ R.T),
+            np.asarray(state.base_pos, float), self._gains()[0])
+        return J, drift, a_base
 
     # ---- the QP ---------------------------------------------------------------------
     def command(self, state: RobotState, mpc: MpcOutput, update_kinematics: bool = True) -> LegCommand:
@@ -174,78 +182,47 @@ class WholeBodyQP:
         terms = self._rigid_body_terms()
         base_task = self._base_task(state, mpc, terms.feet)
         t1 = time.perf_counter()
-        stance = stance_at(mpc, state.t, state.foot_contact, s.early_touchdown_fraction)
-        legs = np.flatnonzero(stance)
-        Jc = terms.Jf[legs].reshape(3 * len(legs), NV)           # stance foot Jacobians, stacked
-        H, g = self._cost(state, mpc, terms, base_task, stance, legs)
-        A, b = self._equalities(terms, Jc, legs)
-        C, lo, hi = self._inequalities(state, terms, Jc, len(legs))
+        stance = np.asarray(stance_at(mpc, state.t, state.foot_contact, s.early_touchdown_fraction), bool)
+        H, g = self._cost(state, mpc, terms, base_task, stance)
+        A, b, C, lo, hi = kernels.qp_constraints(
+            terms.M, terms.h, terms.Jf, terms.drift_f, stance, np.asarray(state.dq, float), self.effort,
+            self.friction, self.damping, s.torque_margin, s.compensate_joint_friction, s.mu, s.fz_min, s.fz_max)
         t2 = time.perf_counter()
-        x, ok, status = self._qp(tuple(stance), H, g, A, b, C, lo, hi)
+        x, ok, status = self._qp(tuple(stance.tolist()), H, g, A, b, C, lo, hi)
         t3 = time.perf_counter()
         timings = {"pinocchio": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
         if not ok:
             self.failures += 1
             return WbcResult(command=None, ok=False, status=status, forces=np.zeros((4, 3)), dv=np.zeros(NV),
                              timings_ms=timings)
-        return self._torque_recovery(state, terms, Jc, stance, legs, x, timings)
+        return self._torque_recovery(state, terms, stance, x, timings)
 
     def _rigid_body_terms(self) -> _Terms:
         kin = self.kin
         M, h = kin.mass_matrix(), kin.nle()
         Jf = kin.foot_jacobians()
         return _Terms(M=M, h=h, Jf=Jf, drift_f=kin.foot_jacobian_dot_times_v(), feet=kin.foot_positions(),
-                      feet_vel=Jf @ kin.v)
+                      v=np.asarray(kin.v, float))
 
-    def _cost(self, state, mpc, terms: _Terms, base_task, stance, legs):
-        """(H, g) of 0.5 x^T H x + g^T x: the weighted tasks sum_i w_i |A_i x - b_i|^2 and w_reg |x|^2.
-
-        Base: J_b dv = a_base - dJ_b v. Swing feet: J_i dv = a_i - dJ_i v with
-        a_i = a_des + Kp (p_des - p_i) + Kd (v_des - v_i). Posture: dv_j = Kp (q_nom - q) - Kd dq.
-        Forces: f = f_mpc.
-        """
+    def _cost(self, state, mpc, terms: _Terms, base_task, stance):
+        """(H, g) of 0.5 x^T H x + g^T x (:func:`wbc_qp.kernels.qp_cost`): base, swing feet (their
+        targets on the swing trajectories, late ones moving on at ``late_speed``), posture, forces."""
         s = self.settings
-        nc = len(legs)
-        n = NV + 3 * nc
-        H = np.zeros((n, n))
-        g = np.zeros(n)
         J_base, drift_base, a_base = base_task
-        _add_task(H, g, J_base, a_base - drift_base, s.w_base)
+        swing_active = np.zeros(4, bool)
+        targets = np.zeros((4, 3, 3))
         for i in range(4):
             if stance[i] or mpc.swing[i] is None:
                 continue
-            p_des, v_des, a_des = swing_target(mpc.swing[i], state.t, s.late_speed)
-            a_i = a_des + s.swing_kp * (p_des - terms.feet[i]) + s.swing_kd * (v_des - terms.feet_vel[i])
-            _add_task(H, g, terms.Jf[i], a_i - terms.drift_f[i], s.w_swing)
-        # the posture task's A is the joint selection [0 I]: w I on the joint block of H
-        diagonal = H.reshape(-1)[::n + 1]          # a view of H's diagonal
-        diagonal[6:NV] += s.w_posture
-        g[6:NV] -= s.w_posture * (s.posture_kp * (self.q_nominal - state.q) - s.posture_kd * state.dq)
-        if nc:
-            f_mpc = mpc.forces_at(state.t)[legs].ravel()
-            diagonal[NV:] += s.w_force
-            g[NV:] -= s.w_force * f_mpc
-        diagonal += s.w_reg
-        return H, g
+            swing_active[i] = True
+            targets[i] = swing_target(mpc.swing[i], state.t, s.late_speed)
+        return kernels.qp_cost(J_base, a_base - drift_base, terms.Jf, terms.drift_f, terms.feet, terms.v, stance,
+                               swing_active, targets, np.asarray(state.q, float), np.asarray(state.dq, float),
+                               self.q_nominal, mpc.forces_at(state.t), self._gains()[1])
 
-    def _equalities(self, terms: _Terms, Jc, legs):
-        """(A, b): the floating-base dynamics rows, then the stance contact rows."""
-        A_dyn, b_dyn = floating_base_rows(terms.M, terms.h, Jc)
-        A_c, b_c = stance_contact_rows(Jc, terms.drift_f[legs].ravel())
-        return np.vstack([A_dyn, A_c]), np.concatenate([b_dyn, b_c])
-
-    def _inequalities(self, state, terms: _Terms, Jc, nc: int):
-        """(C, lo, hi): the torque limit rows, then the friction pyramid and normal force rows."""
-        s = self.settings
-        limit = s.torque_margin * self.effort
-        if s.compensate_joint_friction:       # keep room for the friction feed-forward added afterwards
-            limit = limit - self.friction - self.damping * (np.abs(state.dq) + 1.0)
-        C_tau, lo_tau, hi_tau = torque_limit_rows(terms.M, terms.h, Jc, limit)
-        C_f, lo_f, hi_f = friction_rows(nc, s.mu, s.fz_min, s.fz_max)
-        return np.vstack([C_tau, C_f]), np.concatenate([lo_tau, lo_f]), np.concatenate([hi_tau, hi_f])
-
-    def _torque_recovery(self, state, terms: _Terms, Jc, stance, legs, x, timings) -> WbcResult:
-        """tau = M_j dv + h_j - J_cj^T f (+ the URDF joint friction), and the (q*, qd*) of the tick.
+    def _torque_recovery(self, state, terms: _Terms, stance, x, timings) -> WbcResult:
+        """tau = M_j dv + h_j - J_cj^T f (+ the URDF joint friction), and the (q*, qd*) of the tick
+        (:func:`wbc_qp.kernels.torque_recovery`).
 
         The bridge holds (q*, qd*) over the tick while the joints accelerate: a qd* of the
         tick's end would make its Kd term add Kd dt dv (as much as the leg's own inertia
@@ -253,20 +230,12 @@ class WholeBodyQP:
         average, and q* = q + dq dt / 2 + dv dt^2 / 8 is the position at the tick's middle.
         """
         s = self.settings
-        nc = len(legs)
-        dv, f = x[:NV], x[NV:]
-        forces = np.zeros((4, 3))
-        forces[legs] = f.reshape(nc, 3)
-        dt = s.control_dt
-        dq = state.dq
-        qd_des = dq + dv[6:] * (dt / 2)
-        tau = terms.M[6:] @ dv + terms.h[6:] - Jc[:, 6:].T @ f
-        if s.compensate_joint_friction:      # the URDF's Coulomb friction and viscous damping (MuJoCo has both)
-            tau = tau + self.friction * np.tanh(qd_des / s.friction_velocity) + self.damping * qd_des
-        q_des = state.q + dq * (dt / 2) + dv[6:] * (dt * dt / 8)
+        tau, q_des, qd_des, forces = kernels.torque_recovery(
+            terms.M, terms.h, terms.Jf, stance, x, np.asarray(state.q, float), np.asarray(state.dq, float),
+            s.control_dt, self.friction, self.damping, s.friction_velocity, s.compensate_joint_friction)
         cmd = LegCommand(q=q_des, qd=qd_des, tau=tau, stance=stance, kp=np.full(12, s.joint_kp),
                          kd=np.full(12, s.joint_kd))
-        return WbcResult(command=cmd, ok=True, status="solved", forces=forces, dv=dv, timings_ms=timings)
+        return WbcResult(command=cmd, ok=True, status="solved", forces=forces, dv=x[:NV], timings_ms=timings)
 
     def _qp(self, key, H, g, A, b, C, lo, hi):
         """(x, ok, status) of the QP on the warm-started ProxSuite solver of this contact set."""
@@ -279,46 +248,3 @@ class WholeBodyQP:
         if not result.ok:
             self.solvers.pop(key, None)
         return result.x, result.ok, result.status
-
-
-# ---- the rows of the QP in x = (dv, f) -------------------------------------------------
-def _add_task(H, g, A_dv, b, w):
-    """Add w |A_dv dv - b|^2 (a task on the accelerations) to 0.5 x^T H x + g^T x (up to a constant)."""
-    cols = slice(0, NV)
-    H[cols, cols] += w * A_dv.T @ A_dv
-    g[cols] -= w * A_dv.T @ b
-
-
-def floating_base_rows(M, h, Jc):
-    """(A, b) of M_b dv - J_cb^T f = -h_b: the 6 unactuated rows of M dv + h = S^T tau + J_c^T f."""
-    return np.hstack([M[0:6], -Jc[:, 0:6].T]), -h[0:6]
-
-
-def stance_contact_rows(Jc, drift_c):
-    """(A, b) of J_c dv = -dJ_c v: the stance feet do not accelerate (f has no part in them)."""
-    A = np.zeros((Jc.shape[0], NV + Jc.shape[0]))
-    A[:, :NV] = Jc
-    return A, -drift_c
-
-
-def torque_limit_rows(M, h, Jc, limit):
-    """(C, lo, hi) of -limit <= M_j dv + h_j - J_cj^T f <= limit, written on (dv, f)."""
-    return np.hstack([M[6:], -Jc[:, 6:].T]), -limit - h[6:], limit - h[6:]
-
-
-@functools.lru_cache(maxsize=64)
-def friction_rows(nc: int, mu: float, fz_min: float, fz_max: float):
-    """(C, lo, hi) on (dv, f) of the friction pyramid |fx|, |fy| <= mu fz and fz_min <= fz <= fz_max
-    (read-only arrays, built once per set of arguments)."""
-    C = np.zeros((5 * nc, NV + 3 * nc))
-    lo = np.full(5 * nc, -1e20)
-    hi = np.zeros(5 * nc)
-    pyramid = [[1, 0, -mu], [-1, 0, -mu], [0, 1, -mu], [0, -1, -mu]]
-    for j in range(nc):
-        r, c = 5 * j, NV + 3 * j
-        C[r:r + 4, c:c + 3] = pyramid
-        C[r + 4, c + 2] = 1.0
-        lo[r + 4], hi[r + 4] = fz_min, fz_max
-    for a in (C, lo, hi):
-        a.setflags(write=False)
-    return C, lo, hi
