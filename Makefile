@@ -15,7 +15,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 .PHONY: demo test test-fast bench deps clean reference-bag
 
 # numba's kernels compiled once into its on-disk cache (a few seconds when nothing changed)
-KERNEL_MODULES := wbc_qp.kernels
+KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels
 
 deps: $(DEPS) $(OSMESA)
 	@$(BIN)/python -c 'import importlib, sys; [importlib.import_module(m) for m in sys.argv[1:]]' $(KERNEL_MODULES)

@@ -36,9 +36,10 @@ import pinocchio as pin
 
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import Estimate, RobotState, SensorReadings
-from legged_density_planner.common.rotations import cross, quat_to_matrix
+from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.common.validation import nonnegative_number, positive_number
+from state_estimator import kernels
 from state_estimator.kalman import GRAVITY, KalmanSettings, LinearKalmanFilter
 
 QUAT_NORM_TOLERANCE = 0.05
@@ -83,9 +84,20 @@ class LegKinematics:
         return pos, np.array([t.linear for t in twists]), np.array([t.angular for t in twists])
 
 
+_GOOD_SHAPES = [(4,), (3,), (3,), (robot.NUM_JOINTS,), (robot.NUM_JOINTS,)]
+
+
 def imu_fault(readings: SensorReadings, timeout: float) -> str:
     """Why the readings cannot be used ("" when they can)."""
     imu = readings.imu
+    try:        # the good tick in one test of all its numbers; the reason is found only on failure
+        arrays = [np.asarray(v, float) for v in (imu.quat, imu.gyro, imu.accel, readings.q, readings.dq)]
+        if ([a.shape for a in arrays] == _GOOD_SHAPES and np.isfinite(np.concatenate(arrays)).all()
+                and abs(math.sqrt(float(arrays[0] @ arrays[0])) - 1.0) <= QUAT_NORM_TOLERANCE
+                and math.isfinite(imu.t) and not readings.t - imu.t > timeout + 1e-9):
+            return ""
+    except (TypeError, ValueError):
+        pass
     for name, value in (("quat", imu.quat), ("gyro", imu.gyro), ("accel", imu.accel)):
         arr = np.asarray(value, float)
         if arr.shape != ((4,) if name == "quat" else (3,)):
@@ -131,13 +143,11 @@ class StateEstimator:
         self.last_fault_reason = ""
         self.timer = UpdateTimer()
         self._t: float | None = None
-        self._radius_z = np.array([0.0, 0.0, self.settings.kalman.foot_radius])
 
     def replace_settings(self, settings: EstimatorSettings) -> None:
         """New settings from the next update on (the filter's state is kept)."""
         self.settings = settings
         self.filter.configure(settings.kalman)
-        self._radius_z = np.array([0.0, 0.0, settings.kalman.foot_radius])
 
     def reset(self, initial_xy=None) -> None:
         if initial_xy is not None:
@@ -195,11 +205,9 @@ class StateEstimator:
         R = quat_to_matrix(quat)
         gyro = np.asarray(imu.gyro, float)
         r_b, v_b, w_b = self.kin.relative(readings.q, readings.dq)
-        r = r_b @ R.T
         # a stance foot rolls on the floor: its sphere centre moves at w_foot x (radius e_z), so
         # v = w_foot x (radius e_z) - u with u the centre's velocity relative to the base
-        rolling = cross((w_b + gyro) @ R.T, self._radius_z)
-        u = (v_b + cross(gyro, r_b)) @ R.T - rolling
+        r, u = kernels.leg_measurements(R, gyro, r_b, v_b, w_b, s.kalman.foot_radius)
         stance = self.stance(readings, planned_stance)
         if not kf.initialized:
             height = s.kalman.foot_radius - float(np.mean(r[:, 2]))

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from legged_density_planner.common.validation import finite_number, positive_number
+from state_estimator import kernels
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 N_FEET = 4
@@ -92,10 +93,6 @@ class LinearKalmanFilter:
         self._variance = np.concatenate([np.full(3 * N_FEET, s.foot_position_noise ** 2),
                                          np.full(3 * N_FEET, s.foot_velocity_noise ** 2),
                                          np.full(N_FEET, s.foot_height_noise ** 2)])
-        self._i3 = np.arange(3)
-        self._feet_diag = np.arange(6, N_STATE)
-        self._meas_diag = np.arange(N_MEAS)
-        self._eye = np.eye(N_STATE)
 
     # ---- state views --------------------------------------------------------------
     @property
@@ -122,24 +119,11 @@ class LinearKalmanFilter:
         self.initialized = True
 
     def predict(self, accel_world, dt: float, stance) -> None:
-        """Propagate x and P by ``dt`` with the world acceleration ``accel_world`` (a, not a - g)."""
+        """Propagate x and P by ``dt`` with the world acceleration ``accel_world`` (a, not a - g)
+        (:func:`state_estimator.kernels.predict`, in place)."""
         s = self.settings
-        a = np.asarray(accel_world, float)
-        x = self.x
-        x[0:3] += x[3:6] * dt + 0.5 * a * dt * dt
-        x[3:6] += a * dt
-        # P <- A P A^T + Q with A = [[I, dt I, 0], [0, I, 0], [0, 0, I]], written out
-        P = self.P
-        P[0:3, :] += dt * P[3:6, :]
-        P[:, 0:3] += dt * P[:, 3:6]
-        qa = s.accel_noise ** 2
-        i3 = self._i3
-        P[i3, i3] += qa * dt ** 3 / 3.0
-        P[i3, i3 + 3] += qa * dt ** 2 / 2.0
-        P[i3 + 3, i3] += qa * dt ** 2 / 2.0
-        P[i3 + 3, i3 + 3] += qa * dt
-        foot_q = np.where(np.asarray(stance, bool), 1.0, s.swing_factor) * (s.foot_drift ** 2 * dt)
-        P[self._feet_diag, self._feet_diag] += np.repeat(foot_q, 3)
+        kernels.predict(self.x, self.P, np.asarray(accel_world, float), float(dt), np.asarray(stance, bool),
+                        s.accel_noise, s.foot_drift, s.swing_factor)
 
     def measurement_variance(self, stance) -> np.ndarray:
         """The diagonal of the measurement covariance (28,) for this stance."""
@@ -153,17 +137,9 @@ class LinearKalmanFilter:
         return np.concatenate([r.ravel(), (-u).ravel(), np.full(N_FEET, self.settings.foot_radius)])
 
     def correct(self, feet_relative, feet_velocity, stance) -> np.ndarray:
-        """The Kalman update with the leg kinematics; returns the innovation (28,)."""
-        y = self.measurement(feet_relative, feet_velocity)
-        H, P = self.H, self.P
-        variance = self.measurement_variance(stance)
-        innovation = y - H @ self.x
-        PHt = P @ H.T
-        S = H @ PHt
-        S[self._meas_diag, self._meas_diag] += variance
-        K = np.linalg.solve(S, PHt.T).T          # P H^T S^-1 (S symmetric)
-        self.x = self.x + K @ innovation
-        IKH = self._eye - K @ H
-        self.P = IKH @ P @ IKH.T + (K * variance) @ K.T   # Joseph form
-        self.P = 0.5 * (self.P + self.P.T)
-        return innovation
+        """The Kalman update with the leg kinematics (Joseph form); returns the innovation (28,)
+        (:func:`state_estimator.kernels.correct`, in place on x and P)."""
+        s = self.settings
+        return kernels.correct(self.x, self.P, self.H, np.asarray(feet_relative, float).reshape(N_FEET, 3),
+                               np.asarray(feet_velocity, float).reshape(N_FEET, 3), np.asarray(stance, bool),
+                               self._variance, s.swing_factor, s.foot_radius)

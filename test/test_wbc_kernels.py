@@ -1,25 +1,18 @@
 """The WBC's numba kernels against the numpy expressions they replaced (written out here), to 1e-12,
-on Pinocchio's terms of random Go1 states and random stance sets; and the kernels compiled once."""
+on Pinocchio's terms of random Go1 states and random stance sets."""
 
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import RobotState
-from legged_density_planner.common.jit import cache_counts
 from legged_density_planner.common.kinematics import Go1Kinematics
 from legged_density_planner.common.rotations import cross, quat_to_matrix
 from wbc_qp import kernels
 
 NV = 18
 TOL = 1e-12
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cases(n=12, seed=3):
@@ -169,27 +162,6 @@ def test_torque_recovery_is_the_numpy_expression():
                                           compensate)
             for actual, expected in zip(got, (tau, q_des, qd_des, forces)):
                 _close(actual, expected)
-
-
-def test_a_kernel_takes_only_its_signature():
-    """Eager signatures: a call with other types is refused, never compiled in a tick."""
-    with pytest.raises(TypeError):
-        kernels.torque_recovery(np.zeros((18, 18), np.float32), np.zeros(18), np.zeros((4, 3, 18)),
-                                np.ones(4, bool), np.zeros(30), np.zeros(12), np.zeros(12), 0.002, np.zeros(12),
-                                np.zeros(12), 0.05, True)
-    for k in kernels.KERNELS:
-        assert len(k.signatures) == 1, k
-
-
-def test_a_second_process_loads_the_kernels_without_compiling():
-    """The first import compiled (or loaded) the kernels; a new process finds them all in numba's cache."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    code = ("from wbc_qp import kernels; from legged_density_planner.common.jit import cache_counts;"
-            "print(*cache_counts(*kernels.KERNELS))")
-    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True,
-                         timeout=120, check=True).stdout.split()
-    hits, misses = int(out[0]), int(out[1])
-    assert (hits, misses) == (len(kernels.KERNELS), 0)
 
 
 def test_non_finite_input_gives_non_finite_output_instead_of_an_exception():

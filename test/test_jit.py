@@ -1,0 +1,47 @@
+"""The numba kernels are compiled before the loop: eager signatures only, and a new process loads
+every kernel from numba's on-disk cache instead of compiling it."""
+
+import importlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# every module of kernels (the Makefile's KERNEL_MODULES warms the same list)
+KERNEL_MODULES = ("wbc_qp.kernels", "state_estimator.kernels")
+
+
+def test_the_makefile_warms_every_module_of_kernels():
+    line = next(x for x in (ROOT / "Makefile").read_text().splitlines() if x.startswith("KERNEL_MODULES :="))
+    assert tuple(line.split(":=")[1].split()) == KERNEL_MODULES
+    found = tuple(sorted(f"{p.parent.name}.kernels" for p in ROOT.glob("*/kernels.py")))
+    assert found == tuple(sorted(KERNEL_MODULES))
+
+
+@pytest.mark.parametrize("name", KERNEL_MODULES)
+def test_a_kernel_has_one_signature_and_refuses_other_types(name):
+    module = importlib.import_module(name)
+    for k in module.KERNELS:
+        assert len(k.signatures) == 1, k
+    first = module.KERNELS[0]
+    n_args = len(first.signatures[0])
+    with pytest.raises(TypeError):       # a float32 matrix where float64 is declared: refused, not compiled
+        first(*[np.zeros((3, 3), np.float32)] * n_args)
+    assert len(first.signatures) == 1
+
+
+@pytest.mark.parametrize("name", KERNEL_MODULES)
+def test_a_second_process_loads_the_kernels_without_compiling(name):
+    """This process compiled (or loaded) them on import; a new one finds every kernel in the cache."""
+    importlib.import_module(name)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    code = (f"import {name} as m; from legged_density_planner.common.jit import cache_counts;"
+            "print(len(m.KERNELS), *cache_counts(*m.KERNELS))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    n, hits, misses = (int(v) for v in out)
+    assert (hits, misses) == (n, 0)
