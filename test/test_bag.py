@@ -1,6 +1,8 @@
 """BagRecorder (stack.recorder) in process (bridge + stand controller, lockstep, ~1 s of
 sim time), read back with rosbags' AnyReader; bag.py's rclpy-free readers and offline writer."""
 
+import shutil
+
 import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
@@ -350,3 +352,23 @@ def test_write_bag_takes_rosbags_messages_without_rclpy(tmp_path):
 def _one_message_bag(path, msg):
     bag.write_bag(path, [(topics.ODOM, 1_500_000_000, msg)])
     return path
+
+
+@pytest.mark.parametrize("storage", bag.STORAGES)
+def test_bag_info_is_read_once_per_bag_and_again_when_its_files_change(tmp_path, monkeypatch, storage):
+    """The metadata is kept while the bag's files are unchanged; a bag rewritten at the same path
+    is read again (its topics and counts are the new ones), and a caller's dicts are its own."""
+    odom = ros_codec.odometry(1.5, [1.0, 2.0, 0.3], [0, 0, 0.6, 0.8], [0.5, 0, 0], [0, 0, 0.1])
+    path = tmp_path / "b"
+    bag.write_bag(path, [(topics.ODOM, 1_000_000_000, rec.serialized(odom))], storage=storage)
+    reads = []
+    real = bag._read_info
+    monkeypatch.setattr(bag, "_read_info", lambda p: reads.append(p) or real(p))
+    first = bag.bag_info(path)
+    first.topics.clear()                                   # the caller's copy
+    assert bag.bag_info(path).topics["/odom"].count == 1 and len(reads) == 1
+    shutil.rmtree(path)
+    bag.write_bag(path, [(topics.ODOM, 1_000_000_000 + k, rec.serialized(odom)) for k in range(3)]
+                  + [(topics.GROUND_TRUTH_ODOM, 2_000_000_000, rec.serialized(odom))], storage=storage)
+    again = bag.bag_info(path)
+    assert len(reads) == 2 and again.topics["/odom"].count == 3 and "/ground_truth/odom" in again.topics

@@ -177,9 +177,42 @@ class BagInfo(NamedTuple):
     custom_data: dict
 
 
+_INFO_CACHE: dict = {}
+_INFO_CACHE_SIZE = 32
+
+
+def _files_key(path: Path) -> tuple:
+    """What identifies a bag's bytes on disk: every file's name, size and modification time."""
+    files = sorted(path.iterdir()) if path.is_dir() else [path]
+    key = []
+    for f in files:
+        try:
+            st = f.stat()
+        except OSError:
+            continue
+        key.append((f.name, st.st_size, st.st_mtime_ns))
+    return (str(path.resolve()), tuple(key))
+
+
 def bag_info(path) -> BagInfo:
-    """Read a rosbag2's metadata (raises :class:`BagError` for anything but a readable bag)."""
+    """Read a rosbag2's metadata (raises :class:`BagError` for anything but a readable bag).
+
+    Opening a bag parses every topic's QoS YAML (rosbags), about 20 ms a topic; the result
+    is kept per path while no file of the bag changes (name, size, modification time), so
+    the report, the plots and a test reading one bag open it for its metadata once."""
     path = _existing(path)
+    key = _files_key(path)
+    info = _INFO_CACHE.get(key)
+    if info is None:
+        info = _read_info(path)
+        if len(_INFO_CACHE) >= _INFO_CACHE_SIZE:
+            _INFO_CACHE.pop(next(iter(_INFO_CACHE)))
+        _INFO_CACHE[key] = info
+    # the caller's own dicts: the cached ones stay as read
+    return info._replace(path=path, topics=dict(info.topics), custom_data=dict(info.custom_data))
+
+
+def _read_info(path: Path) -> BagInfo:
     try:
         with Reader(path) as reader:
             meta = reader.storage.metadata
@@ -392,9 +425,10 @@ class RunData:
 RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN, topics.BODY_REFERENCE)
 
 
-def load_run(path) -> RunData:
-    """Read the plotted topics of a bag in one pass."""
-    bag = read_bag(path, RUN_TOPICS)
+def load_run(path, messages: dict | None = None) -> RunData:
+    """Read the plotted topics of a bag in one pass (or take them from ``messages``, a
+    :func:`read_bag` dict holding :data:`RUN_TOPICS`)."""
+    bag = read_bag(path, RUN_TOPICS) if messages is None else messages
     return RunData(base=base_trajectory(bag), measured_forces=foot_forces(bag), mpc_forces=mpc_forces(bag),
                    plans=planned_paths(bag, with_times=True), reference=body_reference(bag))
 

@@ -260,7 +260,7 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
     """Metrics and plots of the bag at ``path`` into ``out_dir``; returns the report
     (``plots``: the files written). ``summary_name=None`` writes no summary file (the live
     run writes its own, which holds these metrics and the ones a bag cannot know)."""
-    messages = bag.read_bag(path, REPORT_TOPICS)
+    messages = bag.read_bag(path, tuple(dict.fromkeys(REPORT_TOPICS + bag.RUN_TOPICS)))   # one read for both
     world, bag_alpha, source = bag_world(path, messages, scenario)
     report = bag_metrics(path, world, messages, goal_tolerance)
     report["world_from"] = source
@@ -270,7 +270,7 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
         world = replace(world, max_sim_time=report["sim_time_s"])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    report["plots"] = [str(p) for p in plots.plot_run(path, world, out, alpha=alpha)]
+    report["plots"] = [str(p) for p in plots.plot_run(bag.load_run(path, messages), world, out, alpha=alpha)]
     if summary_name:
         (out / summary_name).write_text(json.dumps(report, indent=2) + "\n")
     return report
