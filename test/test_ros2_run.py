@@ -52,6 +52,19 @@ def colcon_install(tmp_path_factory):
     env_dump = subprocess.run(["sh", "-c", f". {base / 'install' / 'setup.sh'} && env"],
                               capture_output=True, text=True, check=True).stdout
     env = dict(line.split("=", 1) for line in env_dump.splitlines() if "=" in line)
+    # an installed copy has its own numba cache: compiled here once, as a user's first start
+    # after a build does (README "Kernels"), instead of by every node starting at once
+    code = ("import importlib, sys; from legged_density_planner.common.jit import cache_counts;"
+            "mods = [importlib.import_module(m) for m in sys.argv[1:]];"
+            "print(*cache_counts(*[k for m in mods for k in m.KERNELS]), *[m.__file__ for m in mods])")
+    modules = ["wbc_qp.kernels", "state_estimator.kernels"]
+    warm = subprocess.run([sys.executable, "-c", code, *modules], cwd=base, env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert warm.returncode == 0, warm.stderr
+    again = subprocess.run([sys.executable, "-c", code, *modules], cwd=base, env=env, capture_output=True,
+                           text=True, timeout=600, check=True).stdout.split()
+    assert int(again[1]) == 0 and all(f.startswith(str(base / "install")) for f in again[2:]), \
+        f"the installed kernels compiled again, or are not the installed ones: hits, misses, files {again}"
     return base / "install", env
 
 
