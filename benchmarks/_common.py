@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import math
 import os
 import platform
 import sys
@@ -31,6 +32,37 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def calibration() -> dict:
+    """How fast this machine is right now, so that a slow day shows beside the numbers: a plain
+    Python loop of a million additions (s, best of 3) and one MuJoCo step of the standing Go1
+    (us, median of 1000)."""
+    import time
+
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        total = 0
+        for i in range(1_000_000):
+            total += i
+        best = min(best, time.perf_counter() - t0)
+    out = {"million_additions_s": round(best, 4)}
+    try:
+        import mujoco
+
+        from mujoco_bridge.sim import Go1Sim
+
+        sim = Go1Sim()
+        steps = []
+        for _ in range(1000):
+            t0 = time.perf_counter()
+            mujoco.mj_step(sim.model, sim.data)
+            steps.append(time.perf_counter() - t0)
+        out["mj_step_us"] = round(sorted(steps)[len(steps) // 2] * 1e6, 2)
+    except Exception as exc:    # noqa: BLE001 - a calibration figure must not stop a benchmark
+        out["mj_step_error"] = repr(exc)
+    return out
+
+
 def machine_info(**extra) -> dict:
     """What the numbers depend on: CPUs, load, Python and library versions, and the date."""
     info = {
@@ -43,6 +75,8 @@ def machine_info(**extra) -> dict:
         "numpy": _version("numpy"),
         "mujoco": _version("mujoco"),
         "rclpy": _version("rclpy"),
+        "numba": _version("numba"),
+        "calibration": calibration(),
     }
     if hasattr(os, "getloadavg"):
         info["loadavg_1_5_15_at_start"] = [round(x, 2) for x in os.getloadavg()]

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.slow
+# slow (a colcon build); one xdist group, so that the session fixture builds it on one worker only
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("colcon_install")]
 
 REPO = Path(__file__).resolve().parent.parent
 EXECUTABLES = re.findall(r'"([\w-]+) = [\w.]+:\w+"', (REPO / "setup.py").read_text(encoding="utf-8"))
