@@ -75,6 +75,8 @@ class CentroidalNmpcNode(StackNode):
         # the runner's, under the names the stack and the tests read
         self.ctl, self.counters, self.timer_stats = self.runner.ctl, self.runner.counters, self.runner.timer
         self._next_status = 0.0
+        self._last_solution = None      # (t, message) of the last update, sent again for a re-announced tick
+        self.counters_resent = 0
         self.refusals = InputRefusals(self, lambda: self.publish_status(self._now()))
 
         self.pub_solution = self.create_publisher(JointTrajectory, topics.MPC_SOLUTION, RELIABLE)
@@ -82,7 +84,7 @@ class CentroidalNmpcNode(StackNode):
         self.pub_status = self.create_publisher(DiagnosticArray, topics.MPC_STATUS, RELIABLE)
         if not composed:   # only the ticks an update is due at are deserialized (one in dt x control rate)
             self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.refusals, LATEST,
-                                                             wanted=self.runner.due)
+                                                             wanted=self._wanted)
         self.create_subscription(Twist, topics.CMD_VEL, self._on_cmd_vel, RELIABLE)
         self.create_subscription(String, topics.GAIT_COMMAND, self._on_gait_command, LATCHED)  # late joiners too
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
@@ -141,6 +143,16 @@ class CentroidalNmpcNode(StackNode):
     def _on_state(self, state) -> None:
         if self.runner.due(state.t):
             self.loop_solve(state)
+        elif self._last_solution is not None and state.t == self._last_solution[0]:
+            # the same tick again: the bridge re-announces its state while it waits (to start, or
+            # for this update), so a node that matched /mpc/solution after it went out gets it now
+            # (without it a WBC started later than the NMPC waited at t = 0 for ever)
+            self.pub_solution.publish(self._last_solution[1])
+            self.counters_resent += 1
+
+    def _wanted(self, t: float) -> bool:
+        """The ticks worth deserializing: a due update, or the last one's tick again (re-sent)."""
+        return self.runner.due(t) or (self._last_solution is not None and t == self._last_solution[0])
 
     def loop_due(self, t: float) -> bool:
         return self.runner.due(t)
@@ -150,7 +162,9 @@ class CentroidalNmpcNode(StackNode):
         update = self.runner.update(state)
         for event in update.events:
             self._log(event)
-        self.pub_solution.publish(ros_codec.mpc_solution(update.output, update.next_update))
+        msg = ros_codec.mpc_solution(update.output, update.next_update)
+        self._last_solution = (state.t, msg)
+        self.pub_solution.publish(msg)
         self.pub_path.publish(ros_codec.predicted_path(update.output))
         if state.t >= self._next_status:
             self._next_status = state.t + 1.0 / self.p["status_rate"]
@@ -172,7 +186,8 @@ class CentroidalNmpcNode(StackNode):
     def publish_status(self, t: float) -> None:
         r = self.runner
         self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if r.ok else "WARN",
-                                                 r.last_status, {**r.status_values(), **self.refusals.status_values()}))
+                                                 r.last_status, {**r.status_values(), "resent_solutions": self.counters_resent,
+                                                                 **self.refusals.status_values()}))
 
 
 def main(args=None) -> int:

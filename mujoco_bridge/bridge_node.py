@@ -123,6 +123,7 @@ SPECS = [
 
 
 WRENCH_MAX_AGE = 1.0    # s of sim time: an older push is refused
+ANNOUNCE_PERIOD = 0.05  # wall s: the state at t = 0 goes out again this often until the clock starts
 
 
 class MujocoBridgeNode(StackNode):
@@ -396,7 +397,7 @@ class MujocoBridgeNode(StackNode):
         if self.got_first_command and self._ready_to_start():
             return False
         self.pacer.start(now, self.sim.time)
-        if now - self._last_step_wall >= 0.05:
+        if now - self._last_step_wall >= ANNOUNCE_PERIOD:
             self._last_step_wall = now
             self._publish_state()
         return True
@@ -534,12 +535,19 @@ class MujocoBridgeNode(StackNode):
     def _realtime_loop(self) -> None:
         dt = self.sim.settings.control_dt
         started = False
+        announced = -math.inf
         while self._running:
             now = time.monotonic()
             with self._lock:
                 if not started:
                     # the clock starts with the first MPC output (and the recorder, if named)
                     started = self._ready_to_start() and self._loop_tick(wait_for_mpc=False)
+                    if not started and now - announced >= ANNOUNCE_PERIOD:
+                        # tick 0 again for an NMPC in another process that matched after it went out
+                        # (or whose answer came before this node matched it): it answers a tick it
+                        # has solved once more; without this the clock stood at t = 0 for ever
+                        announced = now
+                        self._publish_state(self.loop.state, clock=False)
                     self.pacer.start(now, self.sim.time)
                 else:
                     for _ in range(self.pacer.ticks_due(now, self.sim.time)):

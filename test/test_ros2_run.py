@@ -118,11 +118,13 @@ def test_ros2_run_bridge_publishes(colcon_install, tmp_path, monkeypatch):
         node.create_subscription(Clock, "/clock", lambda m: stamps.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
         ex = SingleThreadedExecutor(context=context)
         ex.add_node(node)
+        # /clock stands at 0 until the stand node's first command (its start-up may take seconds
+        # beside the other worker): wait for the clock to move, then for 50 stamps
         deadline = time.monotonic() + 60
-        while len(stamps) < 50 and time.monotonic() < deadline and proc.poll() is None:
+        while not (len(stamps) >= 50 and stamps[-1] > 0.0) and time.monotonic() < deadline and proc.poll() is None:
             ex.spin_once(timeout_sec=0.1)
         assert len(stamps) >= 50, f"no /clock from the node; its output:\n{_output(proc)}"
-        assert stamps[-1] > stamps[0]
+        assert stamps[-1] > stamps[0], f"the clock never started: {len(stamps)} stamps of {stamps[0]}"
         ex.remove_node(node)
         node.destroy_node()
     finally:

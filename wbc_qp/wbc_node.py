@@ -129,7 +129,11 @@ class WbcNode(StackNode):
 
     # ---- inputs ---------------------------------------------------------------------
     def _on_state(self, state) -> None:
-        self.pending, self.pending_since = state, time.monotonic()
+        # the wait for the MPC starts with a tick's first state: the bridge re-announces a
+        # state it waits on (at t = 0 every 0.05 s), which must not restart the wait for ever
+        if self.pending is None or state.t != self.pending.t:
+            self.pending_since = time.monotonic()
+        self.pending = state
         self._try_answer()
 
     def _now(self) -> float:
