@@ -253,7 +253,8 @@ def values_of(status) -> dict:
 
 def test_assumptions_are_restored_and_stops_are_reported(executor):
     """A goal in a sensing region: the radius shrinks, the status says from what to what
-    and why, the plan reaches the goal. A goal too close to a disc: refused, named. The
+    and why, the plan reaches the goal. A goal inside a disc: refused, named; one too close
+    to it for a ring: approached through a via point. The
     repair off: the trap is reported in bounded time (no_progress for a robot that does
     not move, local_maximum at the trap) and the plans hold the pose."""
     node = DensityPlannerNode(context=executor.context, parameter_overrides=[
@@ -263,13 +264,20 @@ def test_assumptions_are_restored_and_stops_are_reported(executor):
     executor.add_node(node)
     executor.add_node(world)
     world.place(0.0, 0.3)
-    # a goal too close to the disc before any goal: refused, the run has nothing to do
-    world.send_goal(5.0, 0.9)
-    spin_until(executor, world, lambda: any(values_of(s).get("stop_reason") == "refused_goal:too_close"
+    # a goal inside the inflated disc before any goal: refused, the run has nothing to do
+    world.send_goal(5.0, 0.8)
+    spin_until(executor, world, lambda: any(values_of(s).get("stop_reason") == "refused_goal:inside_unsafe"
                                             for s in world.statuses))
     error = next(s for s in world.statuses if "goal refused" in s.message)
-    assert "obstacles[0]" in error.message and "0.050 m" in error.message
-    assert values_of(world.statuses[-1])["refused_goal"] == "5.0, 0.9"
+    assert "obstacles[0]" in error.message and "0.800 m from its centre" in error.message
+    assert values_of(world.statuses[-1])["refused_goal"] == "5.0, 0.8"
+    # 0.05 m outside it, too close for a ring: approached (a via point, then a clear straight segment)
+    world.send_goal(5.0, 0.9)
+    plan = wait_for_new_plan(executor, world, lambda p: np.linalg.norm(points(p)[-1] - [5.0, 0.9]) <= 0.05)
+    assert_avoids(points(plan), [((5.0, 0.0), 0.85)])
+    spin_until(executor, world, lambda: "approach:" in world.statuses[-1].message)
+    assert world.statuses[-1].level == DiagnosticStatus.WARN
+    assert values_of(world.statuses[-1])["refused_goal"] == ""
     # the goal 1.2 m behind the disc, inside its sensing region
     world.send_goal(6.2, 0.0)
     plan = wait_for_new_plan(executor, world, lambda p: np.linalg.norm(points(p)[-1] - [6.2, 0.0]) <= 0.05)

@@ -236,3 +236,35 @@ def test_where_the_paper_assumptions_break(text, reason, tmp_path):
         _check_safe_arrival(summary)
     else:
         assert not summary["reached_goal"] and summary["sim_time_s"] < 5.0
+
+
+def _goal_next_to_a_post(name, goal_x, max_sim_time):
+    return f"""
+name: {name}
+description: The goal {goal_x} m along x next to a post, closer to its inflated disc than a sensing ring needs (tests).
+start: {{x: 0.0, y: 0.2, yaw: 0.0}}
+goal: {{x: {goal_x}, y: 0.0}}
+obstacles:
+  - {{center: [1.4, 0.0], radius: 0.3, sensing_radius: 0.8}}
+robot_radius: 0.35
+max_sim_time: {max_sim_time}
+"""
+
+
+# the inflated post: radius 0.65 round (1.4, 0); in front 0.05 m outside it, behind 0.15 m
+@pytest.mark.parametrize("name,goal_x,max_sim_time", [("goal_in_front_of_a_post", 0.70, 10.0),
+                                                      ("goal_behind_a_post", 2.20, 16.0)])
+# Sim: the walk to the goal (0.7 m straight in front; about 2.6 m round the post behind) and the slow final segment.
+def test_a_goal_next_to_a_post_is_reached_through_the_near_goal_segment(name, goal_x, max_sim_time, tmp_path):
+    """Goals 0.05 and 0.15 m outside the inflated disc (no 2 x margin for a ring), in front of
+    and behind it: the planner plans to a via point where the assumptions hold and finishes
+    along a straight segment exactly clear of the disc; the robot gets there without contact."""
+    path = tmp_path / "world.yaml"
+    path.write_text(_goal_next_to_a_post(name, goal_x, max_sim_time))
+    summary = run_scenario(RunOptions(scenario=str(path), out=tmp_path, quiet=True, record=False))
+    assert summary["stop_reason"] == "goal_reached", summary
+    _check_safe_arrival(summary)
+    # the robot's centre never closer to the post's surface than the robot radius less its tracking error
+    assert summary["min_clearance_m"] > 0.35 - 0.05, summary
+    print(f"{name}: reached in {summary['sim_time_s']} s, final distance {summary['final_distance_m']} m, "
+          f"min clearance {summary['min_clearance_m']} m (goal {goal_x - 1.4:+.2f} m from the post's centre)")

@@ -157,10 +157,13 @@ def test_an_obstacle_update_that_makes_the_goal_impossible_stops_the_loop():
     core.set_goal(GOAL)
     core.set_pose((0.0, 1.0))
     assert core.replan(now=0.0).ok and core.replan(now=0.1).stop_reason == ""
-    core.set_obstacles([CircularObstacle((10.0, 0.9), 0.5, 1.5)])     # the goal 0.05 m from it
+    core.set_obstacles([CircularObstacle((10.0, 0.8), 0.5, 1.5)])     # the goal inside its inflated disc
     result = core.replan(now=0.2)
-    assert result.stop_reason == "refused_goal:too_close"
-    assert "obstacles[0]" in result.message and "0.050 m" in result.message
+    assert result.stop_reason == "refused_goal:inside_unsafe"
+    assert "obstacles[0]" in result.message and "0.800 m from its centre" in result.message
     assert np.array_equal(result.full_plan.points, [(0.0, 1.0)])
+    core.set_obstacles([CircularObstacle((10.0, 0.9), 0.5, 1.5)])     # 0.05 m outside it: approached, not refused
+    result = core.replan(now=0.25)
+    assert result.stop_reason == "" and core.approach is not None and result.full_plan.reached_goal
     core.set_obstacles([CircularObstacle((10.0, 3.0), 0.5, 1.5)])     # moved away again: plans
     assert core.replan(now=0.3).stop_reason == ""

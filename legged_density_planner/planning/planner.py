@@ -71,6 +71,7 @@ from legged_density_planner.common.validation import (check_positive_fields, int
 from legged_density_planner.planning.assumptions import AssumptionError, Restored, restore_assumptions  # noqa: F401
 from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
+from legged_density_planner.planning.approach import Approach, plan_approach, segment_plan, too_close
 from legged_density_planner.planning.escape import Escape, EscapeGraph, segment_clearance
 from legged_density_planner.planning.watch import ProgressWatch, WatchSettings
 
@@ -465,6 +466,8 @@ class FeedbackPlanner:
         self._pose: tuple[float, float] | None = None
         self._field: DensityField | None = None
         self._restored: Restored | None = None
+        self._approach: Approach | None = None
+        self._final_leg = False         # the robot reached the approach's via point: the segment from here
         self._escapes: dict[int, EscapeGraph] = {}
         self._watch = ProgressWatch(watch)
         self._stopped: ReplanResult | None = None
@@ -538,29 +541,46 @@ class FeedbackPlanner:
 
     # ---------------------------------------------------------------- setters
     def _make(self, goal, obstacles, alpha, robot_radius, margin, restore):
+        """(field, restored, approach) for ``goal``: with ``restore``, a goal too close to a disc
+        for a sensing ring is approached (:mod:`~legged_density_planner.planning.approach`): the
+        field is then the density of the approach's via point."""
         inflated = [o.inflated(robot_radius) for o in obstacles]
-        restored = None
+        restored = approach = None
         if restore:
-            restored = restore_assumptions(goal, inflated, margin)
+            try:
+                restored = restore_assumptions(goal, inflated, margin)
+            except AssumptionError as exc:
+                if exc.kind != "too_close" or not _goal_too_close(goal, inflated, margin):
+                    raise
+                approach = plan_approach(goal, inflated, margin)      # AssumptionError where none exists
+                restored = approach.restored
+                return DensityField(approach.via, restored.obstacles, alpha=alpha), restored, approach
             inflated = restored.obstacles
-        return DensityField(goal, inflated, alpha=alpha), restored
+        return DensityField(goal, inflated, alpha=alpha), restored, approach
 
     def _make_field(self, goal, obstacles, alpha, robot_radius) -> DensityField:
         return self._make(goal, obstacles, alpha, robot_radius, self._margin, self._restore)[0]
 
+    @property
+    def approach(self) -> Approach | None:
+        """How the current goal is approached when it is too close to a disc for a ring (else None)."""
+        return self._approach
+
     def check_goal(self, goal) -> tuple[float, float]:
         """The goal as floats, or ValueError (non-finite, inside an inflated unsafe set, or
         refused by the repair: :class:`AssumptionError` with its ``kind``)."""
-        field = self._make_field(goal, self._obstacles, self._alpha, self._robot_radius)
-        return field.goal
+        field, _, approach = self._make(goal, self._obstacles, self._alpha, self._robot_radius,
+                                        self._margin, self._restore)
+        return approach.goal if approach is not None else field.goal
 
     def set_goal(self, goal) -> None:
         """A new goal (the watch restarts unless it is the current goal again)."""
-        field, restored = self._make(goal, self._obstacles, self._alpha, self._robot_radius,
-                                     self._margin, self._restore)
-        if field.goal != self._goal:
+        field, restored, approach = self._make(goal, self._obstacles, self._alpha, self._robot_radius,
+                                               self._margin, self._restore)
+        goal = approach.goal if approach is not None else field.goal
+        if goal != self._goal:
             self._restart()
-        self._goal, self._field, self._restored = field.goal, field, restored
+        self._goal, self._field, self._restored, self._approach = goal, field, restored, approach
         self._escapes = {}
 
     def set_obstacles(self, obstacles) -> None:
@@ -613,14 +633,15 @@ class FeedbackPlanner:
     def _restart(self) -> None:
         self._watch.reset()
         self._stopped = None
+        self._final_leg = False
 
     def _rebuild(self) -> None:
-        self._field, self._restored = None, None
+        self._field, self._restored, self._approach = None, None, None
         self._escapes = {}
         if self._goal is not None:
             try:
-                self._field, self._restored = self._make(self._goal, self._obstacles, self._alpha,
-                                                         self._robot_radius, self._margin, self._restore)
+                self._field, self._restored, self._approach = self._make(
+                    self._goal, self._obstacles, self._alpha, self._robot_radius, self._margin, self._restore)
             except ValueError:
                 self._field = None  # replan() says why
 
@@ -641,8 +662,9 @@ class FeedbackPlanner:
         return tuple(out)
 
     def notes(self) -> tuple[str, ...]:
-        """What the repair changed (radii from what to what and why, merges)."""
-        return () if self._restored is None else self._restored.notes()
+        """What the repair changed (radii from what to what and why, merges, an approach)."""
+        notes = () if self._restored is None else self._restored.notes()
+        return notes + ((self._approach.describe(),) if self._approach is not None else ())
 
     def _stop(self, reason: str, message: str, status: PlanStatus) -> ReplanResult:
         hold = hold_plan(self._pose, status, message)
@@ -712,6 +734,45 @@ class FeedbackPlanner:
             horizon = join(rest, pts, times)
         return horizon, full
 
+    def _approach_plans(self, field: DensityField) -> tuple[PlannedPath, PlannedPath] | None:
+        """(horizon plan, full plan) to a goal too close to a disc for a ring: the flow to the
+        approach's via point, then the near-goal controller's straight segment to the goal
+        (:func:`~legged_density_planner.planning.approach.segment_plan`). Once the robot is as
+        near the goal as the via point is, plus twice ``goal_tolerance`` (where the flow's end
+        and the tracking leave it), and sees the goal along a segment exactly clear of the
+        inflated discs, the plan is that controller's segment from the robot itself, latched
+        until the goal, the obstacles or the tuning change (None if the segment is not clear)."""
+        s, ap, pose = self._settings, self._approach, self._pose
+        inflated = [o.inflated(self._robot_radius) for o in self._obstacles]
+        if not self._final_leg and (math.hypot(pose[0] - ap.goal[0], pose[1] - ap.goal[1])
+                                    <= ap.length + 2.0 * s.goal_tolerance):
+            self._final_leg = bool(segment_clearance(np.array(pose, float), np.array(ap.goal, float),
+                                                     inflated) > 0.0)
+        segment = dict(gain=s.near_goal_gain, saturation=s.saturation, dt=s.dt, goal_tolerance=s.goal_tolerance)
+        if self._final_leg:
+            pts, times = segment_plan(pose, ap.goal, **segment)
+            clear = float(segment_clearance(np.array(pose, float), np.array(ap.goal, float), inflated))
+            if not clear > 0.0:
+                return None
+            message = (f"within {s.goal_tolerance} m of the goal" if len(pts) == 1 else
+                       f"the near-goal controller's straight segment to the goal ({ap.length:.3f} m from the "
+                       f"via point)")
+            full = _frozen_path(pts, times, PlanStatus.GOAL_REACHED, message, clear)
+            return _cut_at(full, self._horizon), full
+        flow = plan_path(field, pose, s)
+        if not flow.reached_goal:       # the flow stopped short of the via point: as it is
+            return plan_path(field, pose, s, horizon=self._horizon), flow
+        seg_pts, seg_t = segment_plan(flow.points[-1], ap.goal, **segment)
+        clear = float(segment_clearance(np.array(flow.points[-1]), np.array(ap.goal, float), inflated))
+        if not clear > 0.0:
+            return None
+        pts = np.vstack([flow.points, seg_pts[1:]])
+        times = np.concatenate([flow.times, flow.times[-1] + seg_t[1:]])
+        full = _frozen_path(pts, times, PlanStatus.GOAL_REACHED,
+                            f"{flow.message} at the via point, then the near-goal controller's "
+                            f"{ap.length:.3f} m straight segment to the goal", min(flow.min_clearance, clear))
+        return _cut_at(full, self._horizon), full
+
     def replan(self, now: float | None = None) -> ReplanResult:
         """Plan from the current pose: the horizon plan and the full path. On an error the
         result carries no plans and :attr:`last_good` is left as it was. With ``now`` (the
@@ -745,7 +806,13 @@ class FeedbackPlanner:
                                   f"too close to plan between) and no safe polyline leaves it: no plan "
                                   f"keeps the guarantees from here", PlanStatus.STALLED)
         try:
-            if escape is None:
+            if self._approach is not None and escape is None:
+                plans = self._approach_plans(field)
+                if plans is None:
+                    return ReplanResult("ERROR", "the straight segment from the robot to the goal is not clear of "
+                                                 "the inflated discs: no plan", None, None)
+                horizon_plan, full_plan = plans
+            elif escape is None:
                 horizon_plan = plan_path(field, self._pose, self._settings, horizon=self._horizon)
                 full_plan = plan_path(field, self._pose, self._settings)
             else:
@@ -761,6 +828,8 @@ class FeedbackPlanner:
             if stop is not None:
                 return self._stop(stop.reason, stop.message, full_plan.reason)
         warnings = self.warnings()
+        if self._approach is not None:
+            warnings += (("final leg: " if self._final_leg else "approach: ") + self._approach.describe(),)
         if escape is not None:
             ex, ey = escape.exit
             warnings += (f"escape: the robot is inside the disc that encloses obstacles {list(escape.members)} "
@@ -775,3 +844,32 @@ class FeedbackPlanner:
         result = ReplanResult(level, message, horizon_plan, full_plan, warnings)
         self.last_good = result
         return result
+
+
+def _goal_too_close(goal, inflated, margin) -> bool:
+    """True if the repair refused ``goal`` for want of room for a ring next to a disc (the case
+    :mod:`~legged_density_planner.planning.approach` handles), not for a pair or a merge."""
+    try:
+        return bool(too_close(goal, inflated, margin))
+    except ValueError:
+        return False
+
+
+def _frozen_path(points, times, reason: PlanStatus, message: str, clearance: float) -> PlannedPath:
+    points, times = np.array(points, float), np.array(times, float)
+    points.setflags(write=False)
+    times.setflags(write=False)
+    return PlannedPath(points=points, times=times, reached_goal=reason is PlanStatus.GOAL_REACHED, reason=reason,
+                       message=message, min_clearance=float(clearance))
+
+
+def _cut_at(path: PlannedPath, horizon: float) -> PlannedPath:
+    """``path`` up to flow time ``horizon`` (interpolated there; itself if it ends before)."""
+    times, pts = path.times, path.points
+    if times[-1] <= horizon:
+        return path
+    n = int(np.searchsorted(times, horizon))
+    u = (horizon - times[n - 1]) / (times[n] - times[n - 1])
+    cut = pts[n - 1] + u * (pts[n] - pts[n - 1])
+    return _frozen_path(np.vstack([pts[:n], cut]), np.concatenate([times[:n], [horizon]]), PlanStatus.HORIZON,
+                        f"horizon {horizon} s reached", path.min_clearance)

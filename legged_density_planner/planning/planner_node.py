@@ -377,7 +377,8 @@ class DensityPlannerNode(StackNode):
             self.get_logger().error(f"no density grid: {exc}")
         else:
             self.pub_grid.publish(ros_codec.density_grid(now, grid.origin, grid.resolution, grid.data))
-        self.pub_markers.publish(ros_codec.planner_markers(now, self.core.obstacles, field.obstacles, field.goal,
+        # the user's goal (an approached goal's density is that of its via point: README "Goals next to an obstacle")
+        self.pub_markers.publish(ros_codec.planner_markers(now, self.core.obstacles, field.obstacles, self.core.goal,
                                                            self.values["marker_height"]))
 
     def _publish_status(self, level: str, message: str, result=None) -> None:
