@@ -2,8 +2,8 @@
 
     python -m legged_density_planner.stack.profile OUT.prof MODULE [node args...]
 
-The bringup uses it for every node process when LEGGED_NAV_PROFILE_DIR is set (see
-bench_stack --profile): CPU time, not wall time, so time spent waiting for DDS or
+The bringup uses it for every node process when LEGGED_NAV_PROFILE_DIR is set (README
+"Kernels", profiling a run): CPU time, not wall time, so time spent waiting for DDS or
 descheduled on a busy machine does not count.
 """
 
