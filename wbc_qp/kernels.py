@@ -20,16 +20,20 @@ GRAVITY = 9.81
 
 
 @helper
-def _cross(a, b, out):
+def _cross(a, b):
+    out = np.empty(3)
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
 @helper
-def _matvec3(R, v, out):
+def _matvec3(R, v):
+    out = np.empty(3)
     for i in range(3):
         out[i] = R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2]
+    return out
 
 
 @kernel(F1C(F1, F1, F1, F2, F2, float64, F2, F1, F2, F1, F1, F1))
@@ -47,24 +51,19 @@ def base_acceleration(x_ref, com, v_com, forces, feet, mass, R, base_ang_vel, Ig
     f_sum = np.zeros(3)
     torque = np.zeros(3)
     r = np.empty(3)
-    t = np.empty(3)
     for i in range(4):
         for j in range(3):
             f_sum[j] += forces[i, j]
             r[j] = feet[i, j] - com[j]
-        _cross(r, forces[i], t)
+        t = _cross(r, forces[i])
         for j in range(3):
             torque[j] += t[j]
     a_lin = np.empty(3)
     for j in range(3):
         a_lin[j] = (f_sum[j] / mass + (-GRAVITY if j == 2 else 0.0)
                     + kp_lin * (x_ref[j] - com[j]) + kd_lin * (x_ref[6 + j] / mass - v_com[j]))
-    omega = np.empty(3)
-    _matvec3(R, base_ang_vel, omega)
-    Ig_omega = np.empty(3)
-    _matvec3(Ig, omega, Ig_omega)
-    gyro = np.empty(3)
-    _cross(omega, Ig_omega, gyro)
+    omega = _matvec3(R, base_ang_vel)
+    gyro = _cross(omega, _matvec3(Ig, omega))
     rhs = np.empty((3, 2))
     for j in range(3):
         rhs[j, 0] = x_ref[9 + j]
@@ -77,13 +76,8 @@ def base_acceleration(x_ref, com, v_com, forces, feet, mass, R, base_ang_vel, Ig
     for j in range(3):
         out[3 + j] = sol[j, 1] + kp_ang * attitude_error[j] + kd_ang * (sol[j, 0] - omega[j])
         r[j] = com[j] - base_pos[j]
-    a_ang = out[3:]
-    w_r = np.empty(3)
-    _cross(omega, r, w_r)
-    w_w_r = np.empty(3)
-    _cross(omega, w_r, w_w_r)
-    a_r = np.empty(3)
-    _cross(a_ang, r, a_r)
+    w_w_r = _cross(omega, _cross(omega, r))
+    a_r = _cross(out[3:], r)
     for j in range(3):
         out[j] = a_lin[j] - a_r[j] - w_w_r[j]
     return out
