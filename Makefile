@@ -10,7 +10,8 @@ OSMESA := $(VENV)/.stamp-osmesa
 OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
 export OPENBLAS_NUM_THREADS ?= 1
-export PYTHONDONTWRITEBYTECODE := 1
+# PYTHONDONTWRITEBYTECODE is not set: bytecode is cached (__pycache__, git-ignored; numba keeps its kernels
+# there too), as each node process of a run would otherwise compile the stack's modules again (about 0.3 s)
 
 .PHONY: demo test test-fast bench deps clean reference-bag
 
