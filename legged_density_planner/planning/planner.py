@@ -467,7 +467,7 @@ class FeedbackPlanner:
         self._field: DensityField | None = None
         self._restored: Restored | None = None
         self._approach: Approach | None = None
-        self._final_leg = False         # the robot reached the approach's via point: the segment from here
+        self._final_leg = False         # the robot is on the approach's final segment (latched, see _approach_plans)
         self._escapes: dict[int, EscapeGraph] = {}
         self._watch = ProgressWatch(watch)
         self._stopped: ReplanResult | None = None
