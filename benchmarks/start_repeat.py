@@ -53,7 +53,10 @@ def one_start(k: int, args, keep: Path) -> dict:
     row = {"start": k, "hung": hung, "ran": ok, "rc": proc.returncode, "wall_s": round(wall, 1), "sim_time_s": sim}
     if not ok:
         dest = keep / f"start{k}"
-        shutil.copytree(out / "run", dest, dirs_exist_ok=True) if (out / "run").exists() else dest.mkdir(parents=True)
+        if (out / "run").exists():
+            shutil.copytree(out / "run", dest, dirs_exist_ok=True)
+        else:
+            dest.mkdir(parents=True, exist_ok=True)
         (dest / "stdout.txt").write_text(text)
         row["kept"] = str(dest)
     shutil.rmtree(out, ignore_errors=True)

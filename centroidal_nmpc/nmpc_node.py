@@ -143,16 +143,19 @@ class CentroidalNmpcNode(StackNode):
     def _on_state(self, state) -> None:
         if self.runner.due(state.t):
             self.loop_solve(state)
-        elif self._last_solution is not None and state.t == self._last_solution[0]:
+        elif self._is_last_tick(state.t):
             # the same tick again: the bridge re-announces its state while it waits (to start, or
             # for this update), so a node that matched /mpc/solution after it went out gets it now
             # (without it a WBC started later than the NMPC waited at t = 0 for ever)
             self.pub_solution.publish(self._last_solution[1])
             self.counters_resent += 1
 
+    def _is_last_tick(self, t: float) -> bool:
+        return self._last_solution is not None and t == self._last_solution[0]
+
     def _wanted(self, t: float) -> bool:
         """The ticks worth deserializing: a due update, or the last one's tick again (re-sent)."""
-        return self.runner.due(t) or (self._last_solution is not None and t == self._last_solution[0])
+        return self.runner.due(t) or self._is_last_tick(t)
 
     def loop_due(self, t: float) -> bool:
         return self.runner.due(t)

@@ -6,16 +6,9 @@ import numpy as np
 from legged_density_planner.common.rotations import cross, quat_to_matrix
 from state_estimator import kernels
 from state_estimator.kalman import KalmanSettings, LinearKalmanFilter
+from test_wbc_kernels import close_to_1e12 as _close
 
-TOL = 1e-12
 S = KalmanSettings()
-
-
-def _close(actual, expected):
-    actual, expected = np.asarray(actual), np.asarray(expected)
-    assert actual.shape == expected.shape
-    scale = max(1.0, float(np.max(np.abs(expected))))
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=TOL * scale)
 
 
 def _random_filter_state(rng):

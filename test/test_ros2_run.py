@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_jit import KERNEL_MODULES
 
 # slow (a colcon build); one xdist group, so that the session fixture builds it on one worker only
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("colcon_install")]
@@ -58,7 +59,7 @@ def colcon_install(tmp_path_factory):
     code = ("import importlib, sys; from legged_density_planner.common.jit import cache_counts;"
             "mods = [importlib.import_module(m) for m in sys.argv[1:]];"
             "print(*cache_counts(*[k for m in mods for k in m.KERNELS]), *[m.__file__ for m in mods])")
-    modules = ["wbc_qp.kernels", "state_estimator.kernels"]
+    modules = list(KERNEL_MODULES)
     warm = subprocess.run([sys.executable, "-c", code, *modules], cwd=base, env=env, capture_output=True, text=True,
                           timeout=600)
     assert warm.returncode == 0, warm.stderr

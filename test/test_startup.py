@@ -16,20 +16,13 @@ from trajectory_msgs.msg import JointTrajectory
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.ros.qos import RELIABLE
-from mujoco_bridge.bridge_node import MujocoBridgeNode
 from ros_helpers import Recorder, spin_until
+from test_bridge_node import make_bridge
 from wbc_qp.wbc_node import WbcNode
 
 
-def _bridge(executor):
-    node = MujocoBridgeNode(context=executor.context, parameter_overrides=[
-        Parameter("state_source", value="ground_truth")])
-    executor.add_node(node)
-    return node
-
-
 def test_an_nmpc_update_missed_by_a_late_node_is_sent_again_with_the_re_announced_tick(executor):
-    bridge = _bridge(executor)
+    bridge = make_bridge(executor)
     nmpc = CentroidalNmpcNode(context=executor.context)
     executor.add_node(nmpc)
     spin_until(executor, lambda: nmpc.counters["updates"] >= 1, timeout=60)
@@ -46,7 +39,7 @@ def test_an_nmpc_update_missed_by_a_late_node_is_sent_again_with_the_re_announce
 
 
 def test_a_wbc_whose_mpc_never_comes_answers_after_its_wait_although_the_state_comes_again(executor):
-    bridge = _bridge(executor)
+    bridge = make_bridge(executor)
     wbc = WbcNode(context=executor.context, parameter_overrides=[Parameter("mpc_wait_timeout", value=0.3)])
     executor.add_node(wbc)
     commands = Recorder(executor.context, [(topics.JOINT_COMMAND, JointState, RELIABLE)],

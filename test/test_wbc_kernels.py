@@ -36,7 +36,8 @@ def _terms(kin):
             kin.foot_positions())
 
 
-def _close(actual, expected):
+def close_to_1e12(actual, expected):
+    """Equal shapes, and every entry within TOL times the largest entry (at least 1) of ``expected``."""
     actual, expected = np.asarray(actual), np.asarray(expected)
     assert actual.shape == expected.shape
     scale = max(1.0, float(np.max(np.abs(expected))))
@@ -64,7 +65,7 @@ def test_base_acceleration_is_the_numpy_expression():
         expected = np.concatenate([a_lin - cross(a_ang, r) - cross(omega, cross(omega, r)), a_ang])
         actual = kernels.base_acceleration(x_ref, com, v_com, forces, feet, mass, R, state.base_ang_vel, Ig, err,
                                            state.base_pos, gains)
-        _close(actual, expected)
+        close_to_1e12(actual, expected)
 
 
 def _task(H, g, A, b, w):
@@ -101,8 +102,8 @@ def test_qp_cost_is_the_numpy_expression():
         H[np.arange(n), np.arange(n)] += w[4]
         H_k, g_k = kernels.qp_cost(J_base, rhs_base, Jf, drift_f, feet, np.asarray(kin.v), stance, swing_active,
                                    targets, state.q, state.dq, np.array(q_nom), forces, w)
-        _close(H_k, H)
-        _close(g_k, g)
+        close_to_1e12(H_k, H)
+        close_to_1e12(g_k, g)
 
 
 def test_qp_constraints_are_the_numpy_rows():
@@ -135,7 +136,7 @@ def test_qp_constraints_are_the_numpy_rows():
             got = kernels.qp_constraints(M, h, Jf, drift_f, stance, state.dq, effort, friction, damping, margin,
                                          room, mu, fz_min, fz_max)
             for actual, expected in zip(got, (A, b, C, lo, hi)):
-                _close(actual, expected)
+                close_to_1e12(actual, expected)
 
 
 def test_torque_recovery_is_the_numpy_expression():
@@ -161,7 +162,7 @@ def test_torque_recovery_is_the_numpy_expression():
             got = kernels.torque_recovery(M, h, Jf, stance, x, state.q, state.dq, dt, friction, damping, v_f,
                                           compensate)
             for actual, expected in zip(got, (tau, q_des, qd_des, forces)):
-                _close(actual, expected)
+                close_to_1e12(actual, expected)
 
 
 def test_non_finite_input_gives_non_finite_output_instead_of_an_exception():

@@ -86,10 +86,10 @@ def candidates(goal, obstacles, margin: float, ks) -> list[tuple[float, float]]:
         cx, cy = ob.center
         theta = math.atan2(g[1] - cy, g[0] - cx)
         radius = (ob.radius + 2.0 * margin) * (1.0 + RING_SLACK)
-        for j in sorted(range(-n, n + 1), key=lambda j: (abs(j), j)):
+        for j in range(-n, n + 1):
             a = theta + math.radians(j * ANGLE_STEP_DEG)
             out.append((cx + radius * math.cos(a), cy + radius * math.sin(a)))
-    out.sort(key=lambda p: math.hypot(p[0] - g[0], p[1] - g[1]))
+    out.sort(key=lambda p: math.hypot(p[0] - g[0], p[1] - g[1]))    # stable: -j before +j at a tie
     return out
 
 
@@ -146,15 +146,11 @@ def segment_plan(start, goal, *, gain: float, saturation: float, dt: float, goal
     dists, times = [d], [0.0]
     t = 0.0
     while d > goal_tolerance and len(dists) < 100000:
-        if d > d_sat:
-            step = min(v_max * dt, d - d_sat) if d - d_sat > 1e-12 else 0.0
-            h = step / v_max if step > 0.0 else 0.0
-            if step > 0.0:
-                d -= step
-            else:       # on the boundary: the linear part from here
-                h = dt
-                d *= math.exp(-gain * h)
-        else:
+        if d - d_sat > 1e-12:       # saturated: constant speed, up to the linear region's edge
+            step = min(v_max * dt, d - d_sat)
+            h = step / v_max
+            d -= step
+        else:                       # linear: d(t) = d0 exp(-gain t)
             h = dt
             d *= math.exp(-gain * h)
         t += h

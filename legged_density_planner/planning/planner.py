@@ -550,7 +550,8 @@ class FeedbackPlanner:
             try:
                 restored = restore_assumptions(goal, inflated, margin)
             except AssumptionError as exc:
-                if exc.kind != "too_close" or not _goal_too_close(goal, inflated, margin):
+                # refused for want of room for a ring next to a disc (not for a pair or a merge)
+                if exc.kind != "too_close" or not too_close(goal, inflated, margin):
                     raise
                 approach = plan_approach(goal, inflated, margin)      # AssumptionError where none exists
                 restored = approach.restored
@@ -708,27 +709,20 @@ class FeedbackPlanner:
         def join(tail: PlannedPath | None, head_pts, head_t) -> PlannedPath:
             if tail is None:
                 p, t = head_pts, head_t
-                reason, reached, clear = PlanStatus.HORIZON, False, escape.clearance
+                reason, clear = PlanStatus.HORIZON, escape.clearance
                 msg = f"horizon {self._horizon} s reached on the escape from the merged disc"
             else:
                 p = np.vstack([head_pts, tail.points[1:]])
                 t = np.concatenate([head_t, head_t[-1] + tail.times[1:]])
-                reason, reached = tail.reason, tail.reached_goal
+                reason = tail.reason
                 clear, msg = min(escape.clearance, tail.min_clearance), message
                 if tail is not flow:
                     msg = f"{tail.message} (after the escape from the merged disc)"
-            p, t = np.array(p), np.array(t)
-            p.setflags(write=False)
-            t.setflags(write=False)
-            return PlannedPath(points=p, times=t, reached_goal=reached, reason=reason, message=msg,
-                               min_clearance=float(clear))
+            return _frozen_path(p, t, reason, msg, clear)
 
         full = join(flow, pts, times)
         if times[-1] >= self._horizon:
-            n = int(np.searchsorted(times, self._horizon))
-            u = (self._horizon - times[n - 1]) / (times[n] - times[n - 1])
-            cut = pts[n - 1] + u * (pts[n] - pts[n - 1])
-            horizon = join(None, np.vstack([pts[:n], cut]), np.concatenate([times[:n], [self._horizon]]))
+            horizon = join(None, *_cut_polyline(pts, times, self._horizon))
         else:
             rest = plan_path(field, escape.exit, s, horizon=self._horizon - times[-1])
             horizon = join(rest, pts, times)
@@ -744,16 +738,18 @@ class FeedbackPlanner:
         until the goal, the obstacles or the tuning change (None if the segment is not clear)."""
         s, ap, pose = self._settings, self._approach, self._pose
         inflated = [o.inflated(self._robot_radius) for o in self._obstacles]
-        if not self._final_leg and (math.hypot(pose[0] - ap.goal[0], pose[1] - ap.goal[1])
-                                    <= ap.length + 2.0 * s.goal_tolerance):
-            self._final_leg = bool(segment_clearance(np.array(pose, float), np.array(ap.goal, float),
-                                                     inflated) > 0.0)
+        goal = np.array(ap.goal, float)
+        near = math.hypot(pose[0] - ap.goal[0], pose[1] - ap.goal[1]) <= ap.length + 2.0 * s.goal_tolerance
+        from_pose = float(segment_clearance(np.array(pose, float), goal, inflated)) \
+            if (self._final_leg or near) else None
+        if not self._final_leg and near:
+            self._final_leg = from_pose > 0.0
         segment = dict(gain=s.near_goal_gain, saturation=s.saturation, dt=s.dt, goal_tolerance=s.goal_tolerance)
         if self._final_leg:
-            pts, times = segment_plan(pose, ap.goal, **segment)
-            clear = float(segment_clearance(np.array(pose, float), np.array(ap.goal, float), inflated))
-            if not clear > 0.0:
+            if not from_pose > 0.0:
                 return None
+            clear = from_pose
+            pts, times = segment_plan(pose, ap.goal, **segment)
             message = (f"within {s.goal_tolerance} m of the goal" if len(pts) == 1 else
                        f"the near-goal controller's straight segment to the goal ({ap.length:.3f} m from the "
                        f"via point)")
@@ -763,7 +759,7 @@ class FeedbackPlanner:
         if not flow.reached_goal:       # the flow stopped short of the via point: as it is
             return plan_path(field, pose, s, horizon=self._horizon), flow
         seg_pts, seg_t = segment_plan(flow.points[-1], ap.goal, **segment)
-        clear = float(segment_clearance(np.array(flow.points[-1]), np.array(ap.goal, float), inflated))
+        clear = float(segment_clearance(np.array(flow.points[-1]), goal, inflated))
         if not clear > 0.0:
             return None
         pts = np.vstack([flow.points, seg_pts[1:]])
@@ -846,15 +842,6 @@ class FeedbackPlanner:
         return result
 
 
-def _goal_too_close(goal, inflated, margin) -> bool:
-    """True if the repair refused ``goal`` for want of room for a ring next to a disc (the case
-    :mod:`~legged_density_planner.planning.approach` handles), not for a pair or a merge."""
-    try:
-        return bool(too_close(goal, inflated, margin))
-    except ValueError:
-        return False
-
-
 def _frozen_path(points, times, reason: PlanStatus, message: str, clearance: float) -> PlannedPath:
     points, times = np.array(points, float), np.array(times, float)
     points.setflags(write=False)
@@ -863,13 +850,18 @@ def _frozen_path(points, times, reason: PlanStatus, message: str, clearance: flo
                        message=message, min_clearance=float(clearance))
 
 
-def _cut_at(path: PlannedPath, horizon: float) -> PlannedPath:
-    """``path`` up to flow time ``horizon`` (interpolated there; itself if it ends before)."""
-    times, pts = path.times, path.points
-    if times[-1] <= horizon:
-        return path
+def _cut_polyline(pts, times, horizon: float):
+    """(points, times) of a timed polyline up to ``horizon`` (its last point interpolated there;
+    ``times[-1] >= horizon``)."""
     n = int(np.searchsorted(times, horizon))
     u = (horizon - times[n - 1]) / (times[n] - times[n - 1])
     cut = pts[n - 1] + u * (pts[n] - pts[n - 1])
-    return _frozen_path(np.vstack([pts[:n], cut]), np.concatenate([times[:n], [horizon]]), PlanStatus.HORIZON,
+    return np.vstack([pts[:n], cut]), np.concatenate([times[:n], [horizon]])
+
+
+def _cut_at(path: PlannedPath, horizon: float) -> PlannedPath:
+    """``path`` up to flow time ``horizon`` (itself if it ends before)."""
+    if path.times[-1] <= horizon:
+        return path
+    return _frozen_path(*_cut_polyline(path.points, path.times, horizon), PlanStatus.HORIZON,
                         f"horizon {horizon} s reached", path.min_clearance)
