@@ -76,6 +76,9 @@ class CentroidalNmpcNode(StackNode):
         self.ctl, self.counters, self.timer_stats = self.runner.ctl, self.runner.counters, self.runner.timer
         self._next_status = 0.0
         self._last_solution = None      # (t, message) of the last update, sent again for a re-announced tick
+        self._last_output = None        # the MpcOutput of that update (the composed loop's)
+        self.withheld = 0               # updates out of the published ranges, not passed on
+        self.withheld_reason = ""       # why the last update was withheld ("" once one is published)
         self.counters_resent = 0
         self.refusals = InputRefusals(self, lambda: self.publish_status(self._now()))
 
@@ -165,8 +168,18 @@ class CentroidalNmpcNode(StackNode):
         update = self.runner.update(state)
         for event in update.events:
             self._log(event)
-        msg = ros_codec.mpc_solution(update.output, update.next_update)
+        try:
+            msg = ros_codec.mpc_solution(update.output, update.next_update)
+        except ValueError as exc:
+            # out of the ranges a reader takes (a rollout from a fallen robot's state, say): not
+            # passed on; the consumers' last good output goes stale and their safe stand takes over
+            self.withheld += 1
+            self.withheld_reason = f"t = {state.t:.3f} s: {exc}"
+            self.get_logger().error(f"MPC update withheld: {self.withheld_reason}", throttle_duration_sec=1.0)
+            self.publish_status(state.t)
+            return self._last_output
         self._last_solution = (state.t, msg)
+        self._last_output, self.withheld_reason = update.output, ""
         self.pub_solution.publish(msg)
         self.pub_path.publish(ros_codec.predicted_path(update.output))
         if state.t >= self._next_status:
@@ -188,9 +201,12 @@ class CentroidalNmpcNode(StackNode):
 
     def publish_status(self, t: float) -> None:
         r = self.runner
-        self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if r.ok else "WARN",
-                                                 r.last_status, {**r.status_values(), "resent_solutions": self.counters_resent,
-                                                                 **self.refusals.status_values()}))
+        withheld = bool(self.withheld_reason)     # the last update was withheld
+        message = f"last update withheld ({self.withheld_reason})" if withheld else r.last_status
+        self.pub_status.publish(ros_codec.status(t, "centroidal_nmpc", "OK" if r.ok and not withheld else "WARN",
+                                                 message, {**r.status_values(), "resent_solutions": self.counters_resent,
+                                                           "withheld_updates": self.withheld,
+                                                           **self.refusals.status_values()}))
 
 
 def main(args=None) -> int:

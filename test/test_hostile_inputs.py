@@ -348,6 +348,52 @@ class NmpcRig(Rig):
 
 
 
+def test_an_nmpc_update_out_of_the_published_ranges_is_withheld(executor):
+    """A rollout that diverged (a predicted roll of -2049.6 rad at node 10, as from a fallen
+    robot's state in a CI run) is not passed on: the encoder names the channel, the point and
+    the value; the node publishes nothing for that update, the composed loop keeps the last
+    good output, the status says WARN with the reason and counts it; the next good update is
+    published again."""
+    from dataclasses import replace
+
+    from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
+    from ros_helpers import Recorder, spin_until
+
+    nmpc = CentroidalNmpcNode(composed=True, context=executor.context)
+    heard = Recorder(executor.context, [(topics.MPC_SOLUTION, JointTrajectory, RELIABLE),
+                                        (topics.MPC_STATUS, DiagnosticArray, RELIABLE)],
+                     keep_all=(topics.MPC_SOLUTION,))
+    for node in (nmpc, heard):
+        executor.add_node(node)
+    good = nmpc.loop_solve(standing_state(0.0))
+    spin_until(executor, lambda: heard.all[topics.MPC_SOLUTION], timeout=10)
+    solve = nmpc.runner.update
+
+    def diverged(state):
+        update = solve(state)
+        states = update.output.states.copy()
+        states[10, 3] = -2049.6
+        return replace(update, output=replace(update.output, states=states))
+
+    with pytest.raises(ValueError, match=r"roll of point 10 is .*-2049\.6.*outside \[-1000, 1000\]"):
+        ros_codec.mpc_solution(diverged(standing_state(0.03)).output, 0.06)
+    nmpc.runner.update = diverged
+    assert nmpc.loop_solve(standing_state(0.06)) is good           # the composed loop keeps the last good one
+    spin_until(executor, lambda: topics.MPC_STATUS in heard.last
+               and heard.last[topics.MPC_STATUS].status[0].message.startswith("last update withheld"), timeout=10)
+    status = heard.last[topics.MPC_STATUS].status[0]
+    assert status.level == b"\x01" and "roll of point 10" in status.message, status
+    assert ros_codec.status_values(heard.last[topics.MPC_STATUS])["withheld_updates"] == "1"
+    spin_until_idle(executor)
+    assert len(heard.all[topics.MPC_SOLUTION]) == 1                 # nothing went out for it
+    nmpc.runner.update = solve
+    assert nmpc.loop_solve(standing_state(0.09)) is not good
+    spin_until(executor, lambda: len(heard.all[topics.MPC_SOLUTION]) == 2, timeout=10)
+    for node in (heard, nmpc):
+        executor.remove_node(node)
+        node.destroy_node()
+
+
 # ---- MuJoCo bridge (serving an external controller) --------------------------------------------
 class BridgeRig(Rig):
     """The bridge in lockstep with an external controller: a good command for the current

@@ -25,7 +25,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from legged_density_planner.common import faults as fault_specs, robot
 from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix
-from legged_density_planner.ros import cdr, topics
+from legged_density_planner.ros import cdr, layout, topics
 from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
 from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CHANNELS,  # noqa: F401
@@ -257,7 +257,9 @@ def checked_mpc_solution(msg, now: float, max_age: float, near=None):
 
 
 def mpc_solution(out, next_update: float):
-    """Encode a centroidal_nmpc.controller.MpcOutput."""
+    """Encode a centroidal_nmpc.controller.MpcOutput. ValueError (naming the channel, the point
+    and the value) when it is outside the ranges a reader accepts (``layout.check_mpc_table``):
+    such a solution is never published."""
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -268,16 +270,21 @@ def mpc_solution(out, next_update: float):
             swing += [0.0] * len(SWING_FIELDS)
         else:
             swing += [1.0, traj.t0, traj.t1, *traj.start, *traj.end, traj.height]
-    constants = swing + [float(v) for v in out.stance_now] + [
-        float(out.ok), float(out.request_stand), float(next_update), float(out.gait == "stand")]
+    constants = np.array(swing + [float(v) for v in out.stance_now] + [
+        float(out.ok), float(out.request_stand), float(next_update), float(out.gait == "stand")])
+    nodes = np.minimum(np.arange(n + 1), n - 1)
+    table = np.hstack([np.asarray(out.forces, float)[nodes], np.asarray(out.contacts, float)[nodes],
+                       np.asarray(out.states, float), np.broadcast_to(constants, (n + 1, len(constants)))])
+    times = [k * out.dt for k in range(n + 1)]
+    layout.check_mpc_table(table, times)
+    if not out.t0 <= next_update <= out.t0 + layout.MAX_MPC_HORIZON:
+        raise ValueError(f"MPC solution next_update {next_update!r} must be within [t0, t0 + "
+                         f"{layout.MAX_MPC_HORIZON:g} s] (t0 = {out.t0!r})")
     msg = JointTrajectory(header=header(out.t0), joint_names=list(MPC_CHANNELS))
-    for k in range(n + 1):
-        node = min(k, n - 1)
-        values = np.concatenate([out.forces[node], out.contacts[node].astype(float), out.states[k], constants])
-        t = k * out.dt
+    for k, t in enumerate(times):
         sec = int(math.floor(t))
         msg.points.append(JointTrajectoryPoint(
-            positions=[float(v) for v in values],
+            positions=table[k].tolist(),
             time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
     return msg
 

@@ -77,8 +77,13 @@ MAX_MPC_HORIZON = 10.0          # s: node spacing times nodes, next update after
 MAX_SWING_HEIGHT = 1.0          # m
 
 
-def _check_mpc_ranges(table, points) -> None:
-    """Absolute ranges of a decoded MPC table (ValueError naming the channel and the value)."""
+def check_mpc_table(table, times) -> None:
+    """Absolute ranges of an MPC table (points x MPC_CHANNELS) and its points' times from the
+    start: ValueError naming the channel, the point and the value. The decoder and the
+    encoder both apply it (a solution out of these ranges is never published)."""
+    if not np.all(np.isfinite(table)):
+        k, j = np.argwhere(~np.isfinite(table))[0]
+        raise ValueError(f"MPC solution {MPC_CHANNELS[j]} of point {k} is {table[k, j]!r}, not finite")
     col = {name: i for i, name in enumerate(MPC_CHANNELS)}
 
     def within(names, low, high):
@@ -97,7 +102,7 @@ def _check_mpc_ranges(table, points) -> None:
     within([f"{leg}_swing_{f}" for leg in robot.LEGS for f in ("x0", "y0", "z0", "x1", "y1", "z1")],
            -MAX_MPC_POSITION, MAX_MPC_POSITION)
     within([f"{leg}_swing_height" for leg in robot.LEGS], 0.0, MAX_SWING_HEIGHT)
-    times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points])
+    times = np.asarray(times, float)
     steps = np.diff(times)
     if not (np.all(steps > 0) and times[-1] <= MAX_MPC_HORIZON):
         raise ValueError(f"MPC solution time_from_start must increase and stay within {MAX_MPC_HORIZON:g} s, "
@@ -123,9 +128,7 @@ def mpc_output(msg):
     if lengths != {len(MPC_CHANNELS)}:
         raise ValueError(f"MPC solution points must have {len(MPC_CHANNELS)} positions each, got {sorted(lengths)}")
     table = np.array([p.positions for p in msg.points], dtype=float)
-    if not np.all(np.isfinite(table)):
-        raise ValueError("MPC solution must be finite")
-    _check_mpc_ranges(table, msg.points)
+    check_mpc_table(table, [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
     col = {name: i for i, name in enumerate(MPC_CHANNELS)}
     forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
     contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
