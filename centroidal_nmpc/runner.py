@@ -28,7 +28,14 @@ from legged_density_planner.common.validation import finite_number
 
 GAITS = ("stand", "trot", "pace", "walk")
 MAX_REFERENCE_OFFSET = 2.0   # m between a body reference at its receipt and the robot's last base
-COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references")
+COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references", "held_gait_starts")
+# A walking gait starts from the stand only after this many updates in a row, each at most
+# STEADY_GAP_NODES MPC dt after the one before: the loop is following the MPC. A restarted NMPC
+# solved once while the control loop held its safe stand without it, then 0.21 s of sim later;
+# its trot had begun at that first update, so the robot the loop handed back was standing
+# while the schedule was mid-trot (predicted tilts of 30-40 rad, an infeasible QP, a fall in CI).
+STEADY_UPDATES = 3
+STEADY_GAP_NODES = 3
 
 
 @dataclass(frozen=True)
@@ -93,6 +100,9 @@ class NmpcRunner:
         self._cmd_time = -math.inf
         self._body: tuple[BaseReference, float] | None = None     # (reference, sim time received)
         self._last_base: np.ndarray | None = None                 # base position of the last update
+        self._last_update_t: float | None = None
+        self.steady_updates = 0     # updates in a row at most STEADY_GAP_NODES dt apart
+        self._held_gait: str | None = None                       # a walking gait held back (logged once)
 
     # ---- inputs (any thread) ------------------------------------------------------------
     @property
@@ -187,11 +197,23 @@ class NmpcRunner:
         with self._lock:
             gait, body, limits = self._gait, self._body, self._limits
             cmd, cmd_time = self._cmd, self._cmd_time
-        events = []
+        events, held = [], False
         dt = self.ctl.settings.mpc.dt
-        if gait != self.ctl.gait:
-            start = self.ctl.request_gait(gait, state.t)
-            events.append(LogEvent("info", f"gait {gait} from t = {start:.3f} s"))
+        last = self._last_update_t
+        steady = last is not None and state.t - last <= STEADY_GAP_NODES * dt + 1e-9
+        self.steady_updates = self.steady_updates + 1 if steady else 0
+        if gait == self.ctl.gait:
+            self._held_gait = None
+        else:
+            if self.ctl.gait == "stand" and self.steady_updates < STEADY_UPDATES:
+                if self._held_gait != gait:
+                    self._held_gait, held = gait, True
+                    events.append(LogEvent("info", f"gait {gait} held at t = {state.t:.3f} s until {STEADY_UPDATES} "
+                                                   f"updates in a row at most {STEADY_GAP_NODES} dt apart"))
+            else:
+                self._held_gait = None
+                start = self.ctl.request_gait(gait, state.t)
+                events.append(LogEvent("info", f"gait {gait} from t = {start:.3f} s"))
         t_start = time.perf_counter()
         reference, source = self._reference(state, body, cmd, cmd_time, limits, events)
         out = self.ctl.update(state, reference)
@@ -207,9 +229,11 @@ class NmpcRunner:
             if out.request_stand:
                 self._gait = "stand"
             self.counters["updates"] += 1
+            self.counters["held_gait_starts"] += held
             if not out.ok:
                 self.counters["failures"] += 1
         self.next_update = next_update
+        self._last_update_t = state.t
         self._last_base = np.array(state.base_pos, float)
         self.reference_source = source
         self.last_status = out.status

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from legged_density_planner.common import robot
-from legged_density_planner.ros import topics
+from legged_density_planner.ros import layout, topics
 from legged_density_planner.stack import bag
 from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
@@ -111,10 +111,18 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     assert speed < 0.1                                              # and still once the rocking has settled
     rocking = _max_speed(truth, t_kill + 0.3, t_kill + 1.5)
     assert truth.x[-1] - truth.x[np.searchsorted(truth.t, t_restart)] > 1.0   # and walked on
+    # the restarted NMPC stood until the loop followed it (runner.STEADY_UPDATES) before it trotted:
+    # a trot begun at its first update had left the schedule mid-trot under a standing robot
+    # (predicted tilts of 0.64 rad within six nodes, 40 rad over the horizon, a fall in CI)
+    solutions = [layout.mpc_output(m)[0] for _, m in bag.read_bag(bag_dir, ["/" + topics.MPC_SOLUTION])
+                 ["/" + topics.MPC_SOLUTION]]
+    tilt = max(np.abs(out.states[:6, 3:5]).max() for out in solutions if out.t0 >= t_restart)
+    assert tilt < 0.3, tilt
     print(f"NMPC kill at {t_kill} s: from +0.3 s height error {np.max(np.abs(truth.z[stood] - nominal)):.3f} m, "
           f"drift {drift:.3f} m, max speed {rocking:.3f} m/s until +1.5 s and {speed:.3f} m/s after; "
           f"four feet {feet.contact[on_floor].all(axis=1).mean():.3f} of the samples; restart at {t_restart} s; "
-          f"final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m")
+          f"final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m; "
+          f"predicted tilt within six nodes after the restart at most {tilt:.3f} rad")
 
 
 def _distance_to_path(x, y, points) -> float:

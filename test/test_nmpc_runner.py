@@ -9,7 +9,7 @@ from centroidal_nmpc.controller import LocomotionSettings
 from centroidal_nmpc.model import from_pinocchio
 from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.reference import from_twist
-from centroidal_nmpc.runner import NmpcRunner, RunnerSettings
+from centroidal_nmpc.runner import STEADY_GAP_NODES, STEADY_UPDATES, NmpcRunner, RunnerSettings
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import RobotState
 
@@ -125,8 +125,35 @@ def test_unknown_gait_is_refused_and_a_known_one_switches(model):
     with pytest.raises(ValueError, match="'gallop'"):
         make_runner(model, gait="gallop")
     runner.request_gait("trot")
-    up = runner.update(standing(0.0))
-    assert runner.ctl.gait == "trot" and up.events[0].level == "info" and "gait trot" in up.events[0].text
+    for k in range(STEADY_UPDATES):
+        up = runner.update(standing(k * DT))
+        assert runner.ctl.gait == "stand"
+    up = runner.update(standing(STEADY_UPDATES * DT))
+    assert runner.ctl.gait == "trot" and up.events[0].level == "info" and "gait trot from" in up.events[0].text
+
+
+def test_a_walking_gait_starts_only_once_the_updates_come_at_the_mpc_rate(model):
+    """A restarted NMPC solved once while the loop stood without it, then 0.21 s later: its trot
+    had begun at that first update. Now the trot waits for STEADY_UPDATES updates in a row at
+    most STEADY_GAP_NODES dt apart; the stand itself is never held back."""
+    runner = make_runner(model)
+    runner.request_gait("trot")
+    up = runner.update(standing(8.304))                 # its first update: not steady
+    assert runner.ctl.gait == "stand" and "gait trot held at t = 8.304 s" in up.events[0].text
+    assert runner.counters["held_gait_starts"] == 1
+    t = 8.514                                           # 7 dt later: still not steady
+    runner.update(standing(t))
+    assert runner.ctl.gait == "stand" and runner.steady_updates == 0
+    for k in range(1, STEADY_UPDATES):                  # at the MPC rate, as the loop follows it
+        up = runner.update(standing(t + k * DT))
+        assert runner.ctl.gait == "stand" and not up.events     # held and logged once
+    up = runner.update(standing(t + STEADY_UPDATES * DT))
+    assert runner.ctl.gait == "trot" and runner.steady_updates == STEADY_UPDATES
+    assert runner.counters["held_gait_starts"] == 1
+    gap = t + (STEADY_UPDATES + 1 + STEADY_GAP_NODES) * DT   # a gap while trotting: it keeps trotting,
+    runner.request_gait("stand")                                # and a stand is taken at once
+    runner.update(standing(gap))
+    assert runner.steady_updates == 0 and runner.ctl.schedule.current.is_stand
 
 
 def test_updates_are_due_every_dt(model):
