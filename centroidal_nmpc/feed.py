@@ -57,8 +57,15 @@ class ThreadedMpcFeed:
         self._thread.start()
 
     def due(self, t: float) -> bool:
+        self._raise_error()
         with self._cv:
             return not self._busy and self._pending is None and self._due(t)
+
+    def _raise_error(self) -> None:
+        """A solve that raised is the loop's error, as it is with the inline feed (an NMPC
+        whose worker died had left the robot in the WBC's safe stand without a word)."""
+        if self.error is not None:
+            raise RuntimeError(f"the NMPC worker thread failed: {self.error!r}") from self.error
 
     def submit(self, state: RobotState) -> None:
         with self._cv:
@@ -69,6 +76,7 @@ class ThreadedMpcFeed:
         return self._latest is not None
 
     def latest(self) -> MpcOutput | None:
+        self._raise_error()
         return self._latest
 
     def wait_idle(self, timeout: float | None = None) -> bool:
@@ -94,8 +102,9 @@ class ThreadedMpcFeed:
                 self._latest = out
                 if self._on_output is not None:
                     self._on_output(out)
-            except BaseException as exc:   # reported by the owner; the loop keeps the last output
+            except BaseException as exc:   # raised in the loop's thread at its next due() or latest()
                 self.error = exc
+                return
             finally:
                 with self._cv:
                     self._busy = False

@@ -23,6 +23,7 @@ dense solves needed more iterations and 13 cold restarts in 133 updates).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -50,6 +51,7 @@ class MpcSettings:
     qp_eps_abs: float = 1e-5
     qp_max_iter: int = 200
     max_consecutive_failures: int = 5
+    time_budget_ms: float = 0.0           # wall ms an update may take (realtime); 0: the iteration bounds only
 
     def __post_init__(self):
         if self.nodes < 2:
@@ -64,6 +66,8 @@ class MpcSettings:
             raise ValueError(f"sqp_iterations must be >= 1, got {self.sqp_iterations}")
         if self.qp_form not in ("condensed", "sparse"):
             raise ValueError(f"qp_form must be 'condensed' or 'sparse', got {self.qp_form!r}")
+        if not (0.0 <= self.time_budget_ms < 1e5):
+            raise ValueError(f"time_budget_ms must be in [0, 1e5), got {self.time_budget_ms}")
 
     @property
     def horizon(self) -> float:
@@ -139,6 +143,9 @@ class _Workspace:
     failures_total: int = 0
     cold_retries: int = 0
     solves: int = 0
+    budget_exhausted: int = 0             # updates the time budget cut short
+    ms_per_qp_outer: float | None = None  # running estimates of a QP's time per outer and per inner
+    ms_per_qp_inner: float | None = None  # iteration (setup included), the budget's iteration caps
 
 
 class CentroidalNMPC:
@@ -157,6 +164,7 @@ class CentroidalNMPC:
         self.R = s.w_force
         self.ws = _Workspace()
         self._cin = None      # the sparse form's constant inequality matrix, see _sparse_inequalities
+        self._deadline, self._budget_hit = math.inf, False     # this update's (see solve)
 
     def reset(self) -> None:
         self.ws = _Workspace()
@@ -212,15 +220,27 @@ class CentroidalNMPC:
 
     # ---- the update -----------------------------------------------------------------
     def solve(self, problem: MpcProblem) -> MpcSolution:
+        """One update. With ``time_budget_ms`` the SQP stops once the budget is spent (keeping
+        its last solved iterate) and each QP's iteration limit is what the rest of the budget
+        allows at the measured time per iteration; a QP the limit stops is a failed update (the
+        shifted previous solution), and either way ``budget_exhausted`` is counted and the
+        status says so. Without a budget (lockstep) only the iteration bounds apply, and the
+        update is deterministic."""
         s, n = self.settings, self.settings.nodes
         self._check(problem)
+        self._deadline = time.perf_counter() + s.time_budget_ms * 1e-3 if s.time_budget_ms > 0 else math.inf
+        self._budget_hit = False
         timings = {"model": 0.0, "build": 0.0, "solve": 0.0}
         U_ref = gravity_forces(self.model, problem.contacts, problem.feet, problem.x_ref[:-1, 0:3])
         U = self.initial_guess(problem, U_ref)
         lo, hi = self._bounds(problem.contacts)
         swing = np.flatnonzero(~np.repeat(problem.contacts.ravel(), 3))
         ok, status, iters = True, "solved", 0
-        for _ in range(s.sqp_iterations):
+        for k in range(s.sqp_iterations):
+            if k > 0 and time.perf_counter() >= self._deadline:
+                self._budget_hit = True
+                status = f"solved (time budget spent after {k} of {s.sqp_iterations} SQP iterations)"
+                break
             if s.qp_form == "sparse":
                 dU, ok, status, it, t_iter = self._sparse_iteration(problem, U, U_ref, lo, hi, swing)
                 for key in timings:
@@ -246,6 +266,10 @@ class CentroidalNMPC:
                 break
             U = U + dU.reshape(n, NU)
         self.ws.solves += 1
+        if self._budget_hit:
+            self.ws.budget_exhausted += 1
+            if not ok:
+                status = f"time budget exhausted ({s.time_budget_ms:g} ms): {status}"
         if ok:
             self.ws.U = U
             self.ws.failures_in_a_row = 0
@@ -276,8 +300,12 @@ class CentroidalNMPC:
             self.ws.qp = ProxQP(self.n_var, 0, n_in, box=True, constant=("C",),
                                 eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
                                 verbose=False)
-        r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi)
+        caps = self._iteration_caps()
+        t0 = time.perf_counter()
+        r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi, **caps)
+        self._note_qp_time((time.perf_counter() - t0) * 1e3, r)
         self.ws.cold_retries += r.retried
+        self._stopped_by(caps, r)
         return r.x, r.ok, r.status, r.iterations
 
     def _condensed_qp(self, S, X, U, U_ref, lo, hi, swing, problem):
@@ -332,6 +360,11 @@ class CentroidalNMPC:
         u_in = np.concatenate([-self.C @ u_flat, hi - u_flat])
         t2 = time.perf_counter()
         x, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        if not ok and (self._budget_hit or time.perf_counter() >= self._deadline):
+            self._budget_hit = True          # no time for the dense retry
+            t3 = time.perf_counter()
+            return None, False, status, iters, {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3,
+                                                 "solve": (t3 - t2) * 1e3}
         if not ok:
             # ProxSuite can report a feasible QP infeasible (dU = 0 is always feasible here): the
             # same QP once more with the dense solver on the condensed form, counted
@@ -360,8 +393,38 @@ class CentroidalNMPC:
         """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""
         qp = ProxQP(H.shape[0], A.shape[0], C.shape[0], sparse=True, warm_start=False,
                     eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter)
-        r = qp.solve(H, g, A, b, C, lower, upper)
+        caps = self._iteration_caps()
+        t0 = time.perf_counter()
+        r = qp.solve(H, g, A, b, C, lower, upper, **caps)
+        self._note_qp_time((time.perf_counter() - t0) * 1e3, r)
+        self._stopped_by(caps, r)
         return r.x, r.ok, r.status, r.iterations
+
+    # ---- the time budget ------------------------------------------------------------
+    def _iteration_caps(self) -> dict:
+        """The QP's iteration limits the rest of the budget allows at the measured times per
+        outer and per inner iteration, at least 1 each and at most qp_max_iter outer ones; {}
+        without a budget or a measurement (the settings' limits)."""
+        ws = self.ws
+        if self._deadline == math.inf or ws.ms_per_qp_outer is None or ws.ms_per_qp_inner is None:
+            return {}
+        remaining_ms = (self._deadline - time.perf_counter()) * 1e3
+        return {"max_iter": int(min(max(remaining_ms / ws.ms_per_qp_outer, 1.0), self.settings.qp_max_iter)),
+                "max_iter_in": int(min(max(remaining_ms / ws.ms_per_qp_inner, 1.0), 1500))}
+
+    def _stopped_by(self, caps: dict, result) -> None:
+        """A QP stopped at caps under the settings' limits was cut by the budget."""
+        binding = caps and (caps["max_iter"] < self.settings.qp_max_iter or caps["max_iter_in"] < 1500)
+        if binding and not result.ok and result.status.endswith("MAX_ITER_REACHED"):
+            self._budget_hit = True
+
+    def _note_qp_time(self, ms: float, result) -> None:
+        """The running times per outer and inner QP iteration (setup included)."""
+        ws = self.ws
+        for name, count in (("ms_per_qp_outer", result.outer_iterations), ("ms_per_qp_inner", result.iterations)):
+            if count > 0:
+                old = getattr(ws, name)
+                setattr(ws, name, ms / count if old is None else 0.8 * old + 0.2 * ms / count)
 
     def _check(self, p: MpcProblem) -> None:
         n = self.settings.nodes

@@ -44,6 +44,9 @@ SPECS = [
     params.Spec("qp_form", "sparse", "QP of each SQP iteration", choices=("sparse", "condensed"),
                 read_only=True),
     params.Spec("qp_max_iter", 200, "ProxSuite iteration limit per QP", 5, 10000, read_only=True),
+    params.Spec("time_budget", 0.03, "wall s an update may take (realtime; the SQP stops at it, counted as "
+                "budget_exhausted); 0: the iteration bounds only (lockstep: deterministic)", 0.0, 10.0,
+                read_only=True),
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 1.5, "yaw rate limit, rad/s", 0.0, 4.0),
@@ -65,7 +68,8 @@ class CentroidalNmpcNode(StackNode):
         params.install_validator(self, self.specs, self._on_parameters)
         self.p = p
         mpc = MpcSettings(nodes=p["nodes"], dt=p["dt"], mu=p["mu"], fz_max=p["fz_max"],
-                          sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"], qp_max_iter=p["qp_max_iter"])
+                          sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"], qp_max_iter=p["qp_max_iter"],
+                          time_budget_ms=p["time_budget"] * 1e3)
         settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
                                       swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
         try:

@@ -266,4 +266,5 @@ class NmpcRunner:
             counters = dict(self.counters)
         return dict(counters, gait=self.ctl.gait, last_status=self.last_status,
                     reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
+                    budget_exhausted=self.ctl.mpc.ws.budget_exhausted,
                     **self.timer.status_values())

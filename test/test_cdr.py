@@ -170,3 +170,35 @@ def test_irregular_elements_try_the_record_layout_once(monkeypatch):
     decoded = cdr.decode_base_reference(serialize_message(msg))
     np.testing.assert_array_equal(decoded.pos, layout.base_reference(msg).pos)
     assert calls["poses"] == 1 and calls["points"] <= 1
+
+
+@pytest.mark.parametrize("frame", ["", "o", "odom", "odom_frame"])
+def test_odometry_and_joint_state_bytes_are_read_as_rclpy_reads_them(frame):
+    """The report's readers of /odom and /foot_contacts bytes (every alignment of the strings
+    before the doubles; empty velocity and effort, as /foot_contacts sends them)."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    rng = np.random.default_rng(len(frame))
+    pos, quat, lin, ang = rng.normal(size=3), rng.normal(size=4), rng.normal(size=3), rng.normal(size=3)
+    msg = codec.odometry(12.3456789, pos, quat, lin, ang)
+    msg.header.frame_id, msg.child_frame_id = frame, frame + "x"
+    msg.pose.covariance = rng.normal(size=36).tolist()
+    data = cdr.decode_odometry(serialize_message(msg))
+    back = deserialize_message(serialize_message(msg), Odometry)
+    assert data.stamp == codec.from_time(back.header.stamp)
+    for got, want in zip((data.position, data.orientation, data.linear, data.angular), layout.odometry_arrays(back)):
+        np.testing.assert_array_equal(got, want)
+    names = [frame + str(i) for i in range(5)]
+    for velocity, effort in (([], []), (rng.normal(size=5).tolist(), []), (rng.normal(size=5).tolist(),) * 2):
+        js = JointState(name=names, position=rng.normal(size=5).tolist(), velocity=velocity, effort=effort)
+        js.header.stamp = codec.to_time(3.5)
+        js.header.frame_id = frame
+        got = cdr.decode_joint_state(serialize_message(js))
+        assert got.name == tuple(names) and got.stamp == 3.5
+        for field in ("position", "velocity", "effort"):
+            np.testing.assert_array_equal(getattr(got, field), np.asarray(getattr(js, field), float))
+    with pytest.raises(ValueError, match="nav_msgs/Odometry: truncated"):
+        cdr.decode_odometry(serialize_message(msg)[:200])
+    with pytest.raises(ValueError, match="sensor_msgs/JointState: "):
+        cdr.decode_joint_state(serialize_message(js)[:-20])

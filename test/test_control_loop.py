@@ -129,7 +129,7 @@ def test_threaded_mpc_runs_beside_the_loop_and_never_queues():
         feed.close()
 
 
-def test_a_failing_threaded_solve_is_reported_and_the_last_output_kept():
+def test_a_failing_threaded_solve_is_raised_in_the_loops_thread():
     calls = []
 
     def solve(state):
@@ -144,7 +144,11 @@ def test_a_failing_threaded_solve_is_reported_and_the_last_output_kept():
         assert feed.wait_idle(5.0)
         feed.submit(robot_state(Go1Sim().state()))
         assert feed.wait_idle(5.0)
-        assert feed.latest() == 0.0 and isinstance(feed.error, RuntimeError)
+        assert isinstance(feed.error, RuntimeError)
+        # the loop hears of it at once (a realtime run had stood in the safe stand without a word)
+        for ask in (feed.latest, lambda: feed.due(0.0)):
+            with pytest.raises(RuntimeError, match="the NMPC worker thread failed: RuntimeError..solver exploded"):
+                ask()
     finally:
         feed.close()
 

@@ -186,3 +186,63 @@ def test_failed_solve_keeps_the_shifted_solution_then_requests_stand(model, monk
     assert runner.requested_gait == "stand"
     values = runner.status_values()
     assert values["failures"] == 2 and values["last_status"] == up.output.status
+
+
+def _stalled_runs(model, budget_ms: float, updates: int = 12):
+    """A robot that does not move (a stalled simulation) under the largest legal /cmd_vel,
+    trotting: the statuses of ``updates`` updates and the runner."""
+    settings = LocomotionSettings(gait="trot", mpc=MpcSettings(dt=DT, sqp_iterations=3, time_budget_ms=budget_ms))
+    runner = NmpcRunner(settings, RunnerSettings(), model=model)
+    runner.request_gait("trot")
+    statuses, outputs = [], []
+    for k in range(updates):
+        t = k * DT
+        runner.set_cmd_vel(1.0, 0.5, 1.5, t)
+        up = runner.update(standing(t))
+        statuses.append(up.output.status)
+        outputs.append(up.output)
+    return runner, statuses, outputs
+
+
+def test_an_update_stops_at_its_time_budget_and_says_so(model):
+    """Issue 27 #3. A budget no update can meet (10 us): the first update keeps its first SQP
+    iterate (solved) and stops; later QPs are capped at the iterations the budget allows at
+    the measured time per iteration (1), so they stop unsolved and the shifted previous
+    solution is kept; every one is counted as budget_exhausted and says so, what goes out
+    stays finite and in the published ranges, and repeated cuts request the stand."""
+    from legged_density_planner.ros import codec as ros_codec
+
+    runner, statuses, outputs = _stalled_runs(model, budget_ms=0.01)
+    assert statuses[0] == "solved (time budget spent after 1 of 3 SQP iterations)"
+    assert all(s.startswith("time budget exhausted (0.01 ms): QP not solved: PROXQP_MAX_ITER_REACHED")
+               or s.startswith("repeated failures") for s in statuses[1:]), statuses
+    assert runner.ctl.mpc.ws.budget_exhausted == len(statuses)
+    assert runner.status_values()["budget_exhausted"] == len(statuses)
+    assert any(out.request_stand for out in outputs)                  # five cuts in a row: stand
+    for out in outputs:
+        ros_codec.mpc_solution(out, out.t0 + DT)                        # finite, within the ranges
+
+
+def test_without_a_budget_the_update_is_repeatable(model):
+    """Lockstep (time_budget 0): the same inputs give the same solution, bit for bit, on one machine,
+    and nothing is counted against a budget."""
+    a_runner, a_status, a = _stalled_runs(model, budget_ms=0.0, updates=6)
+    _, b_status, b = _stalled_runs(model, budget_ms=0.0, updates=6)
+    assert a_status == b_status and a_runner.ctl.mpc.ws.budget_exhausted == 0
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.forces, y.forces)
+        np.testing.assert_array_equal(x.states, y.states)
+
+
+def test_a_budget_the_updates_meet_changes_nothing(model):
+    """Standing (QPs that ProxSuite solves in 0 inner iterations: no time per inner iteration is
+    measured): a 30 ms budget cuts nothing and gives the unbudgeted solutions."""
+    runs = []
+    for budget in (0.0, 30.0):
+        settings = LocomotionSettings(gait="stand", mpc=MpcSettings(dt=DT, time_budget_ms=budget))
+        runner = NmpcRunner(settings, RunnerSettings(), model=model)
+        runs.append([runner.update(standing(k * DT)).output for k in range(5)])
+        assert runner.ctl.mpc.ws.budget_exhausted == 0
+    for x, y in zip(*runs):
+        assert x.status == y.status == "solved"
+        np.testing.assert_array_equal(x.forces, y.forces)

@@ -17,6 +17,8 @@ import numpy as np
 import proxsuite
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_MAX_ITER = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
+_DEFAULT_LIMITS = {"max_iter": 10000, "max_iter_in": 1500}     # ProxSuite 0.8's Settings defaults
 _KEYS = ("H", "g", "A", "b", "C", "l", "u", "l_box", "u_box")
 
 
@@ -24,8 +26,9 @@ class QpResult(NamedTuple):
     x: np.ndarray | None      # the solution (a copy), None unless ok
     ok: bool
     status: str               # "solved", "QP not solved: <ProxSuite status>", "QP solution not finite"
-    iterations: int
+    iterations: int           # ProxSuite's inner iterations (info.iter)
     retried: bool             # the warm solve failed and was retried cold
+    outer_iterations: int = 0  # its outer (proximal) iterations (info.iter_ext), what max_iter bounds
 
 
 class ProxQP:
@@ -55,29 +58,47 @@ class ProxQP:
         """Forget the solver: the next solve is cold."""
         self.qp = None
 
-    def solve(self, H, g, A=None, b=None, C=None, l=None, u=None, l_box=None, u_box=None) -> QpResult:  # noqa: E741
+    def solve(self, H, g, A=None, b=None, C=None, l=None, u=None, l_box=None, u_box=None,  # noqa: E741
+              max_iter: int | None = None, max_iter_in: int | None = None) -> QpResult:
+        """``max_iter`` (outer iterations) and ``max_iter_in`` (inner ones per outer): this
+        solve's limits (a time budget's) instead of the settings'; a warm solve they stop
+        (PROXQP_MAX_ITER_REACHED) is not retried cold."""
+        limits = {"max_iter": max_iter, "max_iter_in": max_iter_in}
         retried = False
         if self.qp is not None and self.warm_start:
             self._update(H=H, g=g, A=A, b=b, C=C, l=l, u=u, l_box=l_box, u_box=u_box)
+            self._limit(self.qp, limits)
             self.qp.solve()
-            retried = self.qp.results.info.status != _SOLVED
+            status = self.qp.results.info.status
+            limited = max_iter is not None or max_iter_in is not None
+            retried = status != _SOLVED and not (limited and status == _MAX_ITER)
         if self.qp is None or retried or not self.warm_start:
-            self._init(H, g, A, b, C, l, u, l_box, u_box)
+            self._init(H, g, A, b, C, l, u, l_box, u_box, limits)
         info = self.qp.results.info
+        counts = (int(info.iter), retried, int(info.iter_ext))
         if info.status != _SOLVED:
             self.qp = None
-            return QpResult(None, False, f"QP not solved: {info.status.name}", int(info.iter), retried)
+            return QpResult(None, False, f"QP not solved: {info.status.name}", *counts)
         x = self.qp.results.x
         if not np.all(np.isfinite(x)):
             self.qp = None
-            return QpResult(None, False, "QP solution not finite", int(info.iter), retried)
-        return QpResult(x.copy(), True, "solved", int(info.iter), retried)
+            return QpResult(None, False, "QP solution not finite", *counts)
+        return QpResult(x.copy(), True, "solved", *counts)
 
-    def _init(self, H, g, A, b, C, l, u, l_box, u_box) -> None:  # noqa: E741
+    def _limit(self, qp, limits: dict) -> None:
+        """This solve's iteration limits (None: the settings' value, else ProxSuite's default)."""
+        for name, value in limits.items():
+            if value is None:
+                value = self.settings.get(name, _DEFAULT_LIMITS[name])
+            setattr(qp.settings, name, int(value))
+
+    def _init(self, H, g, A, b, C, l, u, l_box, u_box, limits: dict | None = None) -> None:  # noqa: E741
         backend = proxsuite.proxqp.sparse if self.sparse else proxsuite.proxqp.dense
         qp = backend.QP(*self.dims)
         for name, value in self.settings.items():
             setattr(qp.settings, name, value)
+        if limits:
+            self._limit(qp, limits)
         if self.box:
             qp.init(H, g, A, b, C, l, u, l_box, u_box)
         else:

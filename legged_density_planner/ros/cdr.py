@@ -210,6 +210,60 @@ def decode_path(raw) -> PathData:
     return PathData(stamp, frame, stamps, rows[:, :3], rows[:, 3:])
 
 
+class OdometryData(NamedTuple):
+    stamp: float
+    position: np.ndarray        # (3,)
+    orientation: np.ndarray     # (4,) x, y, z, w
+    linear: np.ndarray          # (3,) twist.twist.linear (the child frame's, as the stack sends it)
+    angular: np.ndarray         # (3,)
+
+
+_COVARIANCE_BYTES = 36 * 8
+
+
+def decode_odometry(raw) -> OdometryData:
+    """The stamp, pose and twist of a nav_msgs/Odometry in CDR bytes (covariances skipped);
+    ValueError if they are not one."""
+    r = _Reader(raw, "nav_msgs/Odometry")
+    stamp = r.time()
+    r.string()                      # header.frame_id
+    r.string()                      # child_frame_id
+    pose = r.unpack(_7D, align=8)
+    r.pos += _COVARIANCE_BYTES
+    twist = r.unpack(_6D, align=8)
+    if r.pos + _COVARIANCE_BYTES > len(r.raw):
+        raise ValueError(f"{r.what}: truncated at byte {r.pos}")
+    return OdometryData(stamp, np.array(pose[:3]), np.array(pose[3:]), np.array(twist[:3]), np.array(twist[3:]))
+
+
+class JointStateData(NamedTuple):
+    stamp: float
+    name: tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+def decode_joint_state(raw, max_joints: int = 1000) -> JointStateData:
+    """The stamp, names and the three value sequences of a sensor_msgs/JointState in CDR
+    bytes; ValueError if they are not one."""
+    r = _Reader(raw, "sensor_msgs/JointState")
+    stamp = r.time()
+    r.string()                      # header.frame_id
+    names = tuple(r.string() for _ in range(r.count(limit=max_joints)))
+    values = []
+    for _ in range(3):
+        n = r.count(limit=max_joints)
+        if n:                       # an empty sequence has no padding before the next count
+            r.align(8)
+        end = r.pos + 8 * n
+        if end > len(r.raw):
+            raise ValueError(f"{r.what}: truncated at byte {r.pos}")
+        values.append(np.frombuffer(r.raw, "<f8", n, r.pos).copy())
+        r.pos = end
+    return JointStateData(stamp, names, *values)
+
+
 def _uniform_poses(r: _Reader, frame_bytes: int, n: int):
     """The next ``n`` poses as records if every frame_id has ``frame_bytes`` bytes (NUL-ended),
     else None with ``r`` where it was."""

@@ -36,7 +36,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderEr
 from rosbags.typesys import Stores, get_typestore
 
 from legged_density_planner.common.rotations import yaw_of_quat
-from legged_density_planner.ros import layout, topics
+from legged_density_planner.ros import cdr, layout, topics
 
 STORAGES = ("mcap", "sqlite3")
 DEFAULT_STORAGE = "mcap"
@@ -275,23 +275,29 @@ def bag_topics(path) -> dict[str, tuple[str, int]]:
     return {name: (info.msgtype, info.count) for name, info in bag_info(path).topics.items()}
 
 
-def read_bag(path, topics=None, *, decode: str = "rosbags") -> dict[str, list[tuple[int, object]]]:
+def read_bag(path, topics=None, *, decode: str = "rosbags", raw_topics=()) -> dict[str, list[tuple[int, object]]]:
     """topic -> [(timestamp_ns, message), ...] in time order, for ``topics`` (default: all).
 
     ``decode``: ``"rosbags"`` (rosbags' dataclasses of the Jazzy typestore,
     :func:`deserialize`, which ``ros.layout`` decodes) or ``"raw"`` (the CDR bytes; rclpy's ``deserialize_message``
-    turns them into rclpy messages). Every requested topic is a key, with an empty list
-    if the bag has none of it.
+    turns them into rclpy messages); ``raw_topics`` are left as CDR bytes either way (the
+    readers here decode /plan and /body_reference bytes with ``ros.cdr``'s array decoders,
+    a tenth of rosbags' time). Every requested topic is a key, with an empty list if the bag
+    has none of it.
     """
     if decode not in ("rosbags", "raw"):
         raise ValueError(f"decode must be 'rosbags' or 'raw', got {decode!r}")
     info = bag_info(path)
     namespace = bag_namespace(info)
     wanted = list(info.topics) if topics is None else list(topics)
+    keep_raw = {_resolve(t, namespace) for t in raw_topics}
     out: dict[str, list[tuple[int, object]]] = {t: [] for t in wanted}
     for stamp, topic, raw in iter_raw(path, wanted, namespace=namespace):
-        msgtype = info.topics[_resolve(topic, namespace)].msgtype
-        out[topic].append((stamp, deserialize(raw, msgtype) if decode == "rosbags" else raw))
+        name = _resolve(topic, namespace)
+        if decode == "raw" or name in keep_raw:
+            out[topic].append((stamp, raw))
+        else:
+            out[topic].append((stamp, deserialize(raw, info.topics[name].msgtype)))
     return out
 
 
@@ -346,8 +352,12 @@ def base_trajectory(bag, topic: str | None = None) -> BaseTrajectory:
         topic = topics.GROUND_TRUTH_ODOM if _messages(bag, topics.GROUND_TRUTH_ODOM) else topics.ODOM
     rows = []
     for _, msg in _messages(bag, topic):
-        pos, quat, _, _ = layout.odometry_arrays(msg)
-        rows.append((layout.from_time(msg.header.stamp), *pos, yaw_of_quat(quat)))
+        if _is_raw(msg):
+            odom = cdr.decode_odometry(msg)
+            stamp, pos, quat = odom.stamp, odom.position, odom.orientation
+        else:
+            stamp, (pos, quat, _, _) = layout.from_time(msg.header.stamp), layout.odometry_arrays(msg)
+        rows.append((stamp, *pos, yaw_of_quat(quat)))
     a = np.array(rows, float).reshape(-1, 5)
     return BaseTrajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.unwrap(a[:, 4]))
 
@@ -356,8 +366,13 @@ def foot_forces(bag, topic: str = topics.FOOT_CONTACTS) -> FootForces:
     """The measured forces of the floor on the feet (and contact flags) from /foot_contacts."""
     t, forces, contacts = [], [], []
     for _, msg in _messages(bag, topic):
+        if _is_raw(msg):
+            msg = cdr.decode_joint_state(msg)
+            stamp = msg.stamp
+        else:
+            stamp = layout.from_time(msg.header.stamp)
         contact, force = layout.foot_contact_arrays(msg)
-        t.append(layout.from_time(msg.header.stamp))
+        t.append(stamp)
         forces.append(force)
         contacts.append(contact)
     n = len(topics.FOOT_ORDER)
@@ -383,17 +398,37 @@ def mpc_forces(bag, topic: str = topics.MPC_SOLUTION) -> FootForces:
                       np.array(contacts, bool).reshape(-1, 4))
 
 
+def _is_raw(msg) -> bool:
+    return isinstance(msg, (bytes, bytearray, memoryview))
+
+
+def path_data(msg) -> cdr.PathData:
+    """A nav_msgs/Path as arrays, from its CDR bytes (``cdr.decode_path``) or a rosbags message."""
+    if _is_raw(msg):
+        return cdr.decode_path(msg)
+    n = len(msg.poses)
+    return cdr.PathData(layout.from_time(msg.header.stamp), msg.header.frame_id,
+                        np.array([layout.from_time(p.header.stamp) for p in msg.poses], float),
+                        np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses],
+                                 float).reshape(n, 3),
+                        np.array([(p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                                   p.pose.orientation.w) for p in msg.poses], float).reshape(n, 4))
+
+
+def base_reference_of(msg):
+    """A /body_reference as a BaseReference, from its CDR bytes (``cdr.decode_base_reference``)
+    or a rosbags message (``layout.base_reference``); ValueError for a bad one."""
+    return cdr.decode_base_reference(msg) if _is_raw(msg) else layout.base_reference(msg)
+
+
 def planned_paths(bag, topic: str = topics.PLAN, *, with_times: bool = False) -> list[tuple]:
     """[(t, points (M, 2)), ...] of /plan (t: header stamp, s); ``with_times`` adds the poses'
     stamps (M,) as a third element (for the planner: t + flow time)."""
     out = []
     for _, msg in _messages(bag, topic):
-        pts = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], float).reshape(-1, 2)
-        t = layout.from_time(msg.header.stamp)
-        if with_times:
-            out.append((t, pts, np.array([layout.from_time(p.header.stamp) for p in msg.poses], float)))
-        else:
-            out.append((t, pts))
+        plan = path_data(msg)
+        pts = plan.positions[:, :2]
+        out.append((plan.stamp, pts, plan.stamps) if with_times else (plan.stamp, pts))
     return out
 
 
@@ -403,7 +438,7 @@ def body_reference(bag, topic: str = topics.BODY_REFERENCE) -> BaseTrajectory:
     rows = []
     for stamp, msg in _messages(bag, topic):
         try:
-            ref = layout.base_reference(msg)
+            ref = base_reference_of(msg)
         except ValueError as exc:
             raise ValueError(f"{topic} at {stamp * 1e-9:.3f} s: {exc}") from exc
         rows.append((ref.times[0], *ref.pos[0], ref.yaw[0]))
@@ -423,12 +458,14 @@ class RunData:
 
 
 RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN, topics.BODY_REFERENCE)
+# read as CDR bytes (``read_bag``'s raw_topics) and decoded by ``ros.cdr``'s array readers
+RAW_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.PLAN, topics.BODY_REFERENCE)
 
 
 def load_run(path, messages: dict | None = None) -> RunData:
     """Read the plotted topics of a bag in one pass (or take them from ``messages``, a
     :func:`read_bag` dict holding :data:`RUN_TOPICS`)."""
-    bag = read_bag(path, RUN_TOPICS) if messages is None else messages
+    bag = read_bag(path, RUN_TOPICS, raw_topics=RAW_TOPICS) if messages is None else messages
     return RunData(base=base_trajectory(bag), measured_forces=foot_forces(bag), mpc_forces=mpc_forces(bag),
                    plans=planned_paths(bag, with_times=True), reference=body_reference(bag))
 

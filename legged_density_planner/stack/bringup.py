@@ -44,7 +44,7 @@ from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.ros.topics import ROOT, normalize_namespace
-from legged_density_planner.stack import isolation, plots, processes as procs, report
+from legged_density_planner.stack import bag, isolation, plots, processes as procs, report
 from legged_density_planner.stack.injector import FaultInjector
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
@@ -154,7 +154,7 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
         "planner": {"scenario_file": scenario_path, "use_scenario_goal": False,
                     "robot_radius": world.robot_radius} if world else {},
         "body_planner": {},
-        "nmpc": {},
+        "nmpc": {} if not lockstep else {"time_budget": 0.0},   # lockstep: repeatable (iteration bounds only)
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
         "bridge": {"scenario": scenario_path, "mode": options.mode, "state_source": options.state},
         "estimator": {"scenario": scenario_path},
@@ -379,7 +379,7 @@ def run_scenario(options: RunOptions) -> dict:
             runner.executor.remove_node(supervisor.node)
             supervisor.destroy()
             runner.shutdown()
-    return _write_outputs(options, summary, bag_dir, world, log)
+    return _write_outputs(options, summary, bag_dir, world, alpha, log)
 
 
 def run_stand(options: RunOptions, seconds: float) -> dict:
@@ -567,11 +567,13 @@ def _estimation(runner: Runner, sup: Supervisor) -> dict | None:
     return dict(errors, faults=int(faults) if faults is not None else None)
 
 
-def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, log) -> dict:
+def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, alpha: float, log) -> dict:
+    """summary.json, then the plots from the bag (the live summary has the metrics a report of
+    the bag would compute, and those a bag cannot know), then summary.json with their names."""
     out = options.out
     summary["bag"] = str(bag_dir) if options.record else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    summary["plots"] = report.write_report(bag_dir, out, scenario=world, summary_name=None)["plots"] \
+    summary["plots"] = [str(p) for p in plots.plot_run(bag.load_run(bag_dir), world, out, alpha=alpha)] \
         if options.record else []
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))

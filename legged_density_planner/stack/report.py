@@ -150,11 +150,11 @@ def tracking_rms(odom, references, plans) -> float | None:
     /body_reference (by stamp) sampled at the odom's stamp."""
     if not plans or not references:
         return None
-    first_plan = layout.from_time(plans[0][1].header.stamp)
+    first_plan = bag.path_data(plans[0][1]).stamp
     refs = []
     for stamp, msg in references:
         try:
-            refs.append((stamp, layout.base_reference(msg)))
+            refs.append((stamp, bag.base_reference_of(msg)))
         except ValueError:
             continue
     stamps = np.array([s for s, _ in refs], np.int64)
@@ -260,7 +260,8 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
     """Metrics and plots of the bag at ``path`` into ``out_dir``; returns the report
     (``plots``: the files written). ``summary_name=None`` writes no summary file (the live
     run writes its own, which holds these metrics and the ones a bag cannot know)."""
-    messages = bag.read_bag(path, tuple(dict.fromkeys(REPORT_TOPICS + bag.RUN_TOPICS)))   # one read for both
+    messages = bag.read_bag(path, tuple(dict.fromkeys(REPORT_TOPICS + bag.RUN_TOPICS)),   # one read for both
+                            raw_topics=(topics.PLAN, topics.BODY_REFERENCE))   # the metrics read the rest
     world, bag_alpha, source = bag_world(path, messages, scenario)
     report = bag_metrics(path, world, messages, goal_tolerance)
     report["world_from"] = source
