@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -144,8 +144,11 @@ class _Workspace:
     cold_retries: int = 0
     solves: int = 0
     budget_exhausted: int = 0             # updates the time budget cut short
-    ms_per_qp_outer: float | None = None  # running estimates of a QP's time per outer and per inner
-    ms_per_qp_inner: float | None = None  # iteration (setup included), the budget's iteration caps
+    qp_times: list = field(default_factory=list)   # (ms per outer, ms per inner iteration) of recent
+                                                    # uncut QPs (the budget's iteration caps)
+
+
+QP_TIME_SAMPLES = 15     # uncut QPs whose times per iteration the budget's caps use (median)
 
 
 class CentroidalNMPC:
@@ -164,7 +167,7 @@ class CentroidalNMPC:
         self.R = s.w_force
         self.ws = _Workspace()
         self._cin = None      # the sparse form's constant inequality matrix, see _sparse_inequalities
-        self._deadline, self._budget_hit = math.inf, False     # this update's (see solve)
+        self._deadline, self._budget_hit, self._inexact = math.inf, False, False     # this update's (see solve)
 
     def reset(self) -> None:
         self.ws = _Workspace()
@@ -221,15 +224,16 @@ class CentroidalNMPC:
     # ---- the update -----------------------------------------------------------------
     def solve(self, problem: MpcProblem) -> MpcSolution:
         """One update. With ``time_budget_ms`` the SQP stops once the budget is spent (keeping
-        its last solved iterate) and each QP's iteration limit is what the rest of the budget
-        allows at the measured time per iteration; a QP the limit stops is a failed update (the
-        shifted previous solution), and either way ``budget_exhausted`` is counted and the
-        status says so. Without a budget (lockstep) only the iteration bounds apply, and the
-        update is deterministic."""
+        its last solved iterate), and each QP's outer and inner iteration limits are what the
+        rest of the budget allows at the median times per iteration of recent uncut QPs; a QP
+        those limits stop gives its last iterate, made feasible (:meth:`_project`), and ends
+        the SQP ("inexact: ..."; without a finite iterate the update fails: the shifted
+        previous solution). ``budget_exhausted`` counts the cut updates. Without a budget
+        (lockstep) only the iteration bounds apply, and the update is repeatable."""
         s, n = self.settings, self.settings.nodes
         self._check(problem)
         self._deadline = time.perf_counter() + s.time_budget_ms * 1e-3 if s.time_budget_ms > 0 else math.inf
-        self._budget_hit = False
+        self._budget_hit = self._inexact = False
         timings = {"model": 0.0, "build": 0.0, "solve": 0.0}
         U_ref = gravity_forces(self.model, problem.contacts, problem.feet, problem.x_ref[:-1, 0:3])
         U = self.initial_guess(problem, U_ref)
@@ -249,6 +253,9 @@ class CentroidalNMPC:
                 if not ok:
                     break
                 U = U + dU.reshape(n, NU)
+                if self._inexact:           # an unfinished QP's iterate: made feasible, and the SQP ends
+                    U = self._project(U, problem.contacts, lo, hi)
+                    break
                 continue
             t0 = time.perf_counter()
             X = self.rollout(problem.x0, U, problem.feet)
@@ -303,9 +310,9 @@ class CentroidalNMPC:
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi, **caps)
-        self._note_qp_time((time.perf_counter() - t0) * 1e3, r)
+        self._note_qp_time((time.perf_counter() - t0) * 1e3, r, caps)
         self.ws.cold_retries += r.retried
-        self._stopped_by(caps, r)
+        self._budget_hit |= self._budget_cut(caps, r)
         return r.x, r.ok, r.status, r.iterations
 
     def _condensed_qp(self, S, X, U, U_ref, lo, hi, swing, problem):
@@ -396,35 +403,53 @@ class CentroidalNMPC:
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = qp.solve(H, g, A, b, C, lower, upper, **caps)
-        self._note_qp_time((time.perf_counter() - t0) * 1e3, r)
-        self._stopped_by(caps, r)
+        self._note_qp_time((time.perf_counter() - t0) * 1e3, r, caps)
+        if self._budget_cut(caps, r):
+            self._budget_hit = True
+            if r.iterate is not None:       # its last iterate, made feasible in solve()
+                self._inexact = True
+                return r.iterate, True, (f"inexact: the time budget stopped the QP after {r.outer_iterations} "
+                                         f"outer iterations"), r.iterations
         return r.x, r.ok, r.status, r.iterations
 
     # ---- the time budget ------------------------------------------------------------
     def _iteration_caps(self) -> dict:
-        """The QP's iteration limits the rest of the budget allows at the measured times per
-        outer and per inner iteration, at least 1 each and at most qp_max_iter outer ones; {}
-        without a budget or a measurement (the settings' limits)."""
-        ws = self.ws
-        if self._deadline == math.inf or ws.ms_per_qp_outer is None or ws.ms_per_qp_inner is None:
+        """The QP's iteration limits the rest of the budget allows at the median times per
+        outer and per inner iteration of recent uncut QPs, at least 1 each and at most
+        qp_max_iter outer ones; {} without a budget or a measurement (the settings' limits)."""
+        times = self.ws.qp_times
+        if self._deadline == math.inf or not times:
             return {}
+        per_outer, per_inner = np.median(np.asarray(times), axis=0)
         remaining_ms = (self._deadline - time.perf_counter()) * 1e3
-        return {"max_iter": int(min(max(remaining_ms / ws.ms_per_qp_outer, 1.0), self.settings.qp_max_iter)),
-                "max_iter_in": int(min(max(remaining_ms / ws.ms_per_qp_inner, 1.0), 1500))}
+        outer = int(min(max(remaining_ms / per_outer, 1.0), self.settings.qp_max_iter))
+        inner = remaining_ms / max(per_inner, 1e-6) / outer        # the inner iterations of each outer one
+        return {"max_iter": outer, "max_iter_in": int(min(max(inner, 1.0), 1500))}
 
-    def _stopped_by(self, caps: dict, result) -> None:
-        """A QP stopped at caps under the settings' limits was cut by the budget."""
-        binding = caps and (caps["max_iter"] < self.settings.qp_max_iter or caps["max_iter_in"] < 1500)
-        if binding and not result.ok and result.status.endswith("MAX_ITER_REACHED"):
-            self._budget_hit = True
+    def _budget_cut(self, caps: dict, result) -> bool:
+        """Whether the budget's caps (under the settings' limits) stopped this QP."""
+        binding = bool(caps) and (caps["max_iter"] < self.settings.qp_max_iter or caps["max_iter_in"] < 1500)
+        return binding and not result.ok and result.status.endswith("MAX_ITER_REACHED")
 
-    def _note_qp_time(self, ms: float, result) -> None:
-        """The running times per outer and inner QP iteration (setup included)."""
-        ws = self.ws
-        for name, count in (("ms_per_qp_outer", result.outer_iterations), ("ms_per_qp_inner", result.iterations)):
-            if count > 0:
-                old = getattr(ws, name)
-                setattr(ws, name, ms / count if old is None else 0.8 * old + 0.2 * ms / count)
+    def _note_qp_time(self, ms: float, result, caps: dict) -> None:
+        """The times per outer and inner iteration (set-up included) of a QP no cap stopped,
+        after the first update's (a process's first solve is several times slower)."""
+        if self.ws.solves == 0 or self._budget_cut(caps, result) or result.outer_iterations <= 0:
+            return
+        times = self.ws.qp_times
+        times.append((ms / result.outer_iterations, ms / max(result.iterations, 1)))
+        del times[:-QP_TIME_SAMPLES]
+
+    def _project(self, U, contacts, lo, hi) -> np.ndarray:
+        """Forces an unfinished QP's iterate left near the feasible set, made feasible: zero on
+        swinging feet, within the box, tangential forces within the pyramid (|f_t| <= mu f_z)."""
+        mu = self.settings.mu
+        F = np.clip(U.ravel(), lo, hi).reshape(-1, 4, 3)
+        F[~contacts.astype(bool)] = 0.0
+        limit = mu * np.maximum(F[:, :, 2], 0.0)
+        F[:, :, 0] = np.clip(F[:, :, 0], -limit, limit)
+        F[:, :, 1] = np.clip(F[:, :, 1], -limit, limit)
+        return F.reshape(U.shape)
 
     def _check(self, p: MpcProblem) -> None:
         n = self.settings.nodes

@@ -44,8 +44,8 @@ SPECS = [
     params.Spec("qp_form", "sparse", "QP of each SQP iteration", choices=("sparse", "condensed"),
                 read_only=True),
     params.Spec("qp_max_iter", 200, "ProxSuite iteration limit per QP", 5, 10000, read_only=True),
-    params.Spec("time_budget", 0.03, "wall s an update may take (realtime; the SQP stops at it, counted as "
-                "budget_exhausted); 0: the iteration bounds only (lockstep: deterministic)", 0.0, 10.0,
+    params.Spec("time_budget", 0.0, "wall s an update may take (the SQP stops at it, counted as "
+                "budget_exhausted); 0: the iteration bounds only (repeatable; the default: README)", 0.0, 10.0,
                 read_only=True),
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),

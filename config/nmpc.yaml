@@ -15,7 +15,7 @@ centroidal_nmpc:
     sqp_iterations: 1         # real-time iteration
     qp_form: sparse           # sparse (states kept) | condensed (dense in the forces); see bench_nmpc
     qp_max_iter: 200          # ProxSuite iterations per QP
-    time_budget: 0.03         # s of wall time an update may take (realtime); 0: iteration bounds only (lockstep)
+    time_budget: 0.0          # s of wall time an update may take; 0: the iteration bounds only (README: why 0)
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5
     max_wz: 1.5               # rad/s

@@ -205,33 +205,41 @@ def _stalled_runs(model, budget_ms: float, updates: int = 12):
 
 
 def test_an_update_stops_at_its_time_budget_and_says_so(model):
-    """Issue 27 #3. A budget no update can meet (10 us): the first update keeps its first SQP
-    iterate (solved) and stops; later QPs are capped at the iterations the budget allows at
-    the measured time per iteration (1), so they stop unsolved and the shifted previous
-    solution is kept; every one is counted as budget_exhausted and says so, what goes out
-    stays finite and in the published ranges, and repeated cuts request the stand."""
+    """Issue 27 #3. A budget no update can meet (10 us): an update stops its SQP after the first
+    iteration ("solved (time budget spent ...)"); once the times per QP iteration are measured,
+    each QP is capped at the iterations the budget allows (1), and its last iterate, made
+    feasible, is the update ("inexact: ..."): the forces within the box and the friction
+    pyramid, zero on swinging feet. Every one is counted as budget_exhausted and says so,
+    what goes out stays in the published ranges, and none counts as a failure."""
     from legged_density_planner.ros import codec as ros_codec
 
     runner, statuses, outputs = _stalled_runs(model, budget_ms=0.01)
-    assert statuses[0] == "solved (time budget spent after 1 of 3 SQP iterations)"
-    assert all(s.startswith("time budget exhausted (0.01 ms): QP not solved: PROXQP_MAX_ITER_REACHED")
-               or s.startswith("repeated failures") for s in statuses[1:]), statuses
+    assert statuses[:2] == ["solved (time budget spent after 1 of 3 SQP iterations)"] * 2, statuses
+    assert all(s == "inexact: the time budget stopped the QP after 1 outer iterations" for s in statuses[2:]), statuses
     assert runner.ctl.mpc.ws.budget_exhausted == len(statuses)
     assert runner.status_values()["budget_exhausted"] == len(statuses)
-    assert any(out.request_stand for out in outputs)                  # five cuts in a row: stand
+    assert runner.counters["failures"] == 0 and not any(out.request_stand for out in outputs)
+    mu, fz_max = runner.ctl.settings.mpc.mu, runner.ctl.settings.mpc.fz_max
     for out in outputs:
         ros_codec.mpc_solution(out, out.t0 + DT)                        # finite, within the ranges
+        f = out.forces.reshape(-1, 4, 3)
+        stance = out.contacts.astype(bool)
+        tol = 0.0 if out.status.startswith("inexact") else 1e-4    # ProxSuite's eps_abs 1e-5 on a solved QP
+        assert np.all(np.abs(f[~stance]) <= tol)
+        assert np.all((f[:, :, 2] >= -tol) & (f[:, :, 2] <= fz_max + tol))
+        assert np.all(np.abs(f[:, :, :2]) <= mu * f[:, :, 2:3] + tol)
 
 
 def test_without_a_budget_the_update_is_repeatable(model):
-    """Lockstep (time_budget 0): the same inputs give the same solution, bit for bit, on one machine,
+    """Lockstep (time_budget 0): the same inputs give the same solution (to 1e-8: with several
+    BLAS threads their sums differ in the last bits; `make test` runs with one, bit for bit),
     and nothing is counted against a budget."""
     a_runner, a_status, a = _stalled_runs(model, budget_ms=0.0, updates=6)
     _, b_status, b = _stalled_runs(model, budget_ms=0.0, updates=6)
     assert a_status == b_status and a_runner.ctl.mpc.ws.budget_exhausted == 0
     for x, y in zip(a, b):
-        np.testing.assert_array_equal(x.forces, y.forces)
-        np.testing.assert_array_equal(x.states, y.states)
+        np.testing.assert_allclose(x.forces, y.forces, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(x.states, y.states, rtol=0, atol=1e-8)
 
 
 def test_a_budget_the_updates_meet_changes_nothing(model):

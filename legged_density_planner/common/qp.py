@@ -29,6 +29,7 @@ class QpResult(NamedTuple):
     iterations: int           # ProxSuite's inner iterations (info.iter)
     retried: bool             # the warm solve failed and was retried cold
     outer_iterations: int = 0  # its outer (proximal) iterations (info.iter_ext), what max_iter bounds
+    iterate: np.ndarray | None = None  # not solved: ProxSuite's last iterate (a copy) if finite, else None
 
 
 class ProxQP:
@@ -77,8 +78,10 @@ class ProxQP:
         info = self.qp.results.info
         counts = (int(info.iter), retried, int(info.iter_ext))
         if info.status != _SOLVED:
+            last = self.qp.results.x
+            iterate = last.copy() if np.all(np.isfinite(last)) else None
             self.qp = None
-            return QpResult(None, False, f"QP not solved: {info.status.name}", *counts)
+            return QpResult(None, False, f"QP not solved: {info.status.name}", *counts, iterate)
         x = self.qp.results.x
         if not np.all(np.isfinite(x)):
             self.qp = None
