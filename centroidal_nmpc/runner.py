@@ -33,7 +33,8 @@ COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_r
 # STEADY_GAP_NODES MPC dt after the one before: the loop is following the MPC. A restarted NMPC
 # solved once while the control loop held its safe stand without it, then 0.21 s of sim later;
 # its trot had begun at that first update, so the robot the loop handed back was standing
-# while the schedule was mid-trot (predicted tilts of 30-40 rad, an infeasible QP, a fall in CI).
+# while the schedule was mid-trot (predicted tilts of 30-40 rad and an infeasible QP; in CI a predicted
+# roll of -2049.6 rad went out).
 STEADY_UPDATES = 3
 STEADY_GAP_NODES = 3
 
