@@ -3,7 +3,7 @@
 The case that had no bound: a robot that does not move (a stalled simulation: the same
 standing state every update) under the largest legal /cmd_vel (1.0, 0.5 m/s, 1.5 rad/s),
 trotting, so that the reference runs away from the robot. For each budget (0: none, the
-lockstep setting; the update period 30 ms, the realtime default; 10 ms) and each SQP
+default; 30 ms, the update period; 10 ms) and each SQP
 iteration count (1, the default; 3), the same updates are timed: median, p95, p99 and max
 wall ms, how many the budget cut (``budget_exhausted``) and how many failed.
 

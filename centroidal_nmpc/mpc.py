@@ -369,10 +369,7 @@ class CentroidalNMPC:
         x, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
         if not ok and (self._budget_hit or time.perf_counter() >= self._deadline):
             self._budget_hit = True          # no time for the dense retry
-            t3 = time.perf_counter()
-            return None, False, status, iters, {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3,
-                                                 "solve": (t3 - t2) * 1e3}
-        if not ok:
+        elif not ok:
             # ProxSuite can report a feasible QP infeasible (dU = 0 is always feasible here): the
             # same QP once more with the dense solver on the condensed form, counted
             self.ws.cold_retries += 1
@@ -432,9 +429,10 @@ class CentroidalNMPC:
         return binding and not result.ok and result.status.endswith("MAX_ITER_REACHED")
 
     def _note_qp_time(self, ms: float, result, caps: dict) -> None:
-        """The times per outer and inner iteration (set-up included) of a QP no cap stopped,
-        after the first update's (a process's first solve is several times slower)."""
-        if self.ws.solves == 0 or self._budget_cut(caps, result) or result.outer_iterations <= 0:
+        """With a budget: the times per outer and inner iteration (set-up included) of a QP no
+        cap stopped, after the first update's (a process's first solve is several times slower)."""
+        if self._deadline == math.inf or self.ws.solves == 0 or self._budget_cut(caps, result) \
+                or result.outer_iterations <= 0:
             return
         times = self.ws.qp_times
         times.append((ms / result.outer_iterations, ms / max(result.iterations, 1)))

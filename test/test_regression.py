@@ -154,8 +154,7 @@ def test_a_changed_node_fails_naming_the_topic_the_time_and_the_difference():
 
 @pytest.mark.slow
 def test_the_nmpc_reproduces_the_mpc_solution():
-    nmpc = lambda ctx: CentroidalNmpcNode(context=ctx, parameter_overrides=[Parameter("time_budget", value=0.0)])
-    out = regression.feed_node(REFERENCE, nmpc,
+    out = regression.feed_node(REFERENCE, lambda ctx: CentroidalNmpcNode(context=ctx),
                                inputs=[topics.BODY_REFERENCE, topics.GAIT_COMMAND] + STATE,
                                outputs=[topics.MPC_SOLUTION], until=3.0)
     _check(topics.MPC_SOLUTION, out, NMPC_TOLERANCE, until=3.0)

@@ -54,6 +54,7 @@ class ProxQP:
         self.constant = tuple(constant)
         self.settings = settings
         self.qp = None
+        self._limited = False       # the solver holds a solve's own iteration limits
 
     def reset(self) -> None:
         """Forget the solver: the next solve is cold."""
@@ -64,15 +65,17 @@ class ProxQP:
         """``max_iter`` (outer iterations) and ``max_iter_in`` (inner ones per outer): this
         solve's limits (a time budget's) instead of the settings'; a warm solve they stop
         (PROXQP_MAX_ITER_REACHED) is not retried cold."""
-        limits = {"max_iter": max_iter, "max_iter_in": max_iter_in}
+        limited = max_iter is not None or max_iter_in is not None
+        limits = {"max_iter": max_iter, "max_iter_in": max_iter_in} if limited else None
         retried = False
         if self.qp is not None and self.warm_start:
             self._update(H=H, g=g, A=A, b=b, C=C, l=l, u=u, l_box=l_box, u_box=u_box)
-            self._limit(self.qp, limits)
+            if limited or self._limited:     # this solve's limits, or the settings' back after them
+                self._limit(self.qp, limits or {"max_iter": None, "max_iter_in": None})
             self.qp.solve()
             status = self.qp.results.info.status
-            limited = max_iter is not None or max_iter_in is not None
             retried = status != _SOLVED and not (limited and status == _MAX_ITER)
+        self._limited = limited
         if self.qp is None or retried or not self.warm_start:
             self._init(H, g, A, b, C, l, u, l_box, u_box, limits)
         info = self.qp.results.info

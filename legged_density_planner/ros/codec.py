@@ -276,10 +276,7 @@ def mpc_solution(out, next_update: float):
     table = np.hstack([np.asarray(out.forces, float)[nodes], np.asarray(out.contacts, float)[nodes],
                        np.asarray(out.states, float), np.broadcast_to(constants, (n + 1, len(constants)))])
     times = [k * out.dt for k in range(n + 1)]
-    layout.check_mpc_table(table, times)
-    if not out.t0 <= next_update <= out.t0 + layout.MAX_MPC_HORIZON:
-        raise ValueError(f"MPC solution next_update {next_update!r} must be within [t0, t0 + "
-                         f"{layout.MAX_MPC_HORIZON:g} s] (t0 = {out.t0!r})")
+    layout.check_mpc_table(table, times, out.t0)
     msg = JointTrajectory(header=header(out.t0), joint_names=list(MPC_CHANNELS))
     for k, t in enumerate(times):
         sec = int(math.floor(t))

@@ -77,31 +77,34 @@ MAX_MPC_HORIZON = 10.0          # s: node spacing times nodes, next update after
 MAX_SWING_HEIGHT = 1.0          # m
 
 
-def check_mpc_table(table, times) -> None:
-    """Absolute ranges of an MPC table (points x MPC_CHANNELS) and its points' times from the
-    start: ValueError naming the channel, the point and the value. The decoder and the
-    encoder both apply it (a solution out of these ranges is never published)."""
+_MPC_COL = {name: i for i, name in enumerate(MPC_CHANNELS)}
+# (channels, their columns, low, high) of check_mpc_table, in the order it checks them
+_MPC_RANGES = tuple((names, [_MPC_COL[n] for n in names], low, high) for names, low, high in (
+    ([f"{leg}_f{a}" for leg in robot.LEGS for a in "xyz"], -MAX_MPC_FORCE, MAX_MPC_FORCE),
+    ([n for n in MPC_CHANNELS if n.endswith(("_contact", "_stance_now", "_swing_active"))
+      or n in ("ok", "request_stand", "gait_is_stand")], 0.0, 1.0),
+    (["com_x", "com_y", "com_z"], -MAX_MPC_POSITION, MAX_MPC_POSITION),
+    (list(STATE_CHANNELS[3:]), -MAX_MPC_MOMENTUM, MAX_MPC_MOMENTUM),
+    ([f"{leg}_swing_{f}" for leg in robot.LEGS for f in ("x0", "y0", "z0", "x1", "y1", "z1")],
+     -MAX_MPC_POSITION, MAX_MPC_POSITION),
+    ([f"{leg}_swing_height" for leg in robot.LEGS], 0.0, MAX_SWING_HEIGHT)))
+
+
+def check_mpc_table(table, times, t0: float) -> None:
+    """Absolute ranges of an MPC table (points x MPC_CHANNELS), its points' times from the
+    start and its next update against its start time ``t0``: ValueError naming the channel,
+    the point and the value. The decoder and the encoder both apply it (a solution out of
+    these ranges is never published)."""
     if not np.all(np.isfinite(table)):
         k, j = np.argwhere(~np.isfinite(table))[0]
         raise ValueError(f"MPC solution {MPC_CHANNELS[j]} of point {k} is {table[k, j]!r}, not finite")
-    col = {name: i for i, name in enumerate(MPC_CHANNELS)}
-
-    def within(names, low, high):
-        idx = [col[n] for n in names]
+    col = _MPC_COL
+    for names, idx, low, high in _MPC_RANGES:
         block = table[:, idx]
         bad = np.argwhere((block < low) | (block > high))
         if bad.size:
             k, j = bad[0]
             raise ValueError(f"MPC solution {names[j]} of point {k} is {block[k, j]!r}, outside [{low:g}, {high:g}]")
-
-    within([f"{leg}_f{a}" for leg in robot.LEGS for a in "xyz"], -MAX_MPC_FORCE, MAX_MPC_FORCE)
-    within([n for n in MPC_CHANNELS if n.endswith(("_contact", "_stance_now", "_swing_active"))
-            or n in ("ok", "request_stand", "gait_is_stand")], 0.0, 1.0)
-    within(["com_x", "com_y", "com_z"], -MAX_MPC_POSITION, MAX_MPC_POSITION)
-    within(list(STATE_CHANNELS[3:]), -MAX_MPC_MOMENTUM, MAX_MPC_MOMENTUM)
-    within([f"{leg}_swing_{f}" for leg in robot.LEGS for f in ("x0", "y0", "z0", "x1", "y1", "z1")],
-           -MAX_MPC_POSITION, MAX_MPC_POSITION)
-    within([f"{leg}_swing_height" for leg in robot.LEGS], 0.0, MAX_SWING_HEIGHT)
     times = np.asarray(times, float)
     steps = np.diff(times)
     if not (np.all(steps > 0) and times[-1] <= MAX_MPC_HORIZON):
@@ -109,10 +112,14 @@ def check_mpc_table(table, times) -> None:
                          f"got {times[:4].tolist()}...")
     row = table[0]
     for leg in robot.LEGS:
-        t0, t1 = row[col[f"{leg}_swing_t0"]], row[col[f"{leg}_swing_t1"]]
-        if row[col[f"{leg}_swing_active"]] > 0.5 and not t0 < t1 <= t0 + MAX_MPC_HORIZON:
+        lift, touch = row[col[f"{leg}_swing_t0"]], row[col[f"{leg}_swing_t1"]]
+        if row[col[f"{leg}_swing_active"]] > 0.5 and not lift < touch <= lift + MAX_MPC_HORIZON:
             raise ValueError(f"MPC solution {leg} swing must have t0 < t1 <= t0 + {MAX_MPC_HORIZON:g} s, "
-                             f"got {t0!r}, {t1!r}")
+                             f"got {lift!r}, {touch!r}")
+    next_update = float(row[col["next_update"]])
+    if not t0 <= next_update <= t0 + MAX_MPC_HORIZON:
+        raise ValueError(f"MPC solution next_update {next_update!r} must be within [t0, t0 + "
+                         f"{MAX_MPC_HORIZON:g} s] (t0 = {t0!r})")
 
 
 def mpc_output(msg):
@@ -128,8 +135,9 @@ def mpc_output(msg):
     if lengths != {len(MPC_CHANNELS)}:
         raise ValueError(f"MPC solution points must have {len(MPC_CHANNELS)} positions each, got {sorted(lengths)}")
     table = np.array([p.positions for p in msg.points], dtype=float)
-    check_mpc_table(table, [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
-    col = {name: i for i, name in enumerate(MPC_CHANNELS)}
+    t0 = from_time(msg.header.stamp)
+    check_mpc_table(table, [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points], t0)
+    col = _MPC_COL
     forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
     contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
     states = table[:, col["com_x"]:col["hang_z"] + 1]
@@ -141,17 +149,13 @@ def mpc_output(msg):
                                      height=v[9]) if v[0] > 0.5 else None)
     p1 = msg.points[1].time_from_start
     dt = p1.sec + p1.nanosec * 1e-9
-    out = MpcOutput(t0=from_time(msg.header.stamp), dt=dt, forces=forces, contacts=contacts, states=states,
+    out = MpcOutput(t0=t0, dt=dt, forces=forces, contacts=contacts, states=states,
                     swing=tuple(swing), stance_now=np.array([row[col[f"{leg}_stance_now"]] > 0.5
                                                              for leg in robot.LEGS]),
                     gait="stand" if row[col["gait_is_stand"]] > 0.5 else "walking",
                     ok=row[col["ok"]] > 0.5, status="", timings_ms={},
                     request_stand=row[col["request_stand"]] > 0.5)
-    next_update = float(row[col["next_update"]])
-    if not out.t0 <= next_update <= out.t0 + MAX_MPC_HORIZON:
-        raise ValueError(f"MPC solution next_update {next_update!r} must be within [t0, t0 + "
-                         f"{MAX_MPC_HORIZON:g} s] (t0 = {out.t0!r})")
-    return out, next_update
+    return out, float(row[col["next_update"]])
 
 
 # ---- base reference (body_planner -> centroidal_nmpc) ----------------------------------

@@ -281,8 +281,8 @@ def read_bag(path, topics=None, *, decode: str = "rosbags", raw_topics=()) -> di
     ``decode``: ``"rosbags"`` (rosbags' dataclasses of the Jazzy typestore,
     :func:`deserialize`, which ``ros.layout`` decodes) or ``"raw"`` (the CDR bytes; rclpy's ``deserialize_message``
     turns them into rclpy messages); ``raw_topics`` are left as CDR bytes either way (the
-    readers here decode /plan and /body_reference bytes with ``ros.cdr``'s array decoders,
-    a tenth of rosbags' time). Every requested topic is a key, with an empty list if the bag
+    readers here decode the bytes of :data:`RAW_TOPICS` with ``ros.cdr``'s array decoders,
+    several times faster than rosbags' dataclasses). Every requested topic is a key, with an empty list if the bag
     has none of it.
     """
     if decode not in ("rosbags", "raw"):

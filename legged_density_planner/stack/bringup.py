@@ -154,7 +154,7 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
         "planner": {"scenario_file": scenario_path, "use_scenario_goal": False,
                     "robot_radius": world.robot_radius} if world else {},
         "body_planner": {},
-        "nmpc": {} if not lockstep else {"time_budget": 0.0},   # lockstep: repeatable (iteration bounds only)
+        "nmpc": {},
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
         "bridge": {"scenario": scenario_path, "mode": options.mode, "state_source": options.state},
         "estimator": {"scenario": scenario_path},

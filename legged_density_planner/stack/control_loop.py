@@ -81,10 +81,7 @@ def compose(parameters: dict, mpc: str | None = None, context=None) -> ControlLo
     wbc = WbcNode(composed=True, parameter_overrides=_overrides(parameters.get("wbc")), **kw)
     nmpc, feed = None, None
     if mpc != "topic":
-        nmpc_parameters = dict(parameters.get("nmpc") or {})
-        if mode == "lockstep":              # repeatable: the iteration bounds only, no wall-time budget
-            nmpc_parameters.setdefault("time_budget", 0.0)
-        nmpc = CentroidalNmpcNode(composed=True, parameter_overrides=_overrides(nmpc_parameters), **kw)
+        nmpc = CentroidalNmpcNode(composed=True, parameter_overrides=_overrides(parameters.get("nmpc")), **kw)
         feed = InlineMpcFeed(nmpc.loop_due, nmpc.loop_solve) if mpc == "inline" \
             else ThreadedMpcFeed(nmpc.loop_due, nmpc.loop_solve)
     estimator = None
