@@ -153,6 +153,7 @@ class MujocoBridgeNode(StackNode):
         self.got_first_command = False
         self._reported_lowered = False
         self.free_running = False
+        self._free_run_timer = None     # lockstep: steps at the wall clock's pace while free-running
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
         self.start_timeout = p["start_timeout"]
         self._created_wall = time.monotonic()
@@ -314,7 +315,7 @@ class MujocoBridgeNode(StackNode):
         self.sim.set_command(cmd)
         self.got_first_command = True
         if self.free_running:
-            self.free_running = False
+            self._stop_free_run()
             self.get_logger().info("commands are back: lockstep resumed")
         if self.mode == "lockstep" and cmd.stamp >= self.sim.time - 1e-9 and self._ready_to_start():
             self._advance()
@@ -407,16 +408,28 @@ class MujocoBridgeNode(StackNode):
         now = time.monotonic()
         if self._waiting_to_start(now):
             return
-        if self.free_running:
-            self._realtime_steps(now, hold=True)
-        elif self.watchdog.expired(now):
+        if not self.free_running and self.watchdog.expired(now):
             self.counters["lockstep_timeouts"] += 1
             self.free_running = True
             self.pacer.start(now, self.sim.time)
+            # a timer at the control rate: at this watchdog's 0.05 s period each call found more
+            # ticks due than max_catch_up and stepped one (at 500 Hz, sim time at 1/25 of the wall's)
+            period = max(self.sim.settings.control_dt, 0.002)
+            self._free_run_timer = self.create_timer(period, self._free_run_tick, clock=self.wall)
             self.get_logger().error(
                 f"no command for tick t = {self.sim.time:.3f} s within {self.lockstep_timeout} s wall: "
                 "free-running (damping mode after command_timeout) until commands return")
             self.publish_status()
+
+    def _free_run_tick(self) -> None:
+        if self.free_running:
+            self._realtime_steps(time.monotonic(), hold=True)
+
+    def _stop_free_run(self) -> None:
+        self.free_running = False
+        if self._free_run_timer is not None:
+            self.destroy_timer(self._free_run_timer)
+            self._free_run_timer = None
 
     def _realtime_tick(self) -> None:
         """The clock starts with the first command: the controllers are up before the robot moves."""

@@ -101,6 +101,11 @@ def test_silent_controller_leads_to_damping_mode(executor):
     spin_until(executor, lambda: topics.BRIDGE_STATUS in rec.last
                and rec.last[topics.BRIDGE_STATUS].status[0].message.startswith("damping"))
     assert rec.last[topics.BRIDGE_STATUS].status[0].level == ros_codec.LEVELS["WARN"]
+    # free-running follows the wall clock (at 1/25 of it, a 3 s free run took 75 s of wall time)
+    wall0, sim0 = time.monotonic(), bridge.sim.time
+    spin_until(executor, lambda: time.monotonic() - wall0 >= 1.0, timeout=10)
+    assert bridge.sim.time - sim0 > 0.25, (bridge.sim.time - sim0, bridge.pacer.dropped_ticks)
+    assert bridge.sim.lowered                 # and the damping mode has laid it down
 
 
 def test_nan_command_is_rejected_counted_and_last_good_kept(executor):
