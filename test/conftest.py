@@ -116,6 +116,7 @@ def closed_loop(tmp_path_factory):
     runs: dict = {}
 
     def run(scenario: str, **options) -> Run:
+        options.setdefault("plots", False)     # drawn only where a test looks at them (4 s a run)
         key = (scenario, tuple(sorted((k, repr(v)) for k, v in options.items())))
         if key not in runs:
             out = tmp_path_factory.mktemp("run")

@@ -189,7 +189,7 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in (isolation.DISCOVERY, isolation.DOMAIN)}
     procs = []
     try:
-        for name, gx, gy, bag_args in (("robot1", 1.5, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.5, [])):
+        for name, gx, gy, bag_args in (("robot1", 1.5, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.5, ["--no-plots"])):
             world = tmp_path / f"{name}.yaml"
             world.write_text(WALK_TEMPLATE.format(name=name, gx=gx, gy=gy))
             procs.append(subprocess.Popen(
@@ -211,6 +211,8 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
         assert summary["ros"] == {"discovery": "LOCALHOST", "domain_id": lease.domain, "namespace": f"/{name}"}
         # the control loop's params file (sections by fully qualified node name) reached its bridge
         assert f"scenario {name}" in (tmp_path / name / "logs" / "control_loop.log").read_text()
+    assert not list((tmp_path / "robot2").glob("*.png"))             # --no-plots: the bag, no plots
+    assert "outputs in" in outputs[1] and ": summary.json, bag/\n" in outputs[1]
     info = bag.bag_info(tmp_path / "robot2" / "bag")
     assert info.custom_data[bag.NAMESPACE_KEY] == "/robot2"
     assert all(t.startswith("/robot2/") for t in info.topics), sorted(info.topics)

@@ -42,6 +42,11 @@ def test_report_of_the_reference_run_agrees_with_its_live_summary(tmp_path):
     assert all(rep["timings"][k]["median"] > 0 for k in ("planner_ms", "mpc_ms", "wbc_ms"))
     assert [Path(p).name for p in rep["plots"]] == list(plots.FILES)
     assert all(Path(p).stat().st_size > 30_000 for p in rep["plots"])
+    # without plots (legged-nav report --no-plots): the same metrics, no picture
+    bare = report.write_report(REFERENCE, tmp_path / "bare", plots=False)
+    assert bare["plots"] == [] and not list((tmp_path / "bare").glob("*.png"))
+    assert {k: v for k, v in bare.items() if k != "plots"} == \
+        {k: v for k, v in rep.items() if k != "plots"}
 
 
 def test_the_world_is_rebuilt_from_the_planner_markers_of_a_bag_without_custom_data(tmp_path):

@@ -418,7 +418,7 @@ def _check_walked(out, rows):
 def test_sweep_of_two_short_worlds_with_two_jobs(tmp_path):
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "legged_density_planner.stack.cli", "sweep", "--worlds", "2", "--seed", "1",
-           "--out", str(out), "--jobs", "2"] + SHORT_ARGS
+           "--out", str(out), "--jobs", "2", "--no-plots"] + SHORT_ARGS
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "[####################] 2/2 ok 2 failed 0" in proc.stdout
@@ -426,6 +426,7 @@ def test_sweep_of_two_short_worlds_with_two_jobs(tmp_path):
     _check_walked(out, rows)
     assert rows[0]["ros_domain_id"] != rows[1]["ros_domain_id"]        # leased apart (they ran at once)
     assert (out / "worlds" / "world_000" / "bag" / "metadata.yaml").exists()
+    assert not list((out / "worlds").glob("*/*.png"))                  # --no-plots (the grid is drawn)
     # a second run of the same command finds every world done
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0 and "2 worlds done in results.csv, 0 to run" in proc.stdout
@@ -439,7 +440,7 @@ def test_sweep_on_a_dask_cluster_of_two_workers(tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
             as cluster:
         options = sweeps.SweepOptions(worlds=2, seed=2, out=tmp_path / "dask", scheduler=cluster.scheduler_address,
-                                      generator=SHORT, keep_bags=False, quiet=True)
+                                      generator=SHORT, keep_bags=False, plots=False, quiet=True)
         result = sweeps.sweep(options)
     _check_walked(tmp_path / "dask", result["rows"])
     assert not (tmp_path / "dask" / "worlds" / "world_000" / "bag").exists()     # --no-bags

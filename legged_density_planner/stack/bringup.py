@@ -94,6 +94,7 @@ class RunOptions:
     goal_changes: list = field(default_factory=list)   # [(sim time, (x, y))]: new /goal_pose
     quiet: bool = False
     record: bool = True                 # the rosbag2 of every topic (and the plots made from it)
+    plots: bool = True                  # the plots from the bag (with record)
     fifo: bool = False                  # realtime + processes: the control loop at SCHED_FIFO (optional)
     mpc: str | None = None              # composed loop in one process: inline | thread (default by mode)
     extra_parameters: dict = field(default_factory=dict)  # {node: {name: value}}
@@ -574,7 +575,7 @@ def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, alp
     summary["bag"] = str(bag_dir) if options.record else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     summary["plots"] = [str(p) for p in plots.plot_run(bag.load_run(bag_dir), world, out, alpha=alpha)] \
-        if options.record else []
+        if options.record and options.plots else []
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))
     return summary

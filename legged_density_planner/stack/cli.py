@@ -63,7 +63,8 @@ def _run(args) -> int:
         faults = [fault_specs.parse_cli_fault(text) for text in args.fault or []]
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
-                             wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, fifo=args.fifo,
+                             wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, plots=not args.no_plots,
+                             fifo=args.fifo,
                              mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
                              namespace=args.namespace, faults=faults)
         summary = run_scenario(options)
@@ -95,7 +96,7 @@ def _replay(args) -> int:
 def _report(args) -> int:
     try:
         summary = report.write_report(args.bag, args.out, scenario=args.scenario,
-                                      goal_tolerance=args.goal_tolerance)
+                                      goal_tolerance=args.goal_tolerance, plots=not args.no_plots)
     except (bag.BagError, report.ReportError, ScenarioError) as exc:
         print(f"legged-nav report: {exc}", file=sys.stderr)
         return 2
@@ -104,7 +105,7 @@ def _report(args) -> int:
                 "tracking_rms_m"):
         print(f"  {key:<22} {summary[key]}")
     out = Path(args.out).resolve()
-    print(f"\n  outputs in {out}: summary.json, " + ", ".join(Path(p).name for p in summary["plots"]))
+    print(f"\n  outputs in {out}: " + ", ".join(["summary.json"] + [Path(p).name for p in summary["plots"]]))
     return 0
 
 
@@ -128,7 +129,7 @@ def _sweep(args) -> int:
                                       scheduler=args.scheduler, timeout=args.timeout, state=args.state,
                                       generator=GeneratorParams(**{k: tuple(v) if isinstance(v, list) else v
                                                                    for k, v in given.items()}),
-                                      keep_bags=not args.no_bags, retry_failed=args.retry_failed, quiet=args.quiet)
+                                      keep_bags=not args.no_bags, plots=not args.no_plots, retry_failed=args.retry_failed, quiet=args.quiet)
         result = sweeps.sweep(options)
     except (sweeps.SweepError, GeneratorError) as exc:
         print(f"legged-nav sweep: {exc}", file=sys.stderr)
@@ -173,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")
+    run.add_argument("--no-plots", action="store_true", help="record the rosbag2 but draw no plots from it")
     run.add_argument("--visible", action="store_true",
                      help="one process: keep the environment's ROS discovery (for RViz) instead of none beyond "
                           "the process")
@@ -218,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the world (name or YAML); default: the bag's custom data, else its /planner/markers")
     rep.add_argument("--goal-tolerance", type=float, default=report.DEFAULT_GOAL_TOLERANCE,
                      help="reached_goal: final distance at most this (m)")
+    rep.add_argument("--no-plots", action="store_true", help="the metrics (summary.json) only")
     rep.set_defaults(func=_report)
     fig = sub.add_parser("figure", help="draw one of the paper's figures")
     fig.add_argument("which", choices=["single-integrator"])
@@ -238,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--state", choices=sweeps.STATES, default="estimated",
                     help="what the controllers use (as legged-nav run --state)")
     sw.add_argument("--no-bags", action="store_true", help="delete each world's bag once its paths and plots are made")
+    sw.add_argument("--no-plots", action="store_true", help="draw no plots of each world (the grid is drawn)")
     sw.add_argument("--retry-failed", action="store_true", help="on resume, run failed and timed-out worlds again")
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     d = GeneratorParams()

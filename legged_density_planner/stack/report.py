@@ -50,7 +50,7 @@ from legged_density_planner.common.interfaces import CircularObstacle
 from legged_density_planner.common.rotations import quat_to_matrix, quat_xyzw_to_rpy, yaw_of_quat
 from legged_density_planner.common.scenario import Pose2D, Scenario, load_scenario, parse_scenario
 from legged_density_planner.ros import layout, topics
-from legged_density_planner.stack import bag, plots
+from legged_density_planner.stack import bag, plots as _plots
 
 ADD, CYLINDER = 0, 3         # visualization_msgs/Marker action and type
 SCENARIO_KEY = "legged_nav.scenario"
@@ -256,9 +256,10 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
 
 
 def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
-                 goal_tolerance: float = DEFAULT_GOAL_TOLERANCE, summary_name: str | None = "summary.json") -> dict:
+                 goal_tolerance: float = DEFAULT_GOAL_TOLERANCE, summary_name: str | None = "summary.json",
+                 plots: bool = True) -> dict:
     """Metrics and plots of the bag at ``path`` into ``out_dir``; returns the report
-    (``plots``: the files written). ``summary_name=None`` writes no summary file (the live
+    (``plots``: the files written, none with ``plots=False``). ``summary_name=None`` writes no summary file (the live
     run writes its own, which holds these metrics and the ones a bag cannot know)."""
     messages = bag.read_bag(path, tuple(dict.fromkeys(REPORT_TOPICS + bag.RUN_TOPICS)),   # one read for both
                             raw_topics=(topics.PLAN, topics.BODY_REFERENCE))   # the metrics read the rest
@@ -271,7 +272,8 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
         world = replace(world, max_sim_time=report["sim_time_s"])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    report["plots"] = [str(p) for p in plots.plot_run(bag.load_run(path, messages), world, out, alpha=alpha)]
+    report["plots"] = [str(p) for p in _plots.plot_run(bag.load_run(path, messages), world, out, alpha=alpha)] \
+        if plots else []
     if summary_name:
         (out / summary_name).write_text(json.dumps(report, indent=2) + "\n")
     return report

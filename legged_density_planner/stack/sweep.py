@@ -87,6 +87,7 @@ class SweepOptions:
     state: str = "estimated"
     generator: GeneratorParams = field(default_factory=GeneratorParams)
     keep_bags: bool = True             # False: a world's bag is deleted once its paths and plots are made
+    plots: bool = True                 # False: no plots of each world (the sweep's grid is drawn)
     retry_failed: bool = False
     quiet: bool = False
 
@@ -130,6 +131,7 @@ class WorldTask:
     timeout: float
     keep_bag: bool
     run_id: str
+    plots: bool = True
 
 
 # ---- the task: one world in a child process -------------------------------------------
@@ -174,7 +176,8 @@ def _result(status: str, reason: str, wall: float, summary=None, paths=None) -> 
 
 def world_command(task: WorldTask, scenario_file: Path) -> list[str]:
     return [sys.executable, "-m", WORLD_MODULE, str(scenario_file), "--out", task.out_dir, "--state", task.state,
-            "--parent-pid", str(os.getpid())] + ([] if task.keep_bag else ["--no-bag"])
+            "--parent-pid", str(os.getpid())] + ([] if task.keep_bag else ["--no-bag"]) \
+        + ([] if task.plots else ["--no-plots"])
 
 
 def run_world(task: WorldTask, command: list[str] | None = None) -> dict:
@@ -442,7 +445,7 @@ def sweep(options: SweepOptions, runner=run_world, stream=None) -> dict:
         progress.note(f"resuming {out}: {len(rows)} worlds done in results.csv, {len(todo)} to run")
     run_id = uuid.uuid4().hex[:12]
     tasks = [WorldTask(w.index, w.seed, yaml.safe_dump(w.raw, sort_keys=False), str(world_dir(out, w.index)),
-                       options.state, _timeout(options, w), options.keep_bags, run_id) for w in todo]
+                       options.state, _timeout(options, w), options.keep_bags, run_id, options.plots) for w in todo]
     by_index = {w.index: w for w in worlds}
     interrupted, ran = False, 0
     progress.show()

@@ -1,7 +1,7 @@
 """One world of ``legged-nav sweep`` in a process of its own (the thin shell around ``run_scenario``).
 
 ``python -m legged_density_planner.stack.sweep_world SCENARIO.yaml --out DIR [--state S]
-[--no-bag] [--parent-pid PID]`` runs the whole stack on the world as ``legged-nav run``
+[--no-bag] [--no-plots] [--parent-pid PID]`` runs the whole stack on the world as ``legged-nav run``
 does (one process, lockstep: ROS discovery OFF), on a ROS domain id leased for this
 process alone (:class:`~legged_density_planner.stack.isolation.DomainLease`, a second fence
 besides discovery OFF), then writes ``DIR/paths.json`` (the first plan and the walked
@@ -45,6 +45,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="the world's output folder")
     parser.add_argument("--state", choices=STATE_SOURCES, default="estimated")
     parser.add_argument("--no-bag", action="store_true", help="delete the bag after the paths and plots")
+    parser.add_argument("--no-plots", action="store_true", help="draw no plots of the world")
     parser.add_argument("--parent-pid", type=int, default=None, help="die with this process")
     args = parser.parse_args(argv)
     if args.parent_pid is not None:
@@ -53,7 +54,7 @@ def main(argv=None) -> int:
     os.environ[isolation.DOMAIN] = str(lease.domain)
     try:
         out = Path(args.out)
-        summary = run_scenario(RunOptions(scenario=args.scenario, out=out, state=args.state))
+        summary = run_scenario(RunOptions(scenario=args.scenario, out=out, state=args.state, plots=not args.no_plots))
         bag_dir = out / "bag"
         (out / "paths.json").write_text(json.dumps(sweep_report.run_paths(bag_dir)) + "\n", encoding="utf-8")
         summary["ros"] = dict(summary.get("ros") or {}, domain_id=lease.domain)
