@@ -71,6 +71,7 @@ REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 RECORDER_STOP_GRACE = 120.0     # s of wall time the recorder process has to finish its bag (index, metadata)
 CPU_WARMUP_S = 0.5              # s of sim time before the CPU accounting starts
+FINAL_STATUS_WAIT_S = 2.0       # wall s at most for the last status of each node in another process
 # A lockstep run is bounded by its sim time; this wall-time limit only catches a hang. The
 # slowest layout (--separate-wbc) took 10.8 wall s per sim s on a slow day (README, "Status"):
 # the limit leaves room for a machine three times slower than that, busy with another run.
@@ -470,10 +471,24 @@ def _follow(runner: Runner, supervisor: Supervisor, max_sim_time: float, log,
                 f"speed {supervisor.speed:4.2f} m/s")
     acc.update(realtime_factor=supervisor.realtime_factor(), peak_rss=procs.peak_rss_mb(runner.processes),
                cpu_end=procs.cpu_seconds(runner.processes), t_end=supervisor.t, compute_end=_compute_seconds(runner))
-    deadline = time.monotonic() + 2.0     # a last status from every node (a few Hz)
-    while time.monotonic() < deadline:
+    # a last status (a few Hz) from each node in another process, whose counters and timings the
+    # summary reads from it (a node in this process is read directly; a killed one never answers)
+    end = time.monotonic()
+    awaited = _remote_status_topics(runner, injector.killed if injector is not None else ())
+    deadline = end + FINAL_STATUS_WAIT_S
+    while time.monotonic() < deadline and any(supervisor.status_wall.get(t, -math.inf) < end for t in awaited):
         runner.executor.spin_once(timeout_sec=0.05)
     return reason, acc
+
+
+def _remote_status_topics(runner: Runner, killed=()) -> list[str]:
+    """The status topics of the stages (and the bridge) that run in another process."""
+    timers = _stage_timers(runner)
+    awaited = [] if runner.nodes.get("bridge") is not None or {"bridge", "control_loop"} & set(killed) \
+        else [topics.BRIDGE_STATUS]
+    return awaited + [STATUS_TOPICS[n] for k, n in (("planner", "planner"), ("mpc", "nmpc"), ("wbc", "wbc"),
+                                                    ("estimator", "estimator"))
+                      if k not in timers and n not in killed]
 
 
 def _stage_timers(runner: Runner) -> dict:

@@ -47,6 +47,7 @@ class Supervisor:
                                       LATEST, raw=True)
         self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
         self.status = {}
+        self.status_wall = {}               # topic -> time.monotonic() of its newest status
         for topic in (topics.BRIDGE_STATUS,) + tuple(STATUS_TOPICS.values()):
             self.node.create_subscription(DiagnosticArray, topic, self._status_callback(topic), RELIABLE)
         self.t = 0.0
@@ -79,6 +80,7 @@ class Supervisor:
     def _status_callback(self, topic):
         def callback(msg):
             self.status[topic] = (ros_codec.status_values(msg), msg.status[0].message)
+            self.status_wall[topic] = time.monotonic()
         return callback
 
     def send_goal(self, goal) -> None:
