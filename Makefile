@@ -21,12 +21,16 @@ KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels
 deps: $(DEPS) $(OSMESA)
 	@$(BIN)/python -c 'import importlib, sys; [importlib.import_module(m) for m in sys.argv[1:]]' $(KERNEL_MODULES)
 
+# uv (from PyPI) installs what pip would, about four times faster (README, "Tests"); where uv
+# cannot be installed or fails, pip does the same install
+INSTALL = $(BIN)/python -m uv pip install --quiet --python $(BIN)/python $(1) || $(BIN)/python -m pip install --quiet $(1)
+
 $(DEPS): requirements.txt setup.py package.xml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed, found " + sys.version' 
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -r requirements.txt
-	$(BIN)/python -m pip install --quiet --no-build-isolation -e ".[sweep]"   # with the optional Dask extra
+	$(BIN)/python -m pip install --quiet uv || echo "uv not installed: pip installs the dependencies"
+	$(call INSTALL,-r requirements.txt)
+	$(call INSTALL,--no-build-isolation -e ".[sweep]")   # with the optional Dask extra
 	touch $@
 
 # Offscreen rendering (pictures and videos of runs) needs Debian's libosmesa6.
