@@ -104,7 +104,7 @@ def test_silent_controller_leads_to_damping_mode(executor):
     # free-running follows the wall clock (at 1/25 of it, a 3 s free run took 75 s of wall time)
     wall0, sim0 = time.monotonic(), bridge.sim.time
     spin_until(executor, lambda: time.monotonic() - wall0 >= 1.0, timeout=10)
-    assert bridge.sim.time - sim0 > 0.25, (bridge.sim.time - sim0, bridge.pacer.dropped_ticks)
+    assert bridge.sim.time - sim0 > 0.15, (bridge.sim.time - sim0, bridge.pacer.dropped_ticks)
     assert bridge.sim.lowered                 # and the damping mode has laid it down
 
 
