@@ -10,20 +10,23 @@ OSMESA := $(VENV)/.stamp-osmesa
 OUT ?= out/demo
 export MUJOCO_GL ?= osmesa
 export OPENBLAS_NUM_THREADS ?= 1
-# PYTHONDONTWRITEBYTECODE is not set: bytecode is cached (__pycache__, git-ignored; numba keeps its kernels
-# there too), as each node process of a run would otherwise compile the stack's modules again (about 0.3 s)
+# Bytecode is cached (__pycache__, git-ignored; numba keeps its kernels there too): a PYTHONDONTWRITEBYTECODE
+# from the environment (this machine sets it) is dropped, as each process of a run would otherwise compile the
+# stack's modules again; and uv compiles the packages' bytecode at install, as pip does
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: demo test test-fast bench deps clean reference-bag
 
 # numba's kernels compiled once into its on-disk cache (a few seconds when nothing changed)
-KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels
+KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels centroidal_nmpc.kernels
 
 deps: $(DEPS) $(OSMESA)
 	@$(BIN)/python -c 'import importlib, sys; [importlib.import_module(m) for m in sys.argv[1:]]' $(KERNEL_MODULES)
 
 # uv (from PyPI) installs what pip would, about four times faster (README, "Tests"); where uv
 # cannot be installed or fails, pip does the same install
-INSTALL = $(BIN)/python -m uv pip install --quiet --python $(BIN)/python $(1) || $(BIN)/python -m pip install --quiet $(1)
+INSTALL = $(BIN)/python -m uv pip install --quiet --compile-bytecode --python $(BIN)/python $(1) \
+	|| $(BIN)/python -m pip install --quiet $(1)
 
 $(DEPS): requirements.txt setup.py package.xml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed, found " + sys.version' 

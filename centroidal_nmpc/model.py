@@ -50,7 +50,8 @@ class CentroidalModel:
         """dx/dt for state x (12), forces u (12) and foot positions ``feet`` (4, 3).
 
         The same equations as :meth:`dynamics_batch`, written for one state with
-        scalar trigonometry: the rollout calls it N times per SQP iteration."""
+        scalar trigonometry; the NMPC's rollout is the numba kernel
+        ``centroidal_nmpc.kernels.rollout`` of these equations (tested against this)."""
         roll, pitch, yaw = x[3], x[4], x[5]
         R = rpy_to_matrix((roll, pitch, yaw))
         omega = R @ (self.inertia_body_inv @ (R.T @ x[9:12]))

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from centroidal_nmpc import kernels
 from centroidal_nmpc.model import NU, NX, CentroidalModel
 from legged_density_planner.common.qp import ProxQP
 from legged_density_planner.common.rotations import skew
@@ -178,12 +179,10 @@ class CentroidalNMPC:
 
     # ---- pieces ---------------------------------------------------------------------
     def rollout(self, x0, U, feet) -> np.ndarray:
-        n, dt = self.settings.nodes, self.settings.dt
-        X = np.empty((n + 1, NX))
-        X[0] = x0
-        for k in range(n):
-            X[k + 1] = self.model.step(X[k], U[k], feet[k], dt)
-        return X
+        """X (N + 1, 12) of ``model.step`` node after node (a numba kernel: test/test_nmpc_kernels.py)."""
+        m = self.model
+        return kernels.rollout(np.asarray(x0, float), np.asarray(U, float), np.asarray(feet, float),
+                               float(self.settings.dt), float(m.mass), float(m.gravity), m.inertia_body_inv)
 
     def condense(self, X, U, feet) -> np.ndarray:
         """S (12 N x 12 N): d x_{k+1} / d u_j, lower block triangular."""

@@ -119,9 +119,11 @@ def test_a_bag_recorded_under_a_namespace_is_read_and_reported_by_the_stack_name
 
     out = tmp_path / "report"
     assert cli.main(["report", str(namespaced), "--out", str(out), "--scenario",
-                     str(DATA / "reference_scenario.yaml")]) == 0
+                     str(DATA / "reference_scenario.yaml"), "--no-plots"]) == 0      # the metrics compared
+    assert not list(out.glob("*.png"))
     got = json.loads((out / "summary.json").read_text())
-    want = report.write_report(REFERENCE, tmp_path / "reference", scenario=str(DATA / "reference_scenario.yaml"))
+    want = report.write_report(REFERENCE, tmp_path / "reference", scenario=str(DATA / "reference_scenario.yaml"),
+                               plots=False)
     assert got["namespace"] == "/robot1" and want["namespace"] == "/"
     for key in ("reached_goal", "final_distance_m", "min_clearance_m", "fell", "sim_time_s", "tracking_rms_m",
                 "timings", "estimation", "obstacle_contacts"):
@@ -219,3 +221,4 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     assert info.topics["/robot2/odom"].count > 100 and info.topics["/robot2/clock"].count > 100
     reported = report.write_report(tmp_path / "robot2" / "bag", tmp_path / "robot2_report")
     assert reported["reached_goal"] and reported["goal"] == [0.0, 1.5] and reported["namespace"] == "/robot2"
+    assert len(reported["plots"]) == 3       # a namespaced bag is plotted (its topics under /robot2)

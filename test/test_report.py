@@ -87,10 +87,11 @@ def test_a_bag_that_cannot_be_reported_on_is_a_clear_error(tmp_path):
 
 def test_report_command_line(tmp_path):
     exe = Path(sys.executable).parent / "legged-nav"
-    done = subprocess.run([str(exe), "report", str(REFERENCE), "--out", str(tmp_path / "out")],
+    done = subprocess.run([str(exe), "report", str(REFERENCE), "--out", str(tmp_path / "out"), "--no-plots"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "final_distance_m" in done.stdout and (tmp_path / "out" / "summary.json").is_file()
+    assert "outputs in" in done.stdout and not list((tmp_path / "out").glob("*.png"))    # --no-plots
     bad = subprocess.run([str(exe), "report", str(tmp_path), "--out", str(tmp_path / "x")],
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "not a readable rosbag2" in bad.stderr and "Traceback" not in bad.stderr

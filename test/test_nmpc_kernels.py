@@ -1,0 +1,49 @@
+"""The NMPC's numba kernel against the numpy it replaced (the model's own numpy dynamics, node
+after node), to 1e-12 of the largest entry, on random states and horizons."""
+
+import numpy as np
+
+from centroidal_nmpc import kernels
+from centroidal_nmpc.model import NX, from_pinocchio
+
+TOL = 1e-12
+MODEL = from_pinocchio()
+
+
+def close_to_1e12(actual, expected):
+    actual, expected = np.asarray(actual), np.asarray(expected)
+    assert actual.shape == expected.shape
+    scale = max(1.0, float(np.max(np.abs(expected))))
+    np.testing.assert_allclose(actual, expected, rtol=0, atol=TOL * scale)
+
+
+def _horizon(rng, n=17, spread=1.0):
+    """x0, U (n, 12), feet (n, 4, 3) about a trotting Go1's; ``spread`` scales the deviations."""
+    x0 = np.concatenate([rng.normal(size=3) * 0.02 * spread + [0, 0, 0.3], rng.normal(size=3) * 0.1 * spread,
+                         rng.normal(size=3) * 5.0, rng.normal(size=3) * 0.05 * spread])
+    U = rng.normal(size=(n, 12)) * 2 * spread + np.tile([0, 0, 32.0], 4)
+    feet = rng.normal(size=(n, 4, 3)) * 0.03 * spread + [[0.19, 0.13, 0], [0.19, -0.13, 0], [-0.19, 0.13, 0],
+                                                          [-0.19, -0.13, 0]]
+    return x0, U, feet
+
+
+def test_the_rollout_is_the_models_numpy_dynamics_node_after_node():
+    rng = np.random.default_rng(7)
+    dt = 0.03
+    # one node from states far from the stand (tilted, spinning): the dynamics themselves
+    for _ in range(200):
+        x0, U, feet = _horizon(rng, n=1, spread=4.0)
+        close_to_1e12(kernels.rollout(x0, U, feet, dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv),
+                      np.stack([x0, MODEL.step(x0, U[0], feet[0], dt)]))
+    # a whole horizon about the stand (far from it a horizon of Euler steps amplifies round-off)
+    for _ in range(20):
+        x0, U, feet = _horizon(rng)
+        expected = np.empty((len(U) + 1, NX))       # CentroidalNMPC.rollout before the kernel
+        expected[0] = x0
+        for k in range(len(U)):
+            expected[k + 1] = MODEL.step(expected[k], U[k], feet[k], dt)
+        got = kernels.rollout(x0, U, feet, dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv)
+        close_to_1e12(got, expected)
+    # strided views (a slice of a longer horizon, the feet as the controller hands them) are taken as they are
+    got = kernels.rollout(x0[::1], U[::2], feet[::2], dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv)
+    assert got.shape == (len(U[::2]) + 1, NX) and np.all(np.isfinite(got))
