@@ -12,21 +12,22 @@ export MUJOCO_GL ?= osmesa
 export OPENBLAS_NUM_THREADS ?= 1
 # Bytecode is cached (__pycache__, git-ignored; numba keeps its kernels there too): a PYTHONDONTWRITEBYTECODE
 # from the environment (this machine sets it) is dropped, as each process of a run would otherwise compile the
-# stack's modules again; and uv compiles the packages' bytecode at install, as pip does
+# stack's modules again, and the packages' too (uv installs no bytecode; `deps` imports what a run imports)
 unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: demo test test-fast bench deps clean reference-bag
 
-# numba's kernels compiled once into its on-disk cache (a few seconds when nothing changed)
+# numba's kernels compiled once into its on-disk cache (a few seconds when nothing changed), and the
+# modules a run imports, so that their bytecode is cached too; one process a module, two at once
 KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels centroidal_nmpc.kernels
+WARM_MODULES := $(KERNEL_MODULES) legged_density_planner.stack.cli matplotlib.pyplot
 
 deps: $(DEPS) $(OSMESA)
-	@$(BIN)/python -c 'import importlib, sys; [importlib.import_module(m) for m in sys.argv[1:]]' $(KERNEL_MODULES)
+	@printf '%s\n' $(WARM_MODULES) | xargs -P 2 -I{} $(BIN)/python -c 'import {}'
 
 # uv (from PyPI) installs what pip would, about four times faster (README, "Tests"); where uv
 # cannot be installed or fails, pip does the same install
-INSTALL = $(BIN)/python -m uv pip install --quiet --compile-bytecode --python $(BIN)/python $(1) \
-	|| $(BIN)/python -m pip install --quiet $(1)
+INSTALL = $(BIN)/python -m uv pip install --quiet --python $(BIN)/python $(1) || $(BIN)/python -m pip install --quiet $(1)
 
 $(DEPS): requirements.txt setup.py package.xml
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed, found " + sys.version' 

@@ -134,7 +134,7 @@ def _distance_to_path(x, y, points) -> float:
     return float(np.min(np.hypot(*(a + u[:, None] * ab - np.array([x, y])).T)))
 
 
-# Sim 8 s: freezes to 1.8 s, planner kill at 2 s and stop by 4.5 s, WBC kill at 5 s, lying by about 7 s.
+# Sim 6.5 s: freezes to 1.8 s, planner kill at 2 s and stop by 4.5 s, WBC kill at 5 s, laid down at about 5.4 s.
 def test_planner_killed_stops_on_its_last_plan_then_wbc_killed_is_damped_down(tmp_path, monkeypatch):
     """--processes --separate-wbc, lockstep: a 200 ms freeze of the bridge, the WBC and the
     estimator (no fall). The planner killed at t = 2 s while walking: its plan goes stale and
@@ -148,7 +148,7 @@ def test_planner_killed_stops_on_its_last_plan_then_wbc_killed_is_damped_down(tm
         "{type: freeze, node: estimator, t: 1.6, duration: 0.2}", "{type: kill, node: planner, t: 2.0}",
         "{type: kill, node: wbc, t: 5.0}")) + "\n")
     summary = run_scenario(RunOptions(plots=False, scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
-                                      quiet=True, max_sim_time=8.0))
+                                      quiet=True, max_sim_time=6.5))
     assert not summary["fell"], summary
     assert summary["damped_down"] and summary["command_timeouts"] >= 1
     at = {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}
