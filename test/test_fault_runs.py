@@ -49,7 +49,7 @@ def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
     planners (the state topic that crosses nodes in the composed loop): the goal is reached."""
     world = _world(tmp_path, "  - {type: shove, t: 3.0, duration: 0.1, force: [0, 60, 0]}\n"
                              "  - {type: drop, topic: /odom, fraction: 0.05, seed: 1}\n")
-    summary = run_scenario(RunOptions(plots=False, scenario=world, out=tmp_path / "run", quiet=True))
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", quiet=True, plots=False))
     _arrived(summary)
     (on, t_on), (off, t_off) = [(f["action"], f["at_sim_time_s"]) for f in summary["faults"]]
     assert (on, off) == ("shove_on", "shove_off") and 3.0 <= t_on < 3.05 and t_off - t_on == pytest.approx(0.1, abs=0.03)
@@ -78,8 +78,8 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
         "{type: freeze, node: body_planner, t: 2.5, duration: 0.2}",
         "{type: kill, node: nmpc, t: 3.0}", "{type: restart, node: nmpc, t: 5.0}",
         "{type: freeze, node: control_loop, t: 6.5, duration: 0.2}")) + "\n")
-    summary = run_scenario(RunOptions(plots=False, scenario=world, out=tmp_path / "run", processes=True, quiet=True,
-                                      max_sim_time=40.0))
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, quiet=True,
+                                      max_sim_time=40.0, plots=False))
     _arrived(summary)
     assert summary["min_base_height_m"] > 0.2
     applied = [(f["action"], f.get("node"), f["at_sim_time_s"]) for f in summary["faults"]]
@@ -147,8 +147,8 @@ def test_planner_killed_stops_on_its_last_plan_then_wbc_killed_is_damped_down(tm
         "{type: freeze, node: bridge, t: 1.0, duration: 0.2}", "{type: freeze, node: wbc, t: 1.3, duration: 0.2}",
         "{type: freeze, node: estimator, t: 1.6, duration: 0.2}", "{type: kill, node: planner, t: 2.0}",
         "{type: kill, node: wbc, t: 5.0}")) + "\n")
-    summary = run_scenario(RunOptions(plots=False, scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
-                                      quiet=True, max_sim_time=6.5))
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
+                                      quiet=True, max_sim_time=6.5, plots=False))
     assert not summary["fell"], summary
     assert summary["damped_down"] and summary["command_timeouts"] >= 1
     at = {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}

@@ -135,8 +135,8 @@ CLOSE = {"final_distance_m": 0.01, "min_clearance_m": 0.01, "tracking_rms_m": 0.
 
 # Sim: the 1.2 m short walk to its goal, twice: the comparison is of a whole walk.
 def test_lockstep_runs_agree(short_walk, tmp_path):
-    first = run_scenario(RunOptions(plots=False, scenario=short_walk, out=tmp_path / "a", quiet=True, record=False))
-    second = run_scenario(RunOptions(plots=False, scenario=short_walk, out=tmp_path / "b", quiet=True, record=False))
+    first = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "a", quiet=True, record=False))
+    second = run_scenario(RunOptions(scenario=short_walk, out=tmp_path / "b", quiet=True, record=False))
     _check_safe_arrival(first)
     assert {k: first[k] for k in EXACT} == {k: second[k] for k in EXACT}
     for key, tolerance in CLOSE.items():
@@ -148,7 +148,7 @@ def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(s
     """--processes: the control loop (bridge + WBC) one process, NMPC, planners, recorder each
     their own; the MPC is fed over DDS at its update ticks only, in lockstep."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(120 + os.getpid() % 50))
-    summary = run_scenario(RunOptions(plots=False, scenario=short_walk, out=tmp_path, processes=True, quiet=True))
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, quiet=True, plots=False))
     _check_safe_arrival(summary)
     assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
                                                "control_loop"}
@@ -165,8 +165,8 @@ def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypa
     """The fully separated mode (what `ros2 run` of each node gives): the WBC answers the
     bridge's state over DDS, in lockstep."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(60 + os.getpid() % 50))
-    summary = run_scenario(RunOptions(plots=False, scenario=short_walk, out=tmp_path, processes=True, separate_wbc=True,
-                                      quiet=True))
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, processes=True, separate_wbc=True,
+                                      quiet=True, plots=False))
     _check_safe_arrival(summary)
     for name in ("planner", "body_planner", "nmpc", "wbc", "bridge", "estimator", "recorder"):
         assert (tmp_path / "logs" / f"{name}.log").exists()
@@ -182,7 +182,7 @@ def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
     """Realtime, 500 Hz, normal priority, the default bringup: the loop never steps ahead of
     the wall clock nor on a stale command; when the machine cannot keep up, simulated time
     slows (reported) and the robot still walks to the goal safely."""
-    summary = run_scenario(RunOptions(plots=False, scenario=short_walk, out=tmp_path, mode="realtime", quiet=True))
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, mode="realtime", quiet=True, plots=False))
     _check_safe_arrival(summary)
     assert summary["scheduling"] == {}                         # one process, nothing changed
     assert 0.0 < summary["realtime_factor"] <= 1.02           # never ahead of the wall clock
@@ -192,8 +192,8 @@ def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
 
 # Sim: 4 s toward the first goal, then to the new one (the arrival is what is asserted).
 def test_a_new_goal_redirects_the_robot(tmp_path):
-    summary = run_scenario(RunOptions(plots=False, scenario="open_field", out=tmp_path, quiet=True,
-                                      goal_changes=[(4.0, (1.5, 2.0))]))
+    summary = run_scenario(RunOptions(scenario="open_field", out=tmp_path, quiet=True,
+                                      goal_changes=[(4.0, (1.5, 2.0))], plots=False))
     assert summary["goal"] == [1.5, 2.0]
     _check_safe_arrival(summary)
 
@@ -229,7 +229,7 @@ def test_where_the_paper_assumptions_break(text, reason, tmp_path):
     path ends the run at once with the planner's reason, the robot standing safely."""
     path = tmp_path / "world.yaml"
     path.write_text(text)
-    summary = run_scenario(RunOptions(plots=False, scenario=str(path), out=tmp_path, quiet=True, record=False))
+    summary = run_scenario(RunOptions(scenario=str(path), out=tmp_path, quiet=True, record=False))
     assert summary["stop_reason"] == reason, summary
     assert not summary["fell"] and summary["obstacle_contacts"] == 0
     if reason == "goal_reached":
@@ -261,7 +261,7 @@ def test_a_goal_next_to_a_post_is_reached_through_the_near_goal_segment(name, go
     along a straight segment exactly clear of the disc; the robot gets there without contact."""
     path = tmp_path / "world.yaml"
     path.write_text(_goal_next_to_a_post(name, goal_x, max_sim_time))
-    summary = run_scenario(RunOptions(plots=False, scenario=str(path), out=tmp_path, quiet=True, record=False))
+    summary = run_scenario(RunOptions(scenario=str(path), out=tmp_path, quiet=True, record=False))
     assert summary["stop_reason"] == "goal_reached", summary
     _check_safe_arrival(summary)
     # the robot's centre never closer to the post's surface than the robot radius less its tracking error

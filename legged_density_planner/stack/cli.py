@@ -63,9 +63,8 @@ def _run(args) -> int:
         faults = [fault_specs.parse_cli_fault(text) for text in args.fault or []]
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
-                             wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag, plots=not args.no_plots,
-                             fifo=args.fifo,
-                             mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
+                             wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag,
+                             plots=not args.no_plots, fifo=args.fifo, mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
                              namespace=args.namespace, faults=faults)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
@@ -129,7 +128,8 @@ def _sweep(args) -> int:
                                       scheduler=args.scheduler, timeout=args.timeout, state=args.state,
                                       generator=GeneratorParams(**{k: tuple(v) if isinstance(v, list) else v
                                                                    for k, v in given.items()}),
-                                      keep_bags=not args.no_bags, plots=not args.no_plots, retry_failed=args.retry_failed, quiet=args.quiet)
+                                      keep_bags=not args.no_bags, plots=not args.no_plots,
+                                      retry_failed=args.retry_failed, quiet=args.quiet)
         result = sweeps.sweep(options)
     except (sweeps.SweepError, GeneratorError) as exc:
         print(f"legged-nav sweep: {exc}", file=sys.stderr)

@@ -259,8 +259,9 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
                  goal_tolerance: float = DEFAULT_GOAL_TOLERANCE, summary_name: str | None = "summary.json",
                  plots: bool = True) -> dict:
     """Metrics and plots of the bag at ``path`` into ``out_dir``; returns the report
-    (``plots``: the files written, none with ``plots=False``). ``summary_name=None`` writes no summary file (the live
-    run writes its own, which holds these metrics and the ones a bag cannot know)."""
+    (``plots``: the files written, none with ``plots=False``). ``summary_name=None`` writes no
+    summary file (the live run writes its own, which holds these metrics and the ones a bag
+    cannot know)."""
     messages = bag.read_bag(path, tuple(dict.fromkeys(REPORT_TOPICS + bag.RUN_TOPICS)),   # one read for both
                             raw_topics=(topics.PLAN, topics.BODY_REFERENCE))   # the metrics read the rest
     world, bag_alpha, source = bag_world(path, messages, scenario)
