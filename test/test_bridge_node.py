@@ -105,7 +105,8 @@ def test_silent_controller_leads_to_damping_mode(executor):
     wall0, sim0 = time.monotonic(), bridge.sim.time
     spin_until(executor, lambda: time.monotonic() - wall0 >= 1.0, timeout=10)
     assert bridge.sim.time - sim0 > 0.15, (bridge.sim.time - sim0, bridge.pacer.dropped_ticks)
-    assert bridge.sim.lowered                 # and the damping mode has laid it down
+    spin_until(executor, lambda: bridge.sim.lowered, timeout=30)    # and the damping mode lays it down
+    assert not bridge.sim.fallen
 
 
 def test_nan_command_is_rejected_counted_and_last_good_kept(executor):
