@@ -394,9 +394,18 @@ class MujocoBridgeNode(StackNode):
 
     def _waiting_to_start(self, now: float) -> bool:
         """Until the first command (and ``start_after_nodes``) the clock stands at t = 0 and
-        that state is re-announced for late subscribers."""
-        if self.got_first_command and self._ready_to_start():
-            return False
+        that state is re-announced for late subscribers. When the clock starts here, the wait
+        for a tick's command counts from now (the watchdog had counted from the node's creation:
+        a start later than lockstep_timeout free-ran at once), and a command for tick 0 that came
+        while it stood is stepped."""
+        if self.got_first_command:
+            was_started = self.started
+            if self._ready_to_start():
+                if not was_started:
+                    self.watchdog.progress(now)
+                    if self.mode == "lockstep" and self.loop is None and self._command_for_current_tick():
+                        self._advance()
+                return False
         self.pacer.start(now, self.sim.time)
         if now - self._last_step_wall >= ANNOUNCE_PERIOD:
             self._last_step_wall = now

@@ -243,6 +243,18 @@ def test_clock_starts_anyway_after_start_timeout(executor):
     assert time.monotonic() - t0 >= 0.3 and bridge.started
 
 
+def test_a_clock_that_starts_later_than_lockstep_timeout_does_not_free_run(executor):
+    """The clock waits 1 s for a node (start_timeout) with commands coming in; lockstep_timeout
+    is 0.3 s. Once it starts, the loop steps in lockstep: no free run, no damping (a watchdog
+    counted from the node's creation free-ran at once and damped the robot down)."""
+    bridge = make_bridge(executor, start_after_nodes=["nobody_at_all"], start_timeout=1.0, lockstep_timeout=0.3,
+                         command_timeout=0.05)
+    executor.add_node(StandCommander(executor.context))
+    spin_until(executor, lambda: bridge.sim.time >= 0.3, timeout=30)
+    assert bridge.started and bridge.counters["lockstep_timeouts"] == 0, bridge.counters
+    assert not bridge.sim.damping_mode and bridge.sim.counters["command_timeouts"] == 0
+
+
 def test_on_the_estimate_the_bridge_publishes_sensors_and_truth_but_no_odom(executor):
     """state_source estimated (the default) for an external controller: /imu, /joint_states,
     /foot_contacts and /ground_truth/odom every tick; /odom is the estimator's to publish."""
