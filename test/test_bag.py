@@ -84,8 +84,10 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
             if conn.topic == topics.ODOM:
                 raw_odom.append(reader.deserialize(raw, conn.msgtype))
 
-    # every topic of the stack is in the bag, with its type; the live ones have messages
-    assert set(counts) == {"/" + s.topic for s in rec.default_topics()}
+    # every topic of the stack is in the bag, with its type; the live ones have messages;
+    # and the transforms and the robot model written from the state (test_transforms.py)
+    derived = {"/tf", "/tf_static", "/robot_description"}
+    assert set(counts) == {"/" + s.topic for s in rec.default_topics()} | derived
     assert msgtypes[topics.ODOM] == "nav_msgs/msg/Odometry"
     assert msgtypes[topics.CLOCK] == "rosgraph_msgs/msg/Clock"
     assert msgtypes[topics.BODY_REFERENCE] == "trajectory_msgs/msg/MultiDOFJointTrajectory"
@@ -99,6 +101,10 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     assert counts[topics.JOINT_COMMAND] in (ticks, ticks + 1)
     assert counts[topics.JOINT_GAINS] == 1 and counts[topics.OBSTACLE_MARKERS] == 1   # latched
     assert counts[topics.PLAN] == 0 and counts[topics.MPC_SOLUTION] == 0
+    assert counts["/tf_static"] == counts["/robot_description"] == 1
+    sources = sum(counts[t] > 0 for t in (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.JOINT_STATES))
+    assert counts["/tf"] == sources * (ticks // 5 + 1)         # 100 Hz of each source of the 500 Hz state
+    assert qos["/tf_static"].durability.name == "TRANSIENT_LOCAL" and msgtypes["/tf"] == "tf2_msgs/msg/TFMessage"
     assert qos[topics.JOINT_GAINS].durability.name == "TRANSIENT_LOCAL"
     assert qos[topics.ODOM].durability.name == "VOLATILE" and qos[topics.ODOM].reliability.name == "RELIABLE"
 
@@ -154,7 +160,10 @@ def test_close_is_idempotent_and_late_messages_are_dropped(executor, tmp_path):
     executor.remove_node(recorder)
     recorder.destroy_node()                                 # closes again: no error
     assert recorder.closed
-    assert bag.bag_topics(tmp_path / "bag") == {topics.CLOCK: ("rosgraph_msgs/msg/Clock", 1)}
+    assert bag.bag_topics(tmp_path / "bag") == {topics.CLOCK: ("rosgraph_msgs/msg/Clock", 1),
+                                                "/tf": ("tf2_msgs/msg/TFMessage", 0),
+                                                "/tf_static": ("tf2_msgs/msg/TFMessage", 1),
+                                                "/robot_description": ("std_msgs/msg/String", 1)}
     # a /clock is stored at the time it carries
     assert bag.read_bag(tmp_path / "bag")[topics.CLOCK][0][0] == 500_000_000
 

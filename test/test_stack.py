@@ -5,11 +5,12 @@ import json
 import math
 import os
 
+import numpy as np
 import pytest
 
 from legged_density_planner.ros import topics
 from legged_density_planner.stack import report
-from legged_density_planner.stack.bag import bag_topics, read_bag
+from legged_density_planner.stack.bag import bag_topics, read_bag, typestore as bag_typestore
 from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
 pytestmark = pytest.mark.slow
@@ -107,6 +108,72 @@ def test_a_paper_run_writes_its_summary_bag_and_plots(paper_run):
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 100
     for name in ("density_path.png", "trajectory.png", "grf.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+def test_a_paper_runs_bag_holds_the_transforms_and_the_robot_model(paper_run):
+    """/tf, /tf_static, /robot_description decode with rosbags; odom -> base equals /odom at the
+    same stamps; the feet through the published links (on the ground truth's base) are where
+    MuJoCo's kinematics of the same state puts them (1 mm), and on the floor when in contact."""
+    import mujoco
+    import pinocchio as pin
+
+    from legged_density_planner.common import robot, tf_tree
+    from legged_density_planner.ros import cdr
+    from legged_density_planner.stack import transforms as tf
+    from mujoco_bridge import model as mjmodel
+
+    names = [topics.resolve(t, topics.ROOT) for t in (tf.TF, tf.TF_STATIC, tf.ROBOT_DESCRIPTION, topics.ODOM,
+                                                        topics.GROUND_TRUTH_ODOM, topics.JOINT_STATES,
+                                                        topics.FOOT_CONTACTS)]
+    raw = read_bag(paper_run.bag, names, decode="raw")
+    tf_rows, static, description, odom, truth, joints, contacts = (raw[n] for n in names)
+    assert len(static) == len(description) == 1 and static[0][0] == 0
+    urdf = bag_typestore().deserialize_cdr(description[0][1], tf.STRING_TYPE).data
+    assert set(robot.JOINT_NAMES) <= set(pin.buildModelFromXML(urdf).names)
+    by_stamp: dict = {}
+    for stamp, msg in tf_rows:
+        for s, t in tf.decode_tf(msg):
+            assert s == stamp
+            by_stamp.setdefault(stamp, {})[t.child] = t
+    # odom -> base: one per /odom message (composed loop: /odom at 100 Hz, tf_rate 100 Hz)
+    odom_at = {stamp: cdr.decode_odometry(m) for stamp, m in odom}
+    bases = {s: tree["base"] for s, tree in by_stamp.items() if "base" in tree}
+    assert set(bases) == set(odom_at) and len(bases) >= 0.99 * paper_run.summary["sim_time_s"] * 100
+    for s, t in bases.items():
+        np.testing.assert_allclose(t.translation, odom_at[s].position, atol=1e-12)
+        np.testing.assert_allclose(np.abs(t.rotation @ odom_at[s].orientation), 1.0, atol=1e-12)
+    # the feet, every 50th joint state: the tf chain on the true base against MuJoCo on the same state
+    fixed = {t.child: t for _, t in tf.decode_tf(static[0][1])}
+    truth_at = {stamp: cdr.decode_odometry(m) for stamp, m in truth}
+    from legged_density_planner.ros.layout import FOOT_CHANNELS
+    contact_at = {}
+    for stamp, m in contacts:
+        fc = cdr.decode_joint_state(m)
+        contact_at[stamp] = fc.position[robot.permutation(list(fc.name), FOOT_CHANNELS)]
+    model = mjmodel.build_spec().compile()
+    data = mujoco.MjData(model)
+    ix = mjmodel.indices(model)
+    checked = floor_checked = 0
+    for stamp, m in joints[::50]:
+        if stamp not in by_stamp or stamp not in truth_at:
+            continue
+        js = cdr.decode_joint_state(m)
+        q = js.position[robot.permutation(list(js.name), robot.JOINT_NAMES)]
+        tree = fixed | by_stamp[stamp] | {"base": by_stamp[stamp].get("base_ground_truth")}
+        if tree["base"] is None:
+            continue
+        feet = np.array([tf_tree.lookup(tree, f, "odom").translation for f in robot.FOOT_FRAMES])
+        gt = truth_at[stamp]
+        data.qpos[ix.root_qpos:ix.root_qpos + 7] = [*gt.position, gt.orientation[3], *gt.orientation[:3]]
+        data.qpos[ix.qpos] = q
+        mujoco.mj_kinematics(model, data)
+        np.testing.assert_allclose(feet, data.site_xpos[ix.foot_site], atol=1e-3)
+        checked += 1
+        if stamp in contact_at:          # FOOT_CHANNELS: per foot (contact, fx, fy, fz)
+            flags = contact_at[stamp].reshape(4, 4)[:, 0] > 0.5
+            assert np.all(np.abs(feet[flags, 2] - robot.FOOT_RADIUS) < 0.01), (stamp, feet[:, 2], flags)
+            floor_checked += int(flags.any())
+    assert checked >= 0.9 * len(joints[::50]) and floor_checked > 0.5 * checked
 
 
 def test_the_report_of_a_paper_run_agrees_with_its_live_summary(paper_run, tmp_path):

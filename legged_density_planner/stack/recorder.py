@@ -27,6 +27,12 @@ serialize round trip).
   before it started are received) with a deep history (``depth``, 1000) so that a busy
   executor never drops a 500 Hz message; each bag topic records the stack's publisher
   profile as its ``offered_qos_profiles`` so that ``ros2 bag play`` re-latches the latched ones.
+* **Transforms and the robot model** (``transforms=True``, the default): beside what it
+  hears, the recorder writes ``/tf`` from ``/odom``, ``/ground_truth/odom`` and
+  ``/joint_states`` (at most ``tf_rate`` per sim second and source, at the source's stamp),
+  and ``/tf_static`` and ``/robot_description`` (latched) at t = 0, as robot_state_publisher
+  and ``ros2 bag record`` would give them (:mod:`legged_density_planner.stack.transforms`;
+  rclpy here cannot import tf2_msgs, rosbags can write it).
 """
 
 from __future__ import annotations
@@ -45,7 +51,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from legged_density_planner.ros import codec as ros_codec, params
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
-from legged_density_planner.stack import bag
+from legged_density_planner.stack import bag, transforms as tf
 
 NODE_NAME = "bag_recorder"
 WAIT_FOR_PUBLISHERS_TIMEOUT = 30.0   # s of wall time (BagRecorder's wait_for_publishers)
@@ -93,12 +99,19 @@ def serialized(msg) -> bag.Serialized:
 
 
 def read_rclpy(path, topics=None) -> dict[str, list[tuple[int, object]]]:
-    """``bag.read_bag`` with every message deserialized by rclpy into its rclpy message class."""
+    """``bag.read_bag`` with every message deserialized by rclpy into its rclpy message class;
+    a type rclpy cannot import here (``/tf``'s tf2_msgs) by rosbags into its dataclass."""
     info = bag.bag_info(path)
     rows = bag.read_bag(path, topics, decode="raw")
-    types = {topic: message_class(info.topics[bag.resolve_in(info, topic)].msgtype) for topic in rows if rows[topic]}
-    return {topic: [(stamp, deserialize_message(raw, types[topic])) for stamp, raw in msgs]
-            for topic, msgs in rows.items()}
+    decoders = {}
+    for topic in (t for t in rows if rows[t]):
+        msgtype = info.topics[bag.resolve_in(info, topic)].msgtype
+        try:
+            cls = message_class(msgtype)
+            decoders[topic] = lambda raw, cls=cls: deserialize_message(raw, cls)
+        except ValueError:
+            decoders[topic] = lambda raw, msgtype=msgtype: bag.deserialize(raw, msgtype)
+    return {topic: [(stamp, decoders[topic](raw)) for stamp, raw in msgs] for topic, msgs in rows.items()}
 
 
 def rosbags_qos(profile: QoSProfile) -> Qos:
@@ -151,13 +164,15 @@ class BagRecorder(StackNode):
 
     def __init__(self, path, topic_specs=None, *, storage: str = bag.DEFAULT_STORAGE, depth: int = 1000,
                  custom_data: dict | None = None, best_effort: bool = False, wait_for_publishers: dict | None = None,
-                 wait_timeout: float = WAIT_FOR_PUBLISHERS_TIMEOUT, **kwargs):
+                 wait_timeout: float = WAIT_FOR_PUBLISHERS_TIMEOUT, transforms: bool = True,
+                 tf_rate: float = tf.DEFAULT_RATE, **kwargs):
         specs = list(default_topics() if topic_specs is None else topic_specs)
         names = [s.topic for s in specs]
         if len(set(names)) != len(names):
             raise ValueError(f"topics listed twice: {sorted({n for n in names if names.count(n) > 1})}")
         # checked before the node exists: storage name, and that the folder is new
         writer = bag.new_writer(path, storage, custom_data)
+        self.tf_source = tf.TransformSource(tf_rate) if transforms else None
         kwargs.setdefault("node_name", NODE_NAME)
         super().__init__(**params.sim_time_by_default(kwargs))
         self.path = Path(path)
@@ -178,11 +193,14 @@ class BagRecorder(StackNode):
             if unknown:
                 raise ValueError(f"wait_for_publishers names topics that are not recorded: {sorted(unknown)}")
             self._deferred, self._waited = [], {}
+            self._tf_connection = self._add_derived(store) if self.tf_source is not None else None
             for spec in specs:
                 name = self.resolve_topic_name(spec.topic)
                 conn = self._writer.add_connection(name, spec.msgtype, typestore=store,
                                                    offered_qos_profiles=[rosbags_qos(spec.qos)])
-                callback = self._make_callback(name, conn, ros_codec.starts_with_stamp(spec.msg_class))
+                derive = self._tf_connection is not None and spec.topic in tf.SOURCE_TOPICS
+                callback = self._make_callback(name, conn, ros_codec.starts_with_stamp(spec.msg_class),
+                                               spec.topic if derive else None)
                 args = (spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort))
                 if not wait or spec.topic in wait:
                     sub = self.create_subscription(*args, raw=True)
@@ -200,6 +218,24 @@ class BagRecorder(StackNode):
             super().destroy_node()
             raise
         self.get_logger().info(f"recording {len(specs)} topics to {self.path} ({storage})")
+
+    def _add_derived(self, store):
+        """The connections of /tf, /tf_static and /robot_description; the latched two written
+        at t = 0. Returns /tf's connection."""
+        connections = {}
+        for topic in tf.DERIVED_TOPICS:
+            name = self.resolve_topic_name(topic.topic)
+            if name in self.counts:
+                raise ValueError(f"{name} is recorded from the graph and written from the state: listed twice")
+            connections[topic.topic] = self._writer.add_connection(
+                name, topic.msgtype, typestore=store, offered_qos_profiles=[bag.offered_qos(topic.latched)])
+            self.counts[name] = 0
+        for topic, raw in ((tf.TF_STATIC, self.tf_source.static_message()),
+                           (tf.ROBOT_DESCRIPTION, self.tf_source.description())):
+            self._writer.write(connections[topic], 0, raw)
+            self.counts[self.resolve_topic_name(topic)] += 1
+        self._tf_name = self.resolve_topic_name(tf.TF)
+        return connections[tf.TF]
 
     def waiting_for(self) -> list[str]:
         """The topics of ``wait_for_publishers`` not heard yet (empty once all are matched)."""
@@ -224,7 +260,7 @@ class BagRecorder(StackNode):
         self._deferred = []
         self.get_logger().info("every topic subscribed" + (f" (after {', '.join(self._waited)})" if self._waited else ""))
 
-    def _make_callback(self, topic: str, connection, stamped: bool):
+    def _make_callback(self, topic: str, connection, stamped: bool, tf_source_topic: str | None = None):
         clock = self.get_clock()
 
         def callback(raw: bytes) -> None:
@@ -237,6 +273,10 @@ class BagRecorder(StackNode):
                     return
                 self._writer.write(connection, stamp, raw)
                 self.counts[topic] += 1
+                derived = self.tf_source.on_message(tf_source_topic, raw) if tf_source_topic is not None else None
+                if derived is not None:
+                    self._writer.write(self._tf_connection, *derived)
+                    self.counts[self._tf_name] += 1
 
         return callback
 

@@ -1,0 +1,130 @@
+"""The Go1's transform tree as robot_state_publisher computes it, with Pinocchio (no rclpy).
+
+Every URDF joint is one transform from its parent link's frame to its child link's frame:
+the fixed joints once (``/tf_static``), the 12 revolute joints from the joint angles
+(``/tf``), and the base from the state estimate (``odom -> base``). The placements come
+from one Pinocchio forward-kinematics pass with the base at the identity: for a joint
+from link P to link C, ``T_PC = oMf[P]^-1 oMf[C]`` of the links' BODY frames, which is the
+joint's origin times its motion, whatever fixed joints Pinocchio merged on the way.
+"""
+
+from __future__ import annotations
+
+import functools
+import xml.etree.ElementTree as ET
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from legged_density_planner.common import robot
+
+
+class Transform(NamedTuple):
+    """The pose of ``child`` in ``parent``: translation (3,) and quaternion (4,) x, y, z, w."""
+
+    parent: str
+    child: str
+    translation: np.ndarray
+    rotation: np.ndarray
+
+
+class UrdfJoint(NamedTuple):
+    name: str
+    kind: str        # fixed | revolute | continuous | prismatic
+    parent: str
+    child: str
+
+
+@functools.lru_cache(maxsize=1)
+def urdf_text() -> str:
+    """The Go1 URDF as installed (``/robot_description``): its meshes are
+    ``package://example-robot-data/robots/go1_description/meshes/*.dae``, which resolve
+    wherever the ``share`` folder of example-robot-data is on the viewer's package path."""
+    return robot.go1_urdf_path().read_text()
+
+
+def urdf_joints(text: str | None = None) -> tuple[UrdfJoint, ...]:
+    """The ``<joint>`` elements of the URDF (not those inside ``<transmission>``)."""
+    root = ET.fromstring(text if text is not None else urdf_text())
+    return tuple(UrdfJoint(j.get("name"), j.get("type"), j.find("parent").get("link"), j.find("child").get("link"))
+                 for j in root.findall("joint"))
+
+
+def quat_xyzw(rotation: np.ndarray) -> np.ndarray:
+    """A rotation matrix as a unit quaternion (x, y, z, w), w >= 0."""
+    q = pin.Quaternion(np.asarray(rotation, float))
+    q.normalize()
+    xyzw = np.array([q.x, q.y, q.z, q.w])
+    return -xyzw if xyzw[3] < 0 else xyzw
+
+
+class RobotTransforms:
+    """The link transforms of the Go1 from its joint angles (canonical order, ``robot.JOINT_NAMES``)."""
+
+    def __init__(self):
+        self.model = robot.pinocchio_model()
+        self.data = self.model.createData()
+        joints = urdf_joints()
+        self.fixed = tuple(j for j in joints if j.kind == "fixed")
+        self.moving = tuple(j for j in joints if j.kind != "fixed")
+        names = tuple(j.name for j in self.moving)
+        if sorted(names) != sorted(robot.JOINT_NAMES):
+            raise robot.RobotDescriptionError(f"URDF moving joints {names} are not {robot.JOINT_NAMES}")
+        frame = {f.name: i for i, f in enumerate(self.model.frames) if f.type == pin.FrameType.BODY}
+        missing = sorted({link for j in joints for link in (j.parent, j.child)} - set(frame))
+        if missing:
+            raise robot.RobotDescriptionError(f"URDF links without a Pinocchio body frame: {missing}")
+        self._pairs = {j.name: (frame[j.parent], frame[j.child]) for j in joints}
+        self._static = tuple(self._relative(j, self._placements(robot.nominal_stand()[1])) for j in self.fixed)
+
+    @property
+    def links(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(link for j in self.fixed + self.moving for link in (j.parent, j.child)))
+
+    def _placements(self, joints) -> list:
+        q = robot.pin_q(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), joints)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf
+
+    def _relative(self, joint: UrdfJoint, oMf) -> Transform:
+        parent, child = self._pairs[joint.name]
+        rel = oMf[parent].actInv(oMf[child])
+        return Transform(joint.parent, joint.child, rel.translation.copy(), quat_xyzw(rel.rotation))
+
+    def static(self) -> tuple[Transform, ...]:
+        """The fixed joints' transforms (independent of the joint angles)."""
+        return self._static
+
+    def joint_transforms(self, joints) -> list[Transform]:
+        """The 12 revolute joints' transforms at the joint angles ``joints`` (12,), canonical order."""
+        q = np.asarray(joints, float)
+        if q.shape != (len(robot.JOINT_NAMES),) or not np.all(np.isfinite(q)):
+            raise ValueError(f"joint angles must be {len(robot.JOINT_NAMES)} finite values, got {q!r}")
+        oMf = self._placements(q)
+        return [self._relative(j, oMf) for j in self.moving]
+
+    def link_poses_in_base(self, joints) -> dict[str, pin.SE3]:
+        """Every link's pose in the base frame at ``joints`` (after :meth:`joint_transforms` or alone)."""
+        oMf = self._placements(np.asarray(joints, float))
+        return {link: pin.SE3(oMf[i]) for link, i in
+                ((link, self.model.getFrameId(link, pin.FrameType.BODY)) for link in self.links)}
+
+
+def as_se3(transform: Transform) -> pin.SE3:
+    x, y, z, w = (float(v) for v in transform.rotation)
+    return pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.asarray(transform.translation, float))
+
+
+def lookup(tree: dict[str, Transform], frame: str, root: str) -> pin.SE3:
+    """The pose of ``frame`` in ``root`` through ``tree`` ({child frame: its Transform}, one
+    parent per frame, as in tf); KeyError naming the frame where the chain breaks."""
+    pose = pin.SE3.Identity()
+    seen = set()
+    while frame != root:
+        if frame in seen or frame not in tree:
+            raise KeyError(f"no transform chain from {frame!r} up to {root!r}")
+        seen.add(frame)
+        pose = as_se3(tree[frame]) * pose
+        frame = tree[frame].parent
+    return pose
