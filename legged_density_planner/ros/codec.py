@@ -32,9 +32,7 @@ from legged_density_planner.ros.layout import (BASE_JOINT, FOOT_CHANNELS, MPC_CH
                                                STATE_CHANNELS, SWING_FIELDS, base_reference,
                                                foot_contact_arrays, from_time, mpc_output,
                                                odometry_arrays, status_values)
-
-ODOM_FRAME = "odom"
-BASE_FRAME = "base"
+from legged_density_planner.ros.topics import BASE_FRAME, ODOM_FRAME  # noqa: F401 - the frames, rclpy-free
 
 
 def to_time(seconds: float) -> Time:

@@ -10,6 +10,10 @@ namespace (``/joint_states`` in the root namespace, ``/robot1/joint_states`` und
 
 from __future__ import annotations
 
+# Frames (REP 105): the state estimate's odom -> base; the links below base as the URDF names them.
+ODOM_FRAME = "odom"
+BASE_FRAME = "base"
+
 CLOCK = "clock"                     # rosgraph_msgs/Clock, published by the bridge (nodes under a namespace
                                     # need -r /clock:=/NS/clock: rclpy's TimeSource takes the absolute /clock)
 JOINT_STATES = "joint_states"      # sensor_msgs/JointState: name, q, dq, applied effort

@@ -44,7 +44,8 @@ from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.ros.topics import ROOT, normalize_namespace
-from legged_density_planner.stack import bag, isolation, plots, processes as procs, report
+from legged_density_planner.stack import bag, foxglove_live, isolation, plots, processes as procs, report
+from legged_density_planner.stack.live_tf import RobotStatePublisher
 from legged_density_planner.stack.injector import FaultInjector
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
@@ -104,6 +105,7 @@ class RunOptions:
     state: str = "estimated"            # what the controllers use: estimated (IMU + legs) | ground_truth
     namespace: str = ROOT               # every node under this ROS namespace ("/": none)
     faults: list = field(default_factory=list)   # faults.Fault beyond the scenario's (--fault)
+    foxglove: str | None = None         # HOST:PORT: serve the run live to Foxglove (stack.foxglove_live)
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
@@ -116,6 +118,8 @@ class RunOptions:
             raise ValueError(f"mpc must be 'inline' or 'thread', got {self.mpc!r}")
         self.namespace = checked_namespace(self.namespace)
         self.out = Path(self.out)
+        if self.foxglove is not None:
+            self.foxglove_address = foxglove_live.parse_address(self.foxglove)     # ValueError naming it
 
     @property
     def layout(self) -> str:
@@ -363,6 +367,7 @@ def run_scenario(options: RunOptions) -> dict:
         runner.supervisor_node = supervisor.node
         runner.add(supervisor.node)
         injector = FaultInjector(supervisor.node, faults, runner)
+        viewers, foxglove_entry = _start_viewers(runner, supervisor, options, log)
         try:
             wall0 = time.monotonic()
             runner.start(bag_dir)
@@ -374,7 +379,13 @@ def run_scenario(options: RunOptions) -> dict:
             summary["ros"] = {"discovery": scope.discovery, "domain_id": scope.domain, "namespace": options.namespace}
             summary["faults"] = injector.applied
             summary["topic_faults"] = _topic_fault_counts(runner, topic_faults)
+            if viewers.get("foxglove") is not None:
+                foxglove_entry["forwarded"] = viewers["foxglove"].forwarded
+            summary["foxglove"] = foxglove_entry
         finally:
+            for node in viewers.values():
+                runner.executor.remove_node(node)
+                node.destroy_node()
             injector.finish(supervisor.t)
             ros_codec.install_topic_faults(None)
             runner.stop()
@@ -382,6 +393,35 @@ def run_scenario(options: RunOptions) -> dict:
             supervisor.destroy()
             runner.shutdown()
     return _write_outputs(options, summary, bag_dir, world, alpha, log)
+
+
+def _start_viewers(runner: Runner, supervisor: Supervisor, options: RunOptions, log) -> tuple[dict, dict | None]:
+    """The nodes that let a person watch the run: robot_state_publisher's part on DDS (says once
+    where tf2_msgs is missing), and with ``options.foxglove`` the Foxglove server; one that
+    cannot start (its port in use) is logged and left out, the run goes on without it.
+    Returns ({name: node}, the summary's "foxglove" entry or None)."""
+    viewers = {"robot_state": RobotStatePublisher(context=runner.context)}
+    runner.add(viewers["robot_state"])
+    entry = None
+    if options.foxglove is not None:
+        host, port = options.foxglove_address
+
+        def numbers() -> dict:
+            return {"t": supervisor.t, "distance_to_goal_m": supervisor.distance(), "speed_m_s": supervisor.speed,
+                    "min_clearance_m": supervisor.min_clearance, "fell": supervisor.fallen,
+                    "realtime_factor": supervisor.realtime_factor()}
+
+        try:
+            view = foxglove_live.FoxgloveView(host, port, summary=numbers, context=runner.context)
+        except foxglove_live.FoxgloveError as exc:
+            print(f"legged-nav: {exc}; the run goes on without Foxglove", file=sys.stderr)
+            entry = {"address": f"{host}:{port}", "error": str(exc)}
+        else:
+            viewers["foxglove"] = view
+            runner.add(view)
+            log(f"Foxglove: ws://{host}:{view.port} (open it in the Foxglove app, layout config/foxglove_layout.json)")
+            entry = {"address": f"{host}:{view.port}"}
+    return viewers, entry
 
 
 def run_stand(options: RunOptions, seconds: float) -> dict:

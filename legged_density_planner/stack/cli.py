@@ -28,7 +28,7 @@ from pathlib import Path
 from legged_density_planner.common import faults as fault_specs
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
-from legged_density_planner.stack import bag, playback, report, sweep as sweeps
+from legged_density_planner.stack import bag, foxglove_live, playback, report, sweep as sweeps
 from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
 from legged_density_planner.stack.player import run_player
 from legged_density_planner.stack.worlds import GeneratorError, GeneratorParams
@@ -65,7 +65,7 @@ def _run(args) -> int:
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag,
                              plots=not args.no_plots, fifo=args.fifo, mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
-                             namespace=args.namespace, faults=faults)
+                             namespace=args.namespace, faults=faults, foxglove=args.foxglove)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -175,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")
     run.add_argument("--no-plots", action="store_true", help="record the rosbag2 but draw no plots from it")
+    run.add_argument("--foxglove", nargs="?", const=foxglove_live.DEFAULT_ADDRESS, default=None,
+                     metavar="HOST:PORT",
+                     help="serve the run live to Foxglove (WebSocket, the Foxglove SDK) at HOST:PORT "
+                          f"(default {foxglove_live.DEFAULT_ADDRESS}); open it in the app with "
+                          "config/foxglove_layout.json")
     run.add_argument("--visible", action="store_true",
                      help="one process: keep the environment's ROS discovery (for RViz) instead of none beyond "
                           "the process")

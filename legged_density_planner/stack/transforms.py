@@ -27,7 +27,7 @@ import numpy as np
 
 from legged_density_planner.common import robot, tf_tree
 from legged_density_planner.ros import cdr, topics
-from legged_density_planner.ros.codec import BASE_FRAME, ODOM_FRAME
+from legged_density_planner.ros.topics import BASE_FRAME, ODOM_FRAME
 from legged_density_planner.stack import bag
 
 TF = "tf"
