@@ -111,6 +111,8 @@ def test_a_lockstep_run_is_served_live_and_its_transforms_match_the_odom(tmp_pat
     numbers = [json.loads(raw) for _, raw in client.messages["/foxglove/summary"]]
     assert numbers and 0 < numbers[-1]["t"] <= summary["sim_time_s"] + 1e-6
     assert numbers[-1]["distance_to_goal_m"] < 1.3
+    assert numbers[-1]["tracking_error_m"] is not None and numbers[-1]["nmpc_update_ms_median"] > 0
+    assert numbers[-1]["estimate_error_m"] < 0.1
 
 
 @pytest.mark.slow

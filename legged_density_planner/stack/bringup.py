@@ -405,14 +405,8 @@ def _start_viewers(runner: Runner, supervisor: Supervisor, options: RunOptions, 
     entry = None
     if options.foxglove is not None:
         host, port = options.foxglove_address
-
-        def numbers() -> dict:
-            return {"t": supervisor.t, "distance_to_goal_m": supervisor.distance(), "speed_m_s": supervisor.speed,
-                    "min_clearance_m": supervisor.min_clearance, "fell": supervisor.fallen,
-                    "realtime_factor": supervisor.realtime_factor()}
-
         try:
-            view = foxglove_live.FoxgloveView(host, port, summary=numbers, context=runner.context)
+            view = foxglove_live.FoxgloveView(host, port, summary=supervisor.live_numbers, context=runner.context)
         except foxglove_live.FoxgloveError as exc:
             print(f"legged-nav: {exc}; the run goes on without Foxglove", file=sys.stderr)
             entry = {"address": f"{host}:{port}", "error": str(exc)}

@@ -40,14 +40,13 @@ from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, 
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.stack import bag, transforms as tf
+from legged_density_planner.stack.foxglove_layout import GRF_TOPIC, SUMMARY_TOPIC
 from legged_density_planner.stack.recorder import message_class
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 NODE_NAME = "foxglove_view"
 RECONCILE_PERIOD_S = 0.2        # wall s: the subscriptions follow the clients' at this period
 SUMMARY_PERIOD_S = 0.5          # sim s between /foxglove/summary messages
-GRF_TOPIC = "foxglove/grf"
-SUMMARY_TOPIC = "foxglove/summary"
 GRF_SCALE_M_PER_N = 0.002       # arrow length per newton (body weight ~ 0.25 m per foot of four)
 PACKAGE_PREFIX = "package://"
 

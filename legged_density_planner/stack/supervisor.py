@@ -57,6 +57,7 @@ class Supervisor:
         self.min_clearance = math.inf
         self.min_height = math.inf      # the lowest true base height after the start
         self.tracking_sq, self.tracking_n = 0.0, 0
+        self.tracking_error = None      # m: the newest base position against the body reference (xy)
         self.reference = None
         self.settled_since = None
         self.fallen = False
@@ -117,7 +118,8 @@ class Supervisor:
             self.min_clearance = min(self.min_clearance, clearance)
         if self.reference is not None and self.plans:
             ref_pos, _, _, _ = self.reference.sample(self.t)
-            self.tracking_sq += float(np.sum((pos[:2] - ref_pos[:2]) ** 2))
+            self.tracking_error = float(np.linalg.norm(pos[:2] - ref_pos[:2]))
+            self.tracking_sq += self.tracking_error ** 2
             self.tracking_n += 1
         within = self.distance() <= self.options.goal_tolerance and self.speed < 0.1
         self.settled_since = (self.settled_since if self.settled_since is not None else self.t) if within else None
@@ -190,6 +192,25 @@ class Supervisor:
     def estimation(self) -> dict | None:
         """The estimate against the truth over the run (report.estimation_errors), None without an estimator."""
         return estimation_errors(self.estimation_pairs) if self.estimated else None
+
+    def live_numbers(self) -> dict:
+        """The run as it goes, flat (a live view plots them by key): sim time, distance to the
+        goal, speed, clearance, tracking error (newest and RMS), the estimate's position error
+        (newest pair), each stage's update time (median and max, ms, from its status)."""
+        estimate_error = None
+        if self.estimation_pairs:
+            (truth_pos, *_), (estimate_pos, *_) = self.estimation_pairs[-1]
+            estimate_error = float(np.linalg.norm(truth_pos - estimate_pos))
+        numbers = {"t": self.t, "distance_to_goal_m": self.distance(), "speed_m_s": self.speed,
+                   "min_clearance_m": self.min_clearance, "fell": self.fallen,
+                   "tracking_error_m": self.tracking_error,
+                   "tracking_rms_m": math.sqrt(self.tracking_sq / self.tracking_n) if self.tracking_n else None,
+                   "estimate_error_m": estimate_error, "realtime_factor": self.realtime_factor()}
+        for stage, topic in STATUS_TOPICS.items():
+            timings = layout.timings_from_status(self.status.get(topic, ({}, ""))[0])
+            numbers[f"{stage}_update_ms_median"] = timings["median"]
+            numbers[f"{stage}_update_ms_max"] = timings["max"]
+        return numbers
 
     def status_value(self, topic: str, key: str, default=None):
         values = self.status.get(topic, ({}, ""))[0]
