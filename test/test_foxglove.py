@@ -3,6 +3,7 @@ protocol (the `websockets` package) against the server, in unit and on a lockste
 
 import json
 import socket
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -129,3 +130,31 @@ def test_a_port_in_use_leaves_the_run_going_without_foxglove(tmp_path):
                                           max_sim_time=0.5, foxglove=f"127.0.0.1:{port}"))
     assert "in use" in summary["foxglove"]["error"] and not summary["fell"]
     assert summary["sim_time_s"] >= 0.49
+
+
+def test_under_a_namespace_the_channels_carry_its_prefix():
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context, args=["--ros-args", "-r", "__ns:=/robot1"])
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        view = fl.FoxgloveView("127.0.0.1", 0, context=context)
+        executor.add_node(view)
+        client = Client(view.port, ["/robot1/tf_static"])
+        try:
+            deadline = time.monotonic() + 30
+            while not client.messages["/robot1/tf_static"] and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            client.stop()
+            executor.remove_node(view)
+            view.destroy_node()
+            executor.shutdown()
+        assert {"/robot1/odom", "/robot1/tf", "/robot1/robot_description", "/robot1/foxglove/grf"} <= set(client.channels)
+        assert not any(t.startswith("/odom") for t in client.channels)
+        assert client.messages["/robot1/tf_static"]
+    finally:
+        rclpy.shutdown(context=context)
