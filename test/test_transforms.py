@@ -132,3 +132,35 @@ def test_bad_state_messages_are_refused_and_counted_not_published():
     assert source.refused == 4
     with pytest.raises(ValueError, match="no transforms come from"):
         source.on_message(topics.IMU, b"")
+
+
+def test_the_fast_paths_give_what_pinocchio_and_rosbags_give():
+    """joint_arrays (zero placement times the axis rotation) against a Pinocchio pass, and the
+    TFMessage template encoder against rosbags' serializer, byte for byte."""
+    rng = np.random.default_rng(3)
+    links = tf_tree.RobotTransforms()
+    encoder = tf.cdr.TfEncoder(links.pairs)
+    for _ in range(5):
+        _, _, joints = random_state(rng)
+        fast, slow = links.joint_transforms(joints), links.joint_transforms_pinocchio(joints)
+        for a, b in zip(fast, slow):
+            assert (a.parent, a.child) == (b.parent, b.child)
+            np.testing.assert_allclose(a.translation, b.translation, atol=1e-12)
+            np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-12)
+        stamp = int(rng.integers(0, 10**12))
+        t, r = links.joint_arrays(joints)
+        assert encoder.encode(stamp, t, r) == tf.tf_message(stamp, fast)
+    one = tf.cdr.TfEncoder([("odom", "base_ground_truth")])
+    pose = tf_tree.Transform("odom", "base_ground_truth", np.array([1.0, -2.0, 0.3]), np.array([0, 0, 0.6, 0.8]))
+    assert one.encode(5, pose.translation, pose.rotation) == tf.tf_message(5, [pose])
+
+
+def test_the_feet_in_the_base_frame_are_the_chain_of_the_published_joints():
+    rng = np.random.default_rng(11)
+    links = tf_tree.RobotTransforms()
+    static = {t.child: t for t in links.static()}
+    for _ in range(3):
+        _, _, joints = random_state(rng)
+        tree = static | {t.child: t for t in links.joint_transforms(joints)}
+        chain = np.array([tf_tree.lookup(tree, f, codec.BASE_FRAME).translation for f in robot.FOOT_FRAMES])
+        np.testing.assert_allclose(links.feet_in_base(joints), chain, atol=1e-12)

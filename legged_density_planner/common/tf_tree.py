@@ -34,6 +34,7 @@ class UrdfJoint(NamedTuple):
     kind: str        # fixed | revolute | continuous | prismatic
     parent: str
     child: str
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)     # in the child (joint) frame, URDF's default
 
 
 @functools.lru_cache(maxsize=1)
@@ -47,8 +48,13 @@ def urdf_text() -> str:
 def urdf_joints(text: str | None = None) -> tuple[UrdfJoint, ...]:
     """The ``<joint>`` elements of the URDF (not those inside ``<transmission>``)."""
     root = ET.fromstring(text if text is not None else urdf_text())
-    return tuple(UrdfJoint(j.get("name"), j.get("type"), j.find("parent").get("link"), j.find("child").get("link"))
-                 for j in root.findall("joint"))
+    rows = []
+    for j in root.findall("joint"):
+        axis = j.find("axis")
+        xyz = tuple(float(v) for v in axis.get("xyz").split()) if axis is not None else (1.0, 0.0, 0.0)
+        rows.append(UrdfJoint(j.get("name"), j.get("type"), j.find("parent").get("link"), j.find("child").get("link"),
+                              xyz))
+    return tuple(rows)
 
 
 def quat_xyzw(rotation: np.ndarray) -> np.ndarray:
@@ -59,8 +65,20 @@ def quat_xyzw(rotation: np.ndarray) -> np.ndarray:
     return -xyzw if xyzw[3] < 0 else xyzw
 
 
+def _left_product(a) -> np.ndarray:
+    """The 4x4 matrix L(a) with L(a) b = a (x) b, the Hamilton product of quaternions x, y, z, w."""
+    x, y, z, w = (float(v) for v in a)
+    return np.array([[w, -z, y, x], [z, w, -x, y], [-y, x, w, z], [-x, -y, -z, w]])
+
+
 class RobotTransforms:
-    """The link transforms of the Go1 from its joint angles (canonical order, ``robot.JOINT_NAMES``)."""
+    """The link transforms of the Go1 from its joint angles (canonical order, ``robot.JOINT_NAMES``).
+
+    :meth:`joint_transforms` is what a state message costs: each revolute joint's transform is
+    its placement at zero (one Pinocchio pass, made once) times the rotation about its URDF
+    axis, ``T_PC(q) = T_PC(0) R(axis, q)``, for the 12 joints at once in numpy;
+    :meth:`joint_transforms_pinocchio` computes the same from a forward-kinematics pass (the
+    tests hold the two to round-off)."""
 
     def __init__(self):
         self.model = robot.pinocchio_model()
@@ -77,6 +95,13 @@ class RobotTransforms:
             raise robot.RobotDescriptionError(f"URDF links without a Pinocchio body frame: {missing}")
         self._pairs = {j.name: (frame[j.parent], frame[j.child]) for j in joints}
         self._static = tuple(self._relative(j, self._placements(robot.nominal_stand()[1])) for j in self.fixed)
+        zero = [self._relative(j, self._placements(np.zeros(len(robot.JOINT_NAMES)))) for j in self.moving]
+        self._zero_t = np.array([t.translation for t in zero])
+        self._zero_left = np.array([_left_product(t.rotation) for t in zero])     # q0 (x) . as (12, 4, 4)
+        self._axes = np.array([j.axis for j in self.moving]) / np.linalg.norm([j.axis for j in self.moving], axis=1)[:, None]
+        self._order = np.array([robot.JOINT_NAMES.index(j.name) for j in self.moving])
+        self.pairs = tuple((j.parent, j.child) for j in self.moving)
+        self._feet = [frame[f] for f in robot.FOOT_FRAMES]
 
     @property
     def links(self) -> tuple[str, ...]:
@@ -96,19 +121,39 @@ class RobotTransforms:
         """The fixed joints' transforms (independent of the joint angles)."""
         return self._static
 
-    def joint_transforms(self, joints) -> list[Transform]:
-        """The 12 revolute joints' transforms at the joint angles ``joints`` (12,), canonical order."""
+    @staticmethod
+    def _checked(joints) -> np.ndarray:
         q = np.asarray(joints, float)
         if q.shape != (len(robot.JOINT_NAMES),) or not np.all(np.isfinite(q)):
             raise ValueError(f"joint angles must be {len(robot.JOINT_NAMES)} finite values, got {q!r}")
-        oMf = self._placements(q)
+        return q
+
+    def joint_arrays(self, joints) -> tuple[np.ndarray, np.ndarray]:
+        """(translations (12, 3), rotations (12, 4) x, y, z, w) of the revolute joints, in the
+        order of ``self.pairs`` (the URDF's), at the joint angles ``joints`` (canonical order)."""
+        half = 0.5 * self._checked(joints)[self._order]
+        turn = np.empty((len(half), 4))
+        turn[:, :3] = self._axes * np.sin(half)[:, None]
+        turn[:, 3] = np.cos(half)
+        rot = np.matmul(self._zero_left, turn[:, :, None])[:, :, 0]
+        rot[rot[:, 3] < 0] *= -1.0
+        return self._zero_t, rot
+
+    def joint_transforms(self, joints) -> list[Transform]:
+        """The 12 revolute joints' transforms at the joint angles ``joints`` (12,), canonical order."""
+        t, r = self.joint_arrays(joints)
+        return [Transform(p, c, t[i], r[i]) for i, (p, c) in enumerate(self.pairs)]
+
+    def joint_transforms_pinocchio(self, joints) -> list[Transform]:
+        """:meth:`joint_transforms` from Pinocchio's forward kinematics at ``joints``."""
+        oMf = self._placements(self._checked(joints))
         return [self._relative(j, oMf) for j in self.moving]
 
-    def link_poses_in_base(self, joints) -> dict[str, pin.SE3]:
-        """Every link's pose in the base frame at ``joints`` (after :meth:`joint_transforms` or alone)."""
-        oMf = self._placements(np.asarray(joints, float))
-        return {link: pin.SE3(oMf[i]) for link, i in
-                ((link, self.model.getFrameId(link, pin.FrameType.BODY)) for link in self.links)}
+    def feet_in_base(self, joints) -> np.ndarray:
+        """(4, 3) the feet (``robot.FOOT_FRAMES``) in the base frame at ``joints``."""
+        q = robot.pin_q(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), self._checked(joints))
+        pin.forwardKinematics(self.model, self.data, q)
+        return np.array([pin.updateFramePlacement(self.model, self.data, i).translation for i in self._feet])
 
 
 def as_se3(transform: Transform) -> pin.SE3:

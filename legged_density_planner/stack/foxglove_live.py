@@ -266,15 +266,14 @@ class FoxgloveView(StackNode):
         except (ValueError, KeyError, IndexError):
             return
         odom = self._last_odom
-        poses = self.source.links.link_poses_in_base(self._last_joints)
         base = tf_tree.as_se3(tf_tree.Transform("odom", "base", odom.position, odom.orientation))
+        feet = self.source.links.feet_in_base(self._last_joints) @ base.rotation.T + base.translation
         arrows = []
-        for leg, (contact, *force) in zip(robot.FOOT_FRAMES, values):
+        for p, (contact, *force) in zip(feet, values):
             f = np.asarray(force, float)
             norm = float(np.linalg.norm(f))
             if contact < 0.5 or norm < 1.0 or not math.isfinite(norm):
                 continue
-            p = (base * poses[leg]).translation
             qx, qy, qz, qw = _arrow_rotation(f / norm)
             arrows.append(fg.ArrowPrimitive(
                 pose=fg.Pose(position=fg.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),

@@ -102,6 +102,9 @@ class TransformSource:
             raise ValueError(f"tf rate must be a finite number >= 0 Hz, got {rate!r}")
         self.rate = float(rate)
         self.links = tf_tree.RobotTransforms()
+        self._joints_encoder = cdr.TfEncoder(self.links.pairs)
+        self._base_encoders = {topics.ODOM: cdr.TfEncoder([(ODOM_FRAME, BASE_FRAME)]),
+                               topics.GROUND_TRUTH_ODOM: cdr.TfEncoder([(ODOM_FRAME, GROUND_TRUTH_FRAME)])}
         self.refused = 0
         self.last_joints: np.ndarray | None = None
         self._next: dict[str, float] = {}
@@ -132,19 +135,19 @@ class TransformSource:
                 if self._perm is None or self._perm[0] != js.name:
                     self._perm = (js.name, robot.permutation(list(js.name), robot.JOINT_NAMES))
                 joints = js.position[self._perm[1]]
-                transforms = self.links.joint_transforms(joints)
+                translations, rotations = self.links.joint_arrays(joints)
                 self.last_joints = joints
-                return _ns(js.stamp), tf_message(_ns(js.stamp), transforms)
-            if topic in (topics.ODOM, topics.GROUND_TRUTH_ODOM):
+                stamp = _ns(js.stamp)
+                return stamp, self._joints_encoder.encode(stamp, translations, rotations)
+            if topic in self._base_encoders:
                 odom = cdr.decode_odometry(raw)
                 if not self._due(topic, odom.stamp):
                     return None
-                child = BASE_FRAME if topic == topics.ODOM else GROUND_TRUTH_FRAME
                 quat = odom.orientation / np.linalg.norm(odom.orientation)
                 if not (np.all(np.isfinite(odom.position)) and np.all(np.isfinite(quat))):
                     raise ValueError(f"{topic}: a non-finite pose")
-                return _ns(odom.stamp), tf_message(_ns(odom.stamp),
-                                                   [tf_tree.Transform(ODOM_FRAME, child, odom.position, quat)])
+                stamp = _ns(odom.stamp)
+                return stamp, self._base_encoders[topic].encode(stamp, odom.position, quat)
         except (ValueError, KeyError, IndexError):
             self.refused += 1
             return None
