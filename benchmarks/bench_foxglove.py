@@ -5,8 +5,9 @@ REPEATS times:
 
 * ``off``: no ``--foxglove``;
 * ``server, no client``: ``--foxglove`` and nobody connected;
-* ``client on every channel``: a WebSocket client (stack.foxglove_client) subscribed to every
-  channel the server advertises, the whole run.
+* ``client on the layout's channels``: a WebSocket client (stack.foxglove_client) subscribed to
+  what config/foxglove_layout.json shows (``foxglove_layout.layout_topics()``), the whole run;
+* ``client on every channel``: the same client subscribed to every channel the server advertises.
 
 Per run: the loop's wall seconds per sim second (1 / the summary's realtime factor, start-up
 left out) and the process's CPU seconds per sim second; the ratios to ``off`` (median over
@@ -31,12 +32,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
 from legged_density_planner.stack.bringup import RunOptions, run_scenario  # noqa: E402
+from legged_density_planner.stack import foxglove_layout  # noqa: E402
 from legged_density_planner.stack.foxglove_client import FoxgloveClient  # noqa: E402
 
 SCENARIO = "paper_two_obstacles"
 SIM_S = 8.0
 REPEATS = 3
-VARIANTS = ("off", "server, no client", "client on every channel")
+VARIANTS = ("off", "server, no client", "client on the layout's channels", "client on every channel")
 
 
 def free_port() -> int:
@@ -52,7 +54,8 @@ def cpu_s() -> float:
 
 def one_run(variant: str, out: Path) -> dict:
     port = free_port()
-    client = FoxgloveClient(port) if variant == VARIANTS[2] else None
+    client = (FoxgloveClient(port, sorted(foxglove_layout.layout_topics())) if variant == VARIANTS[2]
+              else FoxgloveClient(port) if variant == VARIANTS[3] else None)
     cpu0 = cpu_s()
     try:
         summary = run_scenario(RunOptions(scenario=SCENARIO, out=out, quiet=True, plots=False, max_sim_time=SIM_S,

@@ -89,3 +89,10 @@ def test_every_plotted_path_names_a_field_that_exists(ros_context):
     assert [msg_layout.FOOT_CHANNELS[i] for i in indices[:4]] == [f"{leg}_fz" for leg in ("FL", "FR", "RL", "RR")]
     assert [msg_layout.MPC_CHANNELS[i] for i in indices[4:]] == [f"{leg}_fz" for leg in ("FL", "FR", "RL", "RR")]
     assert np.all(np.diff(indices[:4]) > 0)
+
+
+def test_the_layouts_topics_are_all_served():
+    served = set(TYPES) | {LIVE_JSON, LIVE_SCENE}
+    topics_shown = fl_layout.layout_topics()
+    assert {"/tf", "/tf_static", "/robot_description", "/plan", "/foot_contacts", LIVE_JSON} <= topics_shown
+    assert topics_shown <= served

@@ -103,6 +103,29 @@ def build():
         fl.SplitItem(proportion=3, content=scene), fl.SplitItem(proportion=2, content=tabs)]))
 
 
+def layout_topics() -> set[str]:
+    """The topics a viewer of this layout subscribes to: the 3D panel's, the URDF's, the
+    transforms, and those the plots read."""
+    config = json.loads(build().to_json())
+    found = {"/tf", "/tf_static"}
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node.get("panelType") == "ThreeDee":
+                found.update(node["config"]["topics"])
+                found.update(layer["topic"] for layer in node["config"]["layers"].values() if layer.get("topic"))
+            if node.get("panelType") == "Plot":
+                found.update(path["value"].partition(".")[0] for path in node["config"]["paths"])
+            for value in node.values():
+                walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    walk(config)
+    return found
+
+
 def to_json() -> str:
     return json.dumps(json.loads(build().to_json()), indent=2) + "\n"
 
