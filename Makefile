@@ -18,12 +18,16 @@ unexport PYTHONDONTWRITEBYTECODE
 .PHONY: demo test test-fast bench deps clean reference-bag
 
 # numba's kernels compiled once into its on-disk cache (a few seconds when nothing changed), and the
-# modules a run imports, so that their bytecode is cached too; one process a module, two at once
+# modules a run imports, so that their bytecode is cached too; one process a module, two at once.
+# Then the Go1's COLLADA meshes converted for the videos and viewers (common.meshes: STL and glb in
+# ~/.cache/legged_density_planner/meshes, about 6 s the first time, nothing after)
 KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels centroidal_nmpc.kernels
 WARM_MODULES := $(KERNEL_MODULES) legged_density_planner.stack.cli matplotlib.pyplot
 
 deps: $(DEPS) $(OSMESA)
 	@printf '%s\n' $(WARM_MODULES) | xargs -P 2 -I{} $(BIN)/python -c 'import {}'
+	@$(BIN)/python -m legged_density_planner.common.meshes --quiet \
+	  || echo "make deps: the Go1's meshes were not converted (above): videos draw it in collision primitives"
 
 # uv (from PyPI) installs what pip would, about four times faster (README, "Tests"); where uv
 # cannot be installed or fails, pip does the same install
