@@ -38,6 +38,4 @@ mujoco_bridge:
     fall_height: 0.12         # m
     fall_tilt_deg: 60.0       # deg
     status_rate: 2.0          # Hz (wall clock)
-    record_dir: ""            # if set, write frames (GIF) and a snapshot PNG there
-    record_fps: 25.0
     viewer: false             # MuJoCo passive viewer (needs a display)

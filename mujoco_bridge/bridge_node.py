@@ -116,8 +116,6 @@ SPECS = [
     params.Spec("fall_height", 0.12, "base height below which the robot has fallen", 0.0, 1.0),
     params.Spec("fall_tilt_deg", 60.0, "trunk tilt past which the robot has fallen", 1.0, 180.0),
     params.Spec("status_rate", 2.0, "status messages per wall second", 0.1, 100.0),
-    params.Spec("record_dir", "", "folder for a GIF and a PNG of the run ('' = none)", read_only=True),
-    params.Spec("record_fps", 25.0, "frames per sim second when recording", 1.0, 60.0, read_only=True),
     params.Spec("viewer", False, "open MuJoCo's passive viewer (needs a display)", read_only=True),
 ]
 
@@ -168,7 +166,7 @@ class MujocoBridgeNode(StackNode):
 
         self._make_interfaces(p, controller, mpc, remote_mpc, estimator)
         self.create_timer(1.0 / p["status_rate"], self.publish_status, clock=self.wall)
-        self._setup_recording(p)
+        self._setup_viewer(p)
 
         self.pub_markers.publish(ros_codec.cylinder_markers(
             self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
@@ -243,14 +241,9 @@ class MujocoBridgeNode(StackNode):
         sim.reset([x, y, height], yaw)
         return sim
 
-    def _setup_recording(self, p) -> None:
-        self.recorder = None
-        self._recording_saved = False
-        self.record_dir = p["record_dir"]
-        if self.record_dir:
-            from mujoco_bridge.render import Recorder   # offscreen rendering (OSMesa): only when recording
-
-            self.recorder = Recorder(self.sim.model, fps=p["record_fps"])
+    def _setup_viewer(self, p) -> None:
+        """MuJoCo's passive viewer where asked and a display exists (videos of a run are drawn
+        after it, from its bag: legged_density_planner.stack.video)."""
         self.viewer = None
         if p["viewer"]:
             if os.environ.get("DISPLAY"):
@@ -346,8 +339,6 @@ class MujocoBridgeNode(StackNode):
         self._report_transitions(was_fallen, was_damping)
 
     def _after_step(self, state) -> None:
-        if self.recorder is not None:
-            self.recorder.maybe_capture(self.sim.data)
         if self.viewer is not None and self.viewer.is_running():
             self.viewer.sync()
 
@@ -650,19 +641,8 @@ class MujocoBridgeNode(StackNode):
             level, text = "OK", "running"
         self.pub_status.publish(ros_codec.status(self.sim.time, "mujoco_bridge", level, text, values))
 
-    def save_recording(self, out_dir=None, stem: str = "run"):
-        """Write the recorded frames (GIF) and the last one (PNG); once per run."""
-        if self.recorder is None or self._recording_saved:
-            return []
-        self._recording_saved = True
-        return self.recorder.save(out_dir or self.record_dir, stem)
-
     def destroy_node(self):
         self.stop_realtime()
-        if self.recorder is not None:
-            self.save_recording()
-            self.recorder.close()
-            self.recorder = None
         if self.viewer is not None:
             self.viewer.close()
         return super().destroy_node()

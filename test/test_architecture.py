@@ -38,9 +38,10 @@ def _function_imports(path: Path):
 
 
 def test_project_imports_sit_at_module_top():
-    """An import inside a function hides a cycle instead of removing it; only optional
-    heavy dependencies (rendering) may be imported late, with the reason beside them."""
-    allowed = {("mujoco_bridge/bridge_node.py", "mujoco_bridge.render")}
+    """An import inside a function hides a cycle instead of removing it; an optional heavy
+    project dependency imported late would be listed here with the reason (none is: the renderer
+    is drawn from after a run, by stack.video, which imports it at its top)."""
+    allowed: set = set()
     found = []
     for package in PACKAGES:
         for path in sorted((REPO / package).rglob("*.py")):

@@ -170,20 +170,6 @@ def test_realtime_mode_never_runs_ahead_of_the_wall_clock(executor):
     assert not bridge.sim.fallen
 
 
-def test_offscreen_pictures_of_a_run(executor, tmp_path):
-    """The bridge records frames offscreen (MUJOCO_GL=osmesa) and writes a PNG and a GIF."""
-    from PIL import Image
-
-    bridge = make_bridge(executor, record_dir=str(tmp_path), record_fps=25.0)
-    executor.add_node(StandCommander(executor.context))
-    spin_until(executor, lambda: bridge.sim.time >= 0.4)
-    files = bridge.save_recording(tmp_path, "stand")
-    assert [f.name for f in files] == ["stand.png", "stand.gif"]
-    image = np.asarray(Image.open(files[0]))
-    assert image.shape[:2] == (480, 640) and image.std() > 5.0          # not a blank frame
-    assert Image.open(files[1]).n_frames >= 10
-
-
 def test_latest_message_decodes_only_the_newest(executor):
     """ros_codec.LatestMessage (planner, body planner, supervisor): the newest /odom, taken
     without any executor spinning its subscription, and nothing twice."""

@@ -44,12 +44,13 @@ from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.ros.topics import ROOT, normalize_namespace
-from legged_density_planner.stack import bag, foxglove_live, isolation, plots, processes as procs, report
+from legged_density_planner.stack import bag, foxglove_live, isolation, plots, processes as procs, report, video
 from legged_density_planner.stack.live_tf import RobotStatePublisher
 from legged_density_planner.stack.injector import FaultInjector
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
 from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
+from mujoco_bridge import render
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from mujoco_bridge.stand import StandController
 from state_estimator.estimator_node import StateEstimatorNode
@@ -167,8 +168,6 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
     }
     if options.processes and options.record:   # the clock waits until the recorder process hears the state
         p["bridge"]["start_after_nodes"] = [RECORDER_NODE]
-    if options.video:
-        p["bridge"]["record_dir"] = str(options.out)
     p["bridge"].update(fault_specs.noise_parameters(faults))
     for node, extra in options.extra_parameters.items():
         p[node].update(extra)
@@ -441,9 +440,13 @@ def _stand(options: RunOptions, parameters: dict, world, seconds: float, bag_dir
         sim = runner.nodes["bridge"].sim
         nominal, _ = robot.nominal_stand()
         heights, next_print = [], 0.0
+        frames, next_frame = [], 0.0      # --video: qpos at the video's frame times, drawn after the stand
         while sim.time < seconds and not sim.fallen:
             runner.spin()
             heights.append((sim.time, float(sim.data.qpos[2])))
+            if options.video and sim.time + 1e-9 >= next_frame:
+                frames.append((sim.time, sim.data.qpos.copy()))
+                next_frame += 1.0 / render.FPS
             if sim.time >= next_print:
                 next_print = sim.time + 1.0
                 log(f"  t = {sim.time:5.2f} s   base height {heights[-1][1]:.4f} m")
@@ -457,8 +460,11 @@ def _stand(options: RunOptions, parameters: dict, world, seconds: float, bag_dir
             "max_height_error_m": round(max(abs(z - nominal) for z in settled), 4),
             "fell": bool(sim.fallen), "counters": dict(sim.counters),
         }
-        summary["outputs"] = [str(f) for f in runner.nodes["bridge"].save_recording(options.out, "stand")] \
-            if options.video else []
+        summary["outputs"] = []
+        if options.video and frames:
+            track = render.track_from_qpos(sim.model, [t for t, _ in frames], [q for _, q in frames])
+            result = render.render_run(track, options.out, video.scenery_of(world), stem="stand", log=log)
+            summary["outputs"] = [str(f) for f in result.files]
     finally:
         runner.stop()
         runner.shutdown()
@@ -619,15 +625,31 @@ def _estimation(runner: Runner, sup: Supervisor) -> dict | None:
 
 def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, alpha: float, log) -> dict:
     """summary.json, then the plots from the bag (the live summary has the metrics a report of
-    the bag would compute, and those a bag cannot know), then summary.json with their names."""
+    the bag would compute, and those a bag cannot know) and, with ``video``, run.mp4, run.gif and
+    run.png rendered from the bag (stack.video), then summary.json with their names."""
     out = options.out
     summary["bag"] = str(bag_dir) if options.record else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     summary["plots"] = [str(p) for p in plots.plot_run(bag.load_run(bag_dir), world, out, alpha=alpha)] \
         if options.record and options.plots else []
+    summary["video"] = _video(options, bag_dir, world, log) if options.video else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))
     return summary
+
+
+def _video(options: RunOptions, bag_dir: Path, world, log) -> dict:
+    """The video of the run, rendered from its bag after the run (nothing drawn while it runs)."""
+    if not options.record:
+        log("video: none, since it is drawn from the run's bag and --no-bag recorded none")
+        return {"files": [], "note": "no bag (--no-bag)"}
+    try:
+        result = video.write_video(bag_dir, options.out, world=world, goal_tolerance=options.goal_tolerance, log=log)
+    except (video.VideoError, bag.BagError) as exc:
+        log(f"video: none: {exc}")
+        return {"files": [], "note": str(exc)}
+    return {"files": [str(f) for f in result.files], "frames": result.frames, "fps": result.fps,
+            "render_wall_s": round(result.wall_s, 2), "robot": result.robot, "note": result.note}
 
 
 def _table(summary: dict) -> str:

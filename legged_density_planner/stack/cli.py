@@ -9,8 +9,9 @@
   legged-nav replay BAG [--rate R] [--loop] [--topics T ...] [--exclude T ...] [--start-offset S]
                        [--paused] [--remap FROM:=TO ...] [--clock HZ]
       play a rosbag2 back into the ROS graph (ros2 bag play's job), paced by its stamps
-  legged-nav report BAG --out DIR [--scenario NAME]
-      summary.json (the metrics a bag determines) and the three plots, from the bag alone
+  legged-nav report BAG --out DIR [--scenario NAME] [--video]
+      summary.json (the metrics a bag determines) and the three plots, from the bag alone;
+      --video: run.mp4, run.gif and run.png of the bag (as legged-nav run --video draws them)
   legged-nav figure single-integrator --out DIR
       the paper's single-integrator study (Section V) as PNG
   legged-nav sweep --worlds N --seed S --out DIR [--jobs J | --scheduler tcp://HOST:8786] [--timeout S]
@@ -28,7 +29,7 @@ from pathlib import Path
 from legged_density_planner.common import faults as fault_specs
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
-from legged_density_planner.stack import bag, foxglove_live, playback, report, sweep as sweeps
+from legged_density_planner.stack import bag, foxglove_live, playback, report, sweep as sweeps, video
 from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
 from legged_density_planner.stack.player import run_player
 from legged_density_planner.stack.worlds import GeneratorError, GeneratorParams
@@ -71,7 +72,7 @@ def _run(args) -> int:
         print(f"legged-nav run: {exc}", file=sys.stderr)
         return 2
     outputs = ["summary.json"] + (["bag/"] if summary["bag"] else []) + [Path(p).name for p in summary["plots"]]
-    outputs += ["run.gif", "run.png"] if args.video else []
+    outputs += [Path(p).name for p in (summary.get("video") or {}).get("files", [])]
     print(f"\n  outputs in {options.out.resolve()}: " + ", ".join(outputs))
     return 0 if summary["reached_goal"] else 1
 
@@ -103,8 +104,17 @@ def _report(args) -> int:
     for key in ("reached_goal", "final_distance_m", "min_clearance_m", "obstacle_contacts", "fell", "sim_time_s",
                 "tracking_rms_m"):
         print(f"  {key:<22} {summary[key]}")
+    files = [Path(p).name for p in summary["plots"]]
+    if args.video:
+        try:
+            made = video.write_video(args.bag, args.out, scenario=args.scenario, goal_tolerance=args.goal_tolerance,
+                                     log=lambda text: print(f"  {text}"))
+        except (bag.BagError, video.VideoError, ScenarioError) as exc:
+            print(f"legged-nav report: {exc}", file=sys.stderr)
+            return 2
+        files += [Path(p).name for p in made.files]
     out = Path(args.out).resolve()
-    print(f"\n  outputs in {out}: " + ", ".join(["summary.json"] + [Path(p).name for p in summary["plots"]]))
+    print(f"\n  outputs in {out}: " + ", ".join(["summary.json"] + files))
     return 0
 
 
@@ -167,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--state", choices=["estimated", "ground_truth"], default="estimated",
                      help="what the controllers and planners use: the state estimator's /odom from the IMU, "
                           "encoders and foot forces (default), or the simulator's ground truth")
-    run.add_argument("--video", action="store_true", help="write run.gif and run.png of the walk")
+    run.add_argument("--video", action="store_true",
+                     help="after the run, render run.mp4, run.gif (a preview) and run.png of the walk from its bag")
     run.add_argument("--fifo", action="store_true",
                      help="realtime with --processes: the control loop and the NMPC at SCHED_FIFO where permitted "
                           "(default: normal priority)")
@@ -200,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     stand.add_argument("--out", required=True, help="output folder")
     stand.add_argument("--seconds", type=float, default=5.0, help="sim seconds to run")
     stand.add_argument("--scenario", default="", help="scenario name or path (obstacles)")
-    stand.add_argument("--video", action="store_true", help="write stand.gif and stand.png")
+    stand.add_argument("--video", action="store_true", help="write stand.mp4, stand.gif and stand.png")
     stand.add_argument("--visible", action="store_true", help="keep the environment's ROS discovery (for RViz)")
     stand.add_argument("--namespace", default="/", metavar="NS", help="the nodes under this ROS namespace")
     stand.set_defaults(func=_stand)
@@ -226,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--goal-tolerance", type=float, default=report.DEFAULT_GOAL_TOLERANCE,
                      help="reached_goal: final distance at most this (m)")
     rep.add_argument("--no-plots", action="store_true", help="the metrics (summary.json) only")
+    rep.add_argument("--video", action="store_true", help="also run.mp4, run.gif and run.png rendered from the bag")
     rep.set_defaults(func=_report)
     fig = sub.add_parser("figure", help="draw one of the paper's figures")
     fig.add_argument("which", choices=["single-integrator"])
