@@ -120,6 +120,37 @@ def test_plot_run_writes_the_three_figures(synthetic_bag, tmp_path):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_grf_zooms_on_two_gait_cycles_beside_the_whole_run(synthetic_bag):
+    """grf.png: per leg the whole run and a zoom of two gait cycles (the synthetic trot's 0.48 s,
+    found from the touchdowns), and the legend clear of the title and of every axes."""
+    path, _, _ = synthetic_bag
+    run = bag.load_run(path)
+    fig, axes, (t0, t1, period) = plots.grf_plot(run)
+    try:
+        assert period == pytest.approx(0.48, abs=0.03)
+        assert t1 - t0 == pytest.approx(2 * period) and 0.0 <= t0 < t1 <= 6.0
+        assert len(axes["whole"]) == 4 and [len(row) for row in axes["zoom"]] == [3, 3, 3, 3]
+        for ax in axes["whole"]:
+            assert ax.get_xlim() == pytest.approx((0.0, 6.0))
+        for row in axes["zoom"]:
+            for ax in row:
+                assert ax.get_xlim() == pytest.approx((t0, t1))
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        (legend,) = fig.legends
+        box = legend.get_window_extent(renderer)
+        title = fig._suptitle.get_window_extent(renderer)
+        assert not box.overlaps(title), (box, title)
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_tightbbox(renderer)), ax.get_gid()
+            assert not ax.get_tightbbox(renderer).overlaps(title), ax.get_gid()
+        assert box.y1 < min(ax.get_tightbbox(renderer).y0 for ax in fig.axes)     # under the axes
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+
+
 def test_plot_run_with_a_standing_run_only(tmp_path):
     """No planner, no MPC (the stand demo): the figures are still written, saying what is missing."""
     scenario = load_scenario(SCENARIO)

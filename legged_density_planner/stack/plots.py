@@ -11,9 +11,11 @@
   (/body_reference, each message's pose at its stamp) and the first plan (its pose
   stamps: the plan's start time + flow time) (Fig. "state trajectory with desired
   density-based plan").
-* ``grf.png``: ground reaction forces fx, fy, fz of FL FR RL RR against time, the MPC's
-  commanded forces of its first node at each solution time (/mpc/solution) and the
-  measured forces of the floor on the feet (/foot_contacts) (Fig. "GRFs produced by the feet").
+* ``grf.png``: ground reaction forces of FL FR RL RR, the MPC's commanded forces of its first
+  node at each solution time (/mpc/solution) against the measured forces of the floor on the
+  feet (/foot_contacts) (Fig. "GRFs produced by the feet"): per leg, the whole run's Fz with its
+  peak and mean per gait cycle (the cycle from the touchdowns), beside a zoom on two gait cycles
+  in the middle of the walk (Fx, Fy, Fz); the legend in a band under the axes.
 
 No rclpy is needed: the bag is read with rosbags (:mod:`legged_density_planner.stack.bag`).
 """
@@ -158,35 +160,124 @@ def trajectory_figure(run: RunData, path) -> Path:
     return _save(plt, fig, path)
 
 
-def grf_figure(run: RunData, path) -> Path:
+DEFAULT_GAIT_PERIOD = 0.5      # s: the zoom's cycle when the contacts show none
+
+
+def gait_period(forces) -> float | None:
+    """The gait cycle (s): the median time between touchdowns of each leg (contact flags
+    rising), over the legs that step at least three times; None if none does."""
+    periods = []
+    for leg in range(forces.contact.shape[1]):
+        c = forces.contact[:, leg].astype(bool)
+        down = forces.t[1:][c[1:] & ~c[:-1]]
+        if len(down) >= 3:
+            periods.append(float(np.median(np.diff(down))))
+    return float(np.median(periods)) if periods else None
+
+
+def zoom_window(run: RunData, cycles: float = 2.0) -> tuple[float, float, float]:
+    """(start, end, period) of ``cycles`` gait cycles in the middle of the walk: centred on the
+    middle of the samples where some foot is in the air, from a touchdown of the first leg."""
+    meas = run.measured_forces if len(run.measured_forces.t) else run.mpc_forces
+    if not len(meas.t):
+        return 0.0, 1.0, DEFAULT_GAIT_PERIOD
+    period = gait_period(meas) or gait_period(run.mpc_forces) or DEFAULT_GAIT_PERIOD
+    swinging = meas.t[~meas.contact.all(axis=1)] if meas.contact.size else np.zeros(0)
+    t_lo, t_hi = float(meas.t[0]), float(meas.t[-1])
+    middle = float(np.median(swinging)) if len(swinging) else 0.5 * (t_lo + t_hi)
+    start = middle - 0.5 * cycles * period
+    c = meas.contact[:, 0].astype(bool) if meas.contact.size else np.zeros(0, bool)
+    downs = meas.t[1:][c[1:] & ~c[:-1]] if len(c) > 1 else np.zeros(0)
+    if len(downs):
+        start = float(downs[np.argmin(np.abs(downs - start))])
+    start = min(max(start, t_lo), max(t_lo, t_hi - cycles * period))
+    end = start + cycles * period
+    return start, (min(end, t_hi) if t_hi > start else end), period
+
+
+def _cycle_envelope(t, values, period: float):
+    """Per gait cycle: (cycle mid times, max, mean) of ``values``; empty if there are none."""
+    if not len(t):
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    k = np.floor((t - t[0]) / period).astype(int)
+    mids, highs, means = [], [], []
+    for i in np.unique(k):
+        v = values[k == i]
+        mids.append(t[0] + (i + 0.5) * period)
+        highs.append(v.max())
+        means.append(v.mean())
+    return np.array(mids), np.array(highs), np.array(means)
+
+
+def grf_plot(run: RunData):
+    """The GRF figure (not saved): per leg (rows), the whole run's Fz (raw, and its per-cycle
+    peak and mean) beside a zoom on two gait cycles of Fx, Fy and Fz, measured against the
+    MPC's; the legend in a band under the axes, clear of the title. Returns (figure, axes dict
+    {"whole": [4 axes], "zoom": [[3 axes] per leg]}, (zoom start, end, gait period))."""
     plt = _pyplot()
     meas, mpc = run.measured_forces, run.mpc_forces
-    fig, axes = plt.subplots(len(topics.FOOT_ORDER), 3, figsize=(12.0, 8.5), dpi=110, sharex=True)
-    for i, leg in enumerate(topics.FOOT_ORDER):
+    legs = topics.FOOT_ORDER
+    fig = plt.figure(figsize=(15.0, 9.5), dpi=110)
+    grid = fig.add_gridspec(len(legs), 4, width_ratios=(2.3, 1.0, 1.0, 1.0), left=0.05, right=0.99, top=0.9,
+                            bottom=0.13, wspace=0.25, hspace=0.35)
+    t0, t1, period = zoom_window(run)
+    whole, zoom = [], []
+    for i, leg in enumerate(legs):
+        ax = fig.add_subplot(grid[i, 0], sharex=whole[0] if whole else None)
+        if len(meas.t):
+            ax.plot(meas.t, meas.force[:, i, 2], color="tab:blue", lw=0.5, alpha=0.35)
+            mids, highs, means = _cycle_envelope(meas.t, meas.force[:, i, 2], period)
+            ax.plot(mids, highs, color="tab:blue", lw=1.6, marker=".", ms=3)
+            ax.plot(mids, means, color="tab:blue", lw=1.2, ls="--")
+        if len(mpc.t):
+            ax.step(mpc.t, mpc.force[:, i, 2], where="post", color="tab:orange", lw=0.6, alpha=0.5)
+        ax.axvspan(t0, t1, color="0.5", alpha=0.18, lw=0)
+        ax.set_ylabel(f"{leg}  $F_z$ [N]")
+        ax.grid(alpha=0.3)
+        ax.set_gid(f"grf-whole-{leg}")
+        if i == 0:
+            ax.set_title(f"whole run: $F_z$ (per {period:.2f} s gait cycle: peak and mean); zoom shaded", fontsize=9)
+        whole.append(ax)
+        row = []
         for j, axis in enumerate("xyz"):
-            ax = axes[i, j]
+            z = fig.add_subplot(grid[i, 1 + j], sharex=zoom[0][0] if zoom else None)
             if len(meas.t):
-                ax.plot(meas.t, meas.force[:, i, j], color="tab:blue", lw=0.8, alpha=0.8,
-                        label="measured (/foot_contacts)")
+                keep = (meas.t >= t0 - period) & (meas.t <= t1 + period)
+                z.plot(meas.t[keep], meas.force[keep, i, j], color="tab:blue", lw=1.2)
             if len(mpc.t):
-                ax.step(mpc.t, mpc.force[:, i, j], where="post", color="tab:orange", lw=1.2,
-                        label="MPC (/mpc/solution, node 0)")
-            ax.grid(alpha=0.3)
+                keep = (mpc.t >= t0 - period) & (mpc.t <= t1 + period)
+                z.step(mpc.t[keep], mpc.force[keep, i, j], where="post", color="tab:orange", lw=1.4)
+            z.set_xlim(t0, t1)
+            z.grid(alpha=0.3)
+            z.set_gid(f"grf-zoom-{leg}-{axis}")
             if i == 0:
-                ax.set_title(f"$F_{axis}$ [N]")
-            if j == 0:
-                ax.set_ylabel(leg)
-    for j in range(3):
-        axes[-1, j].set_xlabel("sim time [s]")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
+                z.set_title(f"two gait cycles: $F_{axis}$ [N]", fontsize=9)
+            row.append(z)
+        zoom.append(row)
+    if len(meas.t) or len(mpc.t):
+        spans = [a for a in (meas.t, mpc.t) if len(a)]
+        whole[0].set_xlim(min(a[0] for a in spans), max(a[-1] for a in spans))
+    for ax in (whole[-1], *zoom[-1]):
+        ax.set_xlabel("sim time [s]")
     missing = [name for name, n in (("/foot_contacts", len(meas.t)), ("/mpc/solution", len(mpc.t))) if not n]
-    title = "Ground reaction forces (FL front left, FR front right, RL rear left, RR rear right)"
+    title = "Ground reaction forces of the floor on the feet (FL front left, FR front right, RL rear left, RR rear right)"
     if missing:
         title += f"\nno {', '.join(missing)} in the run"
-    fig.suptitle(title, fontsize=10)
-    if handles:
-        fig.legend(handles, labels, loc="upper right", fontsize=8, ncol=len(handles))
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.suptitle(title, fontsize=11, y=0.985)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color="tab:blue", lw=1.2, label="measured (/foot_contacts)"),
+               Line2D([], [], color="tab:blue", lw=1.6, marker=".", label="measured, peak of each gait cycle"),
+               Line2D([], [], color="tab:blue", lw=1.2, ls="--", label="measured, mean of each gait cycle"),
+               Line2D([], [], color="tab:orange", lw=1.4, label="MPC (/mpc/solution, node 0)")]
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.005), ncol=len(handles), fontsize=9,
+               frameon=True)
+    return fig, {"whole": whole, "zoom": zoom}, (t0, t1, period)
+
+
+def grf_figure(run: RunData, path) -> Path:
+    plt = _pyplot()
+    fig, _, _ = grf_plot(run)
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
