@@ -506,7 +506,7 @@ def _write_gif(path: Path, images: list, palette_from, frame_s: float) -> None:
                                                      dither=Image.Dither.NONE)
     frames = [Image.fromarray(im).quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=max(20, int(round(1000 * frame_s))),
-                   loop=0, optimize=False, disposal=1)
+                   loop=0, optimize=True, disposal=1)     # optimize: each frame only where it changed
 
 
 def render_run(track: RunTrack, out_dir, scenery: Scenery | None = None, *, stem: str = "run", fps: float = FPS,

@@ -25,8 +25,4 @@ scene:
   obstacle_height: 0.8     # m, vertical cylinders
   obstacle_rgba: [0.8, 0.3, 0.2, 1.0]
   floor_rgba: [0.55, 0.6, 0.65, 1.0]
-  camera:                  # offscreen tracking camera for pictures and videos
-    distance: 3.0
-    elevation: -30.0
-    azimuth: 135.0
-  image_size: [640, 480]
+  # the videos' cameras, size and decorations: mujoco_bridge.render
