@@ -14,9 +14,9 @@ at or before it set MuJoCo's ``qpos`` of a render-only model, and MuJoCo's offsc
   cannot be made, the primitives are drawn instead and the result says so.
 * **The world**: the floor and the scenario's obstacles (the simulator's cylinders), and
   on the floor each obstacle's unsafe disc (inflated by the robot radius, translucent).
-* **Added to the scene each frame** (``mjv_initGeom`` / ``mjv_connector`` into
+* **Added to the scene each frame** (``mjv_initGeom`` into
   ``renderer.scene`` after ``update_scene``): the goal (a disc of the goal tolerance and a
-  pole), the newest plan at the frame time (a line of capsules, magenta) and the robot's
+  pole), the newest plan at the frame time (a ribbon of flat boxes, magenta) and the robot's
   trail so far (cyan).
 
 **The camera** is fixed and framed from the run's extent: start, goals, obstacles (their
@@ -26,7 +26,7 @@ a corner follows the robot close up (a second camera, :data:`INSET_DISTANCE` fro
 where the meshes can be seen. The sim time is written in the top-left corner.
 
 Written (:func:`render_run`): ``<stem>.mp4`` (H.264 through the ffmpeg that the
-imageio-ffmpeg wheel ships, every frame), ``<stem>.gif`` (a preview: a third of the size,
+imageio-ffmpeg wheel ships, every frame), ``<stem>.gif`` (a preview: half the size,
 every few frames, at twice the speed, one 64-colour palette) and ``<stem>.png`` (the frame
 half-way through the walk).
 """
@@ -317,8 +317,10 @@ class SceneDrawer:
             d = b - a
             length = float(np.hypot(*d))
             c, s = d / length
-            geom.type = mujoco.mjtGeom.mjGEOM_BOX       # a flat box along the segment (12 triangles; a
-            geom.size[:] = [0.5 * length + 0.6 * half_width, half_width, 0.006]   # capsule has hundreds)
+            # a flat box along the segment: 12 triangles (a capsule has hundreds, and 240 of them
+            # cost 110-190 ms a frame in the software renderer)
+            geom.type = mujoco.mjtGeom.mjGEOM_BOX
+            geom.size[:] = [0.5 * length + 0.6 * half_width, half_width, 0.006]
             geom.pos[:] = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), z]
             geom.mat[:] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
 
