@@ -198,6 +198,7 @@ class Runner:
         self.composed = not options.separate_wbc
         self.process_env: dict = {}     # added to each node process's environment (topic faults)
         self._process_specs: dict = {}  # name -> start_process arguments (for a restart)
+        self.side_spinners: list = []   # called after each slice: nodes spun outside the run's executor
 
     @property
     def lockstep_driven(self) -> bool:
@@ -306,6 +307,8 @@ class Runner:
             lockstep_slice(self.executor, self.loop.step)
         else:
             self.executor.spin_once(timeout_sec=0.02)
+        for spin in self.side_spinners:
+            spin()
 
     def dead_processes(self, killed=()) -> list[str]:
         """The node processes that exited, but for those in ``killed`` (a kill fault)."""
@@ -383,7 +386,8 @@ def run_scenario(options: RunOptions) -> dict:
             summary["foxglove"] = foxglove_entry
         finally:
             for node in viewers.values():
-                runner.executor.remove_node(node)
+                if node in runner.executor.get_nodes():
+                    runner.executor.remove_node(node)
                 node.destroy_node()
             injector.finish(supervisor.t)
             ros_codec.install_topic_faults(None)
@@ -411,7 +415,7 @@ def _start_viewers(runner: Runner, supervisor: Supervisor, options: RunOptions, 
             entry = {"address": f"{host}:{port}", "error": str(exc)}
         else:
             viewers["foxglove"] = view
-            runner.add(view)
+            runner.side_spinners.append(view.spin_pending)
             log(f"Foxglove: ws://{host}:{view.port} (open it in the Foxglove app, layout config/foxglove_layout.json)")
             entry = {"address": f"{host}:{view.port}"}
     return viewers, entry

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import queue
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +38,7 @@ from legged_density_planner.common import robot, tf_tree
 from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, topics
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
+from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag, transforms as tf
 from legged_density_planner.stack.foxglove_layout import GRF_TOPIC, SUMMARY_TOPIC
 from legged_density_planner.stack.recorder import message_class
@@ -48,6 +48,7 @@ NODE_NAME = "foxglove_view"
 RECONCILE_PERIOD_S = 0.2        # wall s: the subscriptions follow the clients' at this period
 SUMMARY_PERIOD_S = 0.5          # sim s between /foxglove/summary messages
 GRF_SCALE_M_PER_N = 0.002       # arrow length per newton (body weight ~ 0.25 m per foot of four)
+GRF_PERIOD_S = 0.04             # sim s between GRF arrow updates (25 Hz; each lives 0.2 s)
 PACKAGE_PREFIX = "package://"
 
 
@@ -154,7 +155,6 @@ class FoxgloveView(StackNode):
         self.host, self.port = host, self.server.port
         self.summary = summary
         self.source = tf.TransformSource(tf_rate)
-        self.lock = threading.Lock()
         self.forwarded = 0
         self._latched: dict[str, bytes] = {}           # channel topic -> newest latched message
         self.forwarding: dict[str, object] = {}      # stack topic -> its rclpy subscription (while wanted)
@@ -163,6 +163,8 @@ class FoxgloveView(StackNode):
         self._last_odom = None
         self._last_joints: np.ndarray | None = None
         self._next_summary = 0.0
+        self._next_grf = 0.0
+        self._executor = None
         for t in bag.STACK_TOPICS + tf.DERIVED_TOPICS:
             name = self.resolve_topic_name(t.topic)
             self._channels[name] = foxglove.Channel(
@@ -262,9 +264,12 @@ class FoxgloveView(StackNode):
             return
         try:
             fc = cdr.decode_joint_state(raw)
+            if fc.stamp < self._next_grf:
+                return
             values = fc.position[robot.permutation(list(fc.name), layout.FOOT_CHANNELS)].reshape(4, 4)
         except (ValueError, KeyError, IndexError):
             return
+        self._next_grf = fc.stamp + GRF_PERIOD_S - 1e-9
         odom = self._last_odom
         base = tf_tree.as_se3(tf_tree.Transform("odom", "base", odom.position, odom.orientation))
         feet = self.source.links.feet_in_base(self._last_joints) @ base.rotation.T + base.translation
@@ -294,7 +299,24 @@ class FoxgloveView(StackNode):
         values = {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in self.summary().items()}
         channel.log(values, log_time=stamp)
 
+    def spin_pending(self) -> int:
+        """Run this node's ready callbacks in an executor of its own, from the caller's thread,
+        without waiting (the bringup calls it after each slice of the run). Its 13 subscriptions
+        stay out of the waits of the run's executor, which the lockstep loop enters many times a
+        tick (in it they cost the run 11 % of its CPU with a client connected; a thread of its
+        own cost more, contending for the GIL)."""
+        if self._executor is None:
+            from rclpy.executors import SingleThreadedExecutor
+
+            self._executor = SingleThreadedExecutor(context=self.context)
+            self._executor.add_node(self)
+        return spin_until_idle(self._executor)
+
     def destroy_node(self):
+        if self._executor is not None:
+            self._executor.remove_node(self)
+            self._executor.shutdown()
+            self._executor = None
         try:
             self.server.stop()
         finally:

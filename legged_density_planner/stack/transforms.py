@@ -21,6 +21,7 @@ message), stamped with the message's own stamp.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -72,6 +73,11 @@ def string_message(text: str) -> bytes:
     return bytes(store.serialize_cdr(store.types[STRING_TYPE](data=text), STRING_TYPE))
 
 
+@functools.lru_cache(maxsize=1)
+def _description() -> bytes:
+    return string_message(tf_tree.urdf_text())      # 50 kB through rosbags: 80 ms, once
+
+
 def decode_tf(raw: bytes) -> list[tuple[int, tf_tree.Transform]]:
     """(stamp ns, Transform) of each transform in a TFMessage's CDR bytes."""
     msg = bag.typestore().deserialize_cdr(raw, TF_TYPE)
@@ -115,7 +121,7 @@ class TransformSource:
 
     @staticmethod
     def description() -> bytes:
-        return string_message(tf_tree.urdf_text())
+        return _description()
 
     def _due(self, topic: str, stamp: float) -> bool:
         if self.rate == 0.0:
