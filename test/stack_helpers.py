@@ -29,6 +29,20 @@ max_sim_time: 15.0
 """
 
 
+# A 1.2 m walk past a post: the shortest walk that reaches a goal, for the tests of the
+# layouts, repeatability and realtime (what they assert is a walk to a goal, not its length).
+SHORT_WALK = """
+name: short_walk
+description: A 1.2 m walk past one post (tests).
+start: {x: 0.0, y: 0.0, yaw: 0.0}
+goal: {x: 1.2, y: 0.0}
+obstacles:
+  - {center: [0.6, 0.9], radius: 0.15, sensing_radius: 0.5}
+robot_radius: 0.35
+max_sim_time: 20.0
+"""
+
+
 class Walker:
     """The control loop (bridge + WBC + NMPC) + a teleop publisher on one executor; logs the
     base every tick."""

@@ -13,6 +13,7 @@ from legged_density_planner.common import robot
 from legged_density_planner.ros import cdr, topics
 from legged_density_planner.stack import bag, foxglove_live as fl, transforms as tf
 from legged_density_planner.stack.foxglove_client import FoxgloveClient as Client
+from stack_helpers import SHORT_WALK
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -70,16 +71,6 @@ def test_a_client_gets_the_latched_model_and_nothing_is_subscribed_without_one(e
     spin_until(executor, lambda: not view.forwarding, timeout=30)
 
 
-SHORT = """
-name: foxglove_walk
-description: A short walk watched live (tests).
-start: {x: 0.0, y: 0.0, yaw: 0.0}
-goal: {x: 1.2, y: 0.0}
-obstacles:
-  - {center: [0.6, 0.9], radius: 0.15, sensing_radius: 0.5}
-robot_radius: 0.35
-max_sim_time: 3.0
-"""
 
 
 @pytest.mark.slow
@@ -89,12 +80,12 @@ def test_a_lockstep_run_is_served_live_and_its_transforms_match_the_odom(tmp_pat
     from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
     scenario = tmp_path / "walk.yaml"
-    scenario.write_text(SHORT)
+    scenario.write_text(SHORT_WALK)
     port = free_port()
     client = Client(port, ["/tf", "/foxglove/grf", "/foxglove/summary", "/plan", "/density_grid"])
     try:
         summary = run_scenario(RunOptions(scenario=str(scenario), out=tmp_path / "out", quiet=True, plots=False,
-                                          foxglove=f"127.0.0.1:{port}"))
+                                          max_sim_time=3.0, foxglove=f"127.0.0.1:{port}"))
     finally:
         client.stop()
     assert client.error is None or "ConnectionClosed" in client.error, client.error
@@ -121,7 +112,7 @@ def test_a_port_in_use_leaves_the_run_going_without_foxglove(tmp_path):
     from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
     scenario = tmp_path / "walk.yaml"
-    scenario.write_text(SHORT)
+    scenario.write_text(SHORT_WALK)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
