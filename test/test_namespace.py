@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 
 from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.ros.qos import RELIABLE
-from legged_density_planner.stack import bag, cli, isolation, playback, recorder as rec, report
+from legged_density_planner.stack import bag, cli, isolation, playback, recorder as rec, report, transforms as tf
 from legged_density_planner.stack.bringup import RunOptions, checked_namespace, namespace_ros_args
 from ros_helpers import spin_until
 from stack_helpers import WALK_TEMPLATE
@@ -166,12 +166,17 @@ def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced
     spin_until(executor, lambda: odom.get_subscription_count() == 1 and clock.get_subscription_count() == 2)
     clock.publish(Clock(clock=ros_codec.to_time(0.5)))
     odom.publish(ros_codec.odometry(0.5, [1, 2, 0.3], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
-    spin_until(executor, lambda: sum(recorder.counts.values()) == 2)
+    spin_until(executor, lambda: recorder.counts["/robot1/clock"] == recorder.counts["/robot1/odom"] == 1)
     executor.remove_node(recorder)
     recorder.destroy_node()
     bridge.destroy_node()
     info = bag.bag_info(tmp_path / "bag")
-    assert set(info.topics) == {"/robot1/clock", "/robot1/odom"} == set(recorder.counts)
+    # and the transforms and the model made from the state, under the namespace too (frames unprefixed)
+    derived = {"/robot1/tf", "/robot1/tf_static", "/robot1/robot_description"}
+    assert set(info.topics) == {"/robot1/clock", "/robot1/odom"} | derived == set(recorder.counts)
+    (stamp, raw), = bag.read_bag(tmp_path / "bag", ["/robot1/tf"], decode="raw")["/robot1/tf"]
+    (_, base), = tf.decode_tf(raw)
+    assert stamp == 500_000_000 and (base.parent, base.child) == ("odom", "base") and base.translation[1] == 2.0
     assert info.custom_data[bag.NAMESPACE_KEY] == "/robot1"
     base = bag.base_trajectory(tmp_path / "bag")
     assert (base.t[0], base.x[0], base.y[0]) == (0.5, 1.0, 2.0)

@@ -99,10 +99,13 @@ def test_a_paper_run_writes_its_summary_bag_and_plots(paper_run):
         assert (out / name).stat().st_size > 10_000
 
 
-def test_a_paper_runs_bag_holds_the_transforms_and_the_robot_model(paper_run):
+@pytest.mark.xdist_group("run:paper_two_obstacles")
+def test_a_paper_runs_bag_holds_the_transforms_and_the_robot_model(closed_loop):
     """/tf, /tf_static, /robot_description decode with rosbags; odom -> base equals /odom at the
     same stamps; the feet through the published links (on the ground truth's base) are where
-    MuJoCo's kinematics of the same state puts them (1 mm), and on the floor when in contact."""
+    MuJoCo's kinematics of the same state puts them (1 mm), and on the floor when in contact.
+    One world (the transforms do not depend on it): the run of paper_run's paper_two_obstacles."""
+    paper_run = closed_loop("paper_two_obstacles", plots=True)
     import mujoco
     import pinocchio as pin
 
