@@ -69,6 +69,7 @@ bench: deps
 	$(BIN)/python benchmarks/bench_stack.py
 	$(BIN)/python benchmarks/bench_replay.py
 	$(BIN)/python benchmarks/bench_overhead.py
+	$(BIN)/python benchmarks/bench_foxglove.py
 
 # Re-record test/data/reference_run, the run the bag-driven regression tests replay
 # (test/test_regression.py): after a change that is meant to alter a node's output.
