@@ -12,13 +12,16 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # every module of kernels (the Makefile's KERNEL_MODULES warms the same list)
-KERNEL_MODULES = ("wbc_qp.kernels", "state_estimator.kernels", "centroidal_nmpc.kernels")
+KERNEL_MODULES = ("wbc_qp.kernels", "state_estimator.kernels", "centroidal_nmpc.kernels",
+                  "legged_density_planner.planning.kernels")
 
 
 def test_the_makefile_warms_every_module_of_kernels():
     line = next(x for x in (ROOT / "Makefile").read_text().splitlines() if x.startswith("KERNEL_MODULES :="))
     assert tuple(line.split(":=")[1].split()) == KERNEL_MODULES
-    found = tuple(sorted(f"{p.parent.name}.kernels" for p in ROOT.glob("*/kernels.py")))
+    found = tuple(sorted(".".join(p.relative_to(ROOT).with_suffix("").parts)
+                         for pattern in ("*/kernels.py", "*/*/kernels.py") for p in ROOT.glob(pattern)
+                         if p.parts[len(ROOT.parts)] not in (".venv", "build", "install")))
     assert found == tuple(sorted(KERNEL_MODULES))
 
 

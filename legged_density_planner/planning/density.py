@@ -178,6 +178,8 @@ class DensityField:
                              for ob in obstacles)
         # Points with V < V_floor count as the goal (see module docstring).
         self._v_floor = math.exp(-300.0 / (1.0 + alpha_f))
+        # The same rows as one array, for the planner's kernels (planning.kernels)
+        self.kernel_table = np.array(self._scalar, dtype=float).reshape(k, 6)
         for i, ob in enumerate(obstacles):
             dx, dy = self._goal[0] - ob.center[0], self._goal[1] - ob.center[1]
             if dx * dx + dy * dy <= ob.radius ** 2:
@@ -193,6 +195,11 @@ class DensityField:
     @property
     def alpha(self) -> float:
         return self._alpha
+
+    @property
+    def v_floor(self) -> float:
+        """V below which a point counts as the goal (see the module docstring)."""
+        return self._v_floor
 
     @property
     def obstacles(self) -> tuple[CircularObstacle, ...]:

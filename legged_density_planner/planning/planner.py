@@ -71,14 +71,13 @@ from legged_density_planner.common.validation import (check_positive_fields, int
 from legged_density_planner.planning.assumptions import AssumptionError, Restored, restore_assumptions  # noqa: F401
 from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
                                             smooth_step_scalar)
+from legged_density_planner.planning import kernels
 from legged_density_planner.planning.approach import Approach, plan_approach, segment_plan, too_close
 from legged_density_planner.planning.escape import Escape, EscapeGraph, segment_clearance
 from legged_density_planner.planning.watch import ProgressWatch, WatchSettings
 
-#: A step is accepted when rho_new >= rho_old * (1 - _RHO_SLACK) (rounding slack).
-_RHO_SLACK = 1e-12
-#: Maximum number of step reductions before giving up on a step.
-_MAX_HALVINGS = 60
+# A step is accepted when rho_new >= rho_old * (1 - kernels.RHO_SLACK) (rounding slack), and is
+# halved at most kernels.MAX_HALVINGS times before the integration gives up (planning.kernels).
 
 
 class PlanStatus(str, Enum):
@@ -287,99 +286,62 @@ def plan_path(field: DensityField, start, settings: PlannerSettings | None = Non
         raise ValueError(f"start ({x}, {y}) lies inside the unsafe set of obstacles[{k}] "
                          f"(center {ob.center}, radius {ob.radius})")
 
-    gx_goal, gy_goal = field.goal
     delta = _effective_near_goal_radius(field, s)
-    horizon = s.horizon
-    adaptive = s.method == "adaptive"
-    rel = 2.0 * s.step_rtol
-    xs = [x]
-    ys = [y]
-    ts = [0.0]
-    t = 0.0
-    min_clear = ev[3]
-    status = PlanStatus.STEP_LIMIT
-    message = f"max_steps = {s.max_steps} used up while still moving"
-    h_next = s.dt
-    vel = _velocity(field, s, delta, x, y, ev)
-
-    for _ in range(s.max_steps):
-        ex = x - gx_goal
-        ey = y - gy_goal
-        dist_goal = math.hypot(ex, ey)
-        if dist_goal <= s.goal_tolerance:
-            status, message = PlanStatus.GOAL_REACHED, f"within {s.goal_tolerance} m of the goal"
+    params = np.empty(kernels.N_PARAMS)
+    params[kernels.P_ALPHA], params[kernels.P_V_FLOOR] = field.alpha, field.v_floor
+    params[kernels.P_GAIN], params[kernels.P_SATURATION], params[kernels.P_MIN_SPEED] = s.gain, s.saturation, s.min_speed
+    params[kernels.P_NEAR_GOAL_GAIN], params[kernels.P_DELTA] = s.near_goal_gain, delta
+    params[kernels.P_GOAL_TOL] = s.goal_tolerance
+    params[kernels.P_HORIZON] = math.inf if s.horizon is None else s.horizon
+    params[kernels.P_ADAPTIVE] = 1.0 if s.method == "adaptive" else 0.0
+    params[kernels.P_REL], params[kernels.P_CLEARANCE_FRACTION] = 2.0 * s.step_rtol, s.clearance_fraction
+    params[kernels.P_MAX_STEP], params[kernels.P_STALL_TOL], params[kernels.P_DT] = \
+        s.max_step_length, s.stall_tolerance, s.dt
+    table, goal = field.kernel_table, np.asarray(field.goal, dtype=float)
+    xs, ys, ts = np.empty(s.max_steps + 1), np.empty(s.max_steps + 1), np.empty(s.max_steps + 1)
+    xs[0], ys[0], ts[0] = x, y, 0.0
+    state = np.array([x, y, 0.0, s.dt, ev[3]])
+    n, steps_left, skip = 1, s.max_steps, 0
+    while True:
+        code, n, used = kernels.integrate(table, goal, params, state, steps_left, skip, xs, ys, ts, n)
+        steps_left -= used
+        x, y = float(state[0]), float(state[1])
+        if code != kernels.CANDIDATE:
             break
-        if horizon is not None and t >= horizon * (1.0 - 1e-12):
-            status, message = PlanStatus.HORIZON, f"horizon {horizon} s reached"
+        # the flow vanishes here: a critical point of rho, or only a slow flow (min_speed keeps it moving)
+        ev = field.evaluate_point(x, y)
+        k1x, k1y, _b, raw = _velocity(field, s, delta, x, y, ev)
+        speed, rho_here = math.hypot(k1x, k1y), ev[0]
+        critical = classify_critical_point(field, (x, y))
+        if critical is not PlanStatus.STALLED or speed == 0.0 or s.min_speed == 0.0:
             break
-        k1x, k1y, b, raw = vel
-        speed = math.hypot(k1x, k1y)
-        # ||grad log rho|| = ||grad rho|| / rho vanishes only at critical points of rho; it
-        # stays large where the flow is merely slow (deep in a sensing ring, far away).
-        rho_here = ev[0]
-        log_grad = raw / (s.gain * rho_here) if rho_here > 0.0 else math.inf
-        if (b == 0.0 and log_grad < s.stall_tolerance) or speed == 0.0:
-            critical = classify_critical_point(field, (x, y))
-            if critical is not PlanStatus.STALLED or speed == 0.0 or s.min_speed == 0.0:
-                status = critical
-                what = {PlanStatus.SADDLE: "at a saddle point of rho",
-                        PlanStatus.LOCAL_MAXIMUM: "at a local maximum of rho (a trap)",
-                        }.get(status, "(no critical point could be identified)")
-                if rho_here == 0.0:
-                    why = ("rho is numerically 0 here (next to an unsafe disc) and "
-                           "min_speed = 0")
-                elif speed == 0.0:
-                    why = f"the velocity is exactly 0 (gain*|grad rho| = {raw:.3g} m/s)"
-                else:
-                    why = (f"|grad log rho| = {log_grad:.3g} 1/m < stall_tolerance "
-                           f"{s.stall_tolerance:g}, gain*|grad rho| = {raw:.3g} m/s")
-                message = (f"flow vanished {what} at ({x:.6g}, {y:.6g}): {why}, "
-                           f"{dist_goal:.4g} m from the goal")
-                break
-            # Not a critical point, only a slow flow: min_speed keeps it moving.
-        h = h_next if adaptive else s.dt
-        if horizon is not None:
-            h = min(h, horizon - t)
-        max_len = min(s.clearance_fraction * ev[3], s.max_step_length, dist_goal)
-        if h * speed > max_len:
-            h = max_len / speed
-        rho = ev[0]
-        growth = 2.0
-        for _attempt in range(_MAX_HALVINGS):
-            nx = x + h * k1x
-            ny = y + h * k1y
-            nev = field.evaluate_point(nx, ny)
-            if not nev[3] > 0.0:  # cannot happen with step <= clearance_fraction * clearance
-                h *= 0.5
-                continue
-            if b == 0.0 and nev[0] < rho * (1.0 - _RHO_SLACK):
-                h *= 0.5
-                continue
-            nvel = _velocity(field, s, delta, nx, ny, nev)
-            if adaptive:
-                # Error control of the Euler step by its embedded Heun estimate
-                # |x_heun - x_euler| = h |u(x_new) - u(x)| / 2 <= step_rtol * h |u(x)|
-                # (no zig-zag, curves resolved).
-                dk = math.hypot(nvel[0] - k1x, nvel[1] - k1y)
-                if dk > rel * speed:
-                    h *= max(0.2, 0.9 * rel * speed / dk)
-                    continue
-                growth = 2.0 if dk == 0.0 else min(2.0, 0.9 * rel * speed / dk)
-            break
+        skip = 1
+    dist_goal = math.hypot(x - field.goal[0], y - field.goal[1])
+    if code == kernels.GOAL_REACHED:
+        status, message = PlanStatus.GOAL_REACHED, f"within {s.goal_tolerance} m of the goal"
+    elif code == kernels.HORIZON:
+        status, message = PlanStatus.HORIZON, f"horizon {s.horizon} s reached"
+    elif code == kernels.STEP_LIMIT:
+        status, message = PlanStatus.STEP_LIMIT, f"max_steps = {s.max_steps} used up while still moving"
+    elif code == kernels.COLLAPSED:
+        status = PlanStatus.STALLED
+        message = f"step size collapsed at ({x:.6g}, {y:.6g}): no step along the flow is accepted"
+    else:
+        status = critical
+        what = {PlanStatus.SADDLE: "at a saddle point of rho",
+                PlanStatus.LOCAL_MAXIMUM: "at a local maximum of rho (a trap)",
+                }.get(status, "(no critical point could be identified)")
+        if rho_here == 0.0:
+            why = "rho is numerically 0 here (next to an unsafe disc) and min_speed = 0"
+        elif speed == 0.0:
+            why = f"the velocity is exactly 0 (gain*|grad rho| = {raw:.3g} m/s)"
         else:
-            status = PlanStatus.STALLED
-            message = (f"step size collapsed at ({x:.6g}, {y:.6g}): no step along the flow "
-                       f"is accepted")
-            break
-        vel = nvel
-        x, y, ev = nx, ny, nev
-        t += h
-        xs.append(x)
-        ys.append(y)
-        ts.append(t)
-        if ev[3] < min_clear:
-            min_clear = ev[3]
-        h_next = h * growth
+            log_grad = raw / (s.gain * rho_here) if rho_here > 0.0 else math.inf
+            why = (f"|grad log rho| = {log_grad:.3g} 1/m < stall_tolerance "
+                   f"{s.stall_tolerance:g}, gain*|grad rho| = {raw:.3g} m/s")
+        message = f"flow vanished {what} at ({x:.6g}, {y:.6g}): {why}, {dist_goal:.4g} m from the goal"
+    min_clear = float(state[4])
+    xs, ys, ts = xs[:n], ys[:n], ts[:n]
 
     points = np.column_stack([xs, ys])
     times = np.asarray(ts)
@@ -387,7 +349,7 @@ def plan_path(field: DensityField, start, settings: PlannerSettings | None = Non
     times.setflags(write=False)
     return PlannedPath(points=points, times=times,
                        reached_goal=status is PlanStatus.GOAL_REACHED,
-                       reason=status, message=message, min_clearance=float(min_clear))
+                       reason=status, message=message, min_clearance=min_clear)
 
 
 def segments_clear_of_unsafe(field: DensityField, points) -> np.ndarray:
