@@ -43,7 +43,9 @@ def test_the_density_kernel_is_the_fields_numpy_evaluation():
             assert tuple(row) == field.evaluate_point(x, y)
 
 
-def test_the_flow_kernel_is_the_python_flow():
+def test_the_flow_kernel_is_the_flow_of_the_numpy_gradient():
+    """Outside 2 delta of the goal u = saturate(gain grad rho) (raised to min_speed), inside delta
+    u = saturate(-k (x - goal)), between them a convex blend of the two; grad rho from numpy."""
     rng = np.random.default_rng(6)
     s = planner.PlannerSettings()
     for _ in range(3):
@@ -51,14 +53,27 @@ def test_the_flow_kernel_is_the_python_flow():
         delta = planner._effective_near_goal_radius(field, s)
         p = params_of(field, s, delta)
         goal = np.asarray(field.goal)
-        pts = np.concatenate([rng.uniform(-5, 6, (200, 2)), goal + rng.normal(0, 0.3, (50, 2))])
-        for x, y in pts:
-            ev = field.evaluate_point(x, y)
-            if not ev[3] > 0.0:
-                continue
-            want = planner._velocity(field, s, delta, x, y, ev)
-            got = kernels.velocity(field.kernel_table, goal, p, x, y)
-            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+        pts = np.concatenate([rng.uniform(-5, 6, (200, 2)), goal + rng.normal(0, 0.3, (100, 2))])
+        pts = pts[field.rho(pts) > 0]
+        grad = field.gradient(pts)
+        for (x, y), g in zip(pts, grad):
+            flow = np.array(planner.saturate(*(s.gain * g), s.saturation))
+            speed = np.hypot(*flow)
+            if 0 < speed < s.min_speed:
+                flow *= s.min_speed / speed
+            attract = np.array(planner.saturate(*(-s.near_goal_gain * (np.array([x, y]) - goal)), s.saturation))
+            d = np.hypot(x - goal[0], y - goal[1])
+            ux, uy, b, raw = kernels.velocity(field.kernel_table, goal, p, x, y)
+            assert raw == pytest.approx(s.gain * np.hypot(*g), rel=1e-9, abs=1e-300)
+            if d >= 2 * delta:
+                assert b == 0.0
+                np.testing.assert_allclose((ux, uy), flow, rtol=1e-9, atol=1e-12)
+            elif d <= delta:
+                assert b == 1.0
+                np.testing.assert_allclose((ux, uy), attract, rtol=1e-12, atol=1e-15)
+            else:
+                assert 0.0 <= b <= 1.0          # the smooth step saturates numerically near its ends
+                np.testing.assert_allclose((ux, uy), (1 - b) * flow + b * attract, rtol=1e-9, atol=1e-12)
 
 
 def test_the_shell_where_rho_underflows_flows_radially_away():

@@ -46,6 +46,7 @@ from typing import Iterable
 
 import numpy as np
 from legged_density_planner.common.interfaces import CircularObstacle, obstacles_from_flat  # noqa: F401 - the planner's inputs
+from legged_density_planner.planning import kernels
 from legged_density_planner.common.validation import (MAX_ABS_COORDINATE, finite_number, point2,
                                                       positive_number)
 
@@ -97,21 +98,8 @@ def _smooth_step_open_interval(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def smooth_step_scalar(t: float) -> tuple[float, float]:
-    """(fbar(t), dfbar/dt) for one float, with ``math`` (the planner's fast path)."""
-    if t <= 0.0:
-        return 0.0, 0.0
-    if t >= 1.0:
-        return 1.0, 0.0
-    tc = min(max(t, _T_CLIP), 1.0 - _T_CLIP)
-    one_minus = 1.0 - tc
-    z = (1.0 - 2.0 * tc) / (tc * one_minus)
-    az = abs(z)
-    if az > _EXP_CUTOFF:
-        return (0.0 if z > 0.0 else 1.0), 0.0
-    e = math.exp(-az)
-    inv = 1.0 / (1.0 + e)
-    value = e * inv if z >= 0.0 else inv
-    return value, e * inv * inv * (1.0 / (tc * tc) + 1.0 / (one_minus * one_minus))
+    """(fbar(t), dfbar/dt) for one float (the planner's kernel, ``planning.kernels.smooth_step``)."""
+    return kernels.smooth_step(float(t))
 
 
 # --------------------------------------------------------------------------- validation
@@ -172,14 +160,12 @@ class DensityField:
         self._r2 = self._r ** 2
         self._w = self._s ** 2 - self._r2
         self._s2 = self._s ** 2
-        # Tuples for the scalar fast path (plain floats, no numpy per call).
-        self._scalar = tuple((ob.center[0], ob.center[1], ob.radius, ob.radius ** 2,
-                              ob.sensing_radius ** 2, 1.0 / (ob.sensing_radius ** 2 - ob.radius ** 2))
-                             for ob in obstacles)
+        # per disc (cx, cy, r, r^2, s^2, 1 / (s^2 - r^2)): the rows of the planner's kernels (planning.kernels)
+        self.kernel_table = np.array([(ob.center[0], ob.center[1], ob.radius, ob.radius ** 2, ob.sensing_radius ** 2,
+                                       1.0 / (ob.sensing_radius ** 2 - ob.radius ** 2)) for ob in obstacles],
+                                     dtype=float).reshape(k, 6)
         # Points with V < V_floor count as the goal (see module docstring).
         self._v_floor = math.exp(-300.0 / (1.0 + alpha_f))
-        # The same rows as one array, for the planner's kernels (planning.kernels)
-        self.kernel_table = np.array(self._scalar, dtype=float).reshape(k, 6)
         for i, ob in enumerate(obstacles):
             dx, dy = self._goal[0] - ob.center[0], self._goal[1] - ob.center[1]
             if dx * dx + dy * dy <= ob.radius ** 2:
@@ -328,43 +314,12 @@ class DensityField:
         """(rho, d rho/dx, d rho/dy, clearance) at one point with plain floats.
 
         The same mathematics as :meth:`rho_and_gradient` (the tests check they agree),
-        without numpy's per-call overhead; used by the planner's integration loop.
+        without numpy's per-call overhead: the planner's kernel (``planning.kernels.evaluate``).
         ``clearance`` is :meth:`signed_clearance` (``inf`` without obstacles).
         The caller guarantees finite x, y.
         """
-        prod = 1.0
-        gpx = 0.0
-        gpy = 0.0
-        clearance = math.inf
-        for cx, cy, r, r2, s2, inv_w in self._scalar:
-            dx = x - cx
-            dy = y - cy
-            d2 = dx * dx + dy * dy
-            c = math.sqrt(d2) - r
-            if c < clearance:
-                clearance = c
-            if d2 >= s2:
-                continue
-            if d2 <= r2:
-                prod = 0.0
-                gpx = 0.0
-                gpy = 0.0
-                continue
-            value, dvalue = smooth_step_scalar((d2 - r2) * inv_w)
-            # product rule: grad(P * phi) = phi grad P + P grad phi
-            k = dvalue * 2.0 * inv_w * prod
-            gpx = value * gpx + k * dx
-            gpy = value * gpy + k * dy
-            prod *= value
-        ex = x - self._goal[0]
-        ey = y - self._goal[1]
-        v = ex * ex + ey * ey
-        if v < self._v_floor:
-            return math.inf, 0.0, 0.0, clearance
-        v_alpha = math.exp(-self._alpha * math.log(v))  # V^-alpha
-        rho = prod * v_alpha
-        kg = 2.0 * self._alpha * rho / v
-        return rho, v_alpha * gpx - kg * ex, v_alpha * gpy - kg * ey, clearance
+        return kernels.evaluate(self.kernel_table, self._goal[0], self._goal[1], self._alpha, self._v_floor,
+                                float(x), float(y))
 
     # ---------------------------------------------------------------- internals
     def _d2(self, pts: np.ndarray) -> np.ndarray:

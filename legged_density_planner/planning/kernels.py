@@ -10,8 +10,9 @@ the Hessian and either stops or resumes the kernel. ``test/test_planner_kernels.
 the kernels against the field's numpy evaluation and the Python flow, which stay the
 reference.
 
-The obstacle table (n, 6) holds per disc (cx, cy, r, r^2, s^2, 1 / (s^2 - r^2)), the
-field's own scalar tuple (``DensityField._scalar``).
+The obstacle table (n, 6) holds per disc (cx, cy, r, r^2, s^2, 1 / (s^2 - r^2))
+(``DensityField.kernel_table``). ``DensityField.evaluate_point`` and ``smooth_step_scalar``
+and the planner's ``flow_velocity`` call these kernels too: there is one scalar path.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ N_PARAMS = 15
 
 @helper
 def _smooth_step(t):
-    """(fbar(t), dfbar/dt): density.smooth_step_scalar."""
+    """(fbar(t), dfbar/dt) of density's smooth step (its module docstring has the numerics)."""
     if t <= 0.0:
         return 0.0, 0.0
     if t >= 1.0:
@@ -141,6 +142,12 @@ def _velocity(table, goal_x, goal_y, p, x, y, rho, grx, gry):
     return fx, fy, 0.0, raw
 
 
+@kernel(types.UniTuple(float64, 2)(float64,))
+def smooth_step(t):
+    """(fbar(t), dfbar/dt) for one float: density.smooth_step_scalar."""
+    return _smooth_step(t)
+
+
 @kernel(types.UniTuple(float64, 4)(F2, float64, float64, float64, float64, float64, float64))
 def evaluate(table, goal_x, goal_y, alpha, v_floor, x, y):
     """(rho, d rho/dx, d rho/dy, clearance) at (x, y): DensityField.evaluate_point."""
@@ -235,4 +242,4 @@ def integrate(table, goal, p, state, max_steps, skip_check, xs, ys, ts, n):
     return status, n, used
 
 
-KERNELS = (evaluate, velocity, integrate)     # test_jit: one signature each, cached
+KERNELS = (evaluate, velocity, integrate, smooth_step)     # test_jit: one signature each, cached

@@ -69,8 +69,7 @@ import numpy as np
 from legged_density_planner.common.validation import (check_positive_fields, integer_at_least,
                                                       nonnegative_number, number_in_range, positive_number)
 from legged_density_planner.planning.assumptions import AssumptionError, Restored, restore_assumptions  # noqa: F401
-from legged_density_planner.planning.density import (CircularObstacle, DensityField, as_points,
-                                            smooth_step_scalar)
+from legged_density_planner.planning.density import CircularObstacle, DensityField, as_points
 from legged_density_planner.planning import kernels
 from legged_density_planner.planning.approach import Approach, plan_approach, segment_plan, too_close
 from legged_density_planner.planning.escape import Escape, EscapeGraph, segment_clearance
@@ -184,8 +183,8 @@ def flow_velocity(field: DensityField, point, settings: PlannerSettings | None =
     s = make_settings(settings, **overrides)
     pts, _ = as_points(point, "point")
     x, y = float(pts[0, 0]), float(pts[0, 1])
-    delta = _effective_near_goal_radius(field, s)
-    ux, uy, _, _ = _velocity(field, s, delta, x, y, field.evaluate_point(x, y))
+    params = _flow_params(field, s, _effective_near_goal_radius(field, s))
+    ux, uy, _, _ = kernels.velocity(field.kernel_table, np.asarray(field.goal, dtype=float), params, x, y)
     return np.array([ux, uy])
 
 
@@ -195,42 +194,18 @@ def _effective_near_goal_radius(field: DensityField, s: PlannerSettings) -> floa
     return min(s.near_goal_radius, 0.25 * goal_clearance)
 
 
-def _velocity(field: DensityField, s: PlannerSettings, delta: float, x: float, y: float, ev):
-    """(ux, uy, blend b, raw flow speed gain * ||grad rho||) at (x, y); see the module doc."""
-    rho, gx, gy, _ = ev
-    ex = x - field.goal[0]
-    ey = y - field.goal[1]
-    d2 = ex * ex + ey * ey
-    outer2 = 4.0 * delta * delta
-    if delta <= 0.0 or d2 >= outer2:
-        b = 0.0
-    elif d2 <= delta * delta:
-        b = 1.0
-    else:
-        b, _ = smooth_step_scalar((outer2 - d2) / (outer2 - delta * delta))
-    fx = s.gain * gx
-    fy = s.gain * gy
-    raw = math.hypot(fx, fy)
-    if b >= 1.0:
-        fx = fy = 0.0
-    else:
-        if raw == 0.0 and rho == 0.0 and s.min_speed > 0.0:
-            # In the shell where rho underflows to 0 the gradient is 0 too; its direction's
-            # exact limit there is radially away from the disc.
-            _, ob = field.nearest_obstacle((x, y))
-            fx, fy = x - ob.center[0], y - ob.center[1]
-            n = math.hypot(fx, fy)
-            fx, fy = fx / n * s.min_speed, fy / n * s.min_speed
-        else:
-            fx, fy = saturate(fx, fy, s.saturation)
-            sp = math.hypot(fx, fy)
-            if 0.0 < sp < s.min_speed:
-                k = s.min_speed / sp
-                fx, fy = fx * k, fy * k
-    if b > 0.0:
-        ax, ay = saturate(-s.near_goal_gain * ex, -s.near_goal_gain * ey, s.saturation)
-        return (1.0 - b) * fx + b * ax, (1.0 - b) * fy + b * ay, b, raw
-    return fx, fy, 0.0, raw
+def _flow_params(field: DensityField, s: PlannerSettings, delta: float) -> np.ndarray:
+    """The parameter vector of the flow and integration kernels (planning.kernels.P_*)."""
+    p = np.empty(kernels.N_PARAMS)
+    p[kernels.P_ALPHA], p[kernels.P_V_FLOOR] = field.alpha, field.v_floor
+    p[kernels.P_GAIN], p[kernels.P_SATURATION], p[kernels.P_MIN_SPEED] = s.gain, s.saturation, s.min_speed
+    p[kernels.P_NEAR_GOAL_GAIN], p[kernels.P_DELTA] = s.near_goal_gain, delta
+    p[kernels.P_GOAL_TOL] = s.goal_tolerance
+    p[kernels.P_HORIZON] = math.inf if s.horizon is None else s.horizon
+    p[kernels.P_ADAPTIVE] = 1.0 if s.method == "adaptive" else 0.0
+    p[kernels.P_REL], p[kernels.P_CLEARANCE_FRACTION] = 2.0 * s.step_rtol, s.clearance_fraction
+    p[kernels.P_MAX_STEP], p[kernels.P_STALL_TOL], p[kernels.P_DT] = s.max_step_length, s.stall_tolerance, s.dt
+    return p
 
 
 def classify_critical_point(field: DensityField, point, newton_tolerance: float = 1e-3) -> PlanStatus:
@@ -286,17 +261,7 @@ def plan_path(field: DensityField, start, settings: PlannerSettings | None = Non
         raise ValueError(f"start ({x}, {y}) lies inside the unsafe set of obstacles[{k}] "
                          f"(center {ob.center}, radius {ob.radius})")
 
-    delta = _effective_near_goal_radius(field, s)
-    params = np.empty(kernels.N_PARAMS)
-    params[kernels.P_ALPHA], params[kernels.P_V_FLOOR] = field.alpha, field.v_floor
-    params[kernels.P_GAIN], params[kernels.P_SATURATION], params[kernels.P_MIN_SPEED] = s.gain, s.saturation, s.min_speed
-    params[kernels.P_NEAR_GOAL_GAIN], params[kernels.P_DELTA] = s.near_goal_gain, delta
-    params[kernels.P_GOAL_TOL] = s.goal_tolerance
-    params[kernels.P_HORIZON] = math.inf if s.horizon is None else s.horizon
-    params[kernels.P_ADAPTIVE] = 1.0 if s.method == "adaptive" else 0.0
-    params[kernels.P_REL], params[kernels.P_CLEARANCE_FRACTION] = 2.0 * s.step_rtol, s.clearance_fraction
-    params[kernels.P_MAX_STEP], params[kernels.P_STALL_TOL], params[kernels.P_DT] = \
-        s.max_step_length, s.stall_tolerance, s.dt
+    params = _flow_params(field, s, _effective_near_goal_radius(field, s))
     table, goal = field.kernel_table, np.asarray(field.goal, dtype=float)
     xs, ys, ts = np.empty(s.max_steps + 1), np.empty(s.max_steps + 1), np.empty(s.max_steps + 1)
     xs[0], ys[0], ts[0] = x, y, 0.0
@@ -309,9 +274,9 @@ def plan_path(field: DensityField, start, settings: PlannerSettings | None = Non
         if code != kernels.CANDIDATE:
             break
         # the flow vanishes here: a critical point of rho, or only a slow flow (min_speed keeps it moving)
-        ev = field.evaluate_point(x, y)
-        k1x, k1y, _b, raw = _velocity(field, s, delta, x, y, ev)
-        speed, rho_here = math.hypot(k1x, k1y), ev[0]
+        rho_here = field.evaluate_point(x, y)[0]
+        k1x, k1y, _b, raw = kernels.velocity(table, goal, params, x, y)
+        speed = math.hypot(k1x, k1y)
         critical = classify_critical_point(field, (x, y))
         if critical is not PlanStatus.STALLED or speed == 0.0 or s.min_speed == 0.0:
             break
