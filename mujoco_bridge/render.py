@@ -317,8 +317,8 @@ class SceneDrawer:
             d = b - a
             length = float(np.hypot(*d))
             c, s = d / length
-            # a flat box along the segment: 12 triangles (a capsule has hundreds, and 240 of them
-            # cost 110-190 ms a frame in the software renderer)
+            # a flat box along the segment: 12 triangles (a capsule has hundreds, and a path of them
+            # was slow in the software renderer: README "The video of a run")
             geom.type = mujoco.mjtGeom.mjGEOM_BOX
             geom.size[:] = [0.5 * length + 0.6 * half_width, half_width, 0.006]
             geom.pos[:] = [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), z]

@@ -13,9 +13,9 @@ the .dae), into a cache folder, and returns ``{stem: path}``:
   wants, +Y up: the link frame's (x, y, z) is stored as (x, z, -y) (:data:`LINK_TO_GLTF`),
   which a viewer that follows the specification turns back into its +Z-up world.
 
-**Simplified.** The meshes are CAD exports (the trunk alone 351k triangles, 28 MB):
-MuJoCo's software renderer took 250 ms a frame for the trunk alone, and its STL reader
-refuses more than 200k faces. Each mesh is welded (duplicate vertices merged) and
+**Simplified.** The meshes are CAD exports (the trunk alone has hundreds of thousands of
+triangles): MuJoCo's software renderer was slow on them (README "The video of a run"), and
+its STL reader refuses more than 200k faces. Each mesh is welded (duplicate vertices merged) and
 decimated by quadric error (fast-simplification, through trimesh) to at most
 :data:`MAX_FACES` faces (the trunk 40k, the legs' 8k; the head's sensors have fewer); the bounding box moves by less
 than 2 mm. Both formats hold the same simplified mesh.

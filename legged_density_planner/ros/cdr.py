@@ -398,9 +398,9 @@ def _uniform_points(r: _Reader, n: int, transforms, velocities, offsets) -> bool
 class TfEncoder:
     """``tf2_msgs/msg/TFMessage`` CDR bytes for a fixed list of (parent, child) frame pairs:
     the frame names fix the message's layout, so it is laid out once and each message only
-    writes the stamp and the 7 doubles of each transform into a copy of the template (the
-    rosbags serializer took 250 us for the 12 joints of the Go1, this 10; test_cdr checks
-    both give the same bytes)."""
+    writes the stamp and the 7 doubles of each transform into a copy of the template, far
+    cheaper than building the message for rosbags' serializer (README "Watching a run");
+    test_transforms checks both give the same bytes)."""
 
     def __init__(self, pairs):
         self.pairs = tuple((str(p), str(c)) for p, c in pairs)

@@ -301,10 +301,10 @@ class FoxgloveView(StackNode):
 
     def spin_pending(self) -> int:
         """Run this node's ready callbacks in an executor of its own, from the caller's thread,
-        without waiting (the bringup calls it after each slice of the run). Its 13 subscriptions
+        without waiting (the bringup calls it after each slice of the run). Its subscriptions
         stay out of the waits of the run's executor, which the lockstep loop enters many times a
-        tick (in it they cost the run 11 % of its CPU with a client connected; a thread of its
-        own cost more, contending for the GIL)."""
+        tick; a thread of its own would contend for the GIL (README "Watching a run" has both
+        measured)."""
         if self._executor is None:
             from rclpy.executors import SingleThreadedExecutor
 

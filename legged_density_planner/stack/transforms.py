@@ -75,7 +75,7 @@ def string_message(text: str) -> bytes:
 
 @functools.lru_cache(maxsize=1)
 def _description() -> bytes:
-    return string_message(tf_tree.urdf_text())      # 50 kB through rosbags: 80 ms, once
+    return string_message(tf_tree.urdf_text())      # the URDF through rosbags' serializer, once
 
 
 def decode_tf(raw: bytes) -> list[tuple[int, tf_tree.Transform]]:
