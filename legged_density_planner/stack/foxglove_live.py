@@ -236,7 +236,8 @@ class FoxgloveView(StackNode):
             if latched:
                 self._latched[name] = raw
             if derived_tf:
-                self._keep_state(topic, raw)
+                if grf_channel.has_sinks():      # the arrows need the newest base pose and joints
+                    self._keep_state(topic, raw)
                 if tf_channel.has_sinks():
                     out = self.source.on_message(topic, raw)
                     if out is not None:
@@ -256,7 +257,7 @@ class FoxgloveView(StackNode):
                 js = cdr.decode_joint_state(raw)
                 self._last_joints = js.position[robot.permutation(list(js.name), robot.JOINT_NAMES)]
         except (ValueError, KeyError, IndexError):
-            pass                      # counted by the transform source on the same message
+            pass                      # the arrows wait for a state that decodes
 
     def _log_grf(self, raw: bytes, channel) -> None:
         fg = self._fg.messages
