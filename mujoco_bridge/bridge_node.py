@@ -121,6 +121,7 @@ SPECS = [
 
 
 WRENCH_MAX_AGE = 1.0    # s of sim time: an older push is refused
+MIN_TICK_PERIOD_S = 0.002       # s: the shortest period of a stepping timer (rclpy timers, a 500 Hz loop)
 ANNOUNCE_PERIOD = 0.05  # wall s: the state at t = 0 goes out again this often until the clock starts
 
 
@@ -139,6 +140,7 @@ class MujocoBridgeNode(StackNode):
         self.world = scenario.load_scenario(p["scenario"]) if p["scenario"] else None
         self.sim = self._make_sim(p)
         control_dt = self.sim.settings.control_dt
+        self._tick_period = max(control_dt, MIN_TICK_PERIOD_S)     # s of wall: the stepping timers'
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
         self.lockstep_timeout = p["lockstep_timeout"]
         self.late_command_hold = p["late_command_hold"]
@@ -150,7 +152,6 @@ class MujocoBridgeNode(StackNode):
         self.last_reject_reason = ""
         self.got_first_command = False
         self._reported_lowered = False
-        self.free_running = False
         self._free_run_timer = None     # lockstep: steps at the wall clock's pace while free-running
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
         self.start_timeout = p["start_timeout"]
@@ -218,7 +219,7 @@ class MujocoBridgeNode(StackNode):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.loop is None:
             if self.mode == "realtime":
-                self.create_timer(max(control_dt, 0.002), self._realtime_tick, clock=self.wall)
+                self.create_timer(self._tick_period, self._realtime_tick, clock=self.wall)
             else:
                 self.create_timer(0.05, self._lockstep_watchdog, clock=self.wall)
 
@@ -410,12 +411,10 @@ class MujocoBridgeNode(StackNode):
             return
         if not self.free_running and self.watchdog.expired(now):
             self.counters["lockstep_timeouts"] += 1
-            self.free_running = True
             self.pacer.start(now, self.sim.time)
             # a timer at the control rate: at this watchdog's 0.05 s period each call found more
             # ticks due than max_catch_up and stepped one (at 500 Hz, sim time at 1/25 of the wall's)
-            period = max(self.sim.settings.control_dt, 0.002)
-            self._free_run_timer = self.create_timer(period, self._free_run_tick, clock=self.wall)
+            self._free_run_timer = self.create_timer(self._tick_period, self._free_run_tick, clock=self.wall)
             self.get_logger().error(
                 f"no command for tick t = {self.sim.time:.3f} s within {self.lockstep_timeout} s wall: "
                 "free-running (damping mode after command_timeout) until commands return")
@@ -425,8 +424,12 @@ class MujocoBridgeNode(StackNode):
         if self.free_running:
             self._realtime_steps(time.monotonic(), hold=True)
 
+    @property
+    def free_running(self) -> bool:
+        """Lockstep without commands for lockstep_timeout: stepping at the wall clock's pace."""
+        return self._free_run_timer is not None
+
     def _stop_free_run(self) -> None:
-        self.free_running = False
         if self._free_run_timer is not None:
             self.destroy_timer(self._free_run_timer)
             self._free_run_timer = None
