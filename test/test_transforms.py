@@ -164,3 +164,25 @@ def test_the_feet_in_the_base_frame_are_the_chain_of_the_published_joints():
         tree = static | {t.child: t for t in links.joint_transforms(joints)}
         chain = np.array([tf_tree.lookup(tree, f, codec.BASE_FRAME).translation for f in robot.FOOT_FRAMES])
         np.testing.assert_allclose(links.feet_in_base(joints), chain, atol=1e-12)
+
+
+def test_robot_state_publisher_latches_the_model_and_without_tf2_subscribes_to_nothing(executor):
+    """Here rclpy has no tf2_msgs: the node publishes /robot_description (latched, so a viewer that
+    comes later gets it) and builds no transform source and no subscription."""
+    import rclpy
+    from ros_helpers import spin_until
+    from std_msgs.msg import String
+
+    from legged_density_planner.ros.qos import LATCHED
+    from legged_density_planner.stack.live_tf import RobotStatePublisher
+
+    node = RobotStatePublisher(context=executor.context)
+    executor.add_node(node)
+    assert not node.tf_on_dds and not hasattr(node, "source")
+    assert node.get_subscriptions_info_by_topic("/odom") == []
+    got = []
+    listener = rclpy.create_node("viewer", context=executor.context)
+    listener.create_subscription(String, "robot_description", lambda m: got.append(m.data), LATCHED)
+    executor.add_node(listener)
+    spin_until(executor, lambda: got, timeout=10)
+    assert got[0] == tf_tree.urdf_text()

@@ -10,26 +10,16 @@ have the transforms.
 
 from __future__ import annotations
 
-import importlib
-
 from std_msgs.msg import String
 
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.stack import transforms as tf
-from legged_density_planner.stack.recorder import message_class
+from legged_density_planner.stack.recorder import importable, message_class
 
 NODE_NAME = "robot_state_publisher"
 NO_TF2_MESSAGE = ("tf2_msgs is not importable here (the PyPI ROS 2 has no tf2_msgs): /tf and /tf_static are "
                   "in the bag and on --foxglove, not on DDS; /robot_description is")
-
-
-def tf2_importable() -> bool:
-    try:
-        importlib.import_module("tf2_msgs.msg")
-    except ImportError:
-        return False
-    return True
 
 
 class RobotStatePublisher(StackNode):
@@ -38,16 +28,15 @@ class RobotStatePublisher(StackNode):
     def __init__(self, *, tf_rate: float = tf.DEFAULT_RATE, **kwargs):
         kwargs.setdefault("node_name", NODE_NAME)
         super().__init__(**kwargs)
-        self.source = tf.TransformSource(tf_rate)
         self.published = 0
         self.description_pub = self.create_publisher(String, tf.ROBOT_DESCRIPTION, LATCHED)
-        self.description_pub.publish(self.source.description())
-        self.tf_on_dds = tf2_importable()
-        if not self.tf_on_dds:
+        self.description_pub.publish(tf.TransformSource.description())
+        self.tf_on_dds = importable(tf.TF_TYPE)
+        if not self.tf_on_dds:       # nothing more to build: every run makes this node
             self.get_logger().warning(NO_TF2_MESSAGE)
             return
-        from tf2_msgs.msg import TFMessage
-
+        self.source = tf.TransformSource(tf_rate)
+        TFMessage = message_class(tf.TF_TYPE)
         self.tf_pub = self.create_publisher(TFMessage, tf.TF, RELIABLE)
         self.static_pub = self.create_publisher(TFMessage, tf.TF_STATIC, LATCHED)
         self.static_pub.publish(self.source.static_message())

@@ -34,7 +34,7 @@ from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import spin_until_idle
 from legged_density_planner.stack import bag, playback
-from legged_density_planner.stack.recorder import message_class
+from legged_density_planner.stack.recorder import importable, message_class
 
 NODE_NAME = "bag_player"
 #: The least history of a replayed volatile topic: a reader that lags behind a burst (a
@@ -42,14 +42,6 @@ NODE_NAME = "bag_player"
 MIN_DEPTH = 1000
 #: s of wall time: a player behind its schedule still serves its services this often.
 SERVICE_PERIOD = 0.01
-
-
-def _importable(msgtype: str) -> bool:
-    try:
-        message_class(msgtype)
-    except ValueError:
-        return False
-    return True
 
 
 def replay_qos(offered_qos) -> QoSProfile:
@@ -78,7 +70,7 @@ class BagPlayer(StackNode):
         self.options = options or playback.PlaybackOptions()
         self.info = playback.check_bag(path)          # BagError before a node exists
         self.path = self.info.path
-        self.selection = playback.select(self.info, self.options, _importable)
+        self.selection = playback.select(self.info, self.options, importable)
         kwargs.setdefault("node_name", NODE_NAME)
         super().__init__(**kwargs)
         self._log = log or (lambda text: print(text, file=sys.stderr, flush=True))

@@ -93,6 +93,15 @@ def message_class(msgtype: str) -> type:
         raise ValueError(f"no Python message class for {msgtype!r}: {exc}") from exc
 
 
+def importable(msgtype: str) -> bool:
+    """Whether rclpy here has the message class of ``msgtype`` (``message_class`` finds it)."""
+    try:
+        message_class(msgtype)
+    except ValueError:
+        return False
+    return True
+
+
 def serialized(msg) -> bag.Serialized:
     """An rclpy message as ``bag.Serialized`` (its type name and CDR bytes), for ``bag.write_bag``."""
     return bag.Serialized(ros_type_name(type(msg)), serialize_message(msg))

@@ -112,7 +112,6 @@ class TransformSource:
         self._base_encoders = {topics.ODOM: cdr.TfEncoder([(ODOM_FRAME, BASE_FRAME)]),
                                topics.GROUND_TRUTH_ODOM: cdr.TfEncoder([(ODOM_FRAME, GROUND_TRUTH_FRAME)])}
         self.refused = 0
-        self.last_joints: np.ndarray | None = None
         self._next: dict[str, float] = {}
         self._perm: tuple | None = None
 
@@ -140,9 +139,7 @@ class TransformSource:
                     return None
                 if self._perm is None or self._perm[0] != js.name:
                     self._perm = (js.name, robot.permutation(list(js.name), robot.JOINT_NAMES))
-                joints = js.position[self._perm[1]]
-                translations, rotations = self.links.joint_arrays(joints)
-                self.last_joints = joints
+                translations, rotations = self.links.joint_arrays(js.position[self._perm[1]])
                 stamp = _ns(js.stamp)
                 return stamp, self._joints_encoder.encode(stamp, translations, rotations)
             if topic in self._base_encoders:
