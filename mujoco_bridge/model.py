@@ -3,6 +3,13 @@
 What is added to the URDF comes from ``urdf/go1_mujoco.yaml``: the free joint, a
 floor, one PD actuator per joint limited to the URDF effort (the driver's law), foot contact
 friction, and vertical cylinder obstacles placed from a scenario.
+
+Geom groups: every geom of the robot's bodies is in :data:`ROBOT_GEOM_GROUP`, the world's
+(floor, obstacles) in :data:`WORLD_GEOM_GROUP`. Groups change no physics (contacts follow
+contype/conaffinity); the simulated lidar casts its rays against the world's group only
+(mujoco_bridge.lidar), so it never sees the robot itself. MuJoCo's viewer draws groups 0-2
+by default and the videos' renderer sets the robot's primitives' group itself
+(mujoco_bridge.render): both still show what they showed.
 """
 
 from __future__ import annotations
@@ -22,6 +29,8 @@ FLOOR = "floor"
 ROOT_JOINT = "root"
 ROBOT_COLLISION_BIT = 1     # robot geoms: contype 1, conaffinity 0 -> no self-collision
 WORLD_COLLISION_BIT = 1     # floor and obstacles: contype 0, conaffinity 1
+WORLD_GEOM_GROUP = 0        # floor and obstacles: what the lidar's rays see
+ROBOT_GEOM_GROUP = 1        # every geom on the robot's bodies: never seen by the lidar
 
 
 def default_settings_path() -> Path:
@@ -97,6 +106,7 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
     solimp = np.array(contact["solimp"], float)
     for geom in spec.geoms:
         geom.contype, geom.conaffinity = ROBOT_COLLISION_BIT, 0
+        geom.group = ROBOT_GEOM_GROUP
         geom.solref, geom.solimp = solref, solimp
     for foot in robot.FOOT_FRAMES:
         body = spec.body(foot)
@@ -146,6 +156,7 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
     material.texrepeat = np.array(scene["floor_size"][:2], float)  # half-lengths: 1 m squares
     floor.material = "floor_checker"
     floor.contype, floor.conaffinity = 0, WORLD_COLLISION_BIT
+    floor.group = WORLD_GEOM_GROUP
     world.add_light(pos=[0, 0, 4.0], dir=[0, 0, -1], castshadow=0,
                     type=int(mujoco.mjtLightType.mjLIGHT_DIRECTIONAL))
 
@@ -158,6 +169,7 @@ def build_spec(obstacles=(), settings: dict | None = None) -> mujoco.MjSpec:
                               rgba=np.array(scene["obstacle_rgba"], float))
         geom.friction = np.array([contact["obstacle_friction"], 0.005, 0.0001])
         geom.contype, geom.conaffinity = 0, WORLD_COLLISION_BIT
+        geom.group = WORLD_GEOM_GROUP
     return spec
 
 
