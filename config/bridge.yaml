@@ -25,6 +25,25 @@ mujoco_bridge:
     encoder_position_noise: 0.0   # rad (the Go1's encoders: off by default)
     encoder_velocity_noise: 0.0   # rad/s
     sensor_seed: 0            # seed of the sensor noise
+    # The trunk lidar (mujoco_bridge.lidar; off by default: a run without it is unchanged). The
+    # figures are a Hokuyo UTM-30LX's, from Hokuyo's UTM-30LX specification sheet: 270 deg
+    # field of view at 0.25 deg steps (1081 beams), 25 ms per scan (40 Hz), guaranteed range
+    # 0.1-30 m, repeated accuracy sigma < 10 mm up to 10 m and < 30 mm beyond (the white
+    # noise drawn), accuracy +-30 mm up to 10 m (a bound for the mapper, not drawn). The
+    # mount (20 cm ahead of and 10 cm above the base origin, level) is this project's choice.
+    lidar: false              # publish sensor_msgs/LaserScan on /scan (frame lidar)
+    lidar_rate: 40.0          # Hz of sim time: the first control tick at or after each k / lidar_rate
+    lidar_fov_deg: 270.0      # deg, centred on the sensor's x axis
+    lidar_beams: 1081         # beams per scan (0.25 deg apart over 270 deg)
+    lidar_range_min: 0.1      # m; a closer hit reads -inf (REP 117)
+    lidar_range_max: 30.0     # m; no hit within it reads +inf
+    lidar_noise_near: 0.01    # m, 1 sigma up to lidar_noise_split
+    lidar_noise_far: 0.03     # m, 1 sigma beyond
+    lidar_noise_split: 10.0   # m
+    lidar_accuracy: 0.03      # m, the systematic bound (not drawn; the obstacle mapper inflates by it)
+    lidar_mount_xyz: [0.2, 0.0, 0.1]   # m, the sensor origin in the base frame
+    lidar_mount_rpy: [0.0, 0.0, 0.0]   # rad, roll, pitch, yaw of the sensor on the base
+    lidar_seed: 0             # seed of the lidar's own noise generator
     kp: [40.0, 40.0, 40.0]    # N m / rad, per joint kind (hip, thigh, calf) or 12 values
     kd: [1.0, 1.0, 1.0]       # N m s / rad
     damping_kd: 2.0           # damping mode: tau = -damping_kd * qd

@@ -17,7 +17,10 @@ Two ways to be driven:
   go out at ``publish_rate`` for the outside (RViz, bags, the planners), /odom being the
   state the controllers used.
 
-Both publish /clock, /obstacles/markers and /bridge/status.
+Both publish /clock, /obstacles/markers and /bridge/status, and with ``lidar`` true the
+trunk lidar's sensor_msgs/LaserScan on /scan (frame ``lidar``; mujoco_bridge.lidar) at
+``lidar_rate`` of sim time, taken at the first control tick at or after each multiple of
+1 / lidar_rate and stamped with its physics time.
 """
 
 from __future__ import annotations
@@ -33,17 +36,19 @@ from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, LaserScan
 from visualization_msgs.msg import MarkerArray
 
 from legged_density_planner.common import robot, scenario
 from legged_density_planner.common.interfaces import MpcFeed, TickController, TickEstimator
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.ros import codec as ros_codec, params, topics
 from legged_density_planner.ros.cdr import stamped_seconds
 from legged_density_planner.ros.inputs import InputRefusals, check_frame, check_numbers, check_stamp
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.ros.spin import run_node
+from mujoco_bridge.lidar import SimLidar
 from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer
 from mujoco_bridge.model import load_settings
 from mujoco_bridge.mpc_client import TopicMpcFeed
@@ -64,6 +69,14 @@ def _vector3_ok(value) -> str | None:
         return f"needs 3 finite values of at most 100 in size, got {list(value)}"
     return None
 
+
+def _angles3_ok(value) -> str | None:
+    if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in value):
+        return f"needs 3 finite angles of at most 2 pi in size (roll, pitch, yaw), got {list(value)}"
+    return None
+
+
+_LIDAR = LidarSpec()        # the lidar parameters' defaults: a Hokuyo UTM-30LX (common.lidar)
 
 SPECS = [
     params.Spec("mode", "lockstep", "lockstep: physics waits for each tick's command; realtime: wall clock",
@@ -97,6 +110,33 @@ SPECS = [
                 read_only=True),
     params.Spec("sensor_seed", 0, "seed of the sensor noise (a lockstep run is repeatable)", 0, 2 ** 31 - 1,
                 read_only=True),
+    params.Spec("lidar", False, "simulate the trunk lidar: sensor_msgs/LaserScan on /scan (frame lidar) at "
+                "lidar_rate of sim time, at the first control tick at or after each multiple of 1 / lidar_rate",
+                read_only=True),
+    params.Spec("lidar_rate", _LIDAR.rate, "lidar scans per sim second (at most one per control tick)",
+                0.1, 1000.0, read_only=True),
+    params.Spec("lidar_fov_deg", _LIDAR.fov_deg, "lidar field of view, deg, centred on its x axis", 1.0, 360.0,
+                read_only=True),
+    params.Spec("lidar_beams", _LIDAR.beams, "lidar beams per scan (evenly over the field of view, ends included)",
+                2, 100000, read_only=True),
+    params.Spec("lidar_range_min", _LIDAR.range_min, "lidar minimum range, m (a closer hit reads -inf)",
+                0.001, 100.0, read_only=True),
+    params.Spec("lidar_range_max", _LIDAR.range_max, "lidar maximum range, m (no hit within it reads +inf); "
+                "> lidar_range_min", 0.01, 1000.0, read_only=True),
+    params.Spec("lidar_noise_near", _LIDAR.noise_near, "lidar range white noise (1 sigma) up to lidar_noise_split, m",
+                0.0, 1.0, read_only=True),
+    params.Spec("lidar_noise_far", _LIDAR.noise_far, "lidar range white noise (1 sigma) beyond lidar_noise_split, m",
+                0.0, 1.0, read_only=True),
+    params.Spec("lidar_noise_split", _LIDAR.noise_split, "lidar range at which the noise goes from near to far, m",
+                0.001, 1000.0, read_only=True),
+    params.Spec("lidar_accuracy", _LIDAR.accuracy, "lidar systematic accuracy bound, m (not drawn: the obstacle "
+                "mapper inflates what it maps by it)", 0.0, 1.0, read_only=True),
+    params.Spec("lidar_mount_xyz", [float(v) for v in _LIDAR.mount_xyz], "lidar position on the base, m "
+                "(x, y, z in the base frame; base -> lidar on /tf_static)", check=_vector3_ok, read_only=True),
+    params.Spec("lidar_mount_rpy", [float(v) for v in _LIDAR.mount_rpy], "lidar orientation on the base, rad "
+                "(roll, pitch, yaw)", check=_angles3_ok, read_only=True),
+    params.Spec("lidar_seed", 0, "seed of the lidar's range noise (its own generator: the IMU's noise is the "
+                "same with the lidar on or off)", 0, 2 ** 31 - 1, read_only=True),
     params.Spec("kp", [40.0, 40.0, 40.0], "PD stiffness (1, 3 or 12 values)", check=_gains_ok),
     params.Spec("kd", [1.0, 1.0, 1.0], "PD damping (1, 3 or 12 values)", check=_gains_ok),
     params.Spec("damping_kd", 2.0, "damping-mode gain", 0.0, 50.0),
@@ -139,6 +179,7 @@ class MujocoBridgeNode(StackNode):
         self.state_source = p["state_source"]
         self.world = scenario.load_scenario(p["scenario"]) if p["scenario"] else None
         self.sim = self._make_sim(p)
+        self.lidar_spec, self.lidar = self._make_lidar(p)
         control_dt = self.sim.settings.control_dt
         self._tick_period = max(control_dt, MIN_TICK_PERIOD_S)     # s of wall: the stepping timers'
         self.ticks_per_clock = max(1, round(p["control_rate"] / p["clock_rate"])) if p["clock_rate"] > 0 else 1
@@ -173,12 +214,15 @@ class MujocoBridgeNode(StackNode):
             self.sim.time, [(c.x, c.y, c.radius) for c in self.sim.obstacles],
             height=load_settings()["scene"]["obstacle_height"]))
         self._publish_state()
+        self._lidar_tick()          # the scan of t = 0
         self._first_matched = [pub.get_subscription_count() for pub in self._state_pubs]
         self.get_logger().info(
             f"Go1 ready in {self.mode} mode, {'control loop in process' if self.loop else 'external controller'}: "
             f"{p['physics_rate']:.0f} Hz physics, {p['control_rate']:.0f} Hz control, "
             f"/clock at {p['control_rate'] / self.ticks_per_clock:g} Hz, "
-            f"{len(self.sim.obstacles)} obstacles, scenario {self.world.name if self.world else 'none'}")
+            f"{len(self.sim.obstacles)} obstacles, scenario {self.world.name if self.world else 'none'}"
+            + (f", lidar {self.lidar_spec.beams} beams at {self.lidar_spec.rate:g} Hz on {self.pub_scan.topic_name}"
+               if self.lidar is not None else ""))
 
     def _make_interfaces(self, p, controller, mpc, remote_mpc, estimator) -> None:
         """Publishers, and the control loop in process (with ``controller``) or the
@@ -193,6 +237,9 @@ class MujocoBridgeNode(StackNode):
         self.pub_markers = self.create_publisher(MarkerArray, topics.OBSTACLE_MARKERS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.BRIDGE_STATUS, RELIABLE)
         self.create_subscription(WrenchStamped, topics.BASE_WRENCH, self._on_wrench, RELIABLE)
+        self.pub_scan = self.create_publisher(LaserScan, topics.SCAN, RELIABLE) if self.lidar is not None else None
+        self._next_scan = 0.0       # s of sim time: the next scan is due at the first tick at or after it
+        self.scans_published = 0
         self._state_pubs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_contacts, self.pub_imu)
         self._imu_variances = self.sim.sensors.noise.imu_variances(control_dt)
 
@@ -241,6 +288,17 @@ class MujocoBridgeNode(StackNode):
         height, _ = robot.nominal_stand()
         sim.reset([x, y, height], yaw)
         return sim
+
+    def _make_lidar(self, p) -> tuple[LidarSpec | None, SimLidar | None]:
+        """(spec, simulated lidar) with ``lidar`` true, else (None, None). The lidar parameters
+        are checked together either way (lidar_range_max > lidar_range_min)."""
+        try:
+            spec = LidarSpec.from_values(p)
+        except ValueError as exc:
+            raise params.ParameterError(f"parameter {exc}") from exc
+        if not p["lidar"]:
+            return None, None
+        return spec, SimLidar(self.sim.model, spec, p["lidar_seed"])
 
     def _setup_viewer(self, p) -> None:
         """MuJoCo's passive viewer where asked and a display exists (videos of a run are drawn
@@ -337,6 +395,7 @@ class MujocoBridgeNode(StackNode):
         self.watchdog.progress(self._last_step_wall)
         self._after_step(state)
         self._publish_state(state)
+        self._lidar_tick()
         self._report_transitions(was_fallen, was_damping)
 
     def _after_step(self, state) -> None:
@@ -505,6 +564,7 @@ class MujocoBridgeNode(StackNode):
         self.got_first_command = True
         self._after_step(self.loop.state)
         self._publish_loop_tick()
+        self._lidar_tick()
         self._report_transitions(was_fallen, was_damping)
         return True
 
@@ -594,6 +654,21 @@ class MujocoBridgeNode(StackNode):
         self.pub_contacts.publish(ros_codec.foot_contacts(t, st.foot_contact, st.foot_force))
         self.pub_imu.publish(ros_codec.imu(sensed.imu, self._imu_variances))
 
+    def _lidar_tick(self) -> None:
+        """With the lidar on: a scan at the first control tick at or after each multiple of
+        1 / lidar_rate of physics time (40 Hz at 500 Hz control: 12 or 13 ticks apart, the
+        stamps 0, 0.026, 0.05, 0.076, 0.1, ... s), stamped with the physics time it was taken at."""
+        if self.lidar is None:
+            return
+        t = self.sim.time
+        if t < self._next_scan - 1e-9:
+            return
+        ranges = self.lidar.scan(self.sim.data)
+        rate = self.lidar_spec.rate
+        self._next_scan = (math.floor(t * rate + 1e-9) + 1) / rate
+        self.pub_scan.publish(ros_codec.laser_scan(t, self.lidar_spec, ranges))
+        self.scans_published += 1
+
     def _odom(self, st, truth):
         """/odom: the state the control loop's controllers use (its estimate, or the truth without
         an estimator); for an external controller, the truth only with state_source ground_truth."""
@@ -622,6 +697,9 @@ class MujocoBridgeNode(StackNode):
                       estimator_fault=self.loop.fault if self.loop is not None else "",
                       mpc_lost=self.loop.mpc_lost if self.loop is not None else "",
                       last_reject_reason=self.last_reject_reason)
+        if self.lidar is not None:
+            values.update(lidar_scans=self.scans_published, lidar_last_scan_time=f"{self.lidar.last_time:.4f}",
+                          **self.lidar.timer.status_values(prefix="lidar_scan_ms_"))
         return values
 
     def publish_status(self) -> None:

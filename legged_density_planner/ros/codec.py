@@ -18,12 +18,13 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, Quaternion, Twist, Vector3
 from nav_msgs.msg import OccupancyGrid, Odometry
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, LaserScan
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from legged_density_planner.common import faults as fault_specs, robot
 from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
+from legged_density_planner.common.lidar import LIDAR_FRAME
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.ros import cdr, layout, topics
 from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
@@ -162,6 +163,19 @@ def imu_reading(msg: Imu) -> ImuReading:
     o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
     return ImuReading(t=from_time(msg.header.stamp), quat=np.array([o.x, o.y, o.z, o.w]),
                       gyro=np.array([w.x, w.y, w.z]), accel=np.array([a.x, a.y, a.z]))
+
+
+# ---- lidar ---------------------------------------------------------------------------
+def laser_scan(seconds: float, spec, ranges) -> LaserScan:
+    """sensor_msgs/LaserScan of a scan of the lidar ``spec`` (common.lidar.LidarSpec) taken at
+    ``seconds``: frame ``lidar``, one instantaneous scan (time_increment 0, scan_time 1 / rate),
+    ranges as float32 (+inf: no return, -inf: too close, REP 117), no intensities."""
+    out = array.array("f")
+    out.frombytes(np.ascontiguousarray(ranges, dtype=np.float32).ravel().tobytes())
+    return LaserScan(header=header(seconds, LIDAR_FRAME), angle_min=float(spec.angle_min),
+                     angle_max=float(spec.angle_max), angle_increment=float(spec.angle_increment),
+                     time_increment=0.0, scan_time=1.0 / float(spec.rate), range_min=float(spec.range_min),
+                     range_max=float(spec.range_max), ranges=out)
 
 
 # ---- feet ---------------------------------------------------------------------------
