@@ -18,6 +18,9 @@ import numpy as np
 import pinocchio as pin
 
 from legged_density_planner.common import robot
+from legged_density_planner.common.lidar import LIDAR_FRAME, LidarSpec
+
+LIDAR_PARENT = "base"       # the URDF's root link, which the lidar is mounted on (ros.topics.BASE_FRAME)
 
 
 class Transform(NamedTuple):
@@ -154,6 +157,11 @@ class RobotTransforms:
         q = robot.pin_q(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), self._checked(joints))
         pin.forwardKinematics(self.model, self.data, q)
         return np.array([pin.updateFramePlacement(self.model, self.data, i).translation for i in self._feet])
+
+
+def lidar_transform(spec: LidarSpec) -> Transform:
+    """``base -> lidar``: the mount pose of the lidar ``spec`` (a fixed transform, /tf_static)."""
+    return Transform(LIDAR_PARENT, LIDAR_FRAME, np.array(spec.mount_xyz, float), quat_xyzw(spec.mount_rotation()))
 
 
 def as_se3(transform: Transform) -> pin.SE3:

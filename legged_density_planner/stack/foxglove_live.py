@@ -35,6 +35,7 @@ import numpy as np
 import rclpy.clock
 
 from legged_density_planner.common import robot, tf_tree
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, topics
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
@@ -129,11 +130,12 @@ class FoxgloveView(StackNode):
     """The run's topics on a Foxglove WebSocket server at ``host:port`` (module docstring).
 
     ``summary``: a callable returning the numbers for ``/foxglove/summary`` (a dict of
-    JSON values), or None. Raises :class:`FoxgloveError` when the server cannot start
-    (the address in use), before the node exists."""
+    JSON values), or None. ``lidar``: the run's lidar spec (common.lidar), whose mount
+    ``base -> lidar`` goes on /tf_static (None: no lidar). Raises :class:`FoxgloveError` when
+    the server cannot start (the address in use), before the node exists."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, *, summary=None, tf_rate: float = tf.DEFAULT_RATE,
-                 **kwargs):
+                 lidar: LidarSpec | None = None, **kwargs):
         import foxglove
 
         self._fg = foxglove
@@ -154,7 +156,7 @@ class FoxgloveView(StackNode):
             raise
         self.host, self.port = host, self.server.port
         self.summary = summary
-        self.source = tf.TransformSource(tf_rate)
+        self.source = tf.TransformSource(tf_rate, lidar=lidar)
         self.forwarded = 0
         self._latched: dict[str, bytes] = {}           # channel topic -> newest latched message
         self.forwarding: dict[str, object] = {}      # stack topic -> its rclpy subscription (while wanted)

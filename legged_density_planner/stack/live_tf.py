@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from std_msgs.msg import String
 
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.stack import transforms as tf
@@ -25,7 +26,8 @@ NO_TF2_MESSAGE = ("tf2_msgs is not importable here (the PyPI ROS 2 has no tf2_ms
 class RobotStatePublisher(StackNode):
     """See the module docstring. ``published`` counts the /tf messages sent."""
 
-    def __init__(self, *, tf_rate: float = tf.DEFAULT_RATE, **kwargs):
+    def __init__(self, *, tf_rate: float = tf.DEFAULT_RATE, lidar: LidarSpec | None = None, **kwargs):
+        """``lidar``: the run's lidar spec, whose mount ``base -> lidar`` goes on /tf_static (None: no lidar)."""
         kwargs.setdefault("node_name", NODE_NAME)
         super().__init__(**kwargs)
         self.published = 0
@@ -35,7 +37,7 @@ class RobotStatePublisher(StackNode):
         if not self.tf_on_dds:       # nothing more to build: every run makes this node
             self.get_logger().warning(NO_TF2_MESSAGE)
             return
-        self.source = tf.TransformSource(tf_rate)
+        self.source = tf.TransformSource(tf_rate, lidar=lidar)
         TFMessage = message_class(tf.TF_TYPE)
         self.tf_pub = self.create_publisher(TFMessage, tf.TF, RELIABLE)
         self.static_pub = self.create_publisher(TFMessage, tf.TF_STATIC, LATCHED)

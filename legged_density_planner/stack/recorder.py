@@ -30,7 +30,8 @@ serialize round trip).
 * **Transforms and the robot model** (``transforms=True``, the default): beside what it
   hears, the recorder writes ``/tf`` from ``/odom``, ``/ground_truth/odom`` and
   ``/joint_states`` (at most ``tf_rate`` per sim second and source, at the source's stamp),
-  and ``/tf_static`` and ``/robot_description`` (latched) at t = 0, as robot_state_publisher
+  and ``/tf_static`` (with ``lidar``, a LidarSpec, its mount ``base -> lidar`` too) and
+  ``/robot_description`` (latched) at t = 0, as robot_state_publisher
   and ``ros2 bag record`` would give them (:mod:`legged_density_planner.stack.transforms`;
   rclpy here cannot import tf2_msgs, rosbags can write it).
 """
@@ -48,6 +49,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.ros import codec as ros_codec, params
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
@@ -174,14 +176,14 @@ class BagRecorder(StackNode):
     def __init__(self, path, topic_specs=None, *, storage: str = bag.DEFAULT_STORAGE, depth: int = 1000,
                  custom_data: dict | None = None, best_effort: bool = False, wait_for_publishers: dict | None = None,
                  wait_timeout: float = WAIT_FOR_PUBLISHERS_TIMEOUT, transforms: bool = True,
-                 tf_rate: float = tf.DEFAULT_RATE, **kwargs):
+                 tf_rate: float = tf.DEFAULT_RATE, lidar: LidarSpec | None = None, **kwargs):
         specs = list(default_topics() if topic_specs is None else topic_specs)
         names = [s.topic for s in specs]
         if len(set(names)) != len(names):
             raise ValueError(f"topics listed twice: {sorted({n for n in names if names.count(n) > 1})}")
         # checked before the node exists: storage name, and that the folder is new
         writer = bag.new_writer(path, storage, custom_data)
-        self.tf_source = tf.TransformSource(tf_rate) if transforms else None
+        self.tf_source = tf.TransformSource(tf_rate, lidar=lidar) if transforms else None
         kwargs.setdefault("node_name", NODE_NAME)
         super().__init__(**params.sim_time_by_default(kwargs))
         self.path = Path(path)

@@ -2,7 +2,7 @@
 is not available with the PyPI ROS 2; this records every topic of the stack).
 
     ros2 run legged_density_planner bag_recorder_node OUT_DIR [--storage mcap|sqlite3] [--best-effort]
-        [--custom-data KEY=VALUE ...] [--wait-for TOPIC=NODE ...]
+        [--custom-data KEY=VALUE ...] [--wait-for TOPIC=NODE ...] [--lidar-mount X,Y,Z,ROLL,PITCH,YAW]
 
 OUT_DIR must not exist yet. The bag is finished (index, metadata.yaml) on Ctrl-C or
 SIGTERM. See :class:`legged_density_planner.stack.recorder.BagRecorder` for the topics, QoS and
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.stack import bag, recorder
 from legged_density_planner.ros.spin import run_node
 
@@ -31,6 +32,9 @@ def parse_args(argv):
                              "(repeatable; BagRecorder's wait_for_publishers)")
     parser.add_argument("--custom-data", action="append", default=[], metavar="KEY=VALUE",
                         help="an entry of the bag's metadata custom_data (repeatable)")
+    parser.add_argument("--lidar-mount", default=None, metavar="X,Y,Z,ROLL,PITCH,YAW",
+                        help="the run has a lidar mounted on the base at this pose (m, rad): base -> lidar "
+                             "goes on /tf_static (the bridge's lidar_mount_xyz, lidar_mount_rpy)")
     options = parser.parse_args(remove_ros_args(argv)[1:])
     try:
         options.custom_data = dict(item.split("=", 1) for item in options.custom_data)
@@ -40,6 +44,14 @@ def parse_args(argv):
         options.wait_for = dict(item.split("=", 1) for item in options.wait_for)
     except ValueError:
         parser.error(f"--wait-for needs TOPIC=NODE, got {options.wait_for!r}")
+    if options.lidar_mount is not None:
+        try:
+            values = [float(v) for v in options.lidar_mount.split(",")]
+            if len(values) != 6:
+                raise ValueError(f"6 values, got {len(values)}")
+            options.lidar_mount = LidarSpec(mount_xyz=values[:3], mount_rpy=values[3:])
+        except ValueError as exc:
+            parser.error(f"--lidar-mount needs X,Y,Z,ROLL,PITCH,YAW ({exc}), got {options.lidar_mount!r}")
     return options
 
 
@@ -48,7 +60,7 @@ def main(args=None) -> int:
     options = parse_args(argv)
     return run_node(lambda: recorder.BagRecorder(options.out_dir, storage=options.storage,
                                                  best_effort=options.best_effort, custom_data=options.custom_data,
-                                                 wait_for_publishers=options.wait_for),
+                                                 wait_for_publishers=options.wait_for, lidar=options.lidar_mount),
                     "bag_recorder_node", argv)
 
 

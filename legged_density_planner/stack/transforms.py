@@ -13,7 +13,8 @@ and a state estimator's tf broadcaster do:
   error is visible in a viewer);
 * ``/joint_states`` -> the 12 revolute joints' ``parent link -> child link``
   (:class:`legged_density_planner.common.tf_tree.RobotTransforms`, Pinocchio);
-* the fixed joints once, on ``/tf_static``.
+* the fixed joints once, on ``/tf_static``, and with a lidar (``lidar``, a
+  :class:`~legged_density_planner.common.lidar.LidarSpec`) its mount ``base -> lidar`` too.
 
 Each at most ``rate`` times per sim second (the first message of each period; 0: every
 message), stamped with the message's own stamp.
@@ -27,6 +28,7 @@ import math
 import numpy as np
 
 from legged_density_planner.common import robot, tf_tree
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.ros import cdr, topics
 from legged_density_planner.ros.topics import BASE_FRAME, ODOM_FRAME
 from legged_density_planner.stack import bag
@@ -101,12 +103,14 @@ class TransformSource:
     ``on_message(topic, raw)`` takes a message of one of :data:`SOURCE_TOPICS` (the stack's
     relative names) and returns ``(stamp ns, TFMessage bytes)`` or None (between periods, or
     a message that does not decode, counted in ``refused``). ``static_message()`` is the
-    fixed joints' TFMessage, ``description()`` the URDF as a std_msgs/String."""
+    fixed joints' TFMessage (and ``base -> lidar`` with a ``lidar`` spec), ``description()``
+    the URDF as a std_msgs/String."""
 
-    def __init__(self, rate: float = DEFAULT_RATE):
+    def __init__(self, rate: float = DEFAULT_RATE, lidar: LidarSpec | None = None):
         if not (math.isfinite(rate) and rate >= 0.0):
             raise ValueError(f"tf rate must be a finite number >= 0 Hz, got {rate!r}")
         self.rate = float(rate)
+        self.lidar = lidar
         self.links = tf_tree.RobotTransforms()
         self._joints_encoder = cdr.TfEncoder(self.links.pairs)
         self._base_encoders = {topics.ODOM: cdr.TfEncoder([(ODOM_FRAME, BASE_FRAME)]),
@@ -116,7 +120,10 @@ class TransformSource:
         self._perm: tuple | None = None
 
     def static_message(self) -> bytes:
-        return tf_message(0, self.links.static())
+        static = self.links.static()
+        if self.lidar is not None:
+            static = (*static, tf_tree.lidar_transform(self.lidar))
+        return tf_message(0, static)
 
     @staticmethod
     def description() -> bytes:
