@@ -27,6 +27,7 @@ BRIDGE_STATUS = "bridge/status"    # diagnostic_msgs/DiagnosticArray
 BASE_WRENCH = "bridge/base_wrench"  # geometry_msgs/WrenchStamped: world-frame push on the trunk, held until the next
 JOINT_COMMAND = "joint_command"    # sensor_msgs/JointState: position=q*, velocity=qd*, effort=tau_ff
 JOINT_GAINS = "joint_gains"        # sensor_msgs/JointState: position=Kp, velocity=Kd (transient local)
+SCAN = "scan"                      # sensor_msgs/LaserScan: the trunk lidar (frame lidar, common.lidar), --perception lidar
 GOAL_POSE = "goal_pose"            # geometry_msgs/PoseStamped (as RViz publishes it)
 CMD_VEL = "cmd_vel"                # geometry_msgs/Twist (teleoperation)
 
@@ -42,6 +43,11 @@ PLAN_HORIZON = "plan/horizon"      # nav_msgs/Path: the feedback plan over the h
 DENSITY_GRID = "density_grid"      # nav_msgs/OccupancyGrid: rho as a 0-100 heat map (transient local)
 PLANNER_MARKERS = "planner/markers"  # visualization_msgs/MarkerArray: physical, inflated, sensing discs
 PLANNER_STATUS = "planner/status"  # diagnostic_msgs/DiagnosticArray
+
+# Obstacle mapper (obstacle_mapper: /scan + /odom -> /obstacles), --perception lidar
+MAPPED_OBSTACLE_MARKERS = "obstacles/mapped_markers"  # visualization_msgs/MarkerArray: the mapped discs, inflated
+SEEN_MAP = "map/seen"              # nav_msgs/OccupancyGrid: -1 not yet seen, 0 seen free, 100 a return (transient local)
+MAPPER_STATUS = "obstacle_mapper/status"  # diagnostic_msgs/DiagnosticArray
 
 # ---- locomotion (centroidal_nmpc -> wbc_qp) ---------------------------------------
 MPC_SOLUTION = "mpc/solution"      # trajectory_msgs/JointTrajectory, layout in ros_codec.MPC_CHANNELS
