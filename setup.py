@@ -5,7 +5,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "legged_density_planner"
-STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge", "state_estimator"]
+STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge", "state_estimator",
+          "obstacle_mapper"]
 # Optional: legged-nav sweep --scheduler (a Dask cluster); requirements.txt names it, make deps installs it.
 EXTRAS = {"sweep": ["dask[distributed]>=2024.1,<2028"]}
 
@@ -36,6 +37,7 @@ setup(
             "centroidal_nmpc_node = centroidal_nmpc.nmpc_node:main",
             "wbc_node = wbc_qp.wbc_node:main",
             "state_estimator_node = state_estimator.estimator_node:main",
+            "obstacle_mapper_node = obstacle_mapper.mapper_node:main",
             "bag_recorder_node = legged_density_planner.stack.recorder_node:main",
             "control_loop_node = legged_density_planner.stack.control_loop:main",
             "legged-nav = legged_density_planner.stack.cli:main",

@@ -26,6 +26,7 @@ NODES = {
     "wbc": ("wbc_qp.wbc_node", "WbcNode", "wbc.yaml", "wbc"),
     "bridge": ("mujoco_bridge.bridge_node", "MujocoBridgeNode", "bridge.yaml", "mujoco_bridge"),
     "estimator": ("state_estimator.estimator_node", "StateEstimatorNode", "estimator.yaml", "state_estimator"),
+    "mapper": ("obstacle_mapper.mapper_node", "ObstacleMapperNode", "obstacle_mapper.yaml", "obstacle_mapper"),
 }
 
 
