@@ -26,7 +26,7 @@ import sys
 import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -82,6 +82,8 @@ SPECS = [
                 0.02, 3600.0),
     params.Spec("path_lookahead", 50.0, "metres of each /plan that are used (bounds the work per plan), m",
                 1.0, 1000.0),
+    params.Spec("sight_radius", 0.4, "with /map/seen: the disc round the reference that must have been seen "
+                "(the robot stops within what its sensor has seen), m", 0.01, 5.0),
     params.Spec("publish_rate", 20.0, "reference messages per second of sim time", 0.5, 200.0,
                 read_only=True),
     params.Spec("status_rate", 2.0, "status messages per second of sim time", 0.1, 50.0),
@@ -119,6 +121,8 @@ class BodyPlannerNode(StackNode):
         self.create_subscription(Path, topics.PLAN, self._on_plan, LATEST, raw=True)
         # the density planner's stop_reason: its one-point plan is then a hold, not the goal
         self.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_planner_status, RELIABLE)
+        # what the robot's sensor has seen (--perception lidar): each path is timed to stop within it
+        self.create_subscription(OccupancyGrid, topics.SEEN_MAP, self._on_seen_map, LATCHED)
         self.odom_stamp = -math.inf
         self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)  # read by ticks and plans
         self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
@@ -180,6 +184,15 @@ class BodyPlannerNode(StackNode):
         if reason != self.core.planner_stop:
             self.core.set_planner_stop(reason)
             self.publish_status(self._now())
+
+    def _on_seen_map(self, msg: OccupancyGrid) -> None:
+        try:
+            # an old map is still true (the world is static, a seen cell stays seen): only the future is refused
+            check_stamp("/map/seen header.stamp", ros_codec.from_time(msg.header.stamp), self._clock_now(),
+                        math.inf, ros_codec.STATE_MAX_AHEAD)
+            self.core.set_seen_map(ros_codec.decode_seen_map(msg))
+        except ValueError as exc:
+            self.refusals.refuse(topics.SEEN_MAP, str(exc))
 
     def _on_plan(self, raw: bytes) -> None:
         self._take_odom()

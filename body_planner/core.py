@@ -58,6 +58,7 @@ import numpy as np
 
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.common.rotations import wrap_angle
+from legged_density_planner.common.seen_map import SeenMap
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.common.validation import (check_nonnegative_fields, check_positive_fields,
                                                       positive_number)
@@ -100,6 +101,7 @@ class BodyPlannerSettings:
     plan_timeout: float = 1.0         # s without a new path before a safe stop
     release_timeout: float = 5.0      # s without a new path before the reference is given up (/cmd_vel)
     path_lookahead: float = 50.0      # m of a path that is used (the rest waits for the next replan)
+    sight_radius: float = 0.4         # m, with a seen map: the disc round the carrot that must have been seen
 
     def __post_init__(self) -> None:
         positive = [f.name for f in fields(self)
@@ -482,6 +484,11 @@ class Trajectory:
     yaw_blend: Blend
     path: PathGeometry
     s_start: float
+    sight_limit: float = math.inf     # m along ``geometry`` where the carrot stops: unseen beyond (inf: none)
+
+    @property
+    def sight_limited(self) -> bool:
+        return math.isfinite(self.sight_limit)
 
     @property
     def end_time(self) -> float:
@@ -526,8 +533,12 @@ class Trajectory:
 
 
 def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPlannerSettings,
-         yaw: float | None = None) -> Trajectory:
+         yaw: float | None = None, seen: SeenMap | None = None, robot_pos=None) -> Trajectory:
     """The trajectory along ``geometry`` that continues ``start`` (the carrot at ``t0``).
+
+    ``seen``: what the robot's sensor has seen; the carrot then comes to rest where the disc of
+    ``sight_radius`` round it would first reach what has not been seen (the robot at
+    ``robot_pos`` can stop within what it has seen), and the trajectory says so.
 
     ``yaw``: keep this yaw instead of following the tangent (None: the tangent, unless the
     remaining path is shorter than ``min_turn_length``, where the carrot's yaw is kept)."""
@@ -544,6 +555,13 @@ def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPl
     turn = abs(yaw_error) > settings.turn_in_place_angle
     _, tangent, _, _ = rest.evaluate([0.0])
     v0 = 0.0 if turn else max(0.0, float(start.vel @ tangent[0]))
+    sight = math.inf
+    if seen is not None and not rest.is_point:
+        limit = seen.sight_limit(rest.points, settings.sight_radius,
+                                 footprint=start.pos if robot_pos is None else robot_pos)
+        if limit < rest.length - _EPS:
+            sight = limit
+            rest = rest.head(limit)
     timing = speed_profile(rest, v0, settings)
     start_vel = tangent[0] * timing.v[0]
     start_yaw_rate = float(rest.kappa[0] * timing.v[0])
@@ -553,7 +571,7 @@ def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPl
     t_yaw = blend_duration(e_yaw, e_rate, settings.max_yaw_rate, settings.max_yaw_accel,
                            settings.blend_time)
     return Trajectory(t0, rest, timing, t_yaw if turn else 0.0,
-                      Blend(t_pos, e_pos, e_vel), Blend(t_yaw, e_yaw, e_rate), geometry, s0)
+                      Blend(t_pos, e_pos, e_vel), Blend(t_yaw, e_yaw, e_rate), geometry, s0, sight)
 
 
 def history_length(settings: BodyPlannerSettings) -> float:
@@ -687,7 +705,9 @@ class BodyPlanner:
         self.settings = self._resolved(settings or BodyPlannerSettings())
         self.robot: PlanarState | None = None
         self.counters = {"paths": 0, "paths_refused": 0, "odometry_refused": 0, "reanchors": 0,
-                         "stops": 0, "goals_reached": 0, "releases": 0, "unstitched": 0}
+                         "stops": 0, "goals_reached": 0, "releases": 0, "unstitched": 0,
+                         "sight_limited": 0, "seen_maps": 0}
+        self.seen: SeenMap | None = None
         self.reset()
 
     @staticmethod
@@ -711,6 +731,15 @@ class BodyPlanner:
         self.planner_stop = ""
 
     # ---- inputs -----------------------------------------------------------------------
+    def set_seen_map(self, seen: SeenMap | None) -> None:
+        """What the robot's sensor has seen (None: the world is known, no sight limit). It applies
+        from the next path on: each path is timed to stop within what has been seen."""
+        if seen is not None and not isinstance(seen, SeenMap):
+            raise ValueError(f"seen map must be a SeenMap, got {seen!r}")
+        self.seen = seen
+        if seen is not None:
+            self.counters["seen_maps"] += 1
+
     def set_robot(self, t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> None:
         try:
             self.robot = robot_state(t, pos, quat_xyzw, lin_vel_body, ang_vel_body)
@@ -779,7 +808,11 @@ class BodyPlanner:
                     geometry = smooth_path(stitched, s)
                 else:
                     self.counters["unstitched"] += 1
-        self.trajectory = join(geometry, t, start, s)
+        self.trajectory = join(geometry, t, start, s, seen=self.seen, robot_pos=robot.pos)
+        if self.trajectory.sight_limited:
+            self.counters["sight_limited"] += 1
+            message += (f"; sight-limited: stopping {self.trajectory.sight_limit:.2f} m ahead "
+                        f"(not yet seen beyond; sight_radius {s.sight_radius} m)")
         self.mode, self.at_goal = Mode.TRACKING, False
         self.reason = message
         return message
@@ -835,7 +868,7 @@ class BodyPlanner:
         done = (self.trajectory is not None and self.trajectory.walked(t)
                 and float(np.linalg.norm(self.trajectory.state(t).vel)) <= s.stop_speed)
         if done and robot is not None and robot.speed <= s.stop_speed:
-            if self.mode is Mode.TRACKING:
+            if self.mode is Mode.TRACKING and not self.trajectory.sight_limited:
                 if float(np.linalg.norm(robot.pos - self.trajectory.final_pos)) <= s.goal_tolerance:
                     self._hold(t, at_goal=True)
             elif self.mode is Mode.STOPPING:

@@ -28,5 +28,6 @@ body_planner:
     plan_timeout: 1.0         # s of sim time without a /plan (published at 10 Hz) -> safe stop
     release_timeout: 5.0      # s of sim time without a /plan -> stop publishing (/cmd_vel takes over)
     path_lookahead: 50.0      # m of each /plan that is used (the rest waits for the next replan)
+    sight_radius: 0.4         # m, with /map/seen (--perception lidar): the disc round the reference that must have been seen
     publish_rate: 20.0        # Hz (sim time) of /body_reference
     status_rate: 2.0          # Hz (sim time) of /body_planner/status

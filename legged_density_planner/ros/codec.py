@@ -26,6 +26,7 @@ from legged_density_planner.common import faults as fault_specs, robot
 from legged_density_planner.common.interfaces import ImuReading, RobotState, SensorReadings
 from legged_density_planner.common.lidar import LIDAR_FRAME
 from legged_density_planner.common.rotations import quat_to_matrix
+from legged_density_planner.common.seen_map import SeenMap
 from legged_density_planner.ros import cdr, layout, topics
 from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
@@ -213,6 +214,42 @@ def density_grid(seconds: float, origin, resolution: float, data) -> OccupancyGr
     msg.info.origin.orientation.w = 1.0
     msg.data = data.ravel().tolist()
     return msg
+
+
+def seen_map(seconds: float, seen) -> OccupancyGrid:
+    """/map/seen: a ``common.seen_map.SeenMap`` as a nav_msgs/OccupancyGrid in ``odom`` (its cells
+    -1 unseen, 0 seen free, 100 a return or a mapped obstacle), stamped ``seconds``."""
+    msg = OccupancyGrid(header=header(seconds))
+    msg.info.map_load_time = msg.header.stamp
+    msg.info.resolution = float(seen.resolution)
+    msg.info.height, msg.info.width = seen.cells.shape
+    msg.info.origin.position.x, msg.info.origin.position.y = float(seen.origin_x), float(seen.origin_y)
+    msg.info.origin.orientation.w = 1.0
+    msg.data = array.array("b", seen.cells.tobytes())
+    return msg
+
+
+MAX_SEEN_CELLS = 4_000_000   # cells of a /map/seen a reader takes (2000 x 2000)
+
+
+def decode_seen_map(msg: OccupancyGrid):
+    """A ``common.seen_map.SeenMap`` from /map/seen; ValueError naming the field otherwise (frame,
+    sizes, a rotated origin, values other than -1, 0, 100)."""
+    if msg.header.frame_id not in ("", ODOM_FRAME):
+        raise ValueError(f"header.frame_id {msg.header.frame_id!r} is not {ODOM_FRAME!r} (no TF lookup here)")
+    info = msg.info
+    w, h = int(info.width), int(info.height)
+    if w * h == 0 or w * h > MAX_SEEN_CELLS:
+        raise ValueError(f"info.width x info.height must be 1..{MAX_SEEN_CELLS} cells, got {w} x {h}")
+    if len(msg.data) != w * h:
+        raise ValueError(f"data must have info.width x info.height = {w * h} cells, got {len(msg.data)}")
+    q = info.origin.orientation
+    if abs(q.x) + abs(q.y) + abs(q.z) > 1e-9 or abs(abs(q.w) - 1.0) > 1e-9:
+        raise ValueError(f"info.origin.orientation must be the identity, got ({q.x}, {q.y}, {q.z}, {q.w})")
+    data = msg.data
+    cells = (np.frombuffer(data, dtype=np.int8) if isinstance(data, array.array)
+             else np.asarray(data, dtype=np.int8)).reshape(h, w).copy()
+    return SeenMap(float(info.origin.position.x), float(info.origin.position.y), float(info.resolution), cells)
 
 
 def planner_markers(seconds: float, obstacles, planning_obstacles, goal, height: float) -> MarkerArray:
