@@ -26,6 +26,7 @@ density_planner_node:
     arrival_radius: 0.3               # no progress is needed this near the goal, m
     scenario_file: ""                 # scenario name or YAML path for the obstacles (and goal)
     use_scenario_goal: true           # take the initial goal from the scenario
+    use_scenario_obstacles: true      # take the scenario's obstacles (false: /obstacles only, e.g. the obstacle mapper's)
     grid_resolution: 0.1              # cell size of /density_grid, m
     grid_margin: 2.0                  # margin of the automatic grid extent, m
     grid_extent: [0.0]                # x_min, y_min, x_max, y_max of /density_grid ([0.0]: automatic)

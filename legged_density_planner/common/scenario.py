@@ -14,7 +14,9 @@ import yaml
 from legged_density_planner.common import faults as fault_specs
 from legged_density_planner.common.interfaces import CircularObstacle
 
-KNOWN_KEYS = {"name", "description", "start", "goal", "obstacles", "robot_radius", "max_sim_time", "faults"}
+KNOWN_KEYS = {"name", "description", "start", "goal", "obstacles", "robot_radius", "max_sim_time", "faults",
+              "perception"}
+PERCEPTIONS = ("map", "lidar")   # map: the obstacles are given (the paper); lidar: found by the trunk lidar
 
 
 class ScenarioError(ValueError):
@@ -39,6 +41,7 @@ class Scenario:
     source: str = "<dict>"
     description: str = ""
     faults: tuple = ()          # faults.Fault, injected by the bringup
+    perception: str = "map"     # PERCEPTIONS: how the robot learns the obstacles
 
     def planning_obstacles(self) -> tuple:
         """The unsafe sets the planner uses: each disc inflated by the robot radius."""
@@ -149,9 +152,12 @@ def parse_scenario(raw, source: str = "<dict>") -> Scenario:
         faults = fault_specs.parse_faults(raw.get("faults"))
     except ValueError as exc:
         raise ScenarioError(f"{source}: {exc}") from exc
+    perception = raw.get("perception", "map")
+    if perception not in PERCEPTIONS:
+        raise ScenarioError(f"{source}: perception must be one of {list(PERCEPTIONS)}, got {perception!r}")
     return Scenario(name=name, start=start, goal=goal, obstacles=tuple(obstacles),
                     robot_radius=robot_radius, max_sim_time=max_sim_time, source=source,
-                    description=str(raw.get("description", "")), faults=faults)
+                    description=str(raw.get("description", "")), faults=faults, perception=perception)
 
 
 def scenario_problem(value: str) -> str | None:

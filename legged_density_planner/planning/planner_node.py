@@ -111,6 +111,8 @@ SPECS = [
     params.Spec("scenario_file", "", "scenario name or YAML path for the obstacles (and goal)",
                 read_only=True),
     params.Spec("use_scenario_goal", True, "take the initial goal from the scenario", read_only=True),
+    params.Spec("use_scenario_obstacles", True, "take the scenario's obstacles (false: only /obstacles and the "
+                "obstacles parameter, e.g. from the obstacle mapper)", read_only=True),
     params.Spec("grid_resolution", 0.1, "cell size of /density_grid, m", 1e-3, 100.0),
     params.Spec("grid_margin", 2.0, "margin of the automatic grid extent, m", 0.0, 1e4),
     params.Spec("grid_extent", [0.0], "x_min, y_min, x_max, y_max of /density_grid ([0.0]: automatic)",
@@ -192,7 +194,8 @@ class DensityPlannerNode(StackNode):
         if name:
 
             world = scenario.load_scenario(name)
-            obstacles.extend(world.obstacles)
+            if self.values["use_scenario_obstacles"]:
+                obstacles.extend(world.obstacles)
             goal = world.goal if self.values["use_scenario_goal"] else None
             if world.robot_radius != self.values["robot_radius"]:
                 self.get_logger().warning(

@@ -61,6 +61,11 @@ STACK_TOPICS = tuple(StackTopic(*row) for row in (
     (topics.FOOT_CONTACTS, "sensor_msgs/msg/JointState"),
     (topics.BRIDGE_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
     (topics.OBSTACLE_MARKERS, "visualization_msgs/msg/MarkerArray", True),
+    (topics.SCAN, "sensor_msgs/msg/LaserScan"),
+    # obstacle mapper (--perception lidar)
+    (topics.MAPPED_OBSTACLE_MARKERS, "visualization_msgs/msg/MarkerArray", True),
+    (topics.SEEN_MAP, "nav_msgs/msg/OccupancyGrid", True),
+    (topics.MAPPER_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
     # leg controller -> bridge
     (topics.JOINT_COMMAND, "sensor_msgs/msg/JointState"),
     (topics.JOINT_GAINS, "sensor_msgs/msg/JointState", True),

@@ -53,12 +53,14 @@ from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
 from mujoco_bridge import render
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from mujoco_bridge.stand import StandController
+from obstacle_mapper.mapper_node import ObstacleMapperNode
 from state_estimator.estimator_node import StateEstimatorNode
 from wbc_qp.wbc_node import WbcNode
 
 MODULES = {"planner": "legged_density_planner.planning.planner_node", "body_planner": "body_planner.body_planner_node",
            "nmpc": "centroidal_nmpc.nmpc_node", "wbc": "wbc_qp.wbc_node", "bridge": "mujoco_bridge.bridge_node",
            "estimator": "state_estimator.estimator_node",
+           "mapper": "obstacle_mapper.mapper_node",
            "control_loop": "legged_density_planner.stack.control_loop",
            "recorder": "legged_density_planner.stack.recorder_node"}
 ROS_NAMES = {"bridge": "mujoco_bridge", "wbc": "wbc", "nmpc": "centroidal_nmpc",
@@ -66,7 +68,7 @@ ROS_NAMES = {"bridge": "mujoco_bridge", "wbc": "wbc", "nmpc": "centroidal_nmpc",
 # On fewer cores than processes, the loop that must keep up with the physics and the MPC
 # get the CPU first; the planners (10 and 20 Hz) and the bag recorder (deep queues) take
 # what is left. Only ever raised (nice > 0), so no privileges are needed.
-NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10}
+NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10, "mapper": 5}
 # RunOptions.fifo (opt-in, --fifo): the control loop at SCHED_FIFO where permitted (root,
 # CAP_SYS_NICE or RLIMIT_RTPRIO); each process switches once its nodes are built.
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
@@ -107,6 +109,7 @@ class RunOptions:
     namespace: str = ROOT               # every node under this ROS namespace ("/": none)
     faults: list = field(default_factory=list)   # faults.Fault beyond the scenario's (--fault)
     foxglove: str | None = None         # HOST:PORT: serve the run live to Foxglove (stack.foxglove_live)
+    perception: str | None = None       # map | lidar (obstacle mapper on the trunk lidar); None: the scenario's
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
@@ -117,6 +120,8 @@ class RunOptions:
             raise ValueError(f"state must be one of {list(STATE_SOURCES)}, got {self.state!r}")
         if self.mpc not in (None, "inline", "thread"):
             raise ValueError(f"mpc must be 'inline' or 'thread', got {self.mpc!r}")
+        if self.perception not in (None, *scenarios.PERCEPTIONS):
+            raise ValueError(f"perception must be one of {list(scenarios.PERCEPTIONS)}, got {self.perception!r}")
         self.namespace = checked_namespace(self.namespace)
         self.out = Path(self.out)
         if self.foxglove is not None:
@@ -154,9 +159,17 @@ def run_faults(options: RunOptions, world) -> tuple:
     return faults
 
 
+def perception_of(options: RunOptions, world) -> str:
+    """How the run's robot learns its obstacles: the option, else the scenario's, else the map."""
+    if options.perception is not None:
+        return options.perception
+    return world.perception if world is not None else "map"
+
+
 def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -> dict:
     """The parameters each node runs with (beyond its defaults)."""
     lockstep = options.mode == "lockstep"
+    lidar = perception_of(options, world) == "lidar"
     p = {
         "planner": {"scenario_file": scenario_path, "use_scenario_goal": False,
                     "robot_radius": world.robot_radius} if world else {},
@@ -165,7 +178,12 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
         "bridge": {"scenario": scenario_path, "mode": options.mode, "state_source": options.state},
         "estimator": {"scenario": scenario_path},
+        "mapper": {},
     }
+    if lidar:   # the obstacles from the trunk lidar: the bridge scans, the mapper maps, the planner is not told
+        p["bridge"]["lidar"] = True
+        if world:
+            p["planner"]["use_scenario_obstacles"] = False
     if options.processes and options.record:   # the clock waits until the recorder process hears the state
         p["bridge"]["start_after_nodes"] = [RECORDER_NODE]
     p["bridge"].update(fault_specs.noise_parameters(faults))
@@ -234,6 +252,8 @@ class Runner:
         if "planner" in self.wanted:
             self.nodes["planner"] = DensityPlannerNode(context=ctx, parameter_overrides=_overrides(p["planner"]))
             self.nodes["body_planner"] = BodyPlannerNode(context=ctx, parameter_overrides=_overrides(p["body_planner"]))
+        if "mapper" in self.wanted:
+            self.nodes["mapper"] = ObstacleMapperNode(context=ctx, parameter_overrides=_overrides(p["mapper"]))
         if self.composed:
             self.loop = compose(p, self.options.mpc, context=ctx)
             self.nodes.update(nmpc=self.loop.nmpc, wbc=self.loop.wbc, bridge=self.loop.bridge)
@@ -263,7 +283,7 @@ class Runner:
                 out, nice=NICENESS["recorder"])
             self.wait_until(lambda: self.count_subscribers(topics.ODOM) >= 1, RECORDER_START_TIMEOUT,
                             "the bag recorder process did not subscribe")
-        names = [n for n in ("planner", "body_planner") if n in self.wanted] + ["nmpc"]
+        names = [n for n in ("planner", "body_planner", "mapper") if n in self.wanted] + ["nmpc"]
         names += ["wbc", "bridge"] if not self.composed else []
         names += ["estimator"] if not self.composed and o.state == "estimated" else []
         for name in names:
@@ -360,7 +380,9 @@ def run_scenario(options: RunOptions) -> dict:
         log(f"ROS: {scope.text}" + (f", namespace {options.namespace}" if options.namespace != ROOT else ""))
         if faults:
             log("faults: " + "; ".join(json.dumps(f.describe()) for f in faults))
-        runner = Runner(options, parameters, ("planner", "body_planner", "nmpc", "wbc", "bridge"),
+        stages = ("planner", "body_planner", "nmpc", "wbc", "bridge")
+        perception = perception_of(options, world)
+        runner = Runner(options, parameters, stages + (("mapper",) if perception == "lidar" else ()),
                         bag_metadata=metadata)
         if topic_faults:
             runner.process_env[ros_codec.TOPIC_FAULTS_ENV] = json.dumps(topic_faults)
@@ -373,8 +395,9 @@ def run_scenario(options: RunOptions) -> dict:
         try:
             wall0 = time.monotonic()
             runner.start(bag_dir)
-            log(f"running {world.name} ({options.mode}, {options.layout}); goal {world.goal}, "
-                f"max {max_sim_time:.0f} s of sim time")
+            log(f"running {world.name} ({options.mode}, {options.layout}"
+                + (", obstacles from the lidar" if perception == "lidar" else "")
+                + f"); goal {world.goal}, max {max_sim_time:.0f} s of sim time")
             reason, accounting = _follow(runner, supervisor, max_sim_time, log, injector)
             wall = time.monotonic() - wall0
             summary = _summary(runner, supervisor, world, reason, wall, accounting)

@@ -66,7 +66,8 @@ def _run(args) -> int:
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag,
                              plots=not args.no_plots, fifo=args.fifo, mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
-                             namespace=args.namespace, faults=faults, foxglove=args.foxglove)
+                             namespace=args.namespace, faults=faults, foxglove=args.foxglove,
+                             perception=args.perception)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -177,6 +178,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--state", choices=["estimated", "ground_truth"], default="estimated",
                      help="what the controllers and planners use: the state estimator's /odom from the IMU, "
                           "encoders and foot forces (default), or the simulator's ground truth")
+    run.add_argument("--perception", choices=["map", "lidar"], default=None,
+                     help="how the robot learns the obstacles: map (given, the paper's setting; the default unless "
+                          "the scenario says perception: lidar) or lidar (found by the trunk lidar and the obstacle "
+                          "mapper while it walks)")
     run.add_argument("--video", action="store_true",
                      help="after the run, render run.mp4, run.gif (a preview) and run.png of the walk from its bag")
     run.add_argument("--fifo", action="store_true",
