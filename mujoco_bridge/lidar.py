@@ -9,9 +9,9 @@ so the rays pass through the trunk and the legs as if they were not there).
 
 The scan is instantaneous: every beam is cast from the one base pose of ``data.time`` (no
 motion distortion; a real UTM-30LX sweeps its 270 deg in about 19 ms of its 25 ms period,
-so a walking robot's scan would be smeared by a few millimetres). The base pose is read from
-the free joint's ``qpos`` (the pose at ``data.time``; ``mj_step`` leaves ``xpos`` one step
-behind), so the scan belongs to the stamp ``data.time``.
+so the scan of a robot walking at 0.5 m/s would be smeared by about 1 cm, more when it
+turns). The base pose is read from the free joint's ``qpos`` (the pose at ``data.time``;
+``mj_step`` leaves ``xpos`` one step behind), so the scan belongs to the stamp ``data.time``.
 
 Ranges, as REP 117 reads a ``sensor_msgs/LaserScan``:
 
@@ -26,7 +26,7 @@ Ranges, as REP 117 reads a ``sensor_msgs/LaserScan``:
 
 A sensor origin inside an obstacle sees that obstacle's wall from inside (MuJoCo returns the
 exit distance). The systematic ``accuracy`` of the spec is not drawn (the mapper bounds it).
-The buffers are allocated once; a scan allocates only the few boolean masks of numpy.
+The buffers are allocated once: a scan allocates no array (benchmarks/bench_lidar.py times it).
 """
 
 from __future__ import annotations
