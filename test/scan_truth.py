@@ -36,8 +36,8 @@ def true_ranges(spec: LidarSpec, base_pos, rpy, cylinders, height: float = 0.8, 
         disc = b * b - 4 * a * c
         ok = (disc >= 0) & (a > 1e-12)
         t = np.where(ok, (-b - np.sqrt(np.where(ok, disc, 0.0))) / (2 * np.where(ok, a, 1.0)), np.inf)
-        z = origin[2] + t * dirs[:, 2]
-        t = np.where((t > 0) & (z >= 0) & (z <= height), t, np.inf)
+        z = origin[2] + np.where(ok, t, 0.0) * dirs[:, 2]
+        t = np.where(ok & (t > 0) & (z >= 0) & (z <= height), t, np.inf)
         best = np.minimum(best, t)
     if floor:
         down = dirs[:, 2] < -1e-12

@@ -40,6 +40,7 @@ from rclpy.validate_namespace import validate_namespace
 from body_planner.body_planner_node import BodyPlannerNode
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.planning.planner_node import DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
@@ -166,6 +167,14 @@ def perception_of(options: RunOptions, world) -> str:
     return world.perception if world is not None else "map"
 
 
+def lidar_of(parameters: dict):
+    """The run's lidar (common.lidar.LidarSpec from the bridge's lidar_* parameters), None without one."""
+    bridge = parameters.get("bridge", {})
+    if not bridge.get("lidar"):
+        return None
+    return LidarSpec.from_values({k: v for k, v in bridge.items() if k.startswith("lidar_")})
+
+
 def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -> dict:
     """The parameters each node runs with (beyond its defaults)."""
     lockstep = options.mode == "lockstep"
@@ -190,6 +199,13 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
     for node, extra in options.extra_parameters.items():
         p[node].update(extra)
     return p
+
+
+def _lidar_mount_args(lidar) -> list[str]:
+    """bag_recorder_node's --lidar-mount for a run with a lidar (base -> lidar on /tf_static)."""
+    if lidar is None:
+        return []
+    return ["--lidar-mount=" + ",".join(f"{v:.17g}" for v in (*lidar.mount_xyz, *lidar.mount_rpy))]
 
 
 def _overrides(values: dict) -> list[Parameter]:
@@ -230,7 +246,7 @@ class Runner:
         o = self.options
         if o.record and not o.processes:   # first, to hear tick 0
             self.recorder = BagRecorder(bag_dir, context=self.context, best_effort=o.mode == "realtime",
-                                        custom_data=self.bag_metadata)
+                                        custom_data=self.bag_metadata, lidar=lidar_of(self.parameters))
             self.add(self.recorder)
         if o.processes:
             self._start_processes(bag_dir)
@@ -279,6 +295,7 @@ class Runner:
                 # the bridge's clock, which waits for the recorder) waits until it hears that node
                 + ([f"--wait-for={topics.ODOM}=state_estimator"] if not self.composed and o.state == "estimated"
                    else [])
+                + _lidar_mount_args(lidar_of(self.parameters))
                 + (["--ros-args", *ns_args] if ns_args else []),
                 out, nice=NICENESS["recorder"])
             self.wait_until(lambda: self.count_subscribers(topics.ODOM) >= 1, RECORDER_START_TIMEOUT,
@@ -426,13 +443,15 @@ def _start_viewers(runner: Runner, supervisor: Supervisor, options: RunOptions, 
     where tf2_msgs is missing), and with ``options.foxglove`` the Foxglove server; one that
     cannot start (its port in use) is logged and left out, the run goes on without it.
     Returns ({name: node}, the summary's "foxglove" entry or None)."""
-    viewers = {"robot_state": RobotStatePublisher(context=runner.context)}
+    lidar = lidar_of(runner.parameters)
+    viewers = {"robot_state": RobotStatePublisher(context=runner.context, lidar=lidar)}
     runner.add(viewers["robot_state"])
     entry = None
     if options.foxglove is not None:
         host, port = options.foxglove_address
         try:
-            view = foxglove_live.FoxgloveView(host, port, summary=supervisor.live_numbers, context=runner.context)
+            view = foxglove_live.FoxgloveView(host, port, summary=supervisor.live_numbers, context=runner.context,
+                                              lidar=lidar)
         except foxglove_live.FoxgloveError as exc:
             print(f"legged-nav: {exc}; the run goes on without Foxglove", file=sys.stderr)
             entry = {"address": f"{host}:{port}", "error": str(exc)}

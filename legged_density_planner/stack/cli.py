@@ -137,6 +137,7 @@ def _sweep(args) -> int:
     try:
         options = sweeps.SweepOptions(worlds=args.worlds, seed=args.seed, out=Path(args.out), jobs=args.jobs,
                                       scheduler=args.scheduler, timeout=args.timeout, state=args.state,
+                                      perception=args.perception,
                                       generator=GeneratorParams(**{k: tuple(v) if isinstance(v, list) else v
                                                                    for k, v in given.items()}),
                                       keep_bags=not args.no_bags, plots=not args.no_plots,
@@ -262,6 +263,9 @@ def build_parser() -> argparse.ArgumentParser:
                          f"({sweeps.TIMEOUT_BASE_S:g} + {sweeps.TIMEOUT_PER_SIM_S:g} x its max_sim_time)")
     sw.add_argument("--state", choices=sweeps.STATES, default="estimated",
                     help="what the controllers use (as legged-nav run --state)")
+    sw.add_argument("--perception", choices=["map", "lidar"], default="map",
+                    help="how the robots learn the obstacles (as legged-nav run --perception): each world's "
+                         "scenario says so")
     sw.add_argument("--no-bags", action="store_true", help="delete each world's bag once its paths and plots are made")
     sw.add_argument("--no-plots", action="store_true", help="draw no plots of each world (the grid is drawn)")
     sw.add_argument("--retry-failed", action="store_true", help="on resume, run failed and timed-out worlds again")

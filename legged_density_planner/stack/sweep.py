@@ -49,6 +49,7 @@ from pathlib import Path
 
 import yaml
 
+from legged_density_planner.common.scenario import PERCEPTIONS
 from legged_density_planner.stack import sweep_report as report
 from legged_density_planner.stack.worlds import GeneratedWorld, GeneratorParams, generate_worlds, \
     regeneration_summary
@@ -85,6 +86,7 @@ class SweepOptions:
     scheduler: str | None = None       # a Dask scheduler address, tcp://HOST:8786
     timeout: float | None = None       # wall s per world; None: TIMEOUT_BASE_S + TIMEOUT_PER_SIM_S * max_sim_time
     state: str = "estimated"
+    perception: str = "map"            # map | lidar: each world's scenario says so (--perception)
     generator: GeneratorParams = field(default_factory=GeneratorParams)
     keep_bags: bool = True             # False: a world's bag is deleted once its paths and plots are made
     plots: bool = True                 # False: no plots of each world (the sweep's grid is drawn)
@@ -100,6 +102,8 @@ class SweepOptions:
             raise SweepError(f"--timeout must be a number of seconds > 0, got {self.timeout!r}")
         if self.state not in STATES:
             raise SweepError(f"--state must be one of {list(STATES)}, got {self.state!r}")
+        if self.perception not in PERCEPTIONS:
+            raise SweepError(f"--perception must be one of {list(PERCEPTIONS)}, got {self.perception!r}")
         if self.scheduler is not None:
             if not isinstance(self.scheduler, str) or not SCHEDULER_ADDRESS.match(self.scheduler):
                 raise SweepError(f"--scheduler must be a Dask scheduler address like tcp://HOST:8786, "
@@ -114,8 +118,8 @@ class SweepOptions:
     def meta(self) -> dict:
         """The sweep's key (what its rows depend on) and its digest."""
         gen = self.generator.as_dict()
-        key = f"{self.generator.key()}-{self.state}"
-        return {"seed": self.seed, "state": self.state, "generator": gen, "key": key}
+        key = f"{self.generator.key()}-{self.state}" + ("" if self.perception == "map" else f"-{self.perception}")
+        return {"seed": self.seed, "state": self.state, "perception": self.perception, "generator": gen, "key": key}
 
 
 @dataclass(frozen=True)
@@ -286,14 +290,19 @@ def _outcome(future) -> dict:
 
 # ---- the sweep -----------------------------------------------------------------------------
 
+def _with_perception(raw: dict, perception: str) -> dict:
+    """A world's scenario mapping with ``perception`` (the map's worlds stay as generated)."""
+    return raw if perception == "map" else {**raw, "perception": perception}
+
+
 def world_dir(out: Path, index: int) -> Path:
     return out / "worlds" / f"world_{index:03d}"
 
 
 def _differences(old: dict, new: dict) -> list[str]:
     diffs = []
-    for key in ("seed", "state"):
-        if old.get(key) != new[key]:
+    for key in ("seed", "state", "perception"):
+        if old.get(key, "map" if key == "perception" else None) != new[key]:
             diffs.append(f"{key} {old.get(key)!r} (now {new[key]!r})")
     og, ng = old.get("generator") or {}, new["generator"]
     for key in sorted(set(og) | set(ng)):
@@ -444,7 +453,8 @@ def sweep(options: SweepOptions, runner=run_world, stream=None) -> dict:
     if rows:
         progress.note(f"resuming {out}: {len(rows)} worlds done in results.csv, {len(todo)} to run")
     run_id = uuid.uuid4().hex[:12]
-    tasks = [WorldTask(w.index, w.seed, yaml.safe_dump(w.raw, sort_keys=False), str(world_dir(out, w.index)),
+    tasks = [WorldTask(w.index, w.seed, yaml.safe_dump(_with_perception(w.raw, options.perception), sort_keys=False),
+                       str(world_dir(out, w.index)),
                        options.state, _timeout(options, w), options.keep_bags, run_id, options.plots) for w in todo]
     by_index = {w.index: w for w in worlds}
     interrupted, ran = False, 0
