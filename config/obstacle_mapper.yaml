@@ -17,6 +17,8 @@ obstacle_mapper:
     gate: 0.15                      # median distance of a segment to a mapped circle to belong to it, m
     points_per_bin: 12              # points kept per 5 deg of an obstacle's bearing
     confirm_scans: 2                # scans an obstacle is seen in before it is published
+    confirm_std: 0.1                # ... and its centre std + radius std at most this, m
+    confirm_anyway_scans: 10        # ... or seen in this many scans
     tentative_scans: 20             # scans an unconfirmed obstacle may go unseen
     see_through_beams: 3            # beams through an obstacle's inner half: a strike
     see_through_scans: 5            # strikes in a row that remove an obstacle

@@ -28,8 +28,12 @@ Per scan (:meth:`ObstacleMapper.update`):
    kept: an arc seen a hundred times does not outweigh one seen once) and the obstacle is
    fitted again on all of them: the more of the cylinder is seen, the better its centre and
    radius. A new fit starts a tentative obstacle; it is confirmed (published) once it has been
-   seen in ``confirm_scans`` scans, and a tentative one not seen again for
-   ``tentative_scans`` scans is dropped (a phantom).
+   seen in ``confirm_scans`` scans with its centre and radius known to ``confirm_std`` (or in
+   ``confirm_anyway_scans`` scans, however well: then inflated by what it is), and a tentative
+   one not seen again for ``tentative_scans`` scans is dropped (a phantom). A first glimpse of
+   a post behind another, a few points of its edge, would be published with a disc of metres
+   (its fit's sigmas) that could swallow the robot; a few scans later it is known to
+   centimetres.
 6. **Duplicates.** Two obstacles whose fitted circles overlap are fitted as one; if that circle
    fits their points as well as each did (``fit_tolerance``), they are merged.
 7. **Seen through.** A mapped obstacle through whose inner half ``see_through_beams`` beams
@@ -75,6 +79,8 @@ class MapperSettings:
     gate: float = 0.15                 # m, median distance of a segment to a mapped circle to belong to it
     points_per_bin: int = 12           # points kept per 5 deg bin of an obstacle
     confirm_scans: int = 2             # scans an obstacle must be seen in before it is published
+    confirm_std: float = 0.1           # m, and its centre std + radius std at most this (a well-seen arc) ...
+    confirm_anyway_scans: int = 10     # ... or seen in this many scans (then inflated by what it is)
     tentative_scans: int = 20          # scans a tentative obstacle may go unseen before it is dropped
     see_through_beams: int = 3         # beams through an obstacle's inner half that count as a strike
     see_through_scans: int = 5         # strikes in a row that remove it
@@ -87,11 +93,13 @@ class MapperSettings:
 
     def __post_init__(self):
         check_positive_fields(self, ("max_height", "breakpoint_angle_deg", "min_gap", "fit_tolerance", "radius_min",
+                                     "confirm_std",
                                      "radius_max", "max_fit_std", "gate", "inflation_sigmas", "sensing_width",
                                      "seen_range", "seen_resolution", "seen_size"))
         for name in ("ground_height", "self_radius", "footprint_radius"):
             nonnegative_number(name, getattr(self, name))
-        for name, low in (("min_points", 3), ("points_per_bin", 1), ("confirm_scans", 1), ("tentative_scans", 1),
+        for name, low in (("min_points", 3), ("points_per_bin", 1), ("confirm_scans", 1), ("confirm_anyway_scans", 1),
+                          ("tentative_scans", 1),
                           ("see_through_beams", 1), ("see_through_scans", 1)):
             integer_at_least(name, getattr(self, name), low)
         if not self.radius_max > self.radius_min:
@@ -424,7 +432,8 @@ class ObstacleMapper:
             if t.id in seen_now:
                 t.scans += 1
                 t.unseen = 0
-                if not t.confirmed and t.scans >= s.confirm_scans:
+                if not t.confirmed and t.scans >= s.confirm_scans and (
+                        sum(t.std()) <= s.confirm_std or t.scans >= max(s.confirm_anyway_scans, s.confirm_scans)):
                     t.confirmed = True
                     self.counters["confirmed"] += 1
                     o = self._published(t)

@@ -69,6 +69,8 @@ SPECS = [
     params.Spec("gate", _D.gate, "median distance of a segment to a mapped circle to belong to it, m", 0.001, 2.0),
     params.Spec("points_per_bin", _D.points_per_bin, "points kept per 5 deg of an obstacle's bearing", 1, 1000),
     params.Spec("confirm_scans", _D.confirm_scans, "scans an obstacle is seen in before it is published", 1, 100),
+    params.Spec("confirm_std", _D.confirm_std, "... and its centre std + radius std at most this, m", 0.001, 10.0),
+    params.Spec("confirm_anyway_scans", _D.confirm_anyway_scans, "... or seen in this many scans", 1, 1000),
     params.Spec("tentative_scans", _D.tentative_scans, "scans an unconfirmed obstacle may go unseen", 1, 10000),
     params.Spec("see_through_beams", _D.see_through_beams, "beams through an obstacle's inner half: a strike",
                 1, 10000),

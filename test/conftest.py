@@ -30,7 +30,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")         # offscreen rendering (Debi
 SLOW_TIMEOUT_S = 900
 
 # The closed-loop modules, heaviest first (their tests start the workers; the unit tests follow).
-HEAVY_FIRST = ("test_fault_runs", "test_stack", "test_namespace", "test_sweep", "test_wbc", "test_suite",
+HEAVY_FIRST = ("test_fault_runs", "test_stack", "test_perception", "test_namespace", "test_sweep", "test_wbc", "test_suite",
                "test_locomotion", "test_isolation", "test_estimator", "test_regression", "test_ros2_run")
 
 

@@ -111,6 +111,23 @@ def test_a_partly_seen_cylinder_is_inflated_by_its_uncertainty_and_the_pose_cova
     assert o.radius - first.radius == pytest.approx(3 * 0.05, abs=0.01)
 
 
+@pytest.mark.parametrize("post_y", [0.7, 0.75, 0.8, 0.9])
+def test_a_sliver_of_a_post_behind_another_is_never_a_disc_of_metres(post_y):
+    """A 0.3 m post at 5 m whose edge shows past a 0.5 m cylinder at 3 m (a few beams of it): it is
+    published only once its circle is known (or after confirm_anyway_scans), never with a disc
+    that could swallow the robot, and always holding the post."""
+    rng = np.random.default_rng(0)
+    world = [(3.0, 0.0, 0.5), (5.0, post_y, 0.3)]
+    m = ObstacleMapper()
+    for k in range(15):
+        m.update(scan_at(SPEC, BASE, 0.0, world, rng, stamp=0.025 * k), pose_at(BASE, 0.0, 0.025 * k))
+        for o in m.obstacles():
+            assert o.radius < 1.0, (k, o)
+            near = min(world, key=lambda c: math.hypot(o.cx - c[0], o.cy - c[1]))
+            assert _contains(o, *near), (k, o)
+    assert len(m.obstacles()) == 2
+
+
 def test_no_phantom_obstacle_in_10000_scans_of_an_empty_world():
     """A floor only, the base rolling and pitching up to 4 deg and bobbing 5 cm: the floor returns
     of a tilted scan plane are not obstacles, noise never confirms one."""

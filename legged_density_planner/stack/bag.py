@@ -451,6 +451,18 @@ def body_reference(bag, topic: str = topics.BODY_REFERENCE) -> BaseTrajectory:
     return BaseTrajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.unwrap(a[:, 4]))
 
 
+def obstacle_updates(bag, topic: str = topics.OBSTACLES) -> list[tuple[float, np.ndarray]]:
+    """[(t, rows (k, 4) of cx, cy, r, s), ...] of the run-time /obstacles (the obstacle mapper's
+    with --perception lidar); t: the bag time, s. A message whose length is not a multiple of 4
+    is skipped (the planner refuses it too)."""
+    out = []
+    for stamp, msg in _messages(bag, topic):
+        data = np.asarray(msg.data, float)
+        if data.size % 4 == 0:
+            out.append((stamp * 1e-9, data.reshape(-1, 4)))
+    return out
+
+
 @dataclass
 class RunData:
     """What the plots need from a run, as arrays."""
@@ -460,9 +472,11 @@ class RunData:
     mpc_forces: FootForces
     plans: list                     # [(t, points (M, 2), pose stamps (M,)), ...]
     reference: BaseTrajectory
+    obstacles: list = ()            # obstacle_updates: [(t, rows (k, 4)), ...] (the mapper's, with the lidar)
 
 
-RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN, topics.BODY_REFERENCE)
+RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN,
+              topics.BODY_REFERENCE, topics.OBSTACLES)
 # read as CDR bytes (``read_bag``'s raw_topics) and decoded by ``ros.cdr``'s array readers
 RAW_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.PLAN, topics.BODY_REFERENCE)
 
@@ -472,7 +486,8 @@ def load_run(path, messages: dict | None = None) -> RunData:
     :func:`read_bag` dict holding :data:`RUN_TOPICS`)."""
     bag = read_bag(path, RUN_TOPICS, raw_topics=RAW_TOPICS) if messages is None else messages
     return RunData(base=base_trajectory(bag), measured_forces=foot_forces(bag), mpc_forces=mpc_forces(bag),
-                   plans=planned_paths(bag, with_times=True), reference=body_reference(bag))
+                   plans=planned_paths(bag, with_times=True), reference=body_reference(bag),
+                   obstacles=obstacle_updates(bag))
 
 
 # ---- writing offline ------------------------------------------------------------------

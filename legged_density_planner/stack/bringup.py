@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import rclpy
 import yaml
 from rclpy.context import Context
@@ -653,7 +654,56 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "compute_s_per_sim_s": compute,   # the stages' own update time (stages in this process)
         "cpu_over_compute": round(total_cpu / total_compute, 3) if total_compute > 0 else None,
         "scheduling": acc["scheduling"],
+        "perception": _perception(runner, sup, world),
     }
+
+
+def match_mapped(mapped, truth) -> dict:
+    """The mapped obstacles (common.interfaces.CircularObstacle-like rows cx, cy, r_fit, r, first_range,
+    first_seen) against the true ones: per true obstacle the nearest mapped centre within its
+    radius + 0.5 m, its errors and whether the published disc holds it; the mapped ones matched to
+    no true obstacle (phantoms)."""
+    rows, used = [], set()
+    for k, o in enumerate(truth):
+        cands = [(math.hypot(m["cx"] - o.center[0], m["cy"] - o.center[1]), i) for i, m in enumerate(mapped)]
+        d, i = min(cands, default=(math.inf, None))
+        if i is None or d > o.physical_radius + 0.5:
+            rows.append({"obstacle": k, "mapped": False})
+            continue
+        used.add(i)
+        m = mapped[i]
+        rows.append({"obstacle": k, "mapped": True, "center_error_m": round(d, 4),
+                     "radius_error_m": round(m["radius_fit"] - o.physical_radius, 4),
+                     "published_radius_m": round(m["radius"], 4),
+                     "holds_it": bool(d + o.physical_radius <= m["radius"] + 1e-9),
+                     "first_range_m": round(m["first_range"], 3), "first_seen_s": round(m["first_seen"], 3)})
+    return {"obstacles": rows, "phantoms": [mapped[i] for i in range(len(mapped)) if i not in used]}
+
+
+def _perception(runner: Runner, sup: Supervisor, world) -> dict | None:
+    """With --perception lidar and the mapper in this process: what it mapped against the truth
+    and its time per scan (median, p99); None otherwise."""
+    node = runner.nodes.get("mapper")
+    if node is None:
+        return None if "mapper" not in runner.wanted else {"mode": "lidar"}
+    mapped = [{"cx": o.cx, "cy": o.cy, "radius_fit": o.radius_fit, "radius": o.radius, "first_range": o.first_range,
+               "first_seen": o.first_seen} for o in node.core.obstacles()]
+    samples = list(node.timer_stats.samples_ms)
+    out = {"mode": "lidar", "scans": node.core.counters["scans"], "mapped": len(mapped),
+           "scan_ms_median": round(float(np.median(samples)), 3) if samples else None,
+           "scan_ms_p99": round(float(np.percentile(samples, 99)), 3) if samples else None,
+           "refused_scans": sum(node.scan_refusals.values()), "refused_segments": dict(node.core.refused),
+           "merged": node.core.counters["merged"], "removed": node.core.counters["removed"],
+           "sight_limited_paths": runner.nodes["body_planner"].core.counters["sight_limited"]
+           if "body_planner" in runner.nodes else None}
+    out.update(match_mapped(mapped, world.obstacles))
+    found = [r for r in out["obstacles"] if r["mapped"]]
+    out.update(unmapped=len(out["obstacles"]) - len(found), phantom_count=len(out["phantoms"]),
+               holds_all=all(r["holds_it"] for r in found),
+               center_error_m_max=max((r["center_error_m"] for r in found), default=None),
+               radius_error_m_max=max((abs(r["radius_error_m"]) for r in found), default=None),
+               first_range_m_min=min((r["first_range_m"] for r in found), default=None))
+    return out
 
 
 def _estimation(runner: Runner, sup: Supervisor) -> dict | None:
@@ -711,6 +761,13 @@ def _table(summary: dict) -> str:
                  ("estimate: velocity / height error RMS", f"{est['velocity_error_m_s']['rms']:.4f} m/s / "
                                                            f"{est['height_error_m']['rms']:.4f} m"),
                  ("estimate: tilt error RMS (deg)", f"{est['tilt_error_deg']['rms']:.3f}")]
+    per = summary.get("perception")
+    if per and per.get("scans"):
+        rows.append(("lidar: obstacles mapped / true / phantoms",
+                     f"{per['mapped']} / {len(per['obstacles'])} / {per['phantom_count']}"
+                     f" (every true one held: {per['holds_all']})"))
+        rows.append(("lidar: first mapped at (m, nearest)", per["first_range_m_min"]))
+        rows.append(("lidar: mapper ms per scan median / p99", f"{per['scan_ms_median']:.2f} / {per['scan_ms_p99']:.2f}"))
     for key, t in summary["timings"].items():
         if t.get("median") is not None:
             rows.append((f"{key} median / p95 / max", f"{t['median']:.2f} / {t['p95']:.2f} / {t['max']:.2f}"))

@@ -106,6 +106,16 @@ def density_path_figure(run: RunData, scenario, path, alpha: float) -> Path:
                                 label=f"unsafe set (+{scenario.robot_radius:g} m robot radius)" if first else None))
         ax.add_patch(plt.Circle(ob.center, ob.sensing_radius, fill=False, color="white", ls="--", lw=1.0,
                                 label="sensing region" if first else None))
+    if run.obstacles:       # the obstacles the robot mapped itself (--perception lidar): the last map
+        t_last, rows = run.obstacles[-1]
+        for k, (cx, cy, r, _) in enumerate(rows):
+            ax.add_patch(plt.Circle((cx, cy), r, fill=False, color="deepskyblue", lw=1.5, ls=(0, (4, 2)),
+                                    label=f"mapped by the lidar (t = {t_last:.1f} s)" if k == 0 else None))
+        for k, (t, rows) in enumerate(_first_mapped(run.obstacles)):
+            i = min(int(np.searchsorted(run.base.t, t)), len(run.base.t) - 1) if len(run.base.t) else None
+            if i is not None:
+                ax.plot(run.base.x[i], run.base.y[i], "^", color="deepskyblue", mec="black", ms=6,
+                        label="robot when an obstacle was first mapped" if k == 0 else None)
     plan = _first_plan(run)
     if plan is not None:
         t, pts = plan[0], plan[1]
@@ -127,6 +137,18 @@ def density_path_figure(run: RunData, scenario, path, alpha: float) -> Path:
     ax.legend(loc="upper left", fontsize=7, framealpha=0.85, ncol=2)
     fig.colorbar(mesh, ax=ax, shrink=0.85, label="$\\rho(x)$, clipped to [0, 1]")
     return _save(plt, fig, path)
+
+
+def _first_mapped(updates, tolerance: float = 0.3) -> list:
+    """[(t, row)] of each obstacle's first appearance in the /obstacles updates (an obstacle is
+    the same one while its centre stays within ``tolerance`` of a row mapped before)."""
+    seen, out = [], []
+    for t, rows in updates:
+        for row in rows:
+            if not any(np.hypot(*(row[:2] - old[:2])) < tolerance for old in seen):
+                seen.append(row)
+                out.append((t, row))
+    return out
 
 
 def trajectory_figure(run: RunData, path) -> Path:
