@@ -62,6 +62,12 @@ def build():
         _abs(topics.OBSTACLE_MARKERS): fl.BaseRendererRosMarkerTopicSettings(**visible),
         _abs(topics.PLANNER_MARKERS): fl.BaseRendererRosMarkerTopicSettings(**visible),
         _abs(GRF_TOPIC): fl.BaseRendererSceneUpdateTopicSettings(**visible),
+        # --perception lidar: the scan, the mapper's discs and what has been seen (silent on the known map)
+        _abs(topics.SCAN): fl.BaseRendererLaserScanTopicSettings(point_size=3.0, color_mode="flat",
+                                                                 flat_color="#ff3b30", **visible),
+        _abs(topics.MAPPED_OBSTACLE_MARKERS): fl.BaseRendererRosMarkerTopicSettings(**visible),
+        _abs(topics.SEEN_MAP): fl.BaseRendererRosOccupancyGridTopicSettings(color_mode="map", alpha=0.3,
+                                                                            draw_behind=True, visible=False),
     }
     scene = fl.ThreeDeePanel(title="Go1, plan, obstacles", config=fl.ThreeDeeConfig(
         follow_tf="base", fixed_frame="odom", follow_mode="follow-position", topics=scene_topics,
