@@ -127,6 +127,8 @@ class Scan:
     range_min: float
     range_max: float
     ranges: np.ndarray
+    time_increment: float = 0.0
+    scan_time: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -230,8 +232,11 @@ def check_scan(scan: Scan, lidar: LidarSpec, frame_id: str) -> np.ndarray:
     if scan.frame_id != frame_id:
         raise ValueError(f"scan header.frame_id must be {frame_id!r}, got {scan.frame_id!r}")
     finite_number("scan stamp", scan.stamp)
-    for name in ("angle_min", "angle_max", "angle_increment", "range_min", "range_max"):
+    for name in ("angle_min", "angle_max", "angle_increment", "range_min", "range_max", "time_increment",
+                 "scan_time"):
         finite_number(f"scan {name}", getattr(scan, name))
+    for name in ("time_increment", "scan_time"):
+        nonnegative_number(f"scan {name}", getattr(scan, name))
     if not scan.angle_increment > 0.0 or not scan.angle_max > scan.angle_min:
         raise ValueError(f"scan angles must increase: angle_min {scan.angle_min!r}, angle_max {scan.angle_max!r}, "
                          f"angle_increment {scan.angle_increment!r}")
@@ -239,10 +244,11 @@ def check_scan(scan: Scan, lidar: LidarSpec, frame_id: str) -> np.ndarray:
     if len(ranges) != lidar.beams:
         raise ValueError(f"scan ranges must have {lidar.beams} values (the configured lidar's beams), "
                          f"got {len(ranges)}")
-    tol = 1e-5
-    for name, want in (("angle_min", lidar.angle_min), ("angle_increment", lidar.angle_increment)):
+    for name, want, tol in (("angle_min", lidar.angle_min, 1e-5), ("angle_max", lidar.angle_max, 1e-5),
+                            ("angle_increment", lidar.angle_increment, 1e-7), ("range_min", lidar.range_min, 1e-5),
+                            ("range_max", lidar.range_max, 1e-4)):
         got = getattr(scan, name)
-        if abs(got - want) > tol:
+        if abs(got - want) > tol:      # float32 in the message: a few 1e-8 rad, a few 1e-6 m
             raise ValueError(f"scan {name} must be {want:.6f} (the configured lidar), got {got!r}")
     nan = np.isnan(ranges)
     if nan.any():

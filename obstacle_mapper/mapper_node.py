@@ -44,7 +44,7 @@ from legged_density_planner.ros.inputs import InputRefusals, check_stamp
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.ros.spin import run_node
-from obstacle_mapper.mapper import MapperSettings, ObstacleMapper, PoseEstimate, PoseHistory, Scan
+from obstacle_mapper.mapper import MapperSettings, ObstacleMapper, PoseEstimate, PoseHistory, Scan, check_pose
 
 NODE_NAME = "obstacle_mapper"
 MAX_PENDING_SCANS = 8
@@ -127,13 +127,17 @@ def scan_from(msg: LaserScan) -> Scan:
     r = np.frombuffer(ranges, dtype=np.float32) if hasattr(ranges, "typecode") else np.asarray(ranges, np.float32)
     return Scan(ros_codec.from_time(msg.header.stamp), msg.header.frame_id, float(msg.angle_min),
                 float(msg.angle_max), float(msg.angle_increment), float(msg.range_min), float(msg.range_max),
-                r.astype(float))
+                r.astype(float), float(msg.time_increment), float(msg.scan_time))
 
 
-def pose_from(msg: Odometry) -> PoseEstimate:
-    pos, quat, _, _ = ros_codec.checked_odometry_arrays(msg)
+def pose_from(msg: Odometry, now: float, max_age: float) -> PoseEstimate:
+    """The estimated pose of an /odom (its frames, stamp, numbers and ranges checked as every reader
+    checks them, and the position covariance finite and positive semi-definite)."""
+    pos, quat, _, _ = ros_codec.checked_odometry(msg, now, max_age, ros_codec.STATE_MAX_AHEAD)
     cov = np.asarray(msg.pose.covariance, float).reshape(6, 6)[:2, :2]
-    return PoseEstimate(ros_codec.from_time(msg.header.stamp), pos, quat, cov)
+    pose = PoseEstimate(ros_codec.from_time(msg.header.stamp), pos, quat, cov)
+    check_pose(pose)
+    return pose
 
 
 class ObstacleMapperNode(StackNode):
@@ -188,9 +192,7 @@ class ObstacleMapperNode(StackNode):
     # ---- inputs -----------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         try:
-            check_stamp("/odom header.stamp", ros_codec.from_time(msg.header.stamp), self._now(),
-                        self.values["scan_max_age"], ros_codec.STATE_MAX_AHEAD)
-            pose = pose_from(msg)
+            pose = pose_from(msg, self._now(), self.values["scan_max_age"])
         except ValueError as exc:
             self.refusals.refuse(topics.ODOM, str(exc))
             return

@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist, Vector3, WrenchStamped
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, LaserScan
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
@@ -609,7 +609,9 @@ def reference_near_robot(msg: MultiDOFJointTrajectory) -> list[str]:
 class BodyPlannerRig(PlannerRig):
     """The body planner with the robot standing at the origin and a straight plan to (10, 0)."""
 
-    inputs = {topics.PLAN: Path, topics.PLANNER_STATUS: DiagnosticArray, topics.ODOM: Odometry}
+    inputs = {topics.PLAN: Path, topics.PLANNER_STATUS: DiagnosticArray, topics.ODOM: Odometry,
+              topics.SEEN_MAP: OccupancyGrid}
+    latched = (topics.SEEN_MAP,)
     outputs = {topics.BODY_REFERENCE: (MultiDOFJointTrajectory, reference_near_robot),
                topics.GAIT_COMMAND: (String, None)}
     answer_topic = topics.BODY_REFERENCE
@@ -623,7 +625,9 @@ class BodyPlannerRig(PlannerRig):
                 (topics.PLANNER_STATUS, "status[0].values: one short"): "the stop_reason may be left out (none)",
                 (topics.PLANNER_STATUS, "status[0].values: one long"): "a value twice: the last one counts",
                 (topics.PLANNER_STATUS, "status[0].values: empty"): "no values: no stop_reason",
-                (topics.PLANNER_STATUS, "status[0].values: 100000 elements"): None}
+                (topics.PLANNER_STATUS, "status[0].values: 100000 elements"): None,
+                (topics.SEEN_MAP, "stamp far in the past"): "what was seen stays seen (the world is static): an "
+                                                            "old map is still true"}
 
     def __init__(self, executor):
         from body_planner.body_planner_node import BodyPlannerNode
@@ -646,6 +650,12 @@ class BodyPlannerRig(PlannerRig):
             return deserialize_message(raw, Path)
         if topic == topics.PLANNER_STATUS:
             return ros_codec.status(self.t, "density_planner_node", "OK", "planning", {"stop_reason": ""})
+        if topic == topics.SEEN_MAP:       # all of a 30 m square round the robot seen: no sight limit
+            from legged_density_planner.common.seen_map import FREE, SeenMap
+
+            seen = SeenMap.empty(0.0, 0.0, 30.0, 0.1)
+            seen.cells[:] = FREE
+            return ros_codec.seen_map(self.t, seen)
         return super().good(topic)
 
     def absurd(self, topic):
@@ -656,11 +666,78 @@ class BodyPlannerRig(PlannerRig):
             return [("a plan starting a kilometre away", far)]
         if topic == topics.PLANNER_STATUS:
             return [("a status of another node", ros_codec.status(self.t, "impostor", "OK", "", {"stop_reason": "x"}))]
+        if topic == topics.SEEN_MAP:
+            odd = self.good(topic)
+            odd.data[0] = 50            # not -1, 0 or 100
+            return [("a cell of 50", odd)]
         return super().absurd(topic)
 
 
 BodyPlannerRig.accepted.pop((topics.PLANNER_STATUS, "status[0].values: 100000 elements"))
 
+
+
+# ---- obstacle mapper ------------------------------------------------------------------------------
+def rows_in_range(msg) -> list[str]:
+    data = np.asarray(msg.data, float)
+    if data.size % 4:
+        return [f"{data.size} values: not rows of 4"]
+    rows = data.reshape(-1, 4)
+    bad = ~np.all(np.isfinite(rows), axis=1) | (rows[:, 2] <= 0) | (rows[:, 2] > 2.0) | (rows[:, 3] <= rows[:, 2])
+    return [f"row {i} {rows[i].tolist()}" for i in np.flatnonzero(bad)]
+
+
+class MapperRig(Rig):
+    """The obstacle mapper with the robot at the origin and a 0.5 m cylinder 3 m ahead: a scan and
+    an /odom every tick (the scan first: it waits for the /odom of its stamp)."""
+
+    inputs = {topics.SCAN: LaserScan, topics.ODOM: Odometry}
+    outputs = {topics.OBSTACLES: (Float64MultiArray, rows_in_range), topics.SEEN_MAP: (OccupancyGrid, None)}
+    status_topic = topics.MAPPER_STATUS
+    dt = 0.025
+    max_ticks = 20
+    accepted = {(topics.SCAN, "ranges[540] = inf"): "+inf is a beam without a return (REP 117)",
+                (topics.SCAN, "ranges[540] = 1e300"): "1e300 is +inf as the message's float32: no return"}
+
+    def __init__(self, executor):
+        import sys
+
+        sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent))
+        from scan_truth import true_ranges
+
+        from legged_density_planner.common.lidar import LidarSpec
+        from obstacle_mapper.mapper_node import ObstacleMapperNode
+
+        self.spec = LidarSpec()
+        self.ranges = true_ranges(self.spec, [0.0, 0.0, 0.3], (0.0, 0.0, 0.0), [(3.0, 0.0, 0.5)])
+        super().__init__(executor, ObstacleMapperNode(context=executor.context))
+
+    def per_tick(self, t):
+        cov = np.zeros((6, 6))
+        cov[0, 0] = cov[1, 1] = 1e-4
+        return {topics.SCAN: ros_codec.laser_scan(t, self.spec, self.ranges),
+                topics.ODOM: ros_codec.odometry(t, [0.0, 0.0, 0.3], [0, 0, 0, 1.0], np.zeros(3), np.zeros(3),
+                                                pose_cov=cov)}
+
+    def answered_since(self, count: int) -> bool:
+        return self.node.core.counters["scans"] > count
+
+    def recover(self, topic):
+        count = self.node.core.counters["scans"]
+        for _ in range(self.max_ticks):
+            self.tick()
+            if self.answered_since(count):
+                return
+        raise AssertionError(f"no scan mapped within {self.max_ticks} ticks (case {self.sink.case})")
+
+    def absurd(self, topic):
+        if topic == topics.SCAN:
+            far = self.good(topic)
+            far.range_max = 1e4
+            return [("a lidar of 10 km", far)]
+        cov = self.good(topic)
+        cov.pose.covariance[0] = -1.0
+        return [("a negative position variance", cov)]
 
 
 # ---- stand controller and the control loop's feed from an NMPC process -------------------------------
@@ -720,8 +797,8 @@ def test_stand_node_and_the_control_loops_mpc_feed_refuse_hostile_inputs(executo
     exercise(rig_type(executor), topic)
 
 
-RIGS = (WbcRig, NmpcRig, BridgeRig, EstimatorRig, PlannerRig, BodyPlannerRig, StandRig, FeedRig)
-WITH_STATUS = RIGS[:6]      # stand_node has no status topic; the feed reports on the bridge's
+RIGS = (WbcRig, NmpcRig, BridgeRig, EstimatorRig, PlannerRig, BodyPlannerRig, MapperRig, StandRig, FeedRig)
+WITH_STATUS = RIGS[:7]      # stand_node has no status topic; the feed reports on the bridge's
 
 
 @pytest.mark.parametrize("rig_type, topic", [(r, t) for r in WITH_STATUS for t in r.inputs],

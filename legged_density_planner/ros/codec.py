@@ -27,6 +27,7 @@ from legged_density_planner.common.interfaces import ImuReading, RobotState, Sen
 from legged_density_planner.common.lidar import LIDAR_FRAME
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.common.seen_map import SeenMap
+from legged_density_planner.common.validation import finite_number
 from legged_density_planner.ros import cdr, layout, topics
 from legged_density_planner.ros.inputs import check_frame, check_numbers, check_solution_near, check_stamp
 # the layouts and their decoders (rclpy-free, shared with the offline bag reader)
@@ -244,8 +245,9 @@ def decode_seen_map(msg: OccupancyGrid):
     if len(msg.data) != w * h:
         raise ValueError(f"data must have info.width x info.height = {w * h} cells, got {len(msg.data)}")
     q = info.origin.orientation
-    if abs(q.x) + abs(q.y) + abs(q.z) > 1e-9 or abs(abs(q.w) - 1.0) > 1e-9:
+    if not (abs(q.x) + abs(q.y) + abs(q.z) <= 1e-9 and abs(abs(q.w) - 1.0) <= 1e-9):     # nan fails too
         raise ValueError(f"info.origin.orientation must be the identity, got ({q.x}, {q.y}, {q.z}, {q.w})")
+    finite_number("info.origin.position.z", info.origin.position.z)
     data = msg.data
     cells = (np.frombuffer(data, dtype=np.int8) if isinstance(data, array.array)
              else np.asarray(data, dtype=np.int8)).reshape(h, w).copy()
