@@ -70,6 +70,8 @@ bench: deps
 	$(BIN)/python benchmarks/bench_replay.py
 	$(BIN)/python benchmarks/bench_overhead.py
 	$(BIN)/python benchmarks/bench_foxglove.py
+	$(BIN)/python benchmarks/bench_lidar.py
+	$(BIN)/python benchmarks/bench_perception.py
 
 # Re-record test/data/reference_run, the run the bag-driven regression tests replay
 # (test/test_regression.py): after a change that is meant to alter a node's output.

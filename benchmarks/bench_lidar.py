@@ -66,8 +66,6 @@ def quantiles(ms: list[float]) -> dict:
 
 def bench_scan(name: str, obstacles, scans: int) -> dict:
     """Wall time of SimLidar.scan and of its ray cast alone, at 20 poses in turn."""
-    import mujoco
-
     from legged_density_planner.common import robot
     from legged_density_planner.common.lidar import LidarSpec
     from mujoco_bridge.lidar import SimLidar

@@ -277,13 +277,10 @@ class ObstacleMapper:
 
     def __init__(self, settings: MapperSettings | None = None, lidar: LidarSpec | None = None,
                  frame_id: str = "lidar"):
-        self.settings = settings or MapperSettings()
         self.lidar = lidar or LidarSpec()
         self.frame_id = frame_id
         self._dirs = self.lidar.directions()
-        lam = math.radians(self.settings.breakpoint_angle_deg)
-        dphi = self.lidar.angle_increment
-        self._ratio = math.sin(dphi) / math.sin(lam - dphi)
+        self.configure(settings or MapperSettings())
         self.tracks: list[_Track] = []
         self.seen: SeenMap | None = None
         self._next_id = 0
@@ -293,6 +290,18 @@ class ObstacleMapper:
         self.refused = {"too_few_points": 0, "no_circle": 0, "not_a_circle": 0, "radius_out_of_range": 0,
                         "poorly_constrained": 0}
         self.events: list[str] = []         # what the last update changed, for the status and log
+
+    def configure(self, settings: MapperSettings) -> None:
+        """New settings (from the next scan on; what is mapped stays)."""
+        if not isinstance(settings, MapperSettings):
+            raise ValueError(f"settings must be MapperSettings, got {settings!r}")
+        lam = math.radians(settings.breakpoint_angle_deg)
+        dphi = self.lidar.angle_increment
+        if not lam > dphi:
+            raise ValueError(f"breakpoint_angle_deg must exceed the beam spacing ({math.degrees(dphi):.3g} deg), "
+                             f"got {settings.breakpoint_angle_deg!r}")
+        self.settings = settings
+        self._ratio = math.sin(dphi) / math.sin(lam - dphi)
 
     def reset(self) -> None:
         self.__init__(self.settings, self.lidar, self.frame_id)

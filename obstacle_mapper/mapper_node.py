@@ -182,10 +182,9 @@ class ObstacleMapperNode(StackNode):
     def _on_parameters(self, changes: dict) -> str | None:
         merged = {**self.values, **changes}
         try:
-            settings = settings_from(merged)
+            self.core.configure(settings_from(merged))
         except ValueError as exc:
             return f"parameter(s) {', '.join(sorted(changes))} refused: {exc}"
-        self.core.settings = settings
         self.values = merged
         return None
 

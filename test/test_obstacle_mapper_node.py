@@ -144,3 +144,16 @@ def _stamp(msg, dt):
     t = ros_codec.from_time(msg.header.stamp) + dt
     msg.header.stamp = ros_codec.to_time(max(t, 0.0))
     return msg
+
+
+def test_parameters_at_run_time_are_checked_as_a_whole(world, executor):
+    from rclpy.parameter import Parameter
+
+    w, node = world
+    ok = node.set_parameters([Parameter("breakpoint_angle_deg", value=15.0)])[0]
+    assert ok.successful and node.core.settings.breakpoint_angle_deg == 15.0
+    bad = node.set_parameters([Parameter("radius_min", value=2.0)])[0]
+    assert not bad.successful and "radius_max must be > radius_min" in bad.reason
+    assert node.core.settings.radius_min == 0.03
+    advance(executor, w, seconds=0.5)
+    assert len(node.core.obstacles()) == 2
