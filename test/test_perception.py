@@ -13,7 +13,8 @@ from legged_density_planner.common import scenario as scenarios
 from legged_density_planner.stack import bag
 from legged_density_planner.stack.bringup import RunOptions, node_parameters, perception_of
 
-# each world's run is made once, on one worker, for all of its tests
+# Sim time: each world is walked to its goal (18-27 s): what is asserted is the whole walk on what the
+# lidar found, discovery included. Each world's run is made once, on one worker, for all of its tests.
 WORLDS = [pytest.param(w, marks=pytest.mark.xdist_group(f"perception_{w}"))
           for w in ("hidden_post", "post_row", "paper_two_obstacles")]
 
