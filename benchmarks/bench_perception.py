@@ -6,7 +6,7 @@ Measured, and written to benchmarks/results/perception.json:
 
 1. **Mapping error by range** (no simulation: scans made by ray-circle intersection with the
    UTM-30LX's noise, test/scan_truth.py): cylinders of 0.1, 0.3, 0.5 and 0.7 m whose surface is
-   1, 2, 3, 5, 7 and 10 m from the sensor, ``--placements`` random bearings each, 5 scans from
+   1, 2, 3, 5, 7 and 8 m (map_range) from the sensor, ``--placements`` random bearings each, 5 scans from
    one pose: centre and radius error (median, max), how much the published disc is larger than
    the true one, and the share of published discs that hold the true cylinder;
 2. **the mapper's time per scan** (``ObstacleMapper.update``: one scan of the paper's world and of
@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
 
-RANGES = (1.0, 2.0, 3.0, 5.0, 7.0, 10.0)
+RANGES = (1.0, 2.0, 3.0, 5.0, 7.0, 8.0)   # map_range is 8 m
 RADII = (0.1, 0.3, 0.5, 0.7)
 WORLDS = ("hidden_post", "post_row", "paper_two_obstacles")
 

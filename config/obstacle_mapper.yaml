@@ -7,6 +7,7 @@ obstacle_mapper:
     ground_height: 0.08             # returns below this height are the floor, m
     max_height: 2.0                 # returns above this height are not of the scan plane, m
     self_radius: 0.3                # returns this near the base are the robot's own, m
+    map_range: 8.0                  # farther returns are not mapped, m
     breakpoint_angle_deg: 10.0      # segmentation: the Borges-Aldon angle, deg
     min_gap: 0.05                   # segmentation: the least breakpoint distance, m
     min_points: 5                   # points of a segment that can start an obstacle

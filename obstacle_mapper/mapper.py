@@ -7,8 +7,10 @@ Per scan (:meth:`ObstacleMapper.update`):
 1. **Returns in the world.** Each beam's return is put in the world with the estimated base
    pose at the scan's stamp and the sensor's mount (``common.lidar``), in 3-D: a return below
    ``ground_height`` is the floor (a tilted scan plane reaches it), above ``max_height`` not an
-   obstacle of the plane, within ``self_radius`` of the base the robot itself; none of them is
-   an obstacle point.
+   obstacle of the plane, within ``self_radius`` of the base the robot itself, beyond
+   ``map_range`` too far to map (a 0.2 m post at 10 m is 4-5 beams with 3 cm of noise: its fits
+   were off by up to 7 cm and 2 in 10 of its published discs did not hold it; the robot maps it
+   seconds later from closer); none of them is an obstacle point.
 2. **What has been seen.** Every beam marks the cells it crossed as seen, up to its return, the
    floor it reached, or ``seen_range`` for a beam without a return; the cell of an obstacle
    return is marked occupied, as are the confirmed obstacles' discs and the robot's footprint.
@@ -69,6 +71,7 @@ class MapperSettings:
     ground_height: float = 0.08        # m, returns below this height are the floor
     max_height: float = 2.0            # m, returns above this height are not of the scan plane
     self_radius: float = 0.3           # m, returns this near the base are the robot
+    map_range: float = 8.0             # m, farther returns are not mapped (too few, too noisy beams on a post)
     breakpoint_angle_deg: float = 10.0  # Borges-Aldon lambda
     min_gap: float = 0.05              # m, the least breakpoint distance
     min_points: int = 5                # points of a segment that can start an obstacle
@@ -92,9 +95,8 @@ class MapperSettings:
     footprint_radius: float = 0.35     # m, the robot's own disc, marked seen
 
     def __post_init__(self):
-        check_positive_fields(self, ("max_height", "breakpoint_angle_deg", "min_gap", "fit_tolerance", "radius_min",
-                                     "confirm_std",
-                                     "radius_max", "max_fit_std", "gate", "inflation_sigmas", "sensing_width",
+        check_positive_fields(self, ("max_height", "map_range", "breakpoint_angle_deg", "min_gap", "fit_tolerance",
+                                     "radius_min", "confirm_std", "radius_max", "max_fit_std", "gate", "inflation_sigmas", "sensing_width",
                                      "seen_range", "seen_resolution", "seen_size"))
         for name in ("ground_height", "self_radius", "footprint_radius"):
             nonnegative_number(name, getattr(self, name))
@@ -323,7 +325,7 @@ class ObstacleMapper:
         z = pts[:, 2]
         floor = returned & (z < s.ground_height)
         mine = np.hypot(pts[:, 0] - pos[0], pts[:, 1] - pos[1]) < s.self_radius
-        obstacle = returned & ~floor & (z <= s.max_height) & ~mine
+        obstacle = returned & ~floor & (z <= s.max_height) & ~mine & (ranges <= s.map_range)
         self.counters["scans"] += 1
         if self.seen is None:
             self.seen = SeenMap.empty(pos[0], pos[1], s.seen_size, s.seen_resolution)

@@ -57,6 +57,7 @@ SPECS = [
     params.Spec("ground_height", _D.ground_height, "returns below this height are the floor, m", 0.0, 1.0),
     params.Spec("max_height", _D.max_height, "returns above this height are not of the scan plane, m", 0.01, 10.0),
     params.Spec("self_radius", _D.self_radius, "returns this near the base are the robot's own, m", 0.0, 2.0),
+    params.Spec("map_range", _D.map_range, "farther returns are not mapped, m", 0.1, 1000.0),
     params.Spec("breakpoint_angle_deg", _D.breakpoint_angle_deg, "segmentation: the Borges-Aldon angle, deg",
                 0.5, 89.0),
     params.Spec("min_gap", _D.min_gap, "segmentation: the least breakpoint distance, m", 0.001, 2.0),

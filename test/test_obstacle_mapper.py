@@ -94,6 +94,14 @@ def test_mapping_errors_by_range_and_radius_and_never_smaller(distance):
             assert _contains(o, c[0], c[1], radius), (distance, radius, o)
 
 
+def test_returns_beyond_map_range_are_not_mapped():
+    rng = np.random.default_rng(9)
+    m = _map([(10.5, 0.0, 0.3)], [(BASE, 0.0)] * 5, rng)          # its surface 10 m away
+    assert m.obstacles(include_tentative=True) == []
+    m = _map([(10.5, 0.0, 0.3)], [(BASE, 0.0)] * 5, rng, settings=MapperSettings(map_range=12.0))
+    assert len(m.obstacles()) == 1
+
+
 def test_a_partly_seen_cylinder_is_inflated_by_its_uncertainty_and_the_pose_covariance():
     """Seen from one side once, then all round: the published disc always holds the truth, and it
     shrinks towards the fit as more is seen; the estimator's position std adds 3 sigma."""
