@@ -35,6 +35,7 @@ COMES_UP = {
     "centroidal_nmpc_node": ([], "publisher", "/mpc/solution"),
     "wbc_node": ([], "publisher", "/joint_command"),
     "state_estimator_node": ([], "publisher", "/odom"),
+    "obstacle_mapper_node": ([], "subscriber", "/scan"),
     "bag_recorder_node": (["{tmp}/bag"], "subscriber", "/odom"),
     "control_loop_node": ([], "publisher", "/clock"),     # bridge + WBC, waiting for an NMPC process
 }
