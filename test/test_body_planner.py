@@ -539,3 +539,43 @@ def test_a_long_path_costs_no_more_than_its_lookahead():
     update = bp.update(0.05)
     assert update.gait == "trot" and update.reference is not None
     assert bp.trajectory.geometry.length <= 51.1
+
+
+# ---------------------------------------------------------------------------- the sight limit
+def _seen_up_to(x_seen: float):
+    """A seen map where everything with x < x_seen has been seen (and nothing beyond)."""
+    from legged_density_planner.common.seen_map import FREE, SeenMap
+
+    seen = SeenMap.empty(0.0, 0.0, 30.0, 0.1)
+    xs = seen.origin_x + (np.arange(seen.width) + 0.5) * seen.resolution
+    seen.cells[:, xs < x_seen] = FREE
+    return seen
+
+
+def test_the_robot_stops_within_what_its_sensor_has_seen_and_walks_on_when_it_sees_more():
+    loop = ClosedLoop(straight_to((8.0, 0.0)))
+    loop.bp.set_seen_map(_seen_up_to(3.0))
+    loop.run_until(lambda lp: lp.t >= 12.0, t_max=12.5)       # long enough to stop at the limit
+    assert loop.bp.mode is Mode.TRACKING and loop.bp.counters["goals_reached"] == 0
+    assert loop.bp.trajectory.sight_limited and "sight-limited" in loop.log[-1][1].message
+    t, pos, vel, yaw, yaw_rate = loop.references()
+    # the disc of sight_radius round the reference never reached the unseen (x >= 3): the carrot
+    # rests where its disc's leading cell is seen, within a cell of 3 - 0.4 m
+    assert pos[:, 0].max() + S.sight_radius <= 3.0 + 1e-9
+    assert pos[-1, 0] == pytest.approx(3.0 - S.sight_radius, abs=0.1)
+    assert np.linalg.norm(vel[-1]) < 1e-6 and loop.pos[0] < 2.65
+    speed = np.linalg.norm(vel, axis=1)
+    assert speed.max() == pytest.approx(S.max_speed, abs=0.01)      # it walked at full speed before
+    # the limit recedes as more is seen: the robot walks on to the goal
+    loop.bp.set_seen_map(_seen_up_to(20.0))
+    loop.run_until(lambda lp: lp.bp.mode is Mode.HOLDING and lp.bp.at_goal, t_max=loop.t + 20.0)
+    assert np.linalg.norm(loop.pos - (8.0, 0.0)) < S.goal_tolerance
+    assert loop.bp.counters["goals_reached"] == 1
+
+
+def test_without_a_seen_map_nothing_is_sight_limited():
+    loop = ClosedLoop(straight_to((3.0, 0.0)))
+    loop.run_until(lambda lp: lp.bp.mode is Mode.HOLDING, t_max=15.0)
+    assert loop.bp.counters["sight_limited"] == 0 and loop.bp.at_goal
+    with pytest.raises(ValueError, match="seen map must be a SeenMap"):
+        loop.bp.set_seen_map(np.zeros((3, 3), np.int8))
