@@ -13,21 +13,24 @@ I8_2 = types.int8[:, :]
 
 @kernel(float64(I8_2, float64, float64, float64, F1, F1, F1, float64, float64, float64))
 def sight_limit_kernel(cells, x0, y0, res, px, py, s, radius, fx, fy):
-    """:meth:`SeenMap.sight_limit`'s loop: for each path point the cells whose centre lies within
-    ``radius``; the first point with an unseen one (or one off the grid) ends the sight."""
+    """:meth:`SeenMap.sight_limit`'s loop: for each path point the cells the disc of ``radius``
+    touches; the first point with an unseen one (or one off the grid) ends the sight. The cells
+    whose centre lies within ``radius`` of the robot (fx, fy) or of the path's first point are the
+    robot's own."""
     ny, nx = cells.shape
     r2 = radius * radius
+    half = 0.5 * res
     reach = int(math.ceil(radius / res)) + 1
     for k in range(px.shape[0]):
         ci = int(math.floor((py[k] - y0) / res))
         cj = int(math.floor((px[k] - x0) / res))
         for i in range(ci - reach, ci + reach + 1):
             yc = y0 + (i + 0.5) * res
-            dy = yc - py[k]
+            dy = max(abs(yc - py[k]) - half, 0.0)        # to the nearest point of the cell
             for j in range(cj - reach, cj + reach + 1):
                 xc = x0 + (j + 0.5) * res
-                dx = xc - px[k]
-                if dx * dx + dy * dy > r2:
+                dx = max(abs(xc - px[k]) - half, 0.0)
+                if dx * dx + dy * dy > r2:               # the disc does not touch the cell
                     continue
                 ox = xc - fx
                 oy = yc - fy

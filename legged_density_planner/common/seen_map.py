@@ -6,8 +6,8 @@ Cells: ``UNSEEN`` (-1, no beam has crossed it), ``FREE`` (0, a beam crossed it) 
 them (row-major, row = y, cell (0, 0) at ``origin``). The world is static: a seen cell stays
 seen. Outside the grid is unseen.
 
-:func:`sight_limit` is the arc length along a path up to which the disc of ``radius`` around
-every path point is seen (free or occupied: the planner keeps the robot out of what is
+:func:`sight_limit` is the arc length along a path up to which every cell that the disc of
+``radius`` around every path point touches is seen (free or occupied: the planner keeps the robot out of what is
 occupied; what has not been seen may hold an obstacle the planner does not know yet). Cells
 within ``radius`` of the path's first point are the robot's own footprint: nothing but the
 robot is there, so they never limit; so are those within ``radius`` of the robot's position.
