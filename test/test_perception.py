@@ -19,8 +19,13 @@ WORLDS = [pytest.param(w, marks=pytest.mark.xdist_group(f"perception_{w}"))
           for w in ("hidden_post", "post_row", "paper_two_obstacles")]
 
 
+# only hidden_post's run records a bag (the bag's test looks at it): the recorder and the bag's
+# reading cost the others about a tenth of their run for nothing asserted
+RECORD = {"hidden_post": True, "post_row": False, "paper_two_obstacles": False}
+
+
 def _run(closed_loop, world):
-    return closed_loop(world, perception="lidar")
+    return closed_loop(world, perception="lidar", record=RECORD[world])
 
 
 @pytest.mark.slow
@@ -42,8 +47,9 @@ def test_reached_safely_on_what_the_lidar_found(closed_loop, world):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("world", WORLDS)
-def test_the_bag_holds_the_scans_and_the_growing_map(closed_loop, world):
+@pytest.mark.xdist_group("perception_hidden_post")
+def test_the_bag_holds_the_scans_and_the_growing_map(closed_loop):
+    world = "hidden_post"
     run = _run(closed_loop, world)
     rows = bag.read_bag(run.bag, ["/scan", "/obstacles", "/map/seen", "/obstacle_mapper/status", "/tf_static"],
                         decode="rosbags")
