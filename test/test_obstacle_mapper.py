@@ -200,9 +200,12 @@ def _python_sight_limit(seen, pts, radius, foot):
         for i in range(ny):
             for j in range(nx):
                 c = np.array([seen.origin_x + (j + 0.5) * seen.resolution, seen.origin_y + (i + 0.5) * seen.resolution])
-                nearest = np.clip(p, c - 0.5 * seen.resolution, c + 0.5 * seen.resolution)   # of the cell
-                if (np.linalg.norm(nearest - p) <= radius and np.linalg.norm(c - foot) > radius
-                        and np.linalg.norm(c - pts[0]) > radius and seen.cells[i, j] == UNSEEN):
+                half = 0.5 * seen.resolution
+
+                def touches(q):      # the disc of radius round q touches the cell
+                    return np.linalg.norm(np.clip(q, c - half, c + half) - q) <= radius
+
+                if touches(p) and not touches(foot) and not touches(pts[0]) and seen.cells[i, j] == UNSEEN:
                     return s[k - 1] if k else 0.0
     return s[-1]
 

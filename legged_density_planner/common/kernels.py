@@ -15,7 +15,7 @@ I8_2 = types.int8[:, :]
 def sight_limit_kernel(cells, x0, y0, res, px, py, s, radius, fx, fy):
     """:meth:`SeenMap.sight_limit`'s loop: for each path point the cells the disc of ``radius``
     touches; the first point with an unseen one (or one off the grid) ends the sight. The cells
-    whose centre lies within ``radius`` of the robot (fx, fy) or of the path's first point are the
+    the same disc touches round the robot (fx, fy) or round the path's first point are the
     robot's own."""
     ny, nx = cells.shape
     r2 = radius * radius
@@ -32,12 +32,12 @@ def sight_limit_kernel(cells, x0, y0, res, px, py, s, radius, fx, fy):
                 dx = max(abs(xc - px[k]) - half, 0.0)
                 if dx * dx + dy * dy > r2:               # the disc does not touch the cell
                     continue
-                ox = xc - fx
-                oy = yc - fy
-                if ox * ox + oy * oy <= r2:      # the robot's own footprint
+                ox = max(abs(xc - fx) - half, 0.0)
+                oy = max(abs(yc - fy) - half, 0.0)
+                if ox * ox + oy * oy <= r2:      # the robot's own footprint (the cells its disc touches)
                     continue
-                ox = xc - px[0]
-                oy = yc - py[0]
+                ox = max(abs(xc - px[0]) - half, 0.0)
+                oy = max(abs(yc - py[0]) - half, 0.0)
                 if ox * ox + oy * oy <= r2:      # where the path starts: the robot is there
                     continue
                 if i < 0 or j < 0 or i >= ny or j >= nx or cells[i, j] == -1:

@@ -8,9 +8,9 @@ seen. Outside the grid is unseen.
 
 :func:`sight_limit` is the arc length along a path up to which every cell that the disc of
 ``radius`` around every path point touches is seen (free or occupied: the planner keeps the robot out of what is
-occupied; what has not been seen may hold an obstacle the planner does not know yet). Cells
-within ``radius`` of the path's first point are the robot's own footprint: nothing but the
-robot is there, so they never limit; so are those within ``radius`` of the robot's position.
+occupied; what has not been seen may hold an obstacle the planner does not know yet). The
+cells that the disc touches round the path's first point are the robot's own footprint:
+nothing but the robot is there, so they never limit; so are those round the robot's position.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ class SeenMap:
     def sight_limit(self, path_xy, radius: float, footprint=None) -> float:
         """Arc length along ``path_xy`` (n, 2) up to which the disc of ``radius`` around every
         point has been seen (the path's length if all of it; 0 if its second point is not). The
-        cells within ``radius`` of ``footprint`` (the robot's position; default the path's first
+        cells the disc touches round ``footprint`` (the robot's position; default the path's first
         point) and of the path's first point are the robot's own and count as seen."""
         pts = np.ascontiguousarray(np.asarray(path_xy, float))
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) == 0 or not np.all(np.isfinite(pts)):
