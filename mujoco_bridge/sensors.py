@@ -27,7 +27,7 @@ import numpy as np
 
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import ImuReading, SensorReadings
-from legged_density_planner.common.validation import integer_at_least, nonnegative_number
+from legged_density_planner.common.validation import finite_vector3, integer_at_least, nonnegative_number
 
 IMU_SITE = "imu"
 IMU_SENSORS = (("imu_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT, 4),
@@ -42,13 +42,6 @@ def add_imu(spec: mujoco.MjSpec, body: str) -> None:
         sensor = spec.add_sensor()
         sensor.name, sensor.type = name, kind
         sensor.objtype, sensor.objname = mujoco.mjtObj.mjOBJ_SITE, IMU_SITE
-
-
-def _vector3(name: str, value) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).ravel()
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be 3 finite numbers, got {np.asarray(value).tolist()}")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -68,8 +61,8 @@ class SensorNoise:
         for name in ("gyro_noise_density", "accel_noise_density", "orientation_noise",
                      "joint_position_noise", "joint_velocity_noise"):
             object.__setattr__(self, name, nonnegative_number(name, getattr(self, name)))
-        object.__setattr__(self, "gyro_bias", _vector3("gyro_bias", self.gyro_bias))
-        object.__setattr__(self, "accel_bias", _vector3("accel_bias", self.accel_bias))
+        object.__setattr__(self, "gyro_bias", finite_vector3("gyro_bias", self.gyro_bias))
+        object.__setattr__(self, "accel_bias", finite_vector3("accel_bias", self.accel_bias))
         integer_at_least("seed", self.seed, 0)
 
     def imu_variances(self, sample_dt: float) -> tuple[float, float, float]:

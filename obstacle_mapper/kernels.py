@@ -45,6 +45,36 @@ def _solve3(a00, a01, a02, a11, a12, a22, b0, b1, b2):
 
 
 @helper
+def _normal(x, y, lo, hi, cx, cy, r):
+    """Gauss-Newton's normal equations of the geometric circle fit at (cx, cy, r) over points
+    lo..hi-1: (ok, J^T J upper triangle a00 a01 a02 a11 a12 a22, J^T e g0 g1 g2, sum of e^2),
+    e_i = |p_i - c| - r; ok is False when a point lies on the centre."""
+    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+    g0 = g1 = g2 = 0.0
+    sse = 0.0
+    for i in range(lo, hi):
+        dx = x[i] - cx
+        dy = y[i] - cy
+        d = math.sqrt(dx * dx + dy * dy)
+        if d == 0.0:
+            return False, a00, a01, a02, a11, a12, a22, g0, g1, g2, sse
+        e = d - r
+        j0 = -dx / d
+        j1 = -dy / d
+        a00 += j0 * j0
+        a01 += j0 * j1
+        a02 -= j0
+        a11 += j1 * j1
+        a12 -= j1
+        a22 += 1.0
+        g0 += j0 * e
+        g1 += j1 * e
+        g2 -= e
+        sse += e * e
+    return True, a00, a01, a02, a11, a12, a22, g0, g1, g2, sse
+
+
+@helper
 def _fit(x, y, lo, hi, sigma_floor, out):
     """The geometric circle fit of points lo..hi-1 into ``out`` (N_FIT); out[OK] = 1 on success."""
     for k in range(N_FIT):
@@ -85,28 +115,9 @@ def _fit(x, y, lo, hi, sigma_floor, out):
     r = math.sqrt(r2)
     lam = 1e-6
     for _ in range(_ITERATIONS):
-        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-        g0 = g1 = g2 = 0.0
-        sse = 0.0
-        for i in range(lo, hi):
-            dx = x[i] - mx - cx
-            dy = y[i] - my - cy
-            d = math.sqrt(dx * dx + dy * dy)
-            if d == 0.0:
-                return
-            e = d - r
-            j0 = -dx / d
-            j1 = -dy / d
-            a00 += j0 * j0
-            a01 += j0 * j1
-            a02 -= j0
-            a11 += j1 * j1
-            a12 -= j1
-            a22 += 1.0
-            g0 += j0 * e
-            g1 += j1 * e
-            g2 -= e
-            sse += e * e
+        ok, a00, a01, a02, a11, a12, a22, g0, g1, g2, sse = _normal(x, y, lo, hi, mx + cx, my + cy, r)
+        if not ok:
+            return
         d0, d1, d2, det = _solve3(a00 * (1.0 + lam), a01, a02, a11 * (1.0 + lam), a12, a22 * (1.0 + lam),
                                   -g0, -g1, -g2)
         if det == 0.0:
@@ -119,22 +130,9 @@ def _fit(x, y, lo, hi, sigma_floor, out):
         if abs(d0) + abs(d1) + abs(d2) < 1e-10:
             break
     # residuals and J^T J at the solution
-    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-    sse = 0.0
-    for i in range(lo, hi):
-        dx = x[i] - mx - cx
-        dy = y[i] - my - cy
-        d = math.sqrt(dx * dx + dy * dy)
-        e = d - r
-        j0 = -dx / d
-        j1 = -dy / d
-        a00 += j0 * j0
-        a01 += j0 * j1
-        a02 -= j0
-        a11 += j1 * j1
-        a12 -= j1
-        a22 += 1.0
-        sse += e * e
+    ok, a00, a01, a02, a11, a12, a22, _, _, _, sse = _normal(x, y, lo, hi, mx + cx, my + cy, r)
+    if not ok:
+        return
     dof = m - 3 if m > 3 else 1
     var = max(sse / dof, sigma_floor * sigma_floor)
     # the covariance: var * (J^T J)^-1, column by column

@@ -22,17 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from legged_density_planner.common.rotations import quat_to_matrix, rpy_to_matrix
-from legged_density_planner.common.validation import (finite_number, integer_at_least, nonnegative_number,
-                                                      number_in_range, positive_number)
+from legged_density_planner.common.validation import (finite_number, finite_vector3, integer_at_least,
+                                                      nonnegative_number, number_in_range, positive_number)
 
 LIDAR_FRAME = "lidar"
-
-
-def _vector3(name: str, value) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).ravel()
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be 3 finite numbers, got {np.asarray(value).tolist()}")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -62,8 +55,8 @@ class LidarSpec:
         for name in ("noise_near", "noise_far", "accuracy"):
             nonnegative_number(f"lidar_{name}", getattr(self, name))
         positive_number("lidar_noise_split", self.noise_split)
-        object.__setattr__(self, "mount_xyz", _vector3("lidar_mount_xyz", self.mount_xyz))
-        object.__setattr__(self, "mount_rpy", _vector3("lidar_mount_rpy", self.mount_rpy))
+        object.__setattr__(self, "mount_xyz", finite_vector3("lidar_mount_xyz", self.mount_xyz))
+        object.__setattr__(self, "mount_rpy", finite_vector3("lidar_mount_rpy", self.mount_rpy))
 
     # ------------------------------------------------------------------ the beams
     @property

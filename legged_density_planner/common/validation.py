@@ -64,6 +64,14 @@ def number_in_range(name: str, value, low: float, high: float, *,
     return x
 
 
+def finite_vector3(name: str, value) -> np.ndarray:
+    """``value`` as a float array of 3 finite numbers (ValueError naming ``name`` otherwise)."""
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {np.asarray(value).tolist()}")
+    return arr
+
+
 def integer_at_least(name: str, value, minimum: int) -> int:
     """An integer (int or numpy integer, not bool) >= ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
