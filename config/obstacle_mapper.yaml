@@ -29,16 +29,17 @@ obstacle_mapper:
     seen_resolution: 0.1            # cell of /map/seen, m
     seen_size: 30.0                 # side of /map/seen, centred on the first pose, m
     footprint_radius: 0.35          # the robot's own disc, marked seen, m
-    lidar_fov_deg: 270.0            # field of view of the lidar, deg
-    lidar_beams: 1081               # beams per scan
-    lidar_range_min: 0.1            # nearest return, m
-    lidar_range_max: 30.0           # farthest return, m
-    lidar_noise_near: 0.01          # range noise 1 sigma up to lidar_noise_split, m
-    lidar_noise_far: 0.03           # range noise 1 sigma beyond, m
-    lidar_noise_split: 10.0         # m
-    lidar_accuracy: 0.03            # systematic range error bound, added to what is mapped, m
-    lidar_mount_xyz: [0.2, 0.0, 0.1]# the lidar's position on the base, m
-    lidar_mount_rpy: [0.0, 0.0, 0.0]# the lidar's roll, pitch, yaw on the base, rad
+    lidar_rate: 40.0                # lidar scans per sim second (at most one per control tick)
+    lidar_fov_deg: 270.0            # lidar field of view, deg, centred on its x axis
+    lidar_beams: 1081               # lidar beams per scan (evenly over the field of view, ends included)
+    lidar_range_min: 0.1            # lidar minimum range, m (a closer hit reads -inf)
+    lidar_range_max: 30.0           # lidar maximum range, m (no hit within it reads +inf); > lidar_range_min
+    lidar_noise_near: 0.01          # lidar range white noise (1 sigma) up to lidar_noise_split, m
+    lidar_noise_far: 0.03           # lidar range white noise (1 sigma) beyond lidar_noise_split, m
+    lidar_noise_split: 10.0         # lidar range at which the noise goes from near to far, m
+    lidar_accuracy: 0.03            # lidar systematic accuracy bound, m (not drawn: the obstacle mapper inflates what it maps by it)
+    lidar_mount_xyz: [0.2, 0.0, 0.1]# lidar position on the base, m (x, y, z in the base frame; base -> lidar on /tf_static)
+    lidar_mount_rpy: [0.0, 0.0, 0.0]# lidar orientation on the base, rad (roll, pitch, yaw)
     pose_tolerance: 0.02            # a scan's pose: the /odom poses around its stamp at most 2x this apart, or one within this, s
     pose_wait: 0.1                  # how long a scan waits for the /odom after its stamp, s of sim time
     scan_max_age: 0.5               # older scans are refused, s

@@ -64,20 +64,6 @@ def _gains_ok(value) -> str | None:
     return None
 
 
-def _vector3_ok(value) -> str | None:
-    if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
-        return f"needs 3 finite values of at most 100 in size, got {list(value)}"
-    return None
-
-
-def _angles3_ok(value) -> str | None:
-    if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in value):
-        return f"needs 3 finite angles of at most 2 pi in size (roll, pitch, yaw), got {list(value)}"
-    return None
-
-
-_LIDAR = LidarSpec()        # the lidar parameters' defaults: a Hokuyo UTM-30LX (common.lidar)
-
 SPECS = [
     params.Spec("mode", "lockstep", "lockstep: physics waits for each tick's command; realtime: wall clock",
                 choices=("lockstep", "realtime"), read_only=True),
@@ -101,9 +87,9 @@ SPECS = [
     params.Spec("imu_accel_noise_density", 1.7e-3, "IMU accelerometer white noise, m/s^2/sqrt(Hz)", 0.0, 10.0,
                 read_only=True),
     params.Spec("imu_gyro_bias", [0.001, -0.001, 0.0005], "IMU gyro bias, rad/s (x, y, z in the IMU frame)",
-                check=_vector3_ok, read_only=True),
+                check=params.vector3_problem, read_only=True),
     params.Spec("imu_accel_bias", [0.02, -0.02, 0.01], "IMU accelerometer bias, m/s^2 (x, y, z)",
-                check=_vector3_ok, read_only=True),
+                check=params.vector3_problem, read_only=True),
     params.Spec("imu_orientation_noise", 0.001, "IMU attitude white noise per axis, rad", 0.0, 0.5, read_only=True),
     params.Spec("encoder_position_noise", 0.0, "joint encoder position white noise, rad", 0.0, 0.5, read_only=True),
     params.Spec("encoder_velocity_noise", 0.0, "joint encoder velocity white noise, rad/s", 0.0, 10.0,
@@ -113,28 +99,7 @@ SPECS = [
     params.Spec("lidar", False, "simulate the trunk lidar: sensor_msgs/LaserScan on /scan (frame lidar) at "
                 "lidar_rate of sim time, at the first control tick at or after each multiple of 1 / lidar_rate",
                 read_only=True),
-    params.Spec("lidar_rate", _LIDAR.rate, "lidar scans per sim second (at most one per control tick)",
-                0.1, 1000.0, read_only=True),
-    params.Spec("lidar_fov_deg", _LIDAR.fov_deg, "lidar field of view, deg, centred on its x axis", 1.0, 360.0,
-                read_only=True),
-    params.Spec("lidar_beams", _LIDAR.beams, "lidar beams per scan (evenly over the field of view, ends included)",
-                2, 100000, read_only=True),
-    params.Spec("lidar_range_min", _LIDAR.range_min, "lidar minimum range, m (a closer hit reads -inf)",
-                0.001, 100.0, read_only=True),
-    params.Spec("lidar_range_max", _LIDAR.range_max, "lidar maximum range, m (no hit within it reads +inf); "
-                "> lidar_range_min", 0.01, 1000.0, read_only=True),
-    params.Spec("lidar_noise_near", _LIDAR.noise_near, "lidar range white noise (1 sigma) up to lidar_noise_split, m",
-                0.0, 1.0, read_only=True),
-    params.Spec("lidar_noise_far", _LIDAR.noise_far, "lidar range white noise (1 sigma) beyond lidar_noise_split, m",
-                0.0, 1.0, read_only=True),
-    params.Spec("lidar_noise_split", _LIDAR.noise_split, "lidar range at which the noise goes from near to far, m",
-                0.001, 1000.0, read_only=True),
-    params.Spec("lidar_accuracy", _LIDAR.accuracy, "lidar systematic accuracy bound, m (not drawn: the obstacle "
-                "mapper inflates what it maps by it)", 0.0, 1.0, read_only=True),
-    params.Spec("lidar_mount_xyz", [float(v) for v in _LIDAR.mount_xyz], "lidar position on the base, m "
-                "(x, y, z in the base frame; base -> lidar on /tf_static)", check=_vector3_ok, read_only=True),
-    params.Spec("lidar_mount_rpy", [float(v) for v in _LIDAR.mount_rpy], "lidar orientation on the base, rad "
-                "(roll, pitch, yaw)", check=_angles3_ok, read_only=True),
+    *params.lidar_specs(),
     params.Spec("lidar_seed", 0, "seed of the lidar's range noise (its own generator: the IMU's noise is the "
                 "same with the lidar on or off)", 0, 2 ** 31 - 1, read_only=True),
     params.Spec("kp", [40.0, 40.0, 40.0], "PD stiffness (1, 3 or 12 values)", check=_gains_ok),

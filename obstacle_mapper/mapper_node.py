@@ -51,7 +51,6 @@ MAX_PENDING_SCANS = 8
 REFUSAL_WARN_S = 2.0        # s of sim time a refused scan keeps the status at WARN
 
 _D = MapperSettings()
-_L = LidarSpec()
 SPECS = [
     # the core (obstacle_mapper.mapper.MapperSettings)
     params.Spec("ground_height", _D.ground_height, "returns below this height are the floor, m", 0.0, 1.0),
@@ -85,20 +84,8 @@ SPECS = [
     params.Spec("seen_size", _D.seen_size, "side of /map/seen, centred on the first pose, m", 1.0, 500.0,
                 read_only=True),
     params.Spec("footprint_radius", _D.footprint_radius, "the robot's own disc, marked seen, m", 0.0, 2.0),
-    # the lidar it reads (the bridge's parameters of the same names: config/bridge.yaml)
-    params.Spec("lidar_fov_deg", _L.fov_deg, "field of view of the lidar, deg", 1.0, 360.0, read_only=True),
-    params.Spec("lidar_beams", _L.beams, "beams per scan", 2, 100000, read_only=True),
-    params.Spec("lidar_range_min", _L.range_min, "nearest return, m", 0.0, 10.0, read_only=True),
-    params.Spec("lidar_range_max", _L.range_max, "farthest return, m", 0.1, 1000.0, read_only=True),
-    params.Spec("lidar_noise_near", _L.noise_near, "range noise 1 sigma up to lidar_noise_split, m", 0.0, 1.0,
-                read_only=True),
-    params.Spec("lidar_noise_far", _L.noise_far, "range noise 1 sigma beyond, m", 0.0, 1.0, read_only=True),
-    params.Spec("lidar_noise_split", _L.noise_split, "m", 0.01, 1000.0, read_only=True),
-    params.Spec("lidar_accuracy", _L.accuracy, "systematic range error bound, added to what is mapped, m",
-                0.0, 1.0, read_only=True),
-    params.Spec("lidar_mount_xyz", _L.mount_xyz.tolist(), "the lidar's position on the base, m", read_only=True),
-    params.Spec("lidar_mount_rpy", _L.mount_rpy.tolist(), "the lidar's roll, pitch, yaw on the base, rad",
-                read_only=True),
+    # the lidar it reads: the bridge's parameters of the same names (config/bridge.yaml)
+    *params.lidar_specs(),
     # the node
     params.Spec("pose_tolerance", 0.02, "a scan's pose: the /odom poses around its stamp at most 2x this apart, "
                 "or one within this, s", 0.001, 1.0),
@@ -117,10 +104,6 @@ SETTINGS = MapperSettings.names()
 
 def settings_from(values: dict) -> MapperSettings:
     return MapperSettings(**{k: values[k] for k in SETTINGS})
-
-
-def lidar_from(values: dict) -> LidarSpec:
-    return LidarSpec.from_values({k: v for k, v in values.items() if k.startswith("lidar_")})
 
 
 def scan_from(msg: LaserScan) -> Scan:
@@ -147,7 +130,7 @@ class ObstacleMapperNode(StackNode):
         self.specs = SPECS
         self.values = params.declare(self, self.specs)
         try:
-            self.core = ObstacleMapper(settings_from(self.values), lidar_from(self.values), LIDAR_FRAME)
+            self.core = ObstacleMapper(settings_from(self.values), LidarSpec.from_values(self.values), LIDAR_FRAME)
         except ValueError as exc:
             raise params.ParameterError(str(exc)) from exc
         params.install_validator(self, self.specs, self._on_parameters)

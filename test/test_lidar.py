@@ -330,7 +330,7 @@ def test_without_lidar_nothing_on_scan_and_with_it_nothing_else_changes(executor
 
 
 @pytest.mark.parametrize("name, value", [("lidar_rate", 0.0), ("lidar_beams", 1), ("lidar_fov_deg", 400.0),
-                                         ("lidar_range_max", 0.05), ("lidar_noise_near", -0.01),
+                                         ("lidar_range_max", 0.1), ("lidar_noise_near", -0.01),
                                          ("lidar_mount_xyz", [0.0, 0.0]), ("lidar_mount_rpy", [0.0, 7.0, 0.0])])
 def test_bad_lidar_parameters_are_refused_naming_the_parameter(executor, name, value):
     with pytest.raises(Exception, match=name) as info:

@@ -12,12 +12,14 @@ ranges (also for ``--ros-args -p`` overrides at start-up).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 
+from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.common.validation import number_in_range
 
 
@@ -135,3 +137,48 @@ def sim_time_by_default(node_kwargs: dict) -> dict:
     if not any(p.name == "use_sim_time" for p in overrides):
         overrides.append(Parameter("use_sim_time", value=True))
     return dict(node_kwargs, parameter_overrides=overrides)
+
+
+def vector3_problem(value) -> str | None:
+    """Why ``value`` is not 3 finite numbers of at most 100 in size, or None (a Spec check)."""
+    if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 100.0 for v in value):
+        return f"needs 3 finite values of at most 100 in size, got {list(value)}"
+    return None
+
+
+def angles3_problem(value) -> str | None:
+    """Why ``value`` is not 3 finite angles of at most 2 pi in size, or None (a Spec check)."""
+    if len(value) != 3 or not all(math.isfinite(v) and abs(v) <= 2 * math.pi for v in value):
+        return f"needs 3 finite angles of at most 2 pi in size (roll, pitch, yaw), got {list(value)}"
+    return None
+
+
+def lidar_specs() -> list[Spec]:
+    """The trunk lidar's parameters (read-only; defaults ``common.lidar.LidarSpec``'s, a Hokuyo
+    UTM-30LX's), one list for the node that simulates it (the bridge) and the one that reads it
+    (the obstacle mapper), so both describe the same sensor. ``LidarSpec.from_values`` reads them."""
+    d = LidarSpec()
+    return [
+        Spec("lidar_rate", d.rate, "lidar scans per sim second (at most one per control tick)", 0.1, 1000.0,
+             read_only=True),
+        Spec("lidar_fov_deg", d.fov_deg, "lidar field of view, deg, centred on its x axis", 1.0, 360.0,
+             read_only=True),
+        Spec("lidar_beams", d.beams, "lidar beams per scan (evenly over the field of view, ends included)",
+             2, 100000, read_only=True),
+        Spec("lidar_range_min", d.range_min, "lidar minimum range, m (a closer hit reads -inf)", 0.001, 10.0,
+             read_only=True),
+        Spec("lidar_range_max", d.range_max, "lidar maximum range, m (no hit within it reads +inf); "
+             "> lidar_range_min", 0.1, 1000.0, read_only=True),
+        Spec("lidar_noise_near", d.noise_near, "lidar range white noise (1 sigma) up to lidar_noise_split, m",
+             0.0, 1.0, read_only=True),
+        Spec("lidar_noise_far", d.noise_far, "lidar range white noise (1 sigma) beyond lidar_noise_split, m",
+             0.0, 1.0, read_only=True),
+        Spec("lidar_noise_split", d.noise_split, "lidar range at which the noise goes from near to far, m",
+             0.01, 1000.0, read_only=True),
+        Spec("lidar_accuracy", d.accuracy, "lidar systematic accuracy bound, m (not drawn: the obstacle "
+             "mapper inflates what it maps by it)", 0.0, 1.0, read_only=True),
+        Spec("lidar_mount_xyz", [float(v) for v in d.mount_xyz], "lidar position on the base, m "
+             "(x, y, z in the base frame; base -> lidar on /tf_static)", check=vector3_problem, read_only=True),
+        Spec("lidar_mount_rpy", [float(v) for v in d.mount_rpy], "lidar orientation on the base, rad "
+             "(roll, pitch, yaw)", check=angles3_problem, read_only=True),
+    ]

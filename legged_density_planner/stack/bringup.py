@@ -173,7 +173,7 @@ def lidar_of(parameters: dict):
     bridge = parameters.get("bridge", {})
     if not bridge.get("lidar"):
         return None
-    return LidarSpec.from_values({k: v for k, v in bridge.items() if k.startswith("lidar_")})
+    return LidarSpec.from_values(bridge)
 
 
 def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -> dict:
