@@ -215,7 +215,12 @@ def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(s
     recorded = bag_topics(tmp_path / "bag")
     for topic in ("/odom", "/joint_command", "/mpc/solution", "/plan", "/clock"):
         assert recorded[topic][1] > 0, topic
-    # every MPC update had its state: one /mpc/solution per 0.03 s of sim time
+    # the recorder matched each stage process's output before the clock left t = 0 (a discovery
+    # race once had the bag miss the first 0.9 s of /mpc/solution on a loaded machine) ...
+    recorder_log = (tmp_path / "logs" / "recorder.log").read_text()
+    assert "every topic subscribed (after plan, body_reference, mpc/solution)" in recorder_log, recorder_log
+    assert "no match within" not in recorder_log
+    # ... and every MPC update had its state: one /mpc/solution per 0.03 s of sim time
     assert recorded["/mpc/solution"][1] >= 0.95 * summary["sim_time_s"] / 0.03
 
 

@@ -38,11 +38,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
-from body_planner.body_planner_node import BodyPlannerNode
+from body_planner.body_planner_node import NODE_NAME as BODY_PLANNER_NODE, BodyPlannerNode
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
 from legged_density_planner.common.lidar import LidarSpec
-from legged_density_planner.planning.planner_node import DensityPlannerNode
+from legged_density_planner.planning.planner_node import NODE_NAME as PLANNER_NODE, DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
 from legged_density_planner.ros.topics import ROOT, normalize_namespace
@@ -55,7 +55,7 @@ from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
 from mujoco_bridge import render
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from mujoco_bridge.stand import StandController
-from obstacle_mapper.mapper_node import ObstacleMapperNode
+from obstacle_mapper.mapper_node import NODE_NAME as MAPPER_NODE, ObstacleMapperNode
 from state_estimator.estimator_node import StateEstimatorNode
 from wbc_qp.wbc_node import WbcNode
 
@@ -74,6 +74,10 @@ NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10, "mapper": 5}
 # RunOptions.fifo (opt-in, --fifo): the control loop at SCHED_FIFO where permitted (root,
 # CAP_SYS_NICE or RLIMIT_RTPRIO); each process switches once its nodes are built.
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
+# The output the recorder of a multi-process run matches before the clock starts: (topic, node).
+PROCESS_OUTPUTS = {"planner": (topics.PLAN, PLANNER_NODE), "body_planner": (topics.BODY_REFERENCE, BODY_PLANNER_NODE),
+                   "mapper": (topics.OBSTACLES, MAPPER_NODE), "nmpc": (topics.MPC_SOLUTION, "centroidal_nmpc"),
+                   "wbc": (topics.JOINT_COMMAND, "wbc"), "estimator": (topics.ODOM, "state_estimator")}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 RECORDER_STOP_GRACE = 120.0     # s of wall time the recorder process has to finish its bag (index, metadata)
 CPU_WARMUP_S = 0.5              # s of sim time before the CPU accounting starts
@@ -283,28 +287,37 @@ class Runner:
                 self.nodes["estimator"] = StateEstimatorNode(context=ctx, parameter_overrides=_overrides(p["estimator"]))
             self.nodes["bridge"] = MujocoBridgeNode(context=ctx, parameter_overrides=_overrides(p["bridge"]))
 
+    def _recorder_waits(self) -> list[tuple[str, str]]:
+        """(topic, node) of each node process's main output, for the recorder to match first.
+        A discovery race once had the bag miss the first 0.9 s of /mpc/solution under load."""
+        return [PROCESS_OUTPUTS[n] for n in self._node_processes() if n != "bridge"]
+
+    def _node_processes(self) -> list[str]:
+        """The stages started as processes of their own (the control loop aside)."""
+        names = [n for n in ("planner", "body_planner", "mapper") if n in self.wanted] + ["nmpc"]
+        names += ["wbc", "bridge"] if not self.composed else []
+        names += ["estimator"] if not self.composed and self.options.state == "estimated" else []
+        return names
+
     def _start_processes(self, bag_dir: Path) -> None:
         o, out = self.options, self.options.out
         realtime = o.fifo and o.mode == "realtime"
         ns_args = namespace_ros_args(o.namespace)
         if o.record:
+            waits = self._recorder_waits()
             self.processes["recorder"] = procs.start_process(     # never under the topic faults
                 "recorder", MODULES["recorder"],
                 [str(bag_dir)] + (["--best-effort"] if o.mode == "realtime" else [])
                 + [f"--custom-data={k}={v}" for k, v in self.bag_metadata.items()]
-                # the separate layout's /odom comes from state_estimator_node: the recorder (and so
-                # the bridge's clock, which waits for the recorder) waits until it hears that node
-                + ([f"--wait-for={topics.ODOM}=state_estimator"] if not self.composed and o.state == "estimated"
-                   else [])
+                # the recorder (and so the bridge's clock, which waits for the recorder) waits until
+                # it has matched each stage process's output: a bag has the run from t = 0
+                + [f"--wait-for={topic}={node}" for topic, node in waits]
                 + _lidar_mount_args(lidar_of(self.parameters))
                 + (["--ros-args", *ns_args] if ns_args else []),
                 out, nice=NICENESS["recorder"])
-            self.wait_until(lambda: self.count_subscribers(topics.ODOM) >= 1, RECORDER_START_TIMEOUT,
+            self.wait_until(lambda: self.count_subscribers(waits[0][0]) >= 1, RECORDER_START_TIMEOUT,
                             "the bag recorder process did not subscribe")
-        names = [n for n in ("planner", "body_planner", "mapper") if n in self.wanted] + ["nmpc"]
-        names += ["wbc", "bridge"] if not self.composed else []
-        names += ["estimator"] if not self.composed and o.state == "estimated" else []
-        for name in names:
+        for name in self._node_processes():
             args = ["--ros-args", *ns_args] + [f for key, value in self.parameters[name].items()
                                                for f in ("-p", f"{key}:={procs.ros_arg(value)}")]
             self._start(name, MODULES[name], args, nice=NICENESS.get(name, 0),

@@ -166,8 +166,9 @@ class BagRecorder(StackNode):
     first and to the others only once each has a publisher of that node and every
     publisher the graph knows on it is matched (or after ``wait_timeout`` wall seconds,
     logged). A bridge that waits for the recorder's subscriptions before its clock leaves
-    t = 0 (``start_after_nodes``) then also waits until the recorder hears a topic another
-    process publishes (the separate layout's /odom, from state_estimator_node).
+    t = 0 (``start_after_nodes``) then also waits until the recorder hears the topics other
+    processes publish (a multi-process run names each stage's output: /mpc/solution from
+    the NMPC, /odom from state_estimator_node, ...).
     ``counts`` holds the messages written per topic;
     :meth:`close` (also called by ``destroy_node``) finalises the bag. Relative names are
     recorded as the node resolves them (in its namespace, which goes in the custom data).
