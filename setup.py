@@ -7,6 +7,13 @@ from setuptools import find_packages, setup
 PACKAGE = "legged_density_planner"
 STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp", "mujoco_bridge", "state_estimator",
           "obstacle_mapper"]
+# numba's on-disk cache of the kernels (README "Kernels"), as `make deps` warmed it in this
+# tree: an install copies the sources with their stamps (mtime, size), so its nodes load
+# the machine code instead of compiling it at their first start (numba compiles anew for
+# another CPU, numba version or a changed source). None in a tree not warmed yet.
+KERNEL_PACKAGES = ["wbc_qp", "state_estimator", "centroidal_nmpc", "legged_density_planner.planning",
+                   "legged_density_planner.common", "obstacle_mapper"]
+NUMBA_CACHE = ["__pycache__/*.nbi", "__pycache__/*.nbc"]
 # Optional: legged-nav sweep --scheduler (a Dask cluster); requirements.txt names it, make deps installs it.
 EXTRAS = {"sweep": ["dask[distributed]>=2024.1,<2028"]}
 
@@ -14,6 +21,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=[f"{p}*" for p in STAGES]),
+    package_data={package: NUMBA_CACHE for package in KERNEL_PACKAGES},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

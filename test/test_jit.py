@@ -26,6 +26,17 @@ def test_the_makefile_warms_every_module_of_kernels():
     assert found == tuple(sorted(KERNEL_MODULES))
 
 
+def test_an_install_ships_the_cache_of_every_module_of_kernels():
+    """setup.py's package data: the numba cache of each kernels module's package (the colcon
+    build test, test_ros2_run.py, checks that the installed copy loads it)."""
+    import ast
+
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    packages = next(ast.literal_eval(node.value) for node in ast.walk(tree) if isinstance(node, ast.Assign)
+                    and getattr(node.targets[0], "id", None) == "KERNEL_PACKAGES")
+    assert sorted(packages) == sorted(name.rsplit(".", 1)[0] for name in KERNEL_MODULES)
+
+
 @pytest.mark.parametrize("name", KERNEL_MODULES)
 def test_a_kernel_has_one_signature_and_refuses_other_types(name):
     module = importlib.import_module(name)

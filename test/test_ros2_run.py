@@ -55,8 +55,9 @@ def colcon_install(tmp_path_factory):
     env_dump = subprocess.run(["sh", "-c", f". {base / 'install' / 'setup.sh'} && env"],
                               capture_output=True, text=True, check=True).stdout
     env = dict(line.split("=", 1) for line in env_dump.splitlines() if "=" in line)
-    # an installed copy has its own numba cache: compiled here once, as a user's first start
-    # after a build does (README "Kernels"), instead of by every node starting at once
+    # an installed copy has its own numba cache: the build copies the one `make deps` warmed in
+    # the tree (setup.py), and what it lacks (a kernel edited since) is compiled here once, as a
+    # user's first start after a build does (README "Kernels"), instead of by every node at once
     code = ("import importlib, sys; from legged_density_planner.common.jit import cache_counts;"
             "mods = [importlib.import_module(m) for m in sys.argv[1:]];"
             "print(*cache_counts(*[k for m in mods for k in m.KERNELS]), *[m.__file__ for m in mods])")
