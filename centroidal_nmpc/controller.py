@@ -110,15 +110,18 @@ class LocomotionController:
         return out
 
     def _reference_states(self, reference: BaseReference, t0, n, dt):
+        """(n + 1, 12) reference states at the nodes: the CoM of the base reference's pose (level,
+        at its yaw), zero roll and pitch, its momentum, the angular momentum of its yaw rate."""
+        pos, yaw, vel, yaw_rate = reference.sample_many(t0 + np.arange(n + 1) * dt)
+        c, s = np.cos(yaw), np.sin(yaw)
+        off = self.model.com_offset_body
         x_ref = np.zeros((n + 1, 12))
-        for k in range(n + 1):
-            pos, yaw, vel, yaw_rate = reference.sample(t0 + k * dt)
-            R = rpy_to_matrix([0.0, 0.0, yaw])
-            com = pos + R @ self.model.com_offset_body
-            x_ref[k, 0:3] = com
-            x_ref[k, 3:6] = [0.0, 0.0, yaw]
-            x_ref[k, 6:9] = self.model.mass * vel
-            x_ref[k, 9:12] = self.model.inertia_body @ np.array([0.0, 0.0, yaw_rate])
+        x_ref[:, 0] = pos[:, 0] + c * off[0] - s * off[1]
+        x_ref[:, 1] = pos[:, 1] + s * off[0] + c * off[1]
+        x_ref[:, 2] = pos[:, 2] + off[2]
+        x_ref[:, 5] = yaw
+        x_ref[:, 6:9] = self.model.mass * vel
+        x_ref[:, 9:12] = yaw_rate[:, None] * self.model.inertia_body[:, 2]
         return x_ref
 
     def _hip_ground(self, leg, pos, yaw) -> np.ndarray:

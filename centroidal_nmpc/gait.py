@@ -113,8 +113,19 @@ class GaitSchedule:
         return self.phase(t) >= 1.0 - seg.gait.duty - 1e-12
 
     def contact_table(self, t0: float, dt: float, n: int) -> np.ndarray:
-        """(n, 4) scheduled contacts at the midpoints of n intervals of length dt."""
-        return np.array([self.contact(t0 + (k + 0.5) * dt) for k in range(n)])
+        """(n, 4) scheduled contacts at the midpoints of n intervals of length dt: :meth:`contact`
+        at each, a segment's nodes at once."""
+        times = t0 + (np.arange(n) + 0.5) * dt
+        table = np.ones((n, len(LEGS)), dtype=bool)
+        starts = np.array([s.start for s in self.segments])
+        index = np.maximum(np.searchsorted(starts, times + 1e-12, side="right") - 1, 0)   # as _segment_at
+        for i in np.unique(index):
+            seg, rows = self.segments[i], index == i
+            if seg.gait.is_stand:
+                continue
+            phase = np.mod((times[rows, None] - seg.start) / seg.gait.period - np.asarray(seg.gait.offsets), 1.0)
+            table[rows] = phase >= 1.0 - seg.gait.duty - 1e-12
+        return table
 
     def swing_window(self, leg: int, t: float) -> tuple[float, float] | None:
         """(liftoff, touchdown) times of the swing containing t for ``leg``, or None in stance."""
@@ -127,16 +138,28 @@ class GaitSchedule:
         return liftoff, liftoff + g.swing_time
 
     def next_liftoff(self, leg: int, t: float, horizon: float = 5.0) -> float:
-        """First time >= t at which ``leg`` lifts, within ``horizon`` (inf if none)."""
-        step = 0.005
-        was = self.contact(t)[leg]
-        k = 1
-        while k * step <= horizon:
-            now = self.contact(t + k * step)[leg]
-            if was and not now:
-                return t + k * step
-            was = now
-            k += 1
+        """First time > t at which ``leg`` lifts (in contact just before, swinging from then on),
+        within ``horizon`` (inf if none): within a gait segment the leg lifts at phase 0, at
+        start + (offset + k) period; at a segment's start it lifts if the segment before had it
+        in contact and this one has it swinging."""
+        end = t + horizon + 1e-12
+        for i, seg in enumerate(self.segments):
+            seg_end = self.segments[i + 1].start if i + 1 < len(self.segments) else math.inf
+            if seg_end <= t + 1e-12:
+                continue
+            if seg.start > end:
+                break
+            if i > 0 and seg.start > t + 1e-12 and self.contact(seg.start - 1e-9)[leg] \
+                    and not self.contact(seg.start)[leg]:
+                return seg.start
+            g = seg.gait
+            if g.is_stand:
+                continue
+            lo, offset = max(t, seg.start), g.offsets[leg]
+            k = math.floor((lo - seg.start) / g.period - offset + 1e-12) + 1
+            lift = seg.start + (offset + k) * g.period
+            if lift < seg_end - 1e-12:
+                return lift if lift <= end else math.inf
         return math.inf
 
     def switch_to(self, gait: Gait, t: float) -> float:

@@ -4,8 +4,9 @@ The rollout of the centroidal model (explicit Euler, node after node) was a chai
 numpy calls on 3-vectors and 3x3 matrices per node, two rollouts per SQP update;
 ``test/test_nmpc_kernels.py`` checks the kernel against the model's numpy dynamics
 (:meth:`centroidal_nmpc.model.CentroidalModel.dynamics`), which stay the reference.
-The gravity shares (``mpc.gravity_forces``, a least-squares solve per node) stay numpy:
-as a kernel around numba's ``lstsq`` they were no faster here and compiled 7 s longer.
+The gravity shares (``mpc.gravity_forces``, a least-squares solve per node) stay numpy,
+batched per stance set (one stacked pseudo-inverse): as a kernel around numba's ``lstsq``
+they were no faster here and compiled 7 s longer.
 
 State x (12): CoM position, ZYX Euler angles, linear momentum, angular momentum (world);
 input u (12): the contact force of each foot (FL, FR, RL, RR), world.
@@ -17,7 +18,7 @@ import math
 
 import numpy as np
 
-from legged_density_planner.common.jit import F1, F2, F2C, F3, float64, helper, kernel
+from legged_density_planner.common.jit import F1, F2, F2C, F3, float64, helper, kernel, types
 
 NX = 12
 
@@ -87,4 +88,103 @@ def rollout(x0, U, feet, dt, mass, gravity, inertia_body_inv):
     return X
 
 
-KERNELS = (rollout,)
+@helper
+def _matmul3(a, b):
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
+
+
+@helper
+def _rotation_factors(roll, pitch, yaw):
+    """Rx, Ry, Rz and their derivatives by their angles (R = Rz Ry Rx)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    dRx = np.array([[0.0, 0.0, 0.0], [0.0, -sr, -cr], [0.0, cr, -sr]])
+    dRy = np.array([[-sp, 0.0, cp], [0.0, 0.0, 0.0], [-cp, 0.0, -sp]])
+    dRz = np.array([[-sy, -cy, 0.0], [cy, -sy, 0.0], [0.0, 0.0, 0.0]])
+    return Rx, Ry, Rz, dRx, dRy, dRz
+
+
+@kernel(types.UniTuple(float64[:, :, ::1], 2)(F2, F2, F3, float64, float64, F2))
+def step_jacobians(X, U, feet, dt, mass, inertia_body_inv):
+    """(A, B), each (n, 12, 12): x_{k+1} = x_k + dt f(x_k, u_k, feet_k) linearised at each of the
+    n nodes, A = I + dt df/dx and B = dt df/du, with the analytic Jacobians of
+    :meth:`centroidal_nmpc.model.CentroidalModel.jacobians_batch`."""
+    n = X.shape[0]
+    A = np.zeros((n, NX, NX))
+    B = np.zeros((n, NX, NX))
+    Ib = inertia_body_inv
+    for k in range(n):
+        roll, pitch, yaw = X[k, 3], X[k, 4], X[k, 5]
+        Rx, Ry, Rz, dRx, dRy, dRz = _rotation_factors(roll, pitch, yaw)
+        RyRx = _matmul3(Ry, Rx)
+        R = _matmul3(Rz, RyRx)
+        dR = (_matmul3(Rz, _matmul3(Ry, dRx)), _matmul3(Rz, _matmul3(dRy, Rx)), _matmul3(dRz, RyRx))
+        RIb = _matmul3(R, Ib)
+        Iw = np.zeros((3, 3))                       # R Ib^-1 R^T
+        for i in range(3):
+            for j in range(3):
+                Iw[i, j] = RIb[i, 0] * R[j, 0] + RIb[i, 1] * R[j, 1] + RIb[i, 2] * R[j, 2]
+        h = X[k, 9:12]
+        omega = np.zeros(3)
+        for i in range(3):
+            omega[i] = Iw[i, 0] * h[0] + Iw[i, 1] * h[1] + Iw[i, 2] * h[2]
+        d_omega_d_rpy = np.zeros((3, 3))            # column c: (dR_c Ib^-1 R^T + R Ib^-1 dR_c^T) h
+        for c in range(3):
+            dRIb = _matmul3(dR[c], Ib)
+            D = dR[c]
+            for i in range(3):
+                acc = 0.0
+                for j in range(3):
+                    m_ij = dRIb[i, 0] * R[j, 0] + dRIb[i, 1] * R[j, 1] + dRIb[i, 2] * R[j, 2] \
+                        + RIb[i, 0] * D[j, 0] + RIb[i, 1] * D[j, 1] + RIb[i, 2] * D[j, 2]
+                    acc += m_ij * h[j]
+                d_omega_d_rpy[i, c] = acc
+        # the Euler rates (ZYX) of omega and their Jacobians
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        cp, sp, tp = math.cos(pitch), math.sin(pitch), math.tan(pitch)
+        a = cy * omega[0] + sy * omega[1]
+        da_dyaw = -sy * omega[0] + cy * omega[1]
+        d_rpy = np.zeros((3, 3))
+        d_rpy[0, 1] = a * sp / cp ** 2
+        d_rpy[0, 2] = da_dyaw / cp
+        d_rpy[1, 2] = -cy * omega[0] - sy * omega[1]
+        d_rpy[2, 1] = a / cp ** 2
+        d_rpy[2, 2] = da_dyaw * tp
+        d_omega = np.array([[cy / cp, sy / cp, 0.0], [-sy, cy, 0.0], [cy * tp, sy * tp, 1.0]])
+        rates_rpy = _matmul3(d_omega, d_omega_d_rpy)
+        rates_h = _matmul3(d_omega, Iw)
+        for i in range(NX):
+            A[k, i, i] = 1.0
+        for i in range(3):
+            A[k, i, 6 + i] += dt / mass
+            for j in range(3):
+                A[k, 3 + i, 3 + j] += dt * (d_rpy[i, j] + rates_rpy[i, j])
+                A[k, 3 + i, 9 + j] += dt * rates_h[i, j]
+        fx = fy = fz = 0.0
+        for leg in range(4):
+            fx += U[k, 3 * leg]
+            fy += U[k, 3 * leg + 1]
+            fz += U[k, 3 * leg + 2]
+        # d/dc of sum (p_i - c) x f_i = [sum f]x
+        A[k, 9, 1], A[k, 9, 2] = -dt * fz, dt * fy
+        A[k, 10, 0], A[k, 10, 2] = dt * fz, -dt * fx
+        A[k, 11, 0], A[k, 11, 1] = -dt * fy, dt * fx
+        for leg in range(4):
+            c0 = 3 * leg
+            rx, ry, rz = feet[k, leg, 0] - X[k, 0], feet[k, leg, 1] - X[k, 1], feet[k, leg, 2] - X[k, 2]
+            B[k, 6, c0], B[k, 7, c0 + 1], B[k, 8, c0 + 2] = dt, dt, dt
+            B[k, 9, c0 + 1], B[k, 9, c0 + 2] = -dt * rz, dt * ry       # [r]x
+            B[k, 10, c0], B[k, 10, c0 + 2] = dt * rz, -dt * rx
+            B[k, 11, c0], B[k, 11, c0 + 1] = -dt * ry, dt * rx
+    return A, B
+
+
+KERNELS = (rollout, step_jacobians)

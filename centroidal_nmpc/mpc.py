@@ -32,7 +32,6 @@ import numpy as np
 from centroidal_nmpc import kernels
 from centroidal_nmpc.model import NU, NX, CentroidalModel
 from legged_density_planner.common.qp import ProxQP
-from legged_density_planner.common.rotations import skew
 
 
 @dataclass(frozen=True)
@@ -117,17 +116,28 @@ def gravity_forces(model: CentroidalModel, contacts, feet=None, com=None) -> np.
         u[:, :, 2] = contacts * (weight / n_stance)
         return u.reshape(n, NU)
     wrench = np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
-    for k in range(n):
-        legs = np.flatnonzero(contacts[k])
+    feet, com = np.asarray(feet, float), np.asarray(com, float)
+    # the nodes of one stance set at once: A (k, 6, 3 m) = [I ... I; [r_1]x ... [r_m]x], its
+    # pseudo-inverse (numpy's stacked SVD) times the wrench is the minimum-norm least-squares
+    # solution lstsq gives node by node (same cut-off of small singular values)
+    code = contacts.astype(np.int64) @ (1 << np.arange(contacts.shape[1]))      # the stance set, as bits
+    for pattern in np.unique(code):
+        legs = np.flatnonzero((pattern >> np.arange(contacts.shape[1])) & 1)
         if legs.size == 0:
             continue
-        A = np.zeros((6, 3 * legs.size))
-        for j, leg in enumerate(legs):
-            A[0:3, 3 * j:3 * j + 3] = np.eye(3)
-            A[3:6, 3 * j:3 * j + 3] = skew(feet[k, leg] - com[k])
-        f = np.linalg.lstsq(A, wrench, rcond=None)[0].reshape(-1, 3)
-        f[:, 2] = np.maximum(f[:, 2], 0.0)
-        u[k, legs] = f
+        nodes = np.flatnonzero(code == pattern)
+        r = feet[nodes][:, legs] - com[nodes][:, None, :]            # (k, m, 3)
+        A = np.zeros((nodes.size, 6, 3 * legs.size))
+        for j in range(legs.size):
+            c = 3 * j
+            A[:, 0, c] = A[:, 1, c + 1] = A[:, 2, c + 2] = 1.0
+            x, y, z = r[:, j, 0], r[:, j, 1], r[:, j, 2]                 # [r]x
+            A[:, 3, c + 1], A[:, 3, c + 2] = -z, y
+            A[:, 4, c], A[:, 4, c + 2] = z, -x
+            A[:, 5, c], A[:, 5, c + 1] = -y, x
+        f = (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape[1:])) @ wrench).reshape(nodes.size, -1, 3)
+        f[:, :, 2] = np.maximum(f[:, :, 2], 0.0)
+        u[nodes[:, None], legs[None, :]] = f
     return u.reshape(n, NU)
 
 
@@ -167,7 +177,6 @@ class CentroidalNMPC:
         self.Q = np.tile(w_x, n)                                          # diagonal, nodes 1..N
         self.R = s.w_force
         self.ws = _Workspace()
-        self._cin = None      # the sparse form's constant inequality matrix, see _sparse_inequalities
         self._deadline, self._budget_hit, self._inexact = math.inf, False, False     # this update's (see solve)
 
     def reset(self) -> None:
@@ -184,10 +193,17 @@ class CentroidalNMPC:
         return kernels.rollout(np.asarray(x0, float), np.asarray(U, float), np.asarray(feet, float),
                                float(self.settings.dt), float(m.mass), float(m.gravity), m.inertia_body_inv)
 
+    def linearise(self, X, U, feet) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) (N, 12, 12) of the Euler step at each node along (X[:-1], U): the model's
+        analytic Jacobians as a numba kernel (test/test_nmpc_kernels.py)."""
+        m = self.model
+        return kernels.step_jacobians(np.asarray(X, float), np.asarray(U, float), np.asarray(feet, float),
+                                      float(self.settings.dt), float(m.mass), m.inertia_body_inv)
+
     def condense(self, X, U, feet) -> np.ndarray:
         """S (12 N x 12 N): d x_{k+1} / d u_j, lower block triangular."""
-        n, dt = self.settings.nodes, self.settings.dt
-        A, B = self.model.step_jacobians_batch(X[:-1], U, feet, dt)
+        n = self.settings.nodes
+        A, B = self.linearise(X[:-1], U, feet)
         S = np.zeros((n * NX, n * NU))
         S[0:NX, 0:NU] = B[0]
         for k in range(1, n):      # block row k = A_k (block row k-1), plus B_k on the diagonal
@@ -332,40 +348,50 @@ class CentroidalNMPC:
     def _sparse_iteration(self, problem, U, U_ref, lo, hi, swing):
         """The same QP with the state deviations kept as variables (sparse, ProxSuite sparse).
 
-        z = (dx_1..dx_N, du_0..du_{N-1}); dx_{k+1} = A_k dx_k + B_k du_k (dx_0 = 0).
-        The default form (see the module docstring for the measurement)."""
+        z = (dx_1..dx_N, du of the stance feet); dx_{k+1} = A_k dx_k + B_k du_k (dx_0 = 0). A
+        swinging foot's force is no variable: it stays zero (the condensed form pins it with a
+        decoupled unit cost, the same optimum), and so do its friction and box rows, about half
+        of the QP in a trot. The default form (see the module docstring for the measurement)."""
         import scipy.sparse as sp
 
-        n, dt = self.settings.nodes, self.settings.dt
-        nx, nu = n * NX, n * NU
+        n = self.settings.nodes
+        nx = n * NX
         t0 = time.perf_counter()
         X = self.rollout(problem.x0, U, problem.feet)
-        A, B = self.model.step_jacobians_batch(X[:-1], U, problem.feet, dt)
+        A, B = self.linearise(X[:-1], U, problem.feet)
         t1 = time.perf_counter()
-        B = B.copy()
-        B.reshape(n, NX, NU)[:, :, :] *= np.repeat(problem.contacts, 3, axis=1)[:, None, :]  # swing: no effect
+        stance = np.flatnonzero(problem.contacts.ravel())               # the (node, leg) pairs in stance
+        force = (3 * stance[:, None] + np.arange(3)).ravel()           # their force entries in U.ravel()
+        nu = force.size
+        node_of = force // NU                                           # the node of each force variable
         # dx_{k+1} - A_k dx_k - B_k du_k = 0: the nonzeros of every block at once (I, -B_k, -A_k for k >= 1)
         diag = np.arange(nx)
-        kb, rb, cb = np.nonzero(B.reshape(n, NX, NU))
+        Bk = B[node_of, :, force % NU]                                 # (nu, 12): the column of each variable
+        cb, rb = np.nonzero(Bk)
         ka, ra, ca = np.nonzero(A[1:])
         ka = ka + 1
-        rows = np.concatenate([diag, kb * NX + rb, ka * NX + ra])
-        cols = np.concatenate([diag, nx + kb * NU + cb, (ka - 1) * NX + ca])
-        vals = np.concatenate([np.ones(nx), -B.reshape(n, NX, NU)[kb, rb, cb], -A[ka, ra, ca]])
+        rows = np.concatenate([diag, node_of[cb] * NX + rb, ka * NX + ra])
+        cols = np.concatenate([diag, nx + cb, (ka - 1) * NX + ca])
+        vals = np.concatenate([np.ones(nx), -Bk[cb, rb], -A[ka, ra, ca]])
         Aeq = sp.csc_matrix((vals, (rows, cols)), shape=(nx, nx + nu))
         u_flat = U.ravel()
-        q_u = np.full(nu, self.R)
-        q_u[swing] = 1.0
         n_z = nx + nu
-        H = sp.csc_matrix((np.concatenate([self.Q, q_u]), np.arange(n_z), np.arange(n_z + 1)), shape=(n_z, n_z))
-        g = np.concatenate([self.Q * (X[1:] - problem.x_ref[1:]).ravel(),
-                            self.R * (U - U_ref).ravel()])
-        g[nx + swing] = 0.0
-        Cin = self._sparse_inequalities(nx, nu)
-        l_in = np.concatenate([np.full(self.C.shape[0], -1e20), lo - u_flat])
-        u_in = np.concatenate([-self.C @ u_flat, hi - u_flat])
+        H = sp.csc_matrix((np.concatenate([self.Q, np.full(nu, self.R)]), np.arange(n_z), np.arange(n_z + 1)),
+                          shape=(n_z, n_z))
+        g = np.concatenate([self.Q * (X[1:] - problem.x_ref[1:]).ravel(), self.R * (u_flat - U_ref.ravel())[force]])
+        # the friction pyramid of each stance foot (4 rows on its 3 forces) and the force box (1 row each)
+        friction = friction_matrix(self.settings.mu)
+        m = stance.size
+        fr_rows = np.repeat(np.arange(4 * m), 3)
+        fr_cols = nx + (3 * np.repeat(np.arange(m), 4)[:, None] + np.arange(3)).ravel()
+        Cin = sp.csc_matrix((np.concatenate([np.tile(friction.ravel(), m), np.ones(nu)]),
+                             (np.concatenate([fr_rows, 4 * m + np.arange(nu)]),
+                              np.concatenate([fr_cols, nx + np.arange(nu)]))), shape=(4 * m + nu, n_z))
+        C_u = (u_flat.reshape(-1, 3)[stance] @ friction.T).ravel()    # C u of each stance foot
+        l_in = np.concatenate([np.full(4 * m, -1e20), (lo - u_flat)[force]])
+        u_in = np.concatenate([-C_u, (hi - u_flat)[force]])
         t2 = time.perf_counter()
-        x, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        z, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
         if not ok and (self._budget_hit or time.perf_counter() >= self._deadline):
             self._budget_hit = True          # no time for the dense retry
         elif not ok:
@@ -381,16 +407,11 @@ class CentroidalNMPC:
             return dU, ok, status, iters + it, timings
         t3 = time.perf_counter()
         timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
-        return (x[nx:].copy() if ok else None), ok, status, iters, timings
-
-    def _sparse_inequalities(self, nx: int, nu: int):
-        """[0 C; 0 I] on z = (dx, du): the friction pyramids and the force box (built once, constant)."""
-        import scipy.sparse as sp
-
-        if self._cin is None:
-            Cu = sp.vstack([sp.csr_matrix(self.C), sp.identity(nu, format="csr")])
-            self._cin = sp.hstack([sp.csr_matrix((Cu.shape[0], nx)), Cu], format="csc")
-        return self._cin
+        dU = None
+        if ok:
+            dU = np.zeros(n * NU)
+            dU[force] = z[nx:]
+        return dU, ok, status, iters, timings
 
     def _solve_sparse_qp(self, H, g, A, b, C, lower, upper):
         """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""

@@ -9,7 +9,7 @@ import pytest
 
 from centroidal_nmpc import gait as gaits
 from centroidal_nmpc.model import NX, centroidal_state, from_pinocchio
-from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix
+from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix, skew
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, gravity_forces
 from centroidal_nmpc.reference import TwistIntegrator, from_twist
 from legged_density_planner.common.interfaces import BaseReference
@@ -180,6 +180,39 @@ def test_trot_schedule_and_transitions():
     assert not sched.contact(1.4).all() and sched.contact(1.5).all() and sched.contact(5.0).all()
 
 
+def _schedules(rng, count):
+    """Random schedules of trot, stand and pace-like segments switched at random times."""
+    for _ in range(count):
+        sched, t = gaits.GaitSchedule(), 0.0
+        for _ in range(rng.integers(1, 5)):
+            t += rng.uniform(0.0, 1.0)
+            sched.switch_to(gaits.make_gait(str(rng.choice(["trot", "stand"])), rng.choice([0.4, 0.48]), 0.5), t)
+        yield sched, t
+
+
+def test_next_liftoff_and_contact_table_match_the_schedule_sampled_densely():
+    """The closed forms against :meth:`GaitSchedule.contact` itself: the first 1 ms sample after
+    the liftoff found swings and the one before it stands (none within the horizon: every
+    sample after a stance sample stands too); the table is contact() at each node's midpoint."""
+    rng = np.random.default_rng(5)
+    step, horizon = 0.001, 0.51
+    for sched, end in _schedules(rng, 60):
+        for _ in range(10):
+            t, leg = rng.uniform(0.0, end + 1.0), int(rng.integers(4))
+            lift = sched.next_liftoff(leg, t, horizon)
+            samples = np.arange(t, t + horizon + 1e-9, step)
+            contact = np.array([sched.contact(x)[leg] for x in samples])
+            lifts = np.flatnonzero(contact[:-1] & ~contact[1:])         # stance sample, then swing
+            if math.isinf(lift):
+                assert lifts.size == 0 or samples[lifts[0] + 1] > t + horizon - step, (t, leg)
+            else:
+                assert t < lift <= t + horizon
+                assert sched.contact(lift - 1e-6)[leg] and not sched.contact(lift + 1e-6)[leg], (t, leg, lift)
+                assert lifts.size and samples[lifts[0]] <= lift + 1e-9 <= samples[lifts[0] + 1] + 1e-9, (t, leg)
+            table = sched.contact_table(t, 0.03, 17)
+            assert (table == np.array([sched.contact(t + (k + 0.5) * 0.03) for k in range(17)])).all()
+
+
 def test_fsm_early_and_late_touchdown():
     sched = gaits.GaitSchedule()
     sched.switch_to(gaits.make_gait("trot", 0.48, 0.5), 0.0)
@@ -233,6 +266,31 @@ def test_gravity_forces_are_a_static_equilibrium(model):
     # a diagonal pair cannot cancel the moment of a CoM 1 mm off its line: least squares
     assert f[1].sum(axis=0)[2] == pytest.approx(weight, rel=1e-3)
     assert np.all(f[1, [1, 2]] == 0.0)
+
+
+def test_gravity_forces_batched_per_stance_set_are_lstsq_node_by_node(model):
+    """The stacked pseudo-inverse per stance set against numpy's lstsq of each node (the
+    minimum-norm least-squares forces), on random stance sets, feet and CoMs."""
+    rng = np.random.default_rng(3)
+    weight = np.array([0.0, 0.0, model.mass * model.gravity, 0.0, 0.0, 0.0])
+    for trial in range(40):
+        n = 17
+        contacts = rng.random((n, 4)) < 0.6
+        if trial % 2:
+            contacts[:] = [True, False, False, True]          # a trot's diagonal pairs: rank 5
+            contacts[::3] = [False, True, True, False]
+        feet = rng.normal(size=(n, 4, 3)) * 0.2
+        com = rng.normal(size=(n, 3)) * 0.05 + [0.0, 0.0, 0.3]
+        u = gravity_forces(model, contacts, feet, com).reshape(n, 4, 3)
+        for k in range(n):
+            legs = np.flatnonzero(contacts[k])
+            expected = np.zeros((4, 3))
+            if legs.size:
+                A = np.hstack([np.vstack([np.eye(3), skew(feet[k, leg] - com[k])]) for leg in legs])
+                f = np.linalg.lstsq(A, weight, rcond=None)[0].reshape(-1, 3)
+                f[:, 2] = np.maximum(f[:, 2], 0.0)
+                expected[legs] = f
+            np.testing.assert_allclose(u[k], expected, rtol=0, atol=1e-6 * weight[2])
 
 
 def test_twist_integrator_follows_the_command_and_bounds_its_lead():

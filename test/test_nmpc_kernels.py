@@ -47,3 +47,18 @@ def test_the_rollout_is_the_models_numpy_dynamics_node_after_node():
     # strided views (a slice of a longer horizon, the feet as the controller hands them) are taken as they are
     got = kernels.rollout(x0[::1], U[::2], feet[::2], dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv)
     assert got.shape == (len(U[::2]) + 1, NX) and np.all(np.isfinite(got))
+
+
+def test_the_linearisation_is_the_models_numpy_jacobians_at_every_node():
+    """kernels.step_jacobians against CentroidalModel.step_jacobians_batch (whose analytic
+    Jacobians test_nmpc_core.py checks against finite differences), far from the stand too."""
+    rng = np.random.default_rng(11)
+    dt = 0.03
+    for spread in (1.0, 4.0):
+        for _ in range(50):
+            x0, U, feet = _horizon(rng, spread=spread)
+            X = kernels.rollout(x0, U, feet, dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv)[:-1]
+            A, B = kernels.step_jacobians(X, U, feet, dt, MODEL.mass, MODEL.inertia_body_inv)
+            A_ref, B_ref = MODEL.step_jacobians_batch(X, U, feet, dt)
+            close_to_1e12(A, A_ref)
+            close_to_1e12(B, B_ref)

@@ -225,6 +225,15 @@ class BaseReference:
         lerp = lambda v: (1 - a) * v[i] + a * v[i + 1]  # noqa: E731
         return lerp(self.pos), float(lerp(self.yaw)), lerp(self.vel), float(lerp(self.yaw_rate))
 
+    def sample_many(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sample` at each of the times ``t`` (n,) at once: pos (n, 3), yaw (n,), vel
+        (n, 3), yaw_rate (n,)."""
+        t, ts = np.asarray(t, float), self.times
+        columns = np.column_stack([self.pos, self.yaw, self.vel, self.yaw_rate])          # (K, 8)
+        out = np.column_stack([np.interp(t, ts, columns[:, c]) for c in range(8)])        # held at the ends
+        out[t >= ts[-1], 4:8] = 0.0                     # beyond the last sample it holds still
+        return out[:, 0:3], out[:, 3], out[:, 4:7], out[:, 7]
+
 
 XY_WINDOW = (0.1, 0.8)   # fraction of the swing over which the foot moves in x and y
 
