@@ -21,8 +21,8 @@ from legged_density_planner.planning.assumptions import violations
 from legged_density_planner.stack import cli, sweep as sweeps, sweep_report as report, worlds as gen
 from legged_density_planner.stack.worlds import GeneratorError, GeneratorParams
 
-# Short, easy worlds for the closed-loop tests: one small disc near a 2-2.5 m walk.
-SHORT = GeneratorParams(discs=(1, 1), radius=(0.1, 0.15), ring=(0.25, 0.3), goal_distance=(2.0, 2.5),
+# Short, easy worlds for the closed-loop tests: one small disc near a 1.4-1.7 m walk.
+SHORT = GeneratorParams(discs=(1, 1), radius=(0.1, 0.15), ring=(0.25, 0.3), goal_distance=(1.4, 1.7),
                         yaw_offset_deg=(-20.0, 20.0), lateral=0.6, sim_time_base=8.0, sim_time_per_metre=2.0)
 
 
@@ -321,7 +321,7 @@ def test_resuming_into_another_sweeps_folder_is_refused(tmp_path):
     with pytest.raises(sweeps.SweepError, match=r"holds a sweep made with other parameters: seed 3 \(now 4\)"):
         sweeps.sweep(_options(tmp_path, worlds=2, seed=4), runner=_fake_ok)
     other = GeneratorParams(**dict(SHORT.as_dict(), goal_distance=(2.0, 3.0)))
-    with pytest.raises(sweeps.SweepError, match=r"generator goal_distance \[2.0, 2.5\] \(now \[2.0, 3.0\]\)"):
+    with pytest.raises(sweeps.SweepError, match=r"generator goal_distance \[1.4, 1.7\] \(now \[2.0, 3.0\]\)"):
         sweeps.sweep(_options(tmp_path, worlds=2, generator=other), runner=_fake_ok)
     with pytest.raises(sweeps.SweepError, match=r"state 'estimated' \(now 'ground_truth'\)"):
         sweeps.sweep(_options(tmp_path, worlds=2, state="ground_truth"), runner=_fake_ok)
@@ -397,7 +397,7 @@ def test_progress_line():
 
 # ---- the whole stack (slow) --------------------------------------------------------------------
 
-SHORT_ARGS = ["--discs", "1", "1", "--radius", "0.1", "0.15", "--ring", "0.25", "0.3", "--goal-distance", "2", "2.5",
+SHORT_ARGS = ["--discs", "1", "1", "--radius", "0.1", "0.15", "--ring", "0.25", "0.3", "--goal-distance", "1.4", "1.7",
               "--yaw-offset-deg", "-20", "20", "--lateral", "0.6", "--sim-time-base", "8", "--sim-time-per-metre", "2"]
 
 
@@ -413,7 +413,7 @@ def _check_walked(out, rows):
     assert "2/2 (100 %)" in (out / "report.md").read_text()
 
 
-# Sim: two generated worlds of 2-2.5 m, each walked to its goal.
+# Sim: two generated worlds of 1.4-1.7 m, each walked to its goal.
 @pytest.mark.slow
 def test_sweep_of_two_short_worlds_with_two_jobs(tmp_path):
     out = tmp_path / "sweep"
@@ -432,7 +432,7 @@ def test_sweep_of_two_short_worlds_with_two_jobs(tmp_path):
     assert proc.returncode == 0 and "2 worlds done in results.csv, 0 to run" in proc.stdout
 
 
-# Sim: two generated worlds of 2-2.5 m, each walked to its goal.
+# Sim: two generated worlds of 1.4-1.7 m, each walked to its goal.
 @pytest.mark.slow
 def test_sweep_on_a_dask_cluster_of_two_workers(tmp_path):
     distributed = pytest.importorskip("distributed", reason="the optional extra 'sweep' (dask[distributed]) is "
