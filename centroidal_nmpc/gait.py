@@ -138,7 +138,7 @@ class GaitSchedule:
         return liftoff, liftoff + g.swing_time
 
     def next_liftoff(self, leg: int, t: float, horizon: float = 5.0) -> float:
-        """First time > t at which ``leg`` lifts (in contact just before, swinging from then on),
+        """First time after t at which ``leg`` lifts (in contact just before, swinging from then on),
         within ``horizon`` (inf if none): within a gait segment the leg lifts at phase 0, at
         start + (offset + k) period; at a segment's start it lifts if the segment before had it
         in contact and this one has it swinging."""
@@ -155,8 +155,11 @@ class GaitSchedule:
             g = seg.gait
             if g.is_stand:
                 continue
+            # the phase as contact() computes it, and its boundary as contact() draws it (a leg whose
+            # phase is a hair below 1 stands and lifts at once: a tolerance here had it lift a period
+            # later, and a last-bit difference in t moved a planned swing by that)
             lo, offset = max(t, seg.start), g.offsets[leg]
-            k = math.floor((lo - seg.start) / g.period - offset + 1e-12) + 1
+            k = math.floor((lo - seg.start) / g.period - offset) + 1
             lift = seg.start + (offset + k) * g.period
             if lift < seg_end - 1e-12:
                 return lift if lift <= end else math.inf

@@ -28,6 +28,7 @@ import numpy as np
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import ImuReading, SensorReadings
 from legged_density_planner.common.validation import finite_vector3, integer_at_least, nonnegative_number
+from legged_density_planner.ros.cdr import stamped_seconds
 
 IMU_SITE = "imu"
 IMU_SENSORS = (("imu_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT, 4),
@@ -132,7 +133,10 @@ class SensorModel:
         accel = data.sensordata[a["imu_accel"]] + n.accel_bias + self._white(n.accel_noise_density)
         if self.fault == "nan":
             gyro = np.full(3, np.nan)
-        reading = ImuReading(t=float(data.time), quat=quat, gyro=gyro, accel=accel)
+        # stamped as its message is: the loop's estimator then computes with the time a node fed
+        # /imu sees (a raw 2.519999999999944 against the stamp's 2.52 once put an MPC update on
+        # the other side of a liftoff than its replay)
+        reading = ImuReading(t=stamped_seconds(float(data.time)), quat=quat, gyro=gyro, accel=accel)
         self._last_imu = reading
         return reading
 
@@ -143,4 +147,5 @@ class SensorModel:
             q = q + self.rng.normal(0.0, n.joint_position_noise, robot.NUM_JOINTS)
         if n.joint_velocity_noise > 0.0:
             dq = dq + self.rng.normal(0.0, n.joint_velocity_noise, robot.NUM_JOINTS)
-        return SensorReadings(t=float(data.time), imu=self.imu(data), q=q, dq=dq, foot_force=foot_force)
+        return SensorReadings(t=stamped_seconds(float(data.time)), imu=self.imu(data), q=q, dq=dq,
+                              foot_force=foot_force)

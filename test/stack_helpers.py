@@ -20,7 +20,7 @@ from legged_density_planner.stack.control_loop import compose
 # A scenario file of a 1.5 m walk to (gx, gy) in an empty world (tests of concurrent runs).
 WALK_TEMPLATE = """
 name: {name}
-description: A 1.5 m walk (tests of runs at the same time).
+description: A 1 m walk (tests of runs at the same time).
 start: {{x: 0.0, y: 0.0, yaw: 0.0}}
 goal: {{x: {gx}, y: {gy}}}
 obstacles: []

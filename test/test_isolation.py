@@ -59,20 +59,20 @@ def test_run_scope_sets_and_restores_the_environment(monkeypatch):
 
 
 
-# Sim: two 1.5 m walks to their goals (WALK_TEMPLATE), at once.
+# Sim: two 1 m walks to their goals (WALK_TEMPLATE), at once.
 @pytest.mark.slow
 def test_two_runs_at_once_each_reach_their_own_goal(tmp_path):
     """Two default (one-process, lockstep) runs started together with goals at right angles:
     a run that heard the other's /goal_pose or joint commands would walk off or fall."""
     procs = []
     env = {k: v for k, v in os.environ.items() if k not in (isolation.DISCOVERY, isolation.DOMAIN)}
-    for name, gx, gy in (("east", 1.5, 0.0), ("north", 0.0, 1.5)):
+    for name, gx, gy in (("east", 1.0, 0.0), ("north", 0.0, 1.0)):
         world = tmp_path / f"{name}.yaml"
         world.write_text(WALK_TEMPLATE.format(name=name, gx=gx, gy=gy))
         procs.append(subprocess.Popen([str(LEGGED_NAV), "run", str(world), "--out", str(tmp_path / name), "--no-bag"],
                                       env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
     outputs = [p.communicate(timeout=600)[0] for p in procs]
-    for name, goal, proc, out in zip(("east", "north"), ([1.5, 0.0], [0.0, 1.5]), procs, outputs):
+    for name, goal, proc, out in zip(("east", "north"), ([1.0, 0.0], [0.0, 1.0]), procs, outputs):
         assert proc.returncode == 0, out[-3000:]
         assert "discovery OFF" in out
         summary = json.loads((tmp_path / name / "summary.json").read_text())

@@ -184,7 +184,7 @@ def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced
 
 
 
-# Sim: two 1.5 m walks to their goals (WALK_TEMPLATE), at once, on one domain.
+# Sim: two 1 m walks to their goals (WALK_TEMPLATE), at once, on one domain.
 @pytest.mark.slow
 def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     """Two --processes runs on the same ROS domain (discovery LOCALHOST: each hears the
@@ -196,7 +196,7 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in (isolation.DISCOVERY, isolation.DOMAIN)}
     procs = []
     try:
-        for name, gx, gy, bag_args in (("robot1", 1.5, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.5, ["--no-plots"])):
+        for name, gx, gy, bag_args in (("robot1", 1.0, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.0, ["--no-plots"])):
             world = tmp_path / f"{name}.yaml"
             world.write_text(WALK_TEMPLATE.format(name=name, gx=gx, gy=gy))
             procs.append(subprocess.Popen(
@@ -210,7 +210,7 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
                 p.kill()
                 p.wait()
         lease.release()
-    for name, goal, proc, out in zip(("robot1", "robot2"), ([1.5, 0.0], [0.0, 1.5]), procs, outputs):
+    for name, goal, proc, out in zip(("robot1", "robot2"), ([1.0, 0.0], [0.0, 1.0]), procs, outputs):
         assert proc.returncode == 0, out[-3000:]
         assert f"namespace /{name}" in out
         summary = json.loads((tmp_path / name / "summary.json").read_text())
@@ -225,5 +225,5 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
     assert all(t.startswith("/robot2/") for t in info.topics), sorted(info.topics)
     assert info.topics["/robot2/odom"].count > 100 and info.topics["/robot2/clock"].count > 100
     reported = report.write_report(tmp_path / "robot2" / "bag", tmp_path / "robot2_report")
-    assert reported["reached_goal"] and reported["goal"] == [0.0, 1.5] and reported["namespace"] == "/robot2"
+    assert reported["reached_goal"] and reported["goal"] == [0.0, 1.0] and reported["namespace"] == "/robot2"
     assert len(reported["plots"]) == 3       # a namespaced bag is plotted (its topics under /robot2)

@@ -206,11 +206,25 @@ def test_next_liftoff_and_contact_table_match_the_schedule_sampled_densely():
             if math.isinf(lift):
                 assert lifts.size == 0 or samples[lifts[0] + 1] > t + horizon - step, (t, leg)
             else:
-                assert t < lift <= t + horizon
+                assert t - 1e-12 < lift <= t + horizon
                 assert sched.contact(lift - 1e-6)[leg] and not sched.contact(lift + 1e-6)[leg], (t, leg, lift)
                 assert lifts.size and samples[lifts[0]] <= lift + 1e-9 <= samples[lifts[0] + 1] + 1e-9, (t, leg)
             table = sched.contact_table(t, 0.03, 17)
             assert (table == np.array([sched.contact(t + (k + 0.5) * 0.03) for k in range(17)])).all()
+
+
+def test_next_liftoff_at_an_update_that_falls_on_a_liftoff():
+    """An update a hair before a liftoff (the leg stands, as contact() says) plans that liftoff,
+    not the next one: the trot's 0.24 s half period is 8 updates of 0.03 s, so every eighth
+    update falls on a liftoff, and a last-bit difference in its time (a replay's stamp) must not
+    move the planned swing by a period. At the liftoff itself the leg swings: the next period's."""
+    sched = gaits.GaitSchedule()
+    sched.switch_to(gaits.make_gait("trot", 0.48, 0.5), 0.12)
+    t = 0.12 + 5 * 0.48                               # FL lifts at the cycle's start
+    for before in (t - 1e-15, np.nextafter(t, 0.0), t - 1e-9):
+        assert sched.contact(before)[0]
+        assert sched.next_liftoff(0, before, 0.51) == pytest.approx(t, abs=1e-9)
+    assert not sched.contact(t)[0] and sched.next_liftoff(0, t, 0.51) == pytest.approx(t + 0.48)
 
 
 def test_fsm_early_and_late_touchdown():
