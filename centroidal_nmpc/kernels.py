@@ -18,9 +18,10 @@ import math
 
 import numpy as np
 
-from legged_density_planner.common.jit import F1, F2, F2C, F3, float64, helper, kernel, types
+from legged_density_planner.common.jit import F1, F2, F2C, F3, float64, helper, int64, kernel, types
 
 NX = 12
+NU = 12
 
 
 @helper
@@ -187,4 +188,44 @@ def step_jacobians(X, U, feet, dt, mass, inertia_body_inv):
     return A, B
 
 
-KERNELS = (rollout, step_jacobians)
+@kernel(types.Tuple((float64[::1], int64[::1], int64[::1]))(F3, F3, int64[::1]))
+def dynamics_constraints(A, B, force):
+    """The sparse QP's equality rows dx_{k+1} - A_k dx_k - B_k du_k = 0 as CSC arrays (data,
+    row indices, column pointers) of the (12 N) x (12 N + len(force)) matrix over z = (dx_1 ..
+    dx_N, du): a column of dx_{k+1} holds its identity entry and -A_{k+1}'s column, a column of
+    du (force entry ``force[v]`` of U.ravel(), node force[v] // 12) -B_k's column; only nonzero
+    entries, rows increasing within a column (what scipy's COO conversion gives)."""
+    n = A.shape[0]
+    nx = n * NX
+    nu = force.shape[0]
+    data = np.empty(nx * (NX + 1) + nu * NX)
+    rows = np.empty(nx * (NX + 1) + nu * NX, np.int64)
+    ptr = np.empty(nx + nu + 1, np.int64)
+    m = 0
+    for k in range(n):
+        for i in range(NX):
+            ptr[k * NX + i] = m
+            data[m] = 1.0
+            rows[m] = k * NX + i
+            m += 1
+            if k + 1 < n:
+                for r in range(NX):
+                    value = A[k + 1, r, i]
+                    if value != 0.0:
+                        data[m] = -value
+                        rows[m] = (k + 1) * NX + r
+                        m += 1
+    for v in range(nu):
+        ptr[nx + v] = m
+        k, j = force[v] // NU, force[v] % NU
+        for r in range(NX):
+            value = B[k, r, j]
+            if value != 0.0:
+                data[m] = -value
+                rows[m] = k * NX + r
+                m += 1
+    ptr[nx + nu] = m
+    return data[:m].copy(), rows[:m].copy(), ptr
+
+
+KERNELS = (rollout, step_jacobians, dynamics_constraints)

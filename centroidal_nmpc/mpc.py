@@ -363,17 +363,8 @@ class CentroidalNMPC:
         stance = np.flatnonzero(problem.contacts.ravel())               # the (node, leg) pairs in stance
         force = (3 * stance[:, None] + np.arange(3)).ravel()           # their force entries in U.ravel()
         nu = force.size
-        node_of = force // NU                                           # the node of each force variable
-        # dx_{k+1} - A_k dx_k - B_k du_k = 0: the nonzeros of every block at once (I, -B_k, -A_k for k >= 1)
-        diag = np.arange(nx)
-        Bk = B[node_of, :, force % NU]                                 # (nu, 12): the column of each variable
-        cb, rb = np.nonzero(Bk)
-        ka, ra, ca = np.nonzero(A[1:])
-        ka = ka + 1
-        rows = np.concatenate([diag, node_of[cb] * NX + rb, ka * NX + ra])
-        cols = np.concatenate([diag, nx + cb, (ka - 1) * NX + ca])
-        vals = np.concatenate([np.ones(nx), -Bk[cb, rb], -A[ka, ra, ca]])
-        Aeq = sp.csc_matrix((vals, (rows, cols)), shape=(nx, nx + nu))
+        # dx_{k+1} - A_k dx_k - B_k du_k = 0, built as CSC arrays in one kernel pass
+        Aeq = sp.csc_matrix(kernels.dynamics_constraints(A, B, force.astype(np.int64)), shape=(nx, nx + nu))
         u_flat = U.ravel()
         n_z = nx + nu
         H = sp.csc_matrix((np.concatenate([self.Q, np.full(nu, self.R)]), np.arange(n_z), np.arange(n_z + 1)),

@@ -62,3 +62,33 @@ def test_the_linearisation_is_the_models_numpy_jacobians_at_every_node():
             A_ref, B_ref = MODEL.step_jacobians_batch(X, U, feet, dt)
             close_to_1e12(A, A_ref)
             close_to_1e12(B, B_ref)
+
+
+def test_the_dynamics_rows_are_scipys_csc_of_the_blocks():
+    """kernels.dynamics_constraints against the same rows assembled from (row, column, value)
+    triplets by scipy (I on the diagonal, -A_k and -B_k of the stance forces), on random
+    stance sets: the same entries, the same order (so the QP is the same to the last bit)."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(13)
+    dt, n = 0.03, 17
+    for _ in range(30):
+        x0, U, feet = _horizon(rng)
+        X = kernels.rollout(x0, U, feet, dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv)[:-1]
+        A, B = kernels.step_jacobians(X, U, feet, dt, MODEL.mass, MODEL.inertia_body_inv)
+        A[rng.random(A.shape) < 0.05] = 0.0                          # exact zeros are left out
+        stance = np.flatnonzero(rng.random(4 * n) < 0.6)
+        force = (3 * stance[:, None] + np.arange(3)).ravel()
+        nx, nu = n * NX, force.size
+        rows, cols, vals = list(range(nx)), list(range(nx)), [1.0] * nx
+        for k in range(1, n):
+            for r, c in zip(*np.nonzero(A[k])):
+                rows.append(k * NX + r), cols.append((k - 1) * NX + c), vals.append(-A[k, r, c])
+        for v, f in enumerate(force):
+            for r in np.flatnonzero(B[f // 12, :, f % 12]):
+                rows.append((f // 12) * NX + r), cols.append(nx + v), vals.append(-B[f // 12, r, f % 12])
+        expected = sp.csc_matrix((vals, (rows, cols)), shape=(nx, nx + nu))
+        data, indices, indptr = kernels.dynamics_constraints(A, B, force.astype(np.int64))
+        np.testing.assert_array_equal(indptr, expected.indptr)
+        np.testing.assert_array_equal(indices, expected.indices)
+        np.testing.assert_array_equal(data, expected.data)

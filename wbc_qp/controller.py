@@ -90,8 +90,9 @@ class WbcController:
         self.counters = {"commands": 0, "safe_stand_ticks": 0, "qp_failures": 0, "clamped_commands": 0,
                          "nonfinite_commands": 0}
         limits = robot.urdf_joint_limits()
-        self._bounds = {"q": (limits.lower, limits.upper), "qd": (-limits.velocity, limits.velocity),
-                        "tau": (-limits.effort, limits.effort)}
+        # the limits of (q*, qd*, tau_ff) as one vector each: a tick's command is checked in one pass
+        self._lower = np.concatenate([limits.lower, -limits.velocity, -limits.effort]).astype(float)
+        self._upper = np.concatenate([limits.upper, limits.velocity, limits.effort]).astype(float)
         self.last_qp_status = ""
         self.last_stance = np.ones(len(robot.LEGS), dtype=bool)   # legs the last leg command treated as stance
         self.timer = UpdateTimer(period_ms=settings.qp.control_dt * 1e3)   # a tick longer than the control period
@@ -169,15 +170,16 @@ class WbcController:
         position, velocity and effort limits (counted); a command that is not finite is
         replaced by the safe stand (counted and logged)."""
         cmd = out.command
-        arrays = {"q": cmd.q, "qd": cmd.qd, "tau": cmd.tau, "kp": cmd.kp, "kd": cmd.kd}
-        if not all(np.all(np.isfinite(a)) for a in arrays.values()):
+        values = np.concatenate((cmd.q, cmd.qd, cmd.tau, cmd.kp, cmd.kd))
+        if not np.isfinite(values).all():
             self.counters["nonfinite_commands"] += 1
             return WbcOutput(self._stand, SAFE_STAND, out.log + (LogMessage(
                 "error", f"leg command at t = {state.t:.3f} is not finite: safe stand for this tick", repeats=True),))
-        clamped = {k: np.clip(arrays[k], *self._bounds[k]) for k in self._bounds}
-        if any(np.any(clamped[k] != arrays[k]) for k in clamped):
+        n = robot.NUM_JOINTS
+        clamped = np.clip(values[:3 * n], self._lower, self._upper)
+        if (clamped != values[:3 * n]).any():
             self.counters["clamped_commands"] += 1
-            cmd = replace(cmd, **clamped)
+            cmd = replace(cmd, q=clamped[:n], qd=clamped[n:2 * n], tau=clamped[2 * n:])
             return WbcOutput(cmd, out.mode, out.log)
         return out
 
