@@ -2,8 +2,10 @@
 
 The rollout of the centroidal model (explicit Euler, node after node) was a chain of
 numpy calls on 3-vectors and 3x3 matrices per node, two rollouts per SQP update;
-``test/test_nmpc_kernels.py`` checks the kernel against the model's numpy dynamics
-(:meth:`centroidal_nmpc.model.CentroidalModel.dynamics`), which stay the reference.
+so was its linearisation at every node, and the sparse QP's dynamics rows were assembled
+from index arrays by scipy. ``test/test_nmpc_kernels.py`` checks the kernels against the
+model's numpy dynamics and Jacobians (:meth:`centroidal_nmpc.model.CentroidalModel.dynamics`,
+``jacobians_batch``), which stay the reference, and against scipy's assembly.
 The gravity shares (``mpc.gravity_forces``, a least-squares solve per node) stay numpy,
 batched per stance set (one stacked pseudo-inverse): as a kernel around numba's ``lstsq``
 they were no faster here and compiled 7 s longer.

@@ -15,10 +15,9 @@ Each SQP iteration (real-time iteration: one per update by default):
              (their variables are decoupled in the cost and start at zero);
   4. U <- U + dU; the predicted trajectory is the nonlinear rollout of the new U.
 A failed or non-finite QP keeps the shifted previous solution, and is counted.
-Both forms solve the same QP (the tests check they agree); the sparse one is the
-default because it measured faster while trotting (benchmarks/bench_nmpc.py: 6.6 ms
-median, 9.9 ms max per update against 8.8 and 13.7 ms for the condensed form, whose
-dense solves needed more iterations and 13 cold restarts in 133 updates).
+Both forms solve the same QP (the tests check they agree); the sparse one, over the
+stance feet's forces only, is the default because it measured faster while trotting
+(benchmarks/bench_nmpc.py, README "Sparse QP, chosen by measurement").
 """
 
 from __future__ import annotations
