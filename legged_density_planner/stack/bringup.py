@@ -288,8 +288,9 @@ class Runner:
             self.nodes["bridge"] = MujocoBridgeNode(context=ctx, parameter_overrides=_overrides(p["bridge"]))
 
     def _recorder_waits(self) -> list[tuple[str, str]]:
-        """(topic, node) of each node process's main output, for the recorder to match first.
-        A discovery race once had the bag miss the first 0.9 s of /mpc/solution under load."""
+        """(topic, node) of each node process's main output, for the recorder to match first
+        (without it, a discovery race could leave a loaded machine's bag without the first
+        /mpc/solution messages: README, the bag_recorder row)."""
         return [PROCESS_OUTPUTS[n] for n in self._node_processes() if n != "bridge"]
 
     def _node_processes(self) -> list[str]:
