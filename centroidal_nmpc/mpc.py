@@ -169,7 +169,8 @@ class CentroidalNMPC:
         self.settings = settings or MpcSettings()
         s, n = self.settings, self.settings.nodes
         self.n_var = n * NU
-        self.C = np.kron(np.eye(4 * n), friction_matrix(s.mu))          # (16 N, 12 N)
+        self.friction = friction_matrix(s.mu)                            # (4, 3): one foot's pyramid
+        self.C = np.kron(np.eye(4 * n), self.friction)                    # (16 N, 12 N)
         inertia_diag = np.diag(model.inertia_body)
         w_x = np.concatenate([s.w_pos, s.w_rpy, np.asarray(s.w_vel) / model.mass ** 2,
                               np.asarray(s.w_omega) / inertia_diag ** 2])
@@ -370,7 +371,7 @@ class CentroidalNMPC:
                           shape=(n_z, n_z))
         g = np.concatenate([self.Q * (X[1:] - problem.x_ref[1:]).ravel(), self.R * (u_flat - U_ref.ravel())[force]])
         # the friction pyramid of each stance foot (4 rows on its 3 forces) and the force box (1 row each)
-        friction = friction_matrix(self.settings.mu)
+        friction = self.friction
         m = stance.size
         fr_rows = np.repeat(np.arange(4 * m), 3)
         fr_cols = nx + (3 * np.repeat(np.arange(m), 4)[:, None] + np.arange(3)).ravel()

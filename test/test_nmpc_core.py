@@ -181,7 +181,7 @@ def test_trot_schedule_and_transitions():
 
 
 def _schedules(rng, count):
-    """Random schedules of trot, stand and pace-like segments switched at random times."""
+    """Random schedules of trot and stand segments (two periods) switched at random times."""
     for _ in range(count):
         sched, t = gaits.GaitSchedule(), 0.0
         for _ in range(rng.integers(1, 5)):

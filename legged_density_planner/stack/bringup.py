@@ -76,8 +76,8 @@ NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10, "mapper": 5}
 REALTIME_PRIORITY = {"bridge": 30, "wbc": 30, "control_loop": 30, "nmpc": 20}
 # The output the recorder of a multi-process run matches before the clock starts: (topic, node).
 PROCESS_OUTPUTS = {"planner": (topics.PLAN, PLANNER_NODE), "body_planner": (topics.BODY_REFERENCE, BODY_PLANNER_NODE),
-                   "mapper": (topics.OBSTACLES, MAPPER_NODE), "nmpc": (topics.MPC_SOLUTION, "centroidal_nmpc"),
-                   "wbc": (topics.JOINT_COMMAND, "wbc"), "estimator": (topics.ODOM, "state_estimator")}
+                   "mapper": (topics.OBSTACLES, MAPPER_NODE), "nmpc": (topics.MPC_SOLUTION, ROS_NAMES["nmpc"]),
+                   "wbc": (topics.JOINT_COMMAND, ROS_NAMES["wbc"]), "estimator": (topics.ODOM, ROS_NAMES["estimator"])}
 RECORDER_START_TIMEOUT = 30.0   # s of wall time
 RECORDER_STOP_GRACE = 120.0     # s of wall time the recorder process has to finish its bag (index, metadata)
 CPU_WARMUP_S = 0.5              # s of sim time before the CPU accounting starts
