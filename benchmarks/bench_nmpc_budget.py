@@ -1,7 +1,8 @@
 """NMPC update time with and without its wall-time budget (issue 27 #3), core only (no ROS).
 
 The case that had no bound: a robot that does not move (a stalled simulation: the same
-standing state every update) under the largest legal /cmd_vel (1.0, 0.5 m/s, 1.5 rad/s),
+standing state every update, stamped on the wall clock as in a realtime run that keeps real
+time, so the budget is wall time) under the largest legal /cmd_vel (1.0, 0.5 m/s, 1.5 rad/s),
 trotting, so that the reference runs away from the robot. For each budget (0: none, the
 default; 30 ms, the update period; 10 ms) and each SQP
 iteration count (1, the default; 3), the same updates are timed: median, p95, p99 and max
@@ -43,8 +44,9 @@ def stalled(model, budget_ms: float, sqp_iterations: int, updates: int) -> dict:
     runner.request_gait("trot")
     height, q = robot.nominal_stand()
     times = []
+    start = time.perf_counter()
     for k in range(updates):
-        t = k * DT
+        t = time.perf_counter() - start       # stamps on the wall clock: a realtime run at real time
         runner.set_cmd_vel(1.0, 0.5, 1.5, t)
         state = RobotState(t, np.array([0.0, 0.0, height]), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3),
                            q, np.zeros(12), np.ones(4, bool))

@@ -90,7 +90,7 @@ class LocomotionController:
         x0[5] = x_ref[0, 5] + wrap_angle(x0[5] - x_ref[0, 5])   # measured yaw next to the unwrapped ref
         feet = self._feet_over_horizon(t0, feet_now, contacts, reference, state)
         problem = MpcProblem(x0=x0, x_ref=x_ref, feet=feet, contacts=contacts)
-        sol: MpcSolution = self.mpc.solve(problem)
+        sol: MpcSolution = self.mpc.solve(problem, stamp=t0)
         swing = []
         for i in range(4):
             if self.fsm.state[i] == gaits.LATE:

@@ -50,7 +50,8 @@ class MpcSettings:
     qp_eps_abs: float = 1e-5
     qp_max_iter: int = 200
     max_consecutive_failures: int = 5
-    time_budget_ms: float = 0.0           # wall ms an update may take (realtime); 0: the iteration bounds only
+    time_budget_ms: float = 0.0           # ms of the run's clock an update may take (realtime: see
+                                          # ClockRate); 0: the iteration bounds only
 
     def __post_init__(self):
         if self.nodes < 2:
@@ -154,11 +155,36 @@ class _Workspace:
     cold_retries: int = 0
     solves: int = 0
     budget_exhausted: int = 0             # updates the time budget cut short
-    qp_times: list = field(default_factory=list)   # (ms per outer, ms per inner iteration) of recent
-                                                    # uncut QPs (the budget's iteration caps)
+    qp_times: list = field(default_factory=list)   # (ms per outer, ms per inner iteration, outer
+                                                    # iterations) of recent uncut QPs (the budget's caps)
 
 
 QP_TIME_SAMPLES = 15     # uncut QPs whose times per iteration the budget's caps use (median)
+
+
+class ClockRate:
+    """Seconds of the run's clock per wall second, from the (wall, stamp) pairs of the last
+    ``samples`` updates, within [``lowest``, 1]; 1 until two are seen or after the clock went
+    back (a new run). A budget in the run's time is ``budget / rate`` wall seconds: a
+    simulation that keeps real time (rate 1, and every robot) gives the wall budget, and one
+    that runs slower than real time gives more wall time, since a plan is late only once the
+    simulated robot has moved on by the budget. Only meaningful where the clock does not wait
+    for the NMPC (realtime); in lockstep the rate would measure the NMPC itself."""
+
+    def __init__(self, samples: int = 8, lowest: float = 0.1):
+        self.samples, self.lowest = samples, lowest
+        self._points: list[tuple[float, float]] = []
+        self.rate = 1.0
+
+    def observe(self, stamp: float, wall: float | None = None) -> float:
+        wall = time.perf_counter() if wall is None else wall
+        if self._points and stamp < self._points[-1][1]:
+            self._points.clear()
+        self._points.append((wall, stamp))
+        del self._points[:-self.samples]
+        (w0, s0), (w1, s1) = self._points[0], self._points[-1]
+        self.rate = 1.0 if w1 <= w0 else min(max((s1 - s0) / (w1 - w0), self.lowest), 1.0)
+        return self.rate
 
 
 class CentroidalNMPC:
@@ -178,6 +204,8 @@ class CentroidalNMPC:
         self.R = s.w_force
         self.ws = _Workspace()
         self._deadline, self._budget_hit, self._inexact = math.inf, False, False     # this update's (see solve)
+        self.clock_rate = ClockRate()
+        self.budget_wall_ms = 0.0             # the last update's budget in wall ms (0: none)
 
     def reset(self) -> None:
         self.ws = _Workspace()
@@ -237,17 +265,23 @@ class CentroidalNMPC:
         return lo.ravel(), hi.ravel()
 
     # ---- the update -----------------------------------------------------------------
-    def solve(self, problem: MpcProblem) -> MpcSolution:
+    def solve(self, problem: MpcProblem, stamp: float | None = None) -> MpcSolution:
         """One update. With ``time_budget_ms`` the SQP stops once the budget is spent (keeping
         its last solved iterate), and each QP's outer and inner iteration limits are what the
         rest of the budget allows at the median times per iteration of recent uncut QPs; a QP
         those limits stop gives its last iterate, made feasible (:meth:`_project`), and ends
         the SQP ("inexact: ..."; without a finite iterate the update fails: the shifted
         previous solution). ``budget_exhausted`` counts the cut updates. Without a budget
-        (lockstep) only the iteration bounds apply, and the update is repeatable."""
+        (lockstep) only the iteration bounds apply, and the update is repeatable. ``stamp``: the
+        state's time on the run's clock; with it the budget is in that clock's time
+        (:class:`ClockRate`), without it in wall time."""
         s, n = self.settings, self.settings.nodes
         self._check(problem)
-        self._deadline = time.perf_counter() + s.time_budget_ms * 1e-3 if s.time_budget_ms > 0 else math.inf
+        self.budget_wall_ms = 0.0
+        if s.time_budget_ms > 0:
+            rate = self.clock_rate.observe(stamp) if stamp is not None else 1.0
+            self.budget_wall_ms = s.time_budget_ms / rate
+        self._deadline = time.perf_counter() + self.budget_wall_ms * 1e-3 if self.budget_wall_ms else math.inf
         self._budget_hit = self._inexact = False
         timings = {"model": 0.0, "build": 0.0, "solve": 0.0}
         U_ref = gravity_forces(self.model, problem.contacts, problem.feet, problem.x_ref[:-1, 0:3])
@@ -424,14 +458,19 @@ class CentroidalNMPC:
     def _iteration_caps(self) -> dict:
         """The QP's iteration limits the rest of the budget allows at the median times per
         outer and per inner iteration of recent uncut QPs, at least 1 each and at most
-        qp_max_iter outer ones; {} without a budget or a measurement (the settings' limits)."""
+        qp_max_iter outer ones; {} without a budget or a measurement (the settings' limits).
+        The inner limit (ProxSuite's, per outer iteration) is the inner iterations the rest of
+        the budget allows shared out over the outer iterations recent QPs took (median), not
+        over the outer limit: a trotting QP takes about 7 outer iterations of one or two inner
+        ones, a hard one (the robot far from its reference) 9-25 inner per outer, and a limit
+        shared out over the outer limit cut ordinary QPs."""
         times = self.ws.qp_times
         if self._deadline == math.inf or not times:
             return {}
-        per_outer, per_inner = np.median(np.asarray(times), axis=0)
+        per_outer, per_inner, outers = np.median(np.asarray(times), axis=0)
         remaining_ms = (self._deadline - time.perf_counter()) * 1e3
         outer = int(min(max(remaining_ms / per_outer, 1.0), self.settings.qp_max_iter))
-        inner = remaining_ms / max(per_inner, 1e-6) / outer        # the inner iterations of each outer one
+        inner = remaining_ms / max(per_inner, 1e-6) / min(max(outers, 1.0), outer)
         return {"max_iter": outer, "max_iter_in": int(min(max(inner, 1.0), 1500))}
 
     def _budget_cut(self, caps: dict, result) -> bool:
@@ -446,7 +485,7 @@ class CentroidalNMPC:
                 or result.outer_iterations <= 0:
             return
         times = self.ws.qp_times
-        times.append((ms / result.outer_iterations, ms / max(result.iterations, 1)))
+        times.append((ms / result.outer_iterations, ms / max(result.iterations, 1), result.outer_iterations))
         del times[:-QP_TIME_SAMPLES]
 
     def _project(self, U, contacts, lo, hi) -> np.ndarray:

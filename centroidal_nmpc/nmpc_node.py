@@ -44,9 +44,11 @@ SPECS = [
     params.Spec("qp_form", "sparse", "QP of each SQP iteration", choices=("sparse", "condensed"),
                 read_only=True),
     params.Spec("qp_max_iter", 200, "ProxSuite iteration limit per QP", 5, 10000, read_only=True),
-    params.Spec("time_budget", 0.0, "wall s an update may take (the SQP stops at it, counted as "
-                "budget_exhausted); 0: the iteration bounds only (repeatable; the default: README)", 0.0, 10.0,
-                read_only=True),
+    params.Spec("mode", "lockstep", "the run's clock: lockstep (it waits for the NMPC; repeatable) or realtime",
+                choices=("lockstep", "realtime"), read_only=True),
+    params.Spec("time_budget", -1.0, "s of the run's clock an update may take (the SQP stops at it, counted "
+                "as budget_exhausted); -1: dt in realtime, none in lockstep; 0: none (the iteration bounds "
+                "only)", -1.0, 10.0, read_only=True),
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 1.5, "yaw rate limit, rad/s", 0.0, 4.0),
@@ -55,6 +57,18 @@ SPECS = [
                 0.01, 60.0),
     params.Spec("status_rate", 2.0, "status messages per sim second", 0.1, 50.0),
 ]
+
+
+def time_budget(p: dict) -> float:
+    """The update's budget in s of the run's clock from the parameters: ``time_budget`` when
+    given (>= 0), else (-1) the update period in realtime and none in lockstep, where the
+    clock waits for the NMPC and a budget would make the run depend on the machine's speed."""
+    if p["time_budget"] >= 0.0:
+        return p["time_budget"]
+    if p["time_budget"] != -1.0:
+        raise params.ParameterError(f"time_budget must be -1 (the default: dt in realtime) or in [0, 10] s, "
+                                    f"got {p['time_budget']}")
+    return p["dt"] if p["mode"] == "realtime" else 0.0
 
 
 class CentroidalNmpcNode(StackNode):
@@ -69,7 +83,7 @@ class CentroidalNmpcNode(StackNode):
         self.p = p
         mpc = MpcSettings(nodes=p["nodes"], dt=p["dt"], mu=p["mu"], fz_max=p["fz_max"],
                           sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"], qp_max_iter=p["qp_max_iter"],
-                          time_budget_ms=p["time_budget"] * 1e3)
+                          time_budget_ms=time_budget(p) * 1e3)
         settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
                                       swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
         try:

@@ -262,10 +262,14 @@ class NmpcRunner:
         return self.last_status == "solved"
 
     def status_values(self) -> dict:
-        """Counters, gait, last solver status, reference source, cold retries, update times (ms)."""
+        """Counters, gait, last solver status, reference source, cold retries, the horizon and the
+        time budget (set, and the last update's in wall ms), update times (ms)."""
         with self._lock:
             counters = dict(self.counters)
+        ms = self.ctl.settings.mpc
         return dict(counters, gait=self.ctl.gait, last_status=self.last_status,
                     reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
+                    nodes=ms.nodes, dt=ms.dt, time_budget_ms=ms.time_budget_ms,
                     budget_exhausted=self.ctl.mpc.ws.budget_exhausted,
+                    time_budget_wall_ms=round(self.ctl.mpc.budget_wall_ms, 3),
                     **self.timer.status_values())

@@ -15,7 +15,9 @@ centroidal_nmpc:
     sqp_iterations: 1         # real-time iteration
     qp_form: sparse           # sparse (states kept) | condensed (dense in the forces); see bench_nmpc
     qp_max_iter: 200          # ProxSuite iterations per QP
-    time_budget: 0.0          # s of wall time an update may take; 0: the iteration bounds only (README: why 0)
+    mode: lockstep            # lockstep (the clock waits for the NMPC: repeatable) | realtime; as the bridge's
+    time_budget: -1.0         # s of the run's clock an update may take; -1: dt in realtime, none in lockstep;
+                              # 0: the iteration bounds only
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5
     max_wz: 1.5               # rad/s

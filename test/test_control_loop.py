@@ -248,3 +248,20 @@ def test_a_lost_mpc_means_the_safe_stand_until_it_answers_again():
     feed.alive = True                                   # restarted: its next answer is fresh
     assert loop.tick(wait_for_mpc=True) and loop.mpc_lost == ""
     assert controller.calls[-1][1] is feed.out
+
+
+@pytest.mark.parametrize("mode, mpc, budget_ms", [("lockstep", None, 0.0), ("realtime", None, 30.0),
+                                                 ("realtime", "inline", 30.0)])
+def test_the_composed_nmpcs_budget_follows_the_loops_clock(ros_context, mode, mpc, budget_ms):
+    """Issue 27 #3 by default: the NMPC composed into a realtime loop (a worker thread, or inline)
+    has the update period (dt) as its budget; in lockstep none, so the run stays repeatable."""
+    from legged_density_planner.stack.control_loop import compose
+
+    loop = compose({"bridge": {"mode": mode, "state_source": "ground_truth"}}, mpc, context=ros_context)
+    try:
+        assert loop.nmpc.p["mode"] == mode
+        assert loop.nmpc.runner.ctl.settings.mpc.time_budget_ms == pytest.approx(budget_ms)
+    finally:
+        loop.close()
+        for node in loop.nodes:
+            node.destroy_node()

@@ -333,7 +333,7 @@ def test_the_worst_accepted_reference_cannot_make_a_solve_unbounded(monkeypatch)
     ctl = runner.ctl
     solutions = []
     solve = ctl.mpc.solve
-    monkeypatch.setattr(ctl.mpc, "solve", lambda problem: solutions.append(solve(problem)) or solutions[-1])
+    monkeypatch.setattr(ctl.mpc, "solve", lambda problem, **kw: solutions.append(solve(problem, **kw)) or solutions[-1])
     state = standing_state()
     k = 70
     times = np.linspace(0.0, 2.0, k)

@@ -254,3 +254,56 @@ def test_a_budget_the_updates_meet_changes_nothing(model):
     for x, y in zip(*runs):
         assert x.status == y.status == "solved"
         np.testing.assert_array_equal(x.forces, y.forces)
+
+
+def test_the_clock_rate_is_the_runs_seconds_per_wall_second():
+    """ClockRate over the last updates' (wall, stamp) pairs: a clock at half real time gives 0.5,
+    one that keeps real time (or, briefly, runs ahead of it) 1, a paused one its floor; a clock
+    that went back (a new run) starts over at 1."""
+    from centroidal_nmpc.mpc import ClockRate
+
+    rate = ClockRate(samples=4, lowest=0.1)
+    assert rate.observe(0.0, wall=10.0) == 1.0                      # one pair: nothing measured
+    for k in range(1, 6):
+        r = rate.observe(0.015 * k, wall=10.0 + 0.03 * k)
+    assert r == pytest.approx(0.5)
+    assert rate.observe(0.2, wall=10.2) == 1.0                      # ahead of the wall clock: 1
+    for k in range(4):
+        r = rate.observe(0.2, wall=10.3 + k)
+    assert r == 0.1                                                 # paused: the floor
+    assert rate.observe(0.0, wall=20.0) == 1.0 and rate.observe(0.03, wall=20.06) == pytest.approx(0.5)
+
+
+def test_a_budget_is_in_the_runs_time_when_the_simulation_runs_slow(model):
+    """Realtime on a loaded machine, where simulated time slows: stamps at half the wall clock's
+    rate give a 30 ms budget 60 ms of wall time (a plan is late once the simulated robot has
+    moved on by the budget); at real time the budget is wall time."""
+    import time as wall
+
+    settings = LocomotionSettings(gait="stand", mpc=MpcSettings(dt=DT, time_budget_ms=30.0))
+    runner = NmpcRunner(settings, RunnerSettings(), model=model)
+    start = wall.perf_counter()
+    for _ in range(6):
+        runner.update(standing(0.5 * (wall.perf_counter() - start)))
+    assert runner.ctl.mpc.budget_wall_ms == pytest.approx(60.0, rel=0.05)
+    assert runner.status_values()["time_budget_wall_ms"] == pytest.approx(60.0, rel=0.05)
+    at_real_time = NmpcRunner(settings, RunnerSettings(), model=model)
+    start = wall.perf_counter()
+    for _ in range(6):
+        at_real_time.update(standing(wall.perf_counter() - start))
+    assert at_real_time.ctl.mpc.budget_wall_ms == pytest.approx(30.0, rel=0.05)
+
+
+def test_the_nodes_budget_is_the_update_period_in_realtime_and_none_in_lockstep():
+    """Issue 27 #3: time_budget -1 (the default) is dt in realtime and no budget in lockstep
+    (repeatable); a value >= 0 is taken as given; anything else between is refused, named."""
+    from centroidal_nmpc.nmpc_node import time_budget
+    from legged_density_planner.ros.params import ParameterError
+
+    assert time_budget({"time_budget": -1.0, "dt": 0.03, "mode": "realtime"}) == 0.03
+    assert time_budget({"time_budget": -1.0, "dt": 0.01, "mode": "realtime"}) == 0.01
+    assert time_budget({"time_budget": -1.0, "dt": 0.03, "mode": "lockstep"}) == 0.0
+    assert time_budget({"time_budget": 0.05, "dt": 0.03, "mode": "lockstep"}) == 0.05
+    assert time_budget({"time_budget": 0.0, "dt": 0.03, "mode": "realtime"}) == 0.0
+    with pytest.raises(ParameterError, match=r"time_budget must be -1 .* got -0\.5"):
+        time_budget({"time_budget": -0.5, "dt": 0.03, "mode": "realtime"})

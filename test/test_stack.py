@@ -82,6 +82,10 @@ def test_a_paper_run_reports_its_timings_and_cpu(paper_run):
         assert set(summary["timings"][key]) == {"median", "p95", "max"}
     assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "estimator", "physics"}
     assert summary["cpu_over_compute"] > 1.0      # the process did at least its stages' work
+    nmpc = summary["nmpc"]                         # lockstep: no time budget (repeatable), nothing cut
+    assert nmpc == {"rate_hz": pytest.approx(33.333), "horizon_s": pytest.approx(0.51), "nodes": 17,
+                    "time_budget_s": 0.0, "updates": nmpc["updates"], "budget_exhausted": 0}
+    assert nmpc["updates"] >= summary["sim_time_s"] / 0.03 - 2
 
 
 def test_a_paper_run_writes_its_summary_bag_and_plots(paper_run):
@@ -212,6 +216,7 @@ def test_control_loop_process_with_nmpc_and_planner_processes_reaches_the_goal(s
     assert set(summary["cpu_s_per_sim_s"]) == {"supervisor", "recorder", "planner", "body_planner", "nmpc",
                                                "control_loop"}
     assert summary["timings"]["mpc_ms"]["median"] is not None        # read from /mpc/status
+    assert (summary["nmpc"]["nodes"], summary["nmpc"]["time_budget_s"]) == (17, 0.0)   # and this
     recorded = bag_topics(tmp_path / "bag")
     for topic in ("/odom", "/joint_command", "/mpc/solution", "/plan", "/clock"):
         assert recorded[topic][1] > 0, topic
@@ -249,6 +254,9 @@ def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
     summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, mode="realtime", quiet=True, plots=False))
     _check_safe_arrival(summary)
     assert summary["scheduling"] == {}                         # one process, nothing changed
+    nmpc = summary["nmpc"]                                     # the update period its budget, by default
+    assert (nmpc["rate_hz"], nmpc["nodes"], nmpc["time_budget_s"]) == (pytest.approx(33.333), 17, 0.03)
+    assert nmpc["updates"] > 0 and 0 <= nmpc["budget_exhausted"] <= nmpc["updates"]
     assert 0.0 < summary["realtime_factor"] <= 1.02           # never ahead of the wall clock
     commands = read_bag(tmp_path / "bag", ["/joint_command"], decode="raw")["/joint_command"]
     assert len(commands) > 0.5 * summary["sim_time_s"] * 100   # the loop's commands, for the outside

@@ -188,7 +188,7 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
         "planner": {"scenario_file": scenario_path, "use_scenario_goal": False,
                     "robot_radius": world.robot_radius} if world else {},
         "body_planner": {},
-        "nmpc": {},
+        "nmpc": {"mode": options.mode},
         "wbc": {"mode": options.wbc_mode, "wait_for_mpc": lockstep},
         "bridge": {"scenario": scenario_path, "mode": options.mode, "state_source": options.state},
         "estimator": {"scenario": scenario_path},
@@ -669,7 +669,22 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "cpu_over_compute": round(total_cpu / total_compute, 3) if total_compute > 0 else None,
         "scheduling": acc["scheduling"],
         "perception": _perception(runner, sup, world),
+        "nmpc": _nmpc_summary(runner, sup),
     }
+
+
+def _nmpc_summary(runner: Runner, sup: Supervisor) -> dict | None:
+    """The NMPC's rate, horizon and time budget and the updates the budget cut, from the node in
+    this process or the last /mpc/status of one in another (None before any status)."""
+    node = runner.nodes.get("nmpc")
+    values = node.runner.status_values() if node is not None else \
+        sup.status.get(STATUS_TOPICS["nmpc"], ({}, ""))[0]
+    if "dt" not in values:
+        return None
+    dt, nodes = float(values["dt"]), int(values["nodes"])
+    return {"rate_hz": round(1.0 / dt, 3), "horizon_s": round(nodes * dt, 6), "nodes": nodes,
+            "time_budget_s": float(values["time_budget_ms"]) * 1e-3, "updates": int(values["updates"]),
+            "budget_exhausted": int(values["budget_exhausted"])}
 
 
 def match_mapped(mapped, truth) -> dict:

@@ -81,7 +81,8 @@ def compose(parameters: dict, mpc: str | None = None, context=None) -> ControlLo
     wbc = WbcNode(composed=True, parameter_overrides=_overrides(parameters.get("wbc")), **kw)
     nmpc, feed = None, None
     if mpc != "topic":
-        nmpc = CentroidalNmpcNode(composed=True, parameter_overrides=_overrides(parameters.get("nmpc")), **kw)
+        nmpc_parameters = dict({"mode": mode if mpc == "inline" else "realtime"}, **(parameters.get("nmpc") or {}))
+        nmpc = CentroidalNmpcNode(composed=True, parameter_overrides=_overrides(nmpc_parameters), **kw)
         feed = InlineMpcFeed(nmpc.loop_due, nmpc.loop_solve) if mpc == "inline" \
             else ThreadedMpcFeed(nmpc.loop_due, nmpc.loop_solve)
     estimator = None
