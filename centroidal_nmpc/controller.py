@@ -19,6 +19,7 @@ from legged_density_planner.common.rotations import rpy_to_matrix
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, MpcSolution
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.common.rotations import wrap_angle
+from centroidal_nmpc.reference import from_twist
 from centroidal_nmpc.swing import raibert_foothold
 from legged_density_planner.common.interfaces import SwingTrajectory
 from legged_density_planner.common import robot
@@ -38,6 +39,25 @@ class LocomotionSettings:
     touchdown_depth: float = 0.01       # m: swings aim this far below the ground (sure contact)
     early_touchdown_fraction: float = 0.6
     mpc: MpcSettings = field(default_factory=MpcSettings)
+
+
+STANDING_REFERENCE_TRAVEL = 0.02   # m a reference may move away from the robot over a standing horizon
+
+
+def standing_reference(reference: BaseReference, state: RobotState, height: float, t0: float, n: int,
+                       dt: float) -> BaseReference | None:
+    """A reference standing at the robot's base (its position and yaw, at ``height``) for a
+    horizon in which every foot stands, when ``reference`` moves more than
+    STANDING_REFERENCE_TRAVEL further from the robot over it; None otherwise (kept as it is).
+    Four planted feet cannot follow a moving reference: the MPC leant the trunk after it. A
+    restarted NMPC held in the stand (runner: repeated failures) under the body planner's
+    trotting reference leant it 0.5 m forward over the feet until the robot fell; a /cmd_vel in
+    the stand gait did the same up to the teleoperation's lead."""
+    pos = reference.sample_many(t0 + dt * np.arange(n + 1))[0][:, :2]
+    offset = np.linalg.norm(pos - np.asarray(state.base_pos[:2]), axis=1)
+    if float(offset.max()) <= float(offset[0]) + STANDING_REFERENCE_TRAVEL:
+        return None
+    return from_twist(t0, state.base_pos[:2], state.yaw, (0.0, 0.0), 0.0, height, (n + 2) * dt, dt)
 
 
 class LocomotionController:
@@ -64,6 +84,7 @@ class LocomotionController:
         self.last_swing = [None] * 4
         self.last_output: MpcOutput | None = None
         self.updates = 0
+        self.standing_references = 0    # updates whose moving reference was held (standing_reference)
 
     # ---- gait ----------------------------------------------------------------------
     def request_gait(self, name: str, t: float) -> float:
@@ -85,6 +106,11 @@ class LocomotionController:
         stance_now = self.fsm.in_stance()
         contacts = self.schedule.contact_table(t0, dt, n)
         contacts[0] = stance_now            # the FSM's view: early and late touchdowns
+        if contacts.all():
+            held = standing_reference(reference, state, self.base_height, t0, n, dt)
+            if held is not None:
+                reference = held
+                self.standing_references += 1
         x0 = centroidal_state(self.kin)
         x_ref = self._reference_states(reference, t0, n, dt)
         x0[5] = x_ref[0, 5] + wrap_angle(x0[5] - x_ref[0, 5])   # measured yaw next to the unwrapped ref

@@ -28,7 +28,8 @@ from legged_density_planner.common.validation import finite_number
 
 GAITS = ("stand", "trot", "pace", "walk")
 MAX_REFERENCE_OFFSET = 2.0   # m between a body reference at its receipt and the robot's last base
-COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references", "held_gait_starts")
+COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references", "held_gait_starts",
+            "resumed_gaits")
 # A walking gait starts from the stand only after this many updates in a row, each at most
 # STEADY_GAP_NODES MPC dt after the one before: the loop is following the MPC. A restarted NMPC
 # solved once while the control loop held its safe stand without it, then 0.21 s of sim later;
@@ -37,6 +38,12 @@ COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_r
 # roll of -2049.6 rad went out).
 STEADY_UPDATES = 3
 STEADY_GAP_NODES = 3
+# After repeated failures asked for the safe stand, the gait asked for before is taken up again
+# once this many updates in a row have solved. A restarted NMPC whose first five updates failed
+# (ProxSuite's PRIMAL_INFEASIBLE) stood from then on while the body planner still asked for a
+# trot, and, following its moving reference on four planted feet, leant the trunk 0.5 m
+# forward over them until it fell (a fault-run test, one run in four).
+RESUME_AFTER_SOLVED = 10
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,8 @@ class NmpcRunner:
         self._last_update_t: float | None = None
         self.steady_updates = 0     # updates in a row at most STEADY_GAP_NODES dt apart
         self._held_gait: str | None = None                       # a walking gait held back (logged once)
+        self._resume_gait: str | None = None     # the gait asked for before a failures' safe stand
+        self.solved_in_a_row = 0
 
     # ---- inputs (any thread) ------------------------------------------------------------
     @property
@@ -182,6 +191,7 @@ class NmpcRunner:
             self._refuse(f"gait must be one of {list(GAITS)}, got {name!r}")
         with self._lock:
             self._gait = name
+            self._resume_gait = None            # what the outside asks for now wins
 
     @property
     def requested_gait(self) -> str:
@@ -195,10 +205,15 @@ class NmpcRunner:
 
     def update(self, state: RobotState) -> NmpcUpdate:
         """Solve the NMPC from ``state``; the next update is due ``dt`` later."""
+        events, held = [], False
         with self._lock:
+            if self._resume_gait is not None and self.solved_in_a_row >= RESUME_AFTER_SOLVED:
+                self._gait, self._resume_gait = self._resume_gait, None
+                self.counters["resumed_gaits"] += 1
+                events.append(LogEvent("info", f"gait {self._gait} asked for again after {self.solved_in_a_row} "
+                                               "solved updates in the safe stand"))
             gait, body, limits = self._gait, self._body, self._limits
             cmd, cmd_time = self._cmd, self._cmd_time
-        events, held = [], False
         dt = self.ctl.settings.mpc.dt
         last = self._last_update_t
         steady = last is not None and state.t - last <= STEADY_GAP_NODES * dt + 1e-9
@@ -228,11 +243,14 @@ class NmpcRunner:
             if source == "cmd_vel" and body is not None and self._body is body:
                 self._body = None                   # timed out (a newer one is kept)
             if out.request_stand:
+                if self._gait != "stand":
+                    self._resume_gait = self._gait
                 self._gait = "stand"
             self.counters["updates"] += 1
             self.counters["held_gait_starts"] += held
             if not out.ok:
                 self.counters["failures"] += 1
+        self.solved_in_a_row = self.solved_in_a_row + 1 if out.ok else 0
         self.next_update = next_update
         self._last_update_t = state.t
         self._last_base = np.array(state.base_pos, float)
@@ -270,6 +288,7 @@ class NmpcRunner:
         return dict(counters, gait=self.ctl.gait, last_status=self.last_status,
                     reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
                     nodes=ms.nodes, dt=ms.dt, time_budget_ms=ms.time_budget_ms,
+                    standing_references=self.ctl.standing_references,
                     budget_exhausted=self.ctl.mpc.ws.budget_exhausted,
                     time_budget_wall_ms=round(self.ctl.mpc.budget_wall_ms, 3),
                     **self.timer.status_values())

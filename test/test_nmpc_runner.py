@@ -9,7 +9,7 @@ from centroidal_nmpc.controller import LocomotionSettings
 from centroidal_nmpc.model import from_pinocchio
 from centroidal_nmpc.mpc import MpcSettings
 from centroidal_nmpc.reference import from_twist
-from centroidal_nmpc.runner import STEADY_GAP_NODES, STEADY_UPDATES, NmpcRunner, RunnerSettings
+from centroidal_nmpc.runner import RESUME_AFTER_SOLVED, STEADY_GAP_NODES, STEADY_UPDATES, NmpcRunner, RunnerSettings
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import RobotState
 
@@ -186,6 +186,59 @@ def test_failed_solve_keeps_the_shifted_solution_then_requests_stand(model, monk
     assert runner.requested_gait == "stand"
     values = runner.status_values()
     assert values["failures"] == 2 and values["last_status"] == up.output.status
+    # solving again, the safe stand ends after RESUME_AFTER_SOLVED updates in a row: the trot
+    # asked for before is asked for again (a restarted NMPC otherwise stood for good under the
+    # body planner's trot); an outside request in the meantime wins
+    monkeypatch.undo()
+    k = 3
+    while runner.requested_gait == "stand":
+        up = runner.update(standing(k * DT))
+        k += 1
+        assert k < 3 + RESUME_AFTER_SOLVED + 2
+    assert k == 3 + RESUME_AFTER_SOLVED + 1 and runner.requested_gait == "trot"
+    assert "gait trot asked for again after 10 solved updates in the safe stand" in [e.text for e in up.events]
+    assert runner.status_values()["resumed_gaits"] == 1
+
+
+def test_an_outside_gait_request_during_the_failures_stand_wins(model, monkeypatch):
+    runner = make_runner(model, gait="trot", failures=1)
+    runner.update(standing(0.0))
+    failing = lambda *a: (None, False, "QP not solved: test", 0)  # noqa: E731
+    monkeypatch.setattr(runner.ctl.mpc, "_solve_sparse_qp", failing)
+    monkeypatch.setattr(runner.ctl.mpc, "_solve_qp", failing)
+    assert runner.update(standing(DT)).output.request_stand and runner.requested_gait == "stand"
+    monkeypatch.undo()
+    runner.request_gait("stand")                # the body planner asks to stand: nothing to resume
+    for k in range(2, 4 + RESUME_AFTER_SOLVED):
+        runner.update(standing(k * DT))
+    assert runner.requested_gait == "stand" and runner.counters["resumed_gaits"] == 0
+
+
+def test_a_standing_horizon_does_not_chase_a_moving_reference(model):
+    """All four feet planted over the horizon (the stand gait, or a trot held back): a reference
+    that runs away from the robot (a trotting body reference, a /cmd_vel) is replaced by one
+    standing at the robot's base, and counted; a still reference a few cm off is kept (the MPC
+    leans to it within the stance), and so is a moving one once the schedule walks."""
+    from centroidal_nmpc.controller import LocomotionController, standing_reference
+
+    height = robot.nominal_stand()[0]
+    state = standing(0.0)
+    moving = from_twist(0.0, (0.0, 0.0), 0.0, (0.5, 0.0), 0.0, height, 0.6, DT)
+    held = standing_reference(moving, state, height, 0.0, 17, DT)
+    np.testing.assert_allclose(held.pos[:, :2], 0.0, atol=1e-12)
+    np.testing.assert_allclose(held.vel, 0.0, atol=1e-12)
+    assert np.allclose(held.pos[:, 2], height) and held.times[0] == 0.0 and held.times[-1] >= 17 * DT
+    still_off = from_twist(0.0, (0.05, 0.03), 0.0, (0.0, 0.0), 0.0, height, 0.6, DT)
+    assert standing_reference(still_off, state, height, 0.0, 17, DT) is None
+    ctl = LocomotionController(LocomotionSettings(gait="stand", mpc=MpcSettings(dt=DT)), model)
+    out = ctl.update(state, moving)
+    assert ctl.standing_references == 1 and out.ok
+    assert np.max(np.abs(out.states[:, 0])) < 0.02          # predicted CoM stays over the feet
+    ctl.update(replace(state, t=DT), still_off)
+    assert ctl.standing_references == 1
+    ctl.request_gait("trot", 2 * DT)
+    ctl.update(replace(state, t=2 * DT), moving)
+    assert ctl.standing_references == 1                      # walking: the moving reference is kept
 
 
 def _stalled_runs(model, budget_ms: float, updates: int = 12):
@@ -214,8 +267,11 @@ def test_an_update_stops_at_its_time_budget_and_says_so(model):
     from legged_density_planner.ros import codec as ros_codec
 
     runner, statuses, outputs = _stalled_runs(model, budget_ms=0.01)
-    assert statuses[:2] == ["solved (time budget spent after 1 of 3 SQP iterations)"] * 2, statuses
-    assert all(s == "inexact: the time budget stopped the QP after 1 outer iterations" for s in statuses[2:]), statuses
+    # while the trot is held (the stand: its QPs can take no inner iteration, so nothing is measured)
+    spent = next(k for k, s in enumerate(statuses) if s.startswith("inexact"))
+    assert spent >= 2 and statuses[:spent] == ["solved (time budget spent after 1 of 3 SQP iterations)"] * spent
+    assert all(s == "inexact: the time budget stopped the QP after 1 outer iterations" for s in statuses[spent:])
+    assert len(statuses) - spent >= 8, statuses
     assert runner.ctl.mpc.ws.budget_exhausted == len(statuses)
     assert runner.status_values()["budget_exhausted"] == len(statuses)
     assert runner.counters["failures"] == 0 and not any(out.request_stand for out in outputs)
