@@ -24,9 +24,9 @@ faults:
 """
 
 
-def _world(tmp_path, faults: str) -> str:
+def _world(tmp_path, faults: str, goal_x: float = 3.0) -> str:
     path = tmp_path / "fault_walk.yaml"
-    path.write_text(WALK + faults)
+    path.write_text(WALK.replace("goal: {x: 3.0,", f"goal: {{x: {goal_x},") + faults)
     return str(path)
 
 
@@ -65,19 +65,20 @@ def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
           f"final distance {summary['final_distance_m']} m; /odom drops {drops}")
 
 
-# Sim: to the goal; the kill at 3 s and the restart at 5 s leave 1.5 s to settle, then the walk on.
+# Sim: to the 2.2 m goal (about 9 s); the kill at 2 s and the restart at 4 s leave 1.5 s to settle,
+# then the walk on (1.4 m).
 def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeypatch):
     """--processes, lockstep. A 200 ms freeze of each process on the way (no fall: the clock waits
-    for a frozen node). The NMPC process killed at t = 3 s while trotting: the control loop gives
+    for a frozen node). The NMPC process killed at t = 2 s while trotting: the control loop gives
     its update up (mpc_lost_after lockstep timeouts) and the WBC holds the safe stand: on four
     feet at once and at the stand height, the trunk rocking back a few cm before it is still;
-    restarted at t = 5 s, it answers again and the walk goes on to the goal."""
+    restarted at t = 4 s, it answers again and the walk goes on to the goal."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(170 + os.getpid() % 50))
     world = _world(tmp_path, "\n".join("  - " + f for f in (
-        "{type: freeze, node: nmpc, t: 1.5, duration: 0.2}", "{type: freeze, node: planner, t: 2.0, duration: 0.2}",
-        "{type: freeze, node: body_planner, t: 2.5, duration: 0.2}",
-        "{type: kill, node: nmpc, t: 3.0}", "{type: restart, node: nmpc, t: 5.0}",
-        "{type: freeze, node: control_loop, t: 6.5, duration: 0.2}")) + "\n")
+        "{type: freeze, node: nmpc, t: 0.8, duration: 0.2}", "{type: freeze, node: planner, t: 1.1, duration: 0.2}",
+        "{type: freeze, node: body_planner, t: 1.4, duration: 0.2}",
+        "{type: kill, node: nmpc, t: 2.0}", "{type: restart, node: nmpc, t: 4.0}",
+        "{type: freeze, node: control_loop, t: 5.5, duration: 0.2}")) + "\n", goal_x=2.2)
     summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, quiet=True,
                                       max_sim_time=40.0, plots=False))
     _arrived(summary)
@@ -89,7 +90,7 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     assert sum(a[0] == "thaw" for a in applied) == 4
     at = {(a[0], a[1]): a[2] for a in applied}
     t_kill, t_restart = at[("kill", "nmpc")], at[("restart", "nmpc")]
-    assert 3.0 <= t_kill < 3.1 and 5.0 <= t_restart < 5.1
+    assert 2.0 <= t_kill < 2.1 and 4.0 <= t_restart < 4.1
     bag_dir = tmp_path / "run" / "bag"
     truth = bag.base_trajectory(bag_dir, topics.GROUND_TRUTH_ODOM)
     feet = bag.foot_forces(bag_dir)
@@ -134,38 +135,54 @@ def _distance_to_path(x, y, points) -> float:
     return float(np.min(np.hypot(*(a + u[:, None] * ab - np.array([x, y])).T)))
 
 
-# Sim 6.5 s: freezes to 1.8 s, planner kill at 2 s and stop by 4.5 s, WBC kill at 5 s, laid down at about 5.4 s.
-def test_planner_killed_stops_on_its_last_plan_then_wbc_killed_is_damped_down(tmp_path, monkeypatch):
-    """--processes --separate-wbc, lockstep: a 200 ms freeze of the bridge, the WBC and the
-    estimator (no fall). The planner killed at t = 2 s while walking: its plan goes stale and
-    the body planner stops the robot on the last plan (plan_timeout, then a deceleration). The
-    WBC process killed at t = 5 s: the bridge waits for its command (lockstep_timeout),
-    free-runs, and after command_timeout its damping mode lowers the robot to the floor,
-    upright: lying, not fallen."""
+# Sim 4.6 s: the planner killed at 2 s while walking, stopped by 4.5 s.
+def test_planner_killed_stops_on_its_last_plan(tmp_path, monkeypatch):
+    """--processes, lockstep. The planner killed at t = 2 s while walking: its plan goes stale
+    and the body planner stops the robot on the last plan (plan_timeout, then a deceleration)."""
     monkeypatch.setenv("ROS_DOMAIN_ID", str(220 + os.getpid() % 30))
-    world = _world(tmp_path, "\n".join("  - " + f for f in (
-        "{type: freeze, node: bridge, t: 1.0, duration: 0.2}", "{type: freeze, node: wbc, t: 1.3, duration: 0.2}",
-        "{type: freeze, node: estimator, t: 1.6, duration: 0.2}", "{type: kill, node: planner, t: 2.0}",
-        "{type: kill, node: wbc, t: 5.0}")) + "\n")
-    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
-                                      quiet=True, max_sim_time=6.5, plots=False))
+    world = _world(tmp_path, "  - {type: kill, node: planner, t: 2.0}\n")
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True,
+                                      quiet=True, max_sim_time=4.6, plots=False))
     assert not summary["fell"], summary
-    assert summary["damped_down"] and summary["command_timeouts"] >= 1
-    at = {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}
-    t_planner, t_wbc = at[("kill", "planner")], at[("kill", "wbc")]
+    t_planner = {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}[("kill", "planner")]
     bag_dir = tmp_path / "run" / "bag"
     truth = bag.base_trajectory(bag_dir, topics.GROUND_TRUTH_ODOM)
-    assert np.min(truth.z[truth.t < t_wbc]) > 0.2                   # on its feet until the WBC's kill
+    assert np.min(truth.z) > 0.2                                    # on its feet throughout
     plans = bag.planned_paths(bag_dir)
     t_plan, last_plan = plans[-1]
     assert t_plan <= t_planner + 0.05                               # no plan after the planner's kill
     i_stop = np.searchsorted(truth.t, t_planner + 2.5)
-    speed = _max_speed(truth, t_planner + 2.5, t_wbc)
+    speed = _max_speed(truth, t_planner + 2.5, truth.t[-1])
     assert speed < 0.1                                              # stopped ...
     off_path = _distance_to_path(truth.x[i_stop], truth.y[i_stop], last_plan)
     assert off_path < 0.1                                           # ... on its last plan
     assert truth.x[i_stop] > truth.x[np.searchsorted(truth.t, t_planner)]   # after walking some of it
-    print(f"planner kill at {t_planner} s: max speed {speed:.3f} m/s from {t_planner + 2.5:.2f} s, {off_path:.3f} m off its last plan at x = {truth.x[i_stop]:.2f} m "
-          f"(plan end {np.asarray(last_plan)[-1]}); WBC kill at {t_wbc} s: base height {truth.z[-1]:.3f} m at "
-          f"{truth.t[-1]:.2f} s (lowest {summary['min_base_height_m']} m), command timeouts "
-          f"{summary['command_timeouts']}")
+    print(f"planner kill at {t_planner} s: max speed {speed:.3f} m/s from {t_planner + 2.5:.2f} s, {off_path:.3f} m "
+          f"off its last plan at x = {truth.x[i_stop]:.2f} m (plan end {np.asarray(last_plan)[-1]})")
+
+
+# Sim 3.4 s: freezes from 0.6 to 1.4 s while trotting, the WBC killed at 2 s, laid down by about 2.5 s.
+def test_frozen_processes_are_survived_and_wbc_killed_is_damped_down(tmp_path, monkeypatch):
+    """--processes --separate-wbc, lockstep: a 200 ms freeze of the bridge, the WBC and the
+    estimator while trotting (no fall: the clock waits for a frozen node). The WBC process
+    killed at t = 2 s: the bridge waits for its command (lockstep_timeout), free-runs, and
+    after command_timeout its damping mode lowers the robot to the floor, upright: lying, not
+    fallen."""
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(190 + os.getpid() % 30))
+    world = _world(tmp_path, "\n".join("  - " + f for f in (
+        "{type: freeze, node: bridge, t: 0.6, duration: 0.2}", "{type: freeze, node: wbc, t: 0.9, duration: 0.2}",
+        "{type: freeze, node: estimator, t: 1.2, duration: 0.2}", "{type: kill, node: wbc, t: 2.0}")) + "\n")
+    summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True, separate_wbc=True,
+                                      quiet=True, max_sim_time=3.4, plots=False))
+    assert not summary["fell"], summary
+    assert summary["damped_down"] and summary["command_timeouts"] >= 1
+    applied = [(f["action"], f.get("node")) for f in summary["faults"]]
+    assert [a for a in applied if a[0] != "thaw"] == [("freeze", "bridge"), ("freeze", "wbc"), ("freeze", "estimator"),
+                                                     ("kill", "wbc")]
+    assert sum(a[0] == "thaw" for a in applied) == 3
+    t_wbc = {a: f["at_sim_time_s"] for a, f in zip(applied, summary["faults"])}[("kill", "wbc")]
+    truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
+    assert np.min(truth.z[truth.t < t_wbc]) > 0.2                   # on its feet until the WBC's kill
+    assert truth.x[np.searchsorted(truth.t, t_wbc)] > 0.1           # trotting through the freezes
+    print(f"WBC kill at {t_wbc} s: base height {truth.z[-1]:.3f} m at {truth.t[-1]:.2f} s (lowest "
+          f"{summary['min_base_height_m']} m), command timeouts {summary['command_timeouts']}")
