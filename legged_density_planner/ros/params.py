@@ -130,12 +130,16 @@ def config_defaults(filename: str, node_name: str) -> dict[str, Any]:
 
 def sim_time_by_default(node_kwargs: dict) -> dict:
     """Node kwargs with ``use_sim_time`` true unless the caller set it: every stage of the
-    stack runs on the bridge's /clock (lockstep and realtime alike)."""
+    stack runs on the bridge's /clock (lockstep and realtime alike). Also without Jazzy's
+    type-description service unless asked for (``start_type_description_service``): the
+    stack's messages are standard ones every reader has, and in a lockstep process each
+    service is in every executor pass's wait set (README "Speed")."""
     from rclpy.parameter import Parameter
 
     overrides = list(node_kwargs.get("parameter_overrides") or [])
-    if not any(p.name == "use_sim_time" for p in overrides):
-        overrides.append(Parameter("use_sim_time", value=True))
+    for name, value in (("use_sim_time", True), ("start_type_description_service", False)):
+        if not any(p.name == name for p in overrides):
+            overrides.append(Parameter(name, value=value))
     return dict(node_kwargs, parameter_overrides=overrides)
 
 

@@ -186,6 +186,8 @@ class BagRecorder(StackNode):
         writer = bag.new_writer(path, storage, custom_data)
         self.tf_source = tf.TransformSource(tf_rate, lidar=lidar) if transforms else None
         kwargs.setdefault("node_name", NODE_NAME)
+        # a tool's node: no parameter or type-description services (see the supervisor)
+        kwargs.setdefault("start_parameter_services", False)
         super().__init__(**params.sim_time_by_default(kwargs))
         self.path = Path(path)
         self.storage = storage

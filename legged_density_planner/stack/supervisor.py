@@ -30,8 +30,11 @@ class Supervisor:
     """A node of the bringup: sends goals, follows the run, measures what the summary says."""
 
     def __init__(self, context, world, options):
-        self.node = StackNode("supervisor", context=context,
-                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        # a tool's node: no parameter or type-description services (in a lockstep process every
+        # service is in each executor pass's wait set; README "Speed")
+        self.node = StackNode("supervisor", context=context, start_parameter_services=False,
+                              parameter_overrides=[Parameter("use_sim_time", value=True),
+                                                   Parameter("start_type_description_service", value=False)])
         self.world, self.options = world, options
         self.goal = tuple(world.goal)
         self.pending_goals = sorted(options.goal_changes)
