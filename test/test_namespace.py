@@ -184,25 +184,30 @@ def test_the_recorder_under_a_namespace_records_fully_qualified_names(namespaced
 
 
 
-# Sim: two 1 m walks to their goals (WALK_TEMPLATE), at once, on one domain.
+# Sim: two 1 m walks to their goals (WALK_TEMPLATE), at once, on one domain, one of them multi-process.
 @pytest.mark.slow
 def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
-    """Two --processes runs on the same ROS domain (discovery LOCALHOST: each hears the
-    other's graph), robot1 and robot2, started together with goals at right angles. A run
-    whose planner took the other's /goal_pose, or whose loop took the other's /clock or
-    commands, would walk off or fall. robot2's bag is recorded (by the recorder process,
-    under its namespace) and reported."""
+    """Two runs on the same ROS domain (discovery LOCALHOST: each hears the other's graph),
+    robot1 in one process and robot2 with --processes (its six processes, and its control
+    loop's params file by fully qualified node names), started together with goals at right
+    angles. A run whose planner took the other's /goal_pose, or whose loop took the other's
+    /clock or commands, would walk off or fall. robot2's bag is recorded (by the recorder
+    process, under its namespace) and reported. (Both runs were --processes until
+    2026-12-21: twelve processes on two cores, the suite's slowest test.)"""
     lease = isolation.DomainLease()            # a domain nothing else on this machine uses
     env = {k: v for k, v in os.environ.items() if k not in (isolation.DISCOVERY, isolation.DOMAIN)}
     procs = []
     try:
-        for name, gx, gy, bag_args in (("robot1", 1.0, 0.0, ["--no-bag"]), ("robot2", 0.0, 1.0, ["--no-plots"])):
+        # robot1's one process on the shared domain: --visible, with the domain in its environment
+        shared = dict(env, **{isolation.DISCOVERY: "LOCALHOST", isolation.DOMAIN: str(lease.domain)})
+        for name, gx, gy, args, run_env in (("robot1", 1.0, 0.0, ["--no-bag", "--visible"], shared),
+                                            ("robot2", 0.0, 1.0, ["--no-plots", "--processes", "--domain-id",
+                                                                  str(lease.domain)], env)):
             world = tmp_path / f"{name}.yaml"
             world.write_text(WALK_TEMPLATE.format(name=name, gx=gx, gy=gy))
             procs.append(subprocess.Popen(
-                [str(LEGGED_NAV), "run", str(world), "--out", str(tmp_path / name), "--processes",
-                 "--domain-id", str(lease.domain), "--namespace", name] + bag_args,
-                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+                [str(LEGGED_NAV), "run", str(world), "--out", str(tmp_path / name), "--namespace", name] + args,
+                env=run_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
         outputs = [p.communicate(timeout=1200)[0] for p in procs]
     finally:
         for p in procs:
@@ -216,8 +221,8 @@ def test_two_namespaced_runs_on_one_domain_each_reach_their_own_goal(tmp_path):
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         assert summary["goal"] == goal and summary["reached_goal"] and not summary["fell"], summary
         assert summary["ros"] == {"discovery": "LOCALHOST", "domain_id": lease.domain, "namespace": f"/{name}"}
-        # the control loop's params file (sections by fully qualified node name) reached its bridge
-        assert f"scenario {name}" in (tmp_path / name / "logs" / "control_loop.log").read_text()
+    # robot2's control loop's params file (sections by fully qualified node name) reached its bridge
+    assert "scenario robot2" in (tmp_path / "robot2" / "logs" / "control_loop.log").read_text()
     assert not list((tmp_path / "robot2").glob("*.png"))             # --no-plots: the bag, no plots
     assert "outputs in" in outputs[1] and ": summary.json, bag/\n" in outputs[1]
     info = bag.bag_info(tmp_path / "robot2" / "bag")
