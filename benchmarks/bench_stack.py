@@ -14,8 +14,8 @@ left out), the stages' own update time per sim s (``compute_s_per_sim_s``: plann
 MPC, WBC, physics, measured where they run in the bringup's process) and their ratio
 ``cpu_over_compute``, and peak memory.
 
-    .venv/bin/python benchmarks/bench_stack.py [--seconds 10] [--realtime-runs 10]
-Writes benchmarks/results/stack.json.
+    .venv/bin/python benchmarks/bench_stack.py [--seconds 10] [--realtime-runs 10] [--realtime-only]
+Writes benchmarks/results/stack.json (--realtime-only: stack_realtime.json, the layouts compared).
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
 from legged_density_planner.stack.bringup import RunOptions, run_scenario  # noqa: E402
@@ -58,12 +60,15 @@ def main(argv=None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="sim seconds per lockstep case")
     parser.add_argument("--realtime-runs", type=int, default=10, help="realtime runs to the goal per layout")
     parser.add_argument("--scenario", default="paper_two_obstacles")
+    parser.add_argument("--realtime-only", action="store_true",
+                        help="only the realtime runs (the layouts compared), no lockstep cases; "
+                             "writes stack_realtime.json")
     args = parser.parse_args(argv)
     info = machine_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"))
     os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
     lockstep, realtime = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, kwargs in LOCKSTEP:
+        for label, kwargs in (() if args.realtime_only else LOCKSTEP):
             lockstep[label] = _run(tmp, label, args.scenario, max_sim_time=args.seconds, **kwargs)
             print(f"{label}: {lockstep[label]['wall_time_s'] / lockstep[label]['sim_time_s']:.2f} wall s per sim s",
                   flush=True)
@@ -74,8 +79,9 @@ def main(argv=None) -> int:
                 realtime[label].append(s)
                 print(f"{label} #{k + 1}: reached {s['reached_goal']}, RTF {s['realtime_factor']}, "
                       f"damping {s['command_timeouts']}", flush=True)
-        label, kwargs = SEPARATE_REALTIME
-        realtime[label] = [_run(tmp, label, args.scenario, mode="realtime", **kwargs)]
+        if not args.realtime_only:
+            label, kwargs = SEPARATE_REALTIME
+            realtime[label] = [_run(tmp, label, args.scenario, mode="realtime", **kwargs)]
 
     rows = []
     for label, s in lockstep.items():
@@ -89,11 +95,15 @@ def main(argv=None) -> int:
         reached = sum(r["reached_goal"] for r in runs)
         rtf = [r["realtime_factor"] or 0.0 for r in runs]
         cpu = [_total(r["cpu_s_per_sim_s"]) for r in runs]
-        rows.append([label, f"{reached}/{len(runs)}", min(rtf), max(rtf),
+        nmpc = [r.get("nmpc") or {} for r in runs]
+        rows.append([label, f"{reached}/{len(runs)}", min(rtf), float(np.median(rtf)), max(rtf),
                      sum(r["command_timeouts"] for r in runs), sum(r["dropped_ticks"] for r in runs),
-                     max(cpu), max(r["timings"]["mpc_ms"]["p95"] or 0 for r in runs)])
-    print_table(["realtime case (500 Hz, normal priority)", "reached", "RTF min", "RTF max", "damping events",
-                 "dropped ticks", "CPU s / sim s max", "MPC p95 ms max"], rows)
+                     max(cpu), max(r["timings"]["mpc_ms"]["p95"] or 0 for r in runs),
+                     max(r["timings"]["mpc_ms"].get("p99") or 0 for r in runs),
+                     f"{sum(n.get('budget_exhausted', 0) for n in nmpc)}/{sum(n.get('updates', 0) for n in nmpc)}"])
+    print_table(["realtime case (500 Hz, normal priority)", "reached", "RTF min", "RTF median", "RTF max",
+                 "damping events", "dropped ticks", "CPU s / sim s max", "MPC p95 ms max", "MPC p99 ms max",
+                 "budget cut / updates"], rows)
     rows = [[f"{label}: {proc}", c] for label, s in lockstep.items() for proc, c in s["cpu_s_per_sim_s"].items()]
     rows += [[f"{label}: {stage} (compute)", c] for label, s in lockstep.items()
              for stage, c in s["compute_s_per_sim_s"].items()]
@@ -108,9 +118,10 @@ def main(argv=None) -> int:
            "realtime": {label: [{k: r[k] for k in ("reached_goal", "final_distance_m", "realtime_factor",
                                                    "command_timeouts", "dropped_ticks", "max_catch_up_ticks",
                                                    "held_ticks", "sim_time_s", "wall_time_s", "cpu_s_per_sim_s",
-                                                   "timings", "fell", "stop_reason", "tracking_rms_m")}
+                                                   "timings", "fell", "stop_reason", "tracking_rms_m", "nmpc")}
                                 for r in runs] for label, runs in realtime.items()}}
-    print(f"wrote {write_json(RESULTS_DIR / 'stack.json', out)}")
+    name = "stack_realtime.json" if args.realtime_only else "stack.json"
+    print(f"wrote {write_json(RESULTS_DIR / name, out)}")
     return 0
 
 

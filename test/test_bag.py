@@ -55,7 +55,10 @@ def _record_stand(executor, path, storage, seconds=1.0):
         published = _ticks(bridge) + 1
         return (all(recorder.counts[name] == published for name in STATE_TOPICS)
                 and recorder.counts[topics.CLOCK] == _ticks(bridge) // bridge.ticks_per_clock + 1
-                and len(seen.all[topics.ODOM]) == published)
+                and len(seen.all[topics.ODOM]) == published
+                # the bridge stepped past tick k on the command for it: those commands are out, and
+                # the recorder may take the last of them after the states (a fresh-clone suite: 499 of 500)
+                and recorder.counts[topics.JOINT_COMMAND] >= _ticks(bridge))
     spin_until(executor, complete, timeout=10)
     live_hash = str(recorder.get_publishers_info_by_topic(topics.ODOM)[0].topic_type_hash)
     recorder.close()

@@ -79,7 +79,9 @@ def test_a_paper_world_is_walked_on_an_estimate_within_its_bounds(paper_run):
 def test_a_paper_run_reports_its_timings_and_cpu(paper_run):
     summary = paper_run.summary
     for key in ("planner_ms", "mpc_ms", "wbc_ms", "estimator_ms"):
-        assert set(summary["timings"][key]) == {"median", "p95", "max"}
+        assert set(summary["timings"][key]) == {"median", "p95", "p99", "max"}
+        t = summary["timings"][key]
+        assert t["median"] <= t["p95"] <= t["p99"] <= t["max"]
     assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "estimator", "physics"}
     assert summary["cpu_over_compute"] > 1.0      # the process did at least its stages' work
     nmpc = summary["nmpc"]                         # lockstep: no time budget (repeatable), nothing cut

@@ -8,7 +8,7 @@ import numpy as np
 
 
 class UpdateTimer:
-    """The last ``window`` update durations (ms): median, p95 and max; the total over all
+    """The last ``window`` update durations (ms): median, p95, p99 and max; the total over all
     updates (``total_s``, ``count``: a stage's computation per simulated second); and, given
     the stage's ``period_ms``, the overruns (updates that took longer than the period)."""
 
@@ -28,9 +28,10 @@ class UpdateTimer:
 
     def summary(self) -> dict:
         if not self.samples_ms:
-            return {"median": None, "p95": None, "max": None}
+            return {"median": None, "p95": None, "p99": None, "max": None}
         a = np.asarray(self.samples_ms)
-        return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+        p95, p99 = np.percentile(a, (95, 99))
+        return {"median": float(np.median(a)), "p95": float(p95), "p99": float(p99), "max": float(a.max())}
 
     def status_values(self, prefix: str = "update_ms_") -> dict:
         """{update_ms_median: '1.234', ...} for a DiagnosticStatus ('' before the first update)."""

@@ -234,5 +234,6 @@ def status_number(value) -> float | None:
 
 
 def timings_from_status(values: dict) -> dict:
-    """A stage's update times {median, p95, max} (ms) from its status values (``update_ms_*``)."""
-    return {q: status_number(values.get(f"update_ms_{q}")) for q in ("median", "p95", "max")}
+    """A stage's update times {median, p95, p99, max} (ms) from its status values (``update_ms_*``;
+    p99 None in a bag recorded before it was reported)."""
+    return {q: status_number(values.get(f"update_ms_{q}")) for q in ("median", "p95", "p99", "max")}

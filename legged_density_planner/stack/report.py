@@ -26,7 +26,7 @@ what the stack used (the state estimate):
 * the bridge's counters (obstacle contact steps, clipped steps, command timeouts,
   catch-up, dropped and held ticks) from its last ``/bridge/status`` (cumulative, sent at
   2 Hz of wall time: a bag that ends between two can miss the last half second's);
-* the stages' update times (median, p95, max) from their last status messages, and the
+* the stages' update times (median, p95, p99, max) from their last status messages, and the
   planner's ``stop_reason`` (empty while it plans) from its last status;
 * ``sim_time_s`` (last ``/odom`` stamp) and the message count of every topic;
 * ``estimation``: /odom against /ground_truth/odom at equal stamps (:func:`estimation_errors`),
