@@ -149,3 +149,30 @@ def test_stop_processes_stops_the_recorder_last_and_kills_what_outlives_its_grac
     events = {name: dict(line.split() for line in path.read_text().splitlines()[1:]) for name, path in files.items()}
     assert float(events["recorder"]["sigint"]) >= float(events["nmpc"]["exit"])     # after the others
     assert "exit" in events["recorder"] and started["recorder"].returncode == 0
+
+
+@pytest.mark.parametrize("argv, processes", [
+    ([], False),                                            # lockstep: one process
+    (["--mode", "realtime"], True),                         # realtime: the layout that measured faster
+    (["--mode", "realtime", "--one-process"], False),
+    (["--mode", "realtime", "--mpc", "thread"], False),     # an option of one process
+    (["--mode", "realtime", "--visible"], False),
+    (["--processes"], True),
+    (["--mode", "realtime", "--separate-wbc"], True),
+])
+def test_legged_nav_run_starts_node_processes_by_default_in_realtime(argv, processes):
+    """Issue 23: `legged-nav run --mode realtime` with no flags is the --processes layout
+    (benchmarks/results/stack_realtime.json); --one-process, --mpc or --visible keep one."""
+    from legged_density_planner.stack import cli
+
+    args = cli.build_parser().parse_args(["run", "paper_two_obstacles", "--out", "out", *argv])
+    assert cli.run_processes(args) is processes
+
+
+def test_the_last_of_processes_and_one_process_wins():
+    """The last of --processes / --one-process wins (argparse's store to one destination)."""
+    from legged_density_planner.stack import cli
+
+    parse = cli.build_parser().parse_args
+    assert cli.run_processes(parse(["run", "s", "--out", "o", "--processes", "--one-process"])) is False
+    assert cli.run_processes(parse(["run", "s", "--out", "o", "--one-process", "--processes"])) is True

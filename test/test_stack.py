@@ -247,15 +247,21 @@ def test_every_stage_its_own_process_wbc_over_dds(short_walk, tmp_path, monkeypa
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 500
 
 
-# Sim: the 1.2 m short walk to its goal, in wall time.
+# Sim: the 1.2 m short walk to its goal, in wall time, in each realtime layout.
 @pytest.mark.serial      # realtime: the machine to itself, after the parallel phase
-def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path):
-    """Realtime, 500 Hz, normal priority, the default bringup: the loop never steps ahead of
-    the wall clock nor on a stale command; when the machine cannot keep up, simulated time
+@pytest.mark.parametrize("processes", [False, True], ids=["one_process", "processes"])
+def test_realtime_at_normal_priority_walks_to_the_goal(short_walk, tmp_path, processes):
+    """Realtime, 500 Hz, normal priority, in one process (the NMPC in a worker thread) and with
+    node processes (what `legged-nav run --mode realtime` starts): the loop never steps ahead
+    of the wall clock nor on a stale command; when the machine cannot keep up, simulated time
     slows (reported) and the robot still walks to the goal safely."""
-    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, mode="realtime", quiet=True, plots=False))
+    summary = run_scenario(RunOptions(scenario=short_walk, out=tmp_path, mode="realtime", quiet=True, plots=False,
+                                      processes=processes))
     _check_safe_arrival(summary)
-    assert summary["scheduling"] == {}                         # one process, nothing changed
+    if not processes:
+        assert summary["scheduling"] == {}                     # one process, nothing changed
+    else:
+        assert {"control_loop", "nmpc"} <= set(summary["cpu_s_per_sim_s"])
     nmpc = summary["nmpc"]                                     # the update period its budget, by default
     assert (nmpc["rate_hz"], nmpc["nodes"], nmpc["time_budget_s"]) == (pytest.approx(33.333), 17, 0.03)
     assert nmpc["updates"] > 0 and 0 <= nmpc["budget_exhausted"] <= nmpc["updates"]

@@ -1,6 +1,6 @@
 """legged-nav: the stack's command line.
 
-  legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes] [--separate-wbc] [--video]
+  legged-nav run SCENARIO --out DIR [--mode lockstep|realtime] [--processes|--one-process] [--separate-wbc] [--video]
                  [--namespace NS] [--domain-id N] [--fault TYPE:key=value,... ...]
       the whole stack walks the Go1 to the scenario's goal; DIR gets summary.json,
       a rosbag2 of every topic (DIR/bag) and the plots; --fault adds to the scenario's faults
@@ -51,6 +51,17 @@ def _stand(args) -> int:
     return 1 if summary["fell"] else 0
 
 
+def run_processes(args) -> bool:
+    """Whether ``legged-nav run`` starts node processes: as asked (--processes, --one-process),
+    else in realtime, where the control loop and the NMPC each hold a GIL of their own
+    (benchmarks/results/stack_realtime.json: realtime factor 0.58 median against 0.33 with the
+    NMPC in a worker thread of one process; README "Realtime"), unless an option of one process
+    was given (--mpc, --visible); lockstep runs stay in one process (repeatable, cheapest)."""
+    if args.processes is not None:
+        return args.processes
+    return args.mode == "realtime" and args.mpc is None and not args.visible
+
+
 def _run(args) -> int:
     goal_changes = []
     for text in args.new_goal or []:
@@ -62,7 +73,7 @@ def _run(args) -> int:
         goal_changes.append((t, (x, y)))
     try:
         faults = [fault_specs.parse_cli_fault(text) for text in args.fault or []]
-        options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=args.processes,
+        options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=run_processes(args),
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag,
                              plots=not args.no_plots, fifo=args.fifo, mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
@@ -167,9 +178,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="shipped scenario name (config/scenarios) or YAML path")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
-    run.add_argument("--processes", action="store_true",
+    run.add_argument("--processes", dest="processes", action="store_true", default=None,
                      help="the control loop (bridge + WBC) as one process, the NMPC, planners and recorder each in "
-                          "their own, over DDS")
+                          "their own, over DDS (the default with --mode realtime)")
+    run.add_argument("--one-process", dest="processes", action="store_false",
+                     help="every node in this process (the default in lockstep; with --mode realtime the NMPC in a "
+                          "worker thread beside the loop's)")
     run.add_argument("--separate-wbc", action="store_true",
                      help="every stage a node of its own over DDS, the WBC included (with --processes: one "
                           "process per node)")
