@@ -131,9 +131,10 @@ def config_defaults(filename: str, node_name: str) -> dict[str, Any]:
 def sim_time_by_default(node_kwargs: dict) -> dict:
     """Node kwargs with ``use_sim_time`` true unless the caller set it: every stage of the
     stack runs on the bridge's /clock (lockstep and realtime alike). Also without Jazzy's
-    type-description service unless asked for (``start_type_description_service``): the
-    stack's messages are standard ones every reader has, and in a lockstep process each
-    service is in every executor pass's wait set (README "Speed")."""
+    type-description service unless the caller's overrides ask for it
+    (``start_type_description_service``; a params file cannot, since constructor overrides
+    win): the stack's messages are standard ones every reader has, and in a lockstep process
+    each service is in every executor pass's wait set (README "Status")."""
     from rclpy.parameter import Parameter
 
     overrides = list(node_kwargs.get("parameter_overrides") or [])

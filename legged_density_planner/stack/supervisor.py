@@ -31,7 +31,7 @@ class Supervisor:
 
     def __init__(self, context, world, options):
         # a tool's node: no parameter or type-description services (in a lockstep process every
-        # service is in each executor pass's wait set; README "Speed")
+        # service is in each executor pass's wait set; README "Status")
         self.node = StackNode("supervisor", context=context, start_parameter_services=False,
                               parameter_overrides=[Parameter("use_sim_time", value=True),
                                                    Parameter("start_type_description_service", value=False)])
