@@ -30,6 +30,11 @@ def _world(tmp_path, faults: str, goal_x: float = 3.0) -> str:
     return str(path)
 
 
+def _fault_times(summary) -> dict:
+    """(action, node) -> the sim time each applied fault landed at (a thaw: its last one)."""
+    return {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}
+
+
 def _max_speed(truth, t0: float, t1: float, window: float = 0.2) -> float:
     """The largest planar speed of the base over ``window`` s steps between t0 and t1 (m/s)."""
     ts = np.arange(t0, t1 - window + 1e-9, 0.02)
@@ -88,7 +93,7 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
         ("freeze", "nmpc"), ("freeze", "planner"), ("freeze", "body_planner"), ("kill", "nmpc"),
         ("restart", "nmpc"), ("freeze", "control_loop")]
     assert sum(a[0] == "thaw" for a in applied) == 4
-    at = {(a[0], a[1]): a[2] for a in applied}
+    at = _fault_times(summary)
     t_kill, t_restart = at[("kill", "nmpc")], at[("restart", "nmpc")]
     assert 2.0 <= t_kill < 2.1 and 4.0 <= t_restart < 4.1
     bag_dir = tmp_path / "run" / "bag"
@@ -144,7 +149,7 @@ def test_planner_killed_stops_on_its_last_plan(tmp_path, monkeypatch):
     summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", processes=True,
                                       quiet=True, max_sim_time=4.6, plots=False))
     assert not summary["fell"], summary
-    t_planner = {(f["action"], f.get("node")): f["at_sim_time_s"] for f in summary["faults"]}[("kill", "planner")]
+    t_planner = _fault_times(summary)[("kill", "planner")]
     bag_dir = tmp_path / "run" / "bag"
     truth = bag.base_trajectory(bag_dir, topics.GROUND_TRUTH_ODOM)
     assert np.min(truth.z) > 0.2                                    # on its feet throughout
@@ -180,7 +185,7 @@ def test_frozen_processes_are_survived_and_wbc_killed_is_damped_down(tmp_path, m
     assert [a for a in applied if a[0] != "thaw"] == [("freeze", "bridge"), ("freeze", "wbc"), ("freeze", "estimator"),
                                                      ("kill", "wbc")]
     assert sum(a[0] == "thaw" for a in applied) == 3
-    t_wbc = {a: f["at_sim_time_s"] for a, f in zip(applied, summary["faults"])}[("kill", "wbc")]
+    t_wbc = _fault_times(summary)[("kill", "wbc")]
     truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
     assert np.min(truth.z[truth.t < t_wbc]) > 0.2                   # on its feet until the WBC's kill
     assert truth.x[np.searchsorted(truth.t, t_wbc)] > 0.1           # trotting through the freezes

@@ -11,10 +11,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry, Path as PathMsg
-from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from legged_density_planner.ros import cdr, codec as ros_codec, layout, topics
+from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, topics
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
 from legged_density_planner.stack.report import FALL_HEIGHT, odom_sample, estimation_errors
@@ -30,11 +29,11 @@ class Supervisor:
     """A node of the bringup: sends goals, follows the run, measures what the summary says."""
 
     def __init__(self, context, world, options):
-        # a tool's node: no parameter or type-description services (in a lockstep process every
-        # service is in each executor pass's wait set; README "Status")
-        self.node = StackNode("supervisor", context=context, start_parameter_services=False,
-                              parameter_overrides=[Parameter("use_sim_time", value=True),
-                                                   Parameter("start_type_description_service", value=False)])
+        # a tool's node: no parameter services, and (as every stack node) sim time and no
+        # type-description service (in a lockstep process every service is in each executor
+        # pass's wait set; README "Status")
+        self.node = StackNode("supervisor", **params.sim_time_by_default(
+            {"context": context, "start_parameter_services": False}))
         self.world, self.options = world, options
         self.goal = tuple(world.goal)
         self.pending_goals = sorted(options.goal_changes)
