@@ -171,20 +171,19 @@ class ClockRate:
     simulated robot has moved on by the budget. Only meaningful where the clock does not wait
     for the NMPC (realtime); in lockstep the rate would measure the NMPC itself."""
 
-    def __init__(self, samples: int = 8, lowest: float = 0.1):
-        self.samples, self.lowest = samples, lowest
+    def __init__(self, samples: int = 8, lowest: float = 0.1, clock=time.perf_counter):
+        self.samples, self.lowest, self.clock = samples, lowest, clock
         self._points: list[tuple[float, float]] = []
-        self.rate = 1.0
 
     def observe(self, stamp: float, wall: float | None = None) -> float:
-        wall = time.perf_counter() if wall is None else wall
+        """The rate after this update's (``wall``: its wall time, default ``clock()``, s)."""
+        wall = self.clock() if wall is None else wall
         if self._points and stamp < self._points[-1][1]:
             self._points.clear()
         self._points.append((wall, stamp))
         del self._points[:-self.samples]
         (w0, s0), (w1, s1) = self._points[0], self._points[-1]
-        self.rate = 1.0 if w1 <= w0 else min(max((s1 - s0) / (w1 - w0), self.lowest), 1.0)
-        return self.rate
+        return 1.0 if w1 <= w0 else min(max((s1 - s0) / (w1 - w0), self.lowest), 1.0)
 
 
 class CentroidalNMPC:

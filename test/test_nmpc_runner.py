@@ -333,21 +333,21 @@ def test_the_clock_rate_is_the_runs_seconds_per_wall_second():
 def test_a_budget_is_in_the_runs_time_when_the_simulation_runs_slow(model):
     """Realtime on a loaded machine, where simulated time slows: stamps at half the wall clock's
     rate give a 30 ms budget 60 ms of wall time (a plan is late once the simulated robot has
-    moved on by the budget); at real time the budget is wall time."""
-    import time as wall
+    moved on by the budget); at real time the budget is wall time. The wall clock the rate
+    reads is the test's (a loaded machine's own perf_counter between the stamp and the update
+    once put the rate 5 % off)."""
+    from centroidal_nmpc.mpc import ClockRate
 
     settings = LocomotionSettings(gait="stand", mpc=MpcSettings(dt=DT, time_budget_ms=30.0))
-    runner = NmpcRunner(settings, RunnerSettings(), model=model)
-    start = wall.perf_counter()
-    for _ in range(6):
-        runner.update(standing(0.5 * (wall.perf_counter() - start)))
-    assert runner.ctl.mpc.budget_wall_ms == pytest.approx(60.0, rel=0.05)
-    assert runner.status_values()["time_budget_wall_ms"] == pytest.approx(60.0, rel=0.05)
-    at_real_time = NmpcRunner(settings, RunnerSettings(), model=model)
-    start = wall.perf_counter()
-    for _ in range(6):
-        at_real_time.update(standing(wall.perf_counter() - start))
-    assert at_real_time.ctl.mpc.budget_wall_ms == pytest.approx(30.0, rel=0.05)
+    for sim_per_wall, budget_wall in ((0.5, 60.0), (1.0, 30.0)):
+        runner = NmpcRunner(settings, RunnerSettings(), model=model)
+        now = [0.0]
+        runner.ctl.mpc.clock_rate = ClockRate(clock=lambda: now[0])
+        for k in range(6):
+            now[0] = 100.0 + 2 * DT * k
+            runner.update(standing(sim_per_wall * 2 * DT * k))
+        assert runner.ctl.mpc.budget_wall_ms == pytest.approx(budget_wall, rel=0.05)
+        assert runner.status_values()["time_budget_wall_ms"] == pytest.approx(budget_wall, rel=0.05)
 
 
 def test_the_nodes_budget_is_the_update_period_in_realtime_and_none_in_lockstep():
