@@ -28,7 +28,8 @@ from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.spin import run_node
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
 
-LIMITS = ("max_vx", "max_vy", "max_wz", "cmd_vel_timeout", "reference_timeout")
+LIMITS = ("max_vx", "max_vy", "max_wz", "max_lateral_accel", "cmd_accel", "cmd_yaw_accel", "cmd_vel_timeout",
+          "reference_timeout")
 
 SPECS = [
     params.Spec("gait", "stand", "gait to walk with", choices=GAITS),
@@ -52,6 +53,10 @@ SPECS = [
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 1.5, "yaw rate limit, rad/s", 0.0, 4.0),
+    params.Spec("max_lateral_accel", 0.8, "centripetal acceleration limit |v| |wz| of /cmd_vel (its yaw rate is "
+                "clamped), m/s^2", 0.01, 10.0),
+    params.Spec("cmd_accel", 0.5, "how fast the /cmd_vel velocity is followed, m/s^2", 0.01, 20.0),
+    params.Spec("cmd_yaw_accel", 1.5, "how fast the /cmd_vel yaw rate is followed, rad/s^2", 0.01, 50.0),
     params.Spec("cmd_vel_timeout", 0.5, "sim s without /cmd_vel before stopping", 0.01, 10.0),
     params.Spec("reference_timeout", 1.0, "sim s a /body_reference stays in force without a new one",
                 0.01, 60.0),

@@ -48,19 +48,25 @@ RESUME_AFTER_SOLVED = 10
 
 @dataclass(frozen=True)
 class RunnerSettings:
-    """Teleoperation limits (|vx|, |vy| in m/s, |wz| in rad/s) and input timeouts (sim s)."""
+    """Teleoperation limits (|vx|, |vy| in m/s, |wz| in rad/s; ``max_lateral_accel`` m/s^2 on
+    |v| |wz|, the centripetal acceleration of the arc: the trot fell at 1 m/s on a 1 m radius), how
+    fast the teleoperation twist may change (``cmd_accel`` m/s^2, ``cmd_yaw_accel`` rad/s^2) and
+    input timeouts (sim s)."""
 
     max_vx: float = 1.0
     max_vy: float = 0.5
     max_wz: float = 1.5
     cmd_vel_timeout: float = 0.5
     reference_timeout: float = 1.0
+    cmd_accel: float = 0.5
+    cmd_yaw_accel: float = 1.5
+    max_lateral_accel: float = 0.8
 
     def __post_init__(self):
         for name in ("max_vx", "max_vy", "max_wz"):
             if finite_number(name, getattr(self, name)) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("cmd_vel_timeout", "reference_timeout"):
+        for name in ("cmd_vel_timeout", "reference_timeout", "cmd_accel", "cmd_yaw_accel", "max_lateral_accel"):
             if finite_number(name, getattr(self, name)) <= 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -95,14 +101,14 @@ class NmpcRunner:
             raise ValueError(f"gait must be one of {list(GAITS)}, got {settings.gait!r}")
         make_gait("trot", settings.period, settings.duty)      # validates period and duty
         self.ctl = LocomotionController(settings, model)
-        self.teleop = TwistIntegrator()
+        self._limits = limits or RunnerSettings()
+        self.teleop = TwistIntegrator(max_accel=self._limits.cmd_accel, max_yaw_accel=self._limits.cmd_yaw_accel)
         self.timer = UpdateTimer(period_ms=settings.mpc.dt * 1e3)   # an update longer than dt is an overrun
         self.counters = {name: 0 for name in COUNTERS}
         self.next_update: float | None = None
         self.last_status = "no update yet"
         self.reference_source = "cmd_vel"
         self._lock = threading.Lock()
-        self._limits = limits or RunnerSettings()
         self._gait = settings.gait                  # requested gait
         self._cmd = (np.zeros(2), 0.0)              # clamped (vx, vy), wz
         self._cmd_time = -math.inf
@@ -161,7 +167,8 @@ class NmpcRunner:
             self.counters["body_references"] += 1
 
     def set_cmd_vel(self, vx: float, vy: float, wz: float, t: float) -> bool:
-        """A body-frame twist at sim time ``t``, clamped to the limits; True if it was clamped."""
+        """A body-frame twist at sim time ``t``, clamped to the limits (the yaw rate last, to
+        ``max_lateral_accel / |v|``); True if it was clamped."""
         raw = np.array([vx, vy, wz], dtype=float)
         for name, value in zip(("vx", "vy", "wz"), raw):
             if not math.isfinite(value):
@@ -171,6 +178,9 @@ class NmpcRunner:
             lim = self._limits
             limit = np.array([lim.max_vx, lim.max_vy, lim.max_wz])
             clamped = np.clip(raw, -limit, limit)
+            speed = math.hypot(clamped[0], clamped[1])
+            if abs(clamped[2]) * speed > lim.max_lateral_accel:
+                clamped[2] = math.copysign(lim.max_lateral_accel / speed, clamped[2])
             was_clamped = bool(np.any(clamped != raw))
             if was_clamped:
                 self.counters["clamped_cmd_vel"] += 1
@@ -271,8 +281,14 @@ class NmpcRunner:
         v, wz = cmd
         if state.t - cmd_time > limits.cmd_vel_timeout:
             v, wz = np.zeros(2), 0.0
+        self.teleop.max_accel, self.teleop.max_yaw_accel = limits.cmd_accel, limits.cmd_yaw_accel
+        start = (0.0, 0.0, 0.0)
+        if self.teleop.pose is None and body is not None:     # taking over: from the body reference's twist
+            _, yaw, vel, yaw_rate = body[0].sample(state.t)
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            start = (cy * vel[0] + sy * vel[1], -sy * vel[0] + cy * vel[1], float(yaw_rate))
         return self.teleop.reference(state.t, state.base_pos[:2], state.yaw, v, wz, self.ctl.base_height,
-                                     ms.horizon + 2 * dt, dt), "cmd_vel"
+                                     ms.horizon + 2 * dt, dt, start_twist=start), "cmd_vel"
 
     # ---- status --------------------------------------------------------------------------
     @property

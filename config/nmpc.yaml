@@ -21,6 +21,9 @@ centroidal_nmpc:
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5
     max_wz: 1.5               # rad/s
+    max_lateral_accel: 0.8    # m/s^2 on |v| |wz| (the yaw rate is clamped): at 1 m/s, a radius of at least 1.25 m
+    cmd_accel: 0.5            # m/s^2: the /cmd_vel velocity is followed this fast (a velocity smoother)
+    cmd_yaw_accel: 1.5        # rad/s^2: the same for its yaw rate
     cmd_vel_timeout: 0.5      # s of sim time without /cmd_vel -> zero velocity
     reference_timeout: 1.0    # s of sim time a /body_reference stays in force
     status_rate: 2.0          # Hz (sim time)

@@ -11,7 +11,7 @@ from centroidal_nmpc import gait as gaits
 from centroidal_nmpc.model import NX, centroidal_state, from_pinocchio
 from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix, skew
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, gravity_forces
-from centroidal_nmpc.reference import TwistIntegrator, from_twist
+from centroidal_nmpc.reference import TwistIntegrator, from_twist, slew
 from legged_density_planner.common.interfaces import BaseReference
 from centroidal_nmpc.swing import raibert_foothold
 from legged_density_planner.common.interfaces import SwingTrajectory
@@ -308,7 +308,7 @@ def test_gravity_forces_batched_per_stance_set_are_lstsq_node_by_node(model):
 
 
 def test_twist_integrator_follows_the_command_and_bounds_its_lead():
-    ti = TwistIntegrator(max_lead=0.3)
+    ti = TwistIntegrator(max_lead=0.3, max_accel=math.inf, max_yaw_accel=math.inf)     # no smoothing
     ref = ti.reference(0.0, (0.0, 0.0), 0.0, (0.5, 0.0), 0.0, 0.27, 0.5, 0.03)
     assert isinstance(ref, BaseReference)
     ref = ti.reference(0.2, (0.1, 0.0), 0.0, (0.5, 0.0), 0.0, 0.27, 0.5, 0.03)
@@ -319,6 +319,34 @@ def test_twist_integrator_follows_the_command_and_bounds_its_lead():
     assert r.yaw[-1] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="pos"):
         BaseReference(np.arange(3.0), np.zeros((2, 3)), np.zeros(3), np.zeros((3, 3)), np.zeros(3))
+
+
+def test_twist_integrator_follows_a_step_within_its_accelerations():
+    """A /cmd_vel step from standing to 1 m/s and 1 rad/s is followed at cmd_accel and
+    cmd_yaw_accel (a velocity smoother): the twist reached and every reference over its horizon
+    ramp at those rates, and the reference's positions and yaws are the integrals of its
+    velocities (the trapezoid, checked by differences)."""
+    ti = TwistIntegrator(max_lead=10.0, max_accel=0.5, max_yaw_accel=1.5)
+    dt = 0.03
+    ti.reference(0.0, (0.0, 0.0), 0.0, (1.0, 0.0), 1.0, 0.27, 0.6, dt)
+    assert ti.twist == pytest.approx([0.0, 0.0, 0.0])              # from rest
+    ref = ti.reference(0.2, (0.0, 0.0), 0.0, (1.0, 0.0), 1.0, 0.27, 0.6, dt)
+    assert ti.twist == pytest.approx([0.1, 0.0, 0.3])              # 0.2 s at 0.5 m/s^2 and 1.5 rad/s^2
+    speed = np.hypot(ref.vel[:, 0], ref.vel[:, 1])
+    assert speed[0] == pytest.approx(0.1) and np.diff(speed) == pytest.approx(np.full(len(speed) - 1, 0.5 * dt))
+    assert ref.yaw_rate[0] == pytest.approx(0.3)
+    assert np.diff(ref.yaw_rate).max() <= 1.5 * dt + 1e-12 and ref.yaw_rate[-1] == pytest.approx(1.0)
+    np.testing.assert_allclose(np.diff(ref.yaw), 0.5 * dt * (ref.yaw_rate[1:] + ref.yaw_rate[:-1]), atol=1e-12)
+    np.testing.assert_allclose(np.diff(ref.pos[:, :2], axis=0), 0.5 * dt * (ref.vel[1:, :2] + ref.vel[:-1, :2]),
+                               atol=1e-12)
+    assert ref.pos[0, 0] == pytest.approx(0.5 * 0.5 * 0.2 ** 2)   # the integrated ramp: 1 cm
+    # after a reset the twist starts at the one given (a hand-over at speed is not a step to 0)
+    ti.reset()
+    ref = ti.reference(1.0, (1.0, 0.0), 0.0, (0.0, 0.0), 0.0, 0.27, 0.6, dt, start_twist=(0.8, 0.0, 0.0))
+    assert ref.vel[0, 0] == pytest.approx(0.8) and ref.vel[-1, 0] == pytest.approx(0.8 - 0.5 * 0.6, abs=0.5 * dt)
+    # a direction change is slewed along the difference vector
+    assert slew([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], 0.1, 0.1)[:2] == pytest.approx(
+        [1.0 - 0.1 / math.sqrt(2), 0.1 / math.sqrt(2)])
 
 
 def test_the_worst_accepted_reference_cannot_make_a_solve_unbounded(monkeypatch):

@@ -2,6 +2,8 @@
 
 from dataclasses import replace
 
+import math
+
 import numpy as np
 import pytest
 
@@ -58,8 +60,12 @@ def test_fresh_body_reference_is_tracked_then_cmd_vel_when_stale(model, monkeypa
     up = runner.update(standing(0.12))                      # 0.12 s old: stale
     assert up.reference_source == "cmd_vel" and seen[-1] is not ref
     assert [e.level for e in up.events] == ["warning"] and "timed out" in up.events[0].text
-    pos, yaw, vel, yaw_rate = seen[-1].sample(0.12)          # the teleop twist, at yaw 0: world = body
-    np.testing.assert_allclose(vel, [0.2, 0.1, 0.0])
+    # the teleop twist, at yaw 0: world = body; from the body reference's twist, reached at cmd_accel
+    pos, yaw, vel, yaw_rate = seen[-1].sample(0.12)
+    np.testing.assert_allclose(vel, [0.4, 0.0, 0.0], atol=1e-12)     # the body reference's 0.4 m/s
+    pos, yaw, vel, yaw_rate = seen[-1].sample(0.12 + 0.5)
+    np.testing.assert_allclose(vel[:2], [0.2 * math.cos(yaw), 0.2 * math.sin(yaw)] + 0.1 * np.array(
+        [-math.sin(yaw), math.cos(yaw)]), atol=1e-4)          # (sampled between nodes)
     assert yaw_rate == pytest.approx(0.3)
     up = runner.update(standing(0.15))
     assert up.reference_source == "cmd_vel" and up.events == ()     # dropped: warned once
@@ -67,11 +73,11 @@ def test_fresh_body_reference_is_tracked_then_cmd_vel_when_stale(model, monkeypa
 
 
 def test_cmd_vel_is_zero_after_its_timeout(model, monkeypatch):
-    runner = make_runner(model, cmd_vel_timeout=0.2)
+    runner = make_runner(model, cmd_vel_timeout=0.2, cmd_accel=1e6, cmd_yaw_accel=1e6)     # no smoothing
     seen = spy_references(runner, monkeypatch)
     runner.set_cmd_vel(0.2, 0.0, 0.3, 0.0)
     runner.update(standing(0.2))
-    assert seen[-1].sample(0.2)[2][0] == pytest.approx(0.2)
+    assert seen[-1].sample(0.2 + DT)[2][0] == pytest.approx(0.2, abs=1e-4)    # from rest at once
     runner.update(standing(0.21))
     _, _, vel, yaw_rate = seen[-1].sample(0.21)
     assert np.all(vel == 0.0) and yaw_rate == 0.0
@@ -106,6 +112,17 @@ def test_cmd_vel_is_clamped_counted_and_non_finite_refused(model):
     assert runner.cmd_vel == (0.1, 0.2, -1.0) and runner.counters["rejected_inputs"] == 4
     runner.configure(replace(runner.limits, max_vx=0.05))                # at run time
     assert runner.set_cmd_vel(0.1, 0.0, 0.0, 0.3) and runner.cmd_vel[0] == 0.05
+
+
+def test_cmd_vel_yaw_rate_is_clamped_to_the_lateral_acceleration(model):
+    """1 m/s with 1.5 rad/s is a 0.67 m radius at 1.5 m/s^2 (the trot fell on 1 m at 1 m/s): the
+    yaw rate goes to max_lateral_accel / |v|, sign kept; turning in place is not limited by it."""
+    runner = make_runner(model)
+    assert runner.set_cmd_vel(1.0, 0.0, -1.5, 0.0) and runner.counters["clamped_cmd_vel"] == 1
+    assert runner.cmd_vel == pytest.approx((1.0, 0.0, -0.8))
+    assert runner.set_cmd_vel(0.6, 0.45, 1.5, 0.1) and runner.cmd_vel[2] == pytest.approx(0.8 / 0.75)   # |v| 0.75
+    assert not runner.set_cmd_vel(0.0, 0.0, 1.5, 0.2) and runner.cmd_vel == (0.0, 0.0, 1.5)
+    assert not runner.set_cmd_vel(0.5, 0.0, 1.5, 0.3)                   # 0.75 m/s^2: within it
 
 
 def test_limits_are_validated():
