@@ -14,7 +14,9 @@ singular at the goal and far too slow elsewhere). This module
    separately, as the paper's code does, would break that);
 2. **times it with a speed profile the Go1 can walk**: the largest speed v(s) below
    ``max_speed``, below ``max_yaw_rate / |kappa|`` (the yaw follows the tangent, so its
-   rate is kappa v) and below ``sqrt(max_yaw_accel / (2 |kappa'|))``, reached with an
+   rate is kappa v), below ``sqrt(max_lateral_accel / |kappa|)`` (the centripetal
+   acceleration kappa v^2 the trot holds on a curve: at 1 m/s on a 1 m radius it fell, on
+   1.25 m it held) and below ``sqrt(max_yaw_accel / (2 |kappa'|))``, reached with an
    acceleration of at most ``max_accel`` (and ``max_yaw_accel / (2 |kappa|)``, so that
    d(kappa v)/dt = kappa' v^2 + kappa a stays within ``max_yaw_accel``), and brought to
    zero at the end of the path: the classic forward/backward pass over v^2, with a
@@ -62,7 +64,7 @@ from legged_density_planner.common.seen_map import SeenMap
 from legged_density_planner.common.rotations import quat_to_matrix
 from legged_density_planner.common.validation import (check_nonnegative_fields, check_positive_fields,
                                                       positive_number)
-from legged_density_planner.common.robot import nominal_stand
+from legged_density_planner.common.robot import MAX_TROT_YAW_RATE, check_trot_speed, nominal_stand
 
 _EPS = 1e-9            # lengths (m) and errors below this are zero
 _MIN_SPEED = 1e-3      # m/s: floor of the curvature speed limit (keeps segment times finite)
@@ -78,10 +80,11 @@ _NONNEGATIVE_SETTINGS = ("yaw_filter_length", "min_turn_length", "projection_win
 class BodyPlannerSettings:
     """Limits of the walk, the smoothing and the supervision (SI units)."""
 
-    max_speed: float = 0.5            # m/s, forward speed along the path
-    max_yaw_rate: float = 0.8         # rad/s
+    max_speed: float = 0.5            # m/s, forward speed along the path (at most robot.MAX_TROT_SPEED)
+    max_yaw_rate: float = 0.8         # rad/s (at most robot.MAX_TROT_YAW_RATE)
     max_accel: float = 0.5            # m/s^2, along the path
     max_yaw_accel: float = 1.5        # rad/s^2
+    max_lateral_accel: float = 0.8    # m/s^2, kappa v^2 on curves (at 1 m/s, a radius of at least 1.25 m)
     height: float | None = None       # m, standing base height (None: the Go1's nominal stance)
     resample_step: float = 0.02       # m, arc-length grid of the smoothed path
     smoothing_window: int = 21        # points of the moving average on x, y (odd; 1: off)
@@ -108,6 +111,8 @@ class BodyPlannerSettings:
                     if f.name not in _NONNEGATIVE_SETTINGS + ("height", "smoothing_window")]
         check_positive_fields(self, positive, prefix="body planner setting ")
         check_nonnegative_fields(self, _NONNEGATIVE_SETTINGS, prefix="body planner setting ")
+        check_trot_speed("body planner setting max_speed", self.max_speed)          # the gait's bounds
+        check_trot_speed("body planner setting max_yaw_rate", self.max_yaw_rate, MAX_TROT_YAW_RATE, "rad/s")
         if self.height is not None:
             positive_number("body planner setting height", self.height)
         w = self.smoothing_window
@@ -406,6 +411,7 @@ def speed_profile(geometry: PathGeometry, v0: float, settings: BodyPlannerSettin
     near[:-1] = np.maximum(near[:-1], kappa[1:])
     near[1:] = np.maximum(near[1:], kappa[:-1])
     vlim = np.minimum(settings.max_speed, _safe_ratio(settings.max_yaw_rate, near))
+    vlim = np.minimum(vlim, np.sqrt(_safe_ratio(settings.max_lateral_accel, near)))
     seg_dkappa = np.sqrt(_safe_ratio(0.5 * settings.max_yaw_accel, np.diff(geometry.kappa) / ds))
     vlim[:-1] = np.minimum(vlim[:-1], seg_dkappa)
     vlim[1:] = np.minimum(vlim[1:], seg_dkappa)

@@ -3,11 +3,13 @@
 # ros2 run legged_density_planner body_planner_node --ros-args --params-file config/body_planner.yaml
 body_planner:
   ros__parameters:
-    # the walk the Go1 can do (the NMPC clamps /cmd_vel at 1.0 m/s and 1.5 rad/s)
+    # the walk the Go1 can do (the trot's bounds: max_speed <= 1.0 m/s, max_yaw_rate <= 1.5 rad/s;
+    # the NMPC clamps /cmd_vel there too)
     max_speed: 0.5            # m/s along the path
     max_yaw_rate: 0.8         # rad/s (the yaw follows the tangent: yaw rate = curvature * speed)
     max_accel: 0.5            # m/s^2 along the path (start, slow-downs, the stop at the goal)
     max_yaw_accel: 1.5        # rad/s^2
+    max_lateral_accel: 0.8    # m/s^2 on curves (curvature x speed^2): at 1 m/s a radius of at least 1.25 m
     # smoothing (the paper's code: moving average window 21 on x, y, vx, vy; first-order filter on yaw)
     resample_step: 0.02       # m, the path is resampled on this arc-length grid first
     smoothing_window: 21      # points (odd) of the centred moving average on x, y: 0.4 m

@@ -132,11 +132,18 @@ def test_settings_are_validated_naming_the_field_and_value():
                           ({"smoothing_window": 20}, ["smoothing_window", "odd", "20"]),
                           ({"resume_distance": 0.1, "goal_tolerance": 0.2}, ["resume_distance", "goal_tolerance"]),
                           ({"release_timeout": 0.5}, ["release_timeout", "plan_timeout"]),
-                          ({"yaw_filter_length": -1.0}, ["yaw_filter_length", "-1.0"])]:
+                          ({"yaw_filter_length": -1.0}, ["yaw_filter_length", "-1.0"]),
+                          ({"max_speed": 1.2}, ["max_speed", "1.2 m/s", "trot supports", "at most 1 m/s"]),
+                          ({"max_yaw_rate": 2.0}, ["max_yaw_rate", "2 rad/s", "at most 1.5 rad/s"])]:
         with pytest.raises(ValueError) as info:
             BodyPlannerSettings(height=HEIGHT, **kwargs)
         for word in words:
             assert word in str(info.value)
+
+
+def test_the_trots_bounds_are_accepted():
+    settings = BodyPlannerSettings(height=HEIGHT, max_speed=1.0, max_yaw_rate=1.5)
+    assert (settings.max_speed, settings.max_yaw_rate) == (1.0, 1.5)
 
 
 def test_filters_keep_the_ends_and_do_not_lag():
@@ -204,6 +211,27 @@ def test_timing_respects_the_limits_and_stops_at_the_goal(settings):
     reference = trajectory.reference(trajectory.end_time - 0.5, settings.horizon, settings.sample_dt, HEIGHT)
     p, _, v, w = reference.sample(reference.times[-1] + 1.0)
     assert np.allclose(p[:2], raw[-1]) and np.allclose(v, 0.0) and w == 0.0
+
+
+def test_at_the_trots_top_speed_a_curve_is_taken_within_the_lateral_acceleration():
+    """At max_speed 1 m/s and max_yaw_rate 1.5 rad/s a 1 m radius would be taken at 1 m/s with
+    1 m/s^2 of centripetal acceleration (the trot fell there); the profile takes it at
+    sqrt(max_lateral_accel / kappa), 0.89 m/s, and the straights at full speed."""
+    fast = BodyPlannerSettings(height=HEIGHT, max_speed=1.0, max_yaw_rate=1.5, smoothing_window=1,
+                               yaw_filter_length=0.0)
+    radius = 1.0
+    arc = np.array([[4.0 + radius * math.sin(a), radius * (1 - math.cos(a))]
+                    for a in np.linspace(0, math.pi / 2, 80)])
+    raw = np.vstack([line((0, 0), (4, 0))[:-1], arc, line(arc[-1], arc[-1] + (0, 5))[1:]])
+    trajectory = join(smooth_path(raw, fast), 0.0, REST, fast)
+    t, pos, vel, yaw, yaw_rate = sampled(trajectory)
+    speed = np.linalg.norm(vel, axis=1)
+    mid_arc = np.hypot(pos[:, 0] - 4.0, pos[:, 1] - 1.0) < 1.02
+    mid_arc &= (pos[:, 0] > 4.2) & (pos[:, 1] < 0.8)
+    bound = math.sqrt(fast.max_lateral_accel / radius)
+    assert speed[mid_arc].max() <= bound * 1.02 and speed[mid_arc].max() > 0.95 * bound
+    assert speed[pos[:, 1] > 3.0].max() == pytest.approx(1.0)
+    check_limits(t, vel, yaw_rate, fast)
 
 
 def test_slows_down_where_the_path_curves():

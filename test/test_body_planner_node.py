@@ -198,7 +198,7 @@ def test_a_stale_plan_gives_a_safe_stop_a_status_and_a_release(executor, setup):
 def test_parameters_are_declared_with_ranges_and_validated(executor, setup):
     node, world = setup()
     descriptor = node.describe_parameter("max_speed")
-    assert descriptor.floating_point_range[0].to_value == pytest.approx(3.0)
+    assert descriptor.floating_point_range[0].to_value == pytest.approx(1.0)    # the trot's bound
     assert node.get_parameter("smoothing_window").value == 21
     assert node.get_parameter("use_sim_time").value is True
     for name, value, words in [("smoothing_window", 20, ["smoothing_window", "odd", "20"]),
@@ -209,6 +209,10 @@ def test_parameters_are_declared_with_ranges_and_validated(executor, setup):
         for word in words:
             assert word in result.reason
     assert not node.set_parameters([Parameter("max_speed", value=10.0)])[0].successful   # out of range
+    refused = node.set_parameters([Parameter("max_speed", value=1.2)])[0]              # above the trot's bound
+    assert not refused.successful and "max_speed" in refused.reason and "1.2" in refused.reason
+    assert "1.0" in refused.reason or "1]" in refused.reason, refused.reason
+    assert node.set_parameters([Parameter("max_speed", value=1.0)])[0].successful
     assert node.set_parameters([Parameter("max_speed", value=0.3)])[0].successful
     assert node.core.settings.max_speed == 0.3
     with pytest.raises(params.ParameterError, match="release_timeout"):

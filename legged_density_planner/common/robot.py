@@ -10,6 +10,7 @@ calf), and every other ordering (MuJoCo's FR, FL, RR, RL) is mapped by name.
 from __future__ import annotations
 
 import functools
+import math
 import importlib.metadata
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -116,6 +117,24 @@ def srdf_standing_pose() -> tuple[np.ndarray, np.ndarray]:
 
 
 FOOT_RADIUS = 0.02  # collision sphere of <leg>_foot in the URDF; checked in the tests
+
+#: The fastest walk the stack asks of the Go1's trot (period 0.48 s, duty 0.5): 1 m/s, a stride
+#: of 0.24 m per stance (the foothold is v T_stance / 2 = 0.12 m ahead of the hip, within the
+#: footholds' 0.15 m bound); the yaw rate 1.5 rad/s. The body planner refuses a max_speed or
+#: max_yaw_rate above them (naming the bound); the NMPC clamps /cmd_vel there by default.
+#: test/test_locomotion.py walks 1 m/s and turns at 1 rad/s in closed loop.
+MAX_TROT_SPEED = 1.0        # m/s
+MAX_TROT_YAW_RATE = 1.5     # rad/s
+
+
+def check_trot_speed(field: str, value: float, bound: float = MAX_TROT_SPEED, unit: str = "m/s") -> float:
+    """``value`` if the trot supports it (finite, > 0, at most ``bound``); a ValueError naming
+    ``field``, the value and the bound otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{field} must be a finite number > 0, got {value!r}")
+    if value > bound:
+        raise ValueError(f"{field} {value:g} {unit} is above what the trot supports: at most {bound:g} {unit}")
+    return float(value)
 
 
 @functools.lru_cache(maxsize=1)
