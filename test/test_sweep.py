@@ -116,6 +116,7 @@ def test_bad_generator_parameters_name_the_field(kwargs, message):
                                   r"got 'localhost'"),
     (dict(scheduler="tcp://h:8786", jobs=2), r"--jobs 2 with --scheduler"),
     (dict(state="truth"), r"--state must be one of"),
+    (dict(max_speed=1.5), r"--max-speed 1.5 m/s is above what the trot supports: at most 1 m/s"),
 ])
 def test_bad_sweep_options_name_the_option(tmp_path, kwargs, message):
     args = dict(worlds=2, seed=1, out=tmp_path)
@@ -325,6 +326,21 @@ def test_resuming_into_another_sweeps_folder_is_refused(tmp_path):
         sweeps.sweep(_options(tmp_path, worlds=2, generator=other), runner=_fake_ok)
     with pytest.raises(sweeps.SweepError, match=r"state 'estimated' \(now 'ground_truth'\)"):
         sweeps.sweep(_options(tmp_path, worlds=2, state="ground_truth"), runner=_fake_ok)
+    with pytest.raises(sweeps.SweepError, match=r"max_speed None \(now 1.0\)"):
+        sweeps.sweep(_options(tmp_path, worlds=2, max_speed=1.0), runner=_fake_ok)
+
+
+def test_a_sweeps_max_speed_goes_into_every_worlds_scenario(tmp_path):
+    seen = []
+
+    def runner(task):
+        seen.append(parse_scenario(yaml.safe_load(task.scenario_yaml)).max_speed)
+        return _fake_ok(task)
+    sweeps.sweep(_options(tmp_path, worlds=2, max_speed=1.0), runner=runner)
+    assert seen == [1.0, 1.0]
+    sweeps.sweep(_options(tmp_path / "default", worlds=1), runner=lambda task: (seen.append(
+        parse_scenario(yaml.safe_load(task.scenario_yaml)).max_speed), _fake_ok(task))[1])
+    assert seen[-1] is None
 
 
 HANG_WITH_PID = [sys.executable, "-c", "import os, time; open('pid', 'w').write(str(os.getpid())); time.sleep(120)"]

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
-from legged_density_planner.common import faults as fault_specs
+from legged_density_planner.common import faults as fault_specs, robot
 from legged_density_planner.common.interfaces import CircularObstacle
 
 KNOWN_KEYS = {"name", "description", "start", "goal", "obstacles", "robot_radius", "max_sim_time", "faults",
-              "perception"}
+              "perception", "max_speed"}
 PERCEPTIONS = ("map", "lidar")   # map: the obstacles are given (the paper); lidar: found by the trunk lidar
 
 
@@ -42,6 +42,7 @@ class Scenario:
     description: str = ""
     faults: tuple = ()          # faults.Fault, injected by the bringup
     perception: str = "map"     # PERCEPTIONS: how the robot learns the obstacles
+    max_speed: float | None = None   # m/s along the path (the body planner's max_speed); None: its default
 
     def planning_obstacles(self) -> tuple:
         """The unsafe sets the planner uses: each disc inflated by the robot radius."""
@@ -152,12 +153,19 @@ def parse_scenario(raw, source: str = "<dict>") -> Scenario:
         faults = fault_specs.parse_faults(raw.get("faults"))
     except ValueError as exc:
         raise ScenarioError(f"{source}: {exc}") from exc
+    max_speed = raw.get("max_speed")
+    if max_speed is not None:
+        try:
+            max_speed = robot.check_trot_speed("max_speed", max_speed)
+        except ValueError as exc:
+            raise ScenarioError(f"{source}: {exc}") from None
     perception = raw.get("perception", "map")
     if perception not in PERCEPTIONS:
         raise ScenarioError(f"{source}: perception must be one of {list(PERCEPTIONS)}, got {perception!r}")
     return Scenario(name=name, start=start, goal=goal, obstacles=tuple(obstacles),
                     robot_radius=robot_radius, max_sim_time=max_sim_time, source=source,
-                    description=str(raw.get("description", "")), faults=faults, perception=perception)
+                    description=str(raw.get("description", "")), faults=faults, perception=perception,
+                    max_speed=max_speed)
 
 
 def scenario_problem(value: str) -> str | None:

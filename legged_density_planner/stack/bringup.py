@@ -39,6 +39,7 @@ from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
 from body_planner.body_planner_node import NODE_NAME as BODY_PLANNER_NODE, BodyPlannerNode
+from body_planner.core import BodyPlannerSettings
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
 from legged_density_planner.common.lidar import LidarSpec
@@ -116,6 +117,7 @@ class RunOptions:
     faults: list = field(default_factory=list)   # faults.Fault beyond the scenario's (--fault)
     foxglove: str | None = None         # HOST:PORT: serve the run live to Foxglove (stack.foxglove_live)
     perception: str | None = None       # map | lidar (obstacle mapper on the trunk lidar); None: the scenario's
+    max_speed: float | None = None      # m/s, the body planner's max_speed (--max-speed); None: the scenario's
 
     def __post_init__(self):
         if self.mode not in ("lockstep", "realtime"):
@@ -128,6 +130,8 @@ class RunOptions:
             raise ValueError(f"mpc must be 'inline' or 'thread', got {self.mpc!r}")
         if self.perception not in (None, *scenarios.PERCEPTIONS):
             raise ValueError(f"perception must be one of {list(scenarios.PERCEPTIONS)}, got {self.perception!r}")
+        if self.max_speed is not None:
+            self.max_speed = robot.check_trot_speed("max_speed", self.max_speed)
         self.namespace = checked_namespace(self.namespace)
         self.out = Path(self.out)
         if self.foxglove is not None:
@@ -198,6 +202,9 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
         p["bridge"]["lidar"] = True
         if world:
             p["planner"]["use_scenario_obstacles"] = False
+    max_speed = options.max_speed if options.max_speed is not None else (world.max_speed if world else None)
+    if max_speed is not None:
+        p["body_planner"]["max_speed"] = max_speed
     if options.processes and options.record:   # the clock waits until the recorder process hears the state
         p["bridge"]["start_after_nodes"] = [RECORDER_NODE]
     p["bridge"].update(fault_specs.noise_parameters(faults))
@@ -433,6 +440,7 @@ def run_scenario(options: RunOptions) -> dict:
             reason, accounting = _follow(runner, supervisor, max_sim_time, log, injector)
             wall = time.monotonic() - wall0
             summary = _summary(runner, supervisor, world, reason, wall, accounting)
+            summary["max_speed_m_s"] = parameters["body_planner"].get("max_speed", BodyPlannerSettings.max_speed)
             summary["ros"] = {"discovery": scope.discovery, "domain_id": scope.domain, "namespace": options.namespace}
             summary["faults"] = injector.applied
             summary["topic_faults"] = _topic_fault_counts(runner, topic_faults)
@@ -656,6 +664,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "wall_time_s": round(wall, 2),
         "realtime_factor": acc["realtime_factor"],    # from the first tick on (start-up left out)
         "tracking_rms_m": round(math.sqrt(sup.tracking_sq / sup.tracking_n), 4) if sup.tracking_n else None,
+        "max_base_speed_m_s": round(speed, 4) if (speed := sup.max_base_speed()) is not None else None,
         "timings": timings,
         "mode": sup.options.mode,
         "layout": sup.options.layout,

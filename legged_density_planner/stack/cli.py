@@ -78,7 +78,7 @@ def _run(args) -> int:
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag,
                              plots=not args.no_plots, fifo=args.fifo, mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
                              namespace=args.namespace, faults=faults, foxglove=args.foxglove,
-                             perception=args.perception)
+                             perception=args.perception, max_speed=args.max_speed)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -148,7 +148,7 @@ def _sweep(args) -> int:
     try:
         options = sweeps.SweepOptions(worlds=args.worlds, seed=args.seed, out=Path(args.out), jobs=args.jobs,
                                       scheduler=args.scheduler, timeout=args.timeout, state=args.state,
-                                      perception=args.perception,
+                                      perception=args.perception, max_speed=args.max_speed,
                                       generator=GeneratorParams(**{k: tuple(v) if isinstance(v, list) else v
                                                                    for k, v in given.items()}),
                                       keep_bags=not args.no_bags, plots=not args.no_plots,
@@ -203,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="realtime with --processes: the control loop and the NMPC at SCHED_FIFO where permitted "
                           "(default: normal priority)")
     run.add_argument("--max-sim-time", type=float, default=None, help="override the scenario's limit")
+    run.add_argument("--max-speed", type=float, default=None, metavar="V",
+                     help="the walk's speed limit along the path, m/s (the body planner's max_speed; at most "
+                          "the trot's 1.0); overrides the scenario's max_speed")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")
     run.add_argument("--no-plots", action="store_true", help="record the rosbag2 but draw no plots from it")
@@ -280,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--perception", choices=["map", "lidar"], default="map",
                     help="how the robots learn the obstacles (as legged-nav run --perception): each world's "
                          "scenario says so")
+    sw.add_argument("--max-speed", type=float, default=None, metavar="V",
+                    help="every world walked at this speed limit, m/s (as legged-nav run --max-speed)")
     sw.add_argument("--no-bags", action="store_true", help="delete each world's bag once its paths and plots are made")
     sw.add_argument("--no-plots", action="store_true", help="draw no plots of each world (the grid is drawn)")
     sw.add_argument("--retry-failed", action="store_true", help="on resume, run failed and timed-out worlds again")

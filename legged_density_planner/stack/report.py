@@ -28,6 +28,8 @@ what the stack used (the state estimate):
   2 Hz of wall time: a bag that ends between two can miss the last half second's);
 * the stages' update times (median, p95, p99, max) from their last status messages, and the
   planner's ``stop_reason`` (empty while it plans) from its last status;
+* ``max_base_speed_m_s``: the base's highest planar speed averaged over :data:`SPEED_WINDOW_S`
+  (a trot's speed swings within a stride; :func:`max_window_speed`), None for a shorter run;
 * ``sim_time_s`` (last ``/odom`` stamp) and the message count of every topic;
 * ``estimation``: /odom against /ground_truth/odom at equal stamps (:func:`estimation_errors`),
   or None when /odom is the truth.
@@ -57,6 +59,7 @@ SCENARIO_KEY = "legged_nav.scenario"
 ALPHA_KEY = "legged_nav.alpha"
 FALL_HEIGHT = 0.12          # m: a base below this has fallen (the live supervisor's rule too)
 DEFAULT_GOAL_TOLERANCE = 0.25
+SPEED_WINDOW_S = 0.5        # s: max_base_speed_m_s is over this window (about one trot cycle, 0.48 s)
 STATUS_TIMINGS = (("planner_ms", topics.PLANNER_STATUS), ("mpc_ms", topics.MPC_STATUS),
                   ("wbc_ms", topics.WBC_STATUS))
 BRIDGE_COUNTERS = ("obstacle_contact_steps", "clipped_steps", "command_timeouts", "max_catch_up_ticks",
@@ -77,7 +80,8 @@ def scenario_to_dict(scenario: Scenario) -> dict:
             "goal": {"x": scenario.goal[0], "y": scenario.goal[1]},
             "obstacles": [{"center": list(o.center), "radius": o.physical_radius,
                            "sensing_radius": o.sensing_radius} for o in scenario.obstacles],
-            "robot_radius": scenario.robot_radius, "max_sim_time": scenario.max_sim_time}
+            "robot_radius": scenario.robot_radius, "max_sim_time": scenario.max_sim_time,
+            **({"max_speed": scenario.max_speed} if scenario.max_speed is not None else {})}
 
 
 def bag_custom_data(scenario: Scenario, alpha: float) -> dict[str, str]:
@@ -171,6 +175,20 @@ def tracking_rms(odom, references, plans) -> float | None:
     return round(math.sqrt(total / n), 4) if n else None
 
 
+def max_window_speed(times, xy, window: float = SPEED_WINDOW_S) -> float | None:
+    """The highest planar speed averaged over ``window`` s: max over samples i of
+    |xy(j) - xy(i)| / (t(j) - t(i)), j the first sample at least ``window`` after i; None when
+    the samples span less than ``window``."""
+    t = np.asarray(times, float)
+    p = np.asarray(xy, float).reshape(len(t), 2)
+    if len(t) < 2 or t[-1] - t[0] < window:
+        return None
+    j = np.searchsorted(t, t + window, side="left")
+    i = np.flatnonzero(j < len(t))
+    j = j[i]
+    return float(np.max(np.hypot(*(p[j] - p[i]).T) / (t[j] - t[i])))
+
+
 def odom_sample(msg) -> tuple:
     """(stamp, position (3,), quaternion (4,), world velocity (3,)) of an Odometry message."""
     pos, quat, v_body, _ = layout.odometry_arrays(msg)
@@ -227,6 +245,7 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         goal = (float(p.x), float(p.y))
     pos = np.array([layout.odometry_arrays(m)[0] for _, m in odom], float)
     final = math.hypot(pos[-1, 0] - goal[0], pos[-1, 1] - goal[1])
+    speed = max_window_speed([layout.from_time(m.header.stamp) for _, m in odom], pos[:, :2])
     clearance = math.inf
     for o in world.obstacles:
         d = np.hypot(pos[:, 0] - o.center[0], pos[:, 1] - o.center[1]) - o.physical_radius
@@ -246,6 +265,7 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         **counters,
         "fell": fell,
         "sim_time_s": round(layout.from_time(odom[-1][1].header.stamp), 3),
+        "max_base_speed_m_s": round(speed, 4) if speed is not None else None,
         "tracking_rms_m": tracking_rms(odom, messages.get(topics.BODY_REFERENCE, []), messages.get(topics.PLAN, [])),
         "timings": timings,
         "planner_stop_reason": _last_status(messages, topics.PLANNER_STATUS).get("stop_reason", ""),

@@ -49,6 +49,7 @@ from pathlib import Path
 
 import yaml
 
+from legged_density_planner.common import robot
 from legged_density_planner.common.scenario import PERCEPTIONS
 from legged_density_planner.stack import sweep_report as report
 from legged_density_planner.stack.worlds import GeneratedWorld, GeneratorParams, generate_worlds, \
@@ -87,6 +88,7 @@ class SweepOptions:
     timeout: float | None = None       # wall s per world; None: TIMEOUT_BASE_S + TIMEOUT_PER_SIM_S * max_sim_time
     state: str = "estimated"
     perception: str = "map"            # map | lidar: each world's scenario says so (--perception)
+    max_speed: float | None = None     # m/s: each world's scenario max_speed (--max-speed); None: the default
     generator: GeneratorParams = field(default_factory=GeneratorParams)
     keep_bags: bool = True             # False: a world's bag is deleted once its paths and plots are made
     plots: bool = True                 # False: no plots of each world (the sweep's grid is drawn)
@@ -104,6 +106,11 @@ class SweepOptions:
             raise SweepError(f"--state must be one of {list(STATES)}, got {self.state!r}")
         if self.perception not in PERCEPTIONS:
             raise SweepError(f"--perception must be one of {list(PERCEPTIONS)}, got {self.perception!r}")
+        if self.max_speed is not None:
+            try:
+                self.max_speed = robot.check_trot_speed("--max-speed", self.max_speed)
+            except ValueError as exc:
+                raise SweepError(str(exc)) from None
         if self.scheduler is not None:
             if not isinstance(self.scheduler, str) or not SCHEDULER_ADDRESS.match(self.scheduler):
                 raise SweepError(f"--scheduler must be a Dask scheduler address like tcp://HOST:8786, "
@@ -119,7 +126,9 @@ class SweepOptions:
         """The sweep's key (what its rows depend on) and its digest."""
         gen = self.generator.as_dict()
         key = f"{self.generator.key()}-{self.state}" + ("" if self.perception == "map" else f"-{self.perception}")
-        return {"seed": self.seed, "state": self.state, "perception": self.perception, "generator": gen, "key": key}
+        key += "" if self.max_speed is None else f"-v{self.max_speed:g}"
+        return {"seed": self.seed, "state": self.state, "perception": self.perception, "max_speed": self.max_speed,
+                "generator": gen, "key": key}
 
 
 @dataclass(frozen=True)
@@ -290,9 +299,13 @@ def _outcome(future) -> dict:
 
 # ---- the sweep -----------------------------------------------------------------------------
 
-def _with_perception(raw: dict, perception: str) -> dict:
-    """A world's scenario mapping with ``perception`` (the map's worlds stay as generated)."""
-    return raw if perception == "map" else {**raw, "perception": perception}
+def _scenario_of(raw: dict, options: SweepOptions) -> dict:
+    """A world's scenario mapping with the sweep's ``perception`` and ``max_speed`` (the map's
+    worlds at the default speed stay as generated)."""
+    extra = {} if options.perception == "map" else {"perception": options.perception}
+    if options.max_speed is not None:
+        extra["max_speed"] = options.max_speed
+    return {**raw, **extra}
 
 
 def world_dir(out: Path, index: int) -> Path:
@@ -301,7 +314,7 @@ def world_dir(out: Path, index: int) -> Path:
 
 def _differences(old: dict, new: dict) -> list[str]:
     diffs = []
-    for key in ("seed", "state", "perception"):
+    for key in ("seed", "state", "perception", "max_speed"):
         if old.get(key, "map" if key == "perception" else None) != new[key]:
             diffs.append(f"{key} {old.get(key)!r} (now {new[key]!r})")
     og, ng = old.get("generator") or {}, new["generator"]
@@ -453,7 +466,7 @@ def sweep(options: SweepOptions, runner=run_world, stream=None) -> dict:
     if rows:
         progress.note(f"resuming {out}: {len(rows)} worlds done in results.csv, {len(todo)} to run")
     run_id = uuid.uuid4().hex[:12]
-    tasks = [WorldTask(w.index, w.seed, yaml.safe_dump(_with_perception(w.raw, options.perception), sort_keys=False),
+    tasks = [WorldTask(w.index, w.seed, yaml.safe_dump(_scenario_of(w.raw, options), sort_keys=False),
                        str(world_dir(out, w.index)),
                        options.state, _timeout(options, w), options.keep_bags, run_id, options.plots) for w in todo]
     by_index = {w.index: w for w in worlds}
