@@ -24,9 +24,12 @@ faults:
 """
 
 
-def _world(tmp_path, faults: str, goal_x: float = 3.0) -> str:
+def _world(tmp_path, faults: str, goal_x: float = 3.0, max_speed: float | None = None) -> str:
     path = tmp_path / "fault_walk.yaml"
-    path.write_text(WALK.replace("goal: {x: 3.0,", f"goal: {{x: {goal_x},") + faults)
+    text = WALK.replace("goal: {x: 3.0,", f"goal: {{x: {goal_x},")
+    if max_speed is not None:
+        text = text.replace("faults:\n", f"max_speed: {max_speed}\nfaults:\n")
+    path.write_text(text + faults)
     return str(path)
 
 
@@ -48,26 +51,30 @@ def _arrived(summary):
     assert not summary["fell"] and summary["final_distance_m"] <= 0.25
 
 
-# Sim: to the 3 m goal (about 9 s), since surviving the shove at 3 s means arriving.
-def test_a_shove_while_walking_and_drops_on_odom_are_survived(tmp_path):
-    """60 N sideways for 0.1 s at t = 3 s while trotting, 5 % of /odom lost on its way to both
-    planners (the state topic that crosses nodes in the composed loop): the goal is reached."""
-    world = _world(tmp_path, "  - {type: shove, t: 3.0, duration: 0.1, force: [0, 60, 0]}\n"
-                             "  - {type: drop, topic: /odom, fraction: 0.05, seed: 1}\n")
+# Sim: to the 4.5 m goal at max_speed 1 m/s (about 9 s; full speed from about 3 s to 5 s),
+# since surviving the shove at 3.5 s means arriving.
+def test_a_shove_at_one_metre_per_second_and_drops_on_odom_are_survived(tmp_path):
+    """60 N sideways for 0.1 s at t = 3.5 s while trotting at 1 m/s, 5 % of /odom lost on its way
+    to both planners (the state topic that crosses nodes in the composed loop): the goal is reached."""
+    world = _world(tmp_path, "  - {type: shove, t: 3.5, duration: 0.1, force: [0, 60, 0]}\n"
+                             "  - {type: drop, topic: /odom, fraction: 0.05, seed: 1}\n", goal_x=4.5, max_speed=1.0)
     summary = run_scenario(RunOptions(scenario=world, out=tmp_path / "run", quiet=True, plots=False))
     _arrived(summary)
+    assert summary["max_speed_m_s"] == 1.0 and summary["max_base_speed_m_s"] > 0.9, summary["max_base_speed_m_s"]
     (on, t_on), (off, t_off) = [(f["action"], f["at_sim_time_s"]) for f in summary["faults"]]
-    assert (on, off) == ("shove_on", "shove_off") and 3.0 <= t_on < 3.05 and t_off - t_on == pytest.approx(0.1, abs=0.03)
+    assert (on, off) == ("shove_on", "shove_off") and 3.5 <= t_on < 3.55 and t_off - t_on == pytest.approx(0.1, abs=0.03)
     drops = summary["topic_faults"]["/odom"]
     assert drops["readers_in_this_process"] == 2 and drops["dropped"] > 0
     assert drops["dropped"] / (drops["dropped"] + drops["passed"]) < 0.15     # about 5 % of a few hundred takes
     truth = bag.base_trajectory(tmp_path / "run" / "bag", topics.GROUND_TRUTH_ODOM)
-    during = (truth.t >= 3.0) & (truth.t <= 4.0)
-    pushed = np.max(np.abs(truth.y[during] - truth.y[np.searchsorted(truth.t, 3.0)]))
+    speed_at_shove = _max_speed(truth, 3.0, 3.5, window=0.48)
+    assert speed_at_shove > 0.9, speed_at_shove                      # it was shoved at speed
+    during = (truth.t >= 3.5) & (truth.t <= 4.5)
+    pushed = np.max(np.abs(truth.y[during] - truth.y[np.searchsorted(truth.t, 3.5)]))
     assert pushed > 0.02, pushed         # the shove moved the robot
     assert summary["min_base_height_m"] > 0.2, summary["min_base_height_m"]
-    print(f"shove: lateral displacement {pushed:.3f} m; min base height {summary['min_base_height_m']} m; "
-          f"final distance {summary['final_distance_m']} m; /odom drops {drops}")
+    print(f"shove at {speed_at_shove:.2f} m/s: lateral displacement {pushed:.3f} m; min base height "
+          f"{summary['min_base_height_m']} m; final distance {summary['final_distance_m']} m; /odom drops {drops}")
 
 
 # Sim: to the 2.2 m goal (about 9 s); the kill at 2 s and the restart at 4 s leave 1.5 s to settle,

@@ -36,55 +36,76 @@ def test_trots_in_place_for_six_seconds(executor):
     assert w.bridge.sim.counters["clipped_steps"] == 0
 
 
-# Sim 11 s: 2 s to get up to speed, then 8 s for the mean speed to within 10 %.
-def test_trots_forward_at_half_a_metre_per_second(executor):
+# Sim 10.5 s: a step of /cmd_vel to 1 m/s at 1 s (followed at cmd_accel 0.5 m/s^2: full speed
+# from 3 s), 4 s at it, a step back to 0 at 7 s (standing still from 9 s), the stand gait at 9.5 s.
+def test_speed_steps_to_one_metre_per_second_and_back(executor):
     w = Walker(executor)
     w.start_trotting()
-    w.command(vx=0.5)
-    w.run_until(11.0)
-    assert not w.bridge.sim.fallen
-    a = w.array(t_from=3.0)                       # after the 2 s it takes to get up to speed
-    duration = a[-1, 0] - a[0, 0]
-    mean_speed = (a[-1, 1] - a[0, 1]) / duration
-    assert mean_speed == pytest.approx(0.5, rel=0.10)
-    assert abs(w.array(t_from=1.0)[:, 2]).max() < 0.3              # lateral drift
-    assert w.nmpc.counters["failures"] == 0
-
-
-# Sim 7 s: from 2 s on the turn rate is steady; 5 s of it is 2.5 rad, enough for 15 %.
-def test_turns_in_place(executor):
-    w = Walker(executor)
-    w.start_trotting()
-    w.command(wz=0.5)
+    w.command(vx=1.0)
     w.run_until(7.0)
+    assert not w.bridge.sim.fallen
+    a = w.array(t_from=3.5)
+    mean_speed = (a[-1, 1] - a[0, 1]) / (a[-1, 0] - a[0, 0])
+    assert mean_speed == pytest.approx(1.0, rel=0.05)
+    ramp = w.array(t_from=1.0)
+    ramp = ramp[ramp[:, 0] < 2.5]
+    assert ramp[:, 7].max() < 0.9                                   # the step is followed, not jumped
+    w.command(0.0, 0.0, 0.0)
+    w.run_until(9.5)
+    w.set_gait("stand")
+    w.run_until(10.5)
+    assert not w.bridge.sim.fallen and w.nmpc.ctl.gait == "stand"
+    b = w.array(t_from=10.0)
+    assert np.abs(np.diff(b[:, 1:3], axis=0)).max() < 0.005        # standing still
+    walked = w.array(t_from=1.0)
+    assert abs(walked[:, 2]).max() < 0.15                           # lateral drift over 6 m
+    assert np.degrees(np.abs(walked[:, 4:6])).max() < 10.0
+    assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0
+
+
+# Sim 8.5 s: 1 rad/s on a zero linear /cmd_vel from 1 s (reached at 1.7 s); from 2 s on, 6.5 s
+# of it: more than a full turn, over which the drift is judged.
+def test_turns_in_place_at_one_radian_per_second(executor):
+    w = Walker(executor)
+    w.start_trotting()
+    w.command(wz=1.0)
+    w.run_until(8.5)
     assert not w.bridge.sim.fallen
     a = w.array(t_from=2.0)
     turned = np.unwrap(a[:, 6])
+    assert turned[-1] - turned[0] > 2 * math.pi
     rate = (turned[-1] - turned[0]) / (a[-1, 0] - a[0, 0])
-    assert rate == pytest.approx(0.5, rel=0.15)
-    assert np.hypot(a[-1, 1] - a[0, 1], a[-1, 2] - a[0, 2]) < 0.3
+    assert rate == pytest.approx(1.0, rel=0.05)
+    assert np.hypot(a[:, 1] - a[0, 1], a[:, 2] - a[0, 2]).max() < 0.05     # drift within 5 cm
+    assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0
 
 
-# Sim 12 s: 6 s on the 1 m circle (2.4 rad), then 1 s to stop and 2 s to stand.
-def test_walks_a_circle_then_stops_and_stands(executor):
+# Sim 13 s: /cmd_vel 1 m/s and 0.8 rad/s (a 1.25 m radius, 0.8 m/s^2 of centripetal acceleration:
+# the body planner's max_lateral_accel) from 1 s, steady from 3 s; 5.5 s of it from 3.5 s (4.4 rad),
+# then 2 s to stop and 1.5 s to stand.
+def test_walks_a_circle_at_one_metre_per_second_then_stops_and_stands(executor):
     w = Walker(executor)
     w.start_trotting()
-    w.command(vx=0.4, wz=0.4)        # radius 1 m
+    w.command(vx=1.0, wz=0.8)
     w.run_until(9.0)
     assert not w.bridge.sim.fallen
-    a = w.array(t_from=3.0)
+    a = w.array(t_from=3.5)
     turned = np.unwrap(a[:, 6])
-    assert turned[-1] - turned[0] > 0.4 * 6.0 * 0.85
-    center = np.array([a[0, 1] - math.sin(a[0, 6]), a[0, 2] + math.cos(a[0, 6])])
-    radius = np.hypot(a[:, 1] - center[0], a[:, 2] - center[1])
-    assert np.abs(radius - 1.0).max() < 0.35
+    assert turned[-1] - turned[0] == pytest.approx(0.8 * (a[-1, 0] - a[0, 0]), rel=0.05)
+    x, y = a[:, 1], a[:, 2]                   # the circle walked (a least-squares fit): round and 1.25 m
+    cx, cy, c = np.linalg.lstsq(np.column_stack([2 * x, 2 * y, np.ones_like(x)]), x ** 2 + y ** 2, rcond=None)[0]
+    radius = math.sqrt(c + cx ** 2 + cy ** 2)
+    assert radius == pytest.approx(1.0 / 0.8, rel=0.08)
+    assert np.abs(np.hypot(x - cx, y - cy) - radius).max() < 0.05
+    assert np.degrees(np.abs(a[:, 4:6])).max() < 10.0
     # back to stand: stop, then switch the gait
     w.command(0.0, 0.0, 0.0)
-    w.run_until(10.0)
+    w.run_until(11.5)
     w.set_gait("stand")
-    w.run_until(12.0)
+    w.run_until(13.0)
     assert not w.bridge.sim.fallen and w.nmpc.ctl.gait == "stand"
     st = w.bridge.sim.state()
     assert st.foot_contact.all()
-    b = w.array(t_from=11.5)
+    b = w.array(t_from=12.5)
     assert np.abs(np.diff(b[:, 1:3], axis=0)).max() < 0.005        # standing still
+    assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0

@@ -51,16 +51,18 @@ def _check_estimate(summary, bag_dir):
 
 
 # One lockstep run of each of the paper's two worlds and the cluttered one, on the state
-# estimate (the default), made once (conftest.closed_loop) and looked at by the five tests
-# below; its xdist_group keeps them on one worker. Sim time: to the goal (the scenario's
-# max_sim_time bounds it), since reaching it safely is what is asserted.
+# estimate (the default), at the trot's top speed (max_speed 1 m/s; the default is 0.5: the
+# short walks and the fault runs walk at it), made once (conftest.closed_loop) and looked at by
+# the tests below; its xdist_group keeps them on one worker. Sim time: to the goal (the
+# scenario's max_sim_time bounds it), since reaching it safely is what is asserted.
 PAPER_WORLDS = [pytest.param(name, marks=pytest.mark.xdist_group(f"run:{name}"))
                 for name in ("paper_single_obstacle", "paper_two_obstacles", "cluttered")]
+PAPER_RUN = {"plots": True, "max_speed": 1.0}
 
 
 @pytest.fixture(scope="module", params=PAPER_WORLDS)
 def paper_run(request, closed_loop):
-    return closed_loop(request.param, plots=True)
+    return closed_loop(request.param, **PAPER_RUN)
 
 
 def test_a_paper_world_is_reached_safely(paper_run):
@@ -70,6 +72,7 @@ def test_a_paper_world_is_reached_safely(paper_run):
     assert summary["layout"] == "composed"
     assert summary["min_clearance_m"] > 0.2
     assert summary["tracking_rms_m"] < 0.15
+    assert summary["max_speed_m_s"] == 1.0 and 0.6 < summary["max_base_speed_m_s"] < 1.1, summary["max_base_speed_m_s"]
 
 
 def test_a_paper_world_is_walked_on_an_estimate_within_its_bounds(paper_run):
@@ -111,7 +114,7 @@ def test_a_paper_runs_bag_holds_the_transforms_and_the_robot_model(closed_loop):
     same stamps; the feet through the published links (on the ground truth's base) are where
     MuJoCo's kinematics of the same state puts them (1 mm), and on the floor when in contact.
     One world (the transforms do not depend on it): the run of paper_run's paper_two_obstacles."""
-    paper_run = closed_loop("paper_two_obstacles", plots=True)
+    paper_run = closed_loop("paper_two_obstacles", **PAPER_RUN)
     import mujoco
     import pinocchio as pin
 
