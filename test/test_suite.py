@@ -47,7 +47,7 @@ def test_ctrl_c_in_a_closed_loop_test_ends_the_suite_within_ten_seconds_with_its
     rclpy's default Context (rclpy's own SIGINT handler is then installed in that worker)."""
     started = tmp_path / "started"
     first = "test/test_suite.py::test_an_init_of_rclpys_default_context_installs_rclpys_sigint_handler"
-    target = "test/test_locomotion.py::test_trots_forward_at_half_a_metre_per_second"
+    target = "test/test_locomotion.py::test_speed_steps_to_one_metre_per_second_and_back"
     env = dict(os.environ, LEGGED_NAV_TEST_STARTED=str(started))
     proc = subprocess.Popen([sys.executable, str(HERE / "run_suite.py"), "--workers", "1", first, target,
                              "-p", "no:cacheprovider"],
@@ -55,7 +55,7 @@ def test_ctrl_c_in_a_closed_loop_test_ends_the_suite_within_ten_seconds_with_its
                             start_new_session=True)
     try:
         deadline = time.monotonic() + 300
-        while not (started.exists() and "test_trots_forward" in started.read_text()):
+        while not (started.exists() and "test_speed_steps" in started.read_text()):
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
             time.sleep(0.2)
         time.sleep(3.0)                     # into the loop: the nodes are built, the robot trots
