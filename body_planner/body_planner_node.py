@@ -57,7 +57,7 @@ SPECS = [
                 robot.MAX_TROT_YAW_RATE),
     params.Spec("max_accel", 0.5, "acceleration limit along the path, m/s^2", 0.01, 10.0),
     params.Spec("max_yaw_accel", 1.5, "yaw acceleration limit, rad/s^2", 0.01, 20.0),
-    params.Spec("max_lateral_accel", 0.8, "centripetal acceleration limit on curves (curvature x speed^2), m/s^2",
+    params.Spec("max_lateral_accel", 0.6, "centripetal acceleration limit on curves (curvature x speed^2), m/s^2",
                 0.01, 10.0),
     params.Spec("resample_step", 0.02, "arc-length grid of the smoothed path, m", 0.001, 0.5),
     params.Spec("smoothing_window", 21, "moving-average window on x, y, points (odd; 1: off)", 1, 401,

@@ -15,8 +15,8 @@ singular at the goal and far too slow elsewhere). This module
 2. **times it with a speed profile the Go1 can walk**: the largest speed v(s) below
    ``max_speed``, below ``max_yaw_rate / |kappa|`` (the yaw follows the tangent, so its
    rate is kappa v), below ``sqrt(max_lateral_accel / |kappa|)`` (the centripetal
-   acceleration kappa v^2 the trot holds on a curve: at 1 m/s on a 1 m radius it fell, on
-   1.25 m it held) and below ``sqrt(max_yaw_accel / (2 |kappa'|))``, reached with an
+   acceleration kappa v^2 the trot holds on a curve: at 1 m/s it held 0.7 m/s^2 for 25 s and fell
+   at 0.75 and 0.8 within 25 s) and below ``sqrt(max_yaw_accel / (2 |kappa'|))``, reached with an
    acceleration of at most ``max_accel`` (and ``max_yaw_accel / (2 |kappa|)``, so that
    d(kappa v)/dt = kappa' v^2 + kappa a stays within ``max_yaw_accel``), and brought to
    zero at the end of the path: the classic forward/backward pass over v^2, with a
@@ -84,7 +84,7 @@ class BodyPlannerSettings:
     max_yaw_rate: float = 0.8         # rad/s (at most robot.MAX_TROT_YAW_RATE)
     max_accel: float = 0.5            # m/s^2, along the path
     max_yaw_accel: float = 1.5        # rad/s^2
-    max_lateral_accel: float = 0.8    # m/s^2, kappa v^2 on curves (at 1 m/s, a radius of at least 1.25 m)
+    max_lateral_accel: float = 0.6    # m/s^2, kappa v^2 on curves (at 1 m/s, a radius of at least 1.67 m)
     height: float | None = None       # m, standing base height (None: the Go1's nominal stance)
     resample_step: float = 0.02       # m, arc-length grid of the smoothed path
     smoothing_window: int = 21        # points of the moving average on x, y (odd; 1: off)

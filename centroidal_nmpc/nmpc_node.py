@@ -53,7 +53,7 @@ SPECS = [
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 1.5, "yaw rate limit, rad/s", 0.0, 4.0),
-    params.Spec("max_lateral_accel", 0.8, "centripetal acceleration limit |v| |wz| of /cmd_vel (its yaw rate is "
+    params.Spec("max_lateral_accel", 0.6, "centripetal acceleration limit |v| |wz| of /cmd_vel (its yaw rate is "
                 "clamped), m/s^2", 0.01, 10.0),
     params.Spec("cmd_accel", 0.5, "how fast the /cmd_vel velocity is followed, m/s^2", 0.01, 20.0),
     params.Spec("cmd_yaw_accel", 1.5, "how fast the /cmd_vel yaw rate is followed, rad/s^2", 0.01, 50.0),

@@ -29,7 +29,14 @@ from legged_density_planner.common.validation import finite_number
 GAITS = ("stand", "trot", "pace", "walk")
 MAX_REFERENCE_OFFSET = 2.0   # m between a body reference at its receipt and the robot's last base
 COUNTERS = ("updates", "failures", "clamped_cmd_vel", "rejected_inputs", "body_references", "held_gait_starts",
-            "resumed_gaits")
+            "resumed_gaits", "held_stands")
+# A stand asked for while the robot walks faster than this (m/s, or turns faster than
+# STAND_YAW_RATE rad/s) waits: the /cmd_vel reference is brought to rest (at cmd_accel) and the
+# stand starts once the robot is slower. Asked for at 1 m/s, the stand planted four feet under a
+# trunk still moving at 1 m/s: six failed updates in a row, and the robot fell 0.9 s later.
+# A safe stand after repeated failures is not held (the MPC is what is failing).
+STAND_SPEED = 0.1
+STAND_YAW_RATE = 0.3
 # A walking gait starts from the stand only after this many updates in a row, each at most
 # STEADY_GAP_NODES MPC dt after the one before: the loop is following the MPC. A restarted NMPC
 # solved once while the control loop held its safe stand without it, then 0.21 s of sim later;
@@ -49,7 +56,8 @@ RESUME_AFTER_SOLVED = 10
 @dataclass(frozen=True)
 class RunnerSettings:
     """Teleoperation limits (|vx|, |vy| in m/s, |wz| in rad/s; ``max_lateral_accel`` m/s^2 on
-    |v| |wz|, the centripetal acceleration of the arc: the trot fell at 1 m/s on a 1 m radius), how
+    |v| |wz|, the centripetal acceleration of the arc: at 1 m/s the trot held 0.7 m/s^2 for 25 s and
+    fell at 0.75 and 0.8 within 25 s), how
     fast the teleoperation twist may change (``cmd_accel`` m/s^2, ``cmd_yaw_accel`` rad/s^2) and
     input timeouts (sim s)."""
 
@@ -60,7 +68,7 @@ class RunnerSettings:
     reference_timeout: float = 1.0
     cmd_accel: float = 0.5
     cmd_yaw_accel: float = 1.5
-    max_lateral_accel: float = 0.8
+    max_lateral_accel: float = 0.6
 
     def __post_init__(self):
         for name in ("max_vx", "max_vy", "max_wz"):
@@ -118,6 +126,8 @@ class NmpcRunner:
         self.steady_updates = 0     # updates in a row at most STEADY_GAP_NODES dt apart
         self._held_gait: str | None = None                       # a walking gait held back (logged once)
         self._resume_gait: str | None = None     # the gait asked for before a failures' safe stand
+        self._safe_stand = False                 # the stand asked for is the failures' safe stand
+        self._stand_held = False                 # a stand held while the robot moves (logged once)
         self.solved_in_a_row = 0
 
     # ---- inputs (any thread) ------------------------------------------------------------
@@ -202,6 +212,7 @@ class NmpcRunner:
         with self._lock:
             self._gait = name
             self._resume_gait = None            # what the outside asks for now wins
+            self._safe_stand = False
 
     @property
     def requested_gait(self) -> str:
@@ -218,7 +229,7 @@ class NmpcRunner:
         events, held = [], False
         with self._lock:
             if self._resume_gait is not None and self.solved_in_a_row >= RESUME_AFTER_SOLVED:
-                self._gait, self._resume_gait = self._resume_gait, None
+                self._gait, self._resume_gait, self._safe_stand = self._resume_gait, None, False
                 self.counters["resumed_gaits"] += 1
                 events.append(LogEvent("info", f"gait {self._gait} asked for again after {self.solved_in_a_row} "
                                                "solved updates in the safe stand"))
@@ -228,7 +239,20 @@ class NmpcRunner:
         last = self._last_update_t
         steady = last is not None and state.t - last <= STEADY_GAP_NODES * dt + 1e-9
         self.steady_updates = self.steady_updates + 1 if steady else 0
-        if gait == self.ctl.gait:
+        moving = (math.hypot(state.base_lin_vel[0], state.base_lin_vel[1]) > STAND_SPEED
+                  or abs(state.base_ang_vel[2]) > STAND_YAW_RATE)
+        hold_stand = gait == "stand" and self.ctl.gait != "stand" and moving and not self._safe_stand
+        if hold_stand:
+            cmd = (np.zeros(2), 0.0)                # slow down first (a body reference stops on its own)
+            if not self._stand_held:
+                self._stand_held = True
+                self.counters["held_stands"] += 1
+                events.append(LogEvent("info", f"gait stand held at t = {state.t:.3f} s while the robot moves "
+                                               f"({math.hypot(*state.base_lin_vel[:2]):.2f} m/s): slowing down "
+                                               "first"))
+        else:
+            self._stand_held = False
+        if gait == self.ctl.gait or hold_stand:
             self._held_gait = None
         else:
             if self.ctl.gait == "stand" and self.steady_updates < STEADY_UPDATES:
@@ -255,7 +279,7 @@ class NmpcRunner:
             if out.request_stand:
                 if self._gait != "stand":
                     self._resume_gait = self._gait
-                self._gait = "stand"
+                self._gait, self._safe_stand = "stand", True
             self.counters["updates"] += 1
             self.counters["held_gait_starts"] += held
             if not out.ok:
@@ -282,6 +306,11 @@ class NmpcRunner:
         if state.t - cmd_time > limits.cmd_vel_timeout:
             v, wz = np.zeros(2), 0.0
         self.teleop.max_accel, self.teleop.max_yaw_accel = limits.cmd_accel, limits.cmd_yaw_accel
+        if self.ctl.schedule.gait_at(state.t).is_stand:
+            # standing, a /cmd_vel does not move the robot (its reference is held at the robot): the
+            # teleoperation starts from rest where the robot is once a walking gait begins (integrated
+            # meanwhile, it ran 0.3 m ahead and the robot reached 1.06 m/s catching up)
+            self.teleop.reset()
         start = (0.0, 0.0, 0.0)
         if self.teleop.pose is None and body is not None:     # taking over: from the body reference's twist
             _, yaw, vel, yaw_rate = body[0].sample(state.t)

@@ -9,7 +9,7 @@ body_planner:
     max_yaw_rate: 0.8         # rad/s (the yaw follows the tangent: yaw rate = curvature * speed)
     max_accel: 0.5            # m/s^2 along the path (start, slow-downs, the stop at the goal)
     max_yaw_accel: 1.5        # rad/s^2
-    max_lateral_accel: 0.8    # m/s^2 on curves (curvature x speed^2): at 1 m/s a radius of at least 1.25 m
+    max_lateral_accel: 0.6    # m/s^2 on curves (curvature x speed^2): at 1 m/s a radius of at least 1.67 m
     # smoothing (the paper's code: moving average window 21 on x, y, vx, vy; first-order filter on yaw)
     resample_step: 0.02       # m, the path is resampled on this arc-length grid first
     smoothing_window: 21      # points (odd) of the centred moving average on x, y: 0.4 m

@@ -21,7 +21,7 @@ centroidal_nmpc:
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5
     max_wz: 1.5               # rad/s
-    max_lateral_accel: 0.8    # m/s^2 on |v| |wz| (the yaw rate is clamped): at 1 m/s, a radius of at least 1.25 m
+    max_lateral_accel: 0.6    # m/s^2 on |v| |wz| (the yaw rate is clamped): at 1 m/s, a radius of at least 1.67 m
     cmd_accel: 0.5            # m/s^2: the /cmd_vel velocity is followed this fast (a velocity smoother)
     cmd_yaw_accel: 1.5        # rad/s^2: the same for its yaw rate
     cmd_vel_timeout: 0.5      # s of sim time without /cmd_vel -> zero velocity

@@ -216,7 +216,7 @@ def test_timing_respects_the_limits_and_stops_at_the_goal(settings):
 def test_at_the_trots_top_speed_a_curve_is_taken_within_the_lateral_acceleration():
     """At max_speed 1 m/s and max_yaw_rate 1.5 rad/s a 1 m radius would be taken at 1 m/s with
     1 m/s^2 of centripetal acceleration (the trot fell there); the profile takes it at
-    sqrt(max_lateral_accel / kappa), 0.89 m/s, and the straights at full speed."""
+    sqrt(max_lateral_accel / kappa), 0.77 m/s, and the straights at full speed."""
     fast = BodyPlannerSettings(height=HEIGHT, max_speed=1.0, max_yaw_rate=1.5, smoothing_window=1,
                                yaw_filter_length=0.0)
     radius = 1.0

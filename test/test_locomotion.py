@@ -36,20 +36,24 @@ def test_trots_in_place_for_six_seconds(executor):
     assert w.bridge.sim.counters["clipped_steps"] == 0
 
 
-# Sim 10.5 s: a step of /cmd_vel to 1 m/s at 1 s (followed at cmd_accel 0.5 m/s^2: full speed
-# from 3 s), 4 s at it, a step back to 0 at 7 s (standing still from 9 s), the stand gait at 9.5 s.
+# Sim 10.5 s: a step of /cmd_vel to 1 m/s at 0.5 s while standing, the trot asked for at 0.7 s
+# (followed at cmd_accel 0.5 m/s^2: full speed from about 3 s), 4 s at it, a step back to 0 at
+# 7 s (standing still from 9 s), the stand gait at 9.5 s.
 def test_speed_steps_to_one_metre_per_second_and_back(executor):
     w = Walker(executor)
-    w.start_trotting()
-    w.command(vx=1.0)
+    w.run_until(0.5)
+    w.command(vx=1.0)                       # the stand holds its reference at the robot
+    w.run_until(0.7)
+    assert np.hypot(*w.array(t_from=0.5)[:, 1:3].T).max() < 0.02
+    w.set_gait("trot")                      # stand to trot under a command
     w.run_until(7.0)
     assert not w.bridge.sim.fallen
     a = w.array(t_from=3.5)
     mean_speed = (a[-1, 1] - a[0, 1]) / (a[-1, 0] - a[0, 0])
     assert mean_speed == pytest.approx(1.0, rel=0.05)
     ramp = w.array(t_from=1.0)
-    ramp = ramp[ramp[:, 0] < 2.5]
-    assert ramp[:, 7].max() < 0.9                                   # the step is followed, not jumped
+    ramp = ramp[ramp[:, 0] < 2.0]
+    assert ramp[:, 7].max() < 0.8                                   # the step is followed, not jumped
     w.command(0.0, 0.0, 0.0)
     w.run_until(9.5)
     w.set_gait("stand")
@@ -80,30 +84,28 @@ def test_turns_in_place_at_one_radian_per_second(executor):
     assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0
 
 
-# Sim 13 s: /cmd_vel 1 m/s and 0.8 rad/s (a 1.25 m radius, 0.8 m/s^2 of centripetal acceleration:
-# the body planner's max_lateral_accel) from 1 s, steady from 3 s; 5.5 s of it from 3.5 s (4.4 rad),
-# then 2 s to stop and 1.5 s to stand.
+# Sim 13 s: /cmd_vel 1 m/s and 0.6 rad/s (a 1.67 m radius, 0.6 m/s^2 of centripetal acceleration:
+# max_lateral_accel) from 1 s, steady from 3 s; 5.5 s of it from 3.5 s (3.3 rad),
+# then the stand asked for at 1 m/s, the command still on: about 2 s to slow down, then the stand.
 def test_walks_a_circle_at_one_metre_per_second_then_stops_and_stands(executor):
     w = Walker(executor)
     w.start_trotting()
-    w.command(vx=1.0, wz=0.8)
+    w.command(vx=1.0, wz=0.6)
     w.run_until(9.0)
     assert not w.bridge.sim.fallen
     a = w.array(t_from=3.5)
     turned = np.unwrap(a[:, 6])
-    assert turned[-1] - turned[0] == pytest.approx(0.8 * (a[-1, 0] - a[0, 0]), rel=0.05)
-    x, y = a[:, 1], a[:, 2]                   # the circle walked (a least-squares fit): round and 1.25 m
+    assert turned[-1] - turned[0] == pytest.approx(0.6 * (a[-1, 0] - a[0, 0]), rel=0.05)
+    x, y = a[:, 1], a[:, 2]                   # the circle walked (a least-squares fit): round and 1.67 m
     cx, cy, c = np.linalg.lstsq(np.column_stack([2 * x, 2 * y, np.ones_like(x)]), x ** 2 + y ** 2, rcond=None)[0]
     radius = math.sqrt(c + cx ** 2 + cy ** 2)
-    assert radius == pytest.approx(1.0 / 0.8, rel=0.08)
+    assert radius == pytest.approx(1.0 / 0.6, rel=0.08)
     assert np.abs(np.hypot(x - cx, y - cy) - radius).max() < 0.05
     assert np.degrees(np.abs(a[:, 4:6])).max() < 10.0
-    # back to stand: stop, then switch the gait
-    w.command(0.0, 0.0, 0.0)
-    w.run_until(11.5)
+    # the stand asked for while walking at 1 m/s: held (the command set aside) until the robot is slow
     w.set_gait("stand")
     w.run_until(13.0)
-    assert not w.bridge.sim.fallen and w.nmpc.ctl.gait == "stand"
+    assert not w.bridge.sim.fallen and w.nmpc.ctl.gait == "stand" and w.nmpc.counters["held_stands"] == 1
     st = w.bridge.sim.state()
     assert st.foot_contact.all()
     b = w.array(t_from=12.5)

@@ -115,14 +115,15 @@ def test_cmd_vel_is_clamped_counted_and_non_finite_refused(model):
 
 
 def test_cmd_vel_yaw_rate_is_clamped_to_the_lateral_acceleration(model):
-    """1 m/s with 1.5 rad/s is a 0.67 m radius at 1.5 m/s^2 (the trot fell on 1 m at 1 m/s): the
-    yaw rate goes to max_lateral_accel / |v|, sign kept; turning in place is not limited by it."""
+    """1 m/s with 1.5 rad/s is a 0.67 m radius at 1.5 m/s^2 (the trot fell on 1 m at 1 m/s, and
+    at 0.75 m/s^2 within 25 s): the yaw rate goes to max_lateral_accel / |v|, sign kept; turning in
+    place is not limited by it."""
     runner = make_runner(model)
     assert runner.set_cmd_vel(1.0, 0.0, -1.5, 0.0) and runner.counters["clamped_cmd_vel"] == 1
-    assert runner.cmd_vel == pytest.approx((1.0, 0.0, -0.8))
-    assert runner.set_cmd_vel(0.6, 0.45, 1.5, 0.1) and runner.cmd_vel[2] == pytest.approx(0.8 / 0.75)   # |v| 0.75
+    assert runner.cmd_vel == pytest.approx((1.0, 0.0, -0.6))
+    assert runner.set_cmd_vel(0.6, 0.45, 1.5, 0.1) and runner.cmd_vel[2] == pytest.approx(0.6 / 0.75)   # |v| 0.75
     assert not runner.set_cmd_vel(0.0, 0.0, 1.5, 0.2) and runner.cmd_vel == (0.0, 0.0, 1.5)
-    assert not runner.set_cmd_vel(0.5, 0.0, 1.5, 0.3)                   # 0.75 m/s^2: within it
+    assert not runner.set_cmd_vel(0.3, 0.0, 1.5, 0.3)                   # 0.45 m/s^2: within it
 
 
 def test_limits_are_validated():
@@ -171,6 +172,48 @@ def test_a_walking_gait_starts_only_once_the_updates_come_at_the_mpc_rate(model)
     runner.request_gait("stand")                                # and a stand is taken at once
     runner.update(standing(gap))
     assert runner.steady_updates == 0 and runner.ctl.schedule.current.is_stand
+
+
+def moving(t: float, vx: float = 0.8, wz: float = 0.0) -> RobotState:
+    state = standing(t)
+    return RobotState(t, state.base_pos, state.base_quat, np.array([vx, 0.0, 0.0]), np.array([0.0, 0.0, wz]),
+                      state.q, state.dq, state.foot_contact)
+
+
+def test_a_stand_asked_for_while_walking_waits_until_the_robot_is_slow(model, monkeypatch):
+    """Asked for at 1 m/s, the stand planted four feet under a trunk still at 1 m/s and the robot
+    fell. Now it is held while the robot moves faster than STAND_SPEED (or turns faster than
+    STAND_YAW_RATE), logged and counted once, the /cmd_vel reference brought to rest meanwhile;
+    then it starts. A failures' safe stand is not held."""
+    def trotting_runner(**limits):
+        runner = make_runner(model, **limits)
+        runner.request_gait("trot")
+        for k in range(STEADY_UPDATES + 1):
+            runner.update(standing(k * DT))
+        assert runner.ctl.gait == "trot"
+        return runner, (STEADY_UPDATES + 1) * DT
+
+    runner, t = trotting_runner(cmd_accel=1e6, cmd_yaw_accel=1e6)
+    seen = spy_references(runner, monkeypatch)
+    runner.set_cmd_vel(0.8, 0.0, 0.0, t)
+    runner.update(moving(t))
+    runner.request_gait("stand")
+    up = runner.update(moving(t + DT))
+    assert runner.ctl.gait == "trot" and f"gait stand held at t = {t + DT:.3f} s while the robot moves" in \
+        up.events[0].text
+    assert np.allclose(seen[-1].vel[1:], 0.0)                  # the command set aside: to rest at once here
+    up = runner.update(moving(t + 2 * DT, vx=0.0, wz=0.5))     # turning: still held, logged once
+    assert runner.ctl.gait == "trot" and not up.events and runner.counters["held_stands"] == 1
+    runner.update(moving(t + 3 * DT, vx=0.05))                 # slow: the stand starts
+    assert runner.ctl.schedule.gait_at(t + 3 * DT + 1.0).is_stand and runner.counters["held_stands"] == 1
+    # the safe stand after repeated failures is taken at once, moving or not
+    runner, t = trotting_runner(failures=1)
+    failing = lambda *a: (None, False, "QP not solved: test", 0)  # noqa: E731
+    monkeypatch.setattr(runner.ctl.mpc, "_solve_qp", failing)
+    monkeypatch.setattr(runner.ctl.mpc, "_solve_sparse_qp", failing)
+    assert runner.update(moving(t)).output.request_stand
+    runner.update(moving(t + DT))
+    assert runner.ctl.schedule.gait_at(t + DT + 1.0).is_stand and runner.counters["held_stands"] == 0
 
 
 def test_updates_are_due_every_dt(model):
