@@ -21,15 +21,12 @@ def from_twist(t0: float, pos_xy, yaw0: float, v_body_xy, yaw_rate: float, heigh
     times = t0 + dt * np.arange(n)
     target = np.array([v_body_xy[0], v_body_xy[1], yaw_rate], float)
     twist = np.tile(target, (n, 1))
-    if start is not None:
-        current = np.array(start, float)
-        for k in range(n):
-            if k > 0:
-                current = slew(current, target, max_accel * dt, max_yaw_accel * dt)
-            twist[k] = current
     if start is None:
         yaw = yaw0 + yaw_rate * (times - t0)
     else:
+        twist[0] = start
+        for k in range(1, n):
+            twist[k] = slew(twist[k - 1], target, max_accel * dt, max_yaw_accel * dt)
         yaw = np.empty(n)
         yaw[0] = yaw0
         yaw[1:] = yaw0 + np.cumsum(0.5 * dt * (twist[1:, 2] + twist[:-1, 2]))
@@ -41,7 +38,7 @@ def from_twist(t0: float, pos_xy, yaw0: float, v_body_xy, yaw_rate: float, heigh
     for k in range(1, n):      # exact for constant speed along the arc is not needed at this dt
         pos[k, :2] = pos[k - 1, :2] + 0.5 * dt * (vel[k - 1, :2] + vel[k, :2])
     pos[:, 2] = height
-    return BaseReference(times, pos, yaw, vel, twist[:, 2].copy() if start is not None else np.full(n, float(yaw_rate)))
+    return BaseReference(times, pos, yaw, vel, twist[:, 2].copy())
 
 
 def slew(current, target, max_step: float, max_yaw_step: float) -> np.ndarray:
@@ -67,12 +64,12 @@ class TwistIntegrator:
     (rad) of the robot so it cannot run away after a push or a stall.
 
     The commanded twist is followed at most ``max_accel`` (m/s^2) and ``max_yaw_accel``
-    (rad/s^2) fast, as a velocity smoother does: the integrator keeps the twist it has
-    reached (``twist``, body frame; at the first reference after a reset, ``start_twist``: the
-    runner gives the twist of the body reference it takes over from, so a hand-over at speed is
-    no step to 0), and each reference runs from it to the command within those limits. A step of /cmd_vel
-    from 0 to 1 m/s made the trunk pitch and the robot fall within 0.7 s; the default 0.5
-    m/s^2 is the body planner's ``max_accel``.
+    (rad/s^2) fast, as a velocity smoother does: the integrator keeps the twist it has reached
+    (``twist``, body frame; at the first reference after a reset, ``start_twist``: the runner
+    gives the twist of the body reference it takes over from, so a hand-over at speed is no step
+    to 0), and each reference runs from it to the command within those limits. A step of
+    /cmd_vel from 0 to 1 m/s made the trunk pitch and the robot fall within 0.7 s; the default
+    0.5 m/s^2 is the body planner's ``max_accel``.
     """
 
     def __init__(self, max_lead: float = 0.3, max_yaw_lead: float = 0.5, max_accel: float = 0.5,

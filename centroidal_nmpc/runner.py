@@ -56,10 +56,9 @@ RESUME_AFTER_SOLVED = 10
 @dataclass(frozen=True)
 class RunnerSettings:
     """Teleoperation limits (|vx|, |vy| in m/s, |wz| in rad/s; ``max_lateral_accel`` m/s^2 on
-    |v| |wz|, the centripetal acceleration of the arc: at 1 m/s the trot held 0.7 m/s^2 for 25 s and
-    fell at 0.75 and 0.8 within 25 s), how
-    fast the teleoperation twist may change (``cmd_accel`` m/s^2, ``cmd_yaw_accel`` rad/s^2) and
-    input timeouts (sim s)."""
+    |v| |wz|, the centripetal acceleration of the arc: at 1 m/s the trot held 0.7 m/s^2 for 25 s
+    and fell at 0.75 and 0.8 within 25 s), how fast the teleoperation twist may change
+    (``cmd_accel`` m/s^2, ``cmd_yaw_accel`` rad/s^2) and input timeouts (sim s)."""
 
     max_vx: float = 1.0
     max_vy: float = 0.5
@@ -234,14 +233,14 @@ class NmpcRunner:
                 events.append(LogEvent("info", f"gait {self._gait} asked for again after {self.solved_in_a_row} "
                                                "solved updates in the safe stand"))
             gait, body, limits = self._gait, self._body, self._limits
-            cmd, cmd_time = self._cmd, self._cmd_time
+            cmd, cmd_time, safe_stand = self._cmd, self._cmd_time, self._safe_stand
         dt = self.ctl.settings.mpc.dt
         last = self._last_update_t
         steady = last is not None and state.t - last <= STEADY_GAP_NODES * dt + 1e-9
         self.steady_updates = self.steady_updates + 1 if steady else 0
         moving = (math.hypot(state.base_lin_vel[0], state.base_lin_vel[1]) > STAND_SPEED
                   or abs(state.base_ang_vel[2]) > STAND_YAW_RATE)
-        hold_stand = gait == "stand" and self.ctl.gait != "stand" and moving and not self._safe_stand
+        hold_stand = gait == "stand" and self.ctl.gait != "stand" and moving and not safe_stand
         if hold_stand:
             cmd = (np.zeros(2), 0.0)                # slow down first (a body reference stops on its own)
             if not self._stand_held:
@@ -307,10 +306,10 @@ class NmpcRunner:
             v, wz = np.zeros(2), 0.0
         self.teleop.max_accel, self.teleop.max_yaw_accel = limits.cmd_accel, limits.cmd_yaw_accel
         if self.ctl.schedule.gait_at(state.t).is_stand:
-            # standing, a /cmd_vel does not move the robot (its reference is held at the robot): the
-            # teleoperation starts from rest where the robot is once a walking gait begins (integrated
-            # meanwhile, it ran 0.3 m ahead and the robot reached 1.06 m/s catching up)
-            self.teleop.reset()
+            # standing, a /cmd_vel does not move the reference (the pose is held): it starts from
+            # rest once a walking gait begins (integrated meanwhile, the reference ran 0.3 m ahead and
+            # the robot reached 1.06 m/s catching up)
+            v, wz = np.zeros(2), 0.0
         start = (0.0, 0.0, 0.0)
         if self.teleop.pose is None and body is not None:     # taking over: from the body reference's twist
             _, yaw, vel, yaw_rate = body[0].sample(state.t)

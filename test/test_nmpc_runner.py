@@ -49,38 +49,56 @@ def body_reference(t0: float):
     return from_twist(t0, (0.0, 0.0), 0.0, (0.4, 0.0), 0.0, 0.3, 1.0, DT)
 
 
+def trotting(model, **limits):
+    """A runner that trots (the trot asked for and held STEADY_UPDATES updates) and the sim time
+    of its next update."""
+    runner = make_runner(model, **limits)
+    runner.request_gait("trot")
+    for k in range(STEADY_UPDATES + 1):
+        runner.update(standing(k * DT))
+    assert runner.ctl.gait == "trot"
+    return runner, (STEADY_UPDATES + 1) * DT
+
+
 def test_fresh_body_reference_is_tracked_then_cmd_vel_when_stale(model, monkeypatch):
-    runner = make_runner(model, reference_timeout=0.1)
+    runner, t = trotting(model, reference_timeout=0.1)
     seen = spy_references(runner, monkeypatch)
-    ref = body_reference(0.0)
-    runner.set_body_reference(ref, 0.0)
-    runner.set_cmd_vel(0.2, 0.1, 0.3, 0.0)
-    up = runner.update(standing(0.09))                      # 0.09 s old: fresh
+    ref = body_reference(t)
+    runner.set_body_reference(ref, t)
+    runner.set_cmd_vel(0.2, 0.1, 0.3, t)
+    up = runner.update(standing(t + 0.09))                  # 0.09 s old: fresh
     assert up.reference_source == "body_planner" and seen[-1] is ref
-    up = runner.update(standing(0.12))                      # 0.12 s old: stale
+    up = runner.update(standing(t + 0.12))                  # 0.12 s old: stale
     assert up.reference_source == "cmd_vel" and seen[-1] is not ref
     assert [e.level for e in up.events] == ["warning"] and "timed out" in up.events[0].text
     # the teleop twist, at yaw 0: world = body; from the body reference's twist, reached at cmd_accel
-    pos, yaw, vel, yaw_rate = seen[-1].sample(0.12)
+    pos, yaw, vel, yaw_rate = seen[-1].sample(t + 0.12)
     np.testing.assert_allclose(vel, [0.4, 0.0, 0.0], atol=1e-12)     # the body reference's 0.4 m/s
-    pos, yaw, vel, yaw_rate = seen[-1].sample(0.12 + 0.5)
+    pos, yaw, vel, yaw_rate = seen[-1].sample(t + 0.12 + 0.5)
     np.testing.assert_allclose(vel[:2], [0.2 * math.cos(yaw), 0.2 * math.sin(yaw)] + 0.1 * np.array(
         [-math.sin(yaw), math.cos(yaw)]), atol=1e-4)          # (sampled between nodes)
     assert yaw_rate == pytest.approx(0.3)
-    up = runner.update(standing(0.15))
+    up = runner.update(standing(t + 0.15))
     assert up.reference_source == "cmd_vel" and up.events == ()     # dropped: warned once
     assert runner.counters["body_references"] == 1 and runner.reference_source == "cmd_vel"
 
 
-def test_cmd_vel_is_zero_after_its_timeout(model, monkeypatch):
-    runner = make_runner(model, cmd_vel_timeout=0.2, cmd_accel=1e6, cmd_yaw_accel=1e6)     # no smoothing
+def test_cmd_vel_is_zero_after_its_timeout_and_not_followed_standing(model, monkeypatch):
+    runner, t = trotting(model, cmd_vel_timeout=0.2, cmd_accel=1e6, cmd_yaw_accel=1e6)     # no smoothing
     seen = spy_references(runner, monkeypatch)
-    runner.set_cmd_vel(0.2, 0.0, 0.3, 0.0)
-    runner.update(standing(0.2))
-    assert seen[-1].sample(0.2 + DT)[2][0] == pytest.approx(0.2, abs=1e-4)    # from rest at once
-    runner.update(standing(0.21))
-    _, _, vel, yaw_rate = seen[-1].sample(0.21)
+    runner.set_cmd_vel(0.2, 0.0, 0.3, t)
+    runner.update(standing(t + 0.2))
+    assert np.hypot(*seen[-1].sample(t + 0.2 + DT)[2][:2]) == pytest.approx(0.2, abs=1e-4)    # at once
+    runner.update(standing(t + 0.21))
+    _, _, vel, yaw_rate = seen[-1].sample(t + 0.21)
     assert np.all(vel == 0.0) and yaw_rate == 0.0
+    # standing, a /cmd_vel does not move the reference: the pose is held where it was
+    runner = make_runner(model)
+    seen = spy_references(runner, monkeypatch)
+    runner.set_cmd_vel(0.5, 0.0, 0.5, 0.0)
+    for k in range(5):
+        runner.update(standing(k * DT))
+    assert np.all(seen[-1].vel == 0.0) and np.all(seen[-1].pos[:, :2] == 0.0) and np.all(seen[-1].yaw == 0.0)
 
 
 def test_a_body_reference_arriving_during_an_update_is_kept(model, monkeypatch):
@@ -185,15 +203,7 @@ def test_a_stand_asked_for_while_walking_waits_until_the_robot_is_slow(model, mo
     fell. Now it is held while the robot moves faster than STAND_SPEED (or turns faster than
     STAND_YAW_RATE), logged and counted once, the /cmd_vel reference brought to rest meanwhile;
     then it starts. A failures' safe stand is not held."""
-    def trotting_runner(**limits):
-        runner = make_runner(model, **limits)
-        runner.request_gait("trot")
-        for k in range(STEADY_UPDATES + 1):
-            runner.update(standing(k * DT))
-        assert runner.ctl.gait == "trot"
-        return runner, (STEADY_UPDATES + 1) * DT
-
-    runner, t = trotting_runner(cmd_accel=1e6, cmd_yaw_accel=1e6)
+    runner, t = trotting(model, cmd_accel=1e6, cmd_yaw_accel=1e6)
     seen = spy_references(runner, monkeypatch)
     runner.set_cmd_vel(0.8, 0.0, 0.0, t)
     runner.update(moving(t))
@@ -207,7 +217,7 @@ def test_a_stand_asked_for_while_walking_waits_until_the_robot_is_slow(model, mo
     runner.update(moving(t + 3 * DT, vx=0.05))                 # slow: the stand starts
     assert runner.ctl.schedule.gait_at(t + 3 * DT + 1.0).is_stand and runner.counters["held_stands"] == 1
     # the safe stand after repeated failures is taken at once, moving or not
-    runner, t = trotting_runner(failures=1)
+    runner, t = trotting(model, failures=1)
     failing = lambda *a: (None, False, "QP not solved: test", 0)  # noqa: E731
     monkeypatch.setattr(runner.ctl.mpc, "_solve_qp", failing)
     monkeypatch.setattr(runner.ctl.mpc, "_solve_sparse_qp", failing)
