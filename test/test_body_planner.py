@@ -213,6 +213,16 @@ def test_timing_respects_the_limits_and_stops_at_the_goal(settings):
     assert np.allclose(p[:2], raw[-1]) and np.allclose(v, 0.0) and w == 0.0
 
 
+def _quarter_turn(settings, straight: float, radius: float, points: int, after: float):
+    """A path: ``straight`` m along x, a left quarter circle of ``radius`` (``points`` points),
+    ``after`` m along y; timed from rest: (t, pos, vel, yaw_rate, speed) of its samples."""
+    arc = np.array([[straight + radius * math.sin(a), radius * (1 - math.cos(a))]
+                    for a in np.linspace(0, math.pi / 2, points)])
+    raw = np.vstack([line((0, 0), (straight, 0))[:-1], arc, line(arc[-1], arc[-1] + (0, after))[1:]])
+    t, pos, vel, _, yaw_rate = sampled(join(smooth_path(raw, settings), 0.0, REST, settings))
+    return t, pos, vel, yaw_rate, np.linalg.norm(vel, axis=1)
+
+
 def test_at_the_trots_top_speed_a_curve_is_taken_within_the_lateral_acceleration():
     """At max_speed 1 m/s and max_yaw_rate 1.5 rad/s a 1 m radius would be taken at 1 m/s with
     1 m/s^2 of centripetal acceleration (the trot fell there); the profile takes it at
@@ -220,12 +230,7 @@ def test_at_the_trots_top_speed_a_curve_is_taken_within_the_lateral_acceleration
     fast = BodyPlannerSettings(height=HEIGHT, max_speed=1.0, max_yaw_rate=1.5, smoothing_window=1,
                                yaw_filter_length=0.0)
     radius = 1.0
-    arc = np.array([[4.0 + radius * math.sin(a), radius * (1 - math.cos(a))]
-                    for a in np.linspace(0, math.pi / 2, 80)])
-    raw = np.vstack([line((0, 0), (4, 0))[:-1], arc, line(arc[-1], arc[-1] + (0, 5))[1:]])
-    trajectory = join(smooth_path(raw, fast), 0.0, REST, fast)
-    t, pos, vel, yaw, yaw_rate = sampled(trajectory)
-    speed = np.linalg.norm(vel, axis=1)
+    t, pos, vel, yaw_rate, speed = _quarter_turn(fast, 4.0, radius, 80, 5.0)
     mid_arc = np.hypot(pos[:, 0] - 4.0, pos[:, 1] - 1.0) < 1.02
     mid_arc &= (pos[:, 0] > 4.2) & (pos[:, 1] < 0.8)
     bound = math.sqrt(fast.max_lateral_accel / radius)
@@ -235,13 +240,7 @@ def test_at_the_trots_top_speed_a_curve_is_taken_within_the_lateral_acceleration
 
 
 def test_slows_down_where_the_path_curves():
-    radius = 0.4
-    arc = np.array([[2.0 + radius * math.sin(a), radius * (1 - math.cos(a))]
-                    for a in np.linspace(0, math.pi / 2, 40)])
-    raw = np.vstack([line((0, 0), (2, 0))[:-1], arc, line(arc[-1], arc[-1] + (0, 3))[1:]])
-    trajectory = join(smooth_path(raw, S), 0.0, REST, S)
-    t, pos, vel, yaw, yaw_rate = sampled(trajectory)
-    speed = np.linalg.norm(vel, axis=1)
+    t, pos, vel, yaw_rate, speed = _quarter_turn(S, 2.0, 0.4, 40, 3.0)
     on_arc = (pos[:, 0] > 2.1) & (pos[:, 1] < 0.3)
     assert speed[on_arc].max() < 0.8 * S.max_speed             # yaw rate = v kappa <= max_yaw_rate ...
     assert np.abs(yaw_rate).max() == pytest.approx(S.max_yaw_rate, rel=0.01)   # ... is what binds
