@@ -56,3 +56,8 @@ def test_the_speed_reached_is_over_a_trot_cycle():
     assert report.max_window_speed(t[:200], np.zeros((200, 2))) is None
     still = report.max_window_speed(t, np.column_stack([np.full_like(t, 2.0), np.ones_like(t)]))
     assert still == 0.0
+    live = report.WindowSpeed(0.48)            # the live supervisor's: one window of samples kept
+    for ti, xi in zip(t, x):
+        live.add(float(ti), float(xi), 0.0)
+        assert len(live.samples) <= 0.48 / 0.002 + 2
+    assert live.max == speed

@@ -40,6 +40,7 @@ the live run's summary.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 from dataclasses import replace
@@ -175,18 +176,33 @@ def tracking_rms(odom, references, plans) -> float | None:
     return round(math.sqrt(total / n), 4) if n else None
 
 
+class WindowSpeed:
+    """The highest planar speed averaged over ``window`` s, sample by sample (the live supervisor
+    and a bag's report both feed it): at each sample j, |xy(j) - xy(i)| / (t(j) - t(i)) with i the
+    latest earlier sample at least ``window`` before it. Keeps only the samples of the last window."""
+
+    def __init__(self, window: float = SPEED_WINDOW_S):
+        self.window = window
+        self.samples = collections.deque()      # (t, x, y), the oldest at least window before the newest
+        self.max = None                         # None until the samples span the window
+
+    def add(self, t: float, x: float, y: float) -> None:
+        samples = self.samples
+        samples.append((t, x, y))
+        while len(samples) > 1 and t - samples[1][0] >= self.window:
+            samples.popleft()
+        t0, x0, y0 = samples[0]
+        if t - t0 >= self.window:
+            speed = math.hypot(x - x0, y - y0) / (t - t0)
+            self.max = speed if self.max is None else max(self.max, speed)
+
+
 def max_window_speed(times, xy, window: float = SPEED_WINDOW_S) -> float | None:
-    """The highest planar speed averaged over ``window`` s: max over samples i of
-    |xy(j) - xy(i)| / (t(j) - t(i)), j the first sample at least ``window`` after i; None when
-    the samples span less than ``window``."""
-    t = np.asarray(times, float)
-    p = np.asarray(xy, float).reshape(len(t), 2)
-    if len(t) < 2 or t[-1] - t[0] < window:
-        return None
-    j = np.searchsorted(t, t + window, side="left")
-    i = np.flatnonzero(j < len(t))
-    j = j[i]
-    return float(np.max(np.hypot(*(p[j] - p[i]).T) / (t[j] - t[i])))
+    """:class:`WindowSpeed` over these samples; None when they span less than ``window``."""
+    speed = WindowSpeed(window)
+    for t, (x, y) in zip(np.asarray(times, float), np.asarray(xy, float).reshape(-1, 2)):
+        speed.add(float(t), float(x), float(y))
+    return speed.max
 
 
 def odom_sample(msg) -> tuple:

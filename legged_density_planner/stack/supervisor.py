@@ -16,7 +16,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, topics
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
-from legged_density_planner.stack.report import FALL_HEIGHT, estimation_errors, max_window_speed, odom_sample
+from legged_density_planner.stack.report import FALL_HEIGHT, WindowSpeed, estimation_errors, odom_sample
 
 #: Sim seconds a run goes on after the planner stopped, at most, for the robot to stand.
 PLANNER_STOP_GRACE_S = 3.0
@@ -59,7 +59,7 @@ class Supervisor:
         self.min_clearance = math.inf
         self.min_height = math.inf      # the lowest true base height after the start
         self.tracking_sq, self.tracking_n = 0.0, 0
-        self.track = []                 # (t, x, y) of every true sample taken: max_base_speed
+        self.window_speed = WindowSpeed()   # max_base_speed: the true base's speed over a trot cycle
         self.tracking_error = None      # m: the newest base position against the body reference (xy)
         self.reference = None
         self.settled_since = None
@@ -116,7 +116,7 @@ class Supervisor:
         self.speed = float(np.linalg.norm(v_body[:2]))
         self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT and not self.laid_down())
         self.min_height = min(self.min_height, float(pos[2]))
-        self.track.append((self.t, float(pos[0]), float(pos[1])))
+        self.window_speed.add(self.t, float(pos[0]), float(pos[1]))
         for o in self.world.obstacles:
             clearance = math.hypot(pos[0] - o.center[0], pos[1] - o.center[1]) - o.physical_radius
             self.min_clearance = min(self.min_clearance, clearance)
@@ -194,12 +194,9 @@ class Supervisor:
         return reason
 
     def max_base_speed(self) -> float | None:
-        """The base's highest planar speed over a trot cycle (report.max_window_speed), None
-        before half a second of samples."""
-        if len(self.track) < 2:
-            return None
-        track = np.array(self.track)
-        return max_window_speed(track[:, 0], track[:, 1:])
+        """The base's highest planar speed over a trot cycle (report.WindowSpeed), None before
+        half a second of samples."""
+        return self.window_speed.max
 
     def estimation(self) -> dict | None:
         """The estimate against the truth over the run (report.estimation_errors), None without an estimator."""
