@@ -52,6 +52,7 @@ class MpcSettings:
     max_consecutive_failures: int = 5
     time_budget_ms: float = 0.0           # ms of the run's clock an update may take (realtime: see
                                           # ClockRate); 0: the iteration bounds only
+    update_period: float = 0.0            # s between updates (at most dt); 0: dt, an update per node
 
     def __post_init__(self):
         if self.nodes < 2:
@@ -68,10 +69,17 @@ class MpcSettings:
             raise ValueError(f"qp_form must be 'condensed' or 'sparse', got {self.qp_form!r}")
         if not (0.0 <= self.time_budget_ms < 1e5):
             raise ValueError(f"time_budget_ms must be in [0, 1e5), got {self.time_budget_ms}")
+        if not (self.update_period == 0.0 or 0.001 <= self.update_period <= self.dt):
+            raise ValueError(f"update_period must be 0 (dt) or in [0.001, dt = {self.dt}] s, got {self.update_period}")
 
     @property
     def horizon(self) -> float:
         return self.nodes * self.dt
+
+    @property
+    def period(self) -> float:
+        """s between updates: ``update_period``, or dt."""
+        return self.update_period or self.dt
 
 
 @dataclass(frozen=True)
@@ -149,6 +157,7 @@ def friction_matrix(mu: float) -> np.ndarray:
 @dataclass
 class _Workspace:
     U: np.ndarray | None = None
+    stamp: float | None = None            # the run's time of U's first node (None: not known)
     qp: ProxQP | None = None              # the condensed form's warm-started dense solver
     failures_in_a_row: int = 0
     failures_total: int = 0
@@ -239,10 +248,16 @@ class CentroidalNMPC:
             S[rows, k * NU:(k + 1) * NU] = B[k]
         return S
 
-    def initial_guess(self, problem: MpcProblem, U_grav: np.ndarray) -> np.ndarray:
+    def initial_guess(self, problem: MpcProblem, U_grav: np.ndarray, stamp: float | None = None) -> np.ndarray:
+        """The previous solution shifted to this update's nodes: by the nodes elapsed since it
+        (rounded; one without stamps), so an update every ``update_period`` < dt shifts by none
+        or one, and a late one by as many as it missed."""
         if self.ws.U is None:
             return U_grav
-        U = np.vstack([self.ws.U[1:], self.ws.U[-1:]])        # shift by one node
+        shift = 1
+        if stamp is not None and self.ws.stamp is not None:
+            shift = min(max(int(round((stamp - self.ws.stamp) / self.settings.dt)), 0), self.settings.nodes)
+        U = np.vstack([self.ws.U[shift:], np.repeat(self.ws.U[-1:], shift, axis=0)])
         # legs whose contact changed take the gravity share; swinging legs carry nothing
         mask = np.repeat(problem.contacts, 3, axis=1)
         U = np.where(mask, U, 0.0)
@@ -284,7 +299,7 @@ class CentroidalNMPC:
         self._budget_hit = self._inexact = False
         timings = {"model": 0.0, "build": 0.0, "solve": 0.0}
         U_ref = gravity_forces(self.model, problem.contacts, problem.feet, problem.x_ref[:-1, 0:3])
-        U = self.initial_guess(problem, U_ref)
+        U = self.initial_guess(problem, U_ref, stamp)
         lo, hi = self._bounds(problem.contacts)
         swing = np.flatnonzero(~np.repeat(problem.contacts.ravel(), 3))
         ok, status, iters = True, "solved", 0
@@ -333,10 +348,11 @@ class CentroidalNMPC:
             self.ws.failures_in_a_row += 1
             # the fallback (shifted previous solution, gravity shares) within the force box: the
             # gravity shares about a reference CoM far from the feet can exceed fz_max
-            U = np.clip(self.initial_guess(problem, U_ref).ravel(), lo, hi).reshape(n, NU)
+            U = np.clip(self.initial_guess(problem, U_ref, stamp).ravel(), lo, hi).reshape(n, NU)
             self.ws.U = U
             if self.ws.failures_in_a_row >= s.max_consecutive_failures:
                 status = f"repeated failures ({self.ws.failures_in_a_row}): {status}"
+        self.ws.stamp = stamp
         t0 = time.perf_counter()
         X = self.rollout(problem.x0, U, problem.feet)
         timings["model"] += (time.perf_counter() - t0) * 1e3

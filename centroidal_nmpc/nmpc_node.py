@@ -38,7 +38,10 @@ SPECS = [
     params.Spec("swing_height", 0.08, "swing apex above the ground, m", 0.0, 0.25, read_only=True),
     params.Spec("raibert_gain", 0.03, "foothold velocity feedback gain, s", 0.0, 0.5, read_only=True),
     params.Spec("nodes", 17, "MPC horizon nodes", 2, 60, read_only=True),
-    params.Spec("dt", 0.03, "MPC node duration and update period, s", 0.005, 0.1, read_only=True),
+    params.Spec("dt", 0.03, "MPC node duration (and the update period unless update_period is set), s", 0.005, 0.1,
+                read_only=True),
+    params.Spec("update_period", 0.0, "s between MPC updates, at most dt (0: dt, an update per node; 0.01: 100 Hz)",
+                0.0, 0.1, read_only=True),
     params.Spec("mu", 0.5, "friction pyramid coefficient", 0.05, 1.5, read_only=True),
     params.Spec("fz_max", 160.0, "max normal force per foot, N", 10.0, 500.0, read_only=True),
     params.Spec("sqp_iterations", 1, "SQP iterations per update", 1, 10, read_only=True),
@@ -48,7 +51,7 @@ SPECS = [
     params.Spec("mode", "lockstep", "the run's clock: lockstep (it waits for the NMPC; repeatable) or realtime",
                 choices=("lockstep", "realtime"), read_only=True),
     params.Spec("time_budget", -1.0, "s of the run's clock an update may take (the SQP stops at it, counted "
-                "as budget_exhausted); -1: dt in realtime, none in lockstep; 0: none (the iteration bounds "
+                "as budget_exhausted); -1: the update period in realtime, none in lockstep; 0: none (the iteration bounds "
                 "only)", -1.0, 10.0, read_only=True),
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
@@ -73,7 +76,7 @@ def time_budget(p: dict) -> float:
     if p["time_budget"] != -1.0:
         raise params.ParameterError(f"time_budget must be -1 (the default: dt in realtime) or in [0, 10] s, "
                                     f"got {p['time_budget']}")
-    return p["dt"] if p["mode"] == "realtime" else 0.0
+    return (p["update_period"] or p["dt"]) if p["mode"] == "realtime" else 0.0
 
 
 class CentroidalNmpcNode(StackNode):
@@ -86,12 +89,13 @@ class CentroidalNmpcNode(StackNode):
         p = params.declare(self, self.specs)
         params.install_validator(self, self.specs, self._on_parameters)
         self.p = p
-        mpc = MpcSettings(nodes=p["nodes"], dt=p["dt"], mu=p["mu"], fz_max=p["fz_max"],
-                          sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"], qp_max_iter=p["qp_max_iter"],
-                          time_budget_ms=time_budget(p) * 1e3)
-        settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
-                                      swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
         try:
+            mpc = MpcSettings(nodes=p["nodes"], dt=p["dt"], mu=p["mu"], fz_max=p["fz_max"],
+                              sqp_iterations=p["sqp_iterations"], qp_form=p["qp_form"],
+                              qp_max_iter=p["qp_max_iter"], time_budget_ms=time_budget(p) * 1e3,
+                              update_period=p["update_period"])
+            settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
+                                          swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
             self.runner = NmpcRunner(settings, RunnerSettings(**{k: p[k] for k in LIMITS}))
         except ValueError as exc:
             raise params.ParameterError(str(exc)) from exc
@@ -116,7 +120,7 @@ class CentroidalNmpcNode(StackNode):
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
                                  LATEST, raw=True)      # CDR bytes read straight into arrays (ros.cdr)
         self.get_logger().info(
-            f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, gait {p['gait']} (period {p['period']} s), "
+            f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, an update every {mpc.period} s, gait {p['gait']} (period {p['period']} s), "
             f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
 
     def _now(self) -> float:

@@ -110,7 +110,7 @@ class NmpcRunner:
         self.ctl = LocomotionController(settings, model)
         self._limits = limits or RunnerSettings()
         self.teleop = TwistIntegrator(max_accel=self._limits.cmd_accel, max_yaw_accel=self._limits.cmd_yaw_accel)
-        self.timer = UpdateTimer(period_ms=settings.mpc.dt * 1e3)   # an update longer than dt is an overrun
+        self.timer = UpdateTimer(period_ms=settings.mpc.period * 1e3)   # an update longer than its period: an overrun
         self.counters = {name: 0 for name in COUNTERS}
         self.next_update: float | None = None
         self.last_status = "no update yet"
@@ -266,7 +266,7 @@ class NmpcRunner:
         t_start = time.perf_counter()
         reference, source = self._reference(state, body, cmd, cmd_time, limits, events)
         out = self.ctl.update(state, reference)
-        next_update = state.t + dt
+        next_update = state.t + self.ctl.settings.mpc.period
         if not out.ok:
             events.append(LogEvent("error", f"MPC update at t = {state.t:.3f} failed ({out.status}); "
                                             "shifted previous solution kept", throttle_s=1.0))
@@ -331,7 +331,7 @@ class NmpcRunner:
         ms = self.ctl.settings.mpc
         return dict(counters, gait=self.ctl.gait, last_status=self.last_status,
                     reference=self.reference_source, cold_retries=self.ctl.mpc.ws.cold_retries,
-                    nodes=ms.nodes, dt=ms.dt, time_budget_ms=ms.time_budget_ms,
+                    nodes=ms.nodes, dt=ms.dt, update_period=ms.period, time_budget_ms=ms.time_budget_ms,
                     standing_references=self.ctl.standing_references,
                     budget_exhausted=self.ctl.mpc.ws.budget_exhausted,
                     time_budget_wall_ms=round(self.ctl.mpc.budget_wall_ms, 3),

@@ -10,13 +10,14 @@ centroidal_nmpc:
     raibert_gain: 0.03        # s, foothold feedback k (v - v_ref)
     nodes: 17                 # horizon N (N dt = 0.51 s)
     dt: 0.03                  # s per node; the MPC updates once per node (33 Hz)
+    update_period: 0.0        # s between updates, at most dt; 0: dt (0.01: 100 Hz over the same nodes)
     mu: 0.5                   # friction pyramid coefficient (MuJoCo feet: 0.8)
     fz_max: 160.0             # N per foot
     sqp_iterations: 1         # real-time iteration
     qp_form: sparse           # sparse (states kept) | condensed (dense in the forces); see bench_nmpc
     qp_max_iter: 200          # ProxSuite iterations per QP
     mode: lockstep            # lockstep (the clock waits for the NMPC: repeatable) | realtime; as the bridge's
-    time_budget: -1.0         # s of the run's clock an update may take; -1: dt in realtime, none in lockstep;
+    time_budget: -1.0         # s of the run's clock an update may take; -1: the update period in realtime, none in lockstep;
                               # 0: the iteration bounds only
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5

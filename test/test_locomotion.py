@@ -67,6 +67,21 @@ def test_speed_steps_to_one_metre_per_second_and_back(executor):
     assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0
 
 
+# Sim 6 s: the NMPC updated at 100 Hz over its 17 nodes of 0.03 s (update_period 0.01); 1 m/s from
+# 1 s, judged from 3.5 s (full speed), 2.5 s of it.
+def test_trots_at_one_metre_per_second_with_the_nmpc_at_100_hz(executor):
+    w = Walker(executor, nmpc={"update_period": 0.01})
+    w.start_trotting()
+    w.command(vx=1.0)
+    w.run_until(6.0)
+    assert not w.bridge.sim.fallen
+    a = w.array(t_from=3.5)
+    assert (a[-1, 1] - a[0, 1]) / (a[-1, 0] - a[0, 0]) == pytest.approx(1.0, rel=0.05)
+    assert abs(w.array(t_from=1.0)[:, 2]).max() < 0.1
+    assert w.nmpc.counters["updates"] == pytest.approx(6.0 / 0.01, abs=3)
+    assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0
+
+
 # Sim 8.5 s: 1 rad/s on a zero linear /cmd_vel from 1 s (reached at 1.7 s); from 2 s on, 6.5 s
 # of it: more than a full turn, over which the drift is judged.
 def test_turns_in_place_at_one_radian_per_second(executor):

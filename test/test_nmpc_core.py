@@ -136,6 +136,26 @@ def test_failed_qp_keeps_the_shifted_solution_and_counts(model, monkeypatch, for
     assert mpc.solve(problem).request_stand
 
 
+def test_the_warm_start_shifts_by_the_nodes_elapsed(model):
+    """The previous solution is shifted by the nodes elapsed since its stamp (rounded): none a
+    third of a node later (100 Hz over 0.03 s nodes), one a node later, two at 2.2 nodes (a late
+    update), all of them and no more past the horizon; one without stamps, as before."""
+    settings = MpcSettings()
+    mpc = CentroidalNMPC(model, settings)
+    n, dt = settings.nodes, settings.dt
+    problem = _standing_problem(model, settings)
+    grav = np.zeros((n, 12))
+    mpc.ws.U = np.arange(n, dtype=float)[:, None] + np.ones((n, 12))        # node k carries k + 1
+    mpc.ws.stamp = 1.0
+    first = lambda U: U[:, 0]                                                  # noqa: E731
+    for stamp, shift in ((1.0 + dt / 3, 0), (1.0 + dt, 1), (1.0 + 2.2 * dt, 2), (1.0 + 3 * n * dt, n), (None, 1)):
+        guess = first(mpc.initial_guess(problem, grav, stamp))
+        expected = np.minimum(np.arange(n) + shift, n - 1) + 1.0
+        np.testing.assert_array_equal(guess, expected, err_msg=f"stamp {stamp}")
+    mpc.solve(problem, stamp=2.0)
+    assert mpc.ws.stamp == 2.0
+
+
 def test_sparse_and_condensed_forms_solve_the_same_qp(model):
     n = MpcSettings().nodes
     phase = (np.arange(n) // 8) % 2 == 0

@@ -237,6 +237,22 @@ def test_updates_are_due_every_dt(model):
     assert runner.counters["updates"] == 2 and len(runner.timer.samples_ms) == 2
 
 
+def test_updates_are_due_every_update_period_when_it_is_set(model):
+    """update_period 0.01 over nodes of dt = 0.03: 100 Hz, the horizon's nodes unchanged; the
+    status says both; a period longer than dt is refused, named."""
+    settings = LocomotionSettings(gait="stand", mpc=MpcSettings(dt=DT, update_period=0.01))
+    runner = NmpcRunner(settings, RunnerSettings(), model=model)
+    assert runner.update(standing(0.0)).next_update == pytest.approx(0.01)
+    assert not runner.due(0.005) and runner.due(0.01)
+    out = runner.update(standing(0.01)).output
+    assert out.dt == DT and len(out.forces) == settings.mpc.nodes
+    values = runner.status_values()
+    assert (values["dt"], values["update_period"]) == (DT, 0.01)
+    assert MpcSettings(dt=DT).period == DT
+    with pytest.raises(ValueError, match=r"update_period must be 0 \(dt\) or in \[0.001, dt = 0.03\] s, got 0.05"):
+        MpcSettings(dt=DT, update_period=0.05)
+
+
 def test_failed_solve_keeps_the_shifted_solution_then_requests_stand(model, monkeypatch):
     runner = make_runner(model, gait="trot", failures=2)
     good = runner.update(standing(0.0)).output
@@ -426,10 +442,13 @@ def test_the_nodes_budget_is_the_update_period_in_realtime_and_none_in_lockstep(
     from centroidal_nmpc.nmpc_node import time_budget
     from legged_density_planner.ros.params import ParameterError
 
-    assert time_budget({"time_budget": -1.0, "dt": 0.03, "mode": "realtime"}) == 0.03
-    assert time_budget({"time_budget": -1.0, "dt": 0.01, "mode": "realtime"}) == 0.01
-    assert time_budget({"time_budget": -1.0, "dt": 0.03, "mode": "lockstep"}) == 0.0
-    assert time_budget({"time_budget": 0.05, "dt": 0.03, "mode": "lockstep"}) == 0.05
-    assert time_budget({"time_budget": 0.0, "dt": 0.03, "mode": "realtime"}) == 0.0
+    def budget(time_budget_s, mode, dt=0.03, update_period=0.0):
+        return time_budget({"time_budget": time_budget_s, "dt": dt, "update_period": update_period, "mode": mode})
+    assert budget(-1.0, "realtime") == 0.03
+    assert budget(-1.0, "realtime", dt=0.01) == 0.01
+    assert budget(-1.0, "realtime", update_period=0.01) == 0.01          # 100 Hz over 0.03 s nodes
+    assert budget(-1.0, "lockstep") == 0.0
+    assert budget(0.05, "lockstep") == 0.05
+    assert budget(0.0, "realtime") == 0.0
     with pytest.raises(ParameterError, match=r"time_budget must be -1 .* got -0\.5"):
-        time_budget({"time_budget": -0.5, "dt": 0.03, "mode": "realtime"})
+        budget(-0.5, "realtime")

@@ -61,3 +61,32 @@ def test_the_speed_reached_is_over_a_trot_cycle():
         live.add(float(ti), float(xi), 0.0)
         assert len(live.samples) <= 0.48 / 0.002 + 2
     assert live.max == speed
+
+
+def test_a_nodes_parameter_is_set_for_a_run_and_checked(tmp_path, capsys):
+    """`legged-nav run --param NODE.NAME=VALUE` (e.g. the NMPC at 100 Hz): read as YAML, typed
+    and range-checked against the node's spec; every refusal names the node, the parameter and
+    the value, and the CLI exits 2."""
+    from legged_density_planner.stack.bringup import parse_parameter
+
+    assert parse_parameter("nmpc.update_period=0.01") == ("nmpc", "update_period", 0.01)
+    assert parse_parameter("body_planner.max_speed=1") == ("body_planner", "max_speed", 1.0)   # int -> float
+    assert parse_parameter("nmpc.gait=trot") == ("nmpc", "gait", "trot")
+    for text, words in [("nmpc.update_period", "needs NODE.NAME=VALUE"),
+                        ("robot.x=1", "node must be one of"),
+                        ("nmpc.bogus=1", "nmpc has no parameter 'bogus'"),
+                        ("nmpc.nodes=1.5", "must be an integer (default 17), got '1.5'"),
+                        ("nmpc.update_period=fast", "must be a number (default 0.0), got 'fast'"),
+                        ("nmpc.update_period=0.5", "'update_period' must be in [0.0, 0.1], got 0.5"),
+                        ("nmpc.gait=gallop", "'gait' must be one of")]:
+        with pytest.raises(ValueError) as info:
+            parse_parameter(text)
+        assert words in str(info.value), (text, str(info.value))
+    assert cli.main(["run", "open_field", "--out", str(tmp_path), "--param", "nmpc.nodes=1.5"]) == 2
+    err = capsys.readouterr().err
+    assert "--param nmpc.nodes: must be an integer" in err and "Traceback" not in err
+    # in range but longer than a node: refused by the node, naming it
+    assert cli.main(["run", "open_field", "--out", str(tmp_path / "b"), "--param", "nmpc.update_period=0.05",
+                     "--no-bag"]) == 2
+    err = capsys.readouterr().err
+    assert "update_period must be 0 (dt) or in [0.001, dt = 0.03] s, got 0.05" in err and "Traceback" not in err

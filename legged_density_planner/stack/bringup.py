@@ -213,6 +213,52 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
     return p
 
 
+def node_specs() -> dict:
+    """{bringup node name: its parameter specs} (what ``--param NODE.NAME=VALUE`` may set)."""
+    from body_planner import body_planner_node
+    from centroidal_nmpc import nmpc_node
+    from legged_density_planner.planning import planner_node
+    from mujoco_bridge import bridge_node
+    from obstacle_mapper import mapper_node
+    from state_estimator import estimator_node
+    from wbc_qp import wbc_node
+    return {"planner": planner_node.SPECS, "body_planner": body_planner_node.SPECS, "nmpc": nmpc_node.SPECS,
+            "wbc": wbc_node.SPECS, "bridge": bridge_node.SPECS, "estimator": estimator_node.SPECS,
+            "mapper": mapper_node.SPECS}
+
+
+def parse_parameter(text: str) -> tuple[str, str, object]:
+    """``NODE.NAME=VALUE`` (VALUE read as YAML: 0.01, true, trot) -> (node, name, value), checked
+    against the node's spec; a ValueError naming the node, the parameter and the value."""
+    key, sep, raw = str(text).partition("=")
+    node, dot, name = key.strip().partition(".")
+    if not sep or not dot or not node or not name:
+        raise ValueError(f"--param needs NODE.NAME=VALUE, got {text!r}")
+    specs = node_specs()
+    if node not in specs:
+        raise ValueError(f"--param {key}: node must be one of {sorted(specs)}, got {node!r}")
+    spec = next((s for s in specs[node] if s.name == name), None)
+    if spec is None:
+        raise ValueError(f"--param {key}: {node} has no parameter {name!r} "
+                         f"(it has: {', '.join(s.name for s in specs[node])})")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if isinstance(spec.default, str) and not isinstance(value, str):
+        value = str(value)
+    if type(value) is not type(spec.default) and not isinstance(spec.default, list):
+        kind = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(
+            type(spec.default), type(spec.default).__name__)
+        raise ValueError(f"--param {key}: must be {kind} (default {spec.default!r}), got {raw.strip()!r}")
+    problem = spec.problem(value)
+    if problem:
+        raise ValueError(f"--param {key}: {problem}")
+    return node, name, value
+
+
 def _lidar_mount_args(lidar) -> list[str]:
     """bag_recorder_node's --lidar-mount for a run with a lidar (base -> lidar on /tf_static)."""
     if lidar is None:
@@ -691,7 +737,8 @@ def _nmpc_summary(runner: Runner, sup: Supervisor) -> dict | None:
     if "dt" not in values:
         return None
     dt, nodes = float(values["dt"]), int(values["nodes"])
-    return {"rate_hz": round(1.0 / dt, 3), "horizon_s": round(nodes * dt, 6), "nodes": nodes,
+    period = float(values.get("update_period", dt))
+    return {"rate_hz": round(1.0 / period, 3), "horizon_s": round(nodes * dt, 6), "nodes": nodes,
             "time_budget_s": float(values["time_budget_ms"]) * 1e-3, "updates": int(values["updates"]),
             "budget_exhausted": int(values["budget_exhausted"])}
 

@@ -30,7 +30,7 @@ from legged_density_planner.common import faults as fault_specs
 from legged_density_planner.common.scenario import ScenarioError
 from legged_density_planner.planning import figures
 from legged_density_planner.stack import bag, foxglove_live, playback, report, sweep as sweeps, video
-from legged_density_planner.stack.bringup import RunOptions, run_scenario, run_stand
+from legged_density_planner.stack.bringup import RunOptions, parse_parameter, run_scenario, run_stand
 from legged_density_planner.stack.player import run_player
 from legged_density_planner.stack.worlds import GeneratorError, GeneratorParams
 
@@ -73,12 +73,16 @@ def _run(args) -> int:
         goal_changes.append((t, (x, y)))
     try:
         faults = [fault_specs.parse_cli_fault(text) for text in args.fault or []]
+        extra = {}
+        for text in args.param or []:
+            node, name, value = parse_parameter(text)
+            extra.setdefault(node, {})[name] = value
         options = RunOptions(scenario=args.scenario, out=Path(args.out), mode=args.mode, processes=run_processes(args),
                              separate_wbc=args.separate_wbc, video=args.video, max_sim_time=args.max_sim_time,
                              wbc_mode=args.wbc, goal_changes=goal_changes, record=not args.no_bag,
                              plots=not args.no_plots, fifo=args.fifo, mpc=args.mpc, visible=args.visible, domain_id=args.domain_id, state=args.state,
                              namespace=args.namespace, faults=faults, foxglove=args.foxglove,
-                             perception=args.perception, max_speed=args.max_speed)
+                             perception=args.perception, max_speed=args.max_speed, extra_parameters=extra)
         summary = run_scenario(options)
     except (ScenarioError, ValueError) as exc:
         print(f"legged-nav run: {exc}", file=sys.stderr)
@@ -206,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-speed", type=float, default=None, metavar="V",
                      help="the walk's speed limit along the path, m/s (the body planner's max_speed; at most "
                           "the trot's 1.0); overrides the scenario's max_speed")
+    run.add_argument("--param", action="append", metavar="NODE.NAME=VALUE",
+                     help="a node's parameter for this run, e.g. nmpc.update_period=0.01 (repeatable; NODE: "
+                          "planner, body_planner, nmpc, wbc, bridge, estimator, mapper; checked against its range)")
     run.add_argument("--wbc", choices=["qp", "baseline"], default="qp", help="leg controller")
     run.add_argument("--no-bag", action="store_true", help="record no rosbag2 (and draw no plots)")
     run.add_argument("--no-plots", action="store_true", help="record the rosbag2 but draw no plots from it")
