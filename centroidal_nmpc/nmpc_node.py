@@ -51,8 +51,8 @@ SPECS = [
     params.Spec("mode", "lockstep", "the run's clock: lockstep (it waits for the NMPC; repeatable) or realtime",
                 choices=("lockstep", "realtime"), read_only=True),
     params.Spec("time_budget", -1.0, "s of the run's clock an update may take (the SQP stops at it, counted "
-                "as budget_exhausted); -1: the update period in realtime, none in lockstep; 0: none (the iteration bounds "
-                "only)", -1.0, 10.0, read_only=True),
+                "as budget_exhausted); -1: the update period in realtime, none in lockstep; 0: none (the "
+                "iteration bounds only)", -1.0, 10.0, read_only=True),
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
     params.Spec("max_wz", 1.5, "yaw rate limit, rad/s", 0.0, 4.0),
@@ -74,8 +74,8 @@ def time_budget(p: dict) -> float:
     if p["time_budget"] >= 0.0:
         return p["time_budget"]
     if p["time_budget"] != -1.0:
-        raise params.ParameterError(f"time_budget must be -1 (the default: dt in realtime) or in [0, 10] s, "
-                                    f"got {p['time_budget']}")
+        raise params.ParameterError(f"time_budget must be -1 (the default: the update period in realtime) or in "
+                                    f"[0, 10] s, got {p['time_budget']}")
     return (p["update_period"] or p["dt"]) if p["mode"] == "realtime" else 0.0
 
 
@@ -120,8 +120,8 @@ class CentroidalNmpcNode(StackNode):
         self.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_body_reference,
                                  LATEST, raw=True)      # CDR bytes read straight into arrays (ros.cdr)
         self.get_logger().info(
-            f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, an update every {mpc.period} s, gait {p['gait']} (period {p['period']} s), "
-            f"mass {self.ctl.model.mass:.3f} kg from Pinocchio")
+            f"NMPC: {mpc.nodes} nodes x {mpc.dt} s, an update every {mpc.period} s, gait {p['gait']} "
+            f"(period {p['period']} s), mass {self.ctl.model.mass:.3f} kg from Pinocchio")
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
