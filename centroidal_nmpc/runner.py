@@ -109,7 +109,7 @@ class NmpcRunner:
         make_gait("trot", settings.period, settings.duty)      # validates period and duty
         self.ctl = LocomotionController(settings, model)
         self._limits = limits or RunnerSettings()
-        self.teleop = TwistIntegrator(max_accel=self._limits.cmd_accel, max_yaw_accel=self._limits.cmd_yaw_accel)
+        self.teleop = TwistIntegrator()     # its accelerations: the limits', set at each update (configure)
         self.timer = UpdateTimer(period_ms=settings.mpc.period * 1e3)   # an update longer than its period: an overrun
         self.counters = {name: 0 for name in COUNTERS}
         self.next_update: float | None = None

@@ -21,6 +21,7 @@ domain): the Context (in this process) and every node process get
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import shutil
@@ -38,14 +39,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
-from body_planner import body_planner_node
 from body_planner.body_planner_node import NODE_NAME as BODY_PLANNER_NODE, BodyPlannerNode
 from body_planner.core import BodyPlannerSettings
-from centroidal_nmpc import nmpc_node
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
 from legged_density_planner.common.lidar import LidarSpec
-from legged_density_planner.planning import planner_node
 from legged_density_planner.planning.planner_node import NODE_NAME as PLANNER_NODE, DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
 from legged_density_planner.ros.spin import lockstep_slice
@@ -56,14 +54,11 @@ from legged_density_planner.stack.injector import FaultInjector
 from legged_density_planner.stack.control_loop import ControlLoopNodes, compose
 from legged_density_planner.stack.recorder import NODE_NAME as RECORDER_NODE, BagRecorder
 from legged_density_planner.stack.supervisor import STATUS_TOPICS, Supervisor
-from mujoco_bridge import bridge_node, render
+from mujoco_bridge import render
 from mujoco_bridge.bridge_node import MujocoBridgeNode
 from mujoco_bridge.stand import StandController
-from obstacle_mapper import mapper_node
 from obstacle_mapper.mapper_node import NODE_NAME as MAPPER_NODE, ObstacleMapperNode
-from state_estimator import estimator_node
 from state_estimator.estimator_node import StateEstimatorNode
-from wbc_qp import wbc_node
 from wbc_qp.wbc_node import WbcNode
 
 MODULES = {"planner": "legged_density_planner.planning.planner_node", "body_planner": "body_planner.body_planner_node",
@@ -219,11 +214,13 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
     return p
 
 
+PARAMETER_NODES = ("planner", "body_planner", "nmpc", "wbc", "bridge", "estimator", "mapper")
+
+
 def node_specs() -> dict:
-    """{bringup node name: its parameter specs} (what ``--param NODE.NAME=VALUE`` may set)."""
-    return {"planner": planner_node.SPECS, "body_planner": body_planner_node.SPECS, "nmpc": nmpc_node.SPECS,
-            "wbc": wbc_node.SPECS, "bridge": bridge_node.SPECS, "estimator": estimator_node.SPECS,
-            "mapper": mapper_node.SPECS}
+    """{bringup node name: its parameter specs} (what ``--param NODE.NAME=VALUE`` may set), from
+    the node modules of :data:`MODULES` (imported above already)."""
+    return {name: importlib.import_module(MODULES[name]).SPECS for name in PARAMETER_NODES}
 
 
 def parse_parameter(text: str) -> tuple[str, str, object]:
