@@ -60,13 +60,15 @@ def walk(speed: float, radius: float | None, steady: float, nodes: int = 17, dt:
                             max_yaw_accel=limits.cmd_yaw_accel)
     wz = 0.0 if radius is None else speed / radius
     every = int(round(dt / sim.settings.control_dt))
+    # the command starts at an update's tick, so the ideal reference and the NMPC's see it at once
+    k_command = int(math.ceil(T_COMMAND / sim.settings.control_dt / every)) * every
     st, k, out = sim.state(), 0, None
     update_ms, log = [], []        # log: (t, x, y, ideal x, ideal y)
     fell_at = None
     while sim.time < T_JUDGE + steady:
         state = RobotState(st.time, st.base_pos, st.base_quat, st.base_lin_vel, st.base_ang_vel, st.q, st.dq,
                            st.foot_contact)
-        command = ((speed, 0.0), wz) if state.t >= T_COMMAND else ((0.0, 0.0), 0.0)
+        command = ((speed, 0.0), wz) if k >= k_command else ((0.0, 0.0), 0.0)
         ref_ideal = ideal.reference(state.t, state.base_pos[:2] if ideal.pose is None else (0.0, 0.0),
                                     state.yaw, *command, ctl.base_height, dt, dt)
         if k % every == 0:

@@ -55,6 +55,20 @@ def slew(current, target, max_step: float, max_yaw_step: float) -> np.ndarray:
     return out
 
 
+def _ramp_mean(start, end, elapsed: float, max_accel: float, max_yaw_accel: float) -> np.ndarray:
+    """The mean twist over ``elapsed`` s of a slew from ``start`` to ``end``: each part ramps at
+    its acceleration (the planar velocity along its difference vector) and then holds ``end``, so
+    a ramp shorter than the interval (a step, at infinite acceleration) is not averaged as if it
+    had taken all of it."""
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    if elapsed <= 0.0:
+        return end.copy()
+    ramp_xy = min(math.hypot(*(end[:2] - start[:2])) / max_accel, elapsed)
+    ramp_wz = min(abs(end[2] - start[2]) / max_yaw_accel, elapsed)
+    ramps = np.array([ramp_xy, ramp_xy, ramp_wz])
+    return end - 0.5 * (end - start) * ramps / elapsed
+
+
 class TwistIntegrator:
     """Teleoperation reference: integrates /cmd_vel into a reference pose that the robot chases.
 
@@ -70,6 +84,12 @@ class TwistIntegrator:
     to 0), and each reference runs from it to the command within those limits. A step of
     /cmd_vel from 0 to 1 m/s made the trunk pitch and the robot fall within 0.7 s; the default
     0.5 m/s^2 is the body planner's ``max_accel``.
+
+    A command is followed from the first reference that receives it: over the time since the
+    previous reference the twist moves toward the command in force then (``target``), and the new
+    one applies from ``t`` on. Taking the new command over that interval back-dated each change
+    by up to an update period, which put the reference pose v x period ahead (1.8 cm at 1 m/s
+    and 33 Hz, measured against a reference integrated every control tick).
     """
 
     def __init__(self, max_lead: float = 0.3, max_yaw_lead: float = 0.5, max_accel: float = 0.5,
@@ -80,6 +100,7 @@ class TwistIntegrator:
         self.max_yaw_accel = max_yaw_accel
         self.pose = None          # (x, y, yaw)
         self.twist = np.zeros(3)  # (vx, vy, wz) reached, body frame
+        self.target = np.zeros(3)  # the command in force since ``t``, body frame
         self.t = None
 
     def reset(self) -> None:
@@ -89,13 +110,13 @@ class TwistIntegrator:
                   horizon: float, dt: float, start_twist=(0.0, 0.0, 0.0)) -> BaseReference:
         """The reference from ``t``; ``start_twist`` (body frame vx, vy, wz) starts the twist
         after a reset."""
+        target = np.array([v_body_xy[0], v_body_xy[1], yaw_rate], float)
         if self.pose is None:
             self.pose, self.t = np.array([robot_xy[0], robot_xy[1], robot_yaw], float), t
-            self.twist = np.array(start_twist, float)
+            self.twist, self.target = np.array(start_twist, float), target
         elapsed = max(t - self.t, 0.0)
-        target = np.array([v_body_xy[0], v_body_xy[1], yaw_rate], float)
-        twist = slew(self.twist, target, self.max_accel * elapsed, self.max_yaw_accel * elapsed)
-        mean = 0.5 * (self.twist + twist)
+        twist = slew(self.twist, self.target, self.max_accel * elapsed, self.max_yaw_accel * elapsed)
+        mean = _ramp_mean(self.twist, twist, elapsed, self.max_accel, self.max_yaw_accel)
         x, y, yaw = self.pose
         x += elapsed * (mean[0] * math.cos(yaw) - mean[1] * math.sin(yaw))
         y += elapsed * (mean[0] * math.sin(yaw) + mean[1] * math.cos(yaw))
@@ -107,6 +128,6 @@ class TwistIntegrator:
         if dist > self.max_lead:
             x, y = np.asarray(robot_xy, float) + lead * (self.max_lead / dist)
         yaw = robot_yaw + float(np.clip(yaw - robot_yaw, -self.max_yaw_lead, self.max_yaw_lead))
-        self.pose, self.twist, self.t = np.array([x, y, yaw]), twist, t
+        self.pose, self.twist, self.target, self.t = np.array([x, y, yaw]), twist, target, t
         return from_twist(t, (x, y), yaw, target[:2], target[2], height, horizon, dt, start=twist,
                           max_accel=self.max_accel, max_yaw_accel=self.max_yaw_accel)

@@ -335,6 +335,13 @@ def test_twist_integrator_follows_the_command_and_bounds_its_lead():
     assert ref.pos[0, 0] == pytest.approx(0.1)                    # 0.2 s at 0.5 m/s
     ref = ti.reference(10.0, (0.1, 0.0), 0.0, (0.5, 0.0), 0.0, 0.27, 0.5, 0.03)
     assert ref.pos[0, 0] == pytest.approx(0.4)                    # robot stuck: lead capped at 0.3
+    # a command is followed from the reference that receives it, not back-dated to the one before
+    ti = TwistIntegrator(max_lead=10.0, max_accel=math.inf, max_yaw_accel=math.inf)
+    ti.reference(0.0, (0.0, 0.0), 0.0, (0.0, 0.0), 0.0, 0.27, 0.5, 0.03)
+    ref = ti.reference(0.2, (0.0, 0.0), 0.0, (1.0, 0.0), 0.5, 0.27, 0.5, 0.03)
+    assert ref.pos[0, :2] == pytest.approx([0.0, 0.0]) and ref.yaw[0] == pytest.approx(0.0)
+    ref = ti.reference(0.3, (0.0, 0.0), 0.0, (1.0, 0.0), 0.5, 0.27, 0.5, 0.03)
+    assert ref.pos[0, 0] == pytest.approx(0.1, abs=1e-3) and ref.yaw[0] == pytest.approx(0.05)
     r = from_twist(0.0, (0, 0), 0.0, (0.0, 0.0), 1.0, 0.27, 1.0, 0.01)
     assert r.yaw[-1] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="pos"):

@@ -90,7 +90,7 @@ def test_cmd_vel_is_zero_after_its_timeout_and_not_followed_standing(model, monk
     runner.update(standing(t + 0.2))
     assert np.hypot(*seen[-1].sample(t + 0.2 + DT)[2][:2]) == pytest.approx(0.2, abs=1e-4)    # at once
     runner.update(standing(t + 0.21))
-    _, _, vel, yaw_rate = seen[-1].sample(t + 0.21)
+    _, _, vel, yaw_rate = seen[-1].sample(t + 0.21 + DT)     # a command is followed from its update on
     assert np.all(vel == 0.0) and yaw_rate == 0.0
     # standing, a /cmd_vel does not move the reference: the pose is held where it was
     runner = make_runner(model)
