@@ -40,9 +40,9 @@ class MpcSettings:
     mu: float = 0.5                  # friction coefficient of the pyramid (MuJoCo feet: 0.8)
     fz_min: float = 0.0              # N on stance feet
     fz_max: float = 160.0            # N
-    w_pos: tuple = (20.0, 20.0, 200.0)
+    w_pos: tuple = (150.0, 150.0, 200.0)
     w_rpy: tuple = (100.0, 100.0, 50.0)
-    w_vel: tuple = (40.0, 40.0, 5.0)      # on the CoM velocity (h_lin / m)
+    w_vel: tuple = (10.0, 10.0, 5.0)      # on the CoM velocity (h_lin / m)
     w_omega: tuple = (1.0, 1.0, 2.0)      # on the angular momentum divided by the inertia diag
     w_force: float = 1e-4                 # regularisation toward gravity compensation
     sqp_iterations: int = 1
@@ -169,6 +169,12 @@ class _Workspace:
 
 
 QP_TIME_SAMPLES = 15     # uncut QPs whose times per iteration the budget's caps use (median)
+# ProxSuite's primal infeasibility test (eps_primal_inf, default 1e-4). The NMPC's QP is always
+# feasible (forces of zero, or fz_min straight down, meet every row), so a report of infeasibility
+# is always false; at the default, 34 of 184 updates over a 1 s horizon (34 x 0.03 s) were
+# reported PRIMAL_INFEASIBLE and fell back to the dense retry (seconds at that size). A stricter
+# test solved the captured ones; the iteration limits still bound every QP.
+QP_EPS_PRIMAL_INF = 1e-9
 
 
 class ClockRate:
@@ -370,7 +376,7 @@ class CentroidalNMPC:
         if self.ws.qp is None:
             self.ws.qp = ProxQP(self.n_var, 0, n_in, box=True, constant=("C",),
                                 eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
-                                verbose=False)
+                                eps_primal_inf=QP_EPS_PRIMAL_INF, verbose=False)
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi, **caps)
@@ -456,7 +462,8 @@ class CentroidalNMPC:
     def _solve_sparse_qp(self, H, g, A, b, C, lower, upper):
         """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""
         qp = ProxQP(H.shape[0], A.shape[0], C.shape[0], sparse=True, warm_start=False,
-                    eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter)
+                    eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
+                    eps_primal_inf=QP_EPS_PRIMAL_INF)
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = qp.solve(H, g, A, b, C, lower, upper, **caps)
