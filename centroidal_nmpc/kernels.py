@@ -45,6 +45,45 @@ def _rpy_matrix(roll, pitch, yaw):
     return R
 
 
+@helper
+def _euler_step(x, u, feet, dt, mass, gravity, inertia_body_inv, out):
+    """out = x + dt f(x, u, feet) for one node (x, out: (12,), u: (12,), feet: (4, 3))."""
+    dx = np.empty(NX)
+    v = np.empty(3)
+    w = np.empty(3)
+    omega = np.empty(3)
+    roll, pitch, yaw = x[3], x[4], x[5]
+    R = _rpy_matrix(roll, pitch, yaw)
+    for i in range(3):            # omega = R Ib^-1 R^T h_ang
+        v[i] = R[0, i] * x[9] + R[1, i] * x[10] + R[2, i] * x[11]
+    for i in range(3):
+        w[i] = inertia_body_inv[i, 0] * v[0] + inertia_body_inv[i, 1] * v[1] + inertia_body_inv[i, 2] * v[2]
+    for i in range(3):
+        omega[i] = R[i, 0] * w[0] + R[i, 1] * w[1] + R[i, 2] * w[2]
+    cy, sy, cp, tp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.tan(pitch)
+    a = cy * omega[0] + sy * omega[1]
+    for i in range(3):
+        dx[i] = x[6 + i] / mass
+    dx[3] = a / cp
+    dx[4] = -sy * omega[0] + cy * omega[1]
+    dx[5] = a * tp + omega[2]
+    fx = fy = fz = 0.0
+    tx = ty = tz = 0.0
+    for leg in range(4):
+        f0, f1, f2 = u[3 * leg], u[3 * leg + 1], u[3 * leg + 2]
+        r0, r1, r2 = feet[leg, 0] - x[0], feet[leg, 1] - x[1], feet[leg, 2] - x[2]
+        fx += f0
+        fy += f1
+        fz += f2
+        tx += r1 * f2 - r2 * f1
+        ty += r2 * f0 - r0 * f2
+        tz += r0 * f1 - r1 * f0
+    dx[6], dx[7], dx[8] = fx, fy, fz - mass * gravity
+    dx[9], dx[10], dx[11] = tx, ty, tz
+    for i in range(NX):
+        out[i] = x[i] + dt * dx[i]
+
+
 @kernel(F2C(F1, F2, F3, float64, float64, float64, F2))
 def rollout(x0, U, feet, dt, mass, gravity, inertia_body_inv):
     """X (N + 1, 12): x_{k+1} = x_k + dt f(x_k, u_k, feet_k), x_0 = ``x0``, for U (N, 12) and
@@ -53,42 +92,20 @@ def rollout(x0, U, feet, dt, mass, gravity, inertia_body_inv):
     X = np.empty((n + 1, NX))
     for i in range(NX):
         X[0, i] = x0[i]
-    dx = np.empty(NX)
-    v = np.empty(3)
-    w = np.empty(3)
-    omega = np.empty(3)
     for k in range(n):
-        roll, pitch, yaw = X[k, 3], X[k, 4], X[k, 5]
-        R = _rpy_matrix(roll, pitch, yaw)
-        for i in range(3):            # omega = R Ib^-1 R^T h_ang
-            v[i] = R[0, i] * X[k, 9] + R[1, i] * X[k, 10] + R[2, i] * X[k, 11]
-        for i in range(3):
-            w[i] = inertia_body_inv[i, 0] * v[0] + inertia_body_inv[i, 1] * v[1] + inertia_body_inv[i, 2] * v[2]
-        for i in range(3):
-            omega[i] = R[i, 0] * w[0] + R[i, 1] * w[1] + R[i, 2] * w[2]
-        cy, sy, cp, tp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.tan(pitch)
-        a = cy * omega[0] + sy * omega[1]
-        for i in range(3):
-            dx[i] = X[k, 6 + i] / mass
-        dx[3] = a / cp
-        dx[4] = -sy * omega[0] + cy * omega[1]
-        dx[5] = a * tp + omega[2]
-        fx = fy = fz = 0.0
-        tx = ty = tz = 0.0
-        for leg in range(4):
-            f0, f1, f2 = U[k, 3 * leg], U[k, 3 * leg + 1], U[k, 3 * leg + 2]
-            r0, r1, r2 = feet[k, leg, 0] - X[k, 0], feet[k, leg, 1] - X[k, 1], feet[k, leg, 2] - X[k, 2]
-            fx += f0
-            fy += f1
-            fz += f2
-            tx += r1 * f2 - r2 * f1
-            ty += r2 * f0 - r0 * f2
-            tz += r0 * f1 - r1 * f0
-        dx[6], dx[7], dx[8] = fx, fy, fz - mass * gravity
-        dx[9], dx[10], dx[11] = tx, ty, tz
-        for i in range(NX):
-            X[k + 1, i] = X[k, i] + dt * dx[i]
+        _euler_step(X[k], U[k], feet[k], dt, mass, gravity, inertia_body_inv, X[k + 1])
     return X
+
+
+@kernel(F2C(F2, F2, F3, float64, float64, float64, F2))
+def steps(X, U, feet, dt, mass, gravity, inertia_body_inv):
+    """(N, 12): x_k + dt f(x_k, u_k, feet_k) at every node k of X (N, 12), U (N, 12) and feet
+    (N, 4, 3), each from its own x_k (a multiple-shooting SQP's node maps)."""
+    n = U.shape[0]
+    out = np.empty((n, NX))
+    for k in range(n):
+        _euler_step(X[k], U[k], feet[k], dt, mass, gravity, inertia_body_inv, out[k])
+    return out
 
 
 @helper

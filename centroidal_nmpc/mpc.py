@@ -1,10 +1,13 @@
 """Nonlinear MPC on the centroidal model: an SQP whose QPs ProxSuite solves (no rclpy).
 
 Each SQP iteration (real-time iteration: one per update by default):
-  1. roll the nonlinear model out from x0 with the current input guess U
-     (the previous solution shifted by one node);
-  2. linearise it along that rollout (analytic Jacobians, explicit Euler);
-  3. build the QP in the deviations from that rollout, either keeping the state
+  1. the linearisation point: the input guess U (the previous solution shifted by the
+     nodes elapsed) and states: for the sparse form the previous solution's states,
+     shifted the same way, from the measured x0 (multiple shooting); for the condensed
+     form, and the sparse form's first update, the rollout of U from x0 (single shooting);
+  2. linearise the model there (analytic Jacobians, explicit Euler), with the gaps
+     between each node's model step and the next node's state (the defects);
+  3. build the QP in the deviations from that point, either keeping the state
      deviations as variables with the linearised dynamics as equality constraints
      (``qp_form="sparse"``, ProxSuite's sparse solver), or condensing them away
      (``"condensed"``: X = Xbar + S dU, dense in the 12 N forces, ProxSuite's dense
@@ -13,9 +16,13 @@ Each SQP iteration (real-time iteration: one per update by default):
         s.t. |fx|, |fy| <= mu fz   (friction pyramid, every leg and node)
              fz_min <= fz <= fz_max on stance feet (box), f = 0 on swinging feet
              (their variables are decoupled in the cost and start at zero);
-  4. U <- U + dU; the predicted trajectory is the nonlinear rollout of the new U.
+  4. U <- U + dU (and the sparse form's states X <- X + dX, the next update's point);
+     the predicted trajectory is the nonlinear rollout of the new U.
 A failed or non-finite QP keeps the shifted previous solution, and is counted.
-Both forms solve the same QP (the tests check they agree); the sparse one, over the
+About the same point (a first update) both forms solve the same QP (the tests check they
+agree). Multiple shooting, measured: over a 1 s horizon single shooting's rollout drifted
+far from the reference (cost gradients of 6e4), QPs ran out of iterations and the robot fell
+(benchmarks/bench_speed.py). The sparse one, over the
 stance feet's forces only, is the default because it measured faster while trotting
 (benchmarks/bench_nmpc.py, README "Sparse QP, chosen by measurement").
 """
@@ -157,6 +164,7 @@ def friction_matrix(mu: float) -> np.ndarray:
 @dataclass
 class _Workspace:
     U: np.ndarray | None = None
+    X: np.ndarray | None = None           # the sparse form's last solved state trajectory (N + 1, 12)
     stamp: float | None = None            # the run's time of U's first node (None: not known)
     qp: ProxQP | None = None              # the condensed form's warm-started dense solver
     failures_in_a_row: int = 0
@@ -169,12 +177,6 @@ class _Workspace:
 
 
 QP_TIME_SAMPLES = 15     # uncut QPs whose times per iteration the budget's caps use (median)
-# ProxSuite's primal infeasibility test (eps_primal_inf, default 1e-4). The NMPC's QP is always
-# feasible (forces of zero, or fz_min straight down, meet every row), so a report of infeasibility
-# is always false; at the default, 34 of 184 updates over a 1 s horizon (34 x 0.03 s) were
-# reported PRIMAL_INFEASIBLE and fell back to the dense retry (seconds at that size). A stricter
-# test solved the captured ones; the iteration limits still bound every QP.
-QP_EPS_PRIMAL_INF = 1e-9
 
 
 class ClockRate:
@@ -260,15 +262,34 @@ class CentroidalNMPC:
         or one, and a late one by as many as it missed."""
         if self.ws.U is None:
             return U_grav
-        shift = 1
-        if stamp is not None and self.ws.stamp is not None:
-            shift = min(max(int(round((stamp - self.ws.stamp) / self.settings.dt)), 0), self.settings.nodes)
+        shift = self._shift(stamp)
         U = np.vstack([self.ws.U[shift:], np.repeat(self.ws.U[-1:], shift, axis=0)])
         # legs whose contact changed take the gravity share; swinging legs carry nothing
         mask = np.repeat(problem.contacts, 3, axis=1)
         U = np.where(mask, U, 0.0)
         fresh = np.repeat(problem.contacts & ~(U.reshape(-1, 4, 3)[:, :, 2] > 0), 3, axis=1)
         return np.where(fresh, U_grav, U)
+
+    def _shift(self, stamp: float | None) -> int:
+        """Nodes elapsed since the previous solution (rounded, within [0, N]; 1 without stamps)."""
+        if stamp is None or self.ws.stamp is None:
+            return 1
+        return min(max(int(round((stamp - self.ws.stamp) / self.settings.dt)), 0), self.settings.nodes)
+
+    def initial_states(self, problem: MpcProblem, U: np.ndarray, stamp: float | None = None) -> np.ndarray:
+        """The sparse form's linearisation states (N + 1, 12): the previous solved state trajectory
+        shifted as the inputs are (:meth:`initial_guess`), from the measured x0 at node 0 and
+        continued past its end by the model from its last state; without one, the rollout of ``U``
+        from x0 (single shooting, as the condensed form always linearises)."""
+        if self.ws.X is None:
+            return self.rollout(problem.x0, U, problem.feet)
+        X = self.ws.X[self._shift(stamp):].copy()
+        X[0] = problem.x0
+        kept = len(X) - 1
+        if kept < self.settings.nodes:
+            tail = self.rollout(X[-1], U[kept:], problem.feet[kept:])[1:]
+            X = np.vstack([X, tail])
+        return X
 
     def _bounds(self, contacts) -> tuple[np.ndarray, np.ndarray]:
         """Box on the forces: fz in [fz_min, fz_max] on stance feet; loose on swinging feet,
@@ -308,6 +329,7 @@ class CentroidalNMPC:
         U = self.initial_guess(problem, U_ref, stamp)
         lo, hi = self._bounds(problem.contacts)
         swing = np.flatnonzero(~np.repeat(problem.contacts.ravel(), 3))
+        X_lin = self.initial_states(problem, U, stamp) if s.qp_form == "sparse" else None
         ok, status, iters = True, "solved", 0
         for k in range(s.sqp_iterations):
             if k > 0 and time.perf_counter() >= self._deadline:
@@ -315,16 +337,20 @@ class CentroidalNMPC:
                 status = f"solved (time budget spent after {k} of {s.sqp_iterations} SQP iterations)"
                 break
             if s.qp_form == "sparse":
-                dU, ok, status, it, t_iter = self._sparse_iteration(problem, U, U_ref, lo, hi, swing)
+                dU, dX, ok, status, it, t_iter = self._sparse_iteration(problem, X_lin, U, U_ref, lo, hi, swing)
                 for key in timings:
                     timings[key] += t_iter[key]
                 iters += it
                 if not ok:
                     break
                 U = U + dU.reshape(n, NU)
+                X_lin = None if dX is None else X_lin + np.vstack([np.zeros((1, NX)), dX.reshape(n, NX)])
                 if self._inexact:           # an unfinished QP's iterate: made feasible, and the SQP ends
                     U = self._project(U, problem.contacts, lo, hi)
+                    X_lin = None
                     break
+                if X_lin is None:           # the dense retry (single shooting): relinearise on the rollout
+                    X_lin = self.rollout(problem.x0, U, problem.feet)
                 continue
             t0 = time.perf_counter()
             X = self.rollout(problem.x0, U, problem.feet)
@@ -346,6 +372,7 @@ class CentroidalNMPC:
             self.ws.budget_exhausted += 1
             if not ok:
                 status = f"time budget exhausted ({s.time_budget_ms:g} ms): {status}"
+        self.ws.X = X_lin if ok else None
         if ok:
             self.ws.U = U
             self.ws.failures_in_a_row = 0
@@ -376,7 +403,7 @@ class CentroidalNMPC:
         if self.ws.qp is None:
             self.ws.qp = ProxQP(self.n_var, 0, n_in, box=True, constant=("C",),
                                 eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
-                                eps_primal_inf=QP_EPS_PRIMAL_INF, verbose=False)
+                                verbose=False)
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi, **caps)
@@ -400,20 +427,29 @@ class CentroidalNMPC:
         u_flat = U.ravel()
         return H, g, -self.C @ u_flat, lo - u_flat, hi - u_flat      # C (U + dU) <= 0
 
-    def _sparse_iteration(self, problem, U, U_ref, lo, hi, swing):
-        """The same QP with the state deviations kept as variables (sparse, ProxSuite sparse).
+    def _sparse_iteration(self, problem, X, U, U_ref, lo, hi, swing):
+        """The QP with the state deviations kept as variables (sparse, ProxSuite sparse), about
+        the states ``X`` (:meth:`initial_states`) and inputs ``U``: multiple shooting.
 
-        z = (dx_1..dx_N, du of the stance feet); dx_{k+1} = A_k dx_k + B_k du_k (dx_0 = 0). A
+        z = (dx_1..dx_N, du of the stance feet); dx_{k+1} = A_k dx_k + B_k du_k + d_k (dx_0 = 0),
+        with d_k = F(x_k, u_k) - x_{k+1} the gap between each node's model step and the next
+        node's state (zero about a rollout, where this is the condensed form's QP). Linearised
+        about the previous solution's states rather than a rollout of its inputs, a long horizon
+        does not inherit the open-loop drift of the rollout: over 1 s (34 x 0.03 s) the rollout
+        drifted far enough for cost gradients of 6e4 and QPs that ran out of iterations. A
         swinging foot's force is no variable: it stays zero (the condensed form pins it with a
         decoupled unit cost, the same optimum), and so do its friction and box rows, about half
-        of the QP in a trot. The default form (see the module docstring for the measurement)."""
+        of the QP in a trot. The default form (see the module docstring for the measurement).
+        Returns (dU, dX (N x 12, None after the dense retry), ok, status, iterations, timings)."""
         import scipy.sparse as sp
 
         n = self.settings.nodes
         nx = n * NX
+        model = self.model
         t0 = time.perf_counter()
-        X = self.rollout(problem.x0, U, problem.feet)
         A, B = self.linearise(X[:-1], U, problem.feet)
+        defects = kernels.steps(X[:-1], U, problem.feet, float(self.settings.dt), float(model.mass),
+                                float(model.gravity), model.inertia_body_inv) - X[1:]
         t1 = time.perf_counter()
         stance = np.flatnonzero(problem.contacts.ravel())               # the (node, leg) pairs in stance
         force = (3 * stance[:, None] + np.arange(3)).ravel()           # their force entries in U.ravel()
@@ -437,33 +473,35 @@ class CentroidalNMPC:
         l_in = np.concatenate([np.full(4 * m, -1e20), (lo - u_flat)[force]])
         u_in = np.concatenate([-C_u, (hi - u_flat)[force]])
         t2 = time.perf_counter()
-        z, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, np.zeros(nx), Cin, l_in, u_in)
+        z, ok, status, iters = self._solve_sparse_qp(H, g, Aeq, defects.ravel(), Cin, l_in, u_in)
         if not ok and (self._budget_hit or time.perf_counter() >= self._deadline):
             self._budget_hit = True          # no time for the dense retry
         elif not ok:
-            # ProxSuite can report a feasible QP infeasible (dU = 0 is always feasible here): the
-            # same QP once more with the dense solver on the condensed form, counted
+            # ProxSuite can report a feasible QP infeasible (forces of zero meet every row): the
+            # QP once more about the rollout of U (single shooting) with the dense solver on the
+            # condensed form, counted
             self.ws.cold_retries += 1
+            X = self.rollout(problem.x0, U, problem.feet)
             S = self.condense(X, U, problem.feet)
             Hc, gc, upper, box_lo, box_hi = self._condensed_qp(S, X, U, U_ref, lo, hi, swing, problem)
             self.ws.qp = None
             dU, ok, status, it = self._solve_qp(Hc, gc, upper, box_lo, box_hi)
             t3 = time.perf_counter()
             timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
-            return dU, ok, status, iters + it, timings
+            return dU, None, ok, status, iters + it, timings
         t3 = time.perf_counter()
         timings = {"model": (t1 - t0) * 1e3, "build": (t2 - t1) * 1e3, "solve": (t3 - t2) * 1e3}
-        dU = None
+        dU = dX = None
         if ok:
             dU = np.zeros(n * NU)
             dU[force] = z[nx:]
-        return dU, ok, status, iters, timings
+            dX = z[:nx]
+        return dU, dX, ok, status, iters, timings
 
     def _solve_sparse_qp(self, H, g, A, b, C, lower, upper):
         """ProxSuite's sparse solver, cold (the SQP's linearisation point is the warm start)."""
         qp = ProxQP(H.shape[0], A.shape[0], C.shape[0], sparse=True, warm_start=False,
-                    eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
-                    eps_primal_inf=QP_EPS_PRIMAL_INF)
+                    eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter)
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = qp.solve(H, g, A, b, C, lower, upper, **caps)

@@ -169,6 +169,49 @@ def test_sparse_and_condensed_forms_solve_the_same_qp(model):
     np.testing.assert_allclose(forces["sparse"], forces["condensed"], atol=1e-3)
 
 
+def _moving_trot_problem(model, settings, speed=0.5):
+    """A trot (diagonal pairs swapping every 8 nodes) under a reference moving at ``speed`` m/s."""
+    n, dt = settings.nodes, settings.dt
+    phase = (np.arange(n) // 8) % 2 == 0
+    standing = _standing_problem(model, settings, np.column_stack([phase, ~phase, ~phase, phase]))
+    x_ref = standing.x_ref.copy()
+    x_ref[:, 0] += speed * dt * np.arange(n + 1)
+    x_ref[:, 6] = model.mass * speed
+    return MpcProblem(standing.x0, x_ref, standing.feet, standing.contacts)
+
+
+def test_the_sparse_form_linearises_about_the_previous_states_and_converges_to_the_same_optimum(model):
+    """Multiple shooting: after its first update the sparse form linearises about its previous
+    solution's states, shifted with the inputs and from the measured x0 (kept states where the
+    previous horizon reaches, then the model's rollout from its last one). The point differs
+    from the condensed form's rollout, and yet both SQPs, iterated, reach the same optimum of
+    the nonlinear problem (the dynamics are met at the end: no defects left)."""
+    settings = MpcSettings(sqp_iterations=8, qp_eps_abs=1e-9)
+    problem = _moving_trot_problem(model, settings)
+    forces, states = {}, {}
+    for form in ("sparse", "condensed"):
+        mpc = CentroidalNMPC(model, dataclasses_replace(settings, qp_form=form))
+        for _ in range(2):           # the second one from the first's solution, the same nodes
+            sol = mpc.solve(problem, stamp=0.0)
+            assert sol.ok, (form, sol.status)
+        forces[form], states[form] = sol.forces, sol.states
+    np.testing.assert_allclose(forces["sparse"], forces["condensed"], atol=1e-3 * model.mass * model.gravity)
+    np.testing.assert_allclose(states["sparse"], states["condensed"], atol=1e-4)
+    mpc = CentroidalNMPC(model, dataclasses_replace(settings, qp_form="sparse"))
+    mpc.solve(problem, stamp=0.0)
+    X = mpc.ws.X
+    np.testing.assert_allclose(X, mpc.rollout(problem.x0, mpc.ws.U, problem.feet), atol=1e-6)   # no gaps left
+    # shifted by the nodes elapsed, from x0, and continued by the model past the kept ones
+    n, dt = settings.nodes, settings.dt
+    x0 = problem.x0 + 0.01
+    moved = MpcProblem(x0, problem.x_ref, problem.feet, problem.contacts)
+    U = mpc.initial_guess(moved, np.zeros((n, 12)), 2 * dt)
+    point = mpc.initial_states(moved, U, stamp=2 * dt)
+    np.testing.assert_array_equal(point[0], x0)
+    np.testing.assert_array_equal(point[1:n - 1], X[3:])
+    np.testing.assert_allclose(point[n - 2:], mpc.rollout(X[-1], U[n - 2:], problem.feet[n - 2:]), atol=1e-12)
+
+
 def test_bad_problem_is_refused(model):
     settings = MpcSettings()
     mpc = CentroidalNMPC(model, settings)

@@ -49,6 +49,21 @@ def test_the_rollout_is_the_models_numpy_dynamics_node_after_node():
     assert got.shape == (len(U[::2]) + 1, NX) and np.all(np.isfinite(got))
 
 
+def test_the_node_maps_are_the_models_numpy_step_from_each_node():
+    """kernels.steps (a multiple-shooting SQP's x_k + dt f(x_k, u_k)) against CentroidalModel.step
+    from every node's own state, far from the stand too, and strided inputs as they come."""
+    rng = np.random.default_rng(5)
+    dt = 0.03
+    for spread in (1.0, 4.0):
+        for _ in range(30):
+            x0, U, feet = _horizon(rng, spread=spread)
+            X = x0 + rng.normal(size=(len(U), NX)) * 0.05 * spread       # unrelated states at the nodes
+            expected = np.stack([MODEL.step(X[k], U[k], feet[k], dt) for k in range(len(U))])
+            close_to_1e12(kernels.steps(X, U, feet, dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv), expected)
+    got = kernels.steps(X[::2], U[::2], feet[::2], dt, MODEL.mass, MODEL.gravity, MODEL.inertia_body_inv)
+    close_to_1e12(got, expected[::2])
+
+
 def test_the_linearisation_is_the_models_numpy_jacobians_at_every_node():
     """kernels.step_jacobians against CentroidalModel.step_jacobians_batch (whose analytic
     Jacobians test_nmpc_core.py checks against finite differences), far from the stand too."""
