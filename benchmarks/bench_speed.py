@@ -3,7 +3,7 @@ and the NMPC's update time over the 0.51 s and the 1 s horizon.
 
 The loop is the stack's mathematics without its messaging: Go1Sim (MuJoCo, the driver's PD law
 in its actuators) + LocomotionController (the NMPC) + WholeBodyQP (the WBC), on the true state,
-the NMPC updated every node (dt). The command is a teleoperation twist (vx, and wz = vx / radius
+the NMPC updated every node (dt) unless said. The command is a teleoperation twist (vx, and wz = vx / radius
 on the circle), followed at the NMPC runner's cmd_accel and cmd_yaw_accel (TwistIntegrator);
 trot from 0.3 s, the command from 0.8 s, judged over ``--steady`` s from 3.5 s (full speed).
 
@@ -12,8 +12,9 @@ against the *ideal* reference (the same smoothed twist integrated from the start
 lead bound: along-track lag counts) and the cross-track RMS (distance to the line y = 0, or to
 the circle the ideal reference draws) and the mean along-track lag (> 0: behind).
 
-Horizons: the same 0.5 m/s line with 17 x 0.03 s (0.51 s), 34 x 0.03 s and 25 x 0.04 s (1 s); the update
-time (median, p99) and what 100 updates per second would cost (median x 100, CPU s per sim s).
+Horizons: the 1 m/s line with the NMPC at 100 Hz (update_period 0.01 s) over 17 x 0.03 s (0.51 s),
+34 x 0.03 s and 25 x 0.04 s (1 s); the update time (median, p99), its CPU per sim second (median x
+100) and the tracking.
 
     .venv/bin/python benchmarks/bench_speed.py [--steady 6]
 Writes benchmarks/results/speed.json.
@@ -46,12 +47,16 @@ SPEEDS = (0.25, 0.5, 0.75, 1.0)
 CIRCLE_RADIUS = 1.0
 T_TROT, T_COMMAND, T_JUDGE = 0.3, 0.8, 3.5
 HORIZONS = ((17, 0.03), (34, 0.03), (25, 0.04))
+HORIZON_SPEED, HORIZON_PERIOD = 1.0, 0.01       # the horizons compared at 1 m/s with 100 updates per second
 
 
-def walk(speed: float, radius: float | None, steady: float, nodes: int = 17, dt: float = 0.03) -> dict:
-    """One closed-loop case; its tracking numbers and NMPC update times."""
+def walk(speed: float, radius: float | None, steady: float, nodes: int = 17, dt: float = 0.03,
+         update_period: float = 0.0) -> dict:
+    """One closed-loop case; its tracking numbers and NMPC update times (an update every
+    ``update_period`` s, 0: every node)."""
     settings = LocomotionSettings()
-    settings = dataclasses.replace(settings, mpc=dataclasses.replace(settings.mpc, nodes=nodes, dt=dt))
+    settings = dataclasses.replace(settings, mpc=dataclasses.replace(settings.mpc, nodes=nodes, dt=dt,
+                                                                     update_period=update_period))
     limits = RunnerSettings()
     sim = Go1Sim(settings=DriverSettings(kp=0.0, kd=5.0))
     ctl, qp = LocomotionController(settings), WholeBodyQP()
@@ -59,7 +64,7 @@ def walk(speed: float, radius: float | None, steady: float, nodes: int = 17, dt:
     ideal = TwistIntegrator(max_lead=math.inf, max_yaw_lead=math.inf, max_accel=limits.cmd_accel,
                             max_yaw_accel=limits.cmd_yaw_accel)
     wz = 0.0 if radius is None else speed / radius
-    every = int(round(dt / sim.settings.control_dt))
+    every = int(round(settings.mpc.period / sim.settings.control_dt))
     # the command starts at an update's tick, so the ideal reference and the NMPC's see it at once
     k_command = int(math.ceil(T_COMMAND / sim.settings.control_dt / every)) * every
     st, k, out = sim.state(), 0, None
@@ -94,7 +99,7 @@ def walk(speed: float, radius: float | None, steady: float, nodes: int = 17, dt:
             break
     a = np.array(log)
     row = {"speed_m_s": speed, "path": "line" if radius is None else f"circle r={radius:g} m", "nodes": nodes,
-           "dt": dt, "fell": fell_at is not None, "fell_at_s": fell_at,
+           "dt": dt, "update_hz": 1.0 / settings.mpc.period, "fell": fell_at is not None, "fell_at_s": fell_at,
            "update_ms": {"median": float(np.median(update_ms)), "p99": float(np.percentile(update_ms, 99)),
                          "n": len(update_ms)} if update_ms else None,
            "mpc_failures": ctl.mpc.failures_total, "clipped_steps": sim.counters["clipped_steps"]}
@@ -124,7 +129,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     info = machine_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"))
     cases = [walk(v, r, args.steady) for r in (None, CIRCLE_RADIUS) for v in SPEEDS]
-    horizons = [walk(0.5, None, args.steady, nodes, dt) for nodes, dt in HORIZONS]
+    horizons = [walk(HORIZON_SPEED, None, args.steady, nodes, dt, HORIZON_PERIOD) for nodes, dt in HORIZONS]
 
     def fmt(row, key, scale=1.0):
         return "-" if key not in row else row[key] * scale
@@ -133,11 +138,13 @@ def main(argv=None) -> int:
               fmt(r, "cross_track_rms_m", 100), fmt(r, "lag_mean_m", 100)] for r in cases]
     print_table(["case", "fell", "mean speed m/s", "RMS cm", "max cm", "cross-track RMS cm", "lag cm"], table,
                 title="tracking against the ideal reference (17 nodes x 0.03 s), core loop on the true state")
-    htable = [[f"{h['nodes']} x {h['dt']:g} s = {h['nodes'] * h['dt']:.2f} s", h["update_ms"]["median"],
-               h["update_ms"]["p99"], h["update_ms"]["median"] * 100 / 1e3, fmt(h, "tracking_rms_m", 100)]
-              for h in horizons]
-    print_table(["horizon", "update median ms", "p99 ms", "at 100 Hz: CPU s per sim s", "RMS cm at 0.5 m/s"],
-                htable, title="NMPC horizons, 0.5 m/s line, updated every node")
+    htable = [[f"{h['nodes']} x {h['dt']:g} s = {h['nodes'] * h['dt']:.2f} s",
+               f"fell at {h['fell_at_s']:.2f} s" if h["fell"] else "no", h["update_ms"]["median"],
+               h["update_ms"]["p99"], h["update_ms"]["median"] * h["update_hz"] / 1e3, h["mpc_failures"],
+               fmt(h, "tracking_rms_m", 100)] for h in horizons]
+    print_table(["horizon", "fell", "update median ms", "p99 ms", "CPU s per sim s (median x rate)", "failed updates",
+                 "RMS cm"], htable,
+                title=f"NMPC horizons, {HORIZON_SPEED:g} m/s line, {1 / HORIZON_PERIOD:g} updates per second")
     out = {"benchmark": "speed", **info, "steady_s": args.steady, "cases": cases, "horizons": horizons}
     print(f"wrote {write_json(RESULTS_DIR / 'speed.json', out)}")
     return 0

@@ -67,10 +67,11 @@ def test_speed_steps_to_one_metre_per_second_and_back(executor):
     assert w.nmpc.counters["failures"] == 0 and w.bridge.sim.counters["clipped_steps"] == 0
 
 
-# Sim 6 s: the NMPC updated at 100 Hz over its 17 nodes of 0.03 s (update_period 0.01); 1 m/s from
+# Sim 6 s: the NMPC updated at 100 Hz (update_period 0.01) over a 1 s horizon, 34 nodes of 0.03 s
+# (multiple shooting: over 1 s the single-shooting linearisation about a rollout fell); 1 m/s from
 # 1 s, judged from 3.5 s (full speed), 2.5 s of it.
-def test_trots_at_one_metre_per_second_with_the_nmpc_at_100_hz(executor):
-    w = Walker(executor, nmpc={"update_period": 0.01})
+def test_trots_at_one_metre_per_second_with_the_nmpc_at_100_hz_over_one_second(executor):
+    w = Walker(executor, nmpc={"update_period": 0.01, "nodes": 34})
     w.start_trotting()
     w.command(vx=1.0)
     w.run_until(6.0)

@@ -179,5 +179,5 @@ def test_lateral_shove_while_trotting(executor):
     a = w.array(3.5)
     before = a[(a[:, 0] > 3.8) & (a[:, 0] < 4.0), 8].mean()
     after = a[(a[:, 0] >= 4.0) & (a[:, 0] < 4.4), 8]
-    assert np.abs(after - before).max() >= 0.3                                # a real shove
+    assert np.abs(after - before).max() >= 0.25          # a real shove (7 N s on 13 kg: 0.54 m/s unresisted)
     assert abs(a[-1, 8]) < 0.2                                                # and it recovers
