@@ -1,8 +1,9 @@
 """Closed loop with --perception lidar (lockstep, estimated state): the robot is not told the
-obstacles; the trunk lidar and the obstacle mapper find them while it walks. A post hidden behind
-a cylinder (seen late), a row of thin posts, and the paper's two-obstacle world: each reached with
-0 contacts and no fall, every true obstacle mapped inside its published disc, nothing mapped that
-is not there, the unsafe set never entered. Each run is made once and shared by its tests."""
+obstacles; the trunk lidar and the obstacle mapper find them while it walks at 1 m/s. A post
+hidden behind a cylinder (seen late), a row of thin posts, and the paper's two-obstacle world:
+each reached with 0 contacts and no fall, every true obstacle mapped inside its published disc,
+nothing mapped that is not there, the unsafe set never entered. Each run is made once and shared
+by its tests."""
 
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ from legged_density_planner.common import scenario as scenarios
 from legged_density_planner.stack import bag
 from legged_density_planner.stack.bringup import RunOptions, node_parameters, perception_of
 
-# Sim time: each world is walked to its goal (18-27 s): what is asserted is the whole walk on what the
-# lidar found, discovery included. Each world's run is made once, on one worker, for all of its tests.
+# Sim time: each world is walked to its goal at max_speed 1.0 (12-21 s; 18-29 s at the default 0.5
+# m/s): what is asserted is the whole walk on what the lidar found, discovery included, at the trot's
+# top speed. Each world's run is made once, on one worker, for all of its tests.
 WORLDS = [pytest.param(w, marks=pytest.mark.xdist_group(f"perception_{w}"))
           for w in ("hidden_post", "post_row", "paper_two_obstacles")]
 
@@ -25,7 +27,7 @@ RECORD = {"hidden_post": True, "post_row": False, "paper_two_obstacles": False}
 
 
 def _run(closed_loop, world):
-    return closed_loop(world, perception="lidar", record=RECORD[world])
+    return closed_loop(world, perception="lidar", record=RECORD[world], max_speed=1.0)
 
 
 @pytest.mark.slow
