@@ -15,7 +15,6 @@ import numpy as np
 
 from centroidal_nmpc import gait as gaits
 from centroidal_nmpc.model import CentroidalModel, centroidal_state, from_pinocchio
-from legged_density_planner.common.rotations import rpy_to_matrix
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, MpcSolution
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.common.rotations import wrap_angle
@@ -151,8 +150,10 @@ class LocomotionController:
         return x_ref
 
     def _hip_ground(self, leg, pos, yaw) -> np.ndarray:
-        R = rpy_to_matrix([0.0, 0.0, yaw])
-        return (pos + R @ self.neutral_feet[leg])[:2]
+        """The leg's neutral foothold under the base pose (``pos``, ``yaw``), xy."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        x, y = self.neutral_feet[leg, 0], self.neutral_feet[leg, 1]
+        return np.array([pos[0] + c * x - s * y, pos[1] + s * x + c * y])
 
     def _foothold(self, leg: int, t_touchdown: float, reference: BaseReference, v_measured) -> np.ndarray:
         """Raibert foothold for a touchdown at ``t_touchdown`` (measured velocity for the next one)."""
@@ -168,14 +169,11 @@ class LocomotionController:
         """Foot position at each node: the current foot while its stance lasts, then footholds."""
         n, dt = self.settings.mpc.nodes, self.settings.mpc.dt
         feet = np.repeat(feet_now[None], n, axis=0)
+        touchdowns = contacts[1:] & ~contacts[:-1]              # [k - 1, leg]: a touchdown at node k
         for i in range(4):
-            current, first = feet_now[i].copy(), True
-            for k in range(1, n):
-                if contacts[k, i] and not contacts[k - 1, i]:       # a touchdown at node k
-                    v_meas = state.base_lin_vel[:2] if first else None
-                    current = self._foothold(i, t0 + k * dt, reference, v_meas)
-                    first = False
-                feet[k, i] = current
+            for j, k in enumerate(np.flatnonzero(touchdowns[:, i]) + 1):
+                v_meas = state.base_lin_vel[:2] if j == 0 else None
+                feet[k:, i] = self._foothold(i, t0 + k * dt, reference, v_meas)    # until the next one
         return feet
 
     def _swing_trajectory(self, leg: int, t0: float, feet_now, state, reference) -> SwingTrajectory | None:
