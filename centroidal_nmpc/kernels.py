@@ -47,26 +47,22 @@ def _rpy_matrix(roll, pitch, yaw):
 
 @helper
 def _euler_step(x, u, feet, dt, mass, gravity, inertia_body_inv, out):
-    """out = x + dt f(x, u, feet) for one node (x, out: (12,), u: (12,), feet: (4, 3))."""
-    dx = np.empty(NX)
-    v = np.empty(3)
-    w = np.empty(3)
-    omega = np.empty(3)
+    """out = x + dt f(x, u, feet) for one node (x, out: (12,), u: (12,), feet: (4, 3)); scalars
+    only, nothing allocated but the rotation (the rollout calls it at every node)."""
     roll, pitch, yaw = x[3], x[4], x[5]
     R = _rpy_matrix(roll, pitch, yaw)
-    for i in range(3):            # omega = R Ib^-1 R^T h_ang
-        v[i] = R[0, i] * x[9] + R[1, i] * x[10] + R[2, i] * x[11]
-    for i in range(3):
-        w[i] = inertia_body_inv[i, 0] * v[0] + inertia_body_inv[i, 1] * v[1] + inertia_body_inv[i, 2] * v[2]
-    for i in range(3):
-        omega[i] = R[i, 0] * w[0] + R[i, 1] * w[1] + R[i, 2] * w[2]
+    v0 = R[0, 0] * x[9] + R[1, 0] * x[10] + R[2, 0] * x[11]      # omega = R Ib^-1 R^T h_ang
+    v1 = R[0, 1] * x[9] + R[1, 1] * x[10] + R[2, 1] * x[11]
+    v2 = R[0, 2] * x[9] + R[1, 2] * x[10] + R[2, 2] * x[11]
+    Ib = inertia_body_inv
+    w0 = Ib[0, 0] * v0 + Ib[0, 1] * v1 + Ib[0, 2] * v2
+    w1 = Ib[1, 0] * v0 + Ib[1, 1] * v1 + Ib[1, 2] * v2
+    w2 = Ib[2, 0] * v0 + Ib[2, 1] * v1 + Ib[2, 2] * v2
+    omega0 = R[0, 0] * w0 + R[0, 1] * w1 + R[0, 2] * w2
+    omega1 = R[1, 0] * w0 + R[1, 1] * w1 + R[1, 2] * w2
+    omega2 = R[2, 0] * w0 + R[2, 1] * w1 + R[2, 2] * w2
     cy, sy, cp, tp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.tan(pitch)
-    a = cy * omega[0] + sy * omega[1]
-    for i in range(3):
-        dx[i] = x[6 + i] / mass
-    dx[3] = a / cp
-    dx[4] = -sy * omega[0] + cy * omega[1]
-    dx[5] = a * tp + omega[2]
+    a = cy * omega0 + sy * omega1
     fx = fy = fz = 0.0
     tx = ty = tz = 0.0
     for leg in range(4):
@@ -78,10 +74,18 @@ def _euler_step(x, u, feet, dt, mass, gravity, inertia_body_inv, out):
         tx += r1 * f2 - r2 * f1
         ty += r2 * f0 - r0 * f2
         tz += r0 * f1 - r1 * f0
-    dx[6], dx[7], dx[8] = fx, fy, fz - mass * gravity
-    dx[9], dx[10], dx[11] = tx, ty, tz
-    for i in range(NX):
-        out[i] = x[i] + dt * dx[i]
+    out[0] = x[0] + dt * (x[6] / mass)
+    out[1] = x[1] + dt * (x[7] / mass)
+    out[2] = x[2] + dt * (x[8] / mass)
+    out[3] = x[3] + dt * (a / cp)
+    out[4] = x[4] + dt * (-sy * omega0 + cy * omega1)
+    out[5] = x[5] + dt * (a * tp + omega2)
+    out[6] = x[6] + dt * fx
+    out[7] = x[7] + dt * fy
+    out[8] = x[8] + dt * (fz - mass * gravity)
+    out[9] = x[9] + dt * tx
+    out[10] = x[10] + dt * ty
+    out[11] = x[11] + dt * tz
 
 
 @kernel(F2C(F1, F2, F3, float64, float64, float64, F2))
