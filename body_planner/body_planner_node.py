@@ -1,7 +1,9 @@
 """body_planner_node: the density path lifted to the NMPC's base reference (a thin shell).
 
 Subscribes /plan (nav_msgs/Path in odom: the whole path from the robot to the goal,
-replanned at 10 Hz) and /odom. Every 1 / publish_rate s of sim time it publishes
+replanned at 10 Hz), /odom and /planner/rings (the density's discs and sensing rings: in a
+ring too narrow for ``max_speed`` the walk slows to the speed it leaves room to turn from,
+logged once per ring and named in the status). Every 1 / publish_rate s of sim time it publishes
 /body_reference (trajectory_msgs/MultiDOFJointTrajectory, layout in ros_codec): the
 reference over ``horizon`` from now, sampled every ``sample_dt``, continuous across
 replans, timed within the speed, yaw rate and acceleration limits, stopping at the goal.
@@ -27,7 +29,7 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from body_planner.core import BodyPlanner, BodyPlannerSettings
@@ -44,6 +46,7 @@ MAX_STATUS_VALUES = 200
 MAX_REASON_LENGTH = 200     # characters of a stop_reason kept
 STATUS_MAX_AGE = 5.0        # s: an older planner status is refused
 MAX_PLAN_COORDINATE = 10_000.0   # m from the odom origin
+MAX_RINGS = 256             # rings on one /planner/rings message (the density planner's own bound)
 
 
 def _odd(value) -> str | None:
@@ -127,6 +130,9 @@ class BodyPlannerNode(StackNode):
         self.create_subscription(DiagnosticArray, topics.PLANNER_STATUS, self._on_planner_status, RELIABLE)
         # what the robot's sensor has seen (--perception lidar): each path is timed to stop within it
         self.create_subscription(OccupancyGrid, topics.SEEN_MAP, self._on_seen_map, LATCHED)
+        # the density's discs and sensing rings: the walk keeps room to turn in them
+        self.create_subscription(Float64MultiArray, topics.PLANNER_RINGS, self._on_rings, LATCHED)
+        self._tight_said: set[str] = set()
         self.odom_stamp = -math.inf
         self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)  # read by ticks and plans
         self.timer = self.create_timer(1.0 / self.values["publish_rate"], self._tick)
@@ -197,6 +203,26 @@ class BodyPlannerNode(StackNode):
             self.core.set_seen_map(ros_codec.decode_seen_map(msg))
         except ValueError as exc:
             self.refusals.refuse(topics.SEEN_MAP, str(exc))
+
+    def _on_rings(self, msg: Float64MultiArray) -> None:
+        try:
+            data = np.asarray(msg.data, float)
+            if data.size % 4 or data.size > 4 * MAX_RINGS:
+                raise ValueError(f"/planner/rings holds {data.size} numbers: rows of 4 (cx, cy, r, s), at most "
+                                 f"{MAX_RINGS} rows")
+            far = np.flatnonzero(~(np.abs(data) <= MAX_PLAN_COORDINATE))
+            if far.size:
+                i = int(far[0])
+                raise ValueError(f"/planner/rings data[{i}] = {data[i]!r} must be finite and within "
+                                 f"{MAX_PLAN_COORDINATE:g} m (row {i // 4}: cx, cy, r, s)")
+            tight = self.core.set_rings(data.reshape(-1, 4))
+        except ValueError as exc:
+            self.refusals.refuse(topics.PLANNER_RINGS, str(exc))
+            return
+        for line in tight:               # each once (a mapped world republishes its rings as it grows)
+            if line not in self._tight_said:
+                self.get_logger().warning(line)
+        self._tight_said = set(tight)
 
     def _on_plan(self, raw: bytes) -> None:
         self._take_odom()

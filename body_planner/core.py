@@ -21,7 +21,12 @@ singular at the goal and far too slow elsewhere). This module
    d(kappa v)/dt = kappa' v^2 + kappa a stays within ``max_yaw_accel``), and brought to
    zero at the end of the path: the classic forward/backward pass over v^2, with a
    constant acceleration on each segment, so s(t), v(t) are exact and the published
-   velocities are the derivative of the published positions;
+   velocities are the derivative of the published positions. Inside the density
+   planner's sensing rings (:meth:`BodyPlanner.set_rings`) the speed is also kept where a
+   robot could still turn away (at ``max_lateral_accel``) or stop (at ``max_accel``) before
+   the unsafe disc, both from the ring's edge heading at its centre and from the path's own
+   heading (:func:`ring_speed_cap`): a ring too narrow for ``max_speed`` slows the walk there,
+   and the path's message names it;
 3. **keeps the reference continuous**: the reference is a *carrot* state (position,
    velocity, yaw, yaw rate) that is a function of time. A new path is joined from the
    carrot's state at the time it arrives: the carrot is projected onto the new path
@@ -58,7 +63,7 @@ from enum import Enum
 
 import numpy as np
 
-from legged_density_planner.common.interfaces import BaseReference
+from legged_density_planner.common.interfaces import BaseReference, CircularObstacle
 from legged_density_planner.common.rotations import wrap_angle
 from legged_density_planner.common.seen_map import SeenMap
 from legged_density_planner.common.rotations import quat_to_matrix
@@ -68,6 +73,7 @@ from legged_density_planner.common.robot import MAX_TROT_YAW_RATE, check_trot_sp
 
 _EPS = 1e-9            # lengths (m) and errors below this are zero
 _MIN_SPEED = 1e-3      # m/s: floor of the curvature speed limit (keeps segment times finite)
+_MAX_NAMED_RINGS = 3   # rings named in a path's message (the rest counted)
 
 
 # ---------------------------------------------------------------------------- settings
@@ -397,10 +403,102 @@ def _safe_ratio(num, den) -> np.ndarray:
     return out
 
 
-def speed_profile(geometry: PathGeometry, v0: float, settings: BodyPlannerSettings) -> Timing:
+# ---------------------------------------------------------------------------- room to turn
+def ring_array(rings) -> np.ndarray:
+    """``rings`` (a sequence of CircularObstacle, or rows cx, cy, r, s) as a (K, 4) float array;
+    ValueError naming the ring and the value (not finite, r <= 0, s <= r)."""
+    rows = [o.as_row() if isinstance(o, CircularObstacle) else o for o in rings]
+    try:
+        out = np.asarray(rows, float).reshape(len(rows), 4) if rows else np.zeros((0, 4))
+    except (TypeError, ValueError):
+        raise ValueError(f"rings must be rows (cx, cy, r, s), got {rows!r}") from None
+    for k, (cx, cy, r, s) in enumerate(out):
+        if not np.all(np.isfinite((cx, cy, r, s))) or not 0.0 < r < s:
+            raise ValueError(f"rings[{k}] (cx, cy, r, s) = {tuple(out[k].tolist())} must be finite with "
+                             f"0 < r < s")
+    return out
+
+
+def head_on_speed(rings: np.ndarray, lateral_accel: float, accel: float) -> np.ndarray:
+    """(K,) the speed each ring leaves room for when it is entered heading at its centre:
+    :func:`room_to_turn` at the ring's outer edge (width w = s - r: a turn of radius up to
+    w (1 + w / (2 r)) clears the disc, a stop needs at most w)."""
+    r, w = rings[:, 2], rings[:, 3] - rings[:, 2]
+    return np.sqrt(np.maximum(lateral_accel * w * (1.0 + w / (2.0 * r)), 2.0 * accel * w))
+
+
+def ring_speed_cap(points, tangents, rings: np.ndarray, lateral_accel: float, accel: float):
+    """The body planner's speed cap in the sensing rings: inside ring k at most the ring's
+    :func:`head_on_speed` (the room it leaves a robot that first senses disc k at the ring's edge,
+    heading at it: the paper's robot only knows of an obstacle inside its ring) and at most
+    :func:`room_to_turn` from the path's own position and heading. Returns (cap (M,), per_ring
+    (K,)) as :func:`room_to_turn` does."""
+    points = np.asarray(points, float)
+    cap, per_ring = room_to_turn(points, tangents, rings, lateral_accel, accel)
+    for k, v in enumerate(head_on_speed(rings, lateral_accel, accel)):
+        rel = points - rings[k, :2]
+        d2 = np.einsum("ij,ij->i", rel, rel)
+        inside = (d2 <= rings[k, 3] ** 2) & (d2 > rings[k, 2] ** 2)
+        if inside.any():
+            cap[inside] = np.minimum(cap[inside], v)
+            per_ring[k] = min(per_ring[k], float(v))
+    return cap, per_ring
+
+
+def room_to_turn(points, tangents, rings: np.ndarray, lateral_accel: float, accel: float):
+    """The speed at each point of a path from which the robot, heading along the path, still has
+    room to avoid the unsafe disc of every sensing ring the point lies in (the paper's rings:
+    inside ring k, |x - c_k| <= s_k, the density knows of disc k). Returns (cap (M,), per_ring
+    (K,)): the cap (+inf where no ring binds) and each ring's smallest cap along the path (+inf:
+    none).
+
+    A robot at p heading along the unit tangent u towards the disc (u . (p - c) < 0) at speed v
+    gets away if either manoeuvre clears it:
+
+    * **turn** away at lateral acceleration a_lat, on the circle of radius R = v^2 / a_lat
+      tangent to u on the side away from c (centre q = p + R m, m the unit normal of u with
+      e = m . (p - c) >= 0). Along that circle the distance to c falls to |q - c| - R and then
+      rises, so the turn clears the disc iff |q - c| >= R + r, i.e. D^2 - r^2 >= 2 R (r - e) with
+      D = |p - c|: any R when e >= r (the heading passes the disc), else
+      R <= (D^2 - r^2) / (2 (r - e));
+    * **stop** at ``accel`` within the distance L to the disc along u: v^2 <= 2 accel L (no limit
+      where the ray misses the disc, e >= r).
+
+    A point heading away from c (or along the circle) needs neither. Outside its ring an obstacle
+    sets no cap: the density does not see it there (the robot reacts within the ring, so the ring
+    must leave the room). Nor inside its disc: the density planner does not plan into a disc
+    except to leave a merged one along its escape polyline, which must not be held there."""
+    points = np.asarray(points, float)
+    tangents = np.asarray(tangents, float)
+    m, k = len(points), len(rings)
+    cap = np.full(m, np.inf)
+    per_ring = np.full(k, np.inf)
+    for j in range(k):
+        cx, cy, r, s = rings[j]
+        rel = points - (cx, cy)
+        d2 = np.einsum("ij,ij->i", rel, rel)
+        inside = np.flatnonzero((d2 <= s * s) & (d2 > r * r))
+        if inside.size == 0:
+            continue
+        rel, d2, u = rel[inside], d2[inside], tangents[inside]
+        along = np.einsum("ij,ij->i", u, rel)                     # u . (p - c): < 0 approaching
+        e = np.abs(u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0])     # |m . (p - c)|: the heading's miss distance
+        room = (d2 - r * r).clip(min=0.0)
+        limited = (along < 0.0) & (e < r)
+        radius = np.full(inside.size, np.inf)
+        radius[limited] = room[limited] / (2.0 * (r - e[limited]))
+        stop = np.full(inside.size, np.inf)
+        stop[limited] = (-along[limited] - np.sqrt(r * r - e[limited] ** 2)).clip(min=0.0)
+        v = np.sqrt(np.maximum(lateral_accel * radius, 2.0 * accel * stop))
+        cap[inside] = np.minimum(cap[inside], v)
+        per_ring[j] = float(v.min())
+    return cap, per_ring
+
+
+def speed_profile(geometry: PathGeometry, v0: float, settings: BodyPlannerSettings, cap=None) -> Timing:
     """The fastest timing of ``geometry`` from speed ``v0`` to rest at its end within the limits
-    (forward/backward pass over v^2). The start speed is lowered if the path is too short
-    or too curved to keep it (the caller corrects the difference)."""
+    (forward/backward pass over v^2) and below ``cap`` (M,) where given. The start speed is
+    lowered if the path is too short or too curved to keep it (the caller corrects the difference)."""
     s = geometry.s
     if geometry.is_point:
         return Timing(s.copy(), np.zeros(1), np.zeros(1))
@@ -415,6 +513,8 @@ def speed_profile(geometry: PathGeometry, v0: float, settings: BodyPlannerSettin
     seg_dkappa = np.sqrt(_safe_ratio(0.5 * settings.max_yaw_accel, np.diff(geometry.kappa) / ds))
     vlim[:-1] = np.minimum(vlim[:-1], seg_dkappa)
     vlim[1:] = np.minimum(vlim[1:], seg_dkappa)
+    if cap is not None:
+        vlim = np.minimum(vlim, cap)
     vlim = np.maximum(vlim, _MIN_SPEED)
     accel = np.minimum(settings.max_accel,
                        _safe_ratio(0.5 * settings.max_yaw_accel, np.maximum(kappa[:-1], kappa[1:])))
@@ -491,6 +591,7 @@ class Trajectory:
     path: PathGeometry
     s_start: float
     sight_limit: float = math.inf     # m along ``geometry`` where the carrot stops: unseen beyond (inf: none)
+    ring_limits: tuple = ()           # (ring index, speed m/s): rings whose room to turn slows the walk
 
     @property
     def sight_limited(self) -> bool:
@@ -539,12 +640,17 @@ class Trajectory:
 
 
 def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPlannerSettings,
-         yaw: float | None = None, seen: SeenMap | None = None, robot_pos=None) -> Trajectory:
+         yaw: float | None = None, seen: SeenMap | None = None, robot_pos=None,
+         rings: np.ndarray | None = None) -> Trajectory:
     """The trajectory along ``geometry`` that continues ``start`` (the carrot at ``t0``).
 
     ``seen``: what the robot's sensor has seen; the carrot then comes to rest where the disc of
     ``sight_radius`` round it would first reach what has not been seen (the robot at
     ``robot_pos`` can stop within what it has seen), and the trajectory says so.
+
+    ``rings`` (K, 4) rows cx, cy, r, s: the density planner's discs; inside each sensing ring the
+    speed is kept where a robot could still turn or stop before the disc (:func:`ring_speed_cap`,
+    at ``max_lateral_accel`` and ``max_accel``), and the trajectory names the rings that slowed it.
 
     ``yaw``: keep this yaw instead of following the tangent (None: the tangent, unless the
     remaining path is shorter than ``min_turn_length``, where the carrot's yaw is kept)."""
@@ -568,7 +674,13 @@ def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPl
         if limit < rest.length - _EPS:
             sight = limit
             rest = rest.head(limit)
-    timing = speed_profile(rest, v0, settings)
+    cap, limits = None, ()
+    if rings is not None and len(rings) and not rest.is_point:
+        _, tangents, _, _ = rest.evaluate(rest.s)
+        cap, per_ring = ring_speed_cap(rest.points, tangents, rings, settings.max_lateral_accel,
+                                       settings.max_accel)
+        limits = tuple((k, float(v)) for k, v in enumerate(per_ring) if v < settings.max_speed - 1e-6)
+    timing = speed_profile(rest, v0, settings, cap)
     start_vel = tangent[0] * timing.v[0]
     start_yaw_rate = float(rest.kappa[0] * timing.v[0])
     e_pos, e_vel = start.pos - rest.points[0], start.vel - start_vel
@@ -577,7 +689,7 @@ def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPl
     t_yaw = blend_duration(e_yaw, e_rate, settings.max_yaw_rate, settings.max_yaw_accel,
                            settings.blend_time)
     return Trajectory(t0, rest, timing, t_yaw if turn else 0.0,
-                      Blend(t_pos, e_pos, e_vel), Blend(t_yaw, e_yaw, e_rate), geometry, s0, sight)
+                      Blend(t_pos, e_pos, e_vel), Blend(t_yaw, e_yaw, e_rate), geometry, s0, sight, limits)
 
 
 def history_length(settings: BodyPlannerSettings) -> float:
@@ -712,8 +824,9 @@ class BodyPlanner:
         self.robot: PlanarState | None = None
         self.counters = {"paths": 0, "paths_refused": 0, "odometry_refused": 0, "reanchors": 0,
                          "stops": 0, "goals_reached": 0, "releases": 0, "unstitched": 0,
-                         "sight_limited": 0, "seen_maps": 0}
+                         "sight_limited": 0, "seen_maps": 0, "ring_limited": 0}
         self.seen: SeenMap | None = None
+        self.rings: np.ndarray | None = None
         self.reset()
 
     @staticmethod
@@ -745,6 +858,24 @@ class BodyPlanner:
         self.seen = seen
         if seen is not None:
             self.counters["seen_maps"] += 1
+
+    def set_rings(self, rings) -> list[str]:
+        """The density planner's discs and sensing rings (CircularObstacle s or rows cx, cy, r, s;
+        None: none known, no room-to-turn limit). They apply from the next path on. Returns one
+        line per ring too tight for ``max_speed`` head-on (where the walk will slow). ValueError
+        naming the ring and value; the rings held are kept then."""
+        self.rings = None if rings is None else ring_array(rings)
+        return self.tight_rings()
+
+    def tight_rings(self) -> list[str]:
+        """The rings that leave less room than ``max_speed`` needs when entered head-on."""
+        if self.rings is None or not len(self.rings):
+            return []
+        s = self.settings
+        speeds = head_on_speed(self.rings, s.max_lateral_accel, s.max_accel)
+        return [f"ring {k} at ({cx:.2f}, {cy:.2f}) (r {r:.2f} m, s {sr:.2f} m) leaves room to turn or stop "
+                f"head-on from {v:.2f} m/s only (max_speed {s.max_speed:g} m/s): the walk slows there"
+                for k, ((cx, cy, r, sr), v) in enumerate(zip(self.rings, speeds)) if v < s.max_speed - 1e-6]
 
     def set_robot(self, t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> None:
         try:
@@ -814,11 +945,18 @@ class BodyPlanner:
                     geometry = smooth_path(stitched, s)
                 else:
                     self.counters["unstitched"] += 1
-        self.trajectory = join(geometry, t, start, s, seen=self.seen, robot_pos=robot.pos)
+        self.trajectory = join(geometry, t, start, s, seen=self.seen, robot_pos=robot.pos, rings=self.rings)
         if self.trajectory.sight_limited:
             self.counters["sight_limited"] += 1
             message += (f"; sight-limited: stopping {self.trajectory.sight_limit:.2f} m ahead "
                         f"(not yet seen beyond; sight_radius {s.sight_radius} m)")
+        if self.trajectory.ring_limits:
+            self.counters["ring_limited"] += 1
+            message += "; room to turn: " + ", ".join(
+                f"at most {v:.2f} m/s in ring {k} at ({self.rings[k, 0]:.2f}, {self.rings[k, 1]:.2f})"
+                for k, v in self.trajectory.ring_limits[:_MAX_NAMED_RINGS])
+            if len(self.trajectory.ring_limits) > _MAX_NAMED_RINGS:
+                message += f" and {len(self.trajectory.ring_limits) - _MAX_NAMED_RINGS} more rings"
         self.mode, self.at_goal = Mode.TRACKING, False
         self.reason = message
         return message
@@ -897,6 +1035,11 @@ class BodyPlanner:
             out.update(reference_x=f"{st.pos[0]:.3f}", reference_y=f"{st.pos[1]:.3f}",
                        reference_yaw=f"{st.yaw:.3f}", reference_speed=f"{np.linalg.norm(st.vel):.3f}",
                        path_end_distance=f"{np.linalg.norm(self.trajectory.final_pos - st.pos):.3f}")
+        if self.rings is not None:
+            out["rings"] = len(self.rings)
+            out["tight_rings"] = len(self.tight_rings())
+        if self.trajectory is not None and self.mode is not Mode.IDLE:
+            out["ring_speed_limits"] = " ".join(f"{k}:{v:.2f}" for k, v in self.trajectory.ring_limits)
         if self.robot is not None:
             out.update(robot_x=f"{self.robot.pos[0]:.3f}", robot_y=f"{self.robot.pos[1]:.3f}",
                        robot_yaw=f"{self.robot.yaw:.3f}", robot_speed=f"{self.robot.speed:.3f}")

@@ -227,7 +227,7 @@ def test_refuses_an_existing_folder_and_duplicate_topics(executor, tmp_path):
 def test_default_topics_types_and_typestore():
     specs = rec.default_topics()
     names = [s.topic for s in specs]
-    assert len(names) == len(set(names)) == 30 and names == [t.topic for t in bag.STACK_TOPICS]
+    assert len(names) == len(set(names)) == 31 and names == [t.topic for t in bag.STACK_TOPICS]
     store = bag.typestore()
     for spec in specs:
         assert rec.message_class(spec.msgtype) is spec.msg_class
@@ -237,7 +237,7 @@ def test_default_topics_types_and_typestore():
         assert bag.offered_qos(latched) == rec.rosbags_qos(spec.qos), spec.topic
     latched = {"/" + s.topic for s in specs if s.qos.durability.name == "TRANSIENT_LOCAL"}
     assert latched == {topics.JOINT_GAINS, topics.OBSTACLE_MARKERS, topics.DENSITY_GRID,
-                       topics.PLANNER_MARKERS, topics.GAIT_COMMAND, topics.MAPPED_OBSTACLE_MARKERS, topics.SEEN_MAP}
+                       topics.PLANNER_MARKERS, topics.PLANNER_RINGS, topics.GAIT_COMMAND, topics.MAPPED_OBSTACLE_MARKERS, topics.SEEN_MAP}
     with pytest.raises(ValueError):
         rec.message_class("nav_msgs/msg/NoSuchThing")
 

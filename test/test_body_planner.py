@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from body_planner.core import (BodyPlanner, BodyPlannerSettings, CarrotState, Mode,
-                               first_order_filter, join, moving_average, robot_state, smooth_path,
-                               zero_phase_filter)
+                               first_order_filter, head_on_speed, join, moving_average, ring_array,
+                               robot_state, room_to_turn, smooth_path, zero_phase_filter)
 from legged_density_planner.common import scenario
 from legged_density_planner.planning.planner import FeedbackPlanner
 
@@ -608,3 +609,135 @@ def test_without_a_seen_map_nothing_is_sight_limited():
     assert loop.bp.counters["sight_limited"] == 0 and loop.bp.at_goal
     with pytest.raises(ValueError, match="seen map must be a SeenMap"):
         loop.bp.set_seen_map(np.zeros((3, 3), np.int8))
+
+
+# ---------------------------------------------------------------------------- room to turn
+FAST = BodyPlannerSettings(height=HEIGHT, max_speed=1.0, max_yaw_rate=1.5)
+
+
+def _escapes(p, u, v, centre, r, lateral_accel, accel):
+    """Brute force: whether a robot at p heading u at speed v clears the disc (centre, r) by a
+    turn away at lateral_accel (the whole circle sampled) or by a stop at accel (the stopping
+    segment sampled)."""
+    rel = p - centre
+    m = np.array([-u[1], u[0]])
+    if m @ rel < 0:
+        m = -m
+    radius = v * v / lateral_accel
+    phi = np.linspace(0.0, 2 * math.pi, 20001)
+    circle = p + radius * (np.outer(1 - np.cos(phi), m) + np.outer(np.sin(phi), u))
+    turns = np.linalg.norm(circle - centre, axis=1).min() >= r
+    along = np.linspace(0.0, v * v / (2 * accel), 20001)
+    stops = np.linalg.norm(p + np.outer(along, u) - centre, axis=1).min() >= r
+    return turns or stops
+
+
+def test_room_to_turn_is_the_fastest_speed_from_which_a_turn_or_a_stop_clears_the_disc():
+    rng = np.random.default_rng(3)
+    centre, r, s = np.array([1.0, -2.0]), 0.7, 1.5
+    rings = np.array([[*centre, r, s]])
+    checked = 0
+    for _ in range(400):
+        d = rng.uniform(r + 0.02, s)
+        a = rng.uniform(0, 2 * math.pi)
+        p = centre + d * np.array([math.cos(a), math.sin(a)])
+        h = rng.uniform(0, 2 * math.pi)
+        u = np.array([math.cos(h), math.sin(h)])
+        cap, per_ring = room_to_turn(p[None], u[None], rings, 0.6, 0.5)
+        assert per_ring[0] == cap[0]
+        if not np.isfinite(cap[0]):          # heading away from the disc, or past it
+            assert u @ (p - centre) >= 0 or abs(u[0] * (p - centre)[1] - u[1] * (p - centre)[0]) >= r
+            assert _escapes(p, u, 3.0, centre, r, 0.6, 0.5)
+            continue
+        assert _escapes(p, u, 0.999 * cap[0], centre, r, 0.6, 0.5)
+        if cap[0] < 2.0:         # above the trot's speeds the sampled circle (R > 6.7 m) is too coarse
+            checked += 1
+            assert not _escapes(p, u, 1.001 * cap[0], centre, r, 0.6, 0.5)
+    assert checked > 60
+    # outside the ring no cap, whatever the heading: the density does not see the disc there
+    cap, per_ring = room_to_turn(np.array([[1.0 - s - 0.01, -2.0]]), np.array([[1.0, 0.0]]), rings, 0.6, 0.5)
+    assert cap[0] == math.inf and per_ring[0] == math.inf
+
+
+def test_the_head_on_speed_is_the_room_at_the_rings_edge():
+    rings = np.array([[0.0, 0.0, 0.85, 1.85], [4.0, 1.0, 0.6, 1.1], [9.0, 0.0, 0.5, 0.6]])
+    edge = np.array([[-1.85, 0.0], [4.0, -0.1], [9.0, 0.6]])
+    heading = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    for k in range(3):
+        cap, _ = room_to_turn(edge[k:k + 1], heading[k:k + 1], rings[k:k + 1], 0.6, 0.5)
+        assert head_on_speed(rings[k:k + 1], 0.6, 0.5)[0] == pytest.approx(cap[0], rel=1e-12)
+    # the paper's rings (0.5 m discs, 1.5 m sensing, both inflated by 0.35 m) leave room for 1 m/s
+    # (the stop: 2 x 0.5 m/s^2 x 1 m); the lidar mapper's 0.5 m rings for about 0.7 m/s
+    speeds = head_on_speed(rings, 0.6, 0.5)
+    assert speeds[0] == pytest.approx(1.0, abs=1e-9)
+    assert speeds[1] == pytest.approx(math.sqrt(0.5), rel=1e-12) and speeds[2] < 0.35
+
+
+def _narrow_ring_world():
+    """A post beside the straight way to the goal with a 0.4 m sensing ring (inflated: r 0.85 m,
+    s 1.25 m): the way passes 1.1 m from its centre, through the ring."""
+    planner = FeedbackPlanner()
+    planner.set_obstacles([scenario.CircularObstacle((3.0, 1.1), 0.5, 0.9)])
+    planner.set_goal((8.0, 0.0))
+    planner.set_pose((0.0, 0.0))
+    plan = planner.replan().full_plan
+    assert plan.reached_goal
+    return plan.points, ring_array(planner.field.obstacles)
+
+
+def test_a_ring_too_narrow_for_the_speed_asked_slows_the_walk_there_and_says_so():
+    raw, rings = _narrow_ring_world()
+    head_on = head_on_speed(rings, FAST.max_lateral_accel, FAST.max_accel)[0]
+    assert head_on == pytest.approx(math.sqrt(0.4), rel=1e-9)           # the stop: 2 x 0.5 m/s^2 x 0.4 m
+    trajectory = join(smooth_path(raw, FAST), 0.0, REST, FAST, rings=rings)
+    t, pos, vel, yaw, yaw_rate = sampled(trajectory)
+    check_limits(t, vel, yaw_rate, FAST)
+    speed = np.linalg.norm(vel, axis=1)
+    moving = speed > 1e-3
+    cap, _ = room_to_turn(pos[moving], vel[moving] / speed[moving, None], rings,
+                          FAST.max_lateral_accel, FAST.max_accel)
+    assert np.all(speed[moving] <= cap)         # from its own heading the path always has room here
+    # in the ring at most the room its edge leaves (+2 cm/s: the cap is kept at the path's points,
+    # 2 cm apart, and the segment across the edge accelerates from its outer point)
+    in_ring = np.linalg.norm(pos - rings[0, :2], axis=1) <= rings[0, 3]
+    assert in_ring.sum() > 100 and speed[in_ring].max() <= head_on + 0.02
+    assert speed[in_ring].max() >= head_on - 0.02                        # and uses it
+    assert speed[~in_ring].max() == pytest.approx(FAST.max_speed, rel=1e-6)      # full speed elsewhere
+    assert trajectory.ring_limits == ((0, pytest.approx(head_on, rel=1e-9)),)
+    # without the rings only its curvature slows the same path there (to 0.79 m/s)
+    free_trajectory = join(smooth_path(raw, FAST), 0.0, REST, FAST)
+    free = sampled(free_trajectory)
+    free_in_ring = np.linalg.norm(free[1] - rings[0, :2], axis=1) <= rings[0, 3]
+    assert np.linalg.norm(free[2], axis=1)[free_in_ring].max() > head_on + 0.1
+    assert trajectory.end_time > free_trajectory.end_time + 0.1     # it costs time (0.16 s)
+
+
+def test_the_body_planner_names_the_rings_that_slow_it_and_keeps_its_rings_on_bad_input():
+    raw, rings = _narrow_ring_world()
+    bp = BodyPlanner(FAST)
+    tight = bp.set_rings(rings)
+    assert len(tight) == 1 and "ring 0 at (3.00, 1.10)" in tight[0] and "from 0.63 m/s only (max_speed 1 m/s)" in tight[0]
+    bp.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))
+    message = bp.set_path(0.0, raw)
+    assert "room to turn: at most 0.63 m/s in ring 0 at (3.00, 1.10)" in message
+    assert bp.counters["ring_limited"] == 1
+    update = bp.update(0.05)
+    assert update.level == "OK" and "room to turn" in update.message
+    described = bp.describe(0.05)
+    assert described["tight_rings"] == 1 and described["ring_speed_limits"] == "0:0.63"
+    for bad, words in [([[3.0, 0.1, 0.85, 0.5]], "rings[0]"), ([[3.0, math.nan, 0.85, 1.2]], "rings[0]"),
+                       ([[1.0, 2.0, 3.0]], "rows (cx, cy, r, s)")]:
+        with pytest.raises(ValueError, match=re.escape(words)):
+            bp.set_rings(bad)
+        assert bp.rings is not None and np.array_equal(bp.rings, rings)
+    # at the default 0.5 m/s the same ring leaves room: nothing is slowed or named
+    slow = BodyPlanner(S)
+    assert slow.set_rings(rings) == []
+    slow.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))
+    assert "room to turn" not in slow.set_path(0.0, raw) and slow.counters["ring_limited"] == 0
+    # the paper's rings leave room for 1 m/s
+    paper_raw, paper_rings = density_path()
+    fast = BodyPlanner(FAST)
+    assert fast.set_rings(paper_rings) == []
+    fast.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))
+    assert "room to turn" not in fast.set_path(0.0, paper_raw)

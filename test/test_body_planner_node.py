@@ -17,7 +17,7 @@ from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from ros_helpers import FakeWorld, advance  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from body_planner.body_planner_node import BodyPlannerNode, main  # noqa: E402
@@ -168,6 +168,42 @@ def test_bad_paths_are_refused_and_the_last_reference_is_kept(executor, setup):
     assert min(speeds) > 0.4
     for a, b in zip(world.references[:-1], world.references[1:]):
         assert np.linalg.norm(decoded(a).sample(decoded(b).times[0])[0] - decoded(b).pos[0]) < 2e-3
+
+
+def test_the_density_planners_rings_slow_the_walk_where_they_leave_no_room_to_turn(executor, setup):
+    """A ring 0.4 m wide beside the straight way at max_speed 1 m/s: the walk slows to the 0.63
+    m/s it leaves room to stop from (2 x 0.5 m/s^2 x 0.4 m) while in it, the status names it;
+    bad rings are refused naming the topic and the rings held are kept."""
+    node, world = setup(max_speed=1.0, max_yaw_rate=1.5)
+    pub_rings = world.create_publisher(Float64MultiArray, topics.PLANNER_RINGS, LATCHED)
+    ring = (3.0, 1.1, 0.85, 1.25)
+    pub_rings.publish(Float64MultiArray(data=list(ring)))
+    advance(executor, world, until=lambda: node.core.rings is not None, timeout=1.0)
+    world.goal = (7.0, 0.0)
+    speeds = []
+    advance(executor, world, until=lambda: (speeds.append((world.pos[:2].copy(), np.linalg.norm(world.vel[:2])))
+                                            or "stand" in world.gaits), timeout=20.0)
+    pos = np.array([p for p, _ in speeds])
+    speed = np.array([v for _, v in speeds])
+    in_ring = np.linalg.norm(pos - ring[:2], axis=1) <= ring[3]
+    assert in_ring.any() and speed[in_ring].max() <= math.sqrt(0.4) + 0.03
+    assert speed[~in_ring].max() > 0.95
+    assert node.core.counters["ring_limited"] > 0
+    tracking = [s for s in world.statuses if "room to turn" in s.message]
+    assert tracking and "in ring 0 at (3.00, 1.10)" in tracking[0].message
+    values = {kv.key: kv.value for kv in tracking[0].values}
+    assert values["rings"] == "1" and values["tight_rings"] == "1"
+    for count, (bad, words) in enumerate([([3.0, 1.1, 0.85], "holds 3 numbers"),
+                                          ([3.0, 1.1, 1.5, 1.25], "rings[0]")], start=1):
+        pub_rings.publish(Float64MultiArray(data=bad))
+
+        def refused(count=count):
+            values = {kv.key: kv.value for kv in world.statuses[-1].values}
+            return values.get("refused_planner_rings") == str(count) and values
+
+        advance(executor, world, until=refused, timeout=1.0)
+        assert "planner/rings" in refused()["last_refused"] and words in refused()["last_refused"]
+        assert np.array_equal(node.core.rings, [ring])
 
 
 def test_a_stale_plan_gives_a_safe_stop_a_status_and_a_release(executor, setup):

@@ -610,8 +610,8 @@ class BodyPlannerRig(PlannerRig):
     """The body planner with the robot standing at the origin and a straight plan to (10, 0)."""
 
     inputs = {topics.PLAN: Path, topics.PLANNER_STATUS: DiagnosticArray, topics.ODOM: Odometry,
-              topics.SEEN_MAP: OccupancyGrid}
-    latched = (topics.SEEN_MAP,)
+              topics.SEEN_MAP: OccupancyGrid, topics.PLANNER_RINGS: Float64MultiArray}
+    latched = (topics.SEEN_MAP, topics.PLANNER_RINGS)
     outputs = {topics.BODY_REFERENCE: (MultiDOFJointTrajectory, reference_near_robot),
                topics.GAIT_COMMAND: (String, None)}
     answer_topic = topics.BODY_REFERENCE
@@ -627,7 +627,13 @@ class BodyPlannerRig(PlannerRig):
                 (topics.PLANNER_STATUS, "status[0].values: empty"): "no values: no stop_reason",
                 (topics.PLANNER_STATUS, "status[0].values: 100000 elements"): None,
                 (topics.SEEN_MAP, "stamp far in the past"): "what was seen stays seen (the world is static): an "
-                                                            "old map is still true"}
+                                                            "old map is still true",
+                (topics.PLANNER_RINGS, "empty message"): "no rings: a world without obstacles",
+                (topics.PLANNER_RINGS, "data: empty"): "no rings: a world without obstacles",
+                (topics.PLANNER_RINGS, "a disc of 1 km round the robot"): "a robot in a (merged) disc leaves it "
+                "along the planner's escape polyline: no disc caps the speed inside itself",
+                (topics.PLANNER_RINGS, "a ring 1 nm wide on the way"): "a valid ring (the planner refuses s <= r); "
+                "it holds none of the path's points, 2 cm apart"}
 
     def __init__(self, executor):
         from body_planner.body_planner_node import BodyPlannerNode
@@ -656,6 +662,8 @@ class BodyPlannerRig(PlannerRig):
             seen = SeenMap.empty(0.0, 0.0, 30.0, 0.1)
             seen.cells[:] = FREE
             return ros_codec.seen_map(self.t, seen)
+        if topic == topics.PLANNER_RINGS:   # a post beside the way, its ring (0.4 m) slows the walk
+            return Float64MultiArray(data=[3.0, 1.1, 0.85, 1.25])
         return super().good(topic)
 
     def absurd(self, topic):
@@ -670,6 +678,10 @@ class BodyPlannerRig(PlannerRig):
             odd = self.good(topic)
             odd.data[0] = 50            # not -1, 0 or 100
             return [("a cell of 50", odd)]
+        if topic == topics.PLANNER_RINGS:
+            return [("a disc of 1 km round the robot", Float64MultiArray(data=[0.0, 0.0, 1000.0, 1001.0])),
+                    ("a ring 1 nm wide on the way", Float64MultiArray(data=[5.0, 0.0, 0.5, 0.5 + 1e-9])),
+                    ("a disc 1e90 m away", Float64MultiArray(data=[1e90, 0.0, 0.5, 1.5]))]
         return super().absurd(topic)
 
 

@@ -49,6 +49,9 @@ class World(FakeWorld):
                                  lambda m: setattr(self, "grid", m), LATCHED)
         self.create_subscription(MarkerArray, topics.PLANNER_MARKERS,
                                  lambda m: setattr(self, "markers", m), LATCHED)
+        self.rings: list[float] | None = None
+        self.create_subscription(Float64MultiArray, topics.PLANNER_RINGS,
+                                 lambda m: setattr(self, "rings", list(m.data)), LATCHED)
 
     def send_goal(self, x: float, y: float, frame: str = "odom") -> None:
         msg = PoseStamped()
@@ -163,6 +166,9 @@ def test_plan_from_the_current_pose_to_the_goal(executor, setup):
     assert (grid.info.width, grid.info.height) == (heat.width, heat.height)
     assert world.markers == _through_dds(ros_codec.planner_markers(
         stamp, node.core.obstacles, field.obstacles, field.goal, node.values["marker_height"]))
+    # the discs the density uses, for the body planner's room to turn: inflated by robot_radius
+    assert world.rings == [v for o in field.obstacles for v in o.as_row()]
+    assert world.rings[2:4] == pytest.approx([0.85, 1.85])
 
     # moving the odometry moves the start of the next plan
     world.place(1.0, 2.0)
@@ -283,6 +289,7 @@ def test_assumptions_are_restored_and_stops_are_reported(executor):
     plan = wait_for_new_plan(executor, world, lambda p: np.linalg.norm(points(p)[-1] - [6.2, 0.0]) <= 0.05)
     assert_avoids(points(plan), [((5.0, 0.0), 0.85)])
     spin_until(executor, world, lambda: "1.850 -> 1.100" in values_of(world.statuses[-1]).get("assumptions", ""))
+    spin_until(executor, world, lambda: world.rings == pytest.approx([5.0, 0.0, 0.85, 1.1]))   # the repaired ring
     last = world.statuses[-1]
     assert last.level == DiagnosticStatus.WARN and "inside its sensing region" in last.message
     assert values_of(last)["stop_reason"] == "" and values_of(last)["refused_goal"] == ""

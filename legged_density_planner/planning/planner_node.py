@@ -10,8 +10,10 @@ Every 1 / replan_rate seconds of the node clock (sim time with use_sim_time) it 
 from the current base position and publishes the feedback plan over ``horizon`` on
 /plan/horizon and the whole path to the goal on /plan (nav_msgs/Path; pose stamps are
 now + the flow time; orientations are left at identity, the body planner sets yaw),
-the density as a 0-100 heat map on /density_grid and the discs on /planner/markers
-(both when they change, transient local), and a diagnostic status on /planner/status.
+the density as a 0-100 heat map on /density_grid, the discs on /planner/markers and the
+discs the density uses (inflated, rings repaired) on /planner/rings (std_msgs/
+Float64MultiArray rows cx, cy, r, s, for the body planner's room to turn; all three when
+they change, transient local), and a diagnostic status on /planner/status.
 
 Bad input (a NaN anywhere, a goal inside an inflated unsafe set, sensing_radius not
 larger than radius, the robot inside an unsafe set, a bad parameter) is refused with a
@@ -169,6 +171,7 @@ class DensityPlannerNode(StackNode):
         self.pub_horizon = self.create_publisher(Path, topics.PLAN_HORIZON, RELIABLE)
         self.pub_grid = self.create_publisher(OccupancyGrid, topics.DENSITY_GRID, LATCHED)
         self.pub_markers = self.create_publisher(MarkerArray, topics.PLANNER_MARKERS, LATCHED)
+        self.pub_rings = self.create_publisher(Float64MultiArray, topics.PLANNER_RINGS, LATCHED)
         self.pub_status = self.create_publisher(DiagnosticArray, topics.PLANNER_STATUS, RELIABLE)
         self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, RELIABLE)
         self.odom = ros_codec.LatestMessage(self, Odometry, topics.ODOM, RELIABLE)   # read at each replan
@@ -368,6 +371,8 @@ class DensityPlannerNode(StackNode):
     def _publish_visuals(self, now: float) -> None:
         field = self.core.field
         self._visuals_dirty = False
+        # the discs the density uses, for the body planner's room to turn
+        self.pub_rings.publish(Float64MultiArray(data=[float(v) for o in field.obstacles for v in o.as_row()]))
         extent = self.values["grid_extent"]
         try:
             if len(extent) == 4:

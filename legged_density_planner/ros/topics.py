@@ -42,6 +42,8 @@ PLAN = "plan"                      # nav_msgs/Path: the whole path from the curr
 PLAN_HORIZON = "plan/horizon"      # nav_msgs/Path: the feedback plan over the horizon (pose stamps = now + flow time)
 DENSITY_GRID = "density_grid"      # nav_msgs/OccupancyGrid: rho as a 0-100 heat map (transient local)
 PLANNER_MARKERS = "planner/markers"  # visualization_msgs/MarkerArray: physical, inflated, sensing discs
+PLANNER_RINGS = "planner/rings"    # std_msgs/Float64MultiArray rows (cx, cy, r, s): the discs the density uses
+                                   # (inflated, rings repaired; transient local): the body planner's room to turn
 PLANNER_STATUS = "planner/status"  # diagnostic_msgs/DiagnosticArray
 
 # Obstacle mapper (obstacle_mapper: /scan + /odom -> /obstacles), --perception lidar

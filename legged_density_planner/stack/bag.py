@@ -74,6 +74,7 @@ STACK_TOPICS = tuple(StackTopic(*row) for row in (
     (topics.PLAN_HORIZON, "nav_msgs/msg/Path"),
     (topics.DENSITY_GRID, "nav_msgs/msg/OccupancyGrid", True),
     (topics.PLANNER_MARKERS, "visualization_msgs/msg/MarkerArray", True),
+    (topics.PLANNER_RINGS, "std_msgs/msg/Float64MultiArray", True),
     (topics.PLANNER_STATUS, "diagnostic_msgs/msg/DiagnosticArray"),
     (topics.GOAL_POSE, "geometry_msgs/msg/PoseStamped"),
     (topics.OBSTACLES, "std_msgs/msg/Float64MultiArray"),
