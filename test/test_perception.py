@@ -49,6 +49,18 @@ def test_reached_safely_on_what_the_lidar_found(closed_loop, world):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("perception_post_row")
+def test_the_gaps_between_the_posts_leave_no_room_to_turn_at_one_metre_per_second(closed_loop):
+    """The mapper's rings (0.5 m) are repaired to 0.25 m between posts 1.5 m apart: from there a
+    turn or a stop clears a disc only from about 0.5 m/s, so the walk slows in them and says so."""
+    run = _run(closed_loop, "post_row")
+    turn = run.summary["room_to_turn"]
+    assert turn["rings"] == 4 and len(turn["tight_rings"]) == 4, turn
+    assert all(0.4 < r["head_on_speed_m_s"] < 0.6 for r in turn["tight_rings"]), turn
+    assert turn["ring_limited_paths"] > 0
+
+
+@pytest.mark.slow
 @pytest.mark.xdist_group("perception_hidden_post")
 def test_the_bag_holds_the_scans_and_the_growing_map(closed_loop):
     world = "hidden_post"

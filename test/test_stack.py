@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from body_planner import core as body_core
 from legged_density_planner.ros import topics
 from legged_density_planner.stack import report
 from legged_density_planner.stack.bag import bag_topics, read_bag, typestore as bag_typestore
@@ -73,6 +74,34 @@ def test_a_paper_world_is_reached_safely(paper_run):
     assert summary["min_clearance_m"] > 0.2
     assert summary["tracking_rms_m"] < 0.15
     assert summary["max_speed_m_s"] == 1.0 and 0.6 < summary["max_base_speed_m_s"] < 1.1, summary["max_base_speed_m_s"]
+
+
+def test_a_paper_worlds_reference_keeps_room_to_turn_in_every_ring(paper_run):
+    """The paper's rings (1 m wide once inflated) leave room for 1 m/s; cluttered's 0.6 m rings for
+    0.74-0.78 m/s: the published reference stays within that while in them (+0.02 m/s: the cap is
+    kept at the path's points, 2 cm apart)."""
+    summary = paper_run.summary
+    turn = summary["room_to_turn"]
+    rows = read_bag(paper_run.bag, ["/planner/rings", "/body_reference"])
+    rings = np.array(rows["/planner/rings"][-1][1].data).reshape(-1, 4)
+    assert turn["rings"] == len(rings) > 0
+    head_on = body_core.head_on_speed(rings, 0.6, 0.5)
+    assert [r["ring"] for r in turn["tight_rings"]] == [k for k, v in enumerate(head_on) if v < 1.0 - 1e-6]
+    if summary["scenario"] == "cluttered":
+        assert len(turn["tight_rings"]) == 5 and turn["ring_limited_paths"] > 0
+    else:
+        assert turn["tight_rings"] == []
+    pos = np.array([[m.points[0].transforms[0].translation.x, m.points[0].transforms[0].translation.y]
+                    for _, m in rows["/body_reference"]])
+    speed = np.array([math.hypot(m.points[0].velocities[0].linear.x, m.points[0].velocities[0].linear.y)
+                      for _, m in rows["/body_reference"]])
+    entered = 0
+    for (cx, cy, r, s), v in zip(rings, head_on):
+        d = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy)
+        inside = (d <= s) & (d > r)
+        entered += int(inside.any())
+        assert np.all(speed[inside] <= v + 0.02), (speed[inside].max(), v)
+    assert entered > 0
 
 
 def test_a_paper_world_is_walked_on_an_estimate_within_its_bounds(paper_run):

@@ -40,7 +40,7 @@ from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
 from body_planner.body_planner_node import NODE_NAME as BODY_PLANNER_NODE, BodyPlannerNode
-from body_planner.core import BodyPlannerSettings
+from body_planner.core import BodyPlannerSettings, head_on_speed
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
 from legged_density_planner.common.lidar import LidarSpec
@@ -721,7 +721,25 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "scheduling": acc["scheduling"],
         "perception": _perception(runner, sup, world),
         "nmpc": _nmpc_summary(runner, sup),
+        "room_to_turn": _room_to_turn(runner),
     }
+
+
+def _room_to_turn(runner: Runner) -> dict | None:
+    """The body planner's rings (from the density planner) at the end: how many, those too tight
+    for max_speed head-on (index, centre, the speed they leave room for) and how many paths they
+    slowed; None when the body planner runs in another process."""
+    node = runner.nodes.get("body_planner")
+    if node is None:
+        return None
+    core = node.core
+    rings = core.rings if core.rings is not None else np.zeros((0, 4))
+    s = core.settings
+    speeds = head_on_speed(rings, s.max_lateral_accel, s.max_accel)
+    return {"rings": len(rings), "ring_limited_paths": core.counters["ring_limited"],
+            "tight_rings": [{"ring": k, "center": [round(float(rings[k, 0]), 3), round(float(rings[k, 1]), 3)],
+                             "head_on_speed_m_s": round(float(v), 3)}
+                            for k, v in enumerate(speeds) if v < s.max_speed - 1e-6]}
 
 
 def _nmpc_summary(runner: Runner, sup: Supervisor) -> dict | None:
@@ -849,6 +867,12 @@ def _table(summary: dict) -> str:
                      f" (every true one held: {per['holds_all']})"))
         rows.append(("lidar: first mapped at (m, nearest)", per["first_range_m_min"]))
         rows.append(("lidar: mapper ms per scan median / p99", f"{per['scan_ms_median']:.2f} / {per['scan_ms_p99']:.2f}"))
+    turn = summary.get("room_to_turn")
+    if turn and turn["tight_rings"]:
+        rows.append(("rings too tight for max_speed (slowed paths)",
+                     ", ".join(f"{r['ring']}: {r['head_on_speed_m_s']:.2f} m/s" for r in turn["tight_rings"][:5])
+                     + (f" and {len(turn['tight_rings']) - 5} more" if len(turn["tight_rings"]) > 5 else "")
+                     + f" ({turn['ring_limited_paths']})"))
     for key, t in summary["timings"].items():
         if t.get("median") is not None:
             rows.append((f"{key} median / p95 / max", f"{t['median']:.2f} / {t['p95']:.2f} / {t['max']:.2f}"))
