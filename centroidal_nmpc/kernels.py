@@ -6,9 +6,10 @@ so was its linearisation at every node, and the sparse QP's dynamics rows were a
 from index arrays by scipy. ``test/test_nmpc_kernels.py`` checks the kernels against the
 model's numpy dynamics and Jacobians (:meth:`centroidal_nmpc.model.CentroidalModel.dynamics`,
 ``jacobians_batch``), which stay the reference, and against scipy's assembly.
-The gravity shares (``mpc.gravity_forces``, a least-squares solve per node) stay numpy,
-batched per stance set (one stacked pseudo-inverse): as a kernel around numba's ``lstsq``
-they were no faster here and compiled 7 s longer.
+The gravity shares (``mpc.gravity_forces``: per node the smallest stance forces that carry
+the weight with no moment about the CoM) are a closed form here (:func:`gravity_shares`), not
+a least-squares solve: a kernel around numba's ``lstsq`` was no faster than numpy's stacked
+pseudo-inverse and compiled 7 s longer.
 
 State x (12): CoM position, ZYX Euler angles, linear momentum, angular momentum (world);
 input u (12): the contact force of each foot (FL, FR, RL, RR), world.
@@ -211,6 +212,83 @@ def step_jacobians(X, U, feet, dt, mass, inertia_body_inv):
     return A, B
 
 
+@kernel(F2C(F2, F3, F2, float64))
+def gravity_shares(contacts, feet, com, weight):
+    """(N, 12): per node the minimum-norm stance forces f_j whose sum is the weight (0, 0, W)
+    exactly and whose moment about the CoM is as near zero as the stance allows (least squares in
+    the moment: a trot's two feet cannot make the moment about the line through them); swing
+    feet 0, each f_z then clipped at 0. contacts (N, 4) 1.0 / 0.0, feet (N, 4, 3), com (N, 3).
+
+    With rho_j = r_j - mean(r) (r_j = foot - CoM) the constraints decouple: sum f_j = F and
+    sum rho_j x f_j = M' = -mean(r) x F. The Lagrange conditions give f_j = F / m + mu x rho_j
+    with J mu = M', J = sum_j (|rho_j|^2 I - rho_j rho_j^T): mu = J^-1 M' for a stance that spans
+    a plane; for feet on a line (direction d; J = sum |rho_j|^2 (I - d d^T)) mu = (I - d d^T) M' /
+    sum |rho_j|^2, the pseudo-inverse; mu = 0 for one foot."""
+    n = contacts.shape[0]
+    out = np.zeros((n, NU))
+    for k in range(n):
+        m = 0
+        rb0 = rb1 = rb2 = 0.0
+        for leg in range(4):
+            if contacts[k, leg] > 0.5:
+                m += 1
+                rb0 += feet[k, leg, 0] - com[k, 0]
+                rb1 += feet[k, leg, 1] - com[k, 1]
+                rb2 += feet[k, leg, 2] - com[k, 2]
+        if m == 0:
+            continue
+        rb0, rb1, rb2 = rb0 / m, rb1 / m, rb2 / m
+        m0, m1, m2 = -rb1 * weight, rb0 * weight, 0.0          # M' = -mean(r) x (0, 0, W)
+        j00 = j11 = j22 = j01 = j02 = j12 = 0.0                 # J, and the longest rho
+        s = 0.0
+        d0 = d1 = d2 = 0.0
+        longest = 0.0
+        for leg in range(4):
+            if contacts[k, leg] > 0.5:
+                p0 = feet[k, leg, 0] - com[k, 0] - rb0
+                p1 = feet[k, leg, 1] - com[k, 1] - rb1
+                p2 = feet[k, leg, 2] - com[k, 2] - rb2
+                q = p0 * p0 + p1 * p1 + p2 * p2
+                s += q
+                j00 += q - p0 * p0
+                j11 += q - p1 * p1
+                j22 += q - p2 * p2
+                j01 -= p0 * p1
+                j02 -= p0 * p2
+                j12 -= p1 * p2
+                if q > longest:
+                    longest, d0, d1, d2 = q, p0, p1, p2
+        mu0 = mu1 = mu2 = 0.0
+        if m > 1 and s > 1e-18:
+            c00 = j11 * j22 - j12 * j12                          # the adjugate of J
+            c01 = j02 * j12 - j01 * j22
+            c02 = j01 * j12 - j02 * j11
+            c11 = j00 * j22 - j02 * j02
+            c12 = j01 * j02 - j00 * j12
+            c22 = j00 * j11 - j01 * j01
+            det = j00 * c00 + j01 * c01 + j02 * c02
+            third = (j00 + j11 + j22) / 3.0
+            if det > 1e-9 * third * third * third:               # the feet span a plane
+                mu0 = (c00 * m0 + c01 * m1 + c02 * m2) / det
+                mu1 = (c01 * m0 + c11 * m1 + c12 * m2) / det
+                mu2 = (c02 * m0 + c12 * m1 + c22 * m2) / det
+            else:                                                # on a line: the pseudo-inverse
+                norm = math.sqrt(longest)
+                d0, d1, d2 = d0 / norm, d1 / norm, d2 / norm
+                along = d0 * m0 + d1 * m1 + d2 * m2
+                mu0, mu1, mu2 = (m0 - along * d0) / s, (m1 - along * d1) / s, (m2 - along * d2) / s
+        share = weight / m
+        for leg in range(4):
+            if contacts[k, leg] > 0.5:
+                p0 = feet[k, leg, 0] - com[k, 0] - rb0
+                p1 = feet[k, leg, 1] - com[k, 1] - rb1
+                p2 = feet[k, leg, 2] - com[k, 2] - rb2
+                out[k, 3 * leg] = mu1 * p2 - mu2 * p1            # mu x rho_j
+                out[k, 3 * leg + 1] = mu2 * p0 - mu0 * p2
+                out[k, 3 * leg + 2] = max(share + mu0 * p1 - mu1 * p0, 0.0)
+    return out
+
+
 @kernel(types.Tuple((float64[::1], int64[::1], int64[::1]))(F3, F3, int64[::1]))
 def dynamics_constraints(A, B, force):
     """The sparse QP's equality rows dx_{k+1} - A_k dx_k - B_k du_k = 0 as CSC arrays (data,
@@ -251,4 +329,4 @@ def dynamics_constraints(A, B, force):
     return data[:m].copy(), rows[:m].copy(), ptr
 
 
-KERNELS = (rollout, step_jacobians, dynamics_constraints)
+KERNELS = (rollout, steps, step_jacobians, dynamics_constraints, gravity_shares)

@@ -119,8 +119,10 @@ def gravity_forces(model: CentroidalModel, contacts, feet=None, com=None) -> np.
     """(N, 12): forces that hold the body still, the reference the inputs are regularised to.
 
     With foot positions, per node the minimum-norm forces of the stance feet whose
-    total is m g and whose moment about the CoM is zero (static equilibrium, least
-    squares if the CoM is off the support); without, the weight shared equally.
+    total is m g and whose moment about the CoM is zero (static equilibrium; where the
+    stance cannot make that moment, as a trot's two feet about the line through them, the
+    least moment with the whole weight carried: the closed form of
+    :func:`centroidal_nmpc.kernels.gravity_shares`); without, the weight shared equally.
     """
     contacts = np.atleast_2d(contacts)
     n = contacts.shape[0]
@@ -130,30 +132,8 @@ def gravity_forces(model: CentroidalModel, contacts, feet=None, com=None) -> np.
         n_stance = np.maximum(contacts.sum(axis=1, keepdims=True), 1)
         u[:, :, 2] = contacts * (weight / n_stance)
         return u.reshape(n, NU)
-    wrench = np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
-    feet, com = np.asarray(feet, float), np.asarray(com, float)
-    # the nodes of one stance set at once: A (k, 6, 3 m) = [I ... I; [r_1]x ... [r_m]x], its
-    # pseudo-inverse (numpy's stacked SVD) times the wrench is the minimum-norm least-squares
-    # solution lstsq gives node by node (same cut-off of small singular values)
-    code = contacts.astype(np.int64) @ (1 << np.arange(contacts.shape[1]))      # the stance set, as bits
-    for pattern in np.unique(code):
-        legs = np.flatnonzero((pattern >> np.arange(contacts.shape[1])) & 1)
-        if legs.size == 0:
-            continue
-        nodes = np.flatnonzero(code == pattern)
-        r = feet[nodes][:, legs] - com[nodes][:, None, :]            # (k, m, 3)
-        A = np.zeros((nodes.size, 6, 3 * legs.size))
-        for j in range(legs.size):
-            c = 3 * j
-            A[:, 0, c] = A[:, 1, c + 1] = A[:, 2, c + 2] = 1.0
-            x, y, z = r[:, j, 0], r[:, j, 1], r[:, j, 2]                 # [r]x
-            A[:, 3, c + 1], A[:, 3, c + 2] = -z, y
-            A[:, 4, c], A[:, 4, c + 2] = z, -x
-            A[:, 5, c], A[:, 5, c + 1] = -y, x
-        f = (np.linalg.pinv(A, rcond=np.finfo(float).eps * max(A.shape[1:])) @ wrench).reshape(nodes.size, -1, 3)
-        f[:, :, 2] = np.maximum(f[:, :, 2], 0.0)
-        u[nodes[:, None], legs[None, :]] = f
-    return u.reshape(n, NU)
+    return kernels.gravity_shares(contacts.astype(float), np.asarray(feet, float), np.asarray(com, float),
+                                  float(weight))
 
 
 def friction_matrix(mu: float) -> np.ndarray:

@@ -340,16 +340,23 @@ def test_gravity_forces_are_a_static_equilibrium(model):
     weight = model.mass * model.gravity
     assert f[0].sum(axis=0)[2] == pytest.approx(weight, rel=1e-9)          # four feet: exact
     np.testing.assert_allclose(np.cross(feet - com, f[0]).sum(axis=0), 0.0, atol=1e-9)
-    # a diagonal pair cannot cancel the moment of a CoM 1 mm off its line: least squares
-    assert f[1].sum(axis=0)[2] == pytest.approx(weight, rel=1e-3)
+    # a diagonal pair cannot cancel the moment of a CoM 1 mm off its line: it carries the whole
+    # weight, and the moment left is the one about that line (least squares in the moment)
+    assert f[1].sum(axis=0) == pytest.approx([0.0, 0.0, weight], abs=1e-9 * weight)
     assert np.all(f[1, [1, 2]] == 0.0)
+    line = (feet[3] - feet[0]) / np.linalg.norm(feet[3] - feet[0])
+    moment = np.cross(feet - com, f[1]).sum(axis=0)
+    np.testing.assert_allclose(moment - (moment @ line) * line, 0.0, atol=1e-9 * weight)
 
 
-def test_gravity_forces_batched_per_stance_set_are_lstsq_node_by_node(model):
-    """The stacked pseudo-inverse per stance set against numpy's lstsq of each node (the
-    minimum-norm least-squares forces), on random stance sets, feet and CoMs."""
+def test_gravity_forces_are_the_least_squares_forces_that_carry_the_weight(model):
+    """The closed form against numpy's lstsq node by node, on random stance sets, feet and CoMs:
+    the minimum-norm forces with the force rows weighted 1e6 (the total exactly the weight, the
+    moment in the least-squares sense: a trot's pair cannot make the moment about its line); for
+    a stance that spans a plane the exact solution, plain lstsq's."""
     rng = np.random.default_rng(3)
     weight = np.array([0.0, 0.0, model.mass * model.gravity, 0.0, 0.0, 0.0])
+    rows = np.array([1e6] * 3 + [1.0] * 3)
     for trial in range(40):
         n = 17
         contacts = rng.random((n, 4)) < 0.6
@@ -364,7 +371,10 @@ def test_gravity_forces_batched_per_stance_set_are_lstsq_node_by_node(model):
             expected = np.zeros((4, 3))
             if legs.size:
                 A = np.hstack([np.vstack([np.eye(3), skew(feet[k, leg] - com[k])]) for leg in legs])
-                f = np.linalg.lstsq(A, weight, rcond=None)[0].reshape(-1, 3)
+                f = np.linalg.lstsq(rows[:, None] * A, rows * weight, rcond=None)[0].reshape(-1, 3)
+                if legs.size >= 3:
+                    plain = np.linalg.lstsq(A, weight, rcond=None)[0].reshape(-1, 3)
+                    np.testing.assert_allclose(plain, f, rtol=0, atol=1e-6 * weight[2])
                 f[:, 2] = np.maximum(f[:, 2], 0.0)
                 expected[legs] = f
             np.testing.assert_allclose(u[k], expected, rtol=0, atol=1e-6 * weight[2])

@@ -13,11 +13,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 5000000000
-    message_count: 10688
+    message_count: 10681
     path: reference_run.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 10688
+  message_count: 10681
   relative_file_paths:
   - reference_run.mcap
   ros_distro: rosbags
@@ -324,7 +324,7 @@ rosbag2_bagfile_information:
       type: visualization_msgs/msg/MarkerArray
       type_description_hash: 
         RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
-  - message_count: 32
+  - message_count: 25
     topic_metadata:
       name: /bridge/status
       offered_qos_profiles:
