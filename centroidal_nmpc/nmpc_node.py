@@ -51,7 +51,7 @@ SPECS = [
     params.Spec("mode", "lockstep", "the run's clock: lockstep (it waits for the NMPC; repeatable) or realtime",
                 choices=("lockstep", "realtime"), read_only=True),
     params.Spec("time_budget", -1.0, "s of the run's clock an update may take (the SQP stops at it, counted "
-                "as budget_exhausted); -1: the update period in realtime, none in lockstep; 0: none (the "
+                "as budget_exhausted); -1: one node (dt) in realtime, none in lockstep; 0: none (the "
                 "iteration bounds only)", -1.0, 10.0, read_only=True),
     params.Spec("max_vx", 1.0, "forward speed limit, m/s", 0.0, 3.0),
     params.Spec("max_vy", 0.5, "lateral speed limit, m/s", 0.0, 2.0),
@@ -69,14 +69,18 @@ SPECS = [
 
 def time_budget(p: dict) -> float:
     """The update's budget in s of the run's clock from the parameters: ``time_budget`` when
-    given (>= 0), else (-1) the update period in realtime and none in lockstep, where the
-    clock waits for the NMPC and a budget would make the run depend on the machine's speed."""
+    given (>= 0), else (-1) one node, ``dt``, in realtime and none in lockstep, where the
+    clock waits for the NMPC and a budget would make the run depend on the machine's speed.
+    One node, not the update period: a plan is late once the robot has moved on by a node,
+    and updates faster than one per node (``update_period`` < ``dt``) only refresh it; a
+    budget of the update period cut 100 Hz updates into inexact ones that felled the robot
+    (README "Bad input", the NMPC's time budget)."""
     if p["time_budget"] >= 0.0:
         return p["time_budget"]
     if p["time_budget"] != -1.0:
-        raise params.ParameterError(f"time_budget must be -1 (the default: the update period in realtime) or in "
+        raise params.ParameterError(f"time_budget must be -1 (the default: one node, dt, in realtime) or in "
                                     f"[0, 10] s, got {p['time_budget']}")
-    return (p["update_period"] or p["dt"]) if p["mode"] == "realtime" else 0.0
+    return p["dt"] if p["mode"] == "realtime" else 0.0
 
 
 class CentroidalNmpcNode(StackNode):

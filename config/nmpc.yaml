@@ -17,7 +17,7 @@ centroidal_nmpc:
     qp_form: sparse           # sparse (states kept) | condensed (dense in the forces); see bench_nmpc
     qp_max_iter: 200          # ProxSuite iterations per QP
     mode: lockstep            # lockstep (the clock waits for the NMPC: repeatable) | realtime; as the bridge's
-    time_budget: -1.0         # s of the run's clock an update may take; -1: the update period in realtime, none in lockstep;
+    time_budget: -1.0         # s of the run's clock an update may take; -1: one node (dt) in realtime, none in lockstep;
                               # 0: the iteration bounds only
     max_vx: 1.0               # m/s; larger /cmd_vel is clamped, counted and logged
     max_vy: 0.5

@@ -436,9 +436,11 @@ def test_a_budget_is_in_the_runs_time_when_the_simulation_runs_slow(model):
         assert runner.status_values()["time_budget_wall_ms"] == pytest.approx(budget_wall, rel=0.05)
 
 
-def test_the_nodes_budget_is_the_update_period_in_realtime_and_none_in_lockstep():
+def test_the_nodes_budget_is_one_node_in_realtime_and_none_in_lockstep():
     """Issue 27 #3: time_budget -1 (the default) is dt in realtime and no budget in lockstep
-    (repeatable); a value >= 0 is taken as given; anything else between is refused, named."""
+    (repeatable); a value >= 0 is taken as given; anything else between is refused, named.
+    At 100 Hz over 0.03 s nodes it stays one node: a 10 ms budget cut the updates of a
+    realtime run into inexact ones and it fell (twice in two, 2026-12-21)."""
     from centroidal_nmpc.nmpc_node import time_budget
     from legged_density_planner.ros.params import ParameterError
 
@@ -446,7 +448,7 @@ def test_the_nodes_budget_is_the_update_period_in_realtime_and_none_in_lockstep(
         return time_budget({"time_budget": time_budget_s, "dt": dt, "update_period": update_period, "mode": mode})
     assert budget(-1.0, "realtime") == 0.03
     assert budget(-1.0, "realtime", dt=0.01) == 0.01
-    assert budget(-1.0, "realtime", update_period=0.01) == 0.01          # 100 Hz over 0.03 s nodes
+    assert budget(-1.0, "realtime", update_period=0.01) == 0.03          # 100 Hz over 0.03 s nodes
     assert budget(-1.0, "lockstep") == 0.0
     assert budget(0.05, "lockstep") == 0.05
     assert budget(0.0, "realtime") == 0.0
