@@ -260,7 +260,9 @@ def gravity_shares(contacts, feet, com, weight):
                     longest, d0, d1, d2 = q, p0, p1, p2
         mu0 = mu1 = mu2 = 0.0
         if m > 1 and s > 1e-18:
-            c00 = j11 * j22 - j12 * j12                          # the adjugate of J
+            # the adjugate of J, written out here as obstacle_mapper.kernels._solve3 is there: numba's
+            # on-disk cache does not notice a change to a helper in another file
+            c00 = j11 * j22 - j12 * j12
             c01 = j02 * j12 - j01 * j22
             c02 = j01 * j12 - j02 * j11
             c11 = j00 * j22 - j02 * j02
