@@ -156,6 +156,7 @@ class _Workspace:
                                                     # iterations) of recent uncut QPs (the budget's caps)
 
 
+CONDENSED_EPS_PRIMAL_INF = 1e-5    # the dense solver's primal-infeasibility tolerance (_solve_qp)
 QP_TIME_SAMPLES = 15     # uncut QPs whose times per iteration the budget's caps use (median)
 
 
@@ -377,13 +378,20 @@ class CentroidalNMPC:
         """The condensed QP on ProxSuite's dense solver (box on dU), warm-started across updates.
 
         The warm start from the previous QP can make ProxSuite 0.8 report a feasible problem
-        infeasible (dU = 0 is always feasible here): ProxQP retries it cold, counted here."""
+        infeasible (dU = 0 is always feasible here): ProxQP retries it cold, counted here. So can
+        its default primal-infeasibility tolerance (1e-4) on a cold start: a trot's first QP with
+        exactly vertical gravity shares was "PRIMAL_INFEASIBLE" after 3 iterations and solved in
+        15 with 1e-5 or less. It is 1e-5 here: no QP of this form is infeasible, but a tighter
+        test lets a hopeless one run on (at 1e-6 the wild-reference test's dense retry took 674
+        inner iterations, over the bound of 400 it asserts). Why ProxSuite's certificate test
+        passes here is not known; not the friction rows' absent lower bound (-1e20: -500 to
+        -inf fail alike)."""
         n_in = self.C.shape[0]
         lower = np.full(n_in, -1e20)
         if self.ws.qp is None:
             self.ws.qp = ProxQP(self.n_var, 0, n_in, box=True, constant=("C",),
                                 eps_abs=self.settings.qp_eps_abs, max_iter=self.settings.qp_max_iter,
-                                verbose=False)
+                                eps_primal_inf=CONDENSED_EPS_PRIMAL_INF, verbose=False)
         caps = self._iteration_caps()
         t0 = time.perf_counter()
         r = self.ws.qp.solve(H, g, None, None, self.C, lower, upper, box_lo, box_hi, **caps)
