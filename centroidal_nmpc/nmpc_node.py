@@ -106,7 +106,7 @@ class CentroidalNmpcNode(StackNode):
         # the runner's, under the names the stack and the tests read
         self.ctl, self.counters, self.timer_stats = self.runner.ctl, self.runner.counters, self.runner.timer
         self._next_status = 0.0
-        self._last_solution = None      # (t, message) of the last update, sent again for a re-announced tick
+        self._last_solution = None      # (t, CDR bytes) of the last update, sent again for a re-announced tick
         self._last_output = None        # the MpcOutput of that update (the composed loop's)
         self.withheld = 0               # updates out of the published ranges, not passed on
         self.withheld_reason = ""       # why the last update was withheld ("" once one is published)
@@ -200,7 +200,7 @@ class CentroidalNmpcNode(StackNode):
         for event in update.events:
             self._log(event)
         try:
-            msg = ros_codec.mpc_solution(update.output, update.next_update)
+            msg = ros_codec.mpc_solution_bytes(update.output, update.next_update)     # CDR, no message objects
         except ValueError as exc:
             # out of the ranges a reader takes (a rollout from a fallen robot's state, say): not
             # passed on; the consumers' last good output goes stale and their safe stand takes over

@@ -29,11 +29,12 @@ class TopicMpcFeed:
         self._next_update: float | None = None
         self._sent_at: float | None = None
         self._refusals, self._robot_state, self._now = refusals, robot_state, now
-        node.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
+        node.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST, raw=True)
 
-    def _on_solution(self, msg: JointTrajectory) -> None:
+    def _on_solution(self, msg: bytes) -> None:
         """A solution, checked as the WBC node checks one (numbers, frame, layout and ranges,
-        stamp, distance from the robot); a refused one is counted and the last good one kept."""
+        stamp, distance from the robot) straight from its CDR bytes (ros.cdr); a refused one is
+        counted and the last good one kept."""
         try:
             out, next_update = ros_codec.checked_mpc_solution(msg, self._now(), ros_codec.STATE_MAX_AGE,
                                                               self._robot_state())

@@ -108,7 +108,7 @@ class StateEstimatorNode(StackNode):
                                           (JointState, topics.JOINT_STATES, self._watched(a.add_joints)),
                                           (JointState, topics.FOOT_CONTACTS, self._watched(a.add_contacts))),
                                    self._on_readings, self.refusals, LATEST)
-        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
+        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST, raw=True)
         self.get_logger().info("state estimator: /imu, /joint_states, /foot_contacts -> /odom")
 
     def _initial_xy(self):
@@ -130,8 +130,8 @@ class StateEstimatorNode(StackNode):
         return None
 
     # ---- inputs (on its own) -----------------------------------------------------------
-    def _on_solution(self, msg: JointTrajectory) -> None:
-        """The MPC's contact schedule (checked as the WBC checks a solution)."""
+    def _on_solution(self, msg: bytes) -> None:
+        """The MPC's contact schedule (checked as the WBC checks a solution, from its CDR bytes)."""
         try:
             planned = ros_codec.checked_mpc_solution(msg, self.get_clock().now().nanoseconds * 1e-9,
                                                      ros_codec.STATE_MAX_AGE)[0]

@@ -202,3 +202,84 @@ def test_odometry_and_joint_state_bytes_are_read_as_rclpy_reads_them(frame):
         cdr.decode_odometry(serialize_message(msg)[:200])
     with pytest.raises(ValueError, match="sensor_msgs/JointState: "):
         cdr.decode_joint_state(serialize_message(js)[:-20])
+
+
+def _mpc_output(n, rng, t0=5.25):
+    from legged_density_planner.common.interfaces import MpcOutput, SwingTrajectory
+
+    swing = SwingTrajectory(start=rng.normal(0, 1, 3), end=rng.normal(0, 1, 3), t0=t0, t1=t0 + 0.24, height=0.08)
+    return MpcOutput(t0=t0, dt=0.03, forces=rng.normal(0, 30, (n, 12)), contacts=rng.random((n, 4)) < 0.5,
+                     states=np.column_stack([rng.normal(0, 1, (n + 1, 3)), rng.normal(0, 0.1, (n + 1, 9))]),
+                     swing=(swing, None, None, swing), stance_now=np.array([False, True, True, False]),
+                     gait="walking", ok=True, status="", timings_ms={}, request_stand=False)
+
+
+@pytest.mark.parametrize("frame", ["odom", "o", "od", "odo"])
+def test_mpc_solution_bytes_are_what_rclpy_builds_and_reads(frame):
+    """/mpc/solution as CDR bytes (every alignment of the point records: the frame id's length
+    moves them) against the JointTrajectory rclpy builds and reads, both ways, and decoded to the
+    same MpcOutput as from the message."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    rng = np.random.default_rng(len(frame))
+    for n in (2, 17, 34):
+        out = _mpc_output(n, rng)
+        msg = codec.mpc_solution(out, out.t0 + 0.01)
+        msg.header.frame_id = frame
+        table, times = codec.mpc_table(out, out.t0 + 0.01)
+        assert deserialize_message(cdr.encode_mpc_solution(out.t0, table, times, frame_id=frame),
+                                   JointTrajectory) == msg
+        t0, got_frame, got_table, got_times = cdr.decode_mpc_solution(serialize_message(msg))
+        assert (t0, got_frame) == (codec.from_time(msg.header.stamp), frame)
+        np.testing.assert_array_equal(got_table, table)
+        np.testing.assert_array_equal(got_times, [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+                                                  for p in msg.points])
+    msg.header.frame_id = "odom"
+    from_msg, next_msg = codec.checked_mpc_solution(msg, out.t0, 1.0)
+    from_raw, next_raw = codec.checked_mpc_solution(serialize_message(msg), out.t0, 1.0)
+    assert next_raw == next_msg and from_raw.t0 == from_msg.t0 and from_raw.dt == from_msg.dt
+    for field in ("forces", "contacts", "states", "stance_now"):
+        np.testing.assert_array_equal(getattr(from_raw, field), getattr(from_msg, field))
+    assert [s is None for s in from_raw.swing] == [s is None for s in from_msg.swing]
+    np.testing.assert_array_equal(from_raw.swing[0].end, from_msg.swing[0].end)
+    assert (from_raw.gait, from_raw.ok, from_raw.request_stand) == (from_msg.gait, from_msg.ok, from_msg.request_stand)
+    raw = codec.mpc_solution_bytes(out, out.t0 + 0.01)
+    assert deserialize_message(raw, JointTrajectory) == codec.mpc_solution(out, out.t0 + 0.01)
+
+
+def test_bad_mpc_solution_bytes_are_refused_naming_the_field():
+    """What rclpy's message got from ros.inputs.check_numbers and ros.layout.mpc_output, from
+    the bytes: every double finite within 1e100 (velocities, accelerations and effort too, read
+    one by one), the joint names, the point count and length, truncation."""
+    rng = np.random.default_rng(9)
+    out = _mpc_output(17, rng)
+    good = codec.mpc_solution(out, out.t0 + 0.01)
+
+    def refused(change, words):
+        msg = codec.mpc_solution(out, out.t0 + 0.01)
+        change(msg)
+        with pytest.raises(ValueError, match=words):
+            codec.checked_mpc_solution(serialize_message(msg), out.t0, 1.0)
+        with pytest.raises(ValueError):                       # the message path refuses it too
+            codec.checked_mpc_solution(msg, out.t0, 1.0)
+
+    refused(lambda m: m.points[3].positions.__setitem__(5, float("nan")), r"points\[3\]\.positions\[5\] must be finite")
+    refused(lambda m: m.points[2].positions.__setitem__(0, 1e200), r"points\[2\]\.positions\[0\] must be finite")
+    refused(lambda m: setattr(m.points[4], "velocities", [0.0, float("inf")]), r"points\[4\]\.velocities\[1\]")
+    refused(lambda m: setattr(m.points[1], "effort", [1e300]), r"points\[1\]\.effort\[0\]")
+    refused(lambda m: setattr(m, "joint_names", ["x"] + list(m.joint_names[1:])), "joint_names must be the 76")
+    refused(lambda m: setattr(m, "points", m.points[:1]), "must have 2 to")
+    refused(lambda m: setattr(m.points[6], "positions", list(m.points[6].positions)[:-1]),
+            "76 positions each, got 75 at point 6")
+    refused(lambda m: m.points[0].positions.__setitem__(0, 2000.0), "FL_fx of point 0")      # the layout's range
+    refused(lambda m: setattr(m.header, "frame_id", "map"), "frame_id")
+    # velocities that are finite are read past, one point at a time, with the same table
+    msg = codec.mpc_solution(out, out.t0 + 0.01)
+    msg.points[5].velocities = [1.0, 2.0, 3.0]
+    np.testing.assert_array_equal(cdr.decode_mpc_solution(serialize_message(msg))[2],
+                                  cdr.decode_mpc_solution(serialize_message(good))[2])
+    raw = codec.mpc_solution_bytes(out, out.t0 + 0.01)
+    with pytest.raises(ValueError, match="MPC solution: truncated"):
+        cdr.decode_mpc_solution(raw[:-30])
+    with pytest.raises(ValueError, match="not little-endian plain CDR"):
+        cdr.decode_mpc_solution(b"\x01\x00" + raw[2:])

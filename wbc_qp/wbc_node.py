@@ -95,7 +95,8 @@ class WbcNode(StackNode):
         self.pub_cmd = self.create_publisher(JointState, topics.JOINT_COMMAND, RELIABLE)
         self.pub_gains = self.create_publisher(JointState, topics.JOINT_GAINS, LATCHED)
         self.assembler = ros_codec.subscribe_robot_state(self, self._on_state, self.refusals, LATEST)
-        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST)
+        # CDR bytes read straight into arrays (ros.cdr.decode_mpc_solution), no message objects
+        self.create_subscription(JointTrajectory, topics.MPC_SOLUTION, self._on_solution, LATEST, raw=True)
         self.create_timer(0.02, self._watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"WBC in {self.p['mode']} mode, waiting for MPC: {self.p['wait_for_mpc']}")
 
@@ -139,7 +140,7 @@ class WbcNode(StackNode):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_solution(self, msg: JointTrajectory) -> None:
+    def _on_solution(self, msg: bytes) -> None:
         try:
             mpc = ros_codec.checked_mpc_solution(msg, self._now(), self.p["mpc_timeout"], self.assembler.last)
         except ValueError as exc:

@@ -1,16 +1,18 @@
-"""The two large messages of the outer layers as CDR bytes, without Python message objects.
+"""The large messages of the outer layers as CDR bytes, without Python message objects.
 
-A nav_msgs/Path of a few hundred poses and the /body_reference MultiDOFJointTrajectory
-cost rclpy one Python object per field to build or to take; here they are written and
+A nav_msgs/Path of a few hundred poses, the /body_reference MultiDOFJointTrajectory and
+the /mpc/solution JointTrajectory (76 doubles per node) cost rclpy one Python object per
+field to build or to take; here they are written and
 read with ``struct`` straight from and into arrays, in the wire format rclpy itself
 uses (little-endian plain CDR, XCDR1: a 4-byte encapsulation header, then each
 primitive aligned to its size counted from the end of that header). A publisher takes
 these bytes as they are; a ``raw=True`` subscription hands them over. No rclpy here.
 
-Past the first element, the poses of a Path whose frame ids are all one string and the
-points of a body reference without accelerations are records of one size and layout,
-so they are written and read as one numpy structured array; anything else (mixed frame
-ids, accelerations) goes element by element, as the first element does.
+Past the first element, the poses of a Path whose frame ids are all one string, the
+points of a body reference without accelerations and those of an /mpc/solution with
+positions only are records of one size and layout, so they are written and read as one
+numpy structured array; anything else (mixed frame ids, accelerations) goes element by
+element, as the first element does.
 """
 
 from __future__ import annotations
@@ -22,7 +24,10 @@ from typing import NamedTuple
 import numpy as np
 
 from legged_density_planner.common.interfaces import BaseReference
-from legged_density_planner.ros.layout import BASE_JOINT, check_reference_ranges, reference_from_rows
+from legged_density_planner.common.validation import MAX_ABS_COORDINATE
+from legged_density_planner.ros.inputs import MAX_SEQUENCE
+from legged_density_planner.ros.layout import (BASE_JOINT, MAX_MPC_POINTS, MPC_CHANNELS, check_reference_ranges,
+                                               reference_from_rows)
 
 ENCAPSULATION = b"\x00\x01\x00\x00"      # CDR little endian, no options
 MAX_POINTS = 10_000      # points of a body reference that are decoded
@@ -429,3 +434,162 @@ class TfEncoder:
         out[self._stamp_bytes] = np.tile(np.frombuffer(_I32_U32.pack(sec, nanosec), dtype=np.uint8), n)
         out[self._value_bytes] = np.concatenate([t, q], axis=1).astype("<f8").view(np.uint8).ravel()
         return out.tobytes()
+
+
+# ---- /mpc/solution (trajectory_msgs/JointTrajectory, layout in ros.layout.MPC_CHANNELS) ------
+_NC = len(MPC_CHANNELS)
+# a point with positions only, from an offset of 4 mod 8: n_positions, the doubles (aligned),
+# the empty velocities, accelerations and effort, time_from_start
+_MPC_POINT_DTYPE = np.dtype({"names": ["n_positions", "positions", "n_velocities", "n_accelerations", "n_effort",
+                                       "sec", "nanosec"],
+                             "formats": ["<u4", ("<f8", _NC), "<u4", "<u4", "<u4", "<i4", "<u4"],
+                             "offsets": [0, 4, 4 + 8 * _NC, 8 + 8 * _NC, 12 + 8 * _NC, 16 + 8 * _NC, 20 + 8 * _NC],
+                             "itemsize": 24 + 8 * _NC})
+
+
+def _names_bytes(names) -> tuple[bytes, np.ndarray]:
+    """A sequence<string>'s bytes from a 4-aligned offset (the same wherever that is), and the
+    mask of its bytes that are not padding (a writer may leave any value in those: rclpy's do)."""
+    w = _Writer()
+    w.pack(_U32, len(names))
+    meaningful = [True] * 4
+    for name in names:
+        before = len(w.buf)
+        w.string(name)
+        pad = len(w.buf) - before - 4 - len(name.encode("utf-8")) - 1
+        meaningful += [False] * pad + [True] * (len(w.buf) - before - pad)
+    return bytes(w.buf[len(ENCAPSULATION):]), np.array(meaningful)
+
+
+_MPC_NAMES, _MPC_NAMES_MEANINGFUL = _names_bytes(MPC_CHANNELS)
+_MPC_NAMES_EXPECTED = np.frombuffer(_MPC_NAMES, np.uint8)[_MPC_NAMES_MEANINGFUL]
+
+
+def _offsets_sec_nanosec(times) -> tuple[list, list]:
+    """time_from_start of each point as ros.codec.mpc_solution writes it: sec = floor(t),
+    nanosec = round((t - sec) 1e9)."""
+    sec = [int(math.floor(t)) for t in times]
+    return sec, [int(round((t - s) * 1e9)) for t, s in zip(times, sec)]
+
+
+def encode_mpc_solution(t0: float, table, times, frame_id: str = "odom") -> bytes:
+    """The /mpc/solution of ``table`` (points x MPC_CHANNELS, checked by the caller) and the
+    points' ``times`` from ``t0``: header.stamp t0, joint_names MPC_CHANNELS, point k's
+    positions = table[k], time_from_start = times[k] (ros.codec.mpc_solution_bytes)."""
+    table = np.ascontiguousarray(table, dtype="<f8")
+    n = len(table)
+    sec, nanosec = _offsets_sec_nanosec(times)
+    w = _Writer()
+    w.time(t0)
+    w.string(frame_id)
+    w.align(4)
+    w.buf += _MPC_NAMES
+    w.pack(_U32, n)
+    first = 0
+    while first < n and w.offset() % 8 != 4:     # element by element until the points are records
+        w.pack(_U32, _NC)
+        w.align(8)
+        w.buf += table[first].tobytes()
+        w.pack(_U32, 0)
+        w.pack(_U32, 0)
+        w.pack(_U32, 0)
+        w.pack(_I32_U32, sec[first], nanosec[first])
+        first += 1
+    if first < n:
+        points = np.zeros(n - first, _MPC_POINT_DTYPE)
+        points["n_positions"] = _NC
+        points["positions"] = table[first:]
+        points["sec"], points["nanosec"] = sec[first:], nanosec[first:]
+        w.buf += points.tobytes()
+    return bytes(w.buf)
+
+
+def _finite_doubles(values: np.ndarray, label: str) -> None:
+    ok = np.isfinite(values) & (np.abs(np.where(np.isfinite(values), values, 0.0)) <= MAX_ABS_COORDINATE)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok.ravel())[0])
+        raise ValueError(f"{label}[{i}] must be finite with |x| <= {MAX_ABS_COORDINATE:g}, "
+                         f"got {float(values.ravel()[i])!r}")
+
+
+def _doubles(r: _Reader, k: int, field: str) -> np.ndarray:
+    """A sequence<double> of point ``k``: at most MAX_SEQUENCE, finite, |x| <= 1e100."""
+    m = r.count(limit=1 << 31)
+    label = f"points[{k}].{field}"
+    if m > MAX_SEQUENCE:
+        raise ValueError(f"{label} has {m} elements, more than {MAX_SEQUENCE}")
+    if m == 0:
+        return np.zeros(0)
+    r.align(8)
+    if r.pos + 8 * m > len(r.raw):
+        raise ValueError(f"{r.what}: truncated at byte {r.pos}")
+    values = np.frombuffer(r.raw, "<f8", count=m, offset=r.pos).astype(float)
+    r.pos += 8 * m
+    _finite_doubles(values, label)
+    return values
+
+
+def decode_mpc_solution(raw) -> tuple[float, str, np.ndarray, np.ndarray]:
+    """(t0, frame_id, table (points x MPC_CHANNELS), the points' times from t0) of /mpc/solution
+    CDR bytes, with the checks rclpy's message got (ros.inputs.check_numbers: every double finite
+    with |x| <= 1e100, no sequence over MAX_SEQUENCE; the joint names and the point count of
+    ros.layout.mpc_output). ValueError naming the field and the value; the layout's ranges are
+    ros.layout.mpc_output_from_table's."""
+    what = "MPC solution"
+    r = _Reader(raw, what)
+    t0 = r.time()
+    frame = r.string()
+    r.align(4)
+    head = np.frombuffer(r.raw, np.uint8, count=min(len(_MPC_NAMES), len(r.raw) - r.pos), offset=r.pos)
+    if len(head) == len(_MPC_NAMES) and np.array_equal(head[_MPC_NAMES_MEANINGFUL], _MPC_NAMES_EXPECTED):
+        r.pos += len(_MPC_NAMES)
+    else:
+        count = r.count(limit=1 << 31)
+        if count > MAX_SEQUENCE:
+            raise ValueError(f"joint_names has {count} elements, more than {MAX_SEQUENCE}")
+        names = [r.string() for _ in range(count)]
+        raise ValueError(f"MPC solution joint_names must be the {_NC} channels of ros.layout.MPC_CHANNELS, got "
+                         f"{len(names)} names starting {names[:3]}")
+    n = r.count(limit=1 << 31)
+    if n > MAX_SEQUENCE:
+        raise ValueError(f"points has {n} elements, more than {MAX_SEQUENCE}")
+    if not 2 <= n <= MAX_MPC_POINTS:
+        raise ValueError(f"MPC solution must have 2 to {MAX_MPC_POINTS} points, got {n}")
+    table, offsets = np.empty((n, _NC)), np.empty((n, 2))
+    k, tried = 0, False
+    while k < n:
+        if not tried and (r.pos - 4) % 8 == 4:   # once: points that do not fit are read one by one
+            tried = True
+            if _uniform_mpc_points(r, n - k, table[k:], offsets[k:]):
+                break
+        positions = _doubles(r, k, "positions")
+        if len(positions) != _NC:
+            raise ValueError(f"MPC solution points must have {_NC} positions each, got {len(positions)} at "
+                             f"point {k}")
+        table[k] = positions
+        for field in ("velocities", "accelerations", "effort"):
+            _doubles(r, k, field)
+        offsets[k] = r.unpack(_I32_U32)
+        k += 1
+    ok = np.isfinite(table) & (np.abs(np.where(np.isfinite(table), table, 0.0)) <= MAX_ABS_COORDINATE)
+    if not ok.all():
+        k, j = np.argwhere(~ok)[0]
+        raise ValueError(f"points[{k}].positions[{j}] must be finite with |x| <= {MAX_ABS_COORDINATE:g}, "
+                         f"got {float(table[k, j])!r}")
+    return t0, frame, table, offsets[:, 0] + offsets[:, 1] * 1e-9
+
+
+def _uniform_mpc_points(r: _Reader, n: int, table, offsets) -> bool:
+    """Read the next ``n`` points as :data:`_MPC_POINT_DTYPE` records if each has MPC_CHANNELS
+    positions and nothing else; else False, ``r`` unmoved."""
+    size = n * _MPC_POINT_DTYPE.itemsize
+    if r.pos + size > len(r.raw):
+        return False
+    points = np.frombuffer(r.raw, _MPC_POINT_DTYPE, count=n, offset=r.pos)
+    if not (np.all(points["n_positions"] == _NC) and not np.any(points["n_velocities"])
+            and not np.any(points["n_accelerations"]) and not np.any(points["n_effort"])):
+        return False
+    table[:] = points["positions"]
+    offsets[:, 0], offsets[:, 1] = points["sec"], points["nanosec"]
+    r.pos += size
+    return True

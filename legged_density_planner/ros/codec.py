@@ -298,22 +298,27 @@ def checked_mpc_solution(msg, now: float, max_age: float, near=None):
     finite numbers, the odom frame, the layout and ranges (ros.layout), a stamp at most
     ``max_age`` old and STATE_MAX_AHEAD ahead of ``now``, and the first predicted CoM within
     ros.inputs.MAX_MPC_OFFSET of ``near`` (a RobotState; None: not compared). ValueError
-    naming the field and value otherwise."""
-    check_numbers(msg)
-    check_frame("header.frame_id", msg.header.frame_id, (ODOM_FRAME,))
-    out, next_update = mpc_output(msg)
+    naming the field and value otherwise. ``msg``: a JointTrajectory, or its CDR bytes (a raw
+    subscription's), read by ``ros.cdr.decode_mpc_solution`` with the same checks and no
+    message object."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        t0, frame, table, times = cdr.decode_mpc_solution(msg)
+        check_frame("header.frame_id", frame, (ODOM_FRAME,))
+        out, next_update = layout.mpc_output_from_table(table, times, t0)
+    else:
+        check_numbers(msg)
+        check_frame("header.frame_id", msg.header.frame_id, (ODOM_FRAME,))
+        out, next_update = mpc_output(msg)
     check_stamp("header.stamp", out.t0, now, max_age, STATE_MAX_AHEAD)
     check_solution_near(out, near)
     return out, next_update
 
 
-def mpc_solution(out, next_update: float):
-    """Encode a centroidal_nmpc.controller.MpcOutput. ValueError (naming the channel, the point
-    and the value) when it is outside the ranges a reader accepts (``layout.check_mpc_table``):
-    such a solution is never published."""
-    from builtin_interfaces.msg import Duration
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
+def mpc_table(out, next_update: float) -> tuple[np.ndarray, list]:
+    """(table (N + 1) x MPC_CHANNELS, the points' times from t0) of a
+    centroidal_nmpc.controller.MpcOutput, checked with ``layout.check_mpc_table``: ValueError
+    (naming the channel, the point and the value) when it is outside the ranges a reader
+    accepts, and such a solution is never published."""
     n = len(out.forces)
     swing = []
     for traj in out.swing:
@@ -328,6 +333,16 @@ def mpc_solution(out, next_update: float):
                        np.asarray(out.states, float), np.broadcast_to(constants, (n + 1, len(constants)))])
     times = [k * out.dt for k in range(n + 1)]
     layout.check_mpc_table(table, times, out.t0)
+    return table, times
+
+
+def mpc_solution(out, next_update: float):
+    """Encode a centroidal_nmpc.controller.MpcOutput as a JointTrajectory (:func:`mpc_table`;
+    the NMPC node publishes :func:`mpc_solution_bytes`, the same message as CDR bytes)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    table, times = mpc_table(out, next_update)
     msg = JointTrajectory(header=header(out.t0), joint_names=list(MPC_CHANNELS))
     for k, t in enumerate(times):
         sec = int(math.floor(t))
@@ -335,6 +350,12 @@ def mpc_solution(out, next_update: float):
             positions=table[k].tolist(),
             time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
     return msg
+
+
+def mpc_solution_bytes(out, next_update: float) -> bytes:
+    """:func:`mpc_solution` as CDR bytes (``ros.cdr.encode_mpc_solution``), without message objects."""
+    table, times = mpc_table(out, next_update)
+    return cdr.encode_mpc_solution(out.t0, table, times, frame_id=ODOM_FRAME)
 
 
 def predicted_path(out) -> bytes:

@@ -135,8 +135,16 @@ def mpc_output(msg):
     if lengths != {len(MPC_CHANNELS)}:
         raise ValueError(f"MPC solution points must have {len(MPC_CHANNELS)} positions each, got {sorted(lengths)}")
     table = np.array([p.positions for p in msg.points], dtype=float)
-    t0 = from_time(msg.header.stamp)
-    check_mpc_table(table, [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points], t0)
+    times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
+    return mpc_output_from_table(table, times, from_time(msg.header.stamp))
+
+
+def mpc_output_from_table(table: np.ndarray, times: np.ndarray, t0: float):
+    """(MpcOutput, next_update) of an /mpc/solution's table (points x MPC_CHANNELS), its points'
+    times from the start (s) and its stamp ``t0``: what :func:`mpc_output` decodes from a
+    message and ``ros.cdr.decode_mpc_solution`` from its bytes. ValueError from
+    :func:`check_mpc_table`."""
+    check_mpc_table(table, times, t0)
     col = _MPC_COL
     forces = table[:-1, col["FL_fx"]:col["RR_fz"] + 1]
     contacts = table[:-1, col["FL_contact"]:col["RR_contact"] + 1] > 0.5
@@ -147,8 +155,7 @@ def mpc_output(msg):
         v = [row[col[f"{leg}_swing_{f}"]] for f in SWING_FIELDS]
         swing.append(SwingTrajectory(start=np.array(v[3:6]), end=np.array(v[6:9]), t0=v[1], t1=v[2],
                                      height=v[9]) if v[0] > 0.5 else None)
-    p1 = msg.points[1].time_from_start
-    dt = p1.sec + p1.nanosec * 1e-9
+    dt = float(times[1])
     out = MpcOutput(t0=t0, dt=dt, forces=forces, contacts=contacts, states=states,
                     swing=tuple(swing), stance_now=np.array([row[col[f"{leg}_stance_now"]] > 0.5
                                                              for leg in robot.LEGS]),
