@@ -279,7 +279,8 @@ def test_bad_mpc_solution_bytes_are_refused_naming_the_field():
     np.testing.assert_array_equal(cdr.decode_mpc_solution(serialize_message(msg))[2],
                                   cdr.decode_mpc_solution(serialize_message(good))[2])
     raw = codec.mpc_solution_bytes(out, out.t0 + 0.01)
-    with pytest.raises(ValueError, match="MPC solution: truncated"):
-        cdr.decode_mpc_solution(raw[:-30])
+    for cut in (len(raw) - 30, 300, 30, 23, 21):          # in the points, the names, the frame id
+        with pytest.raises(ValueError, match="MPC solution: (truncated|bad string)"):
+            cdr.decode_mpc_solution(raw[:cut])
     with pytest.raises(ValueError, match="not little-endian plain CDR"):
         cdr.decode_mpc_solution(b"\x01\x00" + raw[2:])

@@ -540,8 +540,9 @@ def decode_mpc_solution(raw) -> tuple[float, str, np.ndarray, np.ndarray]:
     t0 = r.time()
     frame = r.string()
     r.align(4)
-    head = np.frombuffer(r.raw, np.uint8, count=min(len(_MPC_NAMES), len(r.raw) - r.pos), offset=r.pos)
-    if len(head) == len(_MPC_NAMES) and np.array_equal(head[_MPC_NAMES_MEANINGFUL], _MPC_NAMES_EXPECTED):
+    if r.pos + len(_MPC_NAMES) <= len(r.raw) and np.array_equal(
+            np.frombuffer(r.raw, np.uint8, count=len(_MPC_NAMES), offset=r.pos)[_MPC_NAMES_MEANINGFUL],
+            _MPC_NAMES_EXPECTED):
         r.pos += len(_MPC_NAMES)
     else:
         count = r.count(limit=1 << 31)
