@@ -218,6 +218,13 @@ class CentroidalNMPC:
         return kernels.rollout(np.asarray(x0, float), np.asarray(U, float), np.asarray(feet, float),
                                float(self.settings.dt), float(m.mass), float(m.gravity), m.inertia_body_inv)
 
+    def steps(self, X, U, feet) -> np.ndarray:
+        """(N, 12): each node's model step from its own state, x_k + dt f(x_k, u_k, feet_k), for X
+        (N, 12) (a numba kernel: the multiple-shooting defects)."""
+        m = self.model
+        return kernels.steps(np.asarray(X, float), np.asarray(U, float), np.asarray(feet, float),
+                             float(self.settings.dt), float(m.mass), float(m.gravity), m.inertia_body_inv)
+
     def linearise(self, X, U, feet) -> tuple[np.ndarray, np.ndarray]:
         """(A, B) (N, 12, 12) of the Euler step at each node along (X[:-1], U): the model's
         analytic Jacobians as a numba kernel (test/test_nmpc_kernels.py)."""
@@ -433,11 +440,9 @@ class CentroidalNMPC:
 
         n = self.settings.nodes
         nx = n * NX
-        model = self.model
         t0 = time.perf_counter()
         A, B = self.linearise(X[:-1], U, problem.feet)
-        defects = kernels.steps(X[:-1], U, problem.feet, float(self.settings.dt), float(model.mass),
-                                float(model.gravity), model.inertia_body_inv) - X[1:]
+        defects = self.steps(X[:-1], U, problem.feet) - X[1:]
         t1 = time.perf_counter()
         stance = np.flatnonzero(problem.contacts.ravel())               # the (node, leg) pairs in stance
         force = (3 * stance[:, None] + np.arange(3)).ravel()           # their force entries in U.ravel()
