@@ -74,6 +74,7 @@ from legged_density_planner.common.robot import MAX_TROT_YAW_RATE, check_trot_sp
 _EPS = 1e-9            # lengths (m) and errors below this are zero
 _MIN_SPEED = 1e-3      # m/s: floor of the curvature speed limit (keeps segment times finite)
 _MAX_NAMED_RINGS = 3   # rings named in a path's message (the rest counted)
+_SLOWER = 1e-6         # m/s: a ring's cap below max_speed by more than this slows the walk
 
 
 # ---------------------------------------------------------------------------- settings
@@ -433,16 +434,8 @@ def ring_speed_cap(points, tangents, rings: np.ndarray, lateral_accel: float, ac
     heading at it: the paper's robot only knows of an obstacle inside its ring) and at most
     :func:`room_to_turn` from the path's own position and heading. Returns (cap (M,), per_ring
     (K,)) as :func:`room_to_turn` does."""
-    points = np.asarray(points, float)
-    cap, per_ring = room_to_turn(points, tangents, rings, lateral_accel, accel)
-    for k, v in enumerate(head_on_speed(rings, lateral_accel, accel)):
-        rel = points - rings[k, :2]
-        d2 = np.einsum("ij,ij->i", rel, rel)
-        inside = (d2 <= rings[k, 3] ** 2) & (d2 > rings[k, 2] ** 2)
-        if inside.any():
-            cap[inside] = np.minimum(cap[inside], v)
-            per_ring[k] = min(per_ring[k], float(v))
-    return cap, per_ring
+    return _ring_caps(points, tangents, rings, lateral_accel, accel,
+                      head_on_speed(rings, lateral_accel, accel))
 
 
 def room_to_turn(points, tangents, rings: np.ndarray, lateral_accel: float, accel: float):
@@ -468,6 +461,11 @@ def room_to_turn(points, tangents, rings: np.ndarray, lateral_accel: float, acce
     sets no cap: the density does not see it there (the robot reacts within the ring, so the ring
     must leave the room). Nor inside its disc: the density planner does not plan into a disc
     except to leave a merged one along its escape polyline, which must not be held there."""
+    return _ring_caps(points, tangents, rings, lateral_accel, accel, None)
+
+
+def _ring_caps(points, tangents, rings, lateral_accel, accel, ceiling):
+    """:func:`room_to_turn`, each ring's cap also at most ``ceiling[k]`` where given."""
     points = np.asarray(points, float)
     tangents = np.asarray(tangents, float)
     m, k = len(points), len(rings)
@@ -490,6 +488,8 @@ def room_to_turn(points, tangents, rings: np.ndarray, lateral_accel: float, acce
         stop = np.full(inside.size, np.inf)
         stop[limited] = (-along[limited] - np.sqrt(r * r - e[limited] ** 2)).clip(min=0.0)
         v = np.sqrt(np.maximum(lateral_accel * radius, 2.0 * accel * stop))
+        if ceiling is not None:
+            v = np.minimum(v, ceiling[j])
         cap[inside] = np.minimum(cap[inside], v)
         per_ring[j] = float(v.min())
     return cap, per_ring
@@ -679,7 +679,7 @@ def join(geometry: PathGeometry, t0: float, start: CarrotState, settings: BodyPl
         _, tangents, _, _ = rest.evaluate(rest.s)
         cap, per_ring = ring_speed_cap(rest.points, tangents, rings, settings.max_lateral_accel,
                                        settings.max_accel)
-        limits = tuple((k, float(v)) for k, v in enumerate(per_ring) if v < settings.max_speed - 1e-6)
+        limits = tuple((k, float(v)) for k, v in enumerate(per_ring) if v < settings.max_speed - _SLOWER)
     timing = speed_profile(rest, v0, settings, cap)
     start_vel = tangent[0] * timing.v[0]
     start_yaw_rate = float(rest.kappa[0] * timing.v[0])
@@ -867,15 +867,24 @@ class BodyPlanner:
         self.rings = None if rings is None else ring_array(rings)
         return self.tight_rings()
 
-    def tight_rings(self) -> list[str]:
-        """The rings that leave less room than ``max_speed`` needs when entered head-on."""
+    def tight_ring_speeds(self) -> list[tuple[int, float]]:
+        """(index, head-on speed) of the rings that leave less room than ``max_speed`` needs when
+        entered head-on."""
         if self.rings is None or not len(self.rings):
             return []
         s = self.settings
         speeds = head_on_speed(self.rings, s.max_lateral_accel, s.max_accel)
-        return [f"ring {k} at ({cx:.2f}, {cy:.2f}) (r {r:.2f} m, s {sr:.2f} m) leaves room to turn or stop "
-                f"head-on from {v:.2f} m/s only (max_speed {s.max_speed:g} m/s): the walk slows there"
-                for k, ((cx, cy, r, sr), v) in enumerate(zip(self.rings, speeds)) if v < s.max_speed - 1e-6]
+        return [(k, float(v)) for k, v in enumerate(speeds) if v < s.max_speed - _SLOWER]
+
+    def tight_rings(self) -> list[str]:
+        """One line for each of :meth:`tight_ring_speeds`."""
+        lines = []
+        for k, v in self.tight_ring_speeds():
+            cx, cy, r, s = self.rings[k]
+            lines.append(f"ring {k} at ({cx:.2f}, {cy:.2f}) (r {r:.2f} m, s {s:.2f} m) leaves room to turn or "
+                         f"stop head-on from {v:.2f} m/s only (max_speed {self.settings.max_speed:g} m/s): "
+                         f"the walk slows there")
+        return lines
 
     def set_robot(self, t: float, pos, quat_xyzw, lin_vel_body, ang_vel_body) -> None:
         try:

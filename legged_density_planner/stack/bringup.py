@@ -40,7 +40,7 @@ from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
 from body_planner.body_planner_node import NODE_NAME as BODY_PLANNER_NODE, BodyPlannerNode
-from body_planner.core import BodyPlannerSettings, head_on_speed
+from body_planner.core import BodyPlannerSettings
 from centroidal_nmpc.nmpc_node import CentroidalNmpcNode
 from legged_density_planner.common import faults as fault_specs, robot, scenario as scenarios
 from legged_density_planner.common.lidar import LidarSpec
@@ -734,12 +734,9 @@ def _room_to_turn(runner: Runner) -> dict | None:
         return None
     core = node.core
     rings = core.rings if core.rings is not None else np.zeros((0, 4))
-    s = core.settings
-    speeds = head_on_speed(rings, s.max_lateral_accel, s.max_accel)
     return {"rings": len(rings), "ring_limited_paths": core.counters["ring_limited"],
             "tight_rings": [{"ring": k, "center": [round(float(rings[k, 0]), 3), round(float(rings[k, 1]), 3)],
-                             "head_on_speed_m_s": round(float(v), 3)}
-                            for k, v in enumerate(speeds) if v < s.max_speed - 1e-6]}
+                             "head_on_speed_m_s": round(v, 3)} for k, v in core.tight_ring_speeds()]}
 
 
 def _nmpc_summary(runner: Runner, sup: Supervisor) -> dict | None:
