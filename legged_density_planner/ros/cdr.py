@@ -25,7 +25,7 @@ import numpy as np
 
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.common.validation import MAX_ABS_COORDINATE
-from legged_density_planner.ros.inputs import MAX_SEQUENCE
+from legged_density_planner.ros.inputs import MAX_SEQUENCE, first_out_of_range
 from legged_density_planner.ros.layout import (BASE_JOINT, MAX_MPC_POINTS, MPC_CHANNELS, check_reference_ranges,
                                                reference_from_rows)
 
@@ -505,9 +505,8 @@ def encode_mpc_solution(t0: float, table, times, frame_id: str = "odom") -> byte
 
 
 def _finite_doubles(values: np.ndarray, label: str) -> None:
-    ok = np.isfinite(values) & (np.abs(np.where(np.isfinite(values), values, 0.0)) <= MAX_ABS_COORDINATE)
-    if not ok.all():
-        i = int(np.flatnonzero(~ok.ravel())[0])
+    i = first_out_of_range(values)
+    if i is not None:
         raise ValueError(f"{label}[{i}] must be finite with |x| <= {MAX_ABS_COORDINATE:g}, "
                          f"got {float(values.ravel()[i])!r}")
 
@@ -572,9 +571,9 @@ def decode_mpc_solution(raw) -> tuple[float, str, np.ndarray, np.ndarray]:
             _doubles(r, k, field)
         offsets[k] = r.unpack(_I32_U32)
         k += 1
-    ok = np.isfinite(table) & (np.abs(np.where(np.isfinite(table), table, 0.0)) <= MAX_ABS_COORDINATE)
-    if not ok.all():
-        k, j = np.argwhere(~ok)[0]
+    i = first_out_of_range(table)
+    if i is not None:
+        k, j = divmod(i, _NC)
         raise ValueError(f"points[{k}].positions[{j}] must be finite with |x| <= {MAX_ABS_COORDINATE:g}, "
                          f"got {float(table[k, j])!r}")
     return t0, frame, table, offsets[:, 0] + offsets[:, 1] * 1e-9

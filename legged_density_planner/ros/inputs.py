@@ -81,6 +81,14 @@ def _fields(msg_type) -> tuple:
     return tuple(out)
 
 
+def first_out_of_range(values, limit: float = MAX_ABS_COORDINATE) -> int | None:
+    """The flat index of the first element of ``values`` that is not finite or exceeds ``limit``
+    in magnitude; None when all are fine."""
+    arr = np.asarray(values, dtype=float).ravel()
+    ok = np.isfinite(arr) & (np.abs(np.where(np.isfinite(arr), arr, 0.0)) <= limit)
+    return None if ok.all() else int(np.flatnonzero(~ok)[0])
+
+
 def check_numbers(msg, *, limit: float = MAX_ABS_COORDINATE, max_sequence: int = MAX_SEQUENCE,
                   prefix: str = "") -> None:
     """Every float of ``msg`` is finite with |x| <= ``limit`` and no sequence has more than
@@ -93,11 +101,10 @@ def check_numbers(msg, *, limit: float = MAX_ABS_COORDINATE, max_sequence: int =
             if not (math.isfinite(value) and abs(value) <= limit):
                 raise ValueError(f"{label} must be finite with |x| <= {limit:g}, got {float(value)!r}")
         elif is_float:
-            arr = np.asarray(value, dtype=float).ravel()
-            ok = np.isfinite(arr) & (np.abs(np.where(np.isfinite(arr), arr, 0.0)) <= limit)
-            if not ok.all():
-                i = int(np.flatnonzero(~ok)[0])
-                raise ValueError(f"{label}[{i}] must be finite with |x| <= {limit:g}, got {float(arr[i])!r}")
+            i = first_out_of_range(value, limit)
+            if i is not None:
+                raise ValueError(f"{label}[{i}] must be finite with |x| <= {limit:g}, "
+                                 f"got {float(np.asarray(value, dtype=float).ravel()[i])!r}")
         elif nested:
             for i, item in enumerate(value if many else (value,)):
                 check_numbers(item, limit=limit, max_sequence=max_sequence,
