@@ -34,6 +34,36 @@ def test_node_processes_are_niced_and_get_one_blas_thread(monkeypatch, tmp_path)
     assert (tmp_path / "logs" / "sleeper.log").exists()
 
 
+def test_a_profiled_node_process_profiles_each_thread_on_its_own_cpu_clock(monkeypatch, tmp_path):
+    """LEGGED_NAV_PROFILE_DIR: the main thread in NAME.prof, each other thread in
+    NAME-<thread>.prof, each charged its own CPU only (the process's clock charged a main thread
+    that waited the CPU a busy thread beside it used)."""
+    import pstats
+
+    (tmp_path / "two_threads.py").write_text(
+        "import threading, time\n"
+        "def spin():\n"
+        "    end = time.thread_time() + 0.3\n"
+        "    while time.thread_time() < end:\n"
+        "        pass\n"
+        "def waiting():\n"
+        "    worker.join()\n"
+        "worker = threading.Thread(target=spin, name='busy loop')\n"
+        "worker.start()\n"
+        "waiting()\n")
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    monkeypatch.setenv("LEGGED_NAV_PROFILE_DIR", str(tmp_path))
+    p = processes.start_process("probe", "two_threads", [], tmp_path)
+    assert p.wait(timeout=60) == 0, (tmp_path / "logs" / "probe.log").read_text()
+
+    def cpu_of(prof, function):
+        stats = pstats.Stats(str(tmp_path / prof)).stats
+        return max(cum for (_, _, name), (_, _, _, cum, _) in stats.items() if name == function)
+
+    assert cpu_of("probe-busy_loop.prof", "spin") >= 0.25
+    assert cpu_of("probe.prof", "waiting") < 0.1
+
+
 def test_realtime_priority_is_passed_to_the_node_process(monkeypatch, tmp_path):
     monkeypatch.setenv("LEGGED_NAV_RT_PRIORITY", "77")     # never inherited from the caller
     p = _start(monkeypatch, tmp_path, rt_priority=12)
