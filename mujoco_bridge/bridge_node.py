@@ -128,6 +128,7 @@ SPECS = [
 WRENCH_MAX_AGE = 1.0    # s of sim time: an older push is refused
 MIN_TICK_PERIOD_S = 0.002       # s: the shortest period of a stepping timer (rclpy timers, a 500 Hz loop)
 ANNOUNCE_PERIOD = 0.05  # wall s: the state at t = 0 goes out again this often until the clock starts
+GRAPH_POLL_PERIOD = 0.02  # wall s between two looks at the graph while the clock stands at t = 0
 
 
 class MujocoBridgeNode(StackNode):
@@ -162,6 +163,7 @@ class MujocoBridgeNode(StackNode):
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
         self.start_timeout = p["start_timeout"]
         self._created_wall = time.monotonic()
+        self._graph_polled = -math.inf  # wall s of the last look at the graph before the start
         self.started = False        # the clock may leave t = 0 (see _ready_to_start)
         self.pacer = RealtimePacer(control_dt, max_catch_up=p["max_catch_up"])
         self.watchdog = CommandWatchdog(self.lockstep_timeout, time.monotonic())
@@ -389,13 +391,19 @@ class MujocoBridgeNode(StackNode):
         started first has the run from t = 0."""
         if self.started:
             return True
+        # the realtime loop asks every tick (500 Hz) until the start: the graph queries cost about a
+        # ms each and took CPU from the processes still starting beside it; at most 50 Hz
+        now = time.monotonic()
+        if now - self._graph_polled < GRAPH_POLL_PERIOD:
+            return False
+        self._graph_polled = now
         waiting = set()
         for pub in self._state_pubs:
             infos = self.get_subscriptions_info_by_topic(pub.topic_name)
             waiting |= self.start_after_nodes - {i.node_name for i in infos}
             if pub.get_subscription_count() < len(infos):   # known, not matched yet
                 waiting.add(pub.topic_name)
-        if waiting and time.monotonic() - self._created_wall < self.start_timeout:
+        if waiting and now - self._created_wall < self.start_timeout:
             return False
         if waiting:
             self.get_logger().error(f"starting without {', '.join(sorted(waiting))}: not matched within "

@@ -221,6 +221,24 @@ def test_clock_waits_for_the_named_nodes_then_starts(executor):
     assert ticks == list(range(1, len(ticks) + 1))      # every tick from the first on
 
 
+def test_the_graph_is_looked_at_at_most_50_times_a_second_before_the_start(executor, monkeypatch):
+    """Before the clock starts, the realtime loop asks whether it may start at every tick
+    (500 Hz); each answer queried the graph for every state topic (about a ms of CPU each),
+    taken from the processes still starting beside it. At most one look per GRAPH_POLL_PERIOD."""
+    from mujoco_bridge.bridge_node import GRAPH_POLL_PERIOD
+
+    bridge = make_bridge(executor, start_after_nodes=["nobody_at_all"], start_timeout=60.0)
+    looks = []
+    query = bridge.get_subscriptions_info_by_topic
+    monkeypatch.setattr(bridge, "get_subscriptions_info_by_topic", lambda topic: looks.append(topic) or query(topic))
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.2:
+        assert not bridge._ready_to_start()
+    state_topics = len(bridge._state_pubs)
+    assert state_topics <= len(looks) <= state_topics * (0.2 / GRAPH_POLL_PERIOD + 2)
+    assert set(looks) == {pub.topic_name for pub in bridge._state_pubs}
+
+
 def test_clock_starts_anyway_after_start_timeout(executor):
     bridge = make_bridge(executor, start_after_nodes=["nobody_at_all"], start_timeout=0.3)
     executor.add_node(StandCommander(executor.context))
