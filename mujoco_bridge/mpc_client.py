@@ -16,6 +16,7 @@ from legged_density_planner.ros import codec as ros_codec, topics
 from legged_density_planner.ros.qos import LATEST
 
 EPS = 1e-9
+MAX_RETRY_PERIOD = 0.1   # s of sim time: a solution's update period longer than this is not waited for
 
 
 class TopicMpcFeed:
@@ -24,7 +25,7 @@ class TopicMpcFeed:
     def __init__(self, node, publish_state: Callable[[], None], retry_after: float, refusals,
                  robot_state: Callable[[], RobotState | None], now: Callable[[], float]):
         self._publish_state = publish_state
-        self._retry_after = retry_after     # s of sim time: re-send the state if no solution came
+        self._retry_after = retry_after     # s of sim time, at least: re-send the state if no solution came
         self._latest: MpcOutput | None = None
         self._next_update: float | None = None
         self._sent_at: float | None = None
@@ -49,8 +50,19 @@ class TopicMpcFeed:
         sent_for_this_update = self._sent_at is not None and (
             self._next_update is None or self._sent_at >= self._next_update - EPS)
         if sent_for_this_update:              # waiting for its solution: send again only after a while
-            return t >= self._sent_at + self._retry_after - EPS
+            return t >= self._sent_at + self.retry_period() - EPS
         return True
+
+    def retry_period(self) -> float:
+        """How long an unanswered state waits before it is sent again: the NMPC's update period
+        (as its last solution gives it: the time from its state to its next update), at least
+        ``retry_after``. In realtime the loop's clock runs on while the NMPC solves; re-sending
+        every control tick (2 ms) sent each update's state 3-4 times over, to an NMPC that skips
+        them (not due) once it has solved. A state lost, or an NMPC restarted, waits one period
+        (``MAX_RETRY_PERIOD`` at most)."""
+        if self._latest is None or self._next_update is None:
+            return self._retry_after
+        return min(max(self._retry_after, self._next_update - self._latest.t0), MAX_RETRY_PERIOD)
 
     def submit(self, state: RobotState) -> None:
         self._sent_at = state.t

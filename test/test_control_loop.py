@@ -7,9 +7,14 @@ import threading
 import numpy as np
 import pytest
 
+from centroidal_nmpc.controller import LocomotionController
 from centroidal_nmpc.feed import InlineMpcFeed, ThreadedMpcFeed
+from centroidal_nmpc.reference import from_twist
 from legged_density_planner.common import robot
+from legged_density_planner.common.interfaces import RobotState
+from legged_density_planner.ros import codec as ros_codec
 from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer, robot_state
+from mujoco_bridge.mpc_client import MAX_RETRY_PERIOD, TopicMpcFeed
 from mujoco_bridge.sim import Go1Sim
 from mujoco_bridge.stand import StandController
 
@@ -265,3 +270,60 @@ def test_the_composed_nmpcs_budget_follows_the_loops_clock(ros_context, mode, mp
         loop.close()
         for node in loop.nodes:
             node.destroy_node()
+
+
+def test_the_topic_feed_sends_a_state_again_after_one_update_period_not_every_tick():
+    """The feed of ``--processes`` (its NMPC in another process): an update's state goes out
+    once; unanswered, it goes out again after one update period of the last solution (a lost
+    state, a restarted NMPC), not at every control tick while the NMPC solves. Before the
+    first solution it is sent again every ``retry_after``."""
+    class Node:
+        def create_subscription(self, msg_type, topic, callback, qos, raw=False):
+            assert raw             # the solution is read from its CDR bytes
+            self.on_solution = callback
+
+    class Refusals:
+        def __init__(self):
+            self.reasons = []
+
+        def refuse(self, topic, reason):
+            self.reasons.append(reason)
+
+    height, stand = robot.nominal_stand()
+    clock = {"t": 0.0}
+
+    def state(t):
+        return RobotState(t, np.array([0.0, 0.0, height]), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3),
+                          stand, np.zeros(12), np.ones(4, bool))
+
+    ctl, node, refusals, sent = LocomotionController(), Node(), Refusals(), []
+    feed = TopicMpcFeed(node, lambda: sent.append(clock["t"]), retry_after=0.002, refusals=refusals,
+                        robot_state=lambda: state(clock["t"]), now=lambda: clock["t"])
+
+    def solve(t0, period):
+        ref = from_twist(t0, (0.0, 0.0), 0.0, (0.0, 0.0), 0.0, ctl.base_height, 1.0, 0.03)
+        node.on_solution(ros_codec.mpc_solution_bytes(ctl.update(state(t0), ref), t0 + period))
+
+    def run_to(t_end):
+        """Tick at 500 Hz to ``t_end``, submitting what the feed says is due."""
+        while clock["t"] < t_end - 1e-9:
+            clock["t"] = round(clock["t"] + 0.002, 9)
+            if feed.due(clock["t"]):
+                feed.submit(state(clock["t"]))
+
+    assert feed.due(0.0)
+    feed.submit(state(0.0))
+    run_to(0.006)                                   # no solution yet: again every retry_after
+    assert sent == pytest.approx([0.0, 0.002, 0.004, 0.006])
+    solve(0.006, 0.03)                              # the answer to the last one: next update at 0.036
+    assert feed.ready(0.006) and feed.retry_period() == pytest.approx(0.03)
+    del sent[:]
+    run_to(0.1)                                     # submitted at 0.036, unanswered: again at 0.066, 0.096
+    assert sent == pytest.approx([0.036, 0.066, 0.096])
+    solve(0.096, 0.01)                              # 100 Hz: its period is the wait
+    del sent[:]
+    run_to(0.13)
+    assert sent == pytest.approx([0.106, 0.116, 0.126])
+    solve(0.126, 5.0)                               # an absurd period is not waited for
+    assert feed.retry_period() == MAX_RETRY_PERIOD
+    assert refusals.reasons == []
