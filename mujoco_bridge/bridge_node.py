@@ -565,7 +565,7 @@ class MujocoBridgeNode(StackNode):
         cmd = self.loop.command
         if cmd is not None:
             # stamped with the state it answers (as an external controller stamps it)
-            self.pub_command.publish(ros_codec.joint_command(self.loop.command_time, cmd.q, cmd.qd, cmd.tau))
+            self.pub_command.publish(ros_codec.joint_state_bytes(self.loop.command_time, cmd.q, cmd.qd, cmd.tau))
             gains = (tuple(cmd.kp), tuple(cmd.kd))
             if gains != self._published_gains:
                 self._published_gains = gains
@@ -618,14 +618,16 @@ class MujocoBridgeNode(StackNode):
         if clock and round(t / self.sim.settings.control_dt) % self.ticks_per_clock == 0:
             self.pub_clock.publish(ClockMsg(clock=ros_codec.to_time(t)))
         sensed = st.sensors
-        self.pub_joints.publish(ros_codec.joint_state(t, sensed.q, sensed.dq, st.tau))
-        truth = ros_codec.odometry(t, st.base_pos, st.base_quat, st.base_lin_vel_body, st.base_ang_vel)
+        # CDR bytes (ros.codec *_bytes): the messages of every publish tick and NMPC update,
+        # without a Python object per field
+        self.pub_joints.publish(ros_codec.joint_state_bytes(t, sensed.q, sensed.dq, st.tau))
+        truth = ros_codec.odometry_bytes(t, st.base_pos, st.base_quat, st.base_lin_vel_body, st.base_ang_vel)
         odom = self._odom(st, truth)
         if odom is not None:
             self.pub_odom.publish(odom)
         self.pub_truth.publish(truth)
-        self.pub_contacts.publish(ros_codec.foot_contacts(t, st.foot_contact, st.foot_force))
-        self.pub_imu.publish(ros_codec.imu(sensed.imu, self._imu_variances))
+        self.pub_contacts.publish(ros_codec.foot_contacts_bytes(t, st.foot_contact, st.foot_force))
+        self.pub_imu.publish(ros_codec.imu_bytes(sensed.imu, self._imu_variances))
 
     def _lidar_tick(self) -> None:
         """With the lidar on: a scan at the first control tick at or after each multiple of
@@ -652,7 +654,7 @@ class MujocoBridgeNode(StackNode):
         est = self.loop.estimate
         if est is None or abs(est.state.t - stamped_seconds(st.time)) > 1e-9:
             return None
-        return ros_codec.estimate_odometry(est, *self._imu_variances[:2])
+        return ros_codec.estimate_odometry_bytes(est, *self._imu_variances[:2])
 
     def status_values(self) -> dict:
         now = time.monotonic()

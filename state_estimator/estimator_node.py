@@ -175,8 +175,8 @@ class StateEstimatorNode(StackNode):
         planned = None if self.planned is None else self.planned.contacts_at(readings.t)
         est = self.loop_update(readings, planned)
         if est is not None and not est.fault:
-            self.pub_odom.publish(ros_codec.estimate_odometry(est, self.p["orientation_std"] ** 2,
-                                                              self.p["angular_velocity_std"] ** 2))
+            self.pub_odom.publish(ros_codec.estimate_odometry_bytes(est, self.p["orientation_std"] ** 2,
+                                                                    self.p["angular_velocity_std"] ** 2))
 
     # ---- the control loop's call --------------------------------------------------------
     def loop_update(self, readings, planned_stance):

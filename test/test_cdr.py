@@ -10,10 +10,13 @@ import pytest
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.ros import cdr, codec, layout
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 def _reference(n=67, t0=12.3456789):
@@ -202,6 +205,69 @@ def test_odometry_and_joint_state_bytes_are_read_as_rclpy_reads_them(frame):
         cdr.decode_odometry(serialize_message(msg)[:200])
     with pytest.raises(ValueError, match="sensor_msgs/JointState: "):
         cdr.decode_joint_state(serialize_message(js)[:-20])
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _same(raw: bytes, msg) -> bool:
+    """``raw`` is the CDR of ``msg``: rclpy reads it as ``msg``, and rosbags, which checks the
+    length exactly, writes what it reads back to the same bytes. (rclpy's own serialization
+    is no byte-for-byte truth: it leaves whatever was in memory in the padding bytes, and
+    after a JointState with empty sequences 8 bytes more than go on the wire.)"""
+    typename = f"{type(msg).__module__.split('.')[0]}/msg/{type(msg).__name__}"
+    again = TYPESTORE.serialize_cdr(TYPESTORE.deserialize_cdr(raw, typename), typename)
+    return deserialize_message(raw, type(msg)) == msg and bytes(again) == raw
+
+
+@pytest.mark.parametrize("frame", ["", "o", "od", "odo", "odom"])
+def test_state_topic_bytes_are_what_rclpy_makes_of_the_messages(frame):
+    """The bridge's /odom, /ground_truth/odom, /imu, /joint_states, /joint_command and
+    /foot_contacts as bytes: rclpy's serialization of the message the codec builds,
+    at every alignment of the strings before the doubles (frame ids of 0-4 characters), with
+    and without covariances, with empty sequences."""
+    from sensor_msgs.msg import Imu, JointState
+
+    from legged_density_planner.common.interfaces import Estimate, ImuReading, RobotState
+
+    rng = np.random.default_rng(len(frame) + 10)
+    for stamp in (0.0, 12.3456789, 1234.999999999):
+        pos, quat, lin, ang = rng.normal(size=3), _unit(rng.normal(size=4)), rng.normal(size=3), rng.normal(size=3)
+        covs = rng.normal(size=(2, 6, 6))
+        for pose_cov, twist_cov in ((None, None), (covs[0], covs[1])):
+            msg = codec.odometry(stamp, pos, quat, lin, ang, pose_cov, twist_cov)
+            assert _same(codec.odometry_bytes(stamp, pos, quat, lin, ang, pose_cov, twist_cov), msg)
+            msg.header.frame_id, msg.child_frame_id = frame, frame[::-1] + "c"
+            raw = cdr.encode_odometry(stamp, frame, frame[::-1] + "c", pos, quat, lin, ang, pose_cov, twist_cov)
+            assert _same(raw, msg)
+        a = rng.normal(size=(3, 3))
+        st = RobotState(stamp, pos, quat, rng.normal(size=3), ang, rng.normal(size=12), rng.normal(size=12),
+                        np.ones(4, bool))
+        est = Estimate(state=st, position_cov=a @ a.T, velocity_cov=a.T @ a, stance=np.ones(4, bool))
+        assert _same(codec.estimate_odometry_bytes(est, 1e-4, 2e-5), codec.estimate_odometry(est, 1e-4, 2e-5))
+        reading = ImuReading(t=stamp, quat=quat, gyro=rng.normal(size=3), accel=rng.normal(size=3))
+        variances = tuple(rng.random(3))
+        assert _same(codec.imu_bytes(reading, variances), codec.imu(reading, variances))
+        covariances = rng.normal(size=(3, 9))
+        raw = cdr.encode_imu(stamp, frame, quat, covariances[0], reading.gyro, covariances[1], reading.accel,
+                             covariances[2])
+        imu = deserialize_message(raw, Imu)
+        assert imu.header.frame_id == frame and codec.from_time(imu.header.stamp) == cdr.stamped_seconds(stamp)
+        np.testing.assert_array_equal(imu.linear_acceleration_covariance, covariances[2])
+        assert _same(raw, imu)
+        q, dq, tau = rng.normal(size=(3, 12))
+        assert _same(codec.joint_state_bytes(stamp, q, dq, tau), codec.joint_state(stamp, q, dq, tau))
+        assert _same(codec.joint_state_bytes(stamp, q, dq, tau), codec.joint_command(stamp, q, dq, tau))
+        contact, force = rng.random(4) < 0.5, rng.normal(size=4)
+        assert _same(codec.foot_contacts_bytes(stamp, contact, force), codec.foot_contacts(stamp, contact, force))
+        names = [frame + str(i) for i in range(int(rng.integers(0, 4)))]
+        encoder = cdr.JointStateEncoder(names, frame)
+        for position, velocity, effort in (((), (), ()), (rng.normal(size=len(names)), (), ()),
+                                           (rng.normal(size=len(names)),) * 3):
+            js = JointState(name=names, position=list(position), velocity=list(velocity), effort=list(effort))
+            js.header.stamp, js.header.frame_id = codec.to_time(stamp), frame
+            assert _same(encoder.encode(stamp, position, velocity, effort), js)
 
 
 def _mpc_output(n, rng, t0=5.25):

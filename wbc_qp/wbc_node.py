@@ -188,7 +188,7 @@ class WbcNode(StackNode):
         if gains != self.gains:
             self.gains = gains
             self.pub_gains.publish(ros_codec.joint_gains(cmd.kp, cmd.kd))
-        self.pub_cmd.publish(ros_codec.joint_command(state.t, cmd.q, cmd.qd, cmd.tau))
+        self.pub_cmd.publish(ros_codec.joint_state_bytes(state.t, cmd.q, cmd.qd, cmd.tau))   # as CDR bytes
         if state.t >= self._next_status:
             self._next_status = state.t + 1.0 / self.p["status_rate"]
             self.publish_status(state.t)

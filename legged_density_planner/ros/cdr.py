@@ -2,8 +2,9 @@
 
 A nav_msgs/Path of a few hundred poses, the /body_reference MultiDOFJointTrajectory and
 the /mpc/solution JointTrajectory (76 doubles per node) cost rclpy one Python object per
-field to build or to take; here they are written and
-read with ``struct`` straight from and into arrays, in the wire format rclpy itself
+field to build or to take, and the bridge's state messages (Odometry, Imu, JointState) go
+out at every publish tick and NMPC update; here they are written and read with
+``struct`` straight from and into arrays, in the wire format rclpy itself
 uses (little-endian plain CDR, XCDR1: a 4-byte encapsulation header, then each
 primitive aligned to its size counted from the end of that header). A publisher takes
 these bytes as they are; a ``raw=True`` subscription hands them over. No rclpy here.
@@ -239,6 +240,66 @@ def decode_odometry(raw) -> OdometryData:
     if r.pos + _COVARIANCE_BYTES > len(r.raw):
         raise ValueError(f"{r.what}: truncated at byte {r.pos}")
     return OdometryData(stamp, np.array(pose[:3]), np.array(pose[3:]), np.array(twist[:3]), np.array(twist[3:]))
+
+
+# ---- the state topics (the bridge's, at every publish tick and every NMPC update) ------------
+def _doubles_block(w: _Writer, *arrays) -> None:
+    """Fixed-size double fields one after the other (aligned to 8 once: each keeps it)."""
+    w.align(8)
+    w.buf += np.concatenate([np.asarray(a, "<f8").ravel() for a in arrays]).tobytes()
+
+
+def encode_odometry(stamp: float, frame_id: str, child_frame_id: str, position, orientation, linear, angular,
+                    pose_covariance=None, twist_covariance=None) -> bytes:
+    """nav_msgs/Odometry: pose (position, orientation x, y, z, w) and twist (linear, angular)
+    with their 6x6 covariances row-major (zeros if None), as rclpy serializes it."""
+    w = _Writer()
+    w.time(stamp)
+    w.string(frame_id)
+    w.string(child_frame_id)
+    zeros = np.zeros(36)
+    _doubles_block(w, position, orientation, zeros if pose_covariance is None else pose_covariance,
+                   linear, angular, zeros if twist_covariance is None else twist_covariance)
+    return bytes(w.buf)
+
+
+def encode_imu(stamp: float, frame_id: str, orientation, orientation_covariance, angular_velocity,
+               angular_velocity_covariance, linear_acceleration, linear_acceleration_covariance) -> bytes:
+    """sensor_msgs/Imu (orientation x, y, z, w; 3x3 covariances row-major), as rclpy serializes it."""
+    w = _Writer()
+    w.time(stamp)
+    w.string(frame_id)
+    _doubles_block(w, orientation, orientation_covariance, angular_velocity, angular_velocity_covariance,
+                   linear_acceleration, linear_acceleration_covariance)
+    return bytes(w.buf)
+
+
+class JointStateEncoder:
+    """sensor_msgs/JointState CDR bytes for a fixed header frame and fixed names: everything
+    up to the first value sequence is laid out once; each message writes the stamp and the
+    three sequences (empty ones without padding, as rclpy writes them)."""
+
+    def __init__(self, names, frame_id: str = ""):
+        self.names = tuple(str(n) for n in names)
+        w = _Writer()
+        w.time(0.0)
+        w.string(frame_id)
+        w.pack(_U32, len(self.names))
+        for name in self.names:
+            w.string(name)
+        self._head = bytes(w.buf)
+
+    def encode(self, stamp: float, position=(), velocity=(), effort=()) -> bytes:
+        w = _Writer()
+        w.buf = bytearray(self._head)
+        w.buf[4:12] = _I32_U32.pack(*to_sec_nanosec(stamp))
+        for values in (position, velocity, effort):
+            v = np.asarray(values, "<f8").ravel()
+            w.pack(_U32, v.size)
+            if v.size:
+                w.align(8)
+                w.buf += v.tobytes()
+        return bytes(w.buf)
 
 
 class JointStateData(NamedTuple):

@@ -71,6 +71,16 @@ def joint_command(seconds: float, q_des, qd_des, tau_ff) -> JointState:
     return joint_state(seconds, q_des, qd_des, tau_ff)
 
 
+# The state topics as CDR bytes (ros.cdr), for the publishers of every tick: the same bytes
+# rclpy makes of the messages above (test_cdr), without a Python object per field.
+_JOINTS = cdr.JointStateEncoder(robot.JOINT_NAMES)
+
+
+def joint_state_bytes(seconds: float, q, dq, tau) -> bytes:
+    """:func:`joint_state` (and :func:`joint_command`) as CDR bytes."""
+    return _JOINTS.encode(seconds, q, dq, tau)
+
+
 def joint_gains(kp, kd) -> JointState:
     """The bridge's PD gains: position = Kp, velocity = Kd, per named joint."""
     return JointState(name=list(robot.JOINT_NAMES), position=_doubles(kp), velocity=_doubles(kd))
@@ -126,10 +136,14 @@ def odometry(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body, pose_co
     return msg
 
 
-def estimate_odometry(est, orientation_var: float, rate_var: float) -> Odometry:
-    """/odom of a state estimate (common.interfaces.Estimate): the filter's covariances in the
-    message's frames (the twist's in the base frame: R^T P_v R), the orientation's and the
-    angular velocity's (the IMU's) as given."""
+def odometry_bytes(seconds: float, pos, quat_xyzw, lin_vel_body, ang_vel_body, pose_cov=None,
+                   twist_cov=None) -> bytes:
+    """:func:`odometry` as CDR bytes."""
+    return cdr.encode_odometry(seconds, ODOM_FRAME, BASE_FRAME, pos, quat_xyzw, lin_vel_body, ang_vel_body,
+                               pose_cov, twist_cov)
+
+
+def _estimate_odometry_fields(est, orientation_var: float, rate_var: float) -> tuple:
     st = est.state
     R = quat_to_matrix(st.base_quat)
     pose_cov, twist_cov = np.zeros((6, 6)), np.zeros((6, 6))
@@ -137,7 +151,19 @@ def estimate_odometry(est, orientation_var: float, rate_var: float) -> Odometry:
     pose_cov[3:, 3:] = np.eye(3) * orientation_var
     twist_cov[:3, :3] = R.T @ est.velocity_cov @ R
     twist_cov[3:, 3:] = np.eye(3) * rate_var
-    return odometry(st.t, st.base_pos, st.base_quat, R.T @ st.base_lin_vel, st.base_ang_vel, pose_cov, twist_cov)
+    return st.t, st.base_pos, st.base_quat, R.T @ st.base_lin_vel, st.base_ang_vel, pose_cov, twist_cov
+
+
+def estimate_odometry(est, orientation_var: float, rate_var: float) -> Odometry:
+    """/odom of a state estimate (common.interfaces.Estimate): the filter's covariances in the
+    message's frames (the twist's in the base frame: R^T P_v R), the orientation's and the
+    angular velocity's (the IMU's) as given."""
+    return odometry(*_estimate_odometry_fields(est, orientation_var, rate_var))
+
+
+def estimate_odometry_bytes(est, orientation_var: float, rate_var: float) -> bytes:
+    """:func:`estimate_odometry` as CDR bytes."""
+    return odometry_bytes(*_estimate_odometry_fields(est, orientation_var, rate_var))
 
 
 # ---- IMU ----------------------------------------------------------------------------
@@ -158,6 +184,14 @@ def imu(reading: ImuReading, variances=(0.0, 0.0, 0.0)) -> Imu:
     msg.angular_velocity_covariance = _covariance(np.eye(3) * var_w)
     msg.linear_acceleration_covariance = _covariance(np.eye(3) * var_a)
     return msg
+
+
+def imu_bytes(reading: ImuReading, variances=(0.0, 0.0, 0.0)) -> bytes:
+    """:func:`imu` as CDR bytes."""
+    var_q, var_w, var_a = (float(v) for v in variances)
+    eye = np.eye(3)
+    return cdr.encode_imu(reading.t, IMU_FRAME, reading.quat, eye * var_q, reading.gyro, eye * var_w,
+                          reading.accel, eye * var_a)
 
 
 def imu_reading(msg: Imu) -> ImuReading:
@@ -184,6 +218,14 @@ def laser_scan(seconds: float, spec, ranges) -> LaserScan:
 def foot_contacts(seconds: float, contact, force) -> JointState:
     table = np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
     return JointState(header=header(seconds), name=list(FOOT_CHANNELS), position=_doubles(table))
+
+
+_FEET = cdr.JointStateEncoder(FOOT_CHANNELS, ODOM_FRAME)
+
+
+def foot_contacts_bytes(seconds: float, contact, force) -> bytes:
+    """:func:`foot_contacts` as CDR bytes."""
+    return _FEET.encode(seconds, np.column_stack([np.asarray(contact, float), np.asarray(force, float)]))
 
 
 # ---- obstacles ----------------------------------------------------------------------
