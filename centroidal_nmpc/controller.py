@@ -19,7 +19,7 @@ from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, MpcSolu
 from legged_density_planner.common.interfaces import BaseReference
 from legged_density_planner.common.rotations import wrap_angle
 from centroidal_nmpc.reference import from_twist
-from centroidal_nmpc.swing import raibert_foothold
+from centroidal_nmpc.swing import raibert_foothold, swing_apex
 from legged_density_planner.common.interfaces import SwingTrajectory
 from legged_density_planner.common import robot
 from legged_density_planner.common.kinematics import Go1Kinematics
@@ -33,6 +33,8 @@ class LocomotionSettings:
     period: float = 0.48
     duty: float = 0.5
     swing_height: float = 0.08
+    swing_height_per_speed: float = 0.0  # s: apex added per m/s of the reference at touchdown (swing_apex)
+    max_swing_height: float = 0.15       # m: the speed-raised apex at most this
     raibert_gain: float = 0.03          # k in k (v - v_ref)
     base_height: float | None = None    # None: the SRDF stance height
     touchdown_depth: float = 0.01       # m: swings aim this far below the ground (sure contact)
@@ -194,4 +196,8 @@ class LocomotionController:
         end = self._foothold(leg, window[1], reference, state.base_lin_vel[:2])
         end[2] -= s.touchdown_depth
         start = self.liftoff[leg][1]
-        return SwingTrajectory(start=start, end=end, t0=window[0], t1=window[1], height=s.swing_height)
+        height = s.swing_height
+        if s.swing_height_per_speed > 0.0:
+            speed = float(np.hypot(*reference.sample(window[1])[2][:2]))
+            height = swing_apex(s.swing_height, s.swing_height_per_speed, speed, s.max_swing_height)
+        return SwingTrajectory(start=start, end=end, t0=window[0], t1=window[1], height=height)

@@ -36,6 +36,9 @@ SPECS = [
     params.Spec("period", 0.48, "gait cycle, s", 0.2, 2.0, read_only=True),
     params.Spec("duty", 0.5, "stance fraction of the cycle", 0.2, 0.9, read_only=True),
     params.Spec("swing_height", 0.08, "swing apex above the ground, m", 0.0, 0.25, read_only=True),
+    params.Spec("swing_height_per_speed", 0.0, "apex added per m/s of the reference speed at touchdown, s "
+                "(0: a fixed apex)", 0.0, 0.2, read_only=True),
+    params.Spec("max_swing_height", 0.15, "the speed-raised apex at most this, m", 0.0, 0.25, read_only=True),
     params.Spec("raibert_gain", 0.03, "foothold velocity feedback gain, s", 0.0, 0.5, read_only=True),
     params.Spec("nodes", 17, "MPC horizon nodes", 2, 60, read_only=True),
     params.Spec("dt", 0.03, "MPC node duration (and the update period unless update_period is set), s", 0.005, 0.1,
@@ -99,7 +102,10 @@ class CentroidalNmpcNode(StackNode):
                               qp_max_iter=p["qp_max_iter"], time_budget_ms=time_budget(p) * 1e3,
                               update_period=p["update_period"])
             settings = LocomotionSettings(gait=p["gait"], period=p["period"], duty=p["duty"],
-                                          swing_height=p["swing_height"], raibert_gain=p["raibert_gain"], mpc=mpc)
+                                          swing_height=p["swing_height"],
+                                          swing_height_per_speed=p["swing_height_per_speed"],
+                                          max_swing_height=p["max_swing_height"], raibert_gain=p["raibert_gain"],
+                                          mpc=mpc)
             self.runner = NmpcRunner(settings, RunnerSettings(**{k: p[k] for k in LIMITS}))
         except ValueError as exc:
             raise params.ParameterError(str(exc)) from exc

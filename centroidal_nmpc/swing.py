@@ -9,7 +9,8 @@ both ends, over the middle of the swing only (XY_WINDOW): the foot first lifts,
 and has stopped moving sideways before it can reach the ground, so it touches
 down without sliding even when it lands early. z follows the degree-6 polynomial
 with the same end conditions over the whole swing and an apex of ``height`` above
-the higher end at mid swing. Position, velocity and acceleration are continuous.
+the higher end at mid swing (:func:`swing_apex`: optionally raised with the speed).
+Position, velocity and acceleration are continuous.
 """
 
 from __future__ import annotations
@@ -36,3 +37,11 @@ def raibert_foothold(hip_xy_at_touchdown, v_world_xy, v_ref_world_xy, stance_tim
     xy = hip + offset
     return np.array([xy[0], xy[1], ground_z + foot_radius])
 
+
+
+def swing_apex(base_height: float, per_speed: float, speed: float, max_height: float) -> float:
+    """The swing's apex above its higher end for a touchdown at reference ``speed`` (m/s):
+    ``base_height + per_speed * speed``, at most ``max_height`` and never below ``base_height``.
+    The stride grows with the speed (v x period), so a foot lifted to a fixed apex travels
+    further near the ground; on rough ground a higher apex at speed keeps its clearance."""
+    return max(base_height, min(base_height + per_speed * abs(speed), max_height))

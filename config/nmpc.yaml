@@ -7,6 +7,8 @@ centroidal_nmpc:
     period: 0.48              # s, gait cycle (a multiple of 2 dt keeps switches on MPC nodes)
     duty: 0.5                 # stance fraction
     swing_height: 0.08        # m
+    swing_height_per_speed: 0.0   # s: apex added per m/s of the reference at touchdown (0: fixed apex)
+    max_swing_height: 0.15    # m: the speed-raised apex at most this
     raibert_gain: 0.03        # s, foothold feedback k (v - v_ref)
     nodes: 17                 # horizon N (N dt = 0.51 s)
     dt: 0.03                  # s per node; the MPC updates once per node (33 Hz)

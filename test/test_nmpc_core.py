@@ -13,7 +13,7 @@ from legged_density_planner.common.rotations import matrix_to_rpy, rpy_to_matrix
 from centroidal_nmpc.mpc import CentroidalNMPC, MpcProblem, MpcSettings, gravity_forces
 from centroidal_nmpc.reference import TwistIntegrator, from_twist, slew
 from legged_density_planner.common.interfaces import BaseReference
-from centroidal_nmpc.swing import raibert_foothold
+from centroidal_nmpc.swing import raibert_foothold, swing_apex
 from legged_density_planner.common.interfaces import SwingTrajectory
 from legged_density_planner.common import robot
 from legged_density_planner.common.kinematics import Go1Kinematics
@@ -318,6 +318,32 @@ def test_swing_trajectory_is_smooth_and_hits_its_ends():
         p, v, a = traj.evaluate(t)
         np.testing.assert_allclose((traj.evaluate(t + h)[0] - traj.evaluate(t - h)[0]) / (2 * h), v, atol=1e-5)
         np.testing.assert_allclose((traj.evaluate(t + h)[1] - traj.evaluate(t - h)[1]) / (2 * h), a, atol=1e-3)
+
+
+def test_the_swing_apex_rises_with_the_reference_speed_when_asked():
+    """swing_height_per_speed: the apex of a swing is swing_height + k |v_ref| at its touchdown,
+    capped at max_swing_height; with k = 0 (the default) it is swing_height at every speed."""
+    from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
+
+    assert swing_apex(0.08, 0.03, 1.0, 0.15) == pytest.approx(0.11)
+    assert swing_apex(0.08, 0.03, -0.5, 0.15) == pytest.approx(0.095)
+    assert swing_apex(0.08, 0.2, 1.0, 0.15) == 0.15 and swing_apex(0.08, 0.2, 1.0, 0.05) == 0.08
+
+    def apexes(speed, **settings):
+        ctl = LocomotionController(LocomotionSettings(gait="trot", **settings))
+        ctl.request_gait("trot", 0.0)
+        state = standing_state()
+        ref = from_twist(0.0, (0.0, 0.0), 0.0, (speed, 0.0), 0.0, ctl.base_height, 1.0, 0.03)
+        out = ctl.update(state, ref)
+        heights = {round(sw.height, 9) for sw in out.swing if sw is not None}
+        assert heights, "no swing planned within the horizon"
+        return heights
+
+    assert apexes(1.0) == apexes(0.0) == {0.08}
+    assert apexes(1.0, swing_height_per_speed=0.03) == {0.11}
+    assert apexes(0.5, swing_height_per_speed=0.03) == {0.095}
+    assert apexes(0.0, swing_height_per_speed=0.03) == {0.08}
+    assert apexes(1.0, swing_height_per_speed=0.1, max_swing_height=0.12) == {0.12}
 
 
 def test_raibert_foothold():
