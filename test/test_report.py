@@ -47,10 +47,51 @@ def test_report_of_the_reference_run_agrees_with_its_live_summary(tmp_path):
     assert [Path(p).name for p in rep["plots"]] == list(plots.FILES)
     assert all(Path(p).stat().st_size > 30_000 for p in rep["plots"])
     # without plots (legged-nav report --no-plots): the same metrics, no picture
+    assert rep["skipped_messages"] == []
     bare = report.write_report(REFERENCE, tmp_path / "bare", plots=False)
     assert bare["plots"] == [] and not list((tmp_path / "bare").glob("*.png"))
-    assert {k: v for k, v in bare.items() if k != "plots"} == \
-        {k: v for k, v in rep.items() if k != "plots"}
+    assert {k: v for k, v in bare.items() if k != "plots"} == {k: v for k, v in rep.items() if k != "plots"}
+
+
+def test_a_message_that_cannot_be_decoded_is_left_out_of_the_plots_and_named(tmp_path):
+    """A bag with a truncated /mpc/solution, a /body_reference whose last 16 bytes are 0xff
+    (a sequence length past the buffer) and a /plan cut short: the report has its metrics and its three plots, without those messages,
+    and names each (topic and bag time); without the list to name them in, the bag reader and
+    the plotting readers refuse them, naming the bag time (before, one bad /mpc/solution cost
+    the report everything: rosbags' SerdeError out of the read)."""
+    info = bag.bag_info(REFERENCE)
+    messages = bag.read_bag(REFERENCE, decode="raw")
+    bad = {}
+    for topic in (topics.MPC_SOLUTION, topics.BODY_REFERENCE, topics.PLAN):
+        k = len(messages[topic]) // 2
+        stamp, raw = messages[topic][k]
+        if topic == topics.BODY_REFERENCE:
+            raw = raw[:-16] + b"\xff" * 16
+        else:
+            raw = raw[: len(raw) // 2]
+        messages[topic][k] = (stamp, raw)
+        bad[topic] = stamp
+    out = tmp_path / "bag"
+    bag.write_bag(out, ((topic, stamp, bag.Serialized(info.topics[topic].msgtype, bytes(raw)))
+                        for topic, entries in messages.items() for stamp, raw in entries))
+    rep = report.write_report(out, tmp_path / "out", scenario=SCENARIO)
+    assert [Path(p).name for p in rep["plots"]] == list(plots.FILES)
+    # named as the report asks for them: the stack's relative names (ros.topics)
+    named = {"/" + entry.split(" at ")[0]: entry for entry in rep["skipped_messages"]}
+    assert set(named) == set(bad), rep["skipped_messages"]
+    for topic, stamp in bad.items():
+        assert named[topic].startswith(f"{topic[1:]} at {stamp * 1e-9:.3f} s: ")
+    good = report.write_report(REFERENCE, tmp_path / "good", scenario=SCENARIO)
+    for key in ("final_distance_m", "min_clearance_m", "fell", "sim_time_s"):
+        assert rep[key] == good[key], key
+    at = {topic: f"{topic[1:]} at {stamp * 1e-9:.3f} s: " for topic, stamp in bad.items()}   # relative names
+    with pytest.raises(bag.BagError, match=f"a message cannot be decoded: /{at[topics.MPC_SOLUTION]}"):
+        bag.read_bag(out, [topics.MPC_SOLUTION])
+    raw = bag.read_bag(out, bag.RUN_TOPICS, decode="raw")
+    with pytest.raises(ValueError, match=at[topics.BODY_REFERENCE]):
+        bag.body_reference(raw)
+    with pytest.raises(ValueError, match=at[topics.PLAN]):
+        bag.planned_paths(raw)
 
 
 def test_the_world_is_rebuilt_from_the_planner_markers_of_a_bag_without_custom_data(tmp_path):

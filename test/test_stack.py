@@ -135,6 +135,7 @@ def test_a_paper_run_writes_its_summary_bag_and_plots(paper_run):
     assert odom_times[0] == 0 and len(odom_times) >= 0.99 * summary["sim_time_s"] * 100
     for name in ("density_path.png", "trajectory.png", "grf.png"):
         assert (out / name).stat().st_size > 10_000
+    assert summary["skipped_messages"] == []            # every message of the bag decoded for the plots
 
 
 @pytest.mark.xdist_group("run:paper_two_obstacles")

@@ -25,6 +25,7 @@ topics is :class:`legged_density_planner.stack.recorder.BagRecorder` (rclpy).
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -33,6 +34,7 @@ import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, ReaderError, StoragePlugin, Writer
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
 from legged_density_planner.common.rotations import yaw_of_quat
@@ -242,13 +244,17 @@ def deserialize(raw: bytes, msgtype: str):
     As ``Typestore.deserialize_cdr``, but bytes after the message are allowed: rclpy's
     ``serialize_message`` (and so a bag written from it) can end a message with a few
     bytes more than it holds (a JointState with empty velocity and effort: 8 more), which
-    rosbags' own size check refuses. Raises ValueError for a buffer that is not plain CDR."""
+    rosbags' own size check refuses. Raises ValueError for a buffer that is not plain CDR
+    or not a ``msgtype`` (truncated, a sequence longer than the buffer, a bad string)."""
     if len(raw) < 4 or bytes(raw[:2]) not in (b"\x00\x00", b"\x00\x01"):
         raise ValueError(f"{msgtype}: not a plain CDR buffer (encapsulation {bytes(raw[:4])!r})")
     store = typestore()
     msgdef = store.get_msgdef(msgtype)
     decode = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
-    msg, _ = decode(raw[4:], 0, msgdef.cls, store)
+    try:
+        msg, _ = decode(raw[4:], 0, msgdef.cls, store)
+    except (SerdeError, struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{msgtype}: cannot be decoded from its {len(raw)} bytes: {exc}") from exc
     return msg
 
 
@@ -281,7 +287,8 @@ def bag_topics(path) -> dict[str, tuple[str, int]]:
     return {name: (info.msgtype, info.count) for name, info in bag_info(path).topics.items()}
 
 
-def read_bag(path, topics=None, *, decode: str = "rosbags", raw_topics=()) -> dict[str, list[tuple[int, object]]]:
+def read_bag(path, topics=None, *, decode: str = "rosbags", raw_topics=(),
+             skipped: list | None = None) -> dict[str, list[tuple[int, object]]]:
     """topic -> [(timestamp_ns, message), ...] in time order, for ``topics`` (default: all).
 
     ``decode``: ``"rosbags"`` (rosbags' dataclasses of the Jazzy typestore,
@@ -289,7 +296,8 @@ def read_bag(path, topics=None, *, decode: str = "rosbags", raw_topics=()) -> di
     turns them into rclpy messages); ``raw_topics`` are left as CDR bytes either way (the
     readers here decode the bytes of :data:`RAW_TOPICS` with ``ros.cdr``'s array decoders,
     several times faster than rosbags' dataclasses). Every requested topic is a key, with an empty list if the bag
-    has none of it.
+    has none of it. A message that cannot be decoded raises :class:`BagError` naming its topic
+    and bag time, or, with ``skipped`` (a list), is left out and named there.
     """
     if decode not in ("rosbags", "raw"):
         raise ValueError(f"decode must be 'rosbags' or 'raw', got {decode!r}")
@@ -302,8 +310,14 @@ def read_bag(path, topics=None, *, decode: str = "rosbags", raw_topics=()) -> di
         name = _resolve(topic, namespace)
         if decode == "raw" or name in keep_raw:
             out[topic].append((stamp, raw))
-        else:
+            continue
+        try:
             out[topic].append((stamp, deserialize(raw, info.topics[name].msgtype)))
+        except ValueError as exc:
+            where = f"{topic} at {stamp * 1e-9:.3f} s: {exc}"
+            if skipped is None:
+                raise BagError(f"{path}: a message cannot be decoded: {where}") from exc
+            skipped.append(where)
     return out
 
 
@@ -337,6 +351,23 @@ def _messages(bag, topic: str) -> list:
     return bag.get(topic, bag.get(topics.resolve(topic), []))   # read by the stack's name, or the bag's (root)
 
 
+def _decoded(bag, topic: str, decode, skipped: list | None):
+    """(bag time ns, ``decode(msg)``) of each message of ``topic``. A message ``decode``
+    refuses (ValueError) raises ValueError naming the topic and its bag time, or, with
+    ``skipped`` (a list), is left out and named there: one bad message does not cost the
+    plots of a whole run."""
+    for stamp, msg in _messages(bag, topic):
+        try:
+            value = decode(msg)
+        except ValueError as exc:
+            where = f"{topic} at {stamp * 1e-9:.3f} s: {exc}"
+            if skipped is None:
+                raise ValueError(where) from exc
+            skipped.append(where)
+            continue
+        yield stamp, value
+
+
 class BaseTrajectory(NamedTuple):
     t: np.ndarray       # (K,) header stamps, s
     x: np.ndarray
@@ -351,33 +382,36 @@ class FootForces(NamedTuple):
     contact: np.ndarray  # (K, 4) bool
 
 
-def base_trajectory(bag, topic: str | None = None) -> BaseTrajectory:
+def _base_pose(msg) -> tuple:
+    if _is_raw(msg):
+        odom = cdr.decode_odometry(msg)
+        return odom.stamp, odom.position, odom.orientation
+    pos, quat, _, _ = layout.odometry_arrays(msg)
+    return layout.from_time(msg.header.stamp), pos, quat
+
+
+def base_trajectory(bag, topic: str | None = None, skipped: list | None = None) -> BaseTrajectory:
     """The walked base pose (header stamps) from ``topic``; by default the true one,
-    /ground_truth/odom, or /odom in a bag without it."""
+    /ground_truth/odom, or /odom in a bag without it (``skipped``: see :func:`_decoded`)."""
     if topic is None:
         topic = topics.GROUND_TRUTH_ODOM if _messages(bag, topics.GROUND_TRUTH_ODOM) else topics.ODOM
-    rows = []
-    for _, msg in _messages(bag, topic):
-        if _is_raw(msg):
-            odom = cdr.decode_odometry(msg)
-            stamp, pos, quat = odom.stamp, odom.position, odom.orientation
-        else:
-            stamp, (pos, quat, _, _) = layout.from_time(msg.header.stamp), layout.odometry_arrays(msg)
-        rows.append((stamp, *pos, yaw_of_quat(quat)))
+    rows = [(stamp, *pos, yaw_of_quat(quat)) for _, (stamp, pos, quat) in _decoded(bag, topic, _base_pose, skipped)]
     a = np.array(rows, float).reshape(-1, 5)
     return BaseTrajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.unwrap(a[:, 4]))
 
 
-def foot_forces(bag, topic: str = topics.FOOT_CONTACTS) -> FootForces:
-    """The measured forces of the floor on the feet (and contact flags) from /foot_contacts."""
+def _feet(msg) -> tuple:
+    if _is_raw(msg):
+        msg = cdr.decode_joint_state(msg)
+        return (msg.stamp, *layout.foot_contact_arrays(msg))
+    return (layout.from_time(msg.header.stamp), *layout.foot_contact_arrays(msg))
+
+
+def foot_forces(bag, topic: str = topics.FOOT_CONTACTS, skipped: list | None = None) -> FootForces:
+    """The measured forces of the floor on the feet (and contact flags) from /foot_contacts
+    (``skipped``: see :func:`_decoded`)."""
     t, forces, contacts = [], [], []
-    for _, msg in _messages(bag, topic):
-        if _is_raw(msg):
-            msg = cdr.decode_joint_state(msg)
-            stamp = msg.stamp
-        else:
-            stamp = layout.from_time(msg.header.stamp)
-        contact, force = layout.foot_contact_arrays(msg)
+    for _, (stamp, contact, force) in _decoded(bag, topic, _feet, skipped):
         t.append(stamp)
         forces.append(force)
         contacts.append(contact)
@@ -386,17 +420,13 @@ def foot_forces(bag, topic: str = topics.FOOT_CONTACTS) -> FootForces:
                       np.array(contacts, bool).reshape(-1, n))
 
 
-def mpc_forces(bag, topic: str = topics.MPC_SOLUTION) -> FootForces:
+def mpc_forces(bag, topic: str = topics.MPC_SOLUTION, skipped: list | None = None) -> FootForces:
     """The MPC's commanded forces of its first node, at each solution's time (its header
     stamp, the state it solved from), from /mpc/solution via ``layout.mpc_output``;
     ``contact`` is the first node's planned contact. A message that cannot be decoded
-    raises ValueError naming its bag time."""
+    raises ValueError naming its bag time (with ``skipped``: see :func:`_decoded`)."""
     t, forces, contacts = [], [], []
-    for stamp, msg in _messages(bag, topic):
-        try:
-            out, _ = layout.mpc_output(msg)
-        except ValueError as exc:
-            raise ValueError(f"{topic} at {stamp * 1e-9:.3f} s: {exc}") from exc
+    for _, (out, _) in _decoded(bag, topic, layout.mpc_output, skipped):
         t.append(out.t0)
         forces.append(out.forces[0].reshape(4, 3))
         contacts.append(out.contacts[0])
@@ -427,26 +457,24 @@ def base_reference_of(msg):
     return cdr.decode_base_reference(msg) if _is_raw(msg) else layout.base_reference(msg)
 
 
-def planned_paths(bag, topic: str = topics.PLAN, *, with_times: bool = False) -> list[tuple]:
+def planned_paths(bag, topic: str = topics.PLAN, *, with_times: bool = False,
+                  skipped: list | None = None) -> list[tuple]:
     """[(t, points (M, 2)), ...] of /plan (t: header stamp, s); ``with_times`` adds the poses'
-    stamps (M,) as a third element (for the planner: t + flow time)."""
+    stamps (M,) as a third element (for the planner: t + flow time; ``skipped``: see
+    :func:`_decoded`)."""
     out = []
-    for _, msg in _messages(bag, topic):
-        plan = path_data(msg)
+    for _, plan in _decoded(bag, topic, path_data, skipped):
         pts = plan.positions[:, :2]
         out.append((plan.stamp, pts, plan.stamps) if with_times else (plan.stamp, pts))
     return out
 
 
-def body_reference(bag, topic: str = topics.BODY_REFERENCE) -> BaseTrajectory:
+def body_reference(bag, topic: str = topics.BODY_REFERENCE, skipped: list | None = None) -> BaseTrajectory:
     """The body reference where it starts, per /body_reference message: the pose of its
-    first point at its stamp (``layout.base_reference``), yaw unwrapped across messages."""
+    first point at its stamp (``layout.base_reference``), yaw unwrapped across messages
+    (a bad message raises ValueError naming its bag time; with ``skipped``: see :func:`_decoded`)."""
     rows = []
-    for stamp, msg in _messages(bag, topic):
-        try:
-            ref = base_reference_of(msg)
-        except ValueError as exc:
-            raise ValueError(f"{topic} at {stamp * 1e-9:.3f} s: {exc}") from exc
+    for _, ref in _decoded(bag, topic, base_reference_of, skipped):
         rows.append((ref.times[0], *ref.pos[0], ref.yaw[0]))
     a = np.array(rows, float).reshape(-1, 5)
     return BaseTrajectory(a[:, 0], a[:, 1], a[:, 2], a[:, 3], np.unwrap(a[:, 4]))
@@ -474,6 +502,7 @@ class RunData:
     plans: list                     # [(t, points (M, 2), pose stamps (M,)), ...]
     reference: BaseTrajectory
     obstacles: list = ()            # obstacle_updates: [(t, rows (k, 4)), ...] (the mapper's, with the lidar)
+    skipped: tuple = ()             # "topic at t s: why" of each message that could not be decoded
 
 
 RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.MPC_SOLUTION, topics.PLAN,
@@ -482,13 +511,18 @@ RUN_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topic
 RAW_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.FOOT_CONTACTS, topics.PLAN, topics.BODY_REFERENCE)
 
 
-def load_run(path, messages: dict | None = None) -> RunData:
+def load_run(path, messages: dict | None = None, skipped: list | None = None) -> RunData:
     """Read the plotted topics of a bag in one pass (or take them from ``messages``, a
-    :func:`read_bag` dict holding :data:`RUN_TOPICS`)."""
-    bag = read_bag(path, RUN_TOPICS, raw_topics=RAW_TOPICS) if messages is None else messages
-    return RunData(base=base_trajectory(bag), measured_forces=foot_forces(bag), mpc_forces=mpc_forces(bag),
-                   plans=planned_paths(bag, with_times=True), reference=body_reference(bag),
-                   obstacles=obstacle_updates(bag))
+    :func:`read_bag` dict holding :data:`RUN_TOPICS`); a message that cannot be decoded is
+    left out and named in the RunData's ``skipped`` (after those of ``skipped``, the ones
+    the caller's read left out)."""
+    skipped = list(skipped or ())   # a message that cannot be decoded is left out of the plots and named here
+    bag = read_bag(path, RUN_TOPICS, raw_topics=RAW_TOPICS, skipped=skipped) if messages is None else messages
+    return RunData(base=base_trajectory(bag, skipped=skipped), measured_forces=foot_forces(bag, skipped=skipped),
+                   mpc_forces=mpc_forces(bag, skipped=skipped),
+                   plans=planned_paths(bag, with_times=True, skipped=skipped),
+                   reference=body_reference(bag, skipped=skipped), obstacles=obstacle_updates(bag),
+                   skipped=tuple(skipped))
 
 
 # ---- writing offline ------------------------------------------------------------------

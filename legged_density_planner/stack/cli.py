@@ -120,6 +120,9 @@ def _report(args) -> int:
     for key in ("reached_goal", "final_distance_m", "min_clearance_m", "obstacle_contacts", "fell", "sim_time_s",
                 "tracking_rms_m"):
         print(f"  {key:<22} {summary[key]}")
+    if summary["skipped_messages"]:
+        print(f"  the plots left out {len(summary['skipped_messages'])} message(s) that could not be decoded, "
+              f"the first: {summary['skipped_messages'][0]}")
     files = [Path(p).name for p in summary["plots"]]
     if args.video:
         try:

@@ -298,8 +298,10 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
     (``plots``: the files written, none with ``plots=False``). ``summary_name=None`` writes no
     summary file (the live run writes its own, which holds these metrics and the ones a bag
     cannot know)."""
+    skipped = []        # messages that cannot be decoded: left out of the metrics and the plots, named
     messages = bag.read_bag(path, tuple(dict.fromkeys(REPORT_TOPICS + bag.RUN_TOPICS)),   # one read for both
-                            raw_topics=(topics.PLAN, topics.BODY_REFERENCE))   # the metrics read the rest
+                            raw_topics=(topics.PLAN, topics.BODY_REFERENCE),   # the metrics read the rest
+                            skipped=skipped)
     world, bag_alpha, source = bag_world(path, messages, scenario)
     report = bag_metrics(path, world, messages, goal_tolerance)
     report["world_from"] = source
@@ -309,8 +311,11 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
         world = replace(world, max_sim_time=report["sim_time_s"])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    report["plots"] = [str(p) for p in _plots.plot_run(bag.load_run(path, messages), world, out, alpha=alpha)] \
-        if plots else []
+    report["plots"], report["skipped_messages"] = [], skipped
+    if plots:
+        run = bag.load_run(path, messages, skipped)
+        report["plots"] = [str(p) for p in _plots.plot_run(run, world, out, alpha=alpha)]
+        report["skipped_messages"] = list(run.skipped)
     if summary_name:
         (out / summary_name).write_text(json.dumps(report, indent=2) + "\n")
     return report
