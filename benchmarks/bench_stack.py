@@ -15,7 +15,9 @@ MPC, WBC, physics, measured where they run in the bringup's process) and their r
 ``cpu_over_compute``, and peak memory.
 
     .venv/bin/python benchmarks/bench_stack.py [--seconds 10] [--realtime-runs 10] [--realtime-only]
-Writes benchmarks/results/stack.json (--realtime-only: stack_realtime.json, the layouts compared).
+        [--layouts processes] [--param nmpc.update_period=0.01 --param nmpc.nodes=34] [--name NAME]
+Writes benchmarks/results/stack.json (--realtime-only: stack_realtime.json, the layouts compared;
+--name NAME: NAME.json), with the --param values (as ``legged-nav run --param``) in it.
 """
 
 from __future__ import annotations
@@ -33,19 +35,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 
 from _common import RESULTS_DIR, machine_info, print_table, write_json  # noqa: E402
-from legged_density_planner.stack.bringup import RunOptions, run_scenario  # noqa: E402
+from legged_density_planner.stack.bringup import RunOptions, parse_parameter, run_scenario  # noqa: E402
 
 LOCKSTEP = (("lockstep, default (loop composed)", dict()),
             ("lockstep, --processes", dict(processes=True)),
             ("lockstep, --separate-wbc (messages every tick)", dict(separate_wbc=True)))
 REALTIME = (("realtime, default", dict()),
             ("realtime, --processes", dict(processes=True)))
+LAYOUTS = {"one-process": REALTIME[0], "processes": REALTIME[1]}
 SEPARATE_REALTIME = ("realtime, --separate-wbc --processes", dict(processes=True, separate_wbc=True))
 
 
-def _run(tmp: str, label: str, scenario: str, **kwargs) -> dict:
+def _run(tmp: str, label: str, scenario: str, extra: dict | None = None, **kwargs) -> dict:
     out = Path(tmp) / label.replace(" ", "_").replace(",", "").replace("-", "")
-    summary = run_scenario(RunOptions(scenario=scenario, out=out, quiet=True, **kwargs))
+    summary = run_scenario(RunOptions(scenario=scenario, out=out, quiet=True, extra_parameters=extra or {},
+                                      **kwargs))
     summary.pop("plots", None)
     summary.pop("bag", None)
     return summary
@@ -63,25 +67,34 @@ def main(argv=None) -> int:
     parser.add_argument("--realtime-only", action="store_true",
                         help="only the realtime runs (the layouts compared), no lockstep cases; "
                              "writes stack_realtime.json")
+    parser.add_argument("--layouts", nargs="+", choices=sorted(LAYOUTS), default=sorted(LAYOUTS),
+                        help="the realtime layouts to run (default: both)")
+    parser.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
+                        help="a node's parameter for every run, as legged-nav run --param (repeatable)")
+    parser.add_argument("--name", default=None, help="the results file's name (default: stack or stack_realtime)")
     args = parser.parse_args(argv)
+    extra = {}
+    for text in args.param:
+        node, name, value = parse_parameter(text)
+        extra.setdefault(node, {})[name] = value
     info = machine_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"))
     os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
     lockstep, realtime = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, kwargs in (() if args.realtime_only else LOCKSTEP):
-            lockstep[label] = _run(tmp, label, args.scenario, max_sim_time=args.seconds, **kwargs)
+            lockstep[label] = _run(tmp, label, args.scenario, extra, max_sim_time=args.seconds, **kwargs)
             print(f"{label}: {lockstep[label]['wall_time_s'] / lockstep[label]['sim_time_s']:.2f} wall s per sim s",
                   flush=True)
-        for label, kwargs in REALTIME:
+        for label, kwargs in (LAYOUTS[name] for name in sorted(args.layouts)):
             realtime[label] = []
             for k in range(args.realtime_runs):
-                s = _run(tmp, f"{label} {k}", args.scenario, mode="realtime", **kwargs)
+                s = _run(tmp, f"{label} {k}", args.scenario, extra, mode="realtime", **kwargs)
                 realtime[label].append(s)
                 print(f"{label} #{k + 1}: reached {s['reached_goal']}, RTF {s['realtime_factor']}, "
                       f"damping {s['command_timeouts']}", flush=True)
         if not args.realtime_only:
             label, kwargs = SEPARATE_REALTIME
-            realtime[label] = [_run(tmp, label, args.scenario, mode="realtime", **kwargs)]
+            realtime[label] = [_run(tmp, label, args.scenario, extra, mode="realtime", **kwargs)]
 
     rows = []
     for label, s in lockstep.items():
@@ -109,7 +122,7 @@ def main(argv=None) -> int:
              for stage, c in s["compute_s_per_sim_s"].items()]
     print_table(["CPU seconds per sim second (where the time goes)", "CPU s"], rows)
     out = {"benchmark": "stack", **info, "scenario": args.scenario, "sim_seconds": args.seconds,
-           "realtime_runs": args.realtime_runs,
+           "realtime_runs": args.realtime_runs, "parameters": extra,
            "lockstep": {label: {k: s[k] for k in ("wall_time_s", "sim_time_s", "cpu_s_per_sim_s",
                                                   "compute_s_per_sim_s", "cpu_over_compute", "peak_rss_mb",
                                                   "timings", "tracking_rms_m", "fell")}
@@ -120,7 +133,7 @@ def main(argv=None) -> int:
                                                    "held_ticks", "sim_time_s", "wall_time_s", "cpu_s_per_sim_s",
                                                    "timings", "fell", "stop_reason", "tracking_rms_m", "nmpc")}
                                 for r in runs] for label, runs in realtime.items()}}
-    name = "stack_realtime.json" if args.realtime_only else "stack.json"
+    name = f"{args.name}.json" if args.name else "stack_realtime.json" if args.realtime_only else "stack.json"
     print(f"wrote {write_json(RESULTS_DIR / name, out)}")
     return 0
 
