@@ -38,7 +38,6 @@ def raibert_foothold(hip_xy_at_touchdown, v_world_xy, v_ref_world_xy, stance_tim
     return np.array([xy[0], xy[1], ground_z + foot_radius])
 
 
-
 def swing_apex(base_height: float, per_speed: float, speed: float, max_height: float) -> float:
     """The swing's apex above its higher end for a touchdown at reference ``speed`` (m/s):
     ``base_height + per_speed * speed``, at most ``max_height`` and never below ``base_height``.

@@ -391,8 +391,9 @@ class MujocoBridgeNode(StackNode):
         started first has the run from t = 0."""
         if self.started:
             return True
-        # the realtime loop asks every tick (500 Hz) until the start: the graph queries cost about a
-        # ms each and took CPU from the processes still starting beside it; at most 50 Hz
+        # the realtime loop asks at every tick (500 Hz) until the start, five graph queries each: in
+        # a profiled start-up 11.6 of the loop thread's 49 CPU s, taken from the processes still
+        # starting beside it; so at most one look per GRAPH_POLL_PERIOD
         now = time.monotonic()
         if now - self._graph_polled < GRAPH_POLL_PERIOD:
             return False

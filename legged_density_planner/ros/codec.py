@@ -71,8 +71,8 @@ def joint_command(seconds: float, q_des, qd_des, tau_ff) -> JointState:
     return joint_state(seconds, q_des, qd_des, tau_ff)
 
 
-# The state topics as CDR bytes (ros.cdr), for the publishers of every tick: the same bytes
-# rclpy makes of the messages above (test_cdr), without a Python object per field.
+# The state topics as CDR bytes (ros.cdr), for the publishers of every tick: what rclpy reads
+# as the messages above (test_cdr), without a Python object per field.
 _JOINTS = cdr.JointStateEncoder(robot.JOINT_NAMES)
 
 
