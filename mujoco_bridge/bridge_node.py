@@ -391,9 +391,9 @@ class MujocoBridgeNode(StackNode):
         started first has the run from t = 0."""
         if self.started:
             return True
-        # the realtime loop asks at every tick (500 Hz) until the start, five graph queries each: in
-        # a profiled start-up 11.6 of the loop thread's 49 CPU s, taken from the processes still
-        # starting beside it; so at most one look per GRAPH_POLL_PERIOD
+        # the realtime loop asks at every tick until the start, a graph query per state topic each
+        # time, CPU taken from the processes still starting beside it (README "Where this differs");
+        # so at most one look per GRAPH_POLL_PERIOD
         now = time.monotonic()
         if now - self._graph_polled < GRAPH_POLL_PERIOD:
             return False

@@ -57,7 +57,7 @@ class TopicMpcFeed:
         """How long an unanswered state waits before it is sent again: the NMPC's update period
         (as its last solution gives it: the time from its state to its next update), at least
         ``retry_after``. In realtime the loop's clock runs on while the NMPC solves; re-sending
-        every control tick (2 ms) sent each update's state 3-4 times over, to an NMPC that skips
+        at every control tick sent each update's state several times over, to an NMPC that skips
         them (not due) once it has solved. A state lost, or an NMPC restarted, waits one period
         (``MAX_RETRY_PERIOD`` at most)."""
         if self._latest is None or self._next_update is None:
