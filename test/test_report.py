@@ -81,7 +81,7 @@ def test_a_message_that_cannot_be_decoded_is_left_out_of_the_plots_and_named(tmp
     assert set(named) == set(bad), rep["skipped_messages"]
     for topic, stamp in bad.items():
         assert named[topic].startswith(f"{topic[1:]} at {stamp * 1e-9:.3f} s: ")
-    good = report.write_report(REFERENCE, tmp_path / "good", scenario=SCENARIO)
+    good = report.write_report(REFERENCE, tmp_path / "good", scenario=SCENARIO, plots=False)
     for key in ("final_distance_m", "min_clearance_m", "fell", "sim_time_s"):
         assert rep[key] == good[key], key
     at = {topic: f"{topic[1:]} at {stamp * 1e-9:.3f} s: " for topic, stamp in bad.items()}   # relative names
