@@ -77,6 +77,15 @@ class _Writer:
     def time(self, seconds: float) -> None:
         self.pack(_I32_U32, *to_sec_nanosec(seconds))
 
+    def doubles(self, values) -> None:
+        """A sequence<double>: its count, then (aligned to 8 unless empty: rclpy pads no empty
+        sequence) the values."""
+        v = np.asarray(values, "<f8").ravel()
+        self.pack(_U32, v.size)
+        if v.size:
+            self.align(8)
+            self.buf += v.tobytes()
+
     def offset(self) -> int:
         """The position counted from the end of the encapsulation header (alignment origin)."""
         return len(self.buf) - 4
@@ -118,6 +127,18 @@ class _Reader:
     def time(self) -> float:
         sec, nanosec = self.unpack(_I32_U32)
         return sec + nanosec * 1e-9
+
+    def doubles(self, n: int) -> np.ndarray:
+        """The ``n`` doubles of a sequence<double> whose count was just read (aligned to 8
+        unless empty), as a new array."""
+        if not n:
+            return np.zeros(0)
+        self.align(8)
+        if self.pos + 8 * n > len(self.raw):
+            raise ValueError(f"{self.what}: truncated at byte {self.pos}")
+        values = np.frombuffer(self.raw, "<f8", n, self.pos).astype(float)
+        self.pos += 8 * n
+        return values
 
 
 def _stamps_sec_nanosec(seconds, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -294,11 +315,7 @@ class JointStateEncoder:
         w.buf = bytearray(self._head)
         w.buf[4:12] = _I32_U32.pack(*to_sec_nanosec(stamp))
         for values in (position, velocity, effort):
-            v = np.asarray(values, "<f8").ravel()
-            w.pack(_U32, v.size)
-            if v.size:
-                w.align(8)
-                w.buf += v.tobytes()
+            w.doubles(values)
         return bytes(w.buf)
 
 
@@ -317,16 +334,7 @@ def decode_joint_state(raw, max_joints: int = 1000) -> JointStateData:
     stamp = r.time()
     r.string()                      # header.frame_id
     names = tuple(r.string() for _ in range(r.count(limit=max_joints)))
-    values = []
-    for _ in range(3):
-        n = r.count(limit=max_joints)
-        if n:                       # an empty sequence has no padding before the next count
-            r.align(8)
-        end = r.pos + 8 * n
-        if end > len(r.raw):
-            raise ValueError(f"{r.what}: truncated at byte {r.pos}")
-        values.append(np.frombuffer(r.raw, "<f8", n, r.pos).copy())
-        r.pos = end
+    values = [r.doubles(r.count(limit=max_joints)) for _ in range(3)]
     return JointStateData(stamp, names, *values)
 
 
@@ -548,12 +556,9 @@ def encode_mpc_solution(t0: float, table, times, frame_id: str = "odom") -> byte
     w.pack(_U32, n)
     first = 0
     while first < n and w.offset() % 8 != 4:     # element by element until the points are records
-        w.pack(_U32, _NC)
-        w.align(8)
-        w.buf += table[first].tobytes()
-        w.pack(_U32, 0)
-        w.pack(_U32, 0)
-        w.pack(_U32, 0)
+        w.doubles(table[first])
+        for _ in range(3):                       # velocities, accelerations, effort: empty
+            w.doubles(())
         w.pack(_I32_U32, sec[first], nanosec[first])
         first += 1
     if first < n:
@@ -578,13 +583,7 @@ def _doubles(r: _Reader, k: int, field: str) -> np.ndarray:
     label = f"points[{k}].{field}"
     if m > MAX_SEQUENCE:
         raise ValueError(f"{label} has {m} elements, more than {MAX_SEQUENCE}")
-    if m == 0:
-        return np.zeros(0)
-    r.align(8)
-    if r.pos + 8 * m > len(r.raw):
-        raise ValueError(f"{r.what}: truncated at byte {r.pos}")
-    values = np.frombuffer(r.raw, "<f8", count=m, offset=r.pos).astype(float)
-    r.pos += 8 * m
+    values = r.doubles(m)
     _finite_doubles(values, label)
     return values
 
