@@ -179,19 +179,22 @@ def imu(reading: ImuReading, variances=(0.0, 0.0, 0.0)) -> Imu:
     msg.orientation = Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
     msg.angular_velocity = Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2]))
     msg.linear_acceleration = Vector3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
-    var_q, var_w, var_a = (float(v) for v in variances)
-    msg.orientation_covariance = _covariance(np.eye(3) * var_q)
-    msg.angular_velocity_covariance = _covariance(np.eye(3) * var_w)
-    msg.linear_acceleration_covariance = _covariance(np.eye(3) * var_a)
+    cov_q, cov_w, cov_a = _imu_covariances(variances)
+    msg.orientation_covariance = _covariance(cov_q)
+    msg.angular_velocity_covariance = _covariance(cov_w)
+    msg.linear_acceleration_covariance = _covariance(cov_a)
     return msg
+
+
+def _imu_covariances(variances) -> tuple:
+    """The diagonal 3x3 covariances of the (orientation, angular velocity, acceleration) variances."""
+    return tuple(np.eye(3) * float(v) for v in variances)
 
 
 def imu_bytes(reading: ImuReading, variances=(0.0, 0.0, 0.0)) -> bytes:
     """:func:`imu` as CDR bytes."""
-    var_q, var_w, var_a = (float(v) for v in variances)
-    eye = np.eye(3)
-    return cdr.encode_imu(reading.t, IMU_FRAME, reading.quat, eye * var_q, reading.gyro, eye * var_w,
-                          reading.accel, eye * var_a)
+    cov_q, cov_w, cov_a = _imu_covariances(variances)
+    return cdr.encode_imu(reading.t, IMU_FRAME, reading.quat, cov_q, reading.gyro, cov_w, reading.accel, cov_a)
 
 
 def imu_reading(msg: Imu) -> ImuReading:
@@ -215,9 +218,13 @@ def laser_scan(seconds: float, spec, ranges) -> LaserScan:
 
 
 # ---- feet ---------------------------------------------------------------------------
+def _foot_table(contact, force) -> np.ndarray:
+    """Per leg (FOOT_ORDER) the contact flag and the force: the position values of FOOT_CHANNELS."""
+    return np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
+
+
 def foot_contacts(seconds: float, contact, force) -> JointState:
-    table = np.column_stack([np.asarray(contact, float), np.asarray(force, float)])
-    return JointState(header=header(seconds), name=list(FOOT_CHANNELS), position=_doubles(table))
+    return JointState(header=header(seconds), name=list(FOOT_CHANNELS), position=_doubles(_foot_table(contact, force)))
 
 
 _FEET = cdr.JointStateEncoder(FOOT_CHANNELS, ODOM_FRAME)
@@ -225,7 +232,7 @@ _FEET = cdr.JointStateEncoder(FOOT_CHANNELS, ODOM_FRAME)
 
 def foot_contacts_bytes(seconds: float, contact, force) -> bytes:
     """:func:`foot_contacts` as CDR bytes."""
-    return _FEET.encode(seconds, np.column_stack([np.asarray(contact, float), np.asarray(force, float)]))
+    return _FEET.encode(seconds, _foot_table(contact, force))
 
 
 # ---- obstacles ----------------------------------------------------------------------
