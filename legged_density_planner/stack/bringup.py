@@ -824,12 +824,9 @@ def _write_outputs(options: RunOptions, summary: dict, bag_dir: Path, world, alp
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     summary["plots"], summary["skipped_messages"] = [], None    # None: the bag not read (no plots)
     if options.record and options.plots:
-        run = bag.load_run(bag_dir)
-        summary["plots"] = [str(p) for p in plots.plot_run(run, world, out, alpha=alpha)]
-        summary["skipped_messages"] = list(run.skipped)
-        if run.skipped:
-            log(f"  the plots left out {len(run.skipped)} message(s) of the bag that could not be decoded, "
-                f"the first: {run.skipped[0]}")
+        summary["plots"], summary["skipped_messages"] = report.plot_bag(bag_dir, world, out, alpha)
+        if summary["skipped_messages"]:
+            log(f"  {report.skipped_line(summary['skipped_messages'])}")
     summary["video"] = _video(options, bag_dir, world, log) if options.video else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log(_table(summary))

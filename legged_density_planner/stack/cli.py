@@ -121,8 +121,7 @@ def _report(args) -> int:
                 "tracking_rms_m"):
         print(f"  {key:<22} {summary[key]}")
     if summary["skipped_messages"]:
-        print(f"  the plots left out {len(summary['skipped_messages'])} message(s) that could not be decoded, "
-              f"the first: {summary['skipped_messages'][0]}")
+        print(f"  {report.skipped_line(summary['skipped_messages'])}")
     files = [Path(p).name for p in summary["plots"]]
     if args.video:
         try:

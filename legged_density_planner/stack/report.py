@@ -291,6 +291,23 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
     }
 
 
+def plot_bag(path, world: Scenario, out_dir, alpha: float | None, messages=None,
+             skipped: list | None = None) -> tuple[list[str], list[str]]:
+    """The three plots of the bag at ``path`` into ``out_dir`` (``plots.plot_run``), and the
+    messages left out of them because they could not be decoded (after ``skipped``, those the
+    caller's read of ``messages`` left out): what ``legged-nav report`` and a run both write."""
+    run = bag.load_run(path, messages, skipped)
+    return [str(p) for p in _plots.plot_run(run, world, out_dir, alpha=alpha)], list(run.skipped)
+
+
+def skipped_line(skipped) -> str:
+    """The one line that says what :func:`plot_bag` left out ("" for nothing)."""
+    if not skipped:
+        return ""
+    return (f"the plots left out {len(skipped)} message(s) that could not be decoded, "
+            f"the first: {skipped[0]}")
+
+
 def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
                  goal_tolerance: float = DEFAULT_GOAL_TOLERANCE, summary_name: str | None = "summary.json",
                  plots: bool = True) -> dict:
@@ -311,11 +328,8 @@ def write_report(path, out_dir, *, scenario=None, alpha: float | None = None,
         world = replace(world, max_sim_time=report["sim_time_s"])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    report["plots"], report["skipped_messages"] = [], skipped
-    if plots:
-        run = bag.load_run(path, messages, skipped)
-        report["plots"] = [str(p) for p in _plots.plot_run(run, world, out, alpha=alpha)]
-        report["skipped_messages"] = list(run.skipped)
+    report["plots"], report["skipped_messages"] = plot_bag(path, world, out, alpha, messages, skipped) \
+        if plots else ([], skipped)
     if summary_name:
         (out / summary_name).write_text(json.dumps(report, indent=2) + "\n")
     return report
