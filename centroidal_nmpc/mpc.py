@@ -386,13 +386,10 @@ class CentroidalNMPC:
 
         The warm start from the previous QP can make ProxSuite 0.8 report a feasible problem
         infeasible (dU = 0 is always feasible here): ProxQP retries it cold, counted here. So can
-        its default primal-infeasibility tolerance (1e-4) on a cold start: a trot's first QP with
-        exactly vertical gravity shares was "PRIMAL_INFEASIBLE" after 3 iterations and solved in
-        15 with 1e-5 or less. It is 1e-5 here: no QP of this form is infeasible, but a tighter
-        test lets a hopeless one run on (at 1e-6 the wild-reference test's dense retry took 674
-        inner iterations, over the bound of 400 it asserts). Why ProxSuite's certificate test
-        passes here is not known; not the friction rows' absent lower bound (-1e20: -500 to
-        -inf fail alike)."""
+        its default primal-infeasibility tolerance on a cold start (a trot's first QP with exactly
+        vertical gravity shares), hence CONDENSED_EPS_PRIMAL_INF: tighter than the default, not so
+        tight that a hopeless retry runs on past the iteration bound the tests assert (README
+        "Sparse QP, chosen by measurement" has the measured iterations)."""
         n_in = self.C.shape[0]
         lower = np.full(n_in, -1e20)
         if self.ws.qp is None:
