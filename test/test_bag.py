@@ -194,6 +194,41 @@ def test_bag_time_is_the_stamp_or_the_receive_time(executor, tmp_path):
     assert [t for t, _ in msgs[topics.CMD_VEL]] == [700_000_000]
 
 
+def test_stamped_topics_are_taken_by_the_poll_and_the_rest_at_close(executor, tmp_path):
+    """A stamped topic's subscription is in no wait set of the executor (an arriving message
+    wakes nobody): the poll takes it, in stamp order, and close() takes what is left; an
+    unstamped topic keeps its callback. A bad poll period is refused by name."""
+    import time
+
+    from geometry_msgs.msg import Twist
+    from rosgraph_msgs.msg import Clock
+
+    with pytest.raises(ValueError, match=r"poll_period must be within \(0, 1\] wall s, got 0.0"):
+        rec.BagRecorder(tmp_path / "bad", [], context=executor.context, poll_period=0.0)
+    specs = [rec.TopicSpec(topics.ODOM, Odometry, RELIABLE), rec.TopicSpec(topics.CLOCK, Clock, RELIABLE),
+             rec.TopicSpec(topics.CMD_VEL, Twist, RELIABLE)]
+    recorder = rec.BagRecorder(tmp_path / "bag", specs, context=executor.context, poll_period=1.0)
+    executor.add_node(recorder)
+    left_out = {sub.topic_name for sub in recorder.subscriptions if not executor.can_execute(sub)}
+    assert left_out == {topics.ODOM, topics.CLOCK}      # (the node's own /clock, for its sim time, is waited on)
+    pubs = {s.topic: recorder.create_publisher(s.msg_class, s.topic, RELIABLE) for s in specs}
+    deadline = time.monotonic() + 10
+    while any(pub.get_subscription_count() < 1 for pub in pubs.values()):   # matched: no spinning needed
+        assert time.monotonic() < deadline, "the recorder's subscriptions did not match"
+        time.sleep(0.01)
+    for stamp in (3.0, 1.0, 2.0):
+        pubs[topics.ODOM].publish(ros_codec.odometry(stamp, [stamp, 0, 0], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0]))
+    pubs[topics.CLOCK].publish(Clock(clock=ros_codec.to_time(1.5)))
+    time.sleep(0.3)          # delivered to the reader's history; the executor never spun, so no poll ran
+    assert recorder.counts[topics.ODOM] == recorder.counts[topics.CLOCK] == 0
+    recorder.close()
+    assert recorder.counts[topics.ODOM] == 3 and recorder.counts[topics.CLOCK] == 1
+    msgs = bag.read_bag(tmp_path / "bag")
+    assert [t for t, _ in msgs[topics.ODOM]] == [1_000_000_000, 2_000_000_000, 3_000_000_000]
+    assert [m.pose.pose.position.x for _, m in msgs[topics.ODOM]] == [1.0, 2.0, 3.0]
+    assert [t for t, _ in msgs[topics.CLOCK]] == [1_500_000_000]
+
+
 def test_cdr_stamp_reader():
     msg = ros_codec.odometry(12.5, [0, 0, 0], [0, 0, 0, 1], [0, 0, 0], [0, 0, 0])
     raw = serialize_message(msg)

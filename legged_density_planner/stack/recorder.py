@@ -22,6 +22,13 @@ serialize round trip).
   receive time for every message; on a stack whose ``/clock`` is slower than its state
   topics that would store a tick's state up to one clock period late, so header stamps
   are the better time axis here (README, deviations).
+* **Taking the messages.** A stamped topic's messages are not delivered one by one: its
+  subscription is in no executor's wait set (:class:`Polled`), and a timer takes what each such
+  subscription holds every ``poll_period`` wall seconds (``POLL_PERIOD``), writes it in stamp
+  order (ties in arrival order), and on :meth:`BagRecorder.close` takes the rest. The bag is
+  the same; the recorder process no longer wakes for each of the thousands of state messages
+  a sim second brings (an executor pass each, most of the recorder's CPU: README "Kernels").
+  An unstamped message keeps its callback, which stores it at its receive time.
 * **QoS.** The recorder subscribes with the stack's profile of each topic (RELIABLE, or
   LATCHED = transient local so that gains, markers and the density grid published
   before it started are received) with a deep history (``depth``, 1000) so that a busy
@@ -45,6 +52,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy.clock
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -57,6 +66,22 @@ from legged_density_planner.stack import bag, transforms as tf
 
 NODE_NAME = "bag_recorder"
 WAIT_FOR_PUBLISHERS_TIMEOUT = 30.0   # s of wall time (BagRecorder's wait_for_publishers)
+POLL_PERIOD = 0.02      # wall s between two takes of the stamped topics (BagRecorder's poll_period)
+
+
+class Polled(CallbackGroup):
+    """The callback group of subscriptions their node takes from itself (``take_message`` on
+    a timer): an executor never waits on them nor runs their callbacks, so an arriving message
+    wakes nobody and stays in the reader's history (its QoS depth) until it is taken."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 @dataclass(frozen=True)
@@ -177,7 +202,10 @@ class BagRecorder(StackNode):
     def __init__(self, path, topic_specs=None, *, storage: str = bag.DEFAULT_STORAGE, depth: int = 1000,
                  custom_data: dict | None = None, best_effort: bool = False, wait_for_publishers: dict | None = None,
                  wait_timeout: float = WAIT_FOR_PUBLISHERS_TIMEOUT, transforms: bool = True,
-                 tf_rate: float = tf.DEFAULT_RATE, lidar: LidarSpec | None = None, **kwargs):
+                 tf_rate: float = tf.DEFAULT_RATE, lidar: LidarSpec | None = None,
+                 poll_period: float = POLL_PERIOD, **kwargs):
+        if not 0.0 < poll_period <= 1.0:
+            raise ValueError(f"poll_period must be within (0, 1] wall s, got {poll_period!r}")
         specs = list(default_topics() if topic_specs is None else topic_specs)
         names = [s.topic for s in specs]
         if len(set(names)) != len(names):
@@ -194,9 +222,11 @@ class BagRecorder(StackNode):
         self.specs = specs
         self.counts = {self.resolve_topic_name(s.topic): 0 for s in specs}   # by the bag's names
         self.dropped_after_close = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._closed = False
         self._writer = writer
+        self._polled: list = []     # (subscription, write) of the stamped topics, taken by _poll
+        self._polled_group = Polled()
         store = bag.typestore()
         try:
             if self.get_namespace() != "/":     # the readers resolve the stack's names in it
@@ -213,15 +243,18 @@ class BagRecorder(StackNode):
                 conn = self._writer.add_connection(name, spec.msgtype, typestore=store,
                                                    offered_qos_profiles=[rosbags_qos(spec.qos)])
                 derive = self._tf_connection is not None and spec.topic in tf.SOURCE_TOPICS
-                callback = self._make_callback(name, conn, ros_codec.starts_with_stamp(spec.msg_class),
-                                               spec.topic if derive else None)
-                args = (spec.msg_class, spec.topic, callback, _deep(spec.qos, depth, best_effort))
+                stamped = ros_codec.starts_with_stamp(spec.msg_class)
+                write = self._make_writer(name, conn, spec.topic if derive else None)
+                args = (spec.msg_class, spec.topic, write if stamped else self._received(write),
+                        _deep(spec.qos, depth, best_effort), stamped)
                 if not wait or spec.topic in wait:
-                    sub = self.create_subscription(*args, raw=True)
+                    sub = self._subscribe(*args)
                     if spec.topic in wait:
                         self._waited[spec.topic] = (sub, wait[spec.topic])
                 else:
                     self._deferred.append(args)
+            self._poll_timer = self.create_timer(poll_period, self._poll,
+                                                 clock=rclpy.clock.Clock(clock_type=rclpy.clock.ClockType.STEADY_TIME))
             if self._deferred:
                 self._wait_deadline = time.monotonic() + wait_timeout
                 self._wait_timer = self.create_timer(0.05, self._subscribe_the_rest,
@@ -270,17 +303,44 @@ class BagRecorder(StackNode):
         self._wait_timer.cancel()
         self.destroy_timer(self._wait_timer)
         for args in self._deferred:
-            self.create_subscription(*args, raw=True)
+            self._subscribe(*args)
         self._deferred = []
         self.get_logger().info("every topic subscribed" + (f" (after {', '.join(self._waited)})" if self._waited else ""))
 
-    def _make_callback(self, topic: str, connection, stamped: bool, tf_source_topic: str | None = None):
-        clock = self.get_clock()
+    def _subscribe(self, msg_class, topic: str, callback, qos, stamped: bool):
+        """A raw subscription: a stamped topic's is polled (``_poll`` calls ``callback(raw, stamp)``),
+        an unstamped one's callback runs on each message."""
+        if not stamped:
+            return self.create_subscription(msg_class, topic, callback, qos, raw=True)
+        sub = self.create_subscription(msg_class, topic, lambda _raw: None, qos, raw=True,
+                                       callback_group=self._polled_group)
+        self._polled.append((sub, callback))
+        return sub
 
-        def callback(raw: bytes) -> None:
-            stamp = ros_codec.cdr_stamp_ns(raw) if stamped else None
-            if stamp is None:          # unstamped: the receive time, on sim time
-                stamp = clock.now().nanoseconds
+    def _poll(self) -> None:
+        """Write what the polled subscriptions hold, in stamp order (ties in arrival order)."""
+        batch = []
+        for sub, write in self._polled:
+            try:
+                with sub.handle:
+                    while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                        raw, info = taken
+                        batch.append((ros_codec.cdr_stamp_ns(raw), info["received_timestamp"], len(batch), write, raw))
+            except InvalidHandle:       # destroyed with the node
+                continue
+        now = None
+        for stamp, _received, _i, write, raw in sorted(batch, key=lambda m: (m[0] is None, m[0] or 0, m[1], m[2])):
+            if stamp is None:       # too short to hold a stamp: the receive time, on sim time
+                now = self.get_clock().now().nanoseconds if now is None else now
+            write(raw, now if stamp is None else stamp)
+
+    def _received(self, write):
+        """The callback of an unstamped topic: its message at the receive time, on sim time."""
+        clock = self.get_clock()
+        return lambda raw: write(raw, clock.now().nanoseconds)
+
+    def _make_writer(self, topic: str, connection, tf_source_topic: str | None = None):
+        def write(raw: bytes, stamp: int) -> None:
             with self._lock:
                 if self._closed:
                     self.dropped_after_close += 1
@@ -292,7 +352,7 @@ class BagRecorder(StackNode):
                     self._writer.write(self._tf_connection, *derived)
                     self.counts[self._tf_name] += 1
 
-        return callback
+        return write
 
     @property
     def closed(self) -> bool:
@@ -303,6 +363,7 @@ class BagRecorder(StackNode):
         with self._lock:
             if self._closed:
                 return
+            self._poll()        # what the polled subscriptions still hold (the lock is reentrant)
             self._closed = True
             self._writer.close()
 
