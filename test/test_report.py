@@ -151,3 +151,58 @@ def test_scenario_round_trips_through_the_bag_custom_data():
     again = parse_scenario(yaml.safe_load(data[report.SCENARIO_KEY]))
     assert again.obstacles == SCENARIO.obstacles and again.goal == SCENARIO.goal and world.goal == SCENARIO.goal
     assert math.isfinite(again.max_sim_time)
+
+
+def test_the_live_supervisor_reads_the_state_from_its_bytes(ros_context):
+    """The supervisor takes /ground_truth/odom and /odom as bytes into arrays (cdr): the
+    same sample as the message's (report.odom_sample), the pair of one stamp matched, the
+    clearance from the true position; bytes that are no Odometry change nothing."""
+    import time
+
+    import numpy as np
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.serialization import serialize_message
+
+    from legged_density_planner.ros import cdr, codec as ros_codec
+    from legged_density_planner.ros.qos import RELIABLE
+    from legged_density_planner.stack.bringup import RunOptions
+    from legged_density_planner.stack.supervisor import Supervisor
+
+    world = load_scenario("paper_two_obstacles")
+    sup = Supervisor(ros_context, world, RunOptions(scenario="paper_two_obstacles", out="/tmp/unused"))
+    bridge = Node("bridge_stand_in", context=ros_context)
+    try:
+        truth_pub = bridge.create_publisher(Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE)
+        odom_pub = bridge.create_publisher(Odometry, topics.ODOM, RELIABLE)
+        truth = ros_codec.odometry(1.25, [2.0, 0.5, 0.31], [0, 0, 0.1736482, 0.9848078], [0.4, 0.1, 0.0], [0, 0, 0.2])
+        estimate = ros_codec.odometry(1.25, [2.01, 0.49, 0.30], [0, 0, 0.1736482, 0.9848078], [0.41, 0.1, 0.0],
+                                      [0, 0, 0.2])
+        assert cdr.decode_odometry(serialize_message(truth)).stamp == 1.25
+
+        def tick_until(predicate, publish):
+            deadline = time.monotonic() + 10
+            while not predicate():
+                assert time.monotonic() < deadline, "the supervisor did not take the message"
+                publish()
+                time.sleep(0.02)
+                sup.tick()
+
+        tick_until(lambda: sup.t == 1.25 and sup.estimation_pairs,
+                   lambda: (truth_pub.publish(truth), odom_pub.publish(estimate)))
+        stamp, *expected = report.odom_sample(truth)
+        assert stamp == sup.t and np.array_equal(sup.pos, expected[0])
+        for got, want in zip(sup.estimation_pairs[0], (expected, report.odom_sample(estimate)[1:])):
+            assert all(np.array_equal(a, b) for a, b in zip(got, want))
+        assert sup.speed == pytest.approx(math.hypot(0.4, 0.1))
+        nearest = min(math.hypot(2.0 - o.center[0], 0.5 - o.center[1]) - o.physical_radius for o in world.obstacles)
+        assert sup.min_clearance == pytest.approx(nearest)
+        garbage = serialize_message(truth)[:40]        # cut off inside the pose
+        for _ in range(10):
+            truth_pub.publish(garbage)
+            time.sleep(0.02)
+            sup.tick()
+        assert sup.t == 1.25 and np.array_equal(sup.pos, expected[0])
+    finally:
+        bridge.destroy_node()
+        sup.destroy()

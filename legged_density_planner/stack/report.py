@@ -52,7 +52,7 @@ import yaml
 from legged_density_planner.common.interfaces import CircularObstacle
 from legged_density_planner.common.rotations import quat_to_matrix, quat_xyzw_to_rpy, yaw_of_quat
 from legged_density_planner.common.scenario import Pose2D, Scenario, load_scenario, parse_scenario
-from legged_density_planner.ros import layout, topics
+from legged_density_planner.ros import cdr, layout, topics
 from legged_density_planner.stack import bag, plots as _plots
 
 ADD, CYLINDER = 0, 3         # visualization_msgs/Marker action and type
@@ -206,9 +206,14 @@ def max_window_speed(times, xy, window: float = SPEED_WINDOW_S) -> float | None:
 
 
 def odom_sample(msg) -> tuple:
-    """(stamp, position (3,), quaternion (4,), world velocity (3,)) of an Odometry message."""
-    pos, quat, v_body, _ = layout.odometry_arrays(msg)
-    return layout.from_time(msg.header.stamp), pos, quat, quat_to_matrix(quat) @ v_body
+    """(stamp, position (3,), quaternion (4,), world velocity (3,)) of an Odometry message
+    (rclpy's or rosbags'), or of its arrays read from the bytes (``cdr.OdometryData``)."""
+    if isinstance(msg, cdr.OdometryData):
+        stamp, pos, quat, v_body = msg.stamp, msg.position, msg.orientation, msg.linear
+    else:
+        pos, quat, v_body, _ = layout.odometry_arrays(msg)
+        stamp = layout.from_time(msg.header.stamp)
+    return stamp, pos, quat, quat_to_matrix(quat) @ v_body
 
 
 def estimation_errors(pairs) -> dict | None:

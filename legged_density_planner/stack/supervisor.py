@@ -25,6 +25,17 @@ STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "w
                  "estimator": topics.ESTIMATOR_STATUS}
 
 
+def _odometry(raw: bytes | None) -> cdr.OdometryData | None:
+    """The arrays of an Odometry's bytes; None for none, or for bytes that are not one (the
+    bridge and the estimator send no such message: a run's judge takes no guess from it)."""
+    if raw is None:
+        return None
+    try:
+        return cdr.decode_odometry(raw)
+    except ValueError:
+        return None
+
+
 class Supervisor:
     """A node of the bringup: sends goals, follows the run, measures what the summary says."""
 
@@ -39,6 +50,7 @@ class Supervisor:
         self.pending_goals = sorted(options.goal_changes)
         self.pub_goal = self.node.create_publisher(PoseStamped, topics.GOAL_POSE, RELIABLE)
         # the robot's true motion is what the run is judged on; /odom (the estimate) against it
+        # (both read as bytes, into arrays: an rclpy Odometry object costs several times more)
         self.latest_truth = ros_codec.LatestMessage(self.node, Odometry, topics.GROUND_TRUTH_ODOM, RELIABLE,
                                                     faults=False)
         self.latest_odom = ros_codec.LatestMessage(self.node, Odometry, topics.ODOM, RELIABLE, faults=False)
@@ -107,9 +119,9 @@ class Supervisor:
         except ValueError:
             pass
 
-    def _on_odom(self, msg) -> None:
-        pos, _quat, v_body, _w = ros_codec.odometry_arrays(msg)
-        self.t = ros_codec.from_time(msg.header.stamp)
+    def _on_odom(self, odom: cdr.OdometryData) -> None:
+        pos, v_body = odom.position, odom.linear
+        self.t = odom.stamp
         if self.first_tick is None and self.t > 0.0:    # the clock has started: (wall, sim) then
             self.first_tick = (time.monotonic(), self.t)
         self.pos = pos
@@ -140,15 +152,15 @@ class Supervisor:
     def tick(self) -> None:
         """Take the newest /odom; send the goal until a plan to it exists; apply scheduled
         goal changes."""
-        truth = self.latest_truth.take()
+        truth = _odometry(self.latest_truth.take_raw())
         if truth is not None:
             self._on_odom(truth)
             stamp, *sample = odom_sample(truth)
             self.truths[stamp] = sample
             if len(self.truths) > TRUTHS_KEPT:
                 self.truths.pop(next(iter(self.truths)))
-        odom = self.latest_odom.take()
-        if odom is not None and self.estimated:
+        odom = _odometry(self.latest_odom.take_raw()) if self.estimated else None
+        if odom is not None:
             stamp, *estimate = odom_sample(odom)
             if stamp in self.truths:
                 self.estimation_pairs.append((self.truths[stamp], estimate))
