@@ -10,6 +10,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
 from nav_msgs.msg import Odometry, Path as PathMsg
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -40,11 +41,13 @@ class Supervisor:
     """A node of the bringup: sends goals, follows the run, measures what the summary says."""
 
     def __init__(self, context, world, options):
-        # a tool's node: no parameter services, and (as every stack node) sim time and no
-        # type-description service (in a lockstep process every service is in each executor
-        # pass's wait set; README "Status")
+        # a tool's node: no parameter services and (as every stack node) no type-description
+        # service (in a lockstep process every service is in each executor pass's wait set;
+        # README "Status"); and no sim time: it goes by the stamps of what it reads, and a /clock
+        # subscription would wake its executor at every /clock for nothing
         self.node = StackNode("supervisor", **params.sim_time_by_default(
-            {"context": context, "start_parameter_services": False}))
+            {"context": context, "start_parameter_services": False,
+             "parameter_overrides": [Parameter("use_sim_time", value=False)]}))
         self.world, self.options = world, options
         self.goal = tuple(world.goal)
         self.pending_goals = sorted(options.goal_changes)
@@ -57,8 +60,9 @@ class Supervisor:
         self.estimated = options.state == "estimated"
         self.truths: dict = {}              # stamp -> (pos, quat, world velocity) of recent truths
         self.estimation_pairs: list = []    # (truth, estimate) at equal stamps
-        self.node.create_subscription(MultiDOFJointTrajectory, topics.BODY_REFERENCE, self._on_reference,
-                                      LATEST, raw=True)
+        # the newest body reference, taken at each tick (no executor wake-up per message)
+        self.latest_reference = ros_codec.LatestMessage(self.node, MultiDOFJointTrajectory, topics.BODY_REFERENCE,
+                                                        LATEST, faults=False)
         self.latest_plan = ros_codec.LatestMessage(self.node, PathMsg, topics.PLAN, RELIABLE)  # read in tick()
         self.status = {}
         self.status_wall = {}               # topic -> time.monotonic() of its newest status
@@ -90,6 +94,7 @@ class Supervisor:
     def destroy(self) -> None:
         self.latest_truth.destroy()
         self.latest_odom.destroy()
+        self.latest_reference.destroy()
         self.latest_plan.destroy()
         self.node.destroy_node()
 
@@ -113,7 +118,9 @@ class Supervisor:
         if len(positions) and math.hypot(positions[-1, 0] - self.goal[0], positions[-1, 1] - self.goal[1]) < 0.5:
             self.plans += 1
 
-    def _on_reference(self, raw: bytes) -> None:
+    def _on_reference(self, raw: bytes | None) -> None:
+        if raw is None:
+            return
         try:
             self.reference = cdr.decode_base_reference(raw)
         except ValueError:
@@ -150,8 +157,9 @@ class Supervisor:
         return math.hypot(self.pos[0] - self.goal[0], self.pos[1] - self.goal[1])
 
     def tick(self) -> None:
-        """Take the newest /odom; send the goal until a plan to it exists; apply scheduled
-        goal changes."""
+        """Take the newest body reference, /ground_truth/odom and /odom; send the goal until a
+        plan to it exists; apply scheduled goal changes."""
+        self._on_reference(self.latest_reference.take_raw())
         truth = _odometry(self.latest_truth.take_raw())
         if truth is not None:
             self._on_odom(truth)
