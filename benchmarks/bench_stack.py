@@ -111,11 +111,14 @@ def main(argv=None) -> int:
         nmpc = [r.get("nmpc") or {} for r in runs]
         rows.append([label, f"{reached}/{len(runs)}", min(rtf), float(np.median(rtf)), max(rtf),
                      sum(r["command_timeouts"] for r in runs), sum(r["dropped_ticks"] for r in runs),
+                     sum(r.get("dropped_ticks_after_1s", 0) for r in runs),
+                     sum(r.get("dropped_ticks_after_1s", 0) == 0 for r in runs),
                      max(cpu), max(r["timings"]["mpc_ms"]["p95"] or 0 for r in runs),
                      max(r["timings"]["mpc_ms"].get("p99") or 0 for r in runs),
                      f"{sum(n.get('budget_exhausted', 0) for n in nmpc)}/{sum(n.get('updates', 0) for n in nmpc)}"])
     print_table(["realtime case (500 Hz, normal priority)", "reached", "RTF min", "RTF median", "RTF max",
-                 "damping events", "dropped ticks", "CPU s / sim s max", "MPC p95 ms max", "MPC p99 ms max",
+                 "damping events", "dropped ticks", "dropped after 1 s", "runs without drops after 1 s",
+                 "CPU s / sim s max", "MPC p95 ms max", "MPC p99 ms max",
                  "budget cut / updates"], rows)
     rows = [[f"{label}: {proc}", c] for label, s in lockstep.items() for proc, c in s["cpu_s_per_sim_s"].items()]
     rows += [[f"{label}: {stage} (compute)", c] for label, s in lockstep.items()
@@ -129,7 +132,7 @@ def main(argv=None) -> int:
                         for label, s in lockstep.items()},
            "wall_per_sim_s": {label: s["wall_time_s"] / s["sim_time_s"] for label, s in lockstep.items()},
            "realtime": {label: [{k: r[k] for k in ("reached_goal", "final_distance_m", "realtime_factor",
-                                                   "command_timeouts", "dropped_ticks", "max_catch_up_ticks",
+                                                   "command_timeouts", "dropped_ticks", "dropped_ticks_after_1s", "max_catch_up_ticks",
                                                    "held_ticks", "sim_time_s", "wall_time_s", "cpu_s_per_sim_s",
                                                    "timings", "fell", "stop_reason", "tracking_rms_m", "nmpc")}
                                 for r in runs] for label, runs in realtime.items()}}

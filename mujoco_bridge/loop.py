@@ -154,6 +154,9 @@ class ControlLoop:
         self.command, self.command_time = cmd, t
 
 
+START_S = 1.0       # sim s: the pacer's start-up (RealtimePacer.dropped_after_start counts after it)
+
+
 @dataclass
 class RealtimePacer:
     """How many control ticks the wall clock asks for now.
@@ -161,6 +164,8 @@ class RealtimePacer:
     Tick k is due at wall time ``wall0 + (k - k0) dt``. When more than ``max_catch_up``
     ticks are due at once, the backlog beyond one tick is dropped (the reference point is
     moved): simulated time slows instead of the physics stepping ahead in a burst.
+    ``dropped_after_start`` counts those given up from sim time ``START_S`` on (issue 23's
+    target: none after the first second, whose start-up work the stages do only once).
     """
 
     control_dt: float
@@ -170,6 +175,7 @@ class RealtimePacer:
     overruns: int = 0            # calls that found more than one tick due
     max_catch_up_ticks: int = 0  # the most ticks due at one call
     dropped_ticks: int = 0       # ticks given up (simulated time slowed by dropped_ticks * dt)
+    dropped_after_start: int = 0  # of those, the ticks given up at sim time START_S or later
 
     def __post_init__(self):
         positive_number("control_dt", self.control_dt)
@@ -194,6 +200,8 @@ class RealtimePacer:
             self.max_catch_up_ticks = max(self.max_catch_up_ticks, due)
         if due > self.max_catch_up:
             self.dropped_ticks += due - 1
+            if sim_time >= START_S - 1e-9:
+                self.dropped_after_start += due - 1
             self.start(wall, sim_time + self.control_dt)   # one tick now, the rest is given up
             return 1
         return due

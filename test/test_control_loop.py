@@ -168,8 +168,12 @@ def test_pacer_steps_with_the_wall_clock_and_drops_a_backlog():
     # 50 ticks late: one tick now, the rest given up; simulated time slows instead of bursting
     assert pacer.ticks_due(100.1, 0.0) == 1
     assert pacer.dropped_ticks == 49 and pacer.max_catch_up_ticks == 50
+    assert pacer.dropped_after_start == 0               # in the first second of sim time
     assert pacer.ticks_due(100.1, 0.002) == 0          # caught up from the new reference
     assert pacer.ticks_due(100.1021, 0.002) == 1
+    # after the first second: counted apart too
+    pacer.start(200.0, 1.0)
+    assert pacer.ticks_due(200.02, 1.0) == 1 and pacer.dropped_ticks == 58 and pacer.dropped_after_start == 9
 
 
 def test_pacer_and_watchdog_refuse_bad_settings_and_expire():

@@ -668,12 +668,12 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
     bridge = runner.nodes.get("bridge")
     if bridge is not None:
         counters = dict(bridge.sim.counters, **bridge.counters, max_catch_up_ticks=bridge.pacer.max_catch_up_ticks,
-                        dropped_ticks=bridge.pacer.dropped_ticks)
+                        dropped_ticks=bridge.pacer.dropped_ticks, dropped_ticks_after_1s=bridge.pacer.dropped_after_start)
         fell = bool(bridge.sim.fallen or sup.fallen)
     else:
         counters = {k: int(bridge_status.get(k, 0)) for k in ("obstacle_contact_steps", "falls", "clipped_steps",
                                                               "command_timeouts", "max_catch_up_ticks", "damped_down",
-                                                              "dropped_ticks", "held_ticks")}
+                                                              "dropped_ticks", "dropped_ticks_after_1s", "held_ticks")}
         fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
     timers = _stage_timers(runner)
     timings = {f"{k}_ms": (timers[k].summary() if k in timers else
@@ -700,6 +700,7 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "damped_down": bool(counters.get("damped_down", 0)),   # the damping mode laid the robot down (not a fall)
         "max_catch_up_ticks": int(counters.get("max_catch_up_ticks", 0)),   # realtime: the loop's worst lateness
         "dropped_ticks": int(counters.get("dropped_ticks", 0)),   # realtime: simulated time given up to keep up
+        "dropped_ticks_after_1s": int(counters.get("dropped_ticks_after_1s", 0)),   # of those, after the start-up
         "held_ticks": int(counters.get("held_ticks", 0)),   # realtime, external WBC: late commands held
         "fell": fell,
         "sim_time_s": round(sup.t, 3),

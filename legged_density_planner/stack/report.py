@@ -64,7 +64,7 @@ SPEED_WINDOW_S = 0.5        # s: max_base_speed_m_s is over this window (about o
 STATUS_TIMINGS = (("planner_ms", topics.PLANNER_STATUS), ("mpc_ms", topics.MPC_STATUS),
                   ("wbc_ms", topics.WBC_STATUS))
 BRIDGE_COUNTERS = ("obstacle_contact_steps", "clipped_steps", "command_timeouts", "max_catch_up_ticks",
-                   "dropped_ticks", "held_ticks", "falls")
+                   "dropped_ticks", "dropped_ticks_after_1s", "held_ticks", "falls")
 REPORT_TOPICS = (topics.ODOM, topics.GROUND_TRUTH_ODOM, topics.GOAL_POSE, topics.PLAN, topics.BODY_REFERENCE, topics.PLANNER_MARKERS,
                  topics.BRIDGE_STATUS) + tuple(t for _, t in STATUS_TIMINGS)
 
