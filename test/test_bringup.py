@@ -132,12 +132,50 @@ def test_node_processes_executor_is_chosen_by_environment(monkeypatch):
         rclpy.shutdown()
 
 
-def test_legged_nav_stand_runs_the_stand_controller_in_the_loop(tmp_path, capsys):
+def test_settle_heap_freezes_what_is_alive_and_a_node_process_settles_once_its_nodes_are_built(monkeypatch):
+    import gc
+
+    import rclpy
+
+    from legged_density_planner.ros import spin
+
+    try:
+        spin.settle_heap()
+        assert gc.get_freeze_count() > 1000       # the modules and models of this process
+    finally:
+        gc.unfreeze()
+    order = []
+
+    def make():
+        order.append("make")
+        return [rclpy.create_node("heap_probe")], None
+
+    def settle():
+        order.append("settle")
+        raise KeyboardInterrupt                   # stop there: run_nodes exits cleanly
+
+    monkeypatch.setattr(spin, "settle_heap", settle)
+    assert spin.run_nodes(make, "heap_probe") == 0
+    assert order == ["make", "settle"]
+
+
+def test_legged_nav_stand_runs_the_stand_controller_in_the_loop(tmp_path, capsys, monkeypatch):
+    import gc
     import json
 
-    from legged_density_planner.stack import cli
+    from legged_density_planner.ros import spin
+    from legged_density_planner.stack import bringup, cli
 
+    frozen = []
+
+    def settle():
+        spin.settle_heap()
+        frozen.append(gc.get_freeze_count())
+
+    monkeypatch.setattr(bringup, "settle_heap", settle)
     assert cli.main(["stand", "--out", str(tmp_path), "--seconds", "1.0", "--scenario", "paper_single_obstacle"]) == 0
+    # the heap frozen once the run's nodes were built, and collectable again after it
+    assert len(frozen) == 1 and frozen[0] > 1000 and gc.get_freeze_count() == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["sim_time_s"] >= 1.0 and not summary["fell"]
     assert summary["max_height_error_m"] < 0.02 and summary["counters"]["clipped_steps"] == 0

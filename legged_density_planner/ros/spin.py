@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 
 import rclpy
@@ -80,6 +81,16 @@ def _realtime_from_environment(node) -> None:
         node.get_logger().info(f"SCHED_FIFO {priority}: {switched} threads")
 
 
+def settle_heap() -> None:
+    """Collect, then freeze every object alive now (``gc.freeze``): the modules, models and
+    compiled kernels of a built process are never scanned again. A full collection of a
+    built node process otherwise walks all of them, holding the GIL (tens of ms: README
+    "Kernels"), which in a realtime run stalls the control loop for as many ticks; the
+    objects a tick makes are collected as before. Called once the nodes are built."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(make_node, executable: str, args=None) -> int:
     """Spin the node that ``make_node()`` builds until Ctrl-C or an external shutdown
     (:func:`run_nodes` with one node)."""
@@ -96,7 +107,8 @@ def run_nodes(make, executable: str, args=None) -> int:
     ``take_message`` raises RuntimeError in rclpy 7.1) is a clean exit, not a crash.
     The executor spins in short slices, so that SIGINT and SIGTERM (which shut the
     context down) end the loop with either executor. ``LEGGED_NAV_RT_PRIORITY=N``
-    switches the process to SCHED_FIFO N once the nodes are built (:func:`enter_realtime`).
+    switches the process to SCHED_FIFO N once the nodes are built (:func:`enter_realtime`),
+    after the heap is frozen (:func:`settle_heap`).
     """
     rclpy.init(args=args)
     nodes = []
@@ -106,6 +118,7 @@ def run_nodes(make, executable: str, args=None) -> int:
         nodes, step = make()
         for node in nodes:
             executor.add_node(node)
+        settle_heap()
         _realtime_from_environment(nodes[0])
         if step is not None:
             drive_lockstep(executor, step, ok=rclpy.ok)

@@ -21,6 +21,7 @@ domain): the Context (in this process) and every node process get
 
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import math
@@ -46,7 +47,7 @@ from legged_density_planner.common import faults as fault_specs, robot, scenario
 from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.planning.planner_node import NODE_NAME as PLANNER_NODE, DensityPlannerNode
 from legged_density_planner.ros import codec as ros_codec, layout, topics
-from legged_density_planner.ros.spin import lockstep_slice
+from legged_density_planner.ros.spin import lockstep_slice, settle_heap
 from legged_density_planner.ros.topics import ROOT, normalize_namespace
 from legged_density_planner.stack import bag, foxglove_live, isolation, plots, processes as procs, report, video
 from legged_density_planner.stack.live_tf import RobotStatePublisher
@@ -310,6 +311,7 @@ class Runner:
                 self.add(node)
             if self.loop is not None:
                 self.loop.start()
+        settle_heap()       # frozen until shutdown(): a sweep's worker runs one run after another
 
     def _make_nodes(self) -> None:
         p, ctx = self.parameters, self.context
@@ -433,6 +435,7 @@ class Runner:
     def shutdown(self) -> None:
         self.executor.shutdown()
         rclpy.shutdown(context=self.context)
+        gc.unfreeze()       # this run's objects collectable again (settle_heap in start())
 
 
 def _prepare_out(options: RunOptions) -> Path:
