@@ -161,6 +161,11 @@ def test_planner_killed_stops_on_its_last_plan(tmp_path, monkeypatch):
     truth = bag.base_trajectory(bag_dir, topics.GROUND_TRUTH_ODOM)
     assert np.min(truth.z) > 0.2                                    # on its feet throughout
     plans = bag.planned_paths(bag_dir)
+    assert summary["goals_sent"] >= 1 and summary["first_goal_sent_s"] < 0.5, summary
+    # (once, in a loaded suite, the planner heard no goal before its kill: the bag then holds no
+    # plan; the line says when the supervisor sent what)
+    assert plans, (f"no plan in the bag: {summary['goals_sent']} goals sent from t = {summary['first_goal_sent_s']} s, "
+                   f"the planner killed at {t_planner} s")
     t_plan, last_plan = plans[-1]
     assert t_plan <= t_planner + 0.05                               # no plan after the planner's kill
     i_stop = np.searchsorted(truth.t, t_planner + 2.5)

@@ -695,6 +695,9 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
         "reached_goal": bool(final <= sup.options.goal_tolerance and not fell),
         "final_distance_m": round(final, 4),
         "goal": list(sup.goal),
+        # how the goal went out: sent again every 0.2 s of sim until a plan to it exists
+        "goals_sent": sup.goals_sent,
+        "first_goal_sent_s": round(sup.first_goal_sent, 3) if sup.first_goal_sent is not None else None,
         "min_clearance_m": round(sup.min_clearance, 4) if math.isfinite(sup.min_clearance) else None,
         "min_base_height_m": round(sup.min_height, 4) if math.isfinite(sup.min_height) else None,
         "obstacle_contacts": int(counters.get("obstacle_contact_steps", 0)),

@@ -81,6 +81,8 @@ class Supervisor:
         self.settled_since = None
         self.fallen = False
         self.last_goal_sent = -math.inf
+        self.goals_sent = 0                 # /goal_pose messages sent (again every 0.2 s until a plan to it exists)
+        self.first_goal_sent = None         # sim s of the first
         self.first_tick = None
         self.planner_stop = None        # (sim time first seen, stop_reason) once the planner has stopped
 
@@ -109,6 +111,9 @@ class Supervisor:
         msg.pose.position.x, msg.pose.position.y = (float(v) for v in goal)
         msg.pose.orientation.w = 1.0
         self.pub_goal.publish(msg)
+        self.goals_sent += 1
+        if self.first_goal_sent is None:
+            self.first_goal_sent = self.t
 
     def _on_plan(self, raw: bytes) -> None:
         try:
