@@ -84,9 +84,9 @@ def _realtime_from_environment(node) -> None:
 def settle_heap() -> None:
     """Collect, then freeze every object alive now (``gc.freeze``): the modules, models and
     compiled kernels of a built process are never scanned again. A full collection of a
-    built node process otherwise walks all of them, holding the GIL (tens of ms: README
-    "Kernels"), which in a realtime run stalls the control loop for as many ticks; the
-    objects a tick makes are collected as before. Called once the nodes are built."""
+    built node process otherwise walks all of them with the GIL held (``bench_gc.py``, README
+    "Kernels"), which in a realtime run stalls the control loop for as long; the objects a
+    tick makes are collected as before. Called once the nodes are built."""
     gc.collect()
     gc.freeze()
 

@@ -10,8 +10,8 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from rclpy.parameter import Parameter
 from nav_msgs.msg import Odometry, Path as PathMsg
+from rclpy.parameter import Parameter
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, topics
@@ -27,8 +27,9 @@ STATUS_TOPICS = {"planner": topics.PLANNER_STATUS, "nmpc": topics.MPC_STATUS, "w
 
 
 def _odometry(raw: bytes | None) -> cdr.OdometryData | None:
-    """The arrays of an Odometry's bytes; None for none, or for bytes that are not one (the
-    bridge and the estimator send no such message: a run's judge takes no guess from it)."""
+    """The arrays of an Odometry's bytes; None when nothing new came, and for bytes that are
+    not an Odometry (the bridge and the estimator never send such; the run's judge leaves
+    them out rather than guess from them)."""
     if raw is None:
         return None
     try:
