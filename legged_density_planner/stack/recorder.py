@@ -26,8 +26,8 @@ serialize round trip).
   subscription is in no executor's wait set (:class:`Polled`), and a timer takes what each such
   subscription holds every ``poll_period`` wall seconds (``POLL_PERIOD``), writes it in stamp
   order (ties in arrival order), and on :meth:`BagRecorder.close` takes the rest. The bag is
-  the same; the recorder process no longer wakes for each of the thousands of state messages
-  a sim second brings (an executor pass each, most of the recorder's CPU: README "Kernels").
+  the same; the recorder process no longer wakes for each of the state messages a sim
+  second brings (an executor pass each, most of the recorder's CPU: README "Kernels").
   An unstamped message keeps its callback, which stores it at its receive time.
 * **QoS.** The recorder subscribes with the stack's profile of each topic (RELIABLE, or
   LATCHED = transient local so that gains, markers and the density grid published
