@@ -665,9 +665,7 @@ class MujocoBridgeNode(StackNode):
             self._rtf_window = (now, self.sim.time)
         values = dict(self.sim.counters, **self.counters, **self.refusals.status_values())
         values.update(mode=self.mode, sim_time=f"{self.sim.time:.4f}", fallen=self.sim.fallen,
-                      damping_mode=self.sim.damping_mode, overruns=self.pacer.overruns,
-                      max_catch_up_ticks=self.pacer.max_catch_up_ticks, dropped_ticks=self.pacer.dropped_ticks,
-                      dropped_ticks_after_1s=self.pacer.dropped_after_start,
+                      damping_mode=self.sim.damping_mode, **self.pacer.counters(),
                       control_loop="in_process" if self.loop else "external",
                       waiting_for_first_command=not self.got_first_command, started=self.started,
                       realtime_factor=f"{self.realtime_factor:.3f}",

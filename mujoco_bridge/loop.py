@@ -206,6 +206,11 @@ class RealtimePacer:
             return 1
         return due
 
+    def counters(self) -> dict:
+        """The counters as ``/bridge/status`` and ``summary.json`` name them."""
+        return {"overruns": self.overruns, "max_catch_up_ticks": self.max_catch_up_ticks,
+                "dropped_ticks": self.dropped_ticks, "dropped_ticks_after_1s": self.dropped_after_start}
+
     def next_due(self, sim_time: float) -> float:
         """Wall time at which the tick after ``sim_time`` is due."""
         return self.wall0 + (sim_time + self.control_dt - self.sim0)

@@ -174,6 +174,8 @@ def test_pacer_steps_with_the_wall_clock_and_drops_a_backlog():
     # after the first second: counted apart too
     pacer.start(200.0, 1.0)
     assert pacer.ticks_due(200.02, 1.0) == 1 and pacer.dropped_ticks == 58 and pacer.dropped_after_start == 9
+    assert pacer.counters() == {"overruns": 3, "max_catch_up_ticks": 50, "dropped_ticks": 58,
+                                "dropped_ticks_after_1s": 9}
 
 
 def test_pacer_and_watchdog_refuse_bad_settings_and_expire():

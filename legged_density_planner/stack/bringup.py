@@ -670,13 +670,10 @@ def _summary(runner: Runner, sup: Supervisor, world, reason: str, wall: float, a
     bridge_status = sup.status.get(topics.BRIDGE_STATUS, ({}, ""))[0]
     bridge = runner.nodes.get("bridge")
     if bridge is not None:
-        counters = dict(bridge.sim.counters, **bridge.counters, max_catch_up_ticks=bridge.pacer.max_catch_up_ticks,
-                        dropped_ticks=bridge.pacer.dropped_ticks, dropped_ticks_after_1s=bridge.pacer.dropped_after_start)
+        counters = dict(bridge.sim.counters, **bridge.counters, **bridge.pacer.counters())
         fell = bool(bridge.sim.fallen or sup.fallen)
     else:
-        counters = {k: int(bridge_status.get(k, 0)) for k in ("obstacle_contact_steps", "falls", "clipped_steps",
-                                                              "command_timeouts", "max_catch_up_ticks", "damped_down",
-                                                              "dropped_ticks", "dropped_ticks_after_1s", "held_ticks")}
+        counters = {k: int(bridge_status.get(k, 0)) for k in report.BRIDGE_COUNTERS + ("damped_down",)}
         fell = bool(sup.fallen or bridge_status.get("fallen") == "True" or counters["falls"] > 0)
     timers = _stage_timers(runner)
     timings = {f"{k}_ms": (timers[k].summary() if k in timers else
