@@ -325,11 +325,12 @@ class BagRecorder(StackNode):
                 with sub.handle:
                     while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
                         raw, info = taken
-                        batch.append((ros_codec.cdr_stamp_ns(raw), info["received_timestamp"], len(batch), write, raw))
+                        batch.append((ros_codec.cdr_stamp_ns(raw), info["received_timestamp"], write, raw))
             except InvalidHandle:       # destroyed with the node
                 continue
         now = None
-        for stamp, _received, _i, write, raw in sorted(batch, key=lambda m: (m[0] is None, m[0] or 0, m[1], m[2])):
+        # (a stable sort on the key alone: equal keys keep the order they were taken in)
+        for stamp, _received, write, raw in sorted(batch, key=lambda m: (m[0] is None, m[0] or 0, m[1])):
             if stamp is None:       # too short to hold a stamp: the receive time, on sim time
                 now = self.get_clock().now().nanoseconds if now is None else now
             write(raw, now if stamp is None else stamp)
