@@ -29,6 +29,7 @@ from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import ImuReading, SensorReadings
 from legged_density_planner.common.validation import finite_vector3, integer_at_least, nonnegative_number
 from legged_density_planner.ros.cdr import stamped_seconds
+from mujoco_bridge import kernels
 
 IMU_SITE = "imu"
 IMU_SENSORS = (("imu_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT, 4),
@@ -73,25 +74,6 @@ class SensorNoise:
                 self.accel_noise_density ** 2 / sample_dt)
 
 
-def _small_rotation_quat(rotvec: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w) of the rotation by the vector ``rotvec`` (axis * angle)."""
-    angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-12:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    axis = rotvec / angle
-    return np.concatenate([axis * math.sin(angle / 2), [math.cos(angle / 2)]])
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of quaternions (x, y, z, w)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
-
-
 class SensorModel:
     """Reads the IMU sensors of a compiled model and adds the noise of ``SensorNoise``.
 
@@ -107,7 +89,8 @@ class SensorModel:
             sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
             if sid < 0:
                 raise KeyError(f"sensor {name} is not in the MuJoCo model (see sensors.add_imu)")
-            self._address[name] = slice(int(model.sensor_adr[sid]), int(model.sensor_adr[sid]) + size)
+            self._address[name] = int(model.sensor_adr[sid])
+        self._draws()
         self.reset()
 
     def reset(self) -> None:
@@ -115,37 +98,47 @@ class SensorModel:
         self.fault: str | None = None
         self._last_imu: ImuReading | None = None
 
-    def _white(self, density: float) -> np.ndarray:
-        if density == 0.0:
-            return np.zeros(3)
-        return self.rng.normal(0.0, density / math.sqrt(self.sample_dt), 3)
+    def _draws(self) -> None:
+        """The white noise's scales in the order the draws are made (the joint encoders' 12 + 12,
+        then the IMU's orientation, gyro and accelerometer 3 each; what is off draws nothing),
+        and where the IMU's land in ``kernels.imu_sample``'s noise (9,)."""
+        n, root_dt = self.noise, math.sqrt(self.sample_dt)
+        joints = [np.full(robot.NUM_JOINTS, s) for s in (n.joint_position_noise, n.joint_velocity_noise) if s > 0.0]
+        imu = [(k, s) for k, s in enumerate((n.orientation_noise, n.gyro_noise_density / root_dt,
+                                             n.accel_noise_density / root_dt)) if s > 0.0]
+        self._joint_scales = np.concatenate(joints) if joints else np.zeros(0)
+        self._all_scales = np.concatenate([self._joint_scales] + [np.full(3, s) for _, s in imu])
+        self._imu_slots = np.array([3 * k + i for k, _ in imu for i in range(3)], dtype=int)
 
-    def imu(self, data: mujoco.MjData) -> ImuReading:
-        """The IMU sample of now (MuJoCo's values plus noise and bias, or the fault's)."""
-        if self.fault == "frozen" and self._last_imu is not None:
-            return self._last_imu
+    def _imu(self, data: mujoco.MjData, white: np.ndarray) -> ImuReading:
+        """The IMU sample of now: MuJoCo's values plus bias and the noise drawn (``white``, in
+        the order of ``_draws``), or the fault's."""
         n, a = self.noise, self._address
-        w, x, y, z = data.sensordata[a["imu_quat"]]
-        quat = np.array([x, y, z, w])
-        if n.orientation_noise > 0.0:
-            quat = quat_multiply(quat, _small_rotation_quat(self.rng.normal(0.0, n.orientation_noise, 3)))
-        gyro = data.sensordata[a["imu_gyro"]] + n.gyro_bias + self._white(n.gyro_noise_density)
-        accel = data.sensordata[a["imu_accel"]] + n.accel_bias + self._white(n.accel_noise_density)
+        noise = np.zeros(9)
+        noise[self._imu_slots] = white
+        s = kernels.imu_sample(data.sensordata, a["imu_quat"], a["imu_gyro"], a["imu_accel"], n.gyro_bias,
+                               n.accel_bias, noise, n.orientation_noise > 0.0)
+        gyro = s[4:7]
         if self.fault == "nan":
             gyro = np.full(3, np.nan)
         # stamped as its message is: the loop's estimator then computes with the time a node fed
         # /imu sees (a raw 2.519999999999944 against the stamp's 2.52 once put an MPC update on
         # the other side of a liftoff than its replay)
-        reading = ImuReading(t=stamped_seconds(float(data.time)), quat=quat, gyro=gyro, accel=accel)
+        reading = ImuReading(t=stamped_seconds(float(data.time)), quat=s[0:4], gyro=gyro, accel=s[7:10])
         self._last_imu = reading
         return reading
 
     def readings(self, data: mujoco.MjData, q: np.ndarray, dq: np.ndarray, foot_force: np.ndarray) -> SensorReadings:
-        """IMU, encoders (with their noise) and foot forces of now."""
+        """IMU, encoders (with their noise) and foot forces of now; a frozen IMU draws no noise."""
         n = self.noise
+        frozen = self.fault == "frozen" and self._last_imu is not None
+        scales = self._joint_scales if frozen else self._all_scales
+        # one draw of all the white noise: numpy's normal(0, s) is s times the standard normal drawn
+        white = self.rng.standard_normal(scales.size) * scales if scales.size else scales
+        j = 0
         if n.joint_position_noise > 0.0:
-            q = q + self.rng.normal(0.0, n.joint_position_noise, robot.NUM_JOINTS)
+            q, j = q + white[0:robot.NUM_JOINTS], robot.NUM_JOINTS
         if n.joint_velocity_noise > 0.0:
-            dq = dq + self.rng.normal(0.0, n.joint_velocity_noise, robot.NUM_JOINTS)
-        return SensorReadings(t=stamped_seconds(float(data.time)), imu=self.imu(data), q=q, dq=dq,
-                              foot_force=foot_force)
+            dq, j = dq + white[j:j + robot.NUM_JOINTS], j + robot.NUM_JOINTS
+        imu = self._last_imu if frozen else self._imu(data, white[j:])
+        return SensorReadings(t=stamped_seconds(float(data.time)), imu=imu, q=q, dq=dq, foot_force=foot_force)

@@ -25,6 +25,7 @@ from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import JointCommand, SensorReadings
 from legged_density_planner.common.rotations import quat_to_matrix, yaw_quat_xyzw
 from legged_density_planner.common.validation import check_positive_fields, nonnegative_number
+from mujoco_bridge import kernels
 from mujoco_bridge import model as mjmodel
 from mujoco_bridge.sensors import SensorModel, SensorNoise
 
@@ -62,6 +63,17 @@ class DriverSettings:
     @property
     def substeps(self) -> int:
         return int(round(self.control_dt / self.physics_dt))
+
+
+def geom_kinds(model: mujoco.MjModel, ix: mjmodel.Indices) -> np.ndarray:
+    """Each geom's kind for the driver's contact checks (``kernels.BODY``, ``FOOT``, ``OBSTACLE``,
+    ``FLOOR`` or ``OTHER``), int8 (ngeom,)."""
+    kind = np.full(model.ngeom, kernels.OTHER, dtype=np.int8)
+    kind[np.asarray(ix.robot_geoms, dtype=int)] = kernels.BODY
+    kind[np.asarray(ix.foot_geom, dtype=int)] = kernels.FOOT
+    kind[np.asarray(ix.obstacle_geoms, dtype=int)] = kernels.OBSTACLE
+    kind[ix.floor_geom] = kernels.FLOOR
+    return kind
 
 
 def per_joint(name: str, values) -> np.ndarray:
@@ -157,14 +169,18 @@ class Go1Sim:
         limits = robot.urdf_joint_limits()
         self.effort_limit = limits.effort.copy()
         self._mass = float(self.model.body_mass.sum())
-        self._foot_set = set(int(g) for g in self.ix.foot_geom)
-        self._obstacle_set = set(int(g) for g in self.ix.obstacle_geoms)
-        self._robot_set = set(int(g) for g in self.ix.robot_geoms)
-        self._foot_leg = {int(g): leg for leg, g in enumerate(self.ix.foot_geom)}
+        self._geom_kind = geom_kinds(self.model, self.ix)
+        self._foot_leg = np.full(self.model.ngeom, -1, dtype=np.int64)
+        self._foot_leg[np.asarray(self.ix.foot_geom, dtype=int)] = np.arange(len(self.ix.foot_geom))
+        self._pyramidal = int(self.model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL)
         acts = np.asarray(self.ix.actuator, dtype=int)
         if not np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))):
             raise robot.RobotDescriptionError(f"the joint actuators must be consecutive, got ids {acts.tolist()}")
         self._actuators = slice(int(acts[0]), int(acts[0]) + len(acts))   # canonical joint order
+        self._first_actuator = int(acts[0])
+        r = self.ix.root_qpos
+        self._quat_xyzw = np.array([r + 4, r + 5, r + 6, r + 3])   # the base quaternion (x, y, z, w) in qpos
+        self._cos_fall_tilt = math.cos(self.settings.fall_tilt)
         self._pd_mode = None              # what the actuators hold: "pd", "damping" (None: not set yet)
         self._gains_in_model = None       # the (kp, kd) arrays the actuators' bias holds in "pd"
         self.counters = dict.fromkeys(COUNTERS, 0)
@@ -208,8 +224,8 @@ class Go1Sim:
         lockstep run, does not depend on how often the state is read)."""
         contact, force = self.foot_contacts()
         self._contacts, self._sensed_at = (contact, force), float(self.data.time)
-        self._readings = self.sensors.readings(self.data, self.data.qpos[self.ix.qpos].copy(),
-                                               self.data.qvel[self.ix.qvel].copy(), force)
+        self._readings = self.sensors.readings(self.data, self.data.qpos[self.ix.qpos],   # (copies)
+                                               self.data.qvel[self.ix.qvel], force)
 
     def set_gains(self, kp, kd) -> None:
         """Per-joint PD gains (1, 3 or 12 values each, at most MAX_KP and MAX_KD); refused whole if invalid."""
@@ -287,13 +303,16 @@ class Go1Sim:
 
     def step_physics(self) -> None:
         self._update_mode()
-        mujoco.mj_step(self.model, self.data)
+        d = self.data
+        mujoco.mj_step(self.model, d)
         # the force MuJoCo applied, after its force range: at the limit exactly when clipped
-        self.last_clipped = bool((np.abs(self.data.actuator_force[self._actuators]) >= self.effort_limit).any())
-        if self.last_clipped:
-            self.counters["clipped_steps"] += 1
+        flags = kernels.step_flags(d.actuator_force, self._first_actuator, self.effort_limit, d.contact.geom,
+                                   self._geom_kind, d.qpos, self.ix.root_qpos, self.settings.fall_height,
+                                   self._cos_fall_tilt)
         self.counters["physics_steps"] += 1
-        self._check_contacts_and_fall()
+        self.last_clipped = bool(flags & kernels.CLIPPED)
+        if flags:
+            self._count(flags)
 
     def step_control(self) -> SimState:
         """Advance one control period (``substeps`` physics steps) and return the state."""
@@ -301,34 +320,21 @@ class Go1Sim:
             self.step_physics()
         return self.state()
 
-    def _check_contacts_and_fall(self) -> None:
-        bad_floor = False
-        if self.data.ncon:
-            touching_obstacle = False
-            robots, obstacles, feet = self._robot_set, self._obstacle_set, self._foot_set
-            for a, b in self.data.contact.geom.tolist():
-                mine, other = (a, b) if a in robots else (b, a)
-                if mine not in robots:
-                    continue
-                if other in obstacles:
-                    touching_obstacle = True
-                elif other == self.ix.floor_geom and mine not in feet:
-                    bad_floor = True
-            if touching_obstacle:
-                self.counters["obstacle_contact_steps"] += 1
-        r = self.ix.root_qpos
-        height = self.data.qpos[r + 2]
-        w, x, y, _z = self.data.qpos[r + 3:r + 7]
-        cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # z-axis of the trunk against world z
-        tipped = cos_tilt < math.cos(self.settings.fall_tilt)
-        down = bool(bad_floor or height < self.settings.fall_height)
+    def _count(self, flags: int) -> None:
+        """The counters and the fall of a physics step whose ``kernels.step_flags`` are ``flags``."""
+        if flags & kernels.CLIPPED:
+            self.counters["clipped_steps"] += 1
+        if flags & kernels.TOUCHING_OBSTACLE:
+            self.counters["obstacle_contact_steps"] += 1
+        tipped = bool(flags & kernels.TIPPED)
+        down = bool(flags & (kernels.OFF_FEET | kernels.LOW))
         if down and not tipped and self.damping_mode and self.command is not None and not self.fallen:
             # the commands stopped and the damping lowered the trunk to the floor, upright: lying, not a fall
             if not self.lowered:
                 self.counters["damped_down"] += 1
             self.lowered = True
             down = False
-        fell = bool(down or tipped)
+        fell = down or tipped
         if fell and not self.fallen:
             self.counters["falls"] += 1
         self.fallen = self.fallen or fell
@@ -336,42 +342,32 @@ class Go1Sim:
     # ---- state ----------------------------------------------------------------------
     def foot_contacts(self) -> tuple[np.ndarray, np.ndarray]:
         """(contact flags (4,), floor-on-foot forces (4, 3) in the world frame)."""
-        contact = np.zeros(len(robot.LEGS), dtype=bool)
-        force = np.zeros((len(robot.LEGS), 3))
-        wrench = np.zeros(6)
-        legs = self._foot_leg
-        for i, (g1, g2) in enumerate(self.data.contact.geom.tolist()):
-            leg1, leg2 = legs.get(g1, -1), legs.get(g2, -1)
-            if leg1 < 0 and leg2 < 0:
-                continue
-            con = self.data.contact[i]
-            mujoco.mj_contactForce(self.model, self.data, i, wrench)
-            f_world = con.frame.reshape(3, 3).T @ wrench[:3]  # force of geom1 on geom2
-            for leg, sign in sorted(((leg1, -1.0), (leg2, 1.0))):
-                if leg >= 0:
-                    force[leg] += f_world if sign > 0 else -f_world
-                    contact[leg] = True
+        contact = np.empty(len(robot.LEGS), dtype=bool)
+        force = np.empty((len(robot.LEGS), 3))
+        d = self.data
+        c = d.contact
+        kernels.foot_forces(c.geom, c.frame, c.efc_address, c.dim, c.friction, d.efc_force, self._pyramidal,
+                            self._foot_leg, contact, force)
         return contact, force
 
     def state(self) -> SimState:
         d, ix = self.data, self.ix
         r, v = ix.root_qpos, ix.root_qvel
-        qw, qx, qy, qz = d.qpos[r + 3:r + 7]
         if self._sensed_at != d.time:
             self._read_sensors()
         contact, force = self._contacts
-        return SimState(
+        return SimState(           # (an index array's read is a copy)
             time=float(d.time),
             base_pos=d.qpos[r:r + 3].copy(),
-            base_quat=np.array([qx, qy, qz, qw]),
+            base_quat=d.qpos[self._quat_xyzw],        # MuJoCo stores w first
             base_lin_vel=d.qvel[v:v + 3].copy(),      # free joint: world-frame linear velocity
             base_ang_vel=d.qvel[v + 3:v + 6].copy(),  # free joint: body-frame angular velocity
-            q=d.qpos[ix.qpos].copy(),
-            dq=d.qvel[ix.qvel].copy(),
-            tau=d.actuator_force[ix.actuator].copy(),
+            q=d.qpos[ix.qpos],
+            dq=d.qvel[ix.qvel],
+            tau=d.actuator_force[ix.actuator],
             foot_contact=contact,
             foot_force=force,
-            foot_pos=d.site_xpos[ix.foot_site].copy(),
+            foot_pos=d.site_xpos[ix.foot_site],
             damping_mode=self.damping_mode,
             fallen=self.fallen,
             sensors=self._readings,
