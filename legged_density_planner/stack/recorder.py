@@ -52,7 +52,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy.clock
-from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -60,28 +59,13 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 
 from legged_density_planner.common.lidar import LidarSpec
 from legged_density_planner.ros import codec as ros_codec, params
-from legged_density_planner.ros.node import StackNode
+from legged_density_planner.ros.node import Polled, StackNode
 from legged_density_planner.ros.qos import LATCHED, RELIABLE
 from legged_density_planner.stack import bag, transforms as tf
 
 NODE_NAME = "bag_recorder"
 WAIT_FOR_PUBLISHERS_TIMEOUT = 30.0   # s of wall time (BagRecorder's wait_for_publishers)
 POLL_PERIOD = 0.02      # wall s between two takes of the stamped topics (BagRecorder's poll_period)
-
-
-class Polled(CallbackGroup):
-    """The callback group of subscriptions their node takes from itself (``take_message`` on
-    a timer): an executor never waits on them nor runs their callbacks, so an arriving message
-    wakes nobody and stays in the reader's history (its QoS depth) until it is taken."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 @dataclass(frozen=True)
