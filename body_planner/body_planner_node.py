@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import numpy as np
 
@@ -35,6 +36,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from body_planner.core import BodyPlanner, BodyPlannerSettings
 from legged_density_planner.ros import cdr, params, codec as ros_codec, topics
 from legged_density_planner.common import robot
+from legged_density_planner.common.timing import UpdateTimer
 from legged_density_planner.ros.inputs import InputRefusals, check_stamp
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATCHED, LATEST, RELIABLE
@@ -119,6 +121,7 @@ class BodyPlannerNode(StackNode):
         self.mode = self.core.mode
         self._next_status = -math.inf
         # every refusal gets its status: the inputs are slow (/plan at 10 Hz, /odom read at publish_rate)
+        self.timer_stats = UpdateTimer()    # the core's work: a path's retiming (set_path) and each cycle's update
         self.refusals = InputRefusals(self, lambda: self.publish_status(self._now()), status_interval=0.0)
 
         self.pub_reference = self.create_publisher(MultiDOFJointTrajectory, topics.BODY_REFERENCE, RELIABLE)
@@ -246,11 +249,14 @@ class BodyPlannerNode(StackNode):
             self._refused(now, str(exc))
             return
         points = plan.positions[:, :2]
+        t0 = time.perf_counter()
         try:
             message = self.core.set_path(now, points, name="/plan poses")
         except ValueError as exc:
             self._refused(now, str(exc))
             return
+        finally:
+            self.timer_stats.add((time.perf_counter() - t0) * 1e3)
         if "re-anchored" in message:
             self.get_logger().warning(message)
         if self.core.mode != self.mode:
@@ -269,7 +275,9 @@ class BodyPlannerNode(StackNode):
     def _tick(self) -> None:
         self._take_odom()
         now = self._now()
+        t0 = time.perf_counter()
         update = self.core.update(now)
+        self.timer_stats.add((time.perf_counter() - t0) * 1e3)
         if update.gait is not None and update.gait != self.gait_sent:
             self.gait_sent = update.gait            # on change only: the NMPC may itself fall back to stand
             self.pub_gait.publish(String(data=update.gait))
@@ -295,7 +303,7 @@ class BodyPlannerNode(StackNode):
             level, message = update.level, update.message
         values = dict(self.core.counters, **self.refusals.status_values(), mode=self.core.mode.value,
                       gait=self.gait_sent or "",
-                      **self.core.describe(now))
+                      **self.core.describe(now), **self.timer_stats.status_values())
         self.pub_status.publish(ros_codec.status(now, NODE_NAME, level, message, values))
 
 

@@ -114,7 +114,7 @@ def test_a_paper_run_reports_its_timings_and_cpu(paper_run):
         assert set(summary["timings"][key]) == {"median", "p95", "p99", "max"}
         t = summary["timings"][key]
         assert t["median"] <= t["p95"] <= t["p99"] <= t["max"]
-    assert set(summary["compute_s_per_sim_s"]) == {"planner", "mpc", "wbc", "estimator", "physics"}
+    assert set(summary["compute_s_per_sim_s"]) == {"planner", "body_planner", "mpc", "wbc", "estimator", "physics"}
     assert summary["cpu_over_compute"] > 1.0      # the process did at least its stages' work
     nmpc = summary["nmpc"]                         # lockstep: no time budget (repeatable), nothing cut
     assert nmpc == {"rate_hz": pytest.approx(33.333), "horizon_s": pytest.approx(0.51), "nodes": 17,

@@ -651,6 +651,8 @@ def _stage_timers(runner: Runner) -> dict:
     timers = {}
     if "planner" in n:
         timers["planner"] = n["planner"].timer_stats
+    if "body_planner" in n:
+        timers["body_planner"] = n["body_planner"].timer_stats
     if n.get("nmpc") is not None:
         timers["mpc"] = n["nmpc"].timer_stats
     if n.get("wbc") is not None:
