@@ -21,7 +21,7 @@ unexport PYTHONDONTWRITEBYTECODE
 # modules a run imports, so that their bytecode is cached too; one process a module, two at once.
 # Then the Go1's COLLADA meshes converted for the videos and viewers (common.meshes: STL and glb in
 # ~/.cache/legged_density_planner/meshes, about 6 s the first time, nothing after)
-KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels centroidal_nmpc.kernels legged_density_planner.planning.kernels legged_density_planner.common.kernels obstacle_mapper.kernels mujoco_bridge.kernels
+KERNEL_MODULES := wbc_qp.kernels state_estimator.kernels centroidal_nmpc.kernels legged_density_planner.planning.kernels legged_density_planner.common.kernels obstacle_mapper.kernels mujoco_bridge.kernels body_planner.kernels
 WARM_MODULES := $(KERNEL_MODULES) legged_density_planner.stack.cli matplotlib.pyplot
 
 deps: $(DEPS) $(OSMESA)

@@ -12,7 +12,7 @@ STAGES = ["legged_density_planner", "body_planner", "centroidal_nmpc", "wbc_qp",
 # the machine code instead of compiling it at their first start (numba compiles anew for
 # another CPU, numba version or a changed source). None in a tree not warmed yet.
 KERNEL_PACKAGES = ["wbc_qp", "state_estimator", "centroidal_nmpc", "legged_density_planner.planning",
-                   "legged_density_planner.common", "obstacle_mapper", "mujoco_bridge"]
+                   "legged_density_planner.common", "obstacle_mapper", "mujoco_bridge", "body_planner"]
 NUMBA_CACHE = ["__pycache__/*.nbi", "__pycache__/*.nbc"]
 # Optional: legged-nav sweep --scheduler (a Dask cluster); requirements.txt names it, make deps installs it.
 EXTRAS = {"sweep": ["dask[distributed]>=2024.1,<2028"]}

@@ -63,6 +63,7 @@ from enum import Enum
 
 import numpy as np
 
+from body_planner import kernels
 from legged_density_planner.common.interfaces import BaseReference, CircularObstacle
 from legged_density_planner.common.rotations import wrap_angle
 from legged_density_planner.common.seen_map import SeenMap
@@ -208,16 +209,9 @@ def moving_average(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def first_order_filter(x: np.ndarray, coefficient: float) -> np.ndarray:
-    """The recursive first-order (exponential) filter y_k = y_{k-1} + c (x_k - y_{k-1}), y_0 = x_0."""
-    x = np.asarray(x, float)
-    y = np.empty_like(x)
-    if len(x) == 0:
-        return y
-    y[0] = acc = x[0]
-    for k in range(1, len(x)):
-        acc = acc + coefficient * (x[k] - acc)
-        y[k] = acc
-    return y
+    """The recursive first-order (exponential) filter y_k = y_{k-1} + c (x_k - y_{k-1}), y_0 = x_0
+    (:func:`body_planner.kernels.first_order_filter`)."""
+    return kernels.first_order_filter(np.asarray(x, float), float(coefficient))
 
 
 def zero_phase_filter(x: np.ndarray, coefficient: float) -> np.ndarray:
@@ -503,7 +497,6 @@ def speed_profile(geometry: PathGeometry, v0: float, settings: BodyPlannerSettin
     if geometry.is_point:
         return Timing(s.copy(), np.zeros(1), np.zeros(1))
     ds = np.diff(s)
-    m = len(s)
     kappa = np.abs(geometry.kappa)
     near = kappa.copy()                               # the largest |kappa| of the adjacent segments
     near[:-1] = np.maximum(near[:-1], kappa[1:])
@@ -518,16 +511,8 @@ def speed_profile(geometry: PathGeometry, v0: float, settings: BodyPlannerSettin
     vlim = np.maximum(vlim, _MIN_SPEED)
     accel = np.minimum(settings.max_accel,
                        _safe_ratio(0.5 * settings.max_yaw_accel, np.maximum(kappa[:-1], kappa[1:])))
-    v2 = np.empty(m)
-    v2[0] = max(v0, 0.0) ** 2
-    lim2 = vlim * vlim
-    reach = 2.0 * accel * ds
-    for i in range(m - 1):                       # accelerate at most accel
-        v2[i + 1] = min(lim2[i + 1], v2[i] + reach[i])
-    v2[-1] = 0.0                                 # stop at the end
-    for i in range(m - 2, -1, -1):               # decelerate at most accel
-        v2[i] = min(v2[i], v2[i + 1] + reach[i])
-    v = np.sqrt(v2)
+    # forward (accelerate at most accel) and backward (brake at most accel, to rest at the end)
+    v = np.sqrt(kernels.speed_squared(float(max(v0, 0.0)) ** 2, vlim * vlim, 2.0 * accel * ds))
     seg_t = 2.0 * ds / np.maximum(v[:-1] + v[1:], _MIN_SPEED)
     return Timing(s.copy(), v, np.concatenate([[0.0], np.cumsum(seg_t)]))
 

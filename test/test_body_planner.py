@@ -741,3 +741,40 @@ def test_the_body_planner_names_the_rings_that_slow_it_and_keeps_its_rings_on_ba
     assert fast.set_rings(paper_rings) == []
     fast.set_robot(0.0, *odometry_args((0.0, 0.0), 0.0))
     assert "room to turn" not in fast.set_path(0.0, paper_raw)
+
+
+def test_the_body_planners_kernels_are_the_python_loops_they_replaced():
+    """body_planner.kernels against the loops written out here, on random data (to 1e-12)."""
+    from body_planner import kernels
+
+    def filter_loop(x, c):
+        y = np.empty_like(x)
+        y[0] = acc = x[0]
+        for k in range(1, len(x)):
+            acc = acc + c * (x[k] - acc)
+            y[k] = acc
+        return y
+
+    def speed_loop(v0_squared, lim2, reach):
+        v2 = np.empty(len(lim2))
+        v2[0] = v0_squared
+        for i in range(len(lim2) - 1):
+            v2[i + 1] = min(lim2[i + 1], v2[i] + reach[i])
+        v2[-1] = 0.0
+        for i in range(len(lim2) - 2, -1, -1):
+            v2[i] = min(v2[i], v2[i + 1] + reach[i])
+        return v2
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 7, 300):
+        x = np.cumsum(rng.normal(size=n))
+        for c in (0.05, 0.5, 1.0):
+            np.testing.assert_allclose(kernels.first_order_filter(x, c), filter_loop(x, c), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(kernels.first_order_filter(x[::-1], c), filter_loop(x[::-1].copy(), c),
+                                       rtol=0, atol=1e-12)     # a reversed view, as zero_phase_filter passes
+        lim2 = rng.uniform(0.0, 1.0, n) ** 2
+        reach = rng.uniform(0.0, 0.05, max(n - 1, 0))
+        for v0_squared in (0.0, 0.09, 4.0):
+            np.testing.assert_allclose(kernels.speed_squared(v0_squared, lim2, reach),
+                                       speed_loop(v0_squared, lim2, reach), rtol=0, atol=1e-12)
+    assert len(kernels.first_order_filter(np.zeros(0), 0.5)) == 0

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # every module of kernels (the Makefile's KERNEL_MODULES warms the same list)
 KERNEL_MODULES = ("wbc_qp.kernels", "state_estimator.kernels", "centroidal_nmpc.kernels",
                   "legged_density_planner.planning.kernels", "legged_density_planner.common.kernels",
-                  "obstacle_mapper.kernels", "mujoco_bridge.kernels")
+                  "obstacle_mapper.kernels", "mujoco_bridge.kernels", "body_planner.kernels")
 
 
 def test_the_makefile_warms_every_module_of_kernels():
