@@ -173,3 +173,22 @@ def test_non_finite_input_gives_non_finite_output_instead_of_an_exception():
                                   kin.data.mass[0], np.eye(3), np.zeros(3), kin.data.Ig.inertia, np.zeros(3),
                                   np.zeros(3), np.ones(4))
     assert a.shape == (6,) and np.all(np.isnan(a))
+
+
+def test_swing_targets_are_the_swing_trajectories_evaluation():
+    """kernels.swing_targets against SwingTrajectory.evaluate and leg_control.swing_target (its
+    late reach-down) on random swings, before liftoff, during the swing and late; inactive legs 0."""
+    from legged_density_planner.common.interfaces import XY_WINDOW, SwingTrajectory
+    from wbc_qp.leg_control import swing_target
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        trajs = [SwingTrajectory(rng.normal(size=3) * 0.3, rng.normal(size=3) * 0.3, t0, t0 + rng.uniform(0.05, 0.4),
+                                 rng.uniform(0.02, 0.12)) for t0 in rng.uniform(0.0, 1.0, 4)]
+        active = rng.random(4) < 0.7
+        arrays = [np.array([getattr(tr, name) for tr in trajs], float) for name in ("start", "end", "t0", "t1", "height")]
+        for t in (trajs[0].t0 - 0.1, *rng.uniform(0.0, 1.6, 6), trajs[1].t1, trajs[2].t1 + 0.05):
+            got = kernels.swing_targets(active, *arrays, float(t), 0.3, *XY_WINDOW)
+            for i in range(4):
+                expected = np.array(swing_target(trajs[i], t, 0.3)) if active[i] else np.zeros((3, 3))
+                close_to_1e12(got[i], expected)

@@ -248,4 +248,55 @@ def torque_recovery(M, h, Jf, stance, x, q, dq, dt, friction, damping, friction_
     return tau, q_des, qd_des, forces
 
 
-KERNELS = (base_acceleration, qp_cost, qp_constraints, torque_recovery)
+F3C = float64[:, :, ::1]
+
+
+@helper
+def _quintic(s):
+    return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4,
+            60 * s - 180 * s**2 + 120 * s**3)
+
+
+@kernel(F3C(B1, F2, F2, F1, F1, F1, float64, float64, float64, float64))
+def swing_targets(active, start, end, t0, t1, height, t, late_speed, xy_from, xy_to):
+    """(p_des, v_des, a_des) (4, 3, 3) of each ``active`` leg's swing trajectory at ``t`` (zeros
+    for the others), as ``SwingTrajectory.evaluate`` (common.interfaces) defines it: x and y on
+    a min-jerk blend over the fraction [``xy_from``, ``xy_to``] of the swing, z a degree-6
+    polynomial through the apex ``height`` above the higher end; past its touchdown time ``t1``
+    a foot reaches down from the touchdown point at ``late_speed`` (leg_control.swing_target)."""
+    out = np.zeros((start.shape[0], 3, 3))
+    for i in range(start.shape[0]):
+        if not active[i]:
+            continue
+        late = t > t1[i]
+        te = t1[i] if late else t
+        duration = max(t1[i] - t0[i], 1e-6)
+        s = min(max((te - t0[i]) / duration, 0.0), 1.0)
+        s_xy = min(max((s - xy_from) / (xy_to - xy_from), 0.0), 1.0)
+        q_xy, dq_xy, ddq_xy = _quintic(s_xy)
+        xy_duration = duration * (xy_to - xy_from)
+        for r in range(2):
+            d = end[i, r] - start[i, r]
+            out[i, 0, r] = start[i, r] + d * q_xy
+            out[i, 1, r] = d * dq_xy / xy_duration
+            out[i, 2, r] = d * ddq_xy / xy_duration**2
+        q, dq, ddq = _quintic(s)
+        z0, z1 = start[i, 2], end[i, 2]
+        mid = z0 + (z1 - z0) * 0.5
+        c = (max(z0, z1) + height[i] - mid) / (0.5**3 * 0.5**3)
+        bump = s**3 * (1 - s) ** 3
+        dbump = 3 * s**2 * (1 - s) ** 3 - 3 * s**3 * (1 - s) ** 2
+        ddbump = 6 * s * (1 - s) ** 3 - 18 * s**2 * (1 - s) ** 2 + 6 * s**3 * (1 - s)
+        out[i, 0, 2] = z0 + (z1 - z0) * q + c * bump
+        out[i, 1, 2] = ((z1 - z0) * dq + c * dbump) / duration
+        out[i, 2, 2] = ((z1 - z0) * ddq + c * ddbump) / duration**2
+        if late:
+            out[i, 0, 2] -= late_speed * (t - t1[i])
+            for r in range(3):
+                out[i, 1, r] = 0.0
+                out[i, 2, r] = 0.0
+            out[i, 1, 2] = -late_speed
+    return out
+
+
+KERNELS = (base_acceleration, qp_cost, qp_constraints, torque_recovery, swing_targets)

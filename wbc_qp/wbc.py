@@ -37,12 +37,12 @@ import pinocchio as pin
 
 from legged_density_planner.common import robot
 from legged_density_planner.common.contact import EARLY_TOUCHDOWN_FRACTION
-from legged_density_planner.common.interfaces import LegCommand, MpcOutput, RobotState
+from legged_density_planner.common.interfaces import XY_WINDOW, LegCommand, MpcOutput, RobotState
 from legged_density_planner.common.kinematics import Go1Kinematics
 from legged_density_planner.common.qp import ProxQP
 from legged_density_planner.common.rotations import rot_z, rpy_to_matrix
 from wbc_qp import kernels
-from wbc_qp.leg_control import LegControlError, stance_at, swing_target
+from wbc_qp.leg_control import LegControlError, stance_at
 
 NV = 18
 
@@ -126,6 +126,7 @@ class WholeBodyQP:
         _, q_nominal = robot.nominal_stand()
         self.q_nominal = np.array(q_nominal, float)
         self._gains_of = None    # the settings whose gains and weights _gains() holds
+        self._swings_of = None   # the MPC output whose swings _swings() holds
         self.base_frame = self.kin.model.getFrameId(robot.BASE_LINK)
         self.solvers: dict = {}
         self.failures = 0
@@ -206,19 +207,28 @@ class WholeBodyQP:
 
     def _cost(self, state, mpc, terms: _Terms, base_task, stance):
         """(H, g) of 0.5 x^T H x + g^T x (:func:`wbc_qp.kernels.qp_cost`): base, swing feet (their
-        targets on the swing trajectories, late ones moving on at ``late_speed``), posture, forces."""
+        targets on the swing trajectories, late ones moving on at ``late_speed``:
+        :func:`wbc_qp.kernels.swing_targets`), posture, forces."""
         s = self.settings
         J_base, drift_base, a_base = base_task
-        swing_active = np.zeros(4, bool)
-        targets = np.zeros((4, 3, 3))
-        for i in range(4):
-            if stance[i] or mpc.swing[i] is None:
-                continue
-            swing_active[i] = True
-            targets[i] = swing_target(mpc.swing[i], state.t, s.late_speed)
+        start, end, t0, t1, height, planned = self._swings(mpc)
+        swing_active = planned & ~stance
+        targets = kernels.swing_targets(swing_active, start, end, t0, t1, height, float(state.t), s.late_speed,
+                                        *XY_WINDOW)
         return kernels.qp_cost(J_base, a_base - drift_base, terms.Jf, terms.drift_f, terms.feet, terms.v, stance,
                                swing_active, targets, np.asarray(state.q, float), np.asarray(state.dq, float),
                                self.q_nominal, mpc.forces_at(state.t), self._gains()[1])
+
+    def _swings(self, mpc: MpcOutput):
+        """The MPC output's swing trajectories as arrays (start (4, 3), end (4, 3), t0, t1, height
+        (4,), planned (4,) bool), made once per output (the ticks between two updates reuse them)."""
+        if self._swings_of is not mpc:
+            swings = [(tr.start, tr.end, tr.t0, tr.t1, tr.height) if tr is not None else
+                      (np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0) for tr in mpc.swing]
+            start, end, t0, t1, height = (np.array(column, float) for column in zip(*swings))
+            self._swing_arrays = (start, end, t0, t1, height, np.array([tr is not None for tr in mpc.swing]))
+            self._swings_of = mpc
+        return self._swing_arrays
 
     def _torque_recovery(self, state, terms: _Terms, stance, x, timings) -> WbcResult:
         """tau = M_j dv + h_j - J_cj^T f (+ the URDF joint friction), and the (q*, qd*) of the tick

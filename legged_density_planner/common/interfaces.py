@@ -11,6 +11,7 @@ forces) go to the state estimator, which makes the :class:`RobotState` the contr
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field as dataclass_field
 from typing import Protocol, Sequence
@@ -133,8 +134,10 @@ class RobotState:
                 if not np.all(np.isfinite(value.astype(float))):
                     raise ValueError(f"robot state {name} is not finite: {value.tolist()}")
 
-    @property
+    @functools.cached_property
     def rotation(self) -> np.ndarray:
+        """The base's rotation matrix (base -> world), computed once per state (shared by every
+        reader of the state: not to be modified, like the state's arrays)."""
         return quat_to_matrix(self.base_quat)
 
     @property
