@@ -77,11 +77,16 @@ class LegKinematics:
         their velocities relative to the base, and the feet's angular velocities relative to it."""
         self._q[7:] = q
         self._v[6:] = dq
-        pin.forwardKinematics(self.model, self.data, self._q, self._v)
-        pin.updateFramePlacements(self.model, self.data)
-        pos = np.array([self.data.oMf[i].translation for i in self.foot_ids])
-        twists = [pin.getFrameVelocity(self.model, self.data, i, pin.LOCAL_WORLD_ALIGNED) for i in self.foot_ids]
-        return pos, np.array([t.linear for t in twists]), np.array([t.angular for t in twists])
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, self._q, self._v)
+        pin.updateFramePlacements(model, data)
+        oMf = data.oMf
+        pos, vel, ang = np.empty((4, 3)), np.empty((4, 3)), np.empty((4, 3))
+        for k, i in enumerate(self.foot_ids):
+            pos[k] = oMf[i].translation
+            twist = pin.getFrameVelocity(model, data, i, pin.LOCAL_WORLD_ALIGNED)
+            vel[k], ang[k] = twist.linear, twist.angular
+        return pos, vel, ang
 
 
 _GOOD_SHAPES = [(4,), (3,), (3,), (robot.NUM_JOINTS,), (robot.NUM_JOINTS,)]
@@ -155,11 +160,15 @@ class StateEstimator:
         self.filter = LinearKalmanFilter(self.settings.kalman)
         self.last, self.fault, self._t = None, "", None
 
+    @staticmethod
+    def _force_norms(readings: SensorReadings) -> np.ndarray:
+        """|f| (4,) of each foot's sensed force, N."""
+        return np.linalg.norm(np.asarray(readings.foot_force, float).reshape(4, 3), axis=1)
+
     def touching(self, readings: SensorReadings, threshold: float | None = None) -> np.ndarray:
         """Feet the floor pushes with more than ``threshold`` N (default ``contact_force``: the
         foot sensors' contact flags the controllers get, e.g. to see an early touchdown)."""
-        force = np.linalg.norm(np.asarray(readings.foot_force, float).reshape(4, 3), axis=1)
-        return force > (self.settings.contact_force if threshold is None else threshold)
+        return self._force_norms(readings) > (self.settings.contact_force if threshold is None else threshold)
 
     def stance(self, readings: SensorReadings, planned=None) -> np.ndarray:
         """Feet the filter anchors: pushed with more than ``stance_force`` N, and in stance in the
@@ -208,7 +217,10 @@ class StateEstimator:
         # a stance foot rolls on the floor: its sphere centre moves at w_foot x (radius e_z), so
         # v = w_foot x (radius e_z) - u with u the centre's velocity relative to the base
         r, u = kernels.leg_measurements(R, gyro, r_b, v_b, w_b, s.kalman.foot_radius)
-        stance = self.stance(readings, planned_stance)
+        force = self._force_norms(readings)
+        stance = force > s.stance_force
+        if planned_stance is not None:
+            stance &= np.asarray(planned_stance, bool)
         if not kf.initialized:
             height = s.kalman.foot_radius - float(np.mean(r[:, 2]))
             kf.initialize(np.array([self.initial_xy[0], self.initial_xy[1], height]), r)
@@ -222,7 +234,7 @@ class StateEstimator:
         self.counters["updates"] += 1
         state = RobotState(t=readings.t, base_pos=kf.position, base_quat=quat, base_lin_vel=kf.velocity,
                            base_ang_vel=gyro.copy(), q=np.asarray(readings.q, float).copy(),
-                           dq=np.asarray(readings.dq, float).copy(), foot_contact=self.touching(readings))
+                           dq=np.asarray(readings.dq, float).copy(), foot_contact=force > s.contact_force)
         self.last = Estimate(state, kf.P[0:3, 0:3].copy(), kf.P[3:6, 3:6].copy(), stance)
 
     def status_values(self) -> dict:

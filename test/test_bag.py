@@ -34,6 +34,12 @@ def _ticks(bridge) -> int:
     return round(bridge.sim.time / bridge.sim.settings.control_dt)
 
 
+def _once(msgs: list) -> list:
+    """The messages without the repeats of a stamp (tick 0 announced more than once)."""
+    seen = set()
+    return [m for m in msgs if not (_stamp_ns(m) in seen or seen.add(_stamp_ns(m)))]
+
+
 def _record_stand(executor, path, storage, seconds=1.0):
     """Recorder first (it sees every message), then the stand controller, then the bridge
     (whose first state, published in its constructor, the controller then answers)."""
@@ -50,12 +56,14 @@ def _record_stand(executor, path, storage, seconds=1.0):
     executor.add_node(bridge)
     spin_until(executor, lambda: bridge.sim.time >= seconds, timeout=60)
     # spin on until the recorder has taken every tick published so far (the bridge goes on
-    # advancing meanwhile), then stop
+    # advancing meanwhile), then stop. The state of t = 0 may have gone out more than once: the
+    # bridge announces it again every ANNOUNCE_PERIOD until the first command comes (a loaded
+    # machine), so a reader may hold tick 0 twice
     def complete():
         published = _ticks(bridge) + 1
-        return (all(recorder.counts[name] == published for name in STATE_TOPICS)
+        return (all(recorder.counts[name] >= published for name in STATE_TOPICS)
                 and recorder.counts[topics.CLOCK] == _ticks(bridge) // bridge.ticks_per_clock + 1
-                and len(seen.all[topics.ODOM]) == published
+                and len({_stamp_ns(m) for m in seen.all[topics.ODOM]}) == published
                 # the bridge stepped past tick k on the command for it: those commands are out, and
                 # the recorder may take the last of them after the states (a fresh-clone suite: 499 of 500)
                 and recorder.counts[topics.JOINT_COMMAND] >= _ticks(bridge))
@@ -98,8 +106,9 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     assert counts == recorder.counts
     ticks, tick_ns, every = _ticks(bridge), _tick_ns(bridge), bridge.ticks_per_clock
     assert tick_ns == 2_000_000 and every == 10           # config/bridge.yaml: 500 Hz, /clock at 50 Hz
-    for name in STATE_TOPICS:
-        assert counts[name] == ticks + 1 >= 500
+    for name in STATE_TOPICS:     # every tick once, and tick 0 as often as it was announced
+        assert sorted(set(stamps[name])) == [k * tick_ns for k in range(ticks + 1)] and ticks >= 499, name
+        assert counts[name] == ticks + stamps[name].count(0), name
     assert counts[topics.CLOCK] == ticks // every + 1
     assert counts[topics.JOINT_COMMAND] in (ticks, ticks + 1)
     assert counts[topics.JOINT_GAINS] == 1 and counts[topics.OBSTACLE_MARKERS] == 1   # latched
@@ -125,7 +134,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
 
     # the /odom messages in the bag are the ones published (rclpy and rosbags decoding)
     odom = [m for _, m in msgs[topics.ODOM]]
-    assert odom == published_odom
+    assert _once(odom) == _once(published_odom)
     last = raw_odom[-1]
     assert last.pose.pose.position.z == published_odom[-1].pose.pose.position.z
     assert last.header.stamp.nanosec == published_odom[-1].header.stamp.nanosec
@@ -136,12 +145,12 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     for a, b in zip(bag.foot_forces(offline), bag.foot_forces(msgs)):
         assert np.array_equal(a, b)
     base = bag.base_trajectory(msgs)
-    assert base.t.shape == (ticks + 1,) and base.t[-1] == pytest.approx(bridge.sim.time)
+    assert np.unique(base.t).shape == (ticks + 1,) and base.t[-1] == pytest.approx(bridge.sim.time)
     nominal, _ = robot.nominal_stand()
     assert np.all(np.abs(base.z[base.t >= 0.5] - nominal) < 0.02)
     assert np.all(np.abs(base.yaw) < 0.05)
     feet = bag.foot_forces(msgs)
-    assert feet.force.shape == (ticks + 1, 4, 3) and feet.contact[-1].all()
+    assert feet.force.shape == (len(msgs[topics.FOOT_CONTACTS]), 4, 3) and feet.contact[-1].all()
     assert feet.force[-1, :, 2].sum() == pytest.approx(bridge.sim.mass * 9.81, rel=0.02)
     assert len(bag.mpc_forces(msgs).t) == 0 and bag.planned_paths(msgs) == []
     assert bag.body_reference(msgs).t.shape == (0,)

@@ -11,10 +11,11 @@ side. A caller who wants the events passes ``event_callbacks`` as usual.
 
 The services every rclpy node starts (six for its parameters, one for its message types'
 descriptions) were most of the entities an executor's wait set holds in a process of
-several nodes, each entered and polled on every wake-up. They are moved to a callback group no executor waits on (:class:`Polled`)
-and a steady-clock timer of the node takes and answers their requests every
-``SERVICE_POLL_PERIOD`` wall seconds: ``ros2 param get`` and ``set`` work as before and
-wait at most that long more. A node's own services keep their callbacks.
+several nodes, each entered and polled on every wake-up. They are moved to a callback
+group no executor waits on (:class:`Polled`), and a steady-clock timer of the node takes
+and answers their requests every ``SERVICE_POLL_PERIOD`` wall seconds: ``ros2 param get``
+and ``set`` work as before and wait at most that long more. A node's own services keep
+their callbacks.
 """
 
 from __future__ import annotations
