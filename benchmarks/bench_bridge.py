@@ -6,8 +6,8 @@ Measured, and written to benchmarks/results/bridge.json:
 1. physics steps per second of the bare MuJoCo model (``mujoco.mj_step`` in a Python loop on
    Go1Sim's model/data, replaying the controls the driver produced, so the robot follows the
    same standing trajectory with the same contacts; plus the same replay inside MuJoCo's C
-   ``rollout`` without the Python loop), and of ``Go1Sim.step_physics`` (the driver's Python PD
-   law, torque clipping, contact and fall checks at every step);
+   ``rollout`` without the Python loop), and of ``Go1Sim.step_physics`` (the actuators' PD law,
+   the torque clipping, contact and fall checks of every step: mujoco_bridge.kernels);
    also ``Go1Sim.step_control`` (2 physics steps + the state read-out = one control tick, no ROS);
 2. lockstep control ticks per second through ROS with the bridge node and a command echo node
    (StandNode) in this process on one SingleThreadedExecutor;

@@ -56,13 +56,14 @@ def _record_stand(executor, path, storage, seconds=1.0):
     executor.add_node(bridge)
     spin_until(executor, lambda: bridge.sim.time >= seconds, timeout=60)
     # spin on until the recorder has taken every tick published so far (the bridge goes on
-    # advancing meanwhile), then stop. The state of t = 0 may have gone out more than once: the
-    # bridge announces it again every ANNOUNCE_PERIOD until the first command comes (a loaded
-    # machine), so a reader may hold tick 0 twice
+    # advancing meanwhile), then stop. The state and /clock of t = 0 may have gone out more than
+    # once: the bridge announces them again every ANNOUNCE_PERIOD until the first command comes,
+    # and once more at the start for readers matched late (a loaded machine), so a reader may
+    # hold tick 0 twice
     def complete():
         published = _ticks(bridge) + 1
         return (all(recorder.counts[name] >= published for name in STATE_TOPICS)
-                and recorder.counts[topics.CLOCK] == _ticks(bridge) // bridge.ticks_per_clock + 1
+                and recorder.counts[topics.CLOCK] >= _ticks(bridge) // bridge.ticks_per_clock + 1
                 and len({_stamp_ns(m) for m in seen.all[topics.ODOM]}) == published
                 # the bridge stepped past tick k on the command for it: those commands are out, and
                 # the recorder may take the last of them after the states (a fresh-clone suite: 499 of 500)
@@ -109,7 +110,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     for name in STATE_TOPICS:     # every tick once, and tick 0 as often as it was announced
         assert sorted(set(stamps[name])) == [k * tick_ns for k in range(ticks + 1)] and ticks >= 499, name
         assert counts[name] == ticks + stamps[name].count(0), name
-    assert counts[topics.CLOCK] == ticks // every + 1
+    assert counts[topics.CLOCK] == ticks // every + stamps[topics.CLOCK].count(0)
     assert counts[topics.JOINT_COMMAND] in (ticks, ticks + 1)
     assert counts[topics.JOINT_GAINS] == 1 and counts[topics.OBSTACLE_MARKERS] == 1   # latched
     assert counts[topics.PLAN] == 0 and counts[topics.MPC_SOLUTION] == 0
@@ -125,7 +126,7 @@ def test_records_the_bridge_and_stand_controller(executor, tmp_path, storage):
     # /clock rate; the markers, stamped 0, at the recorder's clock then (0)
     for name, values in stamps.items():
         assert np.all(np.diff(values) >= 0), name
-    assert stamps[topics.CLOCK] == [k * every * tick_ns for k in range(ticks // every + 1)]
+    assert sorted(set(stamps[topics.CLOCK])) == [k * every * tick_ns for k in range(ticks // every + 1)]
 
     msgs = rec.read_rclpy(path)
     for name in STATE_TOPICS + (topics.JOINT_COMMAND,):
