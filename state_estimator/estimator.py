@@ -160,15 +160,11 @@ class StateEstimator:
         self.filter = LinearKalmanFilter(self.settings.kalman)
         self.last, self.fault, self._t = None, "", None
 
-    @staticmethod
-    def _force_norms(readings: SensorReadings) -> np.ndarray:
-        """|f| (4,) of each foot's sensed force, N."""
-        return np.linalg.norm(np.asarray(readings.foot_force, float).reshape(4, 3), axis=1)
-
     def touching(self, readings: SensorReadings, threshold: float | None = None) -> np.ndarray:
         """Feet the floor pushes with more than ``threshold`` N (default ``contact_force``: the
         foot sensors' contact flags the controllers get, e.g. to see an early touchdown)."""
-        return self._force_norms(readings) > (self.settings.contact_force if threshold is None else threshold)
+        force = np.linalg.norm(np.asarray(readings.foot_force, float).reshape(4, 3), axis=1)
+        return force > (self.settings.contact_force if threshold is None else threshold)
 
     def stance(self, readings: SensorReadings, planned=None) -> np.ndarray:
         """Feet the filter anchors: pushed with more than ``stance_force`` N, and in stance in the
@@ -217,10 +213,7 @@ class StateEstimator:
         # a stance foot rolls on the floor: its sphere centre moves at w_foot x (radius e_z), so
         # v = w_foot x (radius e_z) - u with u the centre's velocity relative to the base
         r, u = kernels.leg_measurements(R, gyro, r_b, v_b, w_b, s.kalman.foot_radius)
-        force = self._force_norms(readings)
-        stance = force > s.stance_force
-        if planned_stance is not None:
-            stance &= np.asarray(planned_stance, bool)
+        stance = self.stance(readings, planned_stance)
         if not kf.initialized:
             height = s.kalman.foot_radius - float(np.mean(r[:, 2]))
             kf.initialize(np.array([self.initial_xy[0], self.initial_xy[1], height]), r)
@@ -234,7 +227,7 @@ class StateEstimator:
         self.counters["updates"] += 1
         state = RobotState(t=readings.t, base_pos=kf.position, base_quat=quat, base_lin_vel=kf.velocity,
                            base_ang_vel=gyro.copy(), q=np.asarray(readings.q, float).copy(),
-                           dq=np.asarray(readings.dq, float).copy(), foot_contact=force > s.contact_force)
+                           dq=np.asarray(readings.dq, float).copy(), foot_contact=self.touching(readings))
         self.last = Estimate(state, kf.P[0:3, 0:3].copy(), kf.P[3:6, 3:6].copy(), stance)
 
     def status_values(self) -> dict:

@@ -36,8 +36,12 @@ def _ticks(bridge) -> int:
 
 def _once(msgs: list) -> list:
     """The messages without the repeats of a stamp (tick 0 announced more than once)."""
-    seen = set()
-    return [m for m in msgs if not (_stamp_ns(m) in seen or seen.add(_stamp_ns(m)))]
+    out, stamps = [], set()
+    for m in msgs:
+        if _stamp_ns(m) not in stamps:
+            stamps.add(_stamp_ns(m))
+            out.append(m)
+    return out
 
 
 def _record_stand(executor, path, storage, seconds=1.0):
