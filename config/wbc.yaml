@@ -32,5 +32,5 @@ wbc:
     wait_for_mpc: true        # lockstep: answer a tick only once its MPC update has arrived
     mpc_wait_timeout: 5.0     # s of wall time to wait for that update before going on
     stand_kp: 40.0            # safe stand: joint PD on the SRDF stance + gravity feed-forward
-    stand_kd: 1.0
+    stand_kd: 3.0
     status_rate: 2.0          # Hz (sim time)

@@ -7,9 +7,10 @@ import threading
 import numpy as np
 import pytest
 
-from centroidal_nmpc.controller import LocomotionController
+from centroidal_nmpc.controller import LocomotionController, LocomotionSettings
 from centroidal_nmpc.feed import InlineMpcFeed, ThreadedMpcFeed
 from centroidal_nmpc.reference import from_twist
+from centroidal_nmpc.runner import NmpcRunner
 from legged_density_planner.common import robot
 from legged_density_planner.common.interfaces import RobotState
 from legged_density_planner.ros import codec as ros_codec
@@ -17,6 +18,7 @@ from mujoco_bridge.loop import CommandWatchdog, ControlLoop, RealtimePacer, robo
 from mujoco_bridge.mpc_client import MAX_RETRY_PERIOD, TopicMpcFeed
 from mujoco_bridge.sim import Go1Sim
 from mujoco_bridge.stand import StandController
+from wbc_qp.controller import WbcController
 
 
 class Recording:
@@ -259,6 +261,59 @@ def test_a_lost_mpc_means_the_safe_stand_until_it_answers_again():
     feed.alive = True                                   # restarted: its next answer is fresh
     assert loop.tick(wait_for_mpc=True) and loop.mpc_lost == ""
     assert controller.calls[-1][1] is feed.out
+
+
+class _Wbc:
+    """The WBC core as the loop's controller (the node's adapter does the same)."""
+
+    def __init__(self):
+        self.core = WbcController()
+
+    def update(self, state, mpc):
+        return self.core.update(state, mpc).command
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed, phase, settle", [(0.5, 0.0, 0.6), (0.5, 0.08, 0.6), (0.5, 0.16, 0.6),
+                                                  (1.0, 0.0, 1.3), (1.0, 0.12, 1.3)])
+def test_the_safe_stand_after_an_mpc_loss_while_trotting_stands_still(speed, phase, settle):
+    """Issue 23: the NMPC stops answering (its feed is dead) while the robot trots toward
+    ``speed`` (0.5 m/s: the default; 1 m/s: still accelerating, about 0.85 m/s), at points of
+    the trot's half period (0.24 s); the loop steps on the last output for 0.08 s (the lockstep
+    timeouts of a killed NMPC process) before it gives the MPC up. The WBC's safe stand (its
+    default gains) then stands: no fall, all four feet down and the trunk still (no 0.2 s window
+    faster than 0.1 m/s, the fault run's measure) from ``settle`` s after the loss on, at the
+    stand height from +0.3 s. With the old damping (stand_kd 1) the robot fell after a loss at
+    1 m/s, and at 0.5 m/s a foot was still lifting at +0.81 s, the trunk moving at +0.98 s."""
+    sim, runner = Go1Sim(), NmpcRunner(LocomotionSettings())
+    dead = False
+
+    def solve(state):
+        runner.set_cmd_vel(speed if state.t > 0.3 else 0.0, 0.0, 0.0, state.t)
+        return runner.update(state).output
+
+    loop = ControlLoop(sim, _Wbc(), InlineMpcFeed(lambda t: not dead and runner.due(t), solve))
+    t_kill = 2.0 + phase
+    t, feet, xy, z = [], [], [], []
+    while sim.time < t_kill + settle + 0.6:
+        dead = sim.time >= t_kill
+        if sim.time >= t_kill + 0.08 and not loop.mpc_lost:
+            loop.mpc_lost_at("no MPC update")
+        assert loop.tick(wait_for_mpc=True)
+        t.append(loop.state.time)
+        feet.append(loop.state.foot_contact.copy())
+        xy.append(loop.state.base_pos[:2].copy())
+        z.append(loop.state.base_pos[2])
+    t, feet, xy, z = np.array(t), np.array(feet), np.array(xy), np.array(z)
+    assert loop.mpc_lost and not sim.fallen
+    assert np.hypot(*(xy[np.searchsorted(t, t_kill)] - xy[0])) > 0.5       # it was trotting
+    settled = t >= t_kill + settle
+    assert feet[settled].all(), t[settled][~feet[settled].all(axis=1)] - t_kill
+    w = 100                                                               # ticks in 0.2 s
+    v = np.hypot(*(xy[w:] - xy[:-w]).T) / (t[w:] - t[:-w])
+    assert np.all(v[t[:-w] >= t_kill + settle] < 0.1)
+    nominal, _ = robot.nominal_stand()
+    assert np.all(np.abs(z[t >= t_kill + 0.3] - nominal) < 0.03)
 
 
 @pytest.mark.parametrize("mode, mpc, budget_ms", [("lockstep", None, 0.0), ("realtime", None, 30.0),

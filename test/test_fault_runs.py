@@ -77,8 +77,8 @@ def test_a_shove_at_one_metre_per_second_and_drops_on_odom_are_survived(tmp_path
           f"{summary['min_base_height_m']} m; final distance {summary['final_distance_m']} m; /odom drops {drops}")
 
 
-# Sim: to the 2.2 m goal (about 9 s); the kill at 2 s and the restart at 4 s leave 1.5 s to settle,
-# then the walk on (1.4 m).
+# Sim: to the 2.2 m goal (about 9 s); the kill at 2 s and the restart at 4 s leave 1 s to settle
+# and 1 s standing still, then the walk on (1.4 m).
 def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeypatch):
     """--processes, lockstep. A 200 ms freeze of each process on the way (no fall: the clock waits
     for a frozen node). The NMPC process killed at t = 2 s while trotting: the control loop gives
@@ -115,14 +115,16 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     # on four feet (a foot unloads for a tick or two) from 0.5 s after the kill: the loop steps on
     # the last MPC output until mpc_lost_after (2) due updates have timed out, up to about 0.09 s
     # of sim time, so a swing can lift off just before the safe stand; its joint PD then takes
-    # about 0.3 s to put that foot down (a kill at a touchdown: all four down at +0.344 s)
+    # about 0.3 s to put that foot down (a kill at a touchdown: all four down at +0.344 s); with
+    # the safe stand's old damping (stand_kd 1) the rocking trunk lifted a foot now and then
+    # up to +1 s (CI once: 96.7 % of these samples on four feet)
     on_floor = (feet.t >= t_kill + 0.5) & (feet.t < t_restart)
     assert feet.contact[on_floor].all(axis=1).mean() > 0.97
-    settled = (feet.t >= t_kill + 1.5) & (feet.t < t_restart)
+    settled = (feet.t >= t_kill + 1.0) & (feet.t < t_restart)
     assert feet.contact[settled].all()
-    speed = _max_speed(truth, t_kill + 1.5, t_restart)
+    speed = _max_speed(truth, t_kill + 1.0, t_restart)
     assert speed < 0.1                                              # and still once the rocking has settled
-    rocking = _max_speed(truth, t_kill + 0.3, t_kill + 1.5)
+    rocking = _max_speed(truth, t_kill + 0.3, t_kill + 1.0)
     assert truth.x[-1] - truth.x[np.searchsorted(truth.t, t_restart)] > 1.0   # and walked on
     # the restarted NMPC stood until the loop followed it (runner.STEADY_UPDATES) before it trotted:
     # a trot begun at its first update had left the schedule mid-trot under a standing robot
@@ -132,7 +134,7 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     tilt = max(np.abs(out.states[:6, 3:5]).max() for out in solutions if out.t0 >= t_restart)
     assert tilt < 0.3, tilt
     print(f"NMPC kill at {t_kill} s: from +0.3 s height error {np.max(np.abs(truth.z[stood] - nominal)):.3f} m, "
-          f"drift {drift:.3f} m, max speed {rocking:.3f} m/s until +1.5 s and {speed:.3f} m/s after; "
+          f"drift {drift:.3f} m, max speed {rocking:.3f} m/s until +1 s and {speed:.3f} m/s after; "
           f"four feet {feet.contact[on_floor].all(axis=1).mean():.3f} of the samples; restart at {t_restart} s; "
           f"final distance {summary['final_distance_m']} m; min base height {summary['min_base_height_m']} m; "
           f"predicted tilt within six nodes after the restart at most {tilt:.3f} rad")

@@ -45,7 +45,7 @@ class WbcControllerSettings:
     mode: str = "qp"                 # qp | baseline
     mpc_timeout: float = 0.45        # s of sim time: an older MPC output means a safe stand
     stand_kp: float = 40.0           # safe stand joint PD gains for the bridge
-    stand_kd: float = 1.0
+    stand_kd: float = 3.0
 
     def __post_init__(self):
         if self.mode not in MODES:

@@ -62,7 +62,7 @@ SPECS = [
     params.Spec("wait_for_mpc", True, "lockstep: wait for each due MPC update"),
     params.Spec("mpc_wait_timeout", 5.0, "wall s to wait for a due MPC update", 0.01, 600.0),
     params.Spec("stand_kp", 40.0, "safe stand joint stiffness", 0.0, 200.0),
-    params.Spec("stand_kd", 1.0, "safe stand joint damping", 0.0, 20.0),
+    params.Spec("stand_kd", 3.0, "safe stand joint damping", 0.0, 20.0),
     params.Spec("status_rate", 2.0, "status messages per sim second", 0.1, 50.0),
 ]
 
