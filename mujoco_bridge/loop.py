@@ -76,14 +76,14 @@ class ControlLoop:
         """The state the controllers get this tick and the estimator's fault ("" if none): the
         estimate from the sensors (with the latest MPC output's planned stance), or the ground
         truth without an estimator."""
-        truth = robot_state(self.state)
         if self.estimator is None:
-            return truth, ""
+            return robot_state(self.state), ""
         latest = self.mpc.latest() if self.mpc is not None else None
-        est = self.estimator.update(self.state.sensors, planned_stance(latest, truth.t))
+        est = self.estimator.update(self.state.sensors,
+                                    planned_stance(latest, stamped_seconds(self.state.time)))
         self.estimate = est
         if est is None:
-            return truth, "no estimate yet: the first sensor readings were bad"
+            return robot_state(self.state), "no estimate yet: the first sensor readings were bad"
         return est.state, est.fault
 
     def tick(self, wait_for_mpc: bool) -> bool:
