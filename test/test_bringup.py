@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from legged_density_planner.stack import processes
+from legged_density_planner.stack import bringup, processes
 from ros_helpers import fifo_permitted
 
 SLEEPER = ["-n", "1", "-r", "1", "import time; time.sleep(5)"]   # python -m timeit ...: a quiet 5 s
@@ -244,3 +244,25 @@ def test_the_last_of_processes_and_one_process_wins():
     parse = cli.build_parser().parse_args
     assert cli.run_processes(parse(["run", "s", "--out", "o", "--processes", "--one-process"])) is False
     assert cli.run_processes(parse(["run", "s", "--out", "o", "--one-process", "--processes"])) is True
+
+
+@pytest.mark.parametrize("separate_wbc, record, lidar", [(False, True, False), (True, True, False), (False, False, True)])
+def test_a_multi_process_runs_clock_waits_for_every_stage_process(tmp_path, separate_wbc, record, lidar):
+    """The bridge's start_after_clock of a --processes run: the node of every stage process,
+    each subscribed to /clock, so that the clock does not leave t = 0 before the control loop's
+    participant has matched them all (a planner process not yet discovered had stayed at t = 0
+    for the 2 s of sim to its kill: no plan in a loaded suite); the recorder stays in
+    start_after_nodes (matched on every state topic) when the run records."""
+    options = bringup.RunOptions(scenario="paper_two_obstacles", out=tmp_path, processes=True,
+                                 separate_wbc=separate_wbc, record=record)
+    stages = ("planner", "body_planner") + (("mapper",) if lidar else ())
+    runner = bringup.Runner(options, {n: {} for n in ("bridge", "planner", "body_planner", "mapper", "nmpc", "wbc",
+                                                      "estimator")}, stages)
+    try:
+        expected = {"density_planner_node", "body_planner", "centroidal_nmpc"}
+        expected |= {"obstacle_mapper"} if lidar else set()
+        expected |= {"wbc", "state_estimator"} if separate_wbc else set()
+        assert set(runner._clock_waits()) == expected
+        assert "mujoco_bridge" not in runner._clock_waits() and "bag_recorder" not in runner._clock_waits()
+    finally:
+        runner.shutdown()

@@ -207,8 +207,6 @@ def node_parameters(options: RunOptions, world, scenario_path: str, faults=()) -
     max_speed = options.max_speed if options.max_speed is not None else (world.max_speed if world else None)
     if max_speed is not None:
         p["body_planner"]["max_speed"] = max_speed
-    if options.processes and options.record:   # the clock waits until the recorder process hears the state
-        p["bridge"]["start_after_nodes"] = [RECORDER_NODE]
     p["bridge"].update(fault_specs.noise_parameters(faults))
     for node, extra in options.extra_parameters.items():
         p[node].update(extra)
@@ -351,8 +349,20 @@ class Runner:
         names += ["estimator"] if not self.composed and self.options.state == "estimated" else []
         return names
 
+    def _clock_waits(self) -> list[str]:
+        """The nodes of a multi-process run's stage processes, each subscribed to /clock (sim
+        time): the bridge's ``start_after_clock``, so that the clock leaves t = 0 only once the
+        control loop's participant knows and has matched each one's. Before, only the recorder
+        was waited for, and a planner process the control loop had not yet discovered heard no
+        /clock and no /odom for the 2 s of sim to its kill (its clock at 0, the supervisor's goals
+        "ahead of now": a run without a plan, in a loaded suite)."""
+        return [PROCESS_OUTPUTS[n][1] for n in self._node_processes() if n != "bridge"]
+
     def _start_processes(self, bag_dir: Path) -> None:
         o, out = self.options, self.options.out
+        if o.record:   # the clock waits until the recorder process hears the state
+            self.parameters["bridge"]["start_after_nodes"] = [RECORDER_NODE]
+        self.parameters["bridge"]["start_after_clock"] = self._clock_waits()
         realtime = o.fifo and o.mode == "realtime"
         ns_args = namespace_ros_args(o.namespace)
         if o.record:
