@@ -379,6 +379,7 @@ class MujocoBridgeNode(StackNode):
                 f"damping mode at t = {self.sim.time:.3f} s: the last command (stamp "
                 f"{c.stamp if c else float('nan'):.3f} s) is older than command_timeout = "
                 f"{self.sim.settings.command_timeout} s")
+            self.publish_status()       # at once: a supervisor tells the damping's lowering from a fall by it
         if self.sim.lowered and not self._reported_lowered:
             self._reported_lowered = True
             self.get_logger().error(f"laid down by the damping mode at t = {self.sim.time:.3f} s (upright: not a fall)")

@@ -153,6 +153,41 @@ def test_scenario_round_trips_through_the_bag_custom_data():
     assert math.isfinite(again.max_sim_time)
 
 
+def test_the_supervisor_leaves_a_low_base_to_the_bridge_while_its_damping_mode_lowers_it(ros_context):
+    """A base under FALL_HEIGHT is a fall unless the bridge's damping mode laid the robot down,
+    and while the bridge says it is in damping mode only if it also says fallen: the truth of
+    the tick that lays the robot down can come before the status that says so (a fault run
+    ended as a fall at 0.1199 m on the tick its bridge reported it laid down)."""
+    from rclpy.serialization import serialize_message
+
+    from legged_density_planner.ros import cdr, codec as ros_codec, topics as stack_topics
+    from legged_density_planner.stack.bringup import RunOptions
+    from legged_density_planner.stack.supervisor import Supervisor
+
+    def low(t):
+        return cdr.decode_odometry(serialize_message(ros_codec.odometry(t, [1.0, 0.0, 0.1199], [0, 0, 0, 1.0],
+                                                                        [0, 0, 0], [0, 0, 0])))
+
+    def supervisor(values):
+        sup = Supervisor(ros_context, load_scenario("paper_two_obstacles"),
+                         RunOptions(scenario="paper_two_obstacles", out="/tmp/unused"))
+        if values is not None:
+            sup.status[stack_topics.BRIDGE_STATUS] = (dict({"damped_down": "0", "fallen": "False"}, **values), "")
+        return sup
+
+    cases = [(None, True), ({"damping_mode": "False"}, True),             # no damping: a fall
+             ({"damping_mode": "True"}, False),                             # being laid down
+             ({"damping_mode": "True", "damped_down": "1"}, False),         # laid down
+             ({"damping_mode": "True", "fallen": "True"}, True)]            # the bridge saw it fall
+    for values, fell in cases:
+        sup = supervisor(values)
+        try:
+            sup._on_odom(low(2.5))
+            assert sup.fallen == fell, values
+        finally:
+            sup.destroy()
+
+
 def test_the_live_supervisor_reads_the_state_from_its_bytes(ros_context):
     """The supervisor takes /ground_truth/odom and /odom as bytes into arrays (cdr): the
     same sample as the message's (report.odom_sample), the pair of one stamp matched, the

@@ -139,7 +139,7 @@ class Supervisor:
             self.first_tick = (time.monotonic(), self.t)
         self.pos = pos
         self.speed = float(np.linalg.norm(v_body[:2]))
-        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT and not self.laid_down())
+        self.fallen = self.fallen or bool(pos[2] < FALL_HEIGHT and self._low_is_a_fall())
         self.min_height = min(self.min_height, float(pos[2]))
         self.window_speed.add(self.t, float(pos[0]), float(pos[1]))
         for o in self.world.obstacles:
@@ -156,6 +156,17 @@ class Supervisor:
     def laid_down(self) -> bool:
         """The bridge's damping mode laid the robot down, upright (its commands stopped): low, not fallen."""
         return (layout.status_number(self.status_value(topics.BRIDGE_STATUS, "damped_down")) or 0) > 0
+
+    def _low_is_a_fall(self) -> bool:
+        """Whether a base below FALL_HEIGHT is a fall: not once the damping mode has laid the robot
+        down, and while the bridge's damping mode lowers it, only if the bridge says it fell (the
+        truth of the tick that lays it down can come before the status that says so: a test run
+        ended as a fall at 0.1199 m, the very tick its bridge reported it laid down)."""
+        if self.laid_down():
+            return False
+        if self.status_value(topics.BRIDGE_STATUS, "damping_mode") == "True":
+            return self.status_value(topics.BRIDGE_STATUS, "fallen") == "True"
+        return True
 
     def distance(self) -> float:
         if self.pos is None:
