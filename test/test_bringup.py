@@ -264,5 +264,12 @@ def test_a_multi_process_runs_clock_waits_for_every_stage_process(tmp_path, sepa
         expected |= {"wbc", "state_estimator"} if separate_wbc else set()
         assert set(runner._clock_waits()) == expected
         assert "mujoco_bridge" not in runner._clock_waits() and "bag_recorder" not in runner._clock_waits()
+        assert runner._nice("planner") == runner._nice("recorder") == 0          # lockstep: one priority
+    finally:
+        runner.shutdown()
+    realtime = bringup.RunOptions(scenario="paper_two_obstacles", out=tmp_path, processes=True, mode="realtime")
+    runner = bringup.Runner(realtime, {n: {} for n in ("bridge", "nmpc")}, ("planner",))
+    try:
+        assert (runner._nice("planner"), runner._nice("recorder"), runner._nice("nmpc")) == (10, 10, 0)
     finally:
         runner.shutdown()

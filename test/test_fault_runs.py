@@ -131,7 +131,10 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     # (predicted tilts of 0.64 rad within six nodes, 40 rad over the horizon, a fall in CI)
     solutions = [layout.mpc_output(m)[0] for _, m in bag.read_bag(bag_dir, ["/" + topics.MPC_SOLUTION])
                  ["/" + topics.MPC_SOLUTION]]
-    tilt = max(np.abs(out.states[:6, 3:5]).max() for out in solutions if out.t0 >= t_restart)
+    after = [out for out in solutions if out.t0 >= t_restart]
+    assert after, (f"no /mpc/solution from the restart at {t_restart} s on in the bag (the last at "
+                   f"{solutions[-1].t0 if solutions else None} s): the recorder did not hear the restarted NMPC")
+    tilt = max(np.abs(out.states[:6, 3:5]).max() for out in after)
     assert tilt < 0.3, tilt
     print(f"NMPC kill at {t_kill} s: from +0.3 s height error {np.max(np.abs(truth.z[stood] - nominal)):.3f} m, "
           f"drift {drift:.3f} m, max speed {rocking:.3f} m/s until +1 s and {speed:.3f} m/s after; "

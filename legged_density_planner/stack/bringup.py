@@ -70,9 +70,13 @@ MODULES = {"planner": "legged_density_planner.planning.planner_node", "body_plan
            "recorder": "legged_density_planner.stack.recorder_node"}
 ROS_NAMES = {"bridge": "mujoco_bridge", "wbc": "wbc", "nmpc": "centroidal_nmpc",
              "estimator": "state_estimator"}   # params-file sections
-# On fewer cores than processes, the loop that must keep up with the physics and the MPC
-# get the CPU first; the planners (10 and 20 Hz) and the bag recorder (deep queues) take
-# what is left. Only ever raised (nice > 0), so no privileges are needed.
+# Realtime, on fewer cores than processes: the loop that must keep up with the physics and
+# the MPC get the CPU first; the planners (10 and 20 Hz) and the bag recorder (deep queues)
+# take what is left. Only ever raised (nice > 0), so no privileges are needed. In lockstep
+# nothing keeps up with a wall clock and every process runs at the same priority: at nice 10
+# beside a busy loop a planner or recorder process heard a process started or restarted
+# beside it seconds late (a plan that never came, a restarted NMPC's solutions missing from
+# the bag; README "Faults").
 NICENESS = {"planner": 10, "body_planner": 10, "recorder": 10, "mapper": 5}
 # RunOptions.fifo (opt-in, --fifo): the control loop at SCHED_FIFO where permitted (root,
 # CAP_SYS_NICE or RLIMIT_RTPRIO); each process switches once its nodes are built.
@@ -358,6 +362,10 @@ class Runner:
         "ahead of now": a run without a plan, in a loaded suite)."""
         return [PROCESS_OUTPUTS[n][1] for n in self._node_processes() if n != "bridge"]
 
+    def _nice(self, name: str) -> int:
+        """The niceness of a node process: :data:`NICENESS` in realtime, 0 in lockstep."""
+        return NICENESS.get(name, 0) if self.options.mode == "realtime" else 0
+
     def _start_processes(self, bag_dir: Path) -> None:
         o, out = self.options, self.options.out
         if o.record:   # the clock waits until the recorder process hears the state
@@ -376,13 +384,13 @@ class Runner:
                 + [f"--wait-for={topic}={node}" for topic, node in waits]
                 + _lidar_mount_args(lidar_of(self.parameters))
                 + (["--ros-args", *ns_args] if ns_args else []),
-                out, nice=NICENESS["recorder"])
+                out, nice=self._nice("recorder"))
             self.wait_until(lambda: self.count_subscribers(waits[0][0]) >= 1, RECORDER_START_TIMEOUT,
                             "the bag recorder process did not subscribe")
         for name in self._node_processes():
             args = ["--ros-args", *ns_args] + [f for key, value in self.parameters[name].items()
                                                for f in ("-p", f"{key}:={procs.ros_arg(value)}")]
-            self._start(name, MODULES[name], args, nice=NICENESS.get(name, 0),
+            self._start(name, MODULES[name], args, nice=self._nice(name),
                         rt_priority=REALTIME_PRIORITY.get(name) if realtime else None)
         if self.composed:
             params_file = out / "logs" / "control_loop.yaml"
