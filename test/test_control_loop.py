@@ -284,7 +284,8 @@ def test_the_safe_stand_after_an_mpc_loss_while_trotting_stands_still(speed, pha
     default gains) then stands: no fall, all four feet down and the trunk still (no 0.2 s window
     faster than 0.1 m/s, the fault run's measure) from ``settle`` s after the loss on, at the
     stand height from +0.3 s. With the old damping (stand_kd 1) the robot fell after a loss at
-    1 m/s, and at 0.5 m/s a foot was still lifting at +0.81 s, the trunk moving at +0.98 s."""
+    1 m/s, and at 0.5 m/s a foot still lifted and the trunk still moved well after +0.6 s
+    (README "Faults", the safe stand's damping)."""
     sim, runner = Go1Sim(), NmpcRunner(LocomotionSettings())
     dead = False
 

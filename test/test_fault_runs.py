@@ -117,7 +117,7 @@ def test_nmpc_killed_stands_and_restarted_walks_on_to_the_goal(tmp_path, monkeyp
     # of sim time, so a swing can lift off just before the safe stand; its joint PD then takes
     # about 0.3 s to put that foot down (a kill at a touchdown: all four down at +0.344 s); with
     # the safe stand's old damping (stand_kd 1) the rocking trunk lifted a foot now and then
-    # up to +1 s (CI once: 96.7 % of these samples on four feet)
+    # up to +1 s, and CI once failed here (README "Faults")
     on_floor = (feet.t >= t_kill + 0.5) & (feet.t < t_restart)
     assert feet.contact[on_floor].all(axis=1).mean() > 0.97
     settled = (feet.t >= t_kill + 1.0) & (feet.t < t_restart)

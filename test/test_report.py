@@ -157,7 +157,7 @@ def test_the_supervisor_leaves_a_low_base_to_the_bridge_while_its_damping_mode_l
     """A base under FALL_HEIGHT is a fall unless the bridge's damping mode laid the robot down,
     and while the bridge says it is in damping mode only if it also says fallen: the truth of
     the tick that lays the robot down can come before the status that says so (a fault run
-    ended as a fall at 0.1199 m on the tick its bridge reported it laid down)."""
+    ended as a fall on the tick its bridge reported it laid down: README "Faults")."""
     from rclpy.serialization import serialize_message
 
     from legged_density_planner.ros import cdr, codec as ros_codec, topics as stack_topics

@@ -160,8 +160,8 @@ class Supervisor:
     def _low_is_a_fall(self) -> bool:
         """Whether a base below FALL_HEIGHT is a fall: not once the damping mode has laid the robot
         down, and while the bridge's damping mode lowers it, only if the bridge says it fell (the
-        truth of the tick that lays it down can come before the status that says so: a test run
-        ended as a fall at 0.1199 m, the very tick its bridge reported it laid down)."""
+        truth of the tick that lays it down can come before the status that says so: README
+        "Faults")."""
         if self.laid_down():
             return False
         if self.status_value(topics.BRIDGE_STATUS, "damping_mode") == "True":
