@@ -53,7 +53,7 @@ mujoco_bridge:
     late_command_hold: 0.02   # realtime, external controller: s of wall time a tick waits for its command
     max_catch_up: 5           # realtime: ticks stepped at once to catch up; a larger backlog slows sim time
     start_after_nodes: [""]   # node names (e.g. bag_recorder) the clock waits for on every state topic
-    start_after_clock: [""]   # node names (a multi-process run's stage processes) the clock waits for on /clock
+    start_after_any: [""]     # node names (a multi-process run's other processes) the clock waits for on any state topic
     start_timeout: 30.0       # s of wall time to wait for them, then start anyway (logged)
     fall_height: 0.12         # m
     fall_tilt_deg: 60.0       # deg

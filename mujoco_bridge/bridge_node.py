@@ -116,9 +116,10 @@ SPECS = [
                 "larger backlog is dropped (simulated time slows)", 1, 1000),
     params.Spec("start_after_nodes", [""], "the clock starts only once these nodes (e.g. the bag recorder) "
                 "are matched on every state topic ([] or ['']: do not wait)", read_only=True),
-    params.Spec("start_after_clock", [""], "the clock starts only once these nodes (a multi-process run's "
-                "stage processes) are matched on /clock ([] or ['']: do not wait)", read_only=True),
-    params.Spec("start_timeout", 30.0, "wall seconds to wait for start_after_nodes and start_after_clock before "
+    params.Spec("start_after_any", [""], "the clock starts only once each of these nodes (a multi-process "
+                "run's other processes) is matched on one of the state topics or /ground_truth/odom ([] or "
+                "['']: do not wait)", read_only=True),
+    params.Spec("start_timeout", 30.0, "wall seconds to wait for start_after_nodes and start_after_any before "
                 "starting anyway", 0.1, 600.0, read_only=True),
     params.Spec("fall_height", 0.12, "base height below which the robot has fallen", 0.0, 1.0),
     params.Spec("fall_tilt_deg", 60.0, "trunk tilt past which the robot has fallen", 1.0, 180.0),
@@ -163,7 +164,7 @@ class MujocoBridgeNode(StackNode):
         self._reported_lowered = False
         self._free_run_timer = None     # lockstep: steps at the wall clock's pace while free-running
         self.start_after_nodes = {n for n in p["start_after_nodes"] if n}
-        self.start_after_clock = {n for n in p["start_after_clock"] if n}
+        self.start_after_any = {n for n in p["start_after_any"] if n}
         self.start_timeout = p["start_timeout"]
         self._created_wall = time.monotonic()
         self._graph_polled = -math.inf  # wall s of the last look at the graph before the start
@@ -391,8 +392,9 @@ class MujocoBridgeNode(StackNode):
     def _ready_to_start(self) -> bool:
         """Whether the clock may leave t = 0: every subscription the graph knows on the state
         topics is matched, every node of ``start_after_nodes`` (the bag recorder of a
-        multi-process run, say) has one on each, and every node of ``start_after_clock`` (the
-        stage processes) one on /clock. Then tick 0 goes out once more, so that a recorder
+        multi-process run, say) has one on each, and every node of ``start_after_any`` (the
+        other processes: their nodes on /clock, the supervisor's reader of the truth) one on any
+        of them or on /ground_truth/odom. Then tick 0 goes out once more, so that a recorder
         started first has the run from t = 0."""
         if self.started:
             return True
@@ -403,15 +405,16 @@ class MujocoBridgeNode(StackNode):
         if now - self._graph_polled < GRAPH_POLL_PERIOD:
             return False
         self._graph_polled = now
-        waiting = set()
-        for pub in self._state_pubs:
+        waiting, heard = set(), set()
+        for pub in self._state_pubs + ((self.pub_truth,) if self.start_after_any else ()):
             infos = self.get_subscriptions_info_by_topic(pub.topic_name)
             subscribed = {i.node_name for i in infos}
-            waiting |= self.start_after_nodes - subscribed
-            if pub is self.pub_clock:
-                waiting |= self.start_after_clock - subscribed
+            heard |= subscribed
+            if pub is not self.pub_truth:
+                waiting |= self.start_after_nodes - subscribed
             if pub.get_subscription_count() < len(infos):   # known, not matched yet
                 waiting.add(pub.topic_name)
+        waiting |= self.start_after_any - heard
         if waiting and now - self._created_wall < self.start_timeout:
             return False
         if waiting:
@@ -420,7 +423,7 @@ class MujocoBridgeNode(StackNode):
         self.started = True
         # tick 0 once more for the nodes waited for (a writer that has matched a reader in another
         # process may not yet be matched by it) and for subscribers matched since it went out
-        if self.start_after_nodes or self.start_after_clock or any(pub.get_subscription_count() > n
+        if self.start_after_nodes or self.start_after_any or any(pub.get_subscription_count() > n
                                          for pub, n in zip(self._state_pubs, self._first_matched)):
             self._publish_state()
         return True

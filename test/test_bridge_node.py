@@ -221,24 +221,25 @@ def test_clock_waits_for_the_named_nodes_then_starts(executor):
     assert ticks == list(range(1, len(ticks) + 1))      # every tick from the first on
 
 
-def test_clock_waits_for_the_named_nodes_on_clock_only(executor):
-    """start_after_clock: the clock stays at t = 0 until the named node is matched on /clock
-    (a stage process that polls its state through a helper node subscribes to /clock only),
-    then starts; the node hears the clock from t = 0 on."""
+@pytest.mark.parametrize("topic", [topics.CLOCK, topics.GROUND_TRUTH_ODOM])
+def test_clock_waits_for_the_named_nodes_on_any_state_topic(executor, topic):
+    """start_after_any: the clock stays at t = 0 until the named node is matched on one state
+    topic (/clock: a stage process that polls its state through a helper node; the truth: the
+    supervisor's reader), then starts; the node hears that topic from t = 0 on."""
     from rosgraph_msgs.msg import Clock
 
-    bridge = make_bridge(executor, start_after_clock=["test_planner"], start_timeout=60.0)
+    bridge = make_bridge(executor, start_after_any=["test_reader"], start_timeout=60.0)
     executor.add_node(StandCommander(executor.context))
     t0 = time.monotonic()
     spin_until(executor, lambda: time.monotonic() - t0 > 0.5)
     assert bridge.sim.time == 0.0 and bridge.got_first_command and not bridge.started
-    planner = Recorder(executor.context, [(topics.CLOCK, Clock, RELIABLE)], keep_all=(topics.CLOCK,),
-                       name="test_planner")
-    executor.add_node(planner)
+    msg_type = Clock if topic == topics.CLOCK else Odometry
+    reader = Recorder(executor.context, [(topic, msg_type, RELIABLE)], keep_all=(topic,), name="test_reader")
+    executor.add_node(reader)
     spin_until(executor, lambda: bridge.sim.time >= 0.2, timeout=30)
     assert bridge.started
-    clock = [ros_codec.from_time(m.clock) for m in planner.all[topics.CLOCK]]
-    assert clock[0] == 0.0 and clock[-1] > 0.1
+    heard = [ros_codec.from_time(m.clock if topic == topics.CLOCK else m.header.stamp) for m in reader.all[topic]]
+    assert heard[0] == 0.0 and heard[-1] > 0.1
 
 
 def test_the_graph_is_looked_at_at_most_50_times_a_second_before_the_start(executor, monkeypatch):

@@ -248,8 +248,8 @@ def test_the_last_of_processes_and_one_process_wins():
 
 @pytest.mark.parametrize("separate_wbc, record, lidar", [(False, True, False), (True, True, False), (False, False, True)])
 def test_a_multi_process_runs_clock_waits_for_every_stage_process(tmp_path, separate_wbc, record, lidar):
-    """The bridge's start_after_clock of a --processes run: the node of every stage process,
-    each subscribed to /clock, so that the clock does not leave t = 0 before the control loop's
+    """The bridge's start_after_any of a --processes run: the node of every stage process,
+    each subscribed to /clock, and the supervisor's reader of the truth, so that the clock does not leave t = 0 before the control loop's
     participant has matched them all (a planner process not yet discovered had stayed at t = 0
     for the 2 s of sim to its kill: no plan in a loaded suite); the recorder stays in
     start_after_nodes (matched on every state topic) when the run records."""
@@ -263,6 +263,8 @@ def test_a_multi_process_runs_clock_waits_for_every_stage_process(tmp_path, sepa
         expected |= {"obstacle_mapper"} if lidar else set()
         expected |= {"wbc", "state_estimator"} if separate_wbc else set()
         assert set(runner._clock_waits()) == expected
+        runner.supervisor_reader = "_supervisor_ground_truth_odom"       # a run's supervisor
+        assert set(runner._clock_waits()) == expected | {"_supervisor_ground_truth_odom"}
         assert "mujoco_bridge" not in runner._clock_waits() and "bag_recorder" not in runner._clock_waits()
         assert runner._nice("planner") == runner._nice("recorder") == 0          # lockstep: one priority
     finally:

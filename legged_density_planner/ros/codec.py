@@ -755,6 +755,11 @@ class LatestMessage:
             msg_type, topic, lambda _msg: None,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=qos.durability), raw=True)
 
+    @property
+    def node_name(self) -> str:
+        """The name of the hidden node that holds the subscription."""
+        return self._node.get_name()
+
     def take_raw(self) -> bytes | None:
         """The newest message's CDR bytes (None: nothing new)."""
         newest = None

@@ -278,6 +278,7 @@ class Runner:
         self.options, self.parameters, self.wanted, self.stand = options, parameters, nodes, stand
         self.bag_metadata = dict(bag_metadata or {})   # the bag's custom_data (report.bag_custom_data)
         self.supervisor_node = None     # a node of this process that sees the graph (the supervisor's)
+        self.supervisor_reader = ""     # the name of the supervisor's node that reads the truth
         self.context = Context()
         ns_args = namespace_ros_args(options.namespace)
         rclpy.init(context=self.context, args=["--ros-args", *ns_args] if ns_args else None)
@@ -354,13 +355,16 @@ class Runner:
         return names
 
     def _clock_waits(self) -> list[str]:
-        """The nodes of a multi-process run's stage processes, each subscribed to /clock (sim
-        time): the bridge's ``start_after_clock``, so that the clock leaves t = 0 only once the
-        control loop's participant knows and has matched each one's. Before, only the recorder
-        was waited for, and a planner process the control loop had not yet discovered heard no
-        /clock and no /odom for the 2 s of sim to its kill (its clock at 0, the supervisor's goals
-        "ahead of now": a run without a plan, in a loaded suite)."""
-        return [PROCESS_OUTPUTS[n][1] for n in self._node_processes() if n != "bridge"]
+        """The nodes of a multi-process run's other processes: every stage process's (each on
+        /clock) and this process's supervisor's reader of the truth. The bridge's
+        ``start_after_any``, so that the clock leaves t = 0 only once the control loop's
+        participant knows and has matched a subscription of each. Before, only the recorder was waited for,
+        and a planner process the control loop had not yet discovered heard no /clock and no
+        /odom for the 2 s of sim to its kill (its clock at 0, the supervisor's goals "ahead of
+        now": a run without a plan, in a loaded suite); the supervisor, not yet hearing the
+        truth, sent its first goal late."""
+        names = [PROCESS_OUTPUTS[n][1] for n in self._node_processes() if n != "bridge"]
+        return names + ([self.supervisor_reader] if self.supervisor_reader else [])
 
     def _nice(self, name: str) -> int:
         """The niceness of a node process: :data:`NICENESS` in realtime, 0 in lockstep."""
@@ -370,7 +374,7 @@ class Runner:
         o, out = self.options, self.options.out
         if o.record:   # the clock waits until the recorder process hears the state
             self.parameters["bridge"]["start_after_nodes"] = [RECORDER_NODE]
-        self.parameters["bridge"]["start_after_clock"] = self._clock_waits()
+        self.parameters["bridge"]["start_after_any"] = self._clock_waits()
         realtime = o.fifo and o.mode == "realtime"
         ns_args = namespace_ros_args(o.namespace)
         if o.record:
@@ -490,7 +494,7 @@ def run_scenario(options: RunOptions) -> dict:
             runner.process_env[ros_codec.TOPIC_FAULTS_ENV] = json.dumps(topic_faults)
         ros_codec.install_topic_faults(topic_faults)     # this process's readers (before its nodes)
         supervisor = Supervisor(runner.context, world, options)
-        runner.supervisor_node = supervisor.node
+        runner.supervisor_node, runner.supervisor_reader = supervisor.node, supervisor.latest_truth.node_name
         runner.add(supervisor.node)
         injector = FaultInjector(supervisor.node, faults, runner)
         viewers, foxglove_entry = _start_viewers(runner, supervisor, options, log)
