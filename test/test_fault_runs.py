@@ -5,9 +5,9 @@ import os
 import numpy as np
 import pytest
 
-from legged_density_planner.common import robot
+from legged_density_planner.common import robot, scenario as scenarios
 from legged_density_planner.ros import layout, topics
-from legged_density_planner.stack import bag
+from legged_density_planner.stack import bag, report
 from legged_density_planner.stack.bringup import RunOptions, run_scenario
 
 pytestmark = pytest.mark.slow
@@ -198,6 +198,8 @@ def test_frozen_processes_are_survived_and_wbc_killed_is_damped_down(tmp_path, m
                                       quiet=True, max_sim_time=3.4, plots=False))
     assert not summary["fell"], summary
     assert summary["damped_down"] and summary["command_timeouts"] >= 1
+    rep = report.bag_metrics(tmp_path / "run" / "bag", scenarios.load_scenario(world))
+    assert rep["fell"] is False and rep["command_timeouts"] >= 1   # the report from the bag rules the same
     applied = [(f["action"], f.get("node")) for f in summary["faults"]]
     assert [a for a in applied if a[0] != "thaw"] == [("freeze", "bridge"), ("freeze", "wbc"), ("freeze", "estimator"),
                                                      ("kill", "wbc")]

@@ -19,8 +19,9 @@ what the stack used (the state estimate):
 * ``final_distance_m``: planar distance of the last ``/odom`` to the goal; ``reached_goal``:
   at most ``goal_tolerance`` and not fallen;
 * ``min_clearance_m``: min over every ``/odom`` of ||p - c_k|| - physical radius_k;
-* ``fell``: a base height under :data:`FALL_HEIGHT` (the supervisor's rule) or a fall on
-  ``/bridge/status``;
+* ``fell``: a base height under :data:`FALL_HEIGHT` unless the bridge's damping mode laid the
+  robot down (``damped_down`` on ``/bridge/status``: lying, not fallen, as the supervisor
+  rules), or a fall on ``/bridge/status``;
 * ``tracking_rms_m``: sqrt(mean ||p(t) - r(t)||^2) over the ``/odom`` messages after the first
   ``/plan``, r the newest ``/body_reference`` (stamp <= t) sampled at t, as the live supervisor does;
 * the bridge's counters (obstacle contact steps, clipped steps, command timeouts,
@@ -273,7 +274,9 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         clearance = min(clearance, float(d.min()))
     bridge = _last_status(messages, topics.BRIDGE_STATUS)
     counters = {k: int(layout.status_number(bridge.get(k)) or 0) for k in BRIDGE_COUNTERS}
-    fell = bool(pos[:, 2].min() < FALL_HEIGHT or counters.pop("falls") > 0 or bridge.get("fallen") == "True")
+    laid_down = (layout.status_number(bridge.get("damped_down")) or 0) > 0
+    fell = bool((pos[:, 2].min() < FALL_HEIGHT and not laid_down) or counters.pop("falls") > 0
+                or bridge.get("fallen") == "True")
     timings = {key: layout.timings_from_status(_last_status(messages, topic)) for key, topic in STATUS_TIMINGS}
     counts = {t: n for t, (_, n) in sorted(bag.bag_topics(path).items())}
     return {
