@@ -36,8 +36,8 @@ def StandCommander(context, **kwargs):  # noqa: N802 - reads like the node class
 class Recorder(Node):
     """Keeps the last message (and optionally all) of some topics."""
 
-    def __init__(self, context, subscriptions, keep_all=(), name="test_recorder"):
-        super().__init__(name, context=context)
+    def __init__(self, context, subscriptions, keep_all=(), node_name="test_recorder"):
+        super().__init__(node_name, context=context)
         self.last = {}
         self.all = {name: [] for name in keep_all}
         for topic, msg_type, qos in subscriptions:

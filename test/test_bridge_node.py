@@ -234,7 +234,7 @@ def test_clock_waits_for_the_named_nodes_on_any_state_topic(executor, topic):
     spin_until(executor, lambda: time.monotonic() - t0 > 0.5)
     assert bridge.sim.time == 0.0 and bridge.got_first_command and not bridge.started
     msg_type = Clock if topic == topics.CLOCK else Odometry
-    reader = Recorder(executor.context, [(topic, msg_type, RELIABLE)], keep_all=(topic,), name="test_reader")
+    reader = Recorder(executor.context, [(topic, msg_type, RELIABLE)], keep_all=(topic,), node_name="test_reader")
     executor.add_node(reader)
     spin_until(executor, lambda: bridge.sim.time >= 0.2, timeout=30)
     assert bridge.started

@@ -249,10 +249,11 @@ def test_the_last_of_processes_and_one_process_wins():
 @pytest.mark.parametrize("separate_wbc, record, lidar", [(False, True, False), (True, True, False), (False, False, True)])
 def test_a_multi_process_runs_clock_waits_for_every_stage_process(tmp_path, separate_wbc, record, lidar):
     """The bridge's start_after_any of a --processes run: the node of every stage process,
-    each subscribed to /clock, and the supervisor's reader of the truth, so that the clock does not leave t = 0 before the control loop's
-    participant has matched them all (a planner process not yet discovered had stayed at t = 0
-    for the 2 s of sim to its kill: no plan in a loaded suite); the recorder stays in
-    start_after_nodes (matched on every state topic) when the run records."""
+    each subscribed to /clock, and the supervisor's reader of the truth, so that the clock does
+    not leave t = 0 before the control loop's participant has matched them all (a planner
+    process not yet discovered had stayed at t = 0 for the 2 s of sim to its kill: no plan in a
+    loaded suite); the recorder stays in start_after_nodes (matched on every state topic) when
+    the run records."""
     options = bringup.RunOptions(scenario="paper_two_obstacles", out=tmp_path, processes=True,
                                  separate_wbc=separate_wbc, record=record)
     stages = ("planner", "body_planner") + (("mapper",) if lidar else ())

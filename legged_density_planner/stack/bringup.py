@@ -358,11 +358,11 @@ class Runner:
         """The nodes of a multi-process run's other processes: every stage process's (each on
         /clock) and this process's supervisor's reader of the truth. The bridge's
         ``start_after_any``, so that the clock leaves t = 0 only once the control loop's
-        participant knows and has matched a subscription of each. Before, only the recorder was waited for,
-        and a planner process the control loop had not yet discovered heard no /clock and no
-        /odom for the 2 s of sim to its kill (its clock at 0, the supervisor's goals "ahead of
-        now": a run without a plan, in a loaded suite); the supervisor, not yet hearing the
-        truth, sent its first goal late."""
+        participant knows and has matched a subscription of each. Before, only the recorder
+        was waited for, and a planner process the control loop had not yet discovered heard no
+        /clock and no /odom for the 2 s of sim to its kill (its clock at 0, the supervisor's
+        goals "ahead of now": a run without a plan, in a loaded suite); the supervisor, not yet
+        hearing the truth, sent its first goal late."""
         names = [PROCESS_OUTPUTS[n][1] for n in self._node_processes() if n != "bridge"]
         return names + ([self.supervisor_reader] if self.supervisor_reader else [])
 

@@ -60,6 +60,12 @@ ADD, CYLINDER = 0, 3         # visualization_msgs/Marker action and type
 SCENARIO_KEY = "legged_nav.scenario"
 ALPHA_KEY = "legged_nav.alpha"
 FALL_HEIGHT = 0.12          # m: a base below this has fallen (the live supervisor's rule too)
+
+
+def bridge_laid_down(bridge_status: dict) -> bool:
+    """Whether the bridge's status values say its damping mode laid the robot down, upright
+    (its commands stopped): low, not fallen (the live supervisor's rule too)."""
+    return (layout.status_number(bridge_status.get("damped_down")) or 0) > 0
 DEFAULT_GOAL_TOLERANCE = 0.25
 SPEED_WINDOW_S = 0.5        # s: max_base_speed_m_s is over this window (about one trot cycle, 0.48 s)
 STATUS_TIMINGS = (("planner_ms", topics.PLANNER_STATUS), ("mpc_ms", topics.MPC_STATUS),
@@ -274,9 +280,8 @@ def bag_metrics(path, world: Scenario, messages=None, goal_tolerance: float = DE
         clearance = min(clearance, float(d.min()))
     bridge = _last_status(messages, topics.BRIDGE_STATUS)
     counters = {k: int(layout.status_number(bridge.get(k)) or 0) for k in BRIDGE_COUNTERS}
-    laid_down = (layout.status_number(bridge.get("damped_down")) or 0) > 0
-    fell = bool((pos[:, 2].min() < FALL_HEIGHT and not laid_down) or counters.pop("falls") > 0
-                or bridge.get("fallen") == "True")
+    fell = bool((pos[:, 2].min() < FALL_HEIGHT and not bridge_laid_down(bridge))
+                or counters.pop("falls") > 0 or bridge.get("fallen") == "True")
     timings = {key: layout.timings_from_status(_last_status(messages, topic)) for key, topic in STATUS_TIMINGS}
     counts = {t: n for t, (_, n) in sorted(bag.bag_topics(path).items())}
     return {

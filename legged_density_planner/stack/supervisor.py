@@ -17,7 +17,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from legged_density_planner.ros import cdr, codec as ros_codec, layout, params, topics
 from legged_density_planner.ros.node import StackNode
 from legged_density_planner.ros.qos import LATEST, RELIABLE
-from legged_density_planner.stack.report import FALL_HEIGHT, WindowSpeed, estimation_errors, odom_sample
+from legged_density_planner.stack.report import (FALL_HEIGHT, WindowSpeed, bridge_laid_down, estimation_errors,
+                                                 odom_sample)
 
 #: Sim seconds a run goes on after the planner stopped, at most, for the robot to stand.
 PLANNER_STOP_GRACE_S = 3.0
@@ -155,7 +156,7 @@ class Supervisor:
 
     def laid_down(self) -> bool:
         """The bridge's damping mode laid the robot down, upright (its commands stopped): low, not fallen."""
-        return (layout.status_number(self.status_value(topics.BRIDGE_STATUS, "damped_down")) or 0) > 0
+        return bridge_laid_down(self.status.get(topics.BRIDGE_STATUS, ({}, ""))[0])
 
     def _low_is_a_fall(self) -> bool:
         """Whether a base below FALL_HEIGHT is a fall: not once the damping mode has laid the robot
